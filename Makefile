@@ -1,0 +1,26 @@
+# The two commands of the README:
+#   make demo   - install into .venv, run the demo sweep on the synthetic tunnel, write the report
+#   make test   - install into .venv (with the test extra) and run the test suite
+VENV ?= .venv
+PY := $(VENV)/bin/python
+OUT ?= results/demo
+
+$(VENV)/.installed: pyproject.toml setup.py
+	python3 -m venv $(VENV)
+	$(PY) -m pip install -q --upgrade pip
+	$(PY) -m pip install -q -e '.[test]'
+	touch $@
+
+install: $(VENV)/.installed
+
+demo: $(VENV)/.installed
+	$(VENV)/bin/vio-gym sweep scenarios/demo.yaml --out $(OUT)
+	$(VENV)/bin/vio-gym report $(OUT)
+
+test: $(VENV)/.installed
+	$(PY) -m pytest -q -n 2
+
+test-fast: $(VENV)/.installed
+	$(PY) -m pytest -q -n 2 -m "not slow"
+
+.PHONY: install demo test test-fast

@@ -1,0 +1,70 @@
+"""The ``vio-gym`` command line.
+
+Each subcommand is a module in this package defining ``COMMAND`` (its name), ``HELP``
+(one line), ``add_arguments(parser)`` and ``run(args) -> int``. Modules keep heavy
+imports inside ``run`` so ``vio-gym --help`` stays fast.
+
+User errors (:class:`vio_gym.errors.VioGymError`) print as one line on stderr and exit
+with code 2; nothing else is printed.
+"""
+
+from __future__ import annotations
+
+import argparse
+import importlib
+import pkgutil
+import sys
+from collections.abc import Sequence
+
+from vio_gym import __version__
+from vio_gym.errors import VioGymError
+
+
+def _commands() -> list:
+    mods = []
+    for info in pkgutil.iter_modules(__path__):
+        if info.name.startswith("_"):
+            continue
+        mod = importlib.import_module(f"{__name__}.{info.name}")
+        if hasattr(mod, "COMMAND") and hasattr(mod, "run"):
+            mods.append(mod)
+    return sorted(mods, key=lambda m: m.COMMAND)
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(
+        prog="vio-gym",
+        description="Stress-test visual-inertial odometry: environments, perturbations, "
+        "sweeps, reports and failure-threshold search.",
+    )
+    parser.add_argument("--version", action="version", version=f"vio-gym {__version__}")
+    sub = parser.add_subparsers(dest="command", metavar="COMMAND")
+    for mod in _commands():
+        p = sub.add_parser(mod.COMMAND, help=mod.HELP, description=mod.HELP)
+        mod.add_arguments(p)
+        p.set_defaults(_run=mod.run)
+    return parser
+
+
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Entry point of the ``vio-gym`` console script; returns the exit code."""
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    if getattr(args, "_run", None) is None:
+        parser.print_help()
+        return 0
+    try:
+        code = args._run(args)
+    except VioGymError as exc:
+        print(f"vio-gym: error: {exc}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print("vio-gym: interrupted", file=sys.stderr)
+        return 130
+    return int(code or 0)
+
+
+if __name__ == "__main__":  # pragma: no cover
+    sys.exit(main())

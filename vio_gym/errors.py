@@ -1,0 +1,86 @@
+"""Typed errors of vio_gym.
+
+Every error a user can cause (a bad file, a bad field, a bad option) is a subclass of
+:class:`VioGymError`. Its message names the file, the line and the field where they are
+known, so the command line can print it as one line and exit with code 2.
+"""
+
+from __future__ import annotations
+
+from os import PathLike
+
+
+class VioGymError(Exception):
+    """Base of all user-facing errors.
+
+    Args:
+        message: what is wrong, in one sentence.
+        file: the file that holds the bad input, if any.
+        field: the key, column, topic or argument that is wrong, if any.
+        line: 1-based line number in ``file``, if known.
+    """
+
+    def __init__(
+        self,
+        message: str,
+        *,
+        file: str | PathLike[str] | None = None,
+        field: str | None = None,
+        line: int | None = None,
+    ) -> None:
+        self.message = message
+        self.file = None if file is None else str(file)
+        self.field = field
+        self.line = line
+        super().__init__(str(self))
+
+    def __str__(self) -> str:
+        where = ""
+        if self.file is not None:
+            where = self.file if self.line is None else f"{self.file}:{self.line}"
+        parts = [p for p in (where, self.field) if p]
+        prefix = ": ".join(parts)
+        return f"{prefix}: {self.message}" if prefix else self.message
+
+    def __reduce__(self):  # keep file/field/line across process boundaries
+        return (_rebuild, (type(self), self.message, self.file, self.field, self.line))
+
+
+def _rebuild(cls, message, file, field, line):
+    return cls(message, file=file, field=field, line=line)
+
+
+class CalibrationError(VioGymError):
+    """A calibration value or calibration file is invalid."""
+
+
+class TrajectoryError(VioGymError):
+    """A trajectory is malformed: wrong columns, time going backwards, NaN, no overlap."""
+
+
+class SequenceError(VioGymError):
+    """A sequence source cannot be opened or read (unknown id, bad folder, bad bag)."""
+
+
+class BagError(SequenceError):
+    """A ROS bag is truncated, foreign, lacks a topic, or holds an unsupported encoding."""
+
+
+class PerturbationError(VioGymError):
+    """A perturbation spec is unknown, has a wrong unit or a level out of range."""
+
+
+class ScenarioError(VioGymError):
+    """A scenario (sweep) file is malformed."""
+
+
+class EstimatorError(VioGymError):
+    """An estimator is unknown, unavailable, misconfigured or broke its contract."""
+
+
+class ActionError(VioGymError):
+    """An action handed to the environment is wrong-shaped or non-finite."""
+
+
+class StoreError(VioGymError):
+    """A results folder is corrupt or belongs to another scenario."""

@@ -1,0 +1,117 @@
+"""Rigid-body geometry: the one place for pose, rotation and quaternion conventions.
+
+Conventions (fixed project-wide):
+- ``T_a_b`` is a 4x4 float64 matrix mapping points from frame b to frame a
+  (``x_a = T_a_b @ x_b``).
+- Quaternions are in scipy / TUM order ``qx qy qz qw``.
+- The world frame W has gravity along -z.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from scipy.spatial.transform import Rotation
+
+#: Gravity magnitude used everywhere (m/s^2), the value of EuRoC, OpenVINS and ORB-SLAM3.
+GRAVITY_MAGNITUDE = 9.81
+#: Gravity vector in the world frame W (m/s^2).
+GRAVITY_W = np.array([0.0, 0.0, -GRAVITY_MAGNITUDE])
+
+
+def make_T(R: np.ndarray | Rotation, p: np.ndarray) -> np.ndarray:
+    """Homogeneous transform(s) from rotation(s) and translation(s).
+
+    Accepts a single rotation (3x3 or Rotation) and a 3-vector, or batches (N,3,3) / (N,3).
+    """
+    if isinstance(R, Rotation):
+        R = R.as_matrix()
+    R = np.asarray(R, dtype=np.float64)
+    p = np.asarray(p, dtype=np.float64)
+    batch = R.shape[:-2]
+    T = np.zeros(batch + (4, 4))
+    T[..., :3, :3] = R
+    T[..., :3, 3] = p
+    T[..., 3, 3] = 1.0
+    return T
+
+
+def inv_T(T: np.ndarray) -> np.ndarray:
+    """Inverse of rigid transform(s) (4x4 or N x 4x4), exact for orthonormal rotations."""
+    T = np.asarray(T, dtype=np.float64)
+    R = T[..., :3, :3]
+    p = T[..., :3, 3]
+    Rt = np.swapaxes(R, -1, -2)
+    out = np.zeros_like(T)
+    out[..., :3, :3] = Rt
+    out[..., :3, 3] = -np.einsum("...ij,...j->...i", Rt, p)
+    out[..., 3, 3] = 1.0
+    return out
+
+
+def T_from_pq(p: np.ndarray, q_xyzw: np.ndarray) -> np.ndarray:
+    """Transform(s) from position(s) and quaternion(s) ``qx qy qz qw`` (normalised here)."""
+    q = np.asarray(q_xyzw, dtype=np.float64)
+    return make_T(Rotation.from_quat(q).as_matrix(), p)
+
+
+def pq_from_T(T: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Position(s) and quaternion(s) ``qx qy qz qw`` (with qw >= 0) of transform(s)."""
+    T = np.asarray(T, dtype=np.float64)
+    q = Rotation.from_matrix(T[..., :3, :3]).as_quat()
+    q = np.where(q[..., 3:4] < 0, -q, q)
+    return T[..., :3, 3].copy(), q
+
+
+def skew(v: np.ndarray) -> np.ndarray:
+    """Skew-symmetric matrix [v]x of 3-vector(s), so that skew(a) @ b == cross(a, b)."""
+    v = np.asarray(v, dtype=np.float64)
+    S = np.zeros(v.shape[:-1] + (3, 3))
+    S[..., 0, 1] = -v[..., 2]
+    S[..., 0, 2] = v[..., 1]
+    S[..., 1, 0] = v[..., 2]
+    S[..., 1, 2] = -v[..., 0]
+    S[..., 2, 0] = -v[..., 1]
+    S[..., 2, 1] = v[..., 0]
+    return S
+
+
+def so3_exp(phi: np.ndarray) -> np.ndarray:
+    """Rotation matrix (or matrices) exp([phi]x) of rotation vector(s) phi (rad)."""
+    return Rotation.from_rotvec(np.asarray(phi, dtype=np.float64)).as_matrix()
+
+
+def so3_log(R: np.ndarray) -> np.ndarray:
+    """Rotation vector(s) log(R) (rad) of rotation matrix (matrices) R."""
+    return Rotation.from_matrix(np.asarray(R, dtype=np.float64)).as_rotvec()
+
+
+def right_jacobian_so3(phi: np.ndarray) -> np.ndarray:
+    """Right Jacobian J_r(phi) of SO(3) for one rotation vector (3,)."""
+    phi = np.asarray(phi, dtype=np.float64)
+    theta = float(np.linalg.norm(phi))
+    K = skew(phi)
+    if theta < 1e-7:
+        return np.eye(3) - 0.5 * K + K @ K / 6.0
+    return (
+        np.eye(3)
+        - (1.0 - np.cos(theta)) / theta**2 * K
+        + (theta - np.sin(theta)) / theta**3 * K @ K
+    )
+
+
+def is_rigid(T: np.ndarray, tol: float = 1e-6) -> bool:
+    """True if T is a finite 4x4 rigid transform: orthonormal R with det +1, last row 0 0 0 1."""
+    T = np.asarray(T, dtype=np.float64)
+    if T.shape != (4, 4) or not np.all(np.isfinite(T)):
+        return False
+    R = T[:3, :3]
+    return bool(
+        np.allclose(R.T @ R, np.eye(3), atol=tol)
+        and abs(np.linalg.det(R) - 1.0) < tol
+        and np.allclose(T[3], [0.0, 0.0, 0.0, 1.0], atol=tol)
+    )
+
+
+def rotation_angle(R: np.ndarray) -> np.ndarray:
+    """Rotation angle(s) in rad of rotation matrix (matrices), robust near 0 and pi."""
+    return np.linalg.norm(so3_log(R), axis=-1)

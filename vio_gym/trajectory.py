@@ -1,0 +1,212 @@
+"""Trajectories: timestamps plus poses, with TUM text I/O.
+
+A :class:`Trajectory` holds ``t`` (N,) float64 seconds, strictly increasing, and ``T``
+(N,4,4) float64 poses ``T_W_X`` (the pose of some frame X in world W). Both arrays are
+read-only; methods return new trajectories.
+
+TUM format: one pose a line, ``t x y z qx qy qz qw``, ``#`` starts a comment.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from os import PathLike
+
+import numpy as np
+from scipy.spatial.transform import Rotation, Slerp
+
+from vio_gym.errors import TrajectoryError
+from vio_gym.geometry import T_from_pq, pq_from_T
+
+
+@dataclass(frozen=True, eq=False)
+class Trajectory:
+    """Timestamped poses ``T_W_X``.
+
+    Args:
+        t: (N,) timestamps in seconds, strictly increasing.
+        T: (N,4,4) poses.
+    """
+
+    t: np.ndarray
+    T: np.ndarray
+
+    def __post_init__(self) -> None:
+        t = np.array(self.t, dtype=np.float64).reshape(-1)
+        T = np.array(self.T, dtype=np.float64)
+        if T.ndim != 3 or T.shape[1:] != (4, 4) or T.shape[0] != t.shape[0]:
+            raise TrajectoryError(
+                f"poses must be (N,4,4) with N = len(t) = {t.shape[0]}, got {T.shape}", field="T"
+            )
+        if not np.all(np.isfinite(t)):
+            raise TrajectoryError("timestamps must be finite", field="t")
+        if not np.all(np.isfinite(T)):
+            bad = int(np.flatnonzero(~np.isfinite(T).all(axis=(1, 2)))[0])
+            raise TrajectoryError(f"pose {bad} (t={t[bad]:.6f}) is not finite", field="T")
+        if t.size > 1 and not np.all(np.diff(t) > 0):
+            bad = int(np.flatnonzero(np.diff(t) <= 0)[0]) + 1
+            raise TrajectoryError(
+                f"timestamps must increase strictly; pose {bad} at t={t[bad]:.9f} follows "
+                f"t={t[bad - 1]:.9f}",
+                field="t",
+            )
+        t.setflags(write=False)
+        T.setflags(write=False)
+        object.__setattr__(self, "t", t)
+        object.__setattr__(self, "T", T)
+
+    # -- construction ---------------------------------------------------------------
+    @classmethod
+    def from_pq(cls, t: np.ndarray, p: np.ndarray, q_xyzw: np.ndarray) -> Trajectory:
+        """From timestamps, positions (N,3) and quaternions (N,4) ``qx qy qz qw``."""
+        p = np.asarray(p, dtype=np.float64).reshape(-1, 3)
+        q = np.asarray(q_xyzw, dtype=np.float64).reshape(-1, 4)
+        if len(p) == 0:
+            return cls.empty()
+        return cls(t, T_from_pq(p, q))
+
+    @classmethod
+    def empty(cls) -> Trajectory:
+        return cls(np.zeros(0), np.zeros((0, 4, 4)))
+
+    @classmethod
+    def from_tum(cls, path: str | PathLike[str]) -> Trajectory:
+        """Read a TUM text file; bad lines raise TrajectoryError naming file and line."""
+        rows: list[list[float]] = []
+        lines: list[int] = []
+        try:
+            fh = open(path, encoding="utf-8")
+        except FileNotFoundError:
+            raise TrajectoryError("file not found", file=path) from None
+        with fh:
+            for lineno, raw in enumerate(fh, start=1):
+                s = raw.strip()
+                if not s or s.startswith("#"):
+                    continue
+                parts = s.replace(",", " ").split()
+                if len(parts) != 8:
+                    raise TrajectoryError(
+                        f"expected 8 columns 't x y z qx qy qz qw', got {len(parts)}",
+                        file=path, line=lineno,
+                    )
+                try:
+                    vals = [float(x) for x in parts]
+                except ValueError:
+                    raise TrajectoryError(f"not a number in {s!r}", file=path, line=lineno) from None
+                if not all(np.isfinite(vals)):
+                    raise TrajectoryError("NaN or infinite value", file=path, line=lineno)
+                if abs(np.linalg.norm(vals[4:8])) < 1e-12:
+                    raise TrajectoryError("zero quaternion", file=path, line=lineno)
+                rows.append(vals)
+                lines.append(lineno)
+        if not rows:
+            raise TrajectoryError("no poses in file", file=path)
+        a = np.array(rows)
+        d = np.diff(a[:, 0])
+        if np.any(d <= 0):
+            i = int(np.flatnonzero(d <= 0)[0]) + 1
+            raise TrajectoryError(
+                f"timestamp {a[i, 0]:.9f} does not increase (previous {a[i - 1, 0]:.9f})",
+                file=path, line=lines[i],
+            )
+        return cls.from_pq(a[:, 0], a[:, 1:4], a[:, 4:8])
+
+    def to_tum(self, path: str | PathLike[str]) -> None:
+        """Write TUM text atomically (timestamps with 9 decimals)."""
+        from vio_gym.atomic import atomic_write
+
+        atomic_write(path, self.to_tum_text())
+
+    def to_tum_text(self) -> str:
+        p, q = pq_from_T(self.T) if len(self) else (np.zeros((0, 3)), np.zeros((0, 4)))
+        lines = ["# t x y z qx qy qz qw"]
+        for ti, pi, qi in zip(self.t, p, q):
+            lines.append(
+                f"{ti:.9f} {pi[0]:.9f} {pi[1]:.9f} {pi[2]:.9f} "
+                f"{qi[0]:.9f} {qi[1]:.9f} {qi[2]:.9f} {qi[3]:.9f}"
+            )
+        return "\n".join(lines) + "\n"
+
+    # -- views ----------------------------------------------------------------------
+    def __len__(self) -> int:
+        return int(self.t.shape[0])
+
+    @property
+    def positions(self) -> np.ndarray:
+        """(N,3) positions of X in W."""
+        return self.T[:, :3, 3].copy()
+
+    @property
+    def quaternions(self) -> np.ndarray:
+        """(N,4) orientations ``qx qy qz qw`` with qw >= 0."""
+        return pq_from_T(self.T)[1]
+
+    @property
+    def rotations(self) -> Rotation:
+        return Rotation.from_matrix(self.T[:, :3, :3])
+
+    @property
+    def duration(self) -> float:
+        return float(self.t[-1] - self.t[0]) if len(self) else 0.0
+
+    def slice(self, t0: float | None = None, t1: float | None = None) -> Trajectory:
+        """Poses with ``t0 <= t <= t1`` (either bound may be None)."""
+        m = np.ones(len(self), dtype=bool)
+        if t0 is not None:
+            m &= self.t >= t0
+        if t1 is not None:
+            m &= self.t <= t1
+        return self.select(m)
+
+    def select(self, index: np.ndarray) -> Trajectory:
+        """Poses at an index array or boolean mask."""
+        return Trajectory(self.t[index], self.T[index])
+
+    def cumulative_distance(self) -> np.ndarray:
+        """(N,) distance travelled along the positions up to each pose (m), starting at 0."""
+        if len(self) == 0:
+            return np.zeros(0)
+        steps = np.linalg.norm(np.diff(self.T[:, :3, 3], axis=0), axis=1)
+        return np.concatenate([[0.0], np.cumsum(steps)])
+
+    def path_length(self, t_end: float | None = None) -> float:
+        """Length of the position path (m), up to ``t_end`` (linearly interpolated) if given."""
+        if len(self) < 2:
+            return 0.0
+        cd = self.cumulative_distance()
+        if t_end is None:
+            return float(cd[-1])
+        return float(np.interp(t_end, self.t, cd))
+
+    def transform(self, left: np.ndarray | None = None, right: np.ndarray | None = None) -> Trajectory:
+        """``left @ T_i @ right`` for every pose (change world and/or body frame)."""
+        T = self.T
+        if left is not None:
+            T = np.asarray(left, dtype=np.float64) @ T
+        if right is not None:
+            T = T @ np.asarray(right, dtype=np.float64)
+        return Trajectory(self.t, T)
+
+    def interpolate(self, times: np.ndarray) -> Trajectory:
+        """Poses at ``times`` (inside [t0, tN]): linear in position, slerp in rotation."""
+        times = np.asarray(times, dtype=np.float64).reshape(-1)
+        if len(self) < 2:
+            raise TrajectoryError("need at least two poses to interpolate")
+        if times.size and (times.min() < self.t[0] - 1e-12 or times.max() > self.t[-1] + 1e-12):
+            raise TrajectoryError(
+                f"interpolation times [{times.min():.6f}, {times.max():.6f}] leave the "
+                f"trajectory span [{self.t[0]:.6f}, {self.t[-1]:.6f}]"
+            )
+        times_c = np.clip(times, self.t[0], self.t[-1])
+        p = np.stack([np.interp(times_c, self.t, self.T[:, i, 3]) for i in range(3)], axis=1)
+        R = Slerp(self.t, self.rotations)(times_c).as_matrix()
+        T = np.zeros((times.size, 4, 4))
+        T[:, :3, :3] = R
+        T[:, :3, 3] = p
+        T[:, 3, 3] = 1.0
+        return Trajectory(times, T)
+
+    def __repr__(self) -> str:
+        if not len(self):
+            return "Trajectory(empty)"
+        return f"Trajectory(n={len(self)}, t=[{self.t[0]:.3f}, {self.t[-1]:.3f}] s)"
