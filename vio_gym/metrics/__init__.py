@@ -1,0 +1,59 @@
+"""Trajectory metrics: association, alignment, ATE/RPE (evo-identical) and failure metrics.
+
+Public API (contract 2 of the project brief)::
+
+    from vio_gym.metrics import (associate, umeyama, ate, rpe, coverage_ratio,
+                                 penalised_rmse, relative_rmse, failure_threshold,
+                                 summarize_diagnostics)
+
+Formulas: module docstrings and ``docs/metrics.md``.
+"""
+
+from vio_gym.metrics.alignment import (
+    ALIGNMENTS,
+    Alignment,
+    DegenerateAlignment,
+    fit_alignment,
+    umeyama,
+    yaw_alignment,
+)
+from vio_gym.metrics.association import associate, interpolation_pairs
+from vio_gym.metrics.ate import AteResult, PosePairs, ate, ate_of_pairs, pair_poses
+from vio_gym.metrics.diagnostics import summarize_diagnostics
+from vio_gym.metrics.failure import (
+    PAPER_DRIFT_RATE,
+    PenalisedResult,
+    Threshold,
+    coverage_ratio,
+    failure_threshold,
+    penalised_errors,
+    penalised_rmse,
+    relative_rmse,
+)
+from vio_gym.metrics.statistics import ErrorStats
+
+__all__ = [
+    "ALIGNMENTS",
+    "Alignment",
+    "AteResult",
+    "DegenerateAlignment",
+    "ErrorStats",
+    "PAPER_DRIFT_RATE",
+    "PenalisedResult",
+    "PosePairs",
+    "Threshold",
+    "associate",
+    "ate",
+    "ate_of_pairs",
+    "coverage_ratio",
+    "failure_threshold",
+    "fit_alignment",
+    "interpolation_pairs",
+    "pair_poses",
+    "penalised_errors",
+    "penalised_rmse",
+    "relative_rmse",
+    "summarize_diagnostics",
+    "umeyama",
+    "yaw_alignment",
+]
