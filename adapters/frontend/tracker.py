@@ -1,0 +1,308 @@
+"""KLT stereo feature tracker: corners on a grid, temporal KLT + RANSAC, stereo KLT + epipolar check."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import cv2
+import numpy as np
+
+from vio_gym.calibration import Calibration, CameraCalibration
+from vio_gym.errors import CalibrationError
+from vio_gym.geometry import inv_T, skew
+
+
+@dataclass(frozen=True)
+class TrackerConfig:
+    """Front-end settings (pixels unless stated).
+
+    Args:
+        max_features: target number of tracked features on the left image.
+        grid_cols, grid_rows: grid that spreads features; each cell holds at most
+            ``ceil(max_features / cells)`` features.
+        min_distance: minimum distance between corners (px).
+        quality_level: Shi-Tomasi quality relative to the best corner of the image.
+        klt_window: KLT window side (px).
+        klt_levels: pyramid levels above the base image.
+        klt_iterations, klt_epsilon: KLT stopping criteria.
+        ransac_threshold: max distance to the epipolar line of the temporal fundamental
+            matrix (px, on undistorted points scaled by the focal length).
+        ransac_confidence: RANSAC confidence.
+        min_parallax_for_ransac: below this median rotation-compensated flow (px) the
+            fundamental matrix is degenerate and RANSAC is skipped.
+        stereo_epipolar_threshold: max distance of a right match to the epipolar line of
+            the believed stereo extrinsic (px).
+        border: corners closer than this to the border are not detected (px).
+    """
+
+    max_features: int = 200
+    grid_cols: int = 8
+    grid_rows: int = 6
+    min_distance: int = 15
+    quality_level: float = 0.01
+    klt_window: int = 21
+    klt_levels: int = 3
+    klt_iterations: int = 30
+    klt_epsilon: float = 0.01
+    ransac_threshold: float = 1.0
+    ransac_confidence: float = 0.99
+    min_parallax_for_ransac: float = 1.0
+    stereo_epipolar_threshold: float = 2.0
+    border: int = 8
+
+
+@dataclass(frozen=True, eq=False)
+class FrameFeatures:
+    """Features of one stereo frame; arrays are aligned by feature (see package docstring)."""
+
+    t: float
+    ids: np.ndarray
+    xy0: np.ndarray
+    xy1: np.ndarray
+    stereo: np.ndarray
+    uv0: np.ndarray
+    uv1: np.ndarray
+    age: np.ndarray
+
+    def __len__(self) -> int:
+        return int(self.ids.shape[0])
+
+    @classmethod
+    def empty(cls, t: float) -> FrameFeatures:
+        z2 = np.zeros((0, 2))
+        return cls(t, np.zeros(0, np.int64), z2, z2, np.zeros(0, bool), z2, z2, np.zeros(0, np.int64))
+
+
+@dataclass
+class _Tracks:
+    """Mutable per-tracker state of the live tracks (left pixels are the master copy)."""
+
+    ids: np.ndarray = field(default_factory=lambda: np.zeros(0, np.int64))
+    uv0: np.ndarray = field(default_factory=lambda: np.zeros((0, 2), np.float32))
+    uv1: np.ndarray = field(default_factory=lambda: np.zeros((0, 2), np.float32))
+    stereo: np.ndarray = field(default_factory=lambda: np.zeros(0, bool))
+    age: np.ndarray = field(default_factory=lambda: np.zeros(0, np.int64))
+
+    def keep(self, mask: np.ndarray) -> None:
+        self.ids, self.uv0, self.uv1 = self.ids[mask], self.uv0[mask], self.uv1[mask]
+        self.stereo, self.age = self.stereo[mask], self.age[mask]
+
+
+class StereoTracker:
+    """Tracks corners over time on cam0 and matches them into cam1.
+
+    Args:
+        calibration: the *believed* calibration (cameras[0] left, cameras[1] right).
+        config: :class:`TrackerConfig`.
+    """
+
+    def __init__(self, calibration: Calibration, config: TrackerConfig | None = None) -> None:
+        if not calibration.stereo:
+            raise CalibrationError("the stereo tracker needs two cameras", field="cameras")
+        self.calibration = calibration
+        self.config = config or TrackerConfig()
+        self.cam0: CameraCalibration = calibration.cameras[0]
+        self.cam1: CameraCalibration = calibration.cameras[1]
+        T_C1_C0 = inv_T(calibration.T_C0_C1)
+        # Essential matrix of the believed stereo extrinsic: x1^T E x0 = 0.
+        self._R_10, self._t_10 = T_C1_C0[:3, :3].copy(), T_C1_C0[:3, 3].copy()
+        self._E_10 = skew(self._t_10) @ self._R_10
+        c = self.config
+        self._klt = {
+            "winSize": (c.klt_window, c.klt_window),
+            "maxLevel": c.klt_levels,
+            "criteria": (cv2.TERM_CRITERIA_COUNT | cv2.TERM_CRITERIA_EPS, c.klt_iterations, c.klt_epsilon),
+        }
+        self.reset()
+
+    def reset(self) -> None:
+        """Forget all tracks; ids restart from 0."""
+        self._tracks = _Tracks()
+        self._prev_pyr: np.ndarray | None = None
+        self._next_id = 0
+
+    # -- the pipeline -------------------------------------------------------------------
+    def track(
+        self,
+        t: float,
+        cam0: np.ndarray,
+        cam1: np.ndarray,
+        R_C0prev_C0: np.ndarray | None = None,
+    ) -> FrameFeatures:
+        """Process one stereo pair; returns the features visible in it."""
+        pyr0 = self._pyramid(cam0)
+        pyr1 = self._pyramid(cam1)
+        if self._prev_pyr is not None and len(self._tracks.ids):
+            self._track_temporal(pyr0, R_C0prev_C0)
+        self._detect(cam0)
+        self._match_stereo(pyr0, pyr1)
+        self._prev_pyr = pyr0
+        return self._features(t)
+
+    @staticmethod
+    def _pyramid(img: np.ndarray) -> np.ndarray:
+        # OpenCV's Python binding takes images, not prebuilt pyramids: KLT builds its own
+        return np.ascontiguousarray(img, dtype=np.uint8)
+
+    def _inside(self, uv: np.ndarray, cam: CameraCalibration) -> np.ndarray:
+        return (uv[:, 0] >= 0) & (uv[:, 1] >= 0) & (uv[:, 0] <= cam.width - 1) & (uv[:, 1] <= cam.height - 1)
+
+    def _predict_rotation(self, uv: np.ndarray, R_C0prev_C0: np.ndarray) -> np.ndarray:
+        """Where a point at infinity seen at ``uv`` moves under the camera rotation."""
+        xy = self.cam0.undistort_points(uv)
+        rays = np.column_stack([xy, np.ones(len(xy))]) @ R_C0prev_C0  # R^T x, row-wise
+        uv_pred, valid = self.cam0.project(rays)
+        uv_pred = np.where(valid[:, None], uv_pred, uv)
+        return uv_pred.astype(np.float32)
+
+    def _track_temporal(self, pyr0: np.ndarray, R_C0prev_C0: np.ndarray | None) -> None:
+        tr = self._tracks
+        prev = tr.uv0.reshape(-1, 1, 2)
+        if R_C0prev_C0 is not None:
+            guess = self._predict_rotation(tr.uv0.astype(np.float64), np.asarray(R_C0prev_C0)).reshape(-1, 1, 2)
+            flags = cv2.OPTFLOW_USE_INITIAL_FLOW
+        else:
+            guess, flags = prev.copy(), 0
+        nxt, status, _ = cv2.calcOpticalFlowPyrLK(self._prev_pyr, pyr0, prev, guess.copy(), flags=flags, **self._klt)
+        nxt = nxt.reshape(-1, 2)
+        ok = (status.reshape(-1) == 1) & self._inside(nxt, self.cam0)
+        old_uv = tr.uv0
+        tr.uv0 = nxt
+        tr.keep(ok)
+        old_uv = old_uv[ok]
+        tr.age = tr.age + 1
+        if len(tr.ids) >= 8:
+            inl = self._ransac(old_uv, tr.uv0, R_C0prev_C0)
+            tr.keep(inl)
+
+    def _ransac(self, uv_prev: np.ndarray, uv_cur: np.ndarray, R_C0prev_C0: np.ndarray | None) -> np.ndarray:
+        """Inlier mask of the temporal epipolar geometry.
+
+        With a rotation prior (gyro), S-MSCKF's two-point RANSAC on the translation
+        direction: it stays well posed on planar scenes and under pure rotation. Without
+        one, a RANSAC fundamental matrix on undistorted, focal-scaled points.
+        """
+        c = self.config
+        f = 0.5 * (self.cam0.intrinsics[0] + self.cam0.intrinsics[1])
+        xa = self.cam0.undistort_points(uv_prev)
+        xb = self.cam0.undistort_points(uv_cur)
+        if R_C0prev_C0 is not None:
+            return self._ransac_two_point(xa, xb, np.asarray(R_C0prev_C0), f)
+        if np.median(np.linalg.norm(xb - xa, axis=1)) * f < c.min_parallax_for_ransac:
+            return np.ones(len(xa), bool)
+        _, mask = cv2.findFundamentalMat(xa * f, xb * f, cv2.FM_RANSAC, c.ransac_threshold, c.ransac_confidence)
+        if mask is None:
+            return np.ones(len(xa), bool)
+        return mask.reshape(-1).astype(bool)
+
+    def _ransac_two_point(self, xa: np.ndarray, xb: np.ndarray, R: np.ndarray, f: float) -> np.ndarray:
+        """Two-point RANSAC for the translation t of x_prev ~ R x_cur d + t (R known)."""
+        c = self.config
+        n = len(xa)
+        b_prev = np.column_stack([xa, np.ones(n)])
+        b_cur = np.column_stack([xb, np.ones(n)]) @ R.T  # R x_cur, in the previous frame
+        m = np.cross(b_prev, b_cur)  # coplanarity: t . m = 0 for every static point
+        # no parallax after removing the rotation: translation unobservable, nothing to reject
+        parallax = np.linalg.norm(b_prev[:, :2] / b_prev[:, 2:] - b_cur[:, :2] / b_cur[:, 2:3], axis=1)
+        if np.median(parallax) * f < c.min_parallax_for_ransac:
+            return np.ones(n, bool)
+        rng = np.random.default_rng(n)  # deterministic per call
+        iters = 64
+        pairs = np.array([rng.choice(n, 2, replace=False) for _ in range(iters)])
+        t = np.cross(m[pairs[:, 0]], m[pairs[:, 1]])
+        t /= np.maximum(np.linalg.norm(t, axis=1, keepdims=True), 1e-18)
+        # distance (px) of x_prev to the epipolar line t x (R x_cur), per hypothesis
+        lines = np.cross(t[:, None, :], b_cur[None, :, :])
+        dist = np.abs(np.einsum("hk,nk->hn", t, m)) / np.maximum(np.linalg.norm(lines[..., :2], axis=2), 1e-12)
+        inliers = dist * f < c.ransac_threshold
+        best = int(np.argmax(inliers.sum(axis=1)))
+        return inliers[best]
+
+    def _detect(self, img0: np.ndarray) -> None:
+        """Top up the grid with new Shi-Tomasi corners away from existing tracks."""
+        c, tr, cam = self.config, self._tracks, self.cam0
+        need = c.max_features - len(tr.ids)
+        if need <= max(5, c.max_features // 20):
+            return
+        cells = c.grid_cols * c.grid_rows
+        cap = int(np.ceil(c.max_features / cells))
+        cw, ch = cam.width / c.grid_cols, cam.height / c.grid_rows
+        occupancy = np.zeros((c.grid_rows, c.grid_cols), np.int64)
+        mask = np.zeros((cam.height, cam.width), np.uint8)
+        b = c.border
+        mask[b : cam.height - b, b : cam.width - b] = 255
+        for u, v in tr.uv0:
+            occupancy[min(int(v / ch), c.grid_rows - 1), min(int(u / cw), c.grid_cols - 1)] += 1
+            cv2.circle(mask, (int(round(u)), int(round(v))), c.min_distance, 0, -1)
+        corners = cv2.goodFeaturesToTrack(
+            img0, maxCorners=2 * c.max_features, qualityLevel=c.quality_level,
+            minDistance=c.min_distance, mask=mask, blockSize=5,
+        )
+        if corners is None:
+            return
+        new: np.ndarray = []
+        for uv in corners.reshape(-1, 2):  # sorted by corner quality
+            r = min(int(uv[1] / ch), c.grid_rows - 1)
+            q = min(int(uv[0] / cw), c.grid_cols - 1)
+            if occupancy[r, q] < cap:
+                occupancy[r, q] += 1
+                new.append(uv)
+                if len(new) >= need:
+                    break
+        if not new:
+            return
+        n = len(new)
+        tr.ids = np.concatenate([tr.ids, np.arange(self._next_id, self._next_id + n, dtype=np.int64)])
+        self._next_id += n
+        tr.uv0 = np.concatenate([tr.uv0, np.array(new, np.float32)])
+        tr.uv1 = np.concatenate([tr.uv1, np.full((n, 2), np.nan, np.float32)])
+        tr.stereo = np.concatenate([tr.stereo, np.zeros(n, bool)])
+        tr.age = np.concatenate([tr.age, np.ones(n, np.int64)])
+
+    def _match_stereo(self, pyr0: np.ndarray, pyr1: np.ndarray) -> None:
+        """KLT left -> right, kept only on the believed epipolar line."""
+        tr = self._tracks
+        n = len(tr.ids)
+        if n == 0:
+            return
+        had = tr.stereo & np.isfinite(tr.uv1).all(axis=1)
+        # seed: last right position where there was one (it holds the disparity), else the
+        # left ray mapped at infinity into cam1 through the believed calibration (S-MSCKF)
+        xy0 = self.cam0.undistort_points(tr.uv0)
+        uv_inf, valid = self.cam1.project(np.column_stack([xy0, np.ones(n)]) @ self._R_10.T)
+        guess = np.where(valid[:, None], uv_inf, tr.uv0).astype(np.float32)
+        guess[had] = tr.uv1[had]
+        right, status, _ = cv2.calcOpticalFlowPyrLK(
+            pyr0, pyr1, tr.uv0.reshape(-1, 1, 2), guess.reshape(-1, 1, 2).copy(),
+            flags=cv2.OPTFLOW_USE_INITIAL_FLOW, **self._klt,
+        )
+        right = right.reshape(-1, 2)
+        ok = (status.reshape(-1) == 1) & self._inside(right, self.cam1)
+        xy1 = self.cam1.undistort_points(right)
+        x0 = np.column_stack([xy0, np.ones(n)])
+        x1 = np.column_stack([xy1, np.ones(n)])
+        lines = x0 @ self._E_10.T  # epipolar lines in cam1 (normalised)
+        dist = np.abs(np.sum(lines * x1, axis=1)) / np.maximum(np.linalg.norm(lines[:, :2], axis=1), 1e-12)
+        ok &= dist * self.cam1.intrinsics[0] < self.config.stereo_epipolar_threshold
+        # the match must triangulate in front of the rig: x1 x (R x0 d + t) = 0 solved for d
+        a = np.cross(x1, x0 @ self._R_10.T)
+        b = np.cross(x1, np.broadcast_to(self._t_10, x1.shape))
+        depth = -np.sum(a * b, axis=1) / np.maximum(np.sum(a * a, axis=1), 1e-18)
+        ok &= depth > 0.05
+        tr.uv1 = np.where(ok[:, None], right, np.nan).astype(np.float32)
+        tr.stereo = ok
+
+    def _features(self, t: float) -> FrameFeatures:
+        tr = self._tracks
+        if len(tr.ids) == 0:
+            return FrameFeatures.empty(t)
+        uv0 = tr.uv0.astype(np.float64)
+        uv1 = tr.uv1.astype(np.float64)
+        xy0 = self.cam0.undistort_points(uv0)
+        xy1 = np.full_like(xy0, np.nan)
+        if tr.stereo.any():
+            xy1[tr.stereo] = self.cam1.undistort_points(uv1[tr.stereo])
+        return FrameFeatures(
+            t=float(t), ids=tr.ids.copy(), xy0=xy0, xy1=xy1, stereo=tr.stereo.copy(),
+            uv0=uv0, uv1=uv1, age=tr.age.copy(),
+        )
