@@ -30,10 +30,12 @@ from vio_gym.metrics.failure import (
     penalised_rmse,
     relative_rmse,
 )
+from vio_gym.metrics.rpe import DELTA_UNITS, RpeResult, rpe, window_pairs
 from vio_gym.metrics.statistics import ErrorStats
 
 __all__ = [
     "ALIGNMENTS",
+    "DELTA_UNITS",
     "Alignment",
     "AteResult",
     "DegenerateAlignment",
@@ -41,6 +43,7 @@ __all__ = [
     "PAPER_DRIFT_RATE",
     "PenalisedResult",
     "PosePairs",
+    "RpeResult",
     "Threshold",
     "associate",
     "ate",
@@ -53,7 +56,9 @@ __all__ = [
     "penalised_errors",
     "penalised_rmse",
     "relative_rmse",
+    "rpe",
     "summarize_diagnostics",
     "umeyama",
+    "window_pairs",
     "yaw_alignment",
 ]
