@@ -1,0 +1,62 @@
+"""One entry point for calibration files of any dialect vio_gym reads.
+
+:func:`load_calibration` accepts a :class:`Calibration`, a mapping (vio_gym's
+``to_dict`` layout) or a YAML path, and recognises the dialect from the keys:
+Kalibr camchain (``cam0``), Sevensense (``cameras[i].camera`` or ``ncameras``), vio_gym
+(``cameras[i].intrinsics``). Kalibr/Sevensense files carry no ``T_B_G``: give it apart.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+from os import PathLike
+from pathlib import Path
+from typing import Any
+
+from vio_gym.calibration import Calibration
+from vio_gym.errors import CalibrationError
+
+CalibrationSpec = Calibration | Mapping[str, Any] | str | PathLike[str]
+
+
+def calibration_dialect(d: Any) -> str:
+    """``"kalibr"``, ``"sevensense"`` or ``"vio_gym"`` for parsed YAML content."""
+    if isinstance(d, dict):
+        if "cam0" in d:
+            return "kalibr"
+        if "ncameras" in d:
+            return "sevensense"
+        cams = d.get("cameras")
+        if isinstance(cams, list) and cams and isinstance(cams[0], dict):
+            return "sevensense" if "camera" in cams[0] else "vio_gym"
+    return "unknown"
+
+
+def load_calibration(spec: CalibrationSpec, *, imu: str | PathLike[str] | None = None) -> Calibration:
+    """A :class:`Calibration` from an object, a mapping or a YAML file of any known dialect.
+
+    Args:
+        spec: the calibration or where to read it.
+        imu: a separate IMU file (Kalibr ``imu.yaml`` or a Sevensense file with ``sigmas``).
+    """
+    if isinstance(spec, Calibration):
+        return spec
+    if isinstance(spec, Mapping):
+        return Calibration.from_dict(dict(spec))
+    from vio_gym.data.kalibr import read_kalibr, read_yaml
+    from vio_gym.data.sevensense import read_sevensense
+
+    path = Path(spec)
+    d = read_yaml(path)
+    dialect = calibration_dialect(d)
+    if dialect == "kalibr":
+        return read_kalibr(path, imu)
+    if dialect == "sevensense":
+        return read_sevensense(path, imu=imu)
+    if dialect == "vio_gym":
+        return Calibration.from_dict(d, file=path)
+    raise CalibrationError(
+        "not a calibration file vio_gym knows (expected Kalibr 'cam0', Sevensense 'cameras[].camera' "
+        "or vio_gym 'cameras[].intrinsics')",
+        file=path, field="cameras",
+    )

@@ -1,0 +1,277 @@
+"""EuRoC/ASL folder source (``euroc:PATH``).
+
+Layout: ``mav0/cam{0,1}/data.csv`` (``#timestamp [ns],filename``) with the PNGs in
+``data/``, ``mav0/cam{0,1}/sensor.yaml`` (``intrinsics``, ``distortion_model``,
+``distortion_coefficients``, ``resolution``, ``T_BS`` = ``T_B_C``), ``mav0/imu0/data.csv``
+(ns, w xyz, a xyz) and ``sensor.yaml`` (noise densities), and optionally
+``mav0/state_groundtruth_estimate0/data.csv`` (ns, p, q as w x y z; its ``sensor.yaml``
+``T_BS`` is read as ``T_B_G``). ``PATH`` may be the folder holding ``mav0`` or ``mav0``.
+Images are read lazily, one PNG pair per ``images(i)``.
+"""
+
+from __future__ import annotations
+
+import csv
+import hashlib
+import json
+from os import PathLike
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from vio_gym.calibration import Calibration, CameraCalibration, ImuCalibration
+from vio_gym.data.calibration_files import CalibrationSpec, load_calibration
+from vio_gym.data.kalibr import need, read_yaml
+from vio_gym.data.sequence import Sequence
+from vio_gym.errors import CalibrationError, SequenceError
+from vio_gym.trajectory import Trajectory
+
+_DIST = {"radial-tangential": "radtan", "radtan": "radtan", "equidistant": "equidistant", "none": "none"}
+
+
+def _csv_rows(path: Path) -> list[tuple[int, list[str]]]:
+    if not path.is_file():
+        raise SequenceError("file not found", file=path)
+    with open(path, encoding="utf-8", newline="") as fh:
+        return [(i + 1, r) for i, r in enumerate(csv.reader(fh))
+                if r and r[0].strip() and not r[0].lstrip().startswith("#")]
+
+
+def _stamps(path: Path, rows: list[tuple[int, list[str]]]) -> np.ndarray:
+    ns = []
+    for line, r in rows:
+        try:
+            v = int(r[0])
+        except ValueError:
+            raise SequenceError(f"timestamp {r[0]!r} is not an integer of nanoseconds", file=path, line=line) from None
+        if ns and v <= ns[-1]:
+            raise SequenceError(f"timestamps go backwards: {v} after {ns[-1]}", file=path, line=line, field="timestamp")
+        ns.append(v)
+    return np.array(ns, dtype=np.int64)
+
+
+def _matrix(block: Any, field: str, file: Path) -> np.ndarray:
+    data = block.get("data") if isinstance(block, dict) else block
+    try:
+        T = np.asarray(data, dtype=np.float64).reshape(4, 4)
+    except (TypeError, ValueError):
+        raise CalibrationError("expected a 4x4 matrix (rows, cols, data)", file=file, field=field) from None
+    return T
+
+
+def read_camera_yaml(path: Path, name: str) -> CameraCalibration:
+    """One EuRoC camera ``sensor.yaml``."""
+    d = read_yaml(path)
+    res = need(d, "resolution", "", path)
+    dm = str(need(d, "distortion_model", "", path))
+    if dm not in _DIST:
+        raise CalibrationError(f"unknown distortion_model {dm!r}", file=path, field="distortion_model")
+    try:
+        return CameraCalibration(
+            width=int(res[0]), height=int(res[1]), intrinsics=tuple(need(d, "intrinsics", "", path)),
+            distortion_model=_DIST[dm],
+            distortion=tuple(need(d, "distortion_coefficients", "", path)) if _DIST[dm] != "none" else (),
+            T_B_C=_matrix(need(d, "T_BS", "", path), "T_BS", path), name=name,
+        )
+    except CalibrationError as exc:
+        raise CalibrationError(exc.message, file=path, field=exc.field) from None
+
+
+def read_imu_yaml(path: Path) -> ImuCalibration:
+    d = read_yaml(path)
+    try:
+        return ImuCalibration(
+            rate=need(d, "rate_hz", "", path),
+            gyro_noise_density=need(d, "gyroscope_noise_density", "", path),
+            gyro_random_walk=need(d, "gyroscope_random_walk", "", path),
+            accel_noise_density=need(d, "accelerometer_noise_density", "", path),
+            accel_random_walk=need(d, "accelerometer_random_walk", "", path),
+        )
+    except CalibrationError as exc:
+        if exc.file is None:
+            raise CalibrationError(exc.message, file=path, field=exc.field) from None
+        raise
+
+
+class EurocSequence(Sequence):
+    """A sequence read from an EuRoC/ASL folder.
+
+    Args:
+        path: folder holding ``mav0`` (or ``mav0`` itself).
+        calibration: override of the ``sensor.yaml`` calibration (any dialect).
+        ground_truth: TUM/CSV file instead of ``state_groundtruth_estimate0``.
+        T_B_G: override of the ground truth's ``T_BS``.
+        stereo_tolerance: largest |t0 - t1| of a stereo pair (s).
+        start, end: time window of the frames kept (s).
+        id: sequence id (default ``euroc/<folder name>``).
+    """
+
+    def __init__(
+        self,
+        path: str | PathLike[str],
+        *,
+        calibration: CalibrationSpec | None = None,
+        ground_truth: str | PathLike[str] | None = None,
+        T_B_G: np.ndarray | None = None,
+        stereo_tolerance: float = 0.003,
+        start: float | None = None,
+        end: float | None = None,
+        id: str | None = None,
+    ) -> None:
+        root = Path(path).expanduser()
+        mav = root if (root / "cam0").is_dir() else root / "mav0"
+        if not (mav / "cam0").is_dir():
+            raise SequenceError("not an EuRoC folder (no mav0/cam0)", file=root)
+        self._mav = mav
+        self._id = id or f"euroc/{(mav.parent if mav.name == 'mav0' else mav).name}"
+        stereo = (mav / "cam1").is_dir()
+        sides = [0, 1] if stereo else [0]
+        ns, files = [], []
+        for s in sides:
+            csv_path = mav / f"cam{s}" / "data.csv"
+            rows = _csv_rows(csv_path)
+            if not rows:
+                raise SequenceError("no frames", file=csv_path)
+            ns.append(_stamps(csv_path, rows))
+            files.append([r[1].strip() if len(r) > 1 else f"{r[0]}.png" for _, r in rows])
+        if stereo:
+            tol = int(round(stereo_tolerance * 1e9))
+            j = np.searchsorted(ns[1], ns[0])
+            pairs = []
+            for i, jj in enumerate(j):
+                best = None
+                for k in (jj - 1, jj):
+                    if 0 <= k < len(ns[1]) and abs(int(ns[1][k]) - int(ns[0][i])) <= tol:
+                        if best is None or abs(int(ns[1][k]) - int(ns[0][i])) < abs(int(ns[1][best]) - int(ns[0][i])):
+                            best = k
+                if best is not None and (not pairs or best > pairs[-1][1]):
+                    pairs.append((i, best))
+            if not pairs:
+                raise SequenceError("no stereo pairs within tolerance", file=mav / "cam1" / "data.csv")
+            idx0 = np.array([p[0] for p in pairs])
+            idx1 = np.array([p[1] for p in pairs])
+        else:
+            idx0 = idx1 = np.arange(len(ns[0]))
+        t = ns[0][idx0] / 1e9
+        keep = np.ones(len(t), dtype=bool)
+        if start is not None:
+            keep &= t >= start
+        if end is not None:
+            keep &= t <= end
+        if not keep.any():
+            raise SequenceError("no frames in the requested window", file=mav / "cam0" / "data.csv")
+        self._files = [
+            [mav / "cam0" / "data" / files[0][i] for i in idx0[keep]],
+            [mav / f"cam{1 if stereo else 0}" / "data" / files[1 if stereo else 0][i] for i in idx1[keep]],
+        ]
+        ft = t[keep].astype(np.float64)
+        ft.setflags(write=False)
+        self._frame_times = ft
+        self._imu = self._read_imu(mav / "imu0" / "data.csv")
+        if calibration is not None:
+            cal = load_calibration(calibration)
+        else:
+            cams = tuple(read_camera_yaml(mav / f"cam{s}" / "sensor.yaml", f"cam{s}") for s in sides)
+            imu_yaml = mav / "imu0" / "sensor.yaml"
+            imu = read_imu_yaml(imu_yaml) if imu_yaml.is_file() else ImuCalibration()
+            extra = mav / "vio_gym.yaml"
+            offset = float((read_yaml(extra) or {}).get("time_offset", 0.0)) if extra.is_file() else 0.0
+            cal = Calibration(cameras=cams, imu=imu, time_offset=offset)
+        gt_dir = mav / "state_groundtruth_estimate0"
+        if T_B_G is None and calibration is None and (gt_dir / "sensor.yaml").is_file():
+            d = read_yaml(gt_dir / "sensor.yaml")
+            if isinstance(d, dict) and "T_BS" in d:
+                T_B_G = _matrix(d["T_BS"], "T_BS", gt_dir / "sensor.yaml")
+        if T_B_G is not None:
+            cal = cal.replace(T_B_G=np.asarray(T_B_G, dtype=np.float64))
+        self._calibration = cal
+        from vio_gym.data.groundtruth import read_ground_truth
+
+        if ground_truth is not None:
+            gt = read_ground_truth(ground_truth)
+        elif (gt_dir / "data.csv").is_file():
+            gt = read_ground_truth(gt_dir / "data.csv", time_unit="ns")
+        else:
+            gt = Trajectory.empty()
+        self._gt = gt
+        self._check_sizes()
+
+    def _read_imu(self, path: Path) -> np.ndarray:
+        rows = _csv_rows(path)
+        ns = _stamps(path, rows)
+        vals = np.empty((len(rows), 7))
+        for k, (line, r) in enumerate(rows):
+            try:
+                v = [float(x) for x in r[1:7]]
+            except ValueError:
+                raise SequenceError(f"not a number in {','.join(r)!r}", file=path, line=line) from None
+            if len(v) != 6:
+                raise SequenceError(f"expected 7 columns, got {len(r)}", file=path, line=line)
+            if not np.all(np.isfinite(v)):
+                raise SequenceError("NaN or infinite IMU value", file=path, line=line, field="imu")
+            vals[k, 1:] = v
+        vals[:, 0] = ns / 1e9
+        vals.setflags(write=False)
+        return vals
+
+    def _check_sizes(self) -> None:
+        for side in range(2 if len(self._calibration.cameras) > 1 else 1):
+            img = self._load(self._files[side][0])
+            cam = self._calibration.cameras[side]
+            if img.shape != (cam.height, cam.width):
+                raise SequenceError(
+                    f"image is {img.shape[1]}x{img.shape[0]} but calibration {cam.name} says {cam.width}x{cam.height}",
+                    file=self._files[side][0], field=f"{cam.name}.resolution",
+                )
+
+    @staticmethod
+    def _load(path: Path) -> np.ndarray:
+        import cv2
+
+        img = cv2.imread(str(path), cv2.IMREAD_UNCHANGED)
+        if img is None:
+            raise SequenceError("cannot read image", file=path)
+        if img.dtype == np.uint16:
+            img = (img >> 8).astype(np.uint8)
+        if img.ndim == 3:
+            img = cv2.cvtColor(img, cv2.COLOR_BGR2GRAY if img.shape[2] == 3 else cv2.COLOR_BGRA2GRAY)
+        return img
+
+    @property
+    def id(self) -> str:
+        return self._id
+
+    @property
+    def calibration(self) -> Calibration:
+        return self._calibration
+
+    @property
+    def frame_times(self) -> np.ndarray:
+        return self._frame_times
+
+    @property
+    def imu(self) -> np.ndarray:
+        return self._imu
+
+    @property
+    def ground_truth(self) -> Trajectory:
+        return self._gt
+
+    def images(self, index: int) -> tuple[np.ndarray, np.ndarray]:
+        return self._load(self._files[0][index]), self._load(self._files[1][index])
+
+    def fingerprint(self) -> str:
+        h = hashlib.sha1(str(self._mav.resolve()).encode())
+        for f in (self._files[0][0], self._files[0][-1]):
+            st = f.stat()
+            h.update(f"{f.name}:{st.st_size}:{st.st_mtime_ns}".encode())
+        h.update(self._frame_times.tobytes())
+        h.update(self._imu.tobytes())
+        h.update(json.dumps(self._calibration.to_dict(), sort_keys=True).encode())
+        return h.hexdigest()[:16]
+
+
+def open_sequence(path: str, **options: Any) -> EurocSequence:
+    """Open ``euroc:PATH`` (see :class:`EurocSequence` for the options)."""
+    return EurocSequence(path, **options)

@@ -1,0 +1,91 @@
+"""Opening bags through rosbags' AnyReader, with every failure turned into a BagError.
+
+Accepted paths: a ROS 1 ``.bag`` file, several of them (a split recording), a folder
+of ``.bag`` files, a glob, a ROS 2 bag folder (``metadata.yaml`` + sqlite3 or mcap
+files, split or not) or a bare ``.mcap`` file.
+"""
+
+from __future__ import annotations
+
+import glob
+import hashlib
+from collections.abc import Iterable
+from os import PathLike
+from pathlib import Path
+from typing import Any
+
+from vio_gym.errors import BagError
+
+PathSpec = str | PathLike[str] | Iterable[str | PathLike[str]]
+
+
+def resolve_paths(path: PathSpec) -> list[Path]:
+    """The bag file(s) or ROS 2 folder that ``path`` names, in recording order."""
+    if isinstance(path, (str, PathLike)):
+        s = str(path)
+        if any(c in s for c in "*?["):
+            paths = [Path(p) for p in sorted(glob.glob(s))]
+            if not paths:
+                raise BagError("no file matches this pattern", file=s)
+            return paths
+        p = Path(s).expanduser()
+        if not p.exists():
+            raise BagError("bag not found", file=p)
+        if p.is_dir() and not (p / "metadata.yaml").exists():
+            bags = sorted(p.glob("*.bag"))
+            if not bags:
+                raise BagError("folder holds neither a ROS 2 bag (metadata.yaml) nor .bag files", file=p)
+            return bags
+        return [p]
+    paths = [Path(x).expanduser() for x in path]
+    if not paths:
+        raise BagError("no bag path given", field="path")
+    for p in paths:
+        if not p.exists():
+            raise BagError("bag not found", file=p)
+    return paths
+
+
+def describe_paths(paths: list[Path]) -> str:
+    return str(paths[0]) if len(paths) == 1 else f"{paths[0]} (+{len(paths) - 1} split files)"
+
+
+def open_reader(paths: list[Path]) -> Any:
+    """An opened ``rosbags.highlevel.AnyReader``; unreadable bags raise BagError naming the file."""
+    from rosbags.highlevel import AnyReader
+    from rosbags.typesys import Stores, get_typestore
+
+    is2 = any(p.suffix != ".bag" for p in paths)
+    store = get_typestore(Stores.ROS2_HUMBLE if is2 else Stores.ROS1_NOETIC)
+    where = describe_paths(paths)
+    try:
+        reader = AnyReader(paths, default_typestore=store)
+        reader.open()
+    except Exception as exc:  # rosbags raises several unrelated types for broken files
+        raise BagError(f"cannot open bag ({_why(exc)}); is the file truncated or not a bag?", file=where) from None
+    return reader
+
+
+def _why(exc: BaseException) -> str:
+    text = " ".join(str(a) for a in exc.args) or type(exc).__name__
+    return text.strip().rstrip(".")
+
+
+def content_digest(paths: list[Path], *, sample: int = 1 << 20) -> str:
+    """A digest of the bag's files: names, sizes and the first and last ``sample`` bytes.
+
+    Cheap for multi-GB bags, and it changes when a file is re-recorded, cut or re-indexed.
+    """
+    h = hashlib.sha1()
+    files: list[Path] = []
+    for p in paths:
+        files.extend(sorted(q for q in p.rglob("*") if q.is_file()) if p.is_dir() else [p])
+    for f in files:
+        size = f.stat().st_size
+        h.update(f"{f.name}:{size}\n".encode())
+        with open(f, "rb") as fh:
+            h.update(fh.read(sample))
+            if size > 2 * sample:
+                fh.seek(size - sample)
+                h.update(fh.read(sample))
+    return h.hexdigest()

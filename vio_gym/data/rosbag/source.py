@@ -1,0 +1,550 @@
+"""The ROS bag sequence source (``bag:PATH``).
+
+One pass over the bag (in record order, through rosbags' AnyReader) reads the IMU, the
+ground-truth topic if any, and the camera headers; stereo pairs are matched by
+``header.stamp`` within a tolerance as the messages stream by. With the frame cache on
+(the default) the same pass decodes every paired frame straight into the cache, so a
+bag is decoded once for all runs and processes; without it, ``images(i)`` reads the
+two messages of frame ``i`` from the bag on demand.
+
+Times are ``header.stamp`` seconds (camera clock). Everything a user can get wrong (a
+missing topic, an unsupported encoding, time going backwards, NaN in the IMU, an image
+size that is not the calibration's) raises :class:`BagError` naming the bag and topic.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+from collections import deque
+from collections.abc import Iterable, Iterator, Mapping
+from os import PathLike
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from vio_gym.calibration import Calibration
+from vio_gym.data.calibration_files import CalibrationSpec, load_calibration
+from vio_gym.data.rosbag.messages import (
+    COMPRESSED,
+    IMAGE_TYPES,
+    IMU,
+    POSE_TYPES,
+    decode_image,
+    imu_row,
+    pose_of,
+    stamp_seconds,
+    to_ns,
+)
+from vio_gym.data.rosbag.reader import (
+    PathSpec,
+    content_digest,
+    describe_paths,
+    open_reader,
+    resolve_paths,
+)
+from vio_gym.data.rosbag.topics import PRESETS, TopicMap, missing_topic_error
+from vio_gym.data.sequence import Sequence
+from vio_gym.errors import BagError, SequenceError, VioGymError
+from vio_gym.trajectory import Trajectory
+
+#: Suffix of the sidecar file an exporter writes beside a bag (calibration, topics, truth).
+SIDECAR_SUFFIX = ".vio_gym.yaml"
+_SCAN_VERSION = 1
+
+
+def sidecar_path(paths: list[Path]) -> Path:
+    first = paths[0]
+    return first.with_name(first.name + SIDECAR_SUFFIX)
+
+
+def read_sidecar(paths: list[Path]) -> dict[str, Any]:
+    """The exporter's sidecar beside the bag (``{}`` if there is none)."""
+    import yaml
+
+    p = sidecar_path(paths)
+    if not p.is_file():
+        return {}
+    try:
+        d = yaml.safe_load(p.read_text(encoding="utf-8")) or {}
+    except yaml.YAMLError as exc:
+        raise SequenceError(f"malformed YAML ({exc})", file=p) from None
+    if not isinstance(d, dict):
+        raise SequenceError("top level must be a mapping", file=p)
+    base = p.parent
+    for key in ("calibration", "ground_truth"):
+        if isinstance(d.get(key), str) and not Path(d[key]).is_absolute():
+            d[key] = str(base / d[key])
+    return d
+
+
+class _Pairer:
+    """Online stereo pairing by header stamp: emits ``(t0, a, t1, b)`` in stream order."""
+
+    def __init__(self, tolerance: float, horizon: float = 1.0) -> None:
+        self.tol = tolerance
+        self.horizon = horizon
+        self.pending: tuple[deque, deque] = (deque(), deque())
+        self.unmatched = [0, 0]
+
+    def push(self, side: int, t: float, item: Any) -> tuple[float, Any, float, Any] | None:
+        other = self.pending[1 - side]
+        while other and other[0][0] < t - self.tol:  # too old to match anything from now on
+            other.popleft()
+            self.unmatched[1 - side] += 1
+        if other and abs(other[0][0] - t) <= self.tol:
+            t_o, item_o = other.popleft()
+            return (t, item, t_o, item_o) if side == 0 else (t_o, item_o, t, item)
+        mine = self.pending[side]
+        while mine and mine[0][0] < t - self.horizon:
+            mine.popleft()
+            self.unmatched[side] += 1
+        mine.append((t, item))
+        return None
+
+
+class BagSequence(Sequence):
+    """A stereo-inertial sequence read from a ROS 1 or ROS 2 bag.
+
+    Args:
+        path: bag file, list of split files, folder of ``.bag`` files, glob, ROS 2 folder
+            or ``.mcap`` file.
+        topics: a :class:`TopicMap`, a mapping ``{cam0, cam1, imu, ground_truth}`` or a
+            preset name (``cerberus``, ``euroc``). Default: the sidecar's, else ``cerberus``.
+            A camera topic that is missing but has a ``/compressed`` sibling uses it.
+        calibration: Calibration, mapping or calibration file (Kalibr camchain, Sevensense,
+            vio_gym YAML). Required unless the bag has a sidecar.
+        imu_calibration: separate IMU file (Kalibr ``imu.yaml`` / Sevensense ``sigmas``).
+        ground_truth: a TUM or CSV file; otherwise ``topics.ground_truth`` is read.
+        gt_frames: ``(parent, child)`` frame ids picking the transform of a TF topic.
+        T_B_G: pose of the ground-truth frame in the IMU frame; overrides the calibration's.
+        start, end: time window (header-clock seconds) of the frames kept;
+        duration: alternative to ``end``, seconds after the first kept frame.
+        stereo_tolerance: largest |stamp0 - stamp1| of a stereo pair (s).
+        imu_margin: IMU kept this long before the first and after the last frame (s).
+        cache: decode frames once into the frame cache (default) or read on demand.
+        mono16_shift: 16-bit images are mapped to 8 bit by this right shift.
+        id: the sequence id (default ``bag/<file stem>``).
+    """
+
+    def __init__(
+        self,
+        path: PathSpec,
+        *,
+        topics: TopicMap | Mapping[str, Any] | str | None = None,
+        calibration: CalibrationSpec | None = None,
+        imu_calibration: str | PathLike[str] | None = None,
+        ground_truth: str | PathLike[str] | Trajectory | None = None,
+        gt_frames: tuple[str, str] | None = None,
+        T_B_G: np.ndarray | None = None,
+        start: float | None = None,
+        end: float | None = None,
+        duration: float | None = None,
+        stereo_tolerance: float = 0.003,
+        imu_margin: float = 1.0,
+        cache: bool = True,
+        mono16_shift: int = 8,
+        id: str | None = None,
+    ) -> None:
+        self._paths = resolve_paths(path)
+        self._where = describe_paths(self._paths)
+        side = read_sidecar(self._paths)
+        topics = topics if topics is not None else side.get("topics", "cerberus")
+        self._topics = TopicMap.from_any(topics, file=self._where)
+        calibration = calibration if calibration is not None else side.get("calibration")
+        if calibration is None:
+            raise SequenceError(
+                "no calibration: pass calibration= (Kalibr camchain, Sevensense or vio_gym YAML) "
+                f"or write {sidecar_path(self._paths).name} beside the bag",
+                file=self._where, field="calibration",
+            )
+        cal = load_calibration(calibration, imu=imu_calibration)
+        if T_B_G is None and side.get("T_B_G") is not None and not isinstance(calibration, Calibration):
+            T_B_G = side["T_B_G"]
+        if T_B_G is not None:
+            cal = cal.replace(T_B_G=np.asarray(T_B_G, dtype=np.float64))
+        self._calibration = cal
+        self._calib_source = None if isinstance(calibration, (Calibration, Mapping)) else str(calibration)
+        if ground_truth is None and side.get("ground_truth") is not None and self._topics.ground_truth is None:
+            ground_truth = side["ground_truth"]
+        self._gt_file = ground_truth
+        self._gt_frames = tuple(gt_frames) if gt_frames is not None else None
+        if end is not None and duration is not None:
+            raise SequenceError("give end= or duration=, not both", file=self._where, field="duration")
+        self._window = (start, end, duration)
+        self._tol = float(stereo_tolerance)
+        self._imu_margin = float(imu_margin)
+        self._shift = int(mono16_shift)
+        self._id = id or side.get("id") or f"bag/{self._paths[0].stem}"
+        self._use_cache = bool(cache)
+        self._reader = None
+        self._frames = None  # cached (N, 2, H, W) array when decoded
+        self._open()
+
+    # -- Sequence API ----------------------------------------------------------------
+    @property
+    def id(self) -> str:
+        return self._id
+
+    @property
+    def calibration(self) -> Calibration:
+        return self._calibration
+
+    @property
+    def frame_times(self) -> np.ndarray:
+        return self._frame_times
+
+    @property
+    def imu(self) -> np.ndarray:
+        return self._imu
+
+    @property
+    def ground_truth(self) -> Trajectory:
+        return self._gt
+
+    @property
+    def topics(self) -> TopicMap:
+        """The topics actually read (after the ``/compressed`` fallback)."""
+        return self._resolved
+
+    @property
+    def paths(self) -> list[Path]:
+        return list(self._paths)
+
+    def fingerprint(self) -> str:
+        h = hashlib.sha1(self._scan_key.encode())
+        h.update(json.dumps(self._calibration.to_dict(), sort_keys=True).encode())
+        h.update(self._gt.t.tobytes())
+        h.update(self._gt.T.tobytes())
+        return h.hexdigest()[:16]
+
+    def images(self, index: int) -> tuple[np.ndarray, np.ndarray]:
+        n = len(self)
+        if not -n <= index < n:
+            raise IndexError(f"frame {index} out of range (sequence has {n})")
+        index %= n
+        if self._frames is not None:
+            pair = self._frames[index]
+            return pair[0], pair[1]
+        return self._read_pair(index)
+
+    def iter_images(self) -> Iterator[tuple[int, np.ndarray, np.ndarray]]:
+        """``(index, cam0, cam1)`` for every frame in order (one sequential bag pass when uncached)."""
+        if self._frames is not None:
+            for i in range(len(self)):
+                yield (i, *self.images(i))
+            return
+        want = {}
+        for i, (r0, s0, r1, s1) in enumerate(self._refs):
+            want[(0, r0, s0)] = i
+            if self._resolved.cam1:
+                want[(1, r1, s1)] = i
+        got: dict[int, list] = {}
+        conns = [c for c in self._conns[0] + self._conns[1]]
+        side_of = {c.id: 0 for c in self._conns[0]} | {c.id: 1 for c in self._conns[1]}
+        nxt = 0
+        for conn, rec, msg, mt in self._stream(conns):
+            side = side_of[conn.id]
+            key = (side, rec, to_ns(stamp_seconds(msg.header.stamp)))
+            i = want.get(key)
+            if i is None:
+                continue
+            img = self._decode(msg, mt, side)
+            slot = got.setdefault(i, [None, None])
+            slot[side] = img
+            if not self._resolved.cam1:
+                slot[1] = img
+            while nxt in got and got[nxt][0] is not None and got[nxt][1] is not None:
+                a, b = got.pop(nxt)
+                yield nxt, a, b
+                nxt += 1
+
+    def close(self) -> None:
+        if self._reader is not None:
+            try:
+                self._reader.close()
+            except Exception:  # already closed or broken file: nothing to release
+                pass
+            self._reader = None
+        self._frames = None
+
+    def describe(self) -> dict[str, Any]:
+        d = super().describe()
+        d.update({"paths": [str(p) for p in self._paths], "topics": self._resolved.to_dict()})
+        return d
+
+    # -- opening -----------------------------------------------------------------------
+    def _open(self) -> None:
+        from vio_gym.data import frame_store
+
+        self._reader = open_reader(self._paths)
+        self._resolve_topics()
+        key_src = {
+            "v": _SCAN_VERSION, "bag": content_digest(self._paths), "topics": self._resolved.to_dict(),
+            "window": self._window, "tol": self._tol, "imu_margin": self._imu_margin,
+            "shift": self._shift, "gt_frames": self._gt_frames,
+        }
+        self._scan_key = json.dumps(key_src, sort_keys=True, default=str)
+        frame_key = hashlib.sha1(self._scan_key.encode()).hexdigest()[:20]
+        cams = self._calibration.cameras
+        shape = (2, cams[0].height, cams[0].width)
+        if self._use_cache:
+            cached = frame_store.open_frames(frame_key)
+            if cached is not None:
+                frames, index = cached
+                if frames.shape[1:] == shape:
+                    self._load_index(index)
+                    self._frames = frames
+                    self._finish_gt()
+                    return
+            n_max = min(self._counts[0], self._counts[1] if self._resolved.cam1 else self._counts[0])
+            writer = frame_store.create_frames(frame_key, max(n_max, 1), shape)
+            try:
+                index = self._scan(writer)
+                self._frames = writer.commit(len(index["frame_times"]), index)
+            except BaseException:
+                writer.abort()
+                raise
+            self._load_index(index)
+        else:
+            self._load_index(self._scan(None))
+        self._finish_gt()
+
+    def _resolve_topics(self) -> None:
+        info = self._reader.topics
+        types = {t: i.msgtype for t, i in info.items()}
+        tm = self._topics
+        resolved: dict[str, str | None] = {}
+        for role in ("cam0", "cam1", "imu", "ground_truth"):
+            name = getattr(tm, role)
+            if name is None:
+                resolved[role] = None
+                continue
+            if name not in info and role in ("cam0", "cam1") and name.rstrip("/") + "/compressed" in info:
+                name = name.rstrip("/") + "/compressed"
+            if name not in info:
+                raise missing_topic_error(name, role, types, self._where)
+            allowed = IMAGE_TYPES if role.startswith("cam") else (IMU,) if role == "imu" else POSE_TYPES
+            if types[name] not in allowed:
+                raise BagError(
+                    f"topic has type {types[name]}, expected {' or '.join(allowed)}",
+                    file=self._where, field=name,
+                )
+            resolved[role] = name
+        if self._gt_file is not None:
+            resolved["ground_truth"] = None
+        self._resolved = TopicMap(**resolved)
+        conns = self._reader.connections
+        self._conns = [
+            [c for c in conns if c.topic == self._resolved.cam0],
+            [c for c in conns if c.topic == self._resolved.cam1] if self._resolved.cam1 else [],
+            [c for c in conns if c.topic == self._resolved.imu],
+            [c for c in conns if c.topic == self._resolved.ground_truth] if self._resolved.ground_truth else [],
+        ]
+        self._counts = [sum(c.msgcount for c in cs) for cs in self._conns]
+        if self._counts[0] == 0:
+            raise BagError("camera topic has no messages", file=self._where, field=self._resolved.cam0)
+        if self._counts[2] == 0:
+            raise BagError("IMU topic has no messages", file=self._where, field=self._resolved.imu)
+        cams = self._calibration.cameras
+        if self._resolved.cam1 and len(cams) < 2:
+            raise SequenceError("bag has a second camera but the calibration has one", file=self._where, field="calibration")
+
+    def _stream(self, conns: list, start_ns: int | None = None, stop_ns: int | None = None) -> Iterator:
+        """``(conn, record_ns, msg, msgtype)``; read errors become BagError naming the topic."""
+        reader = self._reader
+        it = reader.messages(connections=conns, start=start_ns, stop=stop_ns)
+        conn = None
+        while True:
+            try:
+                conn, rec, raw = next(it)
+            except StopIteration:
+                return
+            except VioGymError:
+                raise
+            except Exception as exc:
+                last = f" after a message on {conn.topic}" if conn is not None else ""
+                raise BagError(f"cannot read bag{last} ({exc}); is the file truncated?", file=self._where) from None
+            try:
+                msg = reader.deserialize(raw, conn.msgtype)
+            except Exception as exc:
+                raise BagError(
+                    f"cannot deserialise {conn.msgtype} at record time {rec / 1e9:.9f} ({exc})",
+                    file=self._where, field=conn.topic,
+                ) from None
+            yield conn, rec, msg, conn.msgtype
+
+    def _decode(self, msg: Any, msgtype: str, side: int) -> np.ndarray:
+        topic = self._resolved.cam0 if side == 0 else self._resolved.cam1
+        img = decode_image(msg, msgtype, topic=topic, file=self._where, mono16_shift=self._shift)
+        cam = self._calibration.cameras[min(side, len(self._calibration.cameras) - 1)]
+        if img.shape != (cam.height, cam.width):
+            src = f" in {self._calib_source}" if self._calib_source else ""
+            raise BagError(
+                f"image is {img.shape[1]}x{img.shape[0]} but calibration {cam.name}{src} says "
+                f"{cam.width}x{cam.height}",
+                file=self._where, field=topic,
+            )
+        return img
+
+    def _scan(self, writer: Any) -> dict[str, np.ndarray]:
+        """The single pass: IMU, truth, frame headers (and frames into ``writer``)."""
+        start, end, duration = self._window
+        stereo = self._resolved.cam1 is not None
+        role = {}
+        for r, cs in enumerate(self._conns):
+            for c in cs:
+                role[c.id] = r
+        margin = 10.0 + self._imu_margin  # record time vs header stamp latency
+        start_ns = None if start is None else max(0, to_ns(start - margin))
+        stop_ns = None if end is None else to_ns(end + margin)
+        pairer = _Pairer(self._tol)
+        frame_times: list[float] = []
+        refs: list[tuple[int, int, int, int]] = []
+        imu_rows: list[tuple] = []
+        gt_rows: list[tuple] = []
+        last = [-np.inf, -np.inf, -np.inf, -np.inf]
+        t_lo = start
+        t_hi = end
+        checked = [False, False]
+        for conn, rec, msg, mt in self._stream(sum(self._conns, []), start_ns, stop_ns):
+            r = role[conn.id]
+            if r == 2:
+                row = imu_row(msg)
+                t = row[0]
+                if not np.all(np.isfinite(row)):
+                    bad = [n for n, v in zip(("t", "angular_velocity.x", "angular_velocity.y", "angular_velocity.z",
+                                              "linear_acceleration.x", "linear_acceleration.y",
+                                              "linear_acceleration.z"), row) if not np.isfinite(v)]
+                    raise BagError(
+                        f"NaN or infinite {', '.join(bad)} in IMU message {len(imu_rows)} at t={t:.9f}",
+                        file=self._where, field=conn.topic,
+                    )
+                if t <= last[2]:
+                    raise BagError(
+                        f"timestamps go backwards: IMU stamp {t:.9f} after {last[2]:.9f}",
+                        file=self._where, field=conn.topic,
+                    )
+                last[2] = t
+                imu_rows.append(row)
+                continue
+            if r == 3:
+                gt_rows.extend(pose_of(msg, mt, frames=self._gt_frames))
+                continue
+            t = stamp_seconds(msg.header.stamp)
+            if t <= last[r]:
+                raise BagError(
+                    f"timestamps go backwards: image stamp {t:.9f} after {last[r]:.9f}",
+                    file=self._where, field=conn.topic,
+                )
+            last[r] = t
+            if t_lo is not None and t < t_lo - self._tol:
+                continue
+            if t_hi is not None and t > t_hi + self._tol:
+                continue
+            if writer is not None:
+                item = (rec, t, self._decode(msg, mt, r))
+            else:
+                if not checked[r]:
+                    self._decode(msg, mt, r)  # size check once per camera
+                    checked[r] = True
+                item = (rec, t, None)
+            pair = pairer.push(r, t, item) if stereo else (t, item, t, item)
+            if pair is None:
+                continue
+            t0, a, _t1, b = pair
+            if t_lo is not None and t0 < t_lo:
+                continue
+            if t_lo is None and duration is not None:
+                t_lo = t0
+            if duration is not None and t_hi is None:
+                t_hi = t_lo + duration
+            if t_hi is not None and t0 > t_hi:
+                continue
+            if frame_times and t0 <= frame_times[-1]:
+                raise BagError(
+                    f"timestamps go backwards: stereo pair at {t0:.9f} after {frame_times[-1]:.9f}",
+                    file=self._where, field=self._resolved.cam0,
+                )
+            if writer is not None:
+                writer.put(len(frame_times), a[2], b[2])
+            frame_times.append(t0)
+            refs.append((a[0], to_ns(a[1]), b[0], to_ns(b[1])))
+        if not frame_times:
+            what = f" within tolerance {self._tol * 1e3:.1f} ms" if stereo else ""
+            raise BagError(
+                f"no stereo pairs{what} in the requested window "
+                f"(unmatched cam0={pairer.unmatched[0]}, cam1={pairer.unmatched[1]})",
+                file=self._where, field=self._resolved.cam0,
+            )
+        ft = np.array(frame_times)
+        imu = np.array(imu_rows, dtype=np.float64).reshape(-1, 7)
+        keep = (imu[:, 0] >= ft[0] - self._imu_margin) & (imu[:, 0] <= ft[-1] + self._imu_margin)
+        imu = imu[keep]
+        if imu.shape[0] == 0:
+            raise BagError("no IMU samples overlap the frames", file=self._where, field=self._resolved.imu)
+        gt = np.array([(t, *p, *q) for t, p, q in gt_rows], dtype=np.float64).reshape(-1, 8)
+        return {
+            "frame_times": ft,
+            "refs": np.array(refs, dtype=np.int64).reshape(-1, 4),
+            "imu": imu,
+            "gt": gt,
+        }
+
+    def _load_index(self, index: Mapping[str, np.ndarray]) -> None:
+        ft = np.array(index["frame_times"], dtype=np.float64)
+        imu = np.array(index["imu"], dtype=np.float64)
+        ft.setflags(write=False)
+        imu.setflags(write=False)
+        self._frame_times, self._imu = ft, imu
+        self._refs = [tuple(int(x) for x in r) for r in np.asarray(index["refs"])]
+        self._gt_rows = np.asarray(index["gt"], dtype=np.float64)
+
+    def _finish_gt(self) -> None:
+        from vio_gym.data.groundtruth import read_ground_truth
+
+        src = self._gt_file
+        if isinstance(src, Trajectory):
+            gt = src
+        elif src is not None:
+            gt = read_ground_truth(src)
+        elif self._resolved.ground_truth is not None:
+            rows = self._gt_rows
+            if len(rows) == 0:
+                raise BagError("ground-truth topic has no poses (check gt_frames for a TF topic)",
+                               file=self._where, field=self._resolved.ground_truth)
+            order = np.argsort(rows[:, 0], kind="stable")
+            rows = rows[order]
+            keep = np.concatenate([[True], np.diff(rows[:, 0]) > 0])
+            gt = Trajectory.from_pq(rows[keep, 0], rows[keep, 1:4], rows[keep, 4:8])
+        else:
+            gt = Trajectory.empty()
+        if len(gt):
+            lo, hi = self._frame_times[0] - self._imu_margin, self._frame_times[-1] + self._imu_margin
+            gt = gt.slice(lo, hi)
+        self._gt = gt
+
+    def _read_pair(self, index: int) -> tuple[np.ndarray, np.ndarray]:
+        r0, s0, r1, s1 = self._refs[index]
+        stereo = self._resolved.cam1 is not None
+        conns = self._conns[0] + (self._conns[1] if stereo else [])
+        side_of = {c.id: 0 for c in self._conns[0]} | {c.id: 1 for c in self._conns[1]}
+        lo, hi = (min(r0, r1), max(r0, r1)) if stereo else (r0, r0)
+        out: list[np.ndarray | None] = [None, None]
+        for conn, rec, msg, mt in self._stream(conns, lo, hi + 1):
+            side = side_of[conn.id]
+            want = (r0, s0) if side == 0 else (r1, s1)
+            if (rec, to_ns(stamp_seconds(msg.header.stamp))) == want and out[side] is None:
+                out[side] = self._decode(msg, mt, side)
+        if out[0] is None or (stereo and out[1] is None):
+            raise BagError(f"frame {index} vanished from the bag since it was indexed", file=self._where)
+        return out[0], out[1] if stereo else out[0]
+
+
+def open_sequence(path: str | Iterable[str], **options: Any) -> BagSequence:
+    """Open ``bag:PATH`` (see :class:`BagSequence` for the options)."""
+    return BagSequence(path, **options)
+
+
+__all__ = ["BagSequence", "open_sequence", "read_sidecar", "sidecar_path", "PRESETS", "COMPRESSED"]
