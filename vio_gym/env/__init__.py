@@ -1,0 +1,31 @@
+"""The environment: a sequence as a Gymnasium ``Env``, one stereo frame per step.
+
+Importing this package registers the gymnasium ids (``vio_gym/SyntheticTunnel-v0`` ...);
+the heavier classes load on first use.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+from vio_gym.env.registration import register_sequence, registered_ids  # noqa: F401
+
+_LAZY = {
+    "VioEnv": "vio_gym.env.vio_env",
+    "FailureRule": "vio_gym.env.failure",
+    "Failure": "vio_gym.env.failure",
+    "EpisodeRecord": "vio_gym.env.record",
+    "PaddedImu": "vio_gym.env.padded_imu",
+    "unpad_imu": "vio_gym.env.padded_imu",
+    "PoseSpace": "vio_gym.env.spaces",
+}
+
+__all__ = ["registered_ids", "register_sequence", *_LAZY]
+
+
+def __getattr__(name: str) -> Any:
+    if name in _LAZY:
+        import importlib
+
+        return getattr(importlib.import_module(_LAZY[name]), name)
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")

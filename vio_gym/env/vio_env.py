@@ -1,0 +1,425 @@
+"""VioEnv: a sequence as a Gymnasium environment, one stereo frame per step."""
+
+from __future__ import annotations
+
+import copy
+import math
+import time
+from typing import Any
+
+import gymnasium
+import numpy as np
+
+from vio_gym.data.sequence import Sequence
+from vio_gym.env.failure import Failure, FailureMonitor, FailureRule
+from vio_gym.env.record import EpisodeRecord
+from vio_gym.env.spaces import action_space, observation_space
+from vio_gym.errors import ActionError, SequenceError, VioGymError
+from vio_gym.estimator import Estimate, Status
+from vio_gym.geometry import inv_T, rotation_angle
+from vio_gym.trajectory import Trajectory
+
+#: Reward rate (m/s) charged while no pair of valid estimates exists: the drift rate of
+#: the paper's drift-penalised RMSE.
+DEFAULT_PENALTY_RATE = 0.025
+
+
+class VioEnv(gymnasium.Env):
+    """A visual-inertial sequence as an environment; the agent is an odometry estimator.
+
+    Each step hands the agent one stereo frame and the IMU samples since the previous
+    frame; the agent answers with its estimate for that frame.
+
+    Observation (``Dict``):
+        ``cam0``, ``cam1``: uint8 (H, W) images at time ``t`` (fresh copies every step);
+        ``imu``: float64 (n, 7) rows ``[t, wx, wy, wz, ax, ay, az]`` with
+        ``t_prev < t_i <= t``; for the first frame ``t_prev = t - dt`` with ``dt`` the
+        nominal frame interval, so every observation carries about one interval;
+        ``t``: 0-d float64 frame time (s).
+
+    ``reset()`` info: ``calibration`` (the :class:`~vio_gym.calibration.Calibration` the
+    agent is to believe; belief wrappers replace it), ``sequence_id``, ``frame_index``.
+
+    Action: ``Estimate.to_action()``, i.e. ``{"pose": float64[7] x y z qx qy qz qw,
+    "status": int}`` — the body pose ``T_W_B`` of the frame last observed, in the agent's
+    own world frame, and its status (OK, NOT_INITIALIZED, LOST). An optional key
+    ``"diagnostics"`` (a dict) is stored in the episode record. A malformed action
+    (wrong shape, non-finite pose, bad status) raises :class:`~vio_gym.errors.ActionError`.
+
+    Reward (alignment-free): with ``E_k`` the estimate and ``G_k = T_W_G(t_k) T_B_G^-1``
+    the true body pose of frame k, the step error is the relative-pose error of the motion
+    between the last two frames, ``D_k = (G_{k-1}^-1 G_k)^-1 (E_{k-1}^-1 E_k)``;
+    ``reward = -||trans(D_k)||`` (m) when frames k-1 and k both have OK estimates and truth;
+    ``reward = -penalty_rate * (t_k - t_{k-1})`` when either estimate is not OK (the
+    drift charged by the paper's penalised RMSE); 0 for the first frame or without truth.
+    The rotation part (degrees) is reported in ``info["error_rotation"]``.
+
+    Termination: ``terminated`` when the run fails by the :class:`FailureRule`
+    (``lost_timeout``, ``init_timeout``, ``divergence``); ``truncated`` when the data ends
+    or after ``max_steps`` steps. The final ``info`` holds ``episode`` (an
+    :class:`EpisodeRecord`) and ``failure`` (dict or None).
+
+    Args:
+        sequence: a :class:`~vio_gym.data.Sequence`, or an id for
+            :func:`vio_gym.data.open_sequence` (``"synthetic/tunnel"``, ``"bag:PATH"``).
+        sequence_options: keyword options for ``open_sequence`` (e.g. ``duration``).
+        lost_timeout, init_timeout, divergence: the failure rule (see
+            :class:`~vio_gym.env.failure.FailureRule` for defaults and meaning).
+        max_steps: truncate after this many steps (None: the whole sequence).
+        render_mode: None or ``"rgb_array"`` (stereo pair beside a top-down view of the
+            estimated and true paths).
+        penalty_rate: m/s charged per step while not tracking.
+
+    Example:
+        >>> import gymnasium, vio_gym
+        >>> env = gymnasium.make("vio_gym/SyntheticTunnel-v0", sequence_options={"duration": 1.0})
+        >>> obs, info = env.reset(seed=0)
+        >>> sorted(obs), info["sequence_id"]
+        (['cam0', 'cam1', 'imu', 't'], 'synthetic/tunnel')
+    """
+
+    metadata = {"render_modes": ["rgb_array"], "render_fps": 20}
+
+    def __init__(
+        self,
+        sequence: Sequence | str,
+        *,
+        sequence_options: dict[str, Any] | None = None,
+        lost_timeout: float = FailureRule.lost_timeout,
+        init_timeout: float = FailureRule.init_timeout,
+        divergence: float = FailureRule.divergence,
+        max_steps: int | None = None,
+        render_mode: str | None = None,
+        penalty_rate: float = DEFAULT_PENALTY_RATE,
+    ) -> None:
+        if render_mode is not None and render_mode not in self.metadata["render_modes"]:
+            raise VioGymError(
+                f"unknown render_mode {render_mode!r}; expected None or 'rgb_array'",
+                field="render_mode",
+            )
+        if max_steps is not None and (int(max_steps) != max_steps or max_steps < 1):
+            raise VioGymError(f"must be a positive integer, got {max_steps!r}", field="max_steps")
+        self.rule = FailureRule(lost_timeout, init_timeout, divergence)
+        self.max_steps = None if max_steps is None else int(max_steps)
+        self.render_mode = render_mode
+        self.penalty_rate = float(penalty_rate)
+        if isinstance(sequence, Sequence):
+            if sequence_options:
+                raise VioGymError(
+                    "sequence_options only apply to a sequence given by id", field="sequence_options"
+                )
+            self._owns_sequence = False
+            self._sequence = sequence
+        elif isinstance(sequence, str):
+            from vio_gym.data import open_sequence
+
+            self._owns_sequence = True
+            self._sequence = open_sequence(sequence, **dict(sequence_options or {}))
+        else:
+            raise VioGymError(
+                f"expected a Sequence or a sequence id, got {type(sequence).__name__}", field="sequence"
+            )
+        seq = self._sequence
+        self._times = np.array(seq.frame_times, dtype=np.float64).reshape(-1)
+        if self._times.size == 0:
+            raise SequenceError(f"sequence {seq.id!r} has no frames", field="frame_times")
+        self._n = int(self._times.size)
+        dts = np.diff(self._times)
+        self._dt = float(np.median(dts)) if dts.size else 0.05
+        self._calibration = seq.calibration
+        self._truth = _TruthAtFrames(seq.ground_truth, self._calibration.T_B_G, self._times)
+        self.observation_space = observation_space(self._calibration, self._times[0], self._times[-1])
+        self.action_space = action_space()
+        fps = 1.0 / self._dt if self._dt > 0 else 20.0
+        self.metadata = {**type(self).metadata, "render_fps": round(fps)}
+        self._renderer = None
+        self._done = True
+        self._k = 0
+        self._begin_episode()
+
+    # -- public -------------------------------------------------------------------
+    @property
+    def sequence(self) -> Sequence:
+        """The sequence being played (for wrappers needing truth)."""
+        return self._sequence
+
+    @property
+    def frame_times(self) -> np.ndarray:
+        """(N,) frame times (a copy)."""
+        return self._times.copy()
+
+    @property
+    def frame_index(self) -> int:
+        """Index of the frame last observed."""
+        return self._k
+
+    @property
+    def record(self) -> EpisodeRecord:
+        """The episode record so far (final once the episode has ended)."""
+        return self._make_record()
+
+    def reset(
+        self, *, seed: int | None = None, options: dict[str, Any] | None = None
+    ) -> tuple[dict[str, np.ndarray], dict[str, Any]]:
+        """Start at the first frame. ``options`` takes no keys yet (``{}`` or None)."""
+        super().reset(seed=seed)
+        if options:
+            raise VioGymError(f"unknown reset option(s) {sorted(options)}", field="options")
+        self._begin_episode()
+        self._done = False
+        obs = self._observation(0, self._times[0] - self._dt)
+        info = {
+            "calibration": copy.deepcopy(self._calibration),
+            "sequence_id": self._sequence.id,
+            "frame_index": 0,
+        }
+        self._returned_at = time.perf_counter()
+        return obs, info
+
+    def step(self, action: Any) -> tuple[dict[str, np.ndarray], float, bool, bool, dict[str, Any]]:
+        answered = time.perf_counter()
+        if self._done:
+            raise VioGymError("the episode has ended; call reset() first", field="step")
+        status, pose, T = _parse_action(action)
+        diagnostics = action.get("diagnostics") if isinstance(action, dict) else None
+        k = self._k
+        t = float(self._times[k])
+        valid = status == Status.OK
+        err_t = err_r = math.nan
+        truth = self._truth
+        if k == 0:
+            reward = 0.0
+        elif valid and self._prev_T is not None:
+            if truth.has[k] and truth.has[k - 1]:
+                D = inv_T(truth.delta[k]) @ (inv_T(self._prev_T) @ T)
+                err_t = math.sqrt(float(D[:3, 3] @ D[:3, 3]))
+                err_r = math.degrees(float(rotation_angle(D[:3, :3])))
+                reward = -err_t
+            else:
+                reward = 0.0
+        else:
+            reward = -self.penalty_rate * float(self._times[k] - self._times[k - 1])
+        self._update_view(k, valid, T)
+        failure = self._monitor.update(
+            t, k, valid, None if T is None else T[:3, 3], truth.path[k] if truth.has[k] else None
+        )
+        self._append(k, t, status, pose, err_t, err_r, reward, answered - self._returned_at, diagnostics)
+        self._prev_T = T if valid else None
+        self._steps += 1
+
+        terminated = truncated = False
+        if failure is None and (k == self._n - 1 or (self.max_steps and self._steps >= self.max_steps)):
+            failure = self._monitor.at_end(t, k)
+            if failure is None:
+                truncated = True
+                self._end = "data_end" if k == self._n - 1 else "max_steps"
+        if failure is not None:
+            terminated = True
+            self._failure = failure
+            self._end = "failure"
+        info: dict[str, Any] = {
+            "frame_index": k,
+            "t": t,
+            "status": int(status),
+            "error_translation": None if math.isnan(err_t) else err_t,
+            "error_rotation": None if math.isnan(err_r) else err_r,
+        }
+        if terminated or truncated:
+            self._done = True
+            obs = self._observation(k, None)
+            info["episode"] = self._make_record()
+            info["failure"] = None if self._failure is None else self._failure.to_dict()
+        else:
+            self._k = k + 1
+            obs = self._observation(k + 1, t)
+            info["frame_index"] = k + 1
+        self._returned_at = time.perf_counter()
+        return obs, float(reward), terminated, truncated, info
+
+    @property
+    def ended(self) -> bool:
+        """True once the episode has terminated, been truncated or been failed."""
+        return self._done
+
+    def fail(self, reason: str = "estimator_error", detail: str = "") -> EpisodeRecord:
+        """Fail the episode at the frame last observed (the agent gave no answer for it).
+
+        The episode runner calls this when the estimator raises: the frame is recorded as
+        LOST and the episode ends. On an episode that already ended without failure
+        (an estimator raising afterwards, in ``final_trajectory``), the failure is set at
+        its last frame. Returns the final record.
+        """
+        k = self._k
+        t = float(self._times[k])
+        if not self._done:
+            self._append(
+                k, t, Status.LOST, None, math.nan, math.nan, 0.0,
+                time.perf_counter() - self._returned_at, None,
+            )
+            self._steps += 1
+            self._failure = Failure(t, reason, k, detail)
+        elif self._failure is None:
+            if self._t:
+                k, t = self._index[-1], self._t[-1]
+            self._failure = Failure(t, reason, k, detail)
+        self._end = "failure"
+        self._done = True
+        return self._make_record()
+
+    def finish(self, end: str = "truncated") -> EpisodeRecord:
+        """End an open episode from outside (a wrapper truncated it): applies the
+        end-of-data part of the failure rule (never initialised = failed)."""
+        if not self._done:
+            k = self._index[-1] if self._index else 0
+            failure = self._monitor.at_end(float(self._times[k]), k)
+            self._failure = failure
+            self._end = "failure" if failure is not None else end
+            self._done = True
+        return self._make_record()
+
+    def render(self) -> np.ndarray | None:
+        if self.render_mode is None:
+            gymnasium.logger.warn("render() called without a render_mode; pass render_mode='rgb_array'")
+            return None
+        from vio_gym.env.render import TopDownRenderer
+
+        if self._renderer is None:
+            self._renderer = TopDownRenderer(self._truth.xy())
+        cam0, cam1 = self._sequence.images(self._k)
+        status = self._status[-1] if self._status else int(Status.NOT_INITIALIZED)
+        return self._renderer.draw(
+            cam0, cam1, np.asarray(self._view_xy).reshape(-1, 2), self._k, float(self._times[self._k]),
+            Status(status), self._failure,
+        )
+
+    def close(self) -> None:
+        if getattr(self, "_owns_sequence", False) and self._sequence is not None:
+            self._sequence.close()
+            self._owns_sequence = False
+        super().close()
+
+    # -- internals ------------------------------------------------------------------
+    def _begin_episode(self) -> None:
+        self._k = 0
+        self._steps = 0
+        self._prev_T: np.ndarray | None = None
+        self._monitor = FailureMonitor(self.rule, float(self._times[0]))
+        self._failure: Failure | None = None
+        self._end = "open"
+        self._index: list[int] = []
+        self._t: list[float] = []
+        self._status: list[int] = []
+        self._pose: list[np.ndarray] = []
+        self._err_t: list[float] = []
+        self._err_r: list[float] = []
+        self._reward: list[float] = []
+        self._agent_time: list[float] = []
+        self._diagnostics: list[dict[str, Any] | None] = []
+        self._view_xy: list[tuple[float, float]] = []
+        self._anchor: np.ndarray | None = None
+        self._returned_at = time.perf_counter()
+
+    def _observation(self, k: int, t_prev: float | None) -> dict[str, np.ndarray]:
+        cam0, cam1 = self._sequence.images(k)
+        t = self._times[k]
+        imu = (
+            np.zeros((0, 7)) if t_prev is None
+            else np.asarray(self._sequence.imu_between(t_prev, t), dtype=np.float64)
+        )
+        return {
+            "cam0": np.array(cam0, dtype=np.uint8, copy=True),
+            "cam1": np.array(cam1, dtype=np.uint8, copy=True),
+            "imu": imu,
+            "t": np.array(t, dtype=np.float64),
+        }
+
+    def _append(self, k, t, status, pose, err_t, err_r, reward, agent_time, diagnostics) -> None:
+        self._index.append(k)
+        self._t.append(t)
+        self._status.append(int(status))
+        self._pose.append(_NAN7 if pose is None else pose)
+        self._err_t.append(err_t)
+        self._err_r.append(err_r)
+        self._reward.append(reward)
+        self._agent_time.append(agent_time)
+        self._diagnostics.append(None if diagnostics is None else dict(diagnostics))
+
+    def _update_view(self, k: int, valid: bool, T: np.ndarray | None) -> None:
+        """Top-down display position: each tracking segment anchored to the truth at its start."""
+        if not valid or not self._truth.has[k]:
+            if not valid:
+                self._anchor = None
+            self._view_xy.append((math.nan, math.nan))
+            return
+        if self._anchor is None:
+            self._anchor = self._truth.G[k] @ inv_T(T)
+        p = self._anchor[:3, :3] @ T[:3, 3] + self._anchor[:3, 3]
+        self._view_xy.append((float(p[0]), float(p[1])))
+
+    def _make_record(self) -> EpisodeRecord:
+        n = len(self._t)
+        return EpisodeRecord(
+            sequence_id=self._sequence.id,
+            frame_index=np.array(self._index, dtype=np.int64),
+            t=np.array(self._t, dtype=np.float64),
+            status=np.array(self._status, dtype=np.int64),
+            pose=np.array(self._pose, dtype=np.float64).reshape(n, 7),
+            error_translation=np.array(self._err_t, dtype=np.float64),
+            error_rotation=np.array(self._err_r, dtype=np.float64),
+            reward=np.array(self._reward, dtype=np.float64),
+            agent_time=np.array(self._agent_time, dtype=np.float64),
+            diagnostics=list(self._diagnostics),
+            failure=self._failure,
+            end=self._end,
+            rule=self.rule,
+            init_time=self._monitor.init_time,
+        )
+
+
+_NAN7 = np.full(7, np.nan)
+_NAN7.setflags(write=False)
+
+
+def _parse_action(action: Any) -> tuple[Status, np.ndarray | None, np.ndarray | None]:
+    """(status, pose7 with unit quaternion or None, T_W_B or None); ActionError if malformed."""
+    est = Estimate.from_action(action)
+    if est.status != Status.OK:
+        return est.status, None, None
+    if isinstance(action, Estimate):
+        from vio_gym.geometry import pq_from_T
+
+        p, q = pq_from_T(est.T_W_B)
+        pose = np.concatenate([p, q])
+    else:
+        pose = np.array(action["pose"], dtype=np.float64).reshape(7)
+        pose[3:] /= np.linalg.norm(pose[3:])
+    T = est.T_W_B
+    if np.any(np.abs(T[:3, 3]) > 1e6):
+        raise ActionError(f"pose position {T[:3, 3]} is beyond 1e6 m", field="action.pose")
+    return est.status, pose, T
+
+
+class _TruthAtFrames:
+    """Ground-truth body poses ``G_k = T_W_G(t_k) T_B_G^-1`` at the frame times."""
+
+    def __init__(self, gt: Trajectory, T_B_G: np.ndarray, times: np.ndarray) -> None:
+        n = times.size
+        self.has = np.zeros(n, dtype=bool)
+        self.G = np.full((n, 4, 4), np.nan)
+        self.path = np.full(n, np.nan)
+        self.delta = np.full((n, 4, 4), np.nan)
+        if len(gt) >= 2:
+            self.has = (times >= gt.t[0]) & (times <= gt.t[-1])
+            if np.any(self.has):
+                G = gt.interpolate(times[self.has]).T @ inv_T(T_B_G)
+                self.G[self.has] = G
+                steps = np.linalg.norm(np.diff(G[:, :3, 3], axis=0), axis=1)
+                self.path[self.has] = np.concatenate([[0.0], np.cumsum(steps)])
+                both = self.has[1:] & self.has[:-1]
+                idx = np.flatnonzero(both) + 1
+                self.delta[idx] = inv_T(self.G[idx - 1]) @ self.G[idx]
+        for a in (self.has, self.G, self.path, self.delta):
+            a.setflags(write=False)
+
+    def xy(self) -> np.ndarray:
+        return self.G[self.has][:, :2, 3]

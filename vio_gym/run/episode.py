@@ -1,0 +1,292 @@
+"""Playing one episode: an estimator (agent) through a VioEnv, scored online and final.
+
+``run_episode`` drives the loop ``obs -> estimator.step(obs) -> env.step(action)`` and
+never lets an estimator's exception escape: a crash is a failed episode with the
+exception recorded. Scoring uses :mod:`vio_gym.metrics` (the one ATE of the project).
+"""
+
+from __future__ import annotations
+
+import math
+import time
+import traceback
+from dataclasses import dataclass, field
+from typing import Any
+
+import gymnasium
+import numpy as np
+
+from vio_gym.env.failure import Failure
+from vio_gym.env.record import EpisodeRecord
+from vio_gym.errors import TrajectoryError, VioGymError
+from vio_gym.estimator import Estimate, diagnostics_of, final_trajectory_of
+from vio_gym.trajectory import Trajectory
+
+
+@dataclass(frozen=True, eq=False)
+class EpisodeResult:
+    """The outcome of one episode.
+
+    Attributes:
+        sequence: ``Sequence.describe()`` of the sequence played.
+        estimator: the estimator's class name.
+        seed: the seed given to ``env.reset`` and ``estimator.reset``.
+        record: the environment's :class:`~vio_gym.env.EpisodeRecord` (statuses, online
+            poses, per-frame agent time — here the time spent in ``estimator.step`` —,
+            diagnostics, failure).
+        online: the online trajectory (OK estimates, body poses ``T_W_B``).
+        final: the estimator's re-optimised trajectory, or None if it gives none.
+        exception: the formatted traceback if the estimator raised, else None.
+        metrics: ``ate_rmse`` (online, SE(3)-aligned, m), ``ate_rot_rmse`` (deg),
+            ``coverage``, ``penalised_rmse`` (m), ``final_ate_rmse`` (the final trajectory's
+            ATE, or the online one when there is none), ``failed``, ``failure_time``,
+            ``failure_reason``, ``frames``, ``frames_ok``, ``mission_start``,
+            ``mission_end``, ``agent_time_mean``/``_max``/``_total`` (s) and
+            ``realtime_factor`` (mission duration / agent time).
+        notes: why a metric is NaN (no pose tracked, degenerate alignment, ...).
+        wall_time: seconds the whole episode took.
+    """
+
+    sequence: dict[str, Any]
+    estimator: str
+    seed: int | None
+    record: EpisodeRecord
+    online: Trajectory
+    final: Trajectory | None
+    exception: str | None
+    metrics: dict[str, Any]
+    notes: list[str] = field(default_factory=list)
+    wall_time: float = 0.0
+    diagnostics_summary: dict[str, Any] | None = None
+
+    @property
+    def failed(self) -> bool:
+        return self.record.failed
+
+    @property
+    def failure(self) -> Failure | None:
+        return self.record.failure
+
+    def to_dict(self) -> dict[str, Any]:
+        """JSON-serialisable form (trajectories as TUM rows ``t x y z qx qy qz qw``)."""
+        from vio_gym.geometry import pq_from_T
+
+        def rows(tr: Trajectory | None):
+            if tr is None:
+                return None
+            if not len(tr):
+                return []
+            p, q = pq_from_T(tr.T)
+            return np.column_stack([tr.t, p, q]).tolist()
+
+        def clean(v):
+            if isinstance(v, float) and not math.isfinite(v):
+                return None
+            return v
+
+        return {
+            "sequence": self.sequence,
+            "estimator": self.estimator,
+            "seed": self.seed,
+            "metrics": {k: clean(v) for k, v in self.metrics.items()},
+            "notes": list(self.notes),
+            "exception": self.exception,
+            "wall_time": self.wall_time,
+            "diagnostics_summary": self.diagnostics_summary,
+            "record": self.record.to_dict(),
+            "online": rows(self.online),
+            "final": rows(self.final),
+        }
+
+    def __repr__(self) -> str:
+        m = self.metrics
+        how = f"failed: {self.failure.reason} at {self.failure.time:.2f} s" if self.failed else "ok"
+        return (
+            f"EpisodeResult({self.sequence.get('id')!r}, {self.estimator}, {how}, "
+            f"ate_rmse={m.get('ate_rmse', math.nan):.4g} m, coverage={m.get('coverage', math.nan):.3f})"
+        )
+
+
+def run_episode(
+    env: gymnasium.Env,
+    estimator: Any,
+    *,
+    seed: int | None = None,
+    options: dict[str, Any] | None = None,
+    ate_options: dict[str, Any] | None = None,
+) -> EpisodeResult:
+    """Play one episode of ``env`` with ``estimator`` and score it.
+
+    The estimator follows :class:`vio_gym.estimator.Estimator`. If it defines
+    ``bind_ground_truth(ground_truth, calibration)`` (test instruments such as the
+    ground-truth replay), it is called first with the sequence's truth. ``reset`` receives
+    the calibration from the environment's reset info (what belief wrappers hand out) and
+    ``seed``. An exception from ``reset``, ``step``, ``diagnostics`` or
+    ``final_trajectory`` ends the episode as failed (reason ``estimator_error``) with the
+    traceback in :attr:`EpisodeResult.exception`; ``close`` is always called.
+
+    Args:
+        env: a :class:`~vio_gym.env.VioEnv`, possibly wrapped.
+        estimator: the agent.
+        seed: seeds ``env.reset`` and ``estimator.reset``.
+        options: ``env.reset`` options.
+        ate_options: extra keyword options for :func:`vio_gym.metrics.ate` (e.g.
+            ``{"interpolate": True}`` when the truth is sparser than the frames).
+    """
+    base = env.unwrapped
+    seq = base.sequence
+    started = time.perf_counter()
+    exception: str | None = None
+    agent_time: list[float] = []
+    final: Trajectory | None = None
+    info: dict[str, Any] = {}
+
+    def crashed(where: str, exc: BaseException) -> None:
+        nonlocal exception
+        exception = traceback.format_exc(limit=20)
+        base.fail("estimator_error", f"{where}: {type(exc).__name__}: {exc}")
+
+    obs, reset_info = env.reset(seed=seed, options=options)
+    try:
+        try:
+            bind = getattr(estimator, "bind_ground_truth", None)
+            if bind is not None:
+                bind(seq.ground_truth, seq.calibration)
+            estimator.reset(reset_info["calibration"], seed)
+        except Exception as exc:
+            agent_time.append(0.0)
+            crashed("reset", exc)
+        else:
+            while True:
+                t0 = time.perf_counter()
+                try:
+                    est = estimator.step(obs)
+                    if not isinstance(est, Estimate):
+                        est = Estimate.from_action(est)
+                    action = est.to_action()
+                    diag = diagnostics_of(estimator)
+                    if diag is not None:
+                        action["diagnostics"] = diag
+                except Exception as exc:
+                    agent_time.append(time.perf_counter() - t0)
+                    crashed("step", exc)
+                    break
+                agent_time.append(time.perf_counter() - t0)
+                obs, _, terminated, truncated, info = env.step(action)
+                if terminated or truncated:
+                    break
+            if exception is None:
+                try:
+                    final = final_trajectory_of(estimator)
+                except Exception as exc:
+                    exception = traceback.format_exc(limit=20)
+                    final = None
+                    base.fail("estimator_error", f"final_trajectory: {type(exc).__name__}: {exc}")
+    finally:
+        try:
+            estimator.close()
+        except Exception:
+            if exception is None:
+                exception = traceback.format_exc(limit=20)
+
+    if not base.ended:
+        # a wrapper (e.g. gymnasium's TimeLimit) truncated the episode
+        base.finish("truncated")
+    record = base.record
+    if len(agent_time) == len(record):
+        record = record.with_agent_time(np.array(agent_time))
+    metrics, notes, summary = score(base, record, final, ate_options=ate_options, max_steps=_wrapper_steps(env))
+    return EpisodeResult(
+        sequence=seq.describe(),
+        estimator=type(estimator).__name__,
+        seed=seed,
+        record=record,
+        online=record.online_trajectory(),
+        final=final,
+        exception=exception,
+        metrics=metrics,
+        notes=notes,
+        wall_time=time.perf_counter() - started,
+        diagnostics_summary=summary,
+    )
+
+
+def _wrapper_steps(env: gymnasium.Env) -> int | None:
+    spec = getattr(env, "spec", None)
+    return None if spec is None else spec.max_episode_steps
+
+
+def score(
+    base: Any,
+    record: EpisodeRecord,
+    final: Trajectory | None,
+    *,
+    ate_options: dict[str, Any] | None = None,
+    max_steps: int | None = None,
+) -> tuple[dict[str, Any], list[str], dict[str, Any] | None]:
+    """Metrics of an episode record (see :class:`EpisodeResult`); (metrics, notes, diag summary)."""
+    from vio_gym.metrics import ate, coverage_ratio, penalised_rmse, summarize_diagnostics
+
+    seq = base.sequence
+    times = base.frame_times
+    limit = min(x for x in (len(times), base.max_steps, max_steps) if x is not None)
+    mission = times[:limit]
+    t_start, t_end = float(mission[0]), float(mission[-1])
+    gt = seq.ground_truth
+    T_B_G = seq.calibration.T_B_G
+    kw = {"align": "se3", "T_B_G": T_B_G, **dict(ate_options or {})}
+    failure = record.failure
+    tf = None if failure is None else failure.time
+    online = record.online_trajectory()
+    notes: list[str] = []
+    m: dict[str, Any] = {
+        "failed": failure is not None,
+        "failure_time": tf,
+        "failure_reason": None if failure is None else failure.reason,
+        "frames": len(record),
+        "frames_ok": int(np.count_nonzero(record.valid)),
+        "mission_start": t_start,
+        "mission_end": t_end,
+    }
+
+    def ate_of(tr: Trajectory, label: str) -> tuple[float, float]:
+        if len(tr) == 0:
+            notes.append(f"{label}: no valid pose")
+            return math.nan, math.nan
+        try:
+            r = ate(gt, tr, **kw)
+        except TrajectoryError as exc:
+            notes.append(f"{label}: {exc}")
+            return math.nan, math.nan
+        return float(r.trans.rmse), float(r.rot.rmse)
+
+    m["ate_rmse"], m["ate_rot_rmse"] = ate_of(online, "online ATE")
+    if final is not None:
+        m["final_ate_rmse"], m["final_ate_rot_rmse"] = ate_of(final, "final ATE")
+        m["final_source"] = "estimator"
+    else:
+        m["final_ate_rmse"], m["final_ate_rot_rmse"] = m["ate_rmse"], m["ate_rot_rmse"]
+        m["final_source"] = "online"
+    try:
+        m["coverage"] = coverage_ratio(gt, tf, t_start=t_start, t_end=t_end) if t_end > t_start else math.nan
+    except TrajectoryError as exc:
+        notes.append(f"coverage: {exc}")
+        m["coverage"] = math.nan
+    try:
+        m["penalised_rmse"] = float(penalised_rmse(gt, online, tf, t_end=t_end, times=mission, **kw))
+    except TrajectoryError as exc:
+        notes.append(f"penalised RMSE: {exc}")
+        m["penalised_rmse"] = math.nan
+    at = record.agent_time
+    m["agent_time_total"] = float(at.sum()) if at.size else 0.0
+    m["agent_time_mean"] = float(at.mean()) if at.size else math.nan
+    m["agent_time_max"] = float(at.max()) if at.size else math.nan
+    played = float(record.t[-1] - record.t[0]) if len(record) > 1 else 0.0
+    m["realtime_factor"] = played / m["agent_time_total"] if m["agent_time_total"] > 0 else math.nan
+    summary = None
+    if any(d for d in record.diagnostics):
+        try:
+            summary = summarize_diagnostics(record.diagnostics)
+        except (VioGymError, ValueError, TypeError) as exc:
+            notes.append(f"diagnostics: {exc}")
+    return m, notes, summary
