@@ -1,0 +1,82 @@
+# Level tables of the paper's one-at-a-time stress tests, as data.
+#
+# Source: "Benchmarking Visual-Inertial Odometry in Subterranean Environments Under
+# Sensor Degradation, Miscalibration, and Dynamic Occlusion", Sec. IV-A (nine sensor
+# parameters, 11 levels each, three seeds) and Sec. IV-B (occlusion rate x dynamics).
+#
+# Each table names a vio_gym perturbation (vio_gym.wrappers), the arguments held fixed,
+# and the level axes: a list of values in the argument's own unit, or
+# {unit: ..., values: [...]} when the table is written in another unit (vio_gym converts).
+# Seeds s0, s1, s2 are the reset seeds 0, 1, 2; with axis/direction "seed" they choose
+# the body or camera axis x, y, z (image direction +u, +v, diagonal for c_p).
+#
+# Nominals: b_a = 0.1 m/s^2 (the paper's threshold 10^0.4 is quoted as 0.2512 m/s^2),
+# sigma_a = 0.01 m/s^2/sqrt(Hz) (quoted 0.02512 at 10^0.4); b_g = 0.01 rad/s and
+# sigma_g = the sequence's calibrated density are vio_gym's choices (the paper gives no
+# number; see vio_gym/wrappers/imu.py). The noise tables change the density the estimator
+# believes (target: belief), the reading that fits the paper's low-noise instabilities;
+# target: measurement adds noise to the data instead.
+
+seeds: [0, 1, 2]
+
+tables:
+  b_a:
+    perturbation: ImuBias
+    fixed: {sensor: accel, nominal: 0.1, axis: seed}
+    levels:
+      x: [-2.0, -1.6, -1.2, -0.8, -0.4, 0.0, 0.4, 0.8, 1.2, 1.6, 2.0]
+
+  b_g:
+    perturbation: ImuBias
+    fixed: {sensor: gyro, nominal: 0.01, axis: seed}
+    levels:
+      x: [-2.0, -1.6, -1.2, -0.8, -0.4, 0.0, 0.4, 0.8, 1.2, 1.6, 2.0]
+
+  sigma_a:
+    perturbation: ImuNoise
+    fixed: {sensor: accel, target: belief, nominal: 0.01}
+    levels:
+      x: [-2.0, -1.6, -1.2, -0.8, -0.4, 0.0, 0.4, 0.8, 1.2, 1.6, 2.0]
+
+  sigma_g:
+    perturbation: ImuNoise
+    fixed: {sensor: gyro, target: belief}
+    levels:
+      x: [-2.0, -1.6, -1.2, -0.8, -0.4, 0.0, 0.4, 0.8, 1.2, 1.6, 2.0]
+
+  R_IC:
+    perturbation: ExtrinsicRotationError
+    fixed: {axis: seed, mode: rig}
+    levels:
+      angle: {unit: deg, values: [-2.0, -1.6, -1.2, -0.8, -0.4, 0.0, 0.4, 0.8, 1.2, 1.6, 2.0]}
+
+  t_IC:
+    perturbation: ExtrinsicTranslationError
+    fixed: {axis: seed, mode: rig}
+    levels:
+      offset: {unit: cm, values: [-5, -4, -3, -2, -1, 0, 1, 2, 3, 4, 5]}
+
+  f:
+    perturbation: FocalLengthError
+    fixed: {cameras: all}
+    levels:
+      scale: [0.89, 0.91, 0.93, 0.95, 0.98, 1.0, 1.02, 1.05, 1.07, 1.1, 1.12]
+
+  c_p:
+    perturbation: PrincipalPointError
+    fixed: {direction: seed, cameras: all}
+    levels:
+      offset: {unit: px, values: [-50, -40, -30, -20, -10, 0, 10, 20, 30, 40, 50]}
+
+  k1:
+    perturbation: DistortionError
+    fixed: {cameras: all}
+    levels:
+      scale: [0.5, 0.58, 0.66, 0.76, 0.87, 1.0, 1.15, 1.32, 1.51, 1.74, 2.0]
+
+  occlusion:
+    perturbation: Occlusion
+    fixed: {style: textured}
+    levels:
+      rate: {unit: "%", values: [3.35, 10, 20, 30, 40, 50, 60, 70, 80, 90]}
+      dynamics: [0.05, 0.1, 0.2, 0.5, 1, 2, 5, 10, 20]

@@ -1,0 +1,235 @@
+"""The base of every perturbation wrapper: target, recorded arguments, seeded randomness.
+
+A perturbation changes one of two things, its *target*:
+
+- ``measurement``: the data stream the sensor delivers (IMU rows, image pixels, timing);
+- ``belief``: the :class:`~vio_gym.calibration.Calibration` handed to the agent in the
+  reset ``info["calibration"]``, while the data stays true.
+
+Randomness (noise, random directions, occluder textures) comes from a generator derived
+from the environment's reset seed and the wrapper's own arguments, so the same seed gives
+the same perturbed stream bit for bit, and two differently configured wrappers in one
+stack draw independent streams. Source buffers are never written: a wrapper that changes
+pixels or samples makes a new array, and a wrapper at its identity level hands the
+observation through untouched.
+"""
+
+from __future__ import annotations
+
+import json
+import zlib
+from typing import Any, ClassVar
+
+import gymnasium as gym
+import numpy as np
+
+from vio_gym.calibration import Calibration
+from vio_gym.errors import PerturbationError
+
+MEASUREMENT = "measurement"
+BELIEF = "belief"
+TARGETS = (MEASUREMENT, BELIEF)
+
+#: Unit axes chosen by the paper's seeds s0, s1, s2 (x, y, z of the frame concerned).
+SEED_AXES = np.eye(3)
+#: Image directions chosen by seeds s0, s1, s2: +u, +v and the (+u, +v) diagonal.
+SEED_IMAGE_DIRECTIONS = np.array([[1.0, 0.0], [0.0, 1.0], [np.sqrt(0.5), np.sqrt(0.5)]])
+_AXIS_NAMES = {"x": 0, "y": 1, "z": 2, "u": 0, "v": 1}
+
+
+class PerturbationWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
+    """Base of the perturbation wrappers (not used directly).
+
+    Subclasses call ``super().__init__(env, **their_kwargs)`` and override the hooks
+    :meth:`_start` (episode begins; the generator and episode seed are ready),
+    :meth:`_observe` (change an observation) and :meth:`_believe` (change the
+    calibration the agent believes). ``target`` is the class's fixed target, or the
+    instance's when the class has both (``ImuNoise``, ``TimeOffset``).
+    """
+
+    target: ClassVar[str] = MEASUREMENT
+
+    def __init__(self, env: gym.Env, **kwargs: Any) -> None:
+        gym.utils.RecordConstructorArgs.__init__(self, **kwargs)
+        gym.Wrapper.__init__(self, env)
+        self._salt = zlib.crc32(
+            (type(self).__name__ + json.dumps(kwargs, sort_keys=True, default=str)).encode()
+        )
+        self._rng: np.random.Generator | None = None
+        self._episode_seed = 0
+        self._frame = 0
+
+    # -- gymnasium API --------------------------------------------------------------
+    def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None):
+        obs, info = self.env.reset(seed=seed, options=options)
+        if seed is not None or self._rng is None:
+            self._episode_seed = _base_seed(self.env, seed)
+            self._rng = np.random.default_rng([self._episode_seed, self._salt])
+        self._frame = 0
+        self._start(obs, info)
+        if "calibration" in info and self.target == BELIEF:
+            info = dict(info)
+            info["calibration"] = self._believe(info["calibration"])
+        return self._observe(obs), info
+
+    def step(self, action: Any):
+        obs, reward, terminated, truncated, info = self.env.step(action)
+        self._frame += 1
+        return self._observe(obs), reward, terminated, truncated, info
+
+    # -- hooks ----------------------------------------------------------------------
+    def _start(self, obs: dict[str, Any], info: dict[str, Any]) -> None:
+        """An episode begins (``self.rng`` and ``self.episode_seed`` are set)."""
+
+    def _observe(self, obs: dict[str, Any]) -> dict[str, Any]:
+        return obs
+
+    def _believe(self, calibration: Calibration) -> Calibration:
+        return calibration
+
+    # -- helpers for subclasses -----------------------------------------------------
+    @property
+    def rng(self) -> np.random.Generator:
+        """This wrapper's generator for the current episode."""
+        if self._rng is None:
+            raise PerturbationError("call reset() before stepping", field=type(self).__name__)
+        return self._rng
+
+    @property
+    def episode_seed(self) -> int:
+        """The reset seed the episode's perturbation derives from (chooses default axes)."""
+        return self._episode_seed
+
+    @property
+    def frame_index(self) -> int:
+        """Index of the observation last returned, counted from reset (0)."""
+        return self._frame
+
+    @property
+    def true_calibration(self) -> Calibration:
+        """The sequence's true calibration (the data's), not the believed one."""
+        return self.env.unwrapped.sequence.calibration
+
+    def axis(self, spec: str | list[float], *, dim: int = 3) -> np.ndarray:
+        """A unit vector from an axis spec: ``"seed"``, ``"random"``, a name or a vector.
+
+        ``"seed"``: the episode seed modulo 3 chooses x, y, z (3-D) or +u, +v and the
+        diagonal (image, ``dim=2``), as the paper's seeds s0, s1, s2 do. ``"random"``: a
+        uniformly distributed unit vector drawn from the wrapper's generator.
+        """
+        return resolve_axis(spec, dim=dim, seed=self._episode_seed, rng=self._rng)
+
+
+def _base_seed(env: gym.Env, seed: int | None) -> int:
+    if seed is not None:
+        return int(seed)
+    base = env.unwrapped.np_random_seed
+    return int(base) if base is not None and base >= 0 else 0
+
+
+def resolve_axis(
+    spec: str | list[float] | tuple[float, ...] | np.ndarray,
+    *,
+    dim: int,
+    seed: int = 0,
+    rng: np.random.Generator | None = None,
+) -> np.ndarray:
+    """Unit vector of an axis spec (see :meth:`PerturbationWrapper.axis`)."""
+    if isinstance(spec, str):
+        if spec == "seed":
+            table = SEED_AXES if dim == 3 else SEED_IMAGE_DIRECTIONS
+            return table[seed % 3].copy()
+        if spec == "random":
+            if rng is None:
+                raise PerturbationError("random axis needs reset() first", field="axis")
+            while True:
+                v = rng.standard_normal(dim)
+                n = float(np.linalg.norm(v))
+                if n > 1e-9:
+                    return v / n
+        name = spec.lstrip("+-")
+        if name in _AXIS_NAMES and _AXIS_NAMES[name] < dim:
+            v = np.zeros(dim)
+            v[_AXIS_NAMES[name]] = -1.0 if spec.startswith("-") else 1.0
+            return v
+        names = "x, y, z" if dim == 3 else "u, v"
+        raise PerturbationError(
+            f"unknown axis {spec!r}; expected 'seed', 'random', {names} or a {dim}-vector",
+            field="axis",
+        )
+    v = np.asarray(spec, dtype=np.float64).reshape(-1)
+    n = float(np.linalg.norm(v)) if v.size == dim else 0.0
+    if v.size != dim or not np.isfinite(n) or n < 1e-12:
+        raise PerturbationError(f"axis must be a non-zero {dim}-vector, got {spec!r}", field="axis")
+    return v / n
+
+
+def check_axis_spec(spec: Any, *, dim: int) -> Any:
+    """Validate an axis spec at construction (``random``/``seed`` resolve at reset)."""
+    if isinstance(spec, str) and spec in ("seed", "random"):
+        return spec
+    resolve_axis(spec, dim=dim)
+    return spec if isinstance(spec, str) else [float(x) for x in spec]
+
+
+def check_number(
+    value: Any,
+    field: str,
+    *,
+    low: float | None = None,
+    high: float | None = None,
+    low_open: bool = False,
+) -> float:
+    """A finite float within ``[low, high]`` (``(low, high]`` with ``low_open``), else error."""
+    if isinstance(value, bool):
+        raise PerturbationError(f"expected a number, got {value!r}", field=field)
+    try:
+        v = float(value)
+    except (TypeError, ValueError):
+        raise PerturbationError(f"expected a number, got {value!r}", field=field) from None
+    if not np.isfinite(v):
+        raise PerturbationError(f"must be finite, got {v}", field=field)
+    if low is not None and (v < low or (low_open and v == low)):
+        op = ">" if low_open else ">="
+        raise PerturbationError(f"must be {op} {low:g}, got {v:g}", field=field)
+    if high is not None and v > high:
+        raise PerturbationError(f"must be <= {high:g}, got {v:g}", field=field)
+    return v
+
+
+def check_choice(value: Any, field: str, choices: tuple[str, ...]) -> str:
+    if value not in choices:
+        raise PerturbationError(f"expected one of {list(choices)}, got {value!r}", field=field)
+    return value
+
+
+def check_cameras(value: Any, field: str = "cameras") -> str | list[int]:
+    """``"all"`` or a list of camera indices."""
+    if value == "all":
+        return value
+    if isinstance(value, int) and not isinstance(value, bool):
+        value = [value]
+    if not isinstance(value, (list, tuple)) or not all(
+        isinstance(i, int) and not isinstance(i, bool) and i >= 0 for i in value
+    ):
+        raise PerturbationError(f"expected 'all' or a list of camera indices, got {value!r}", field=field)
+    return [int(i) for i in value]
+
+
+def camera_indices(spec: str | list[int], calibration: Calibration, field: str = "cameras") -> list[int]:
+    n = len(calibration.cameras)
+    if spec == "all":
+        return list(range(n))
+    bad = [i for i in spec if i >= n]
+    if bad:
+        raise PerturbationError(f"camera index {bad[0]} out of range (rig has {n})", field=field)
+    return list(spec)
+
+
+def stack_of(env: gym.Env) -> list[gym.Env]:
+    """The wrappers around ``env``'s base environment, outermost first."""
+    out = []
+    while isinstance(env, gym.Wrapper):
+        out.append(env)
+        env = env.env
+    return out

@@ -1,0 +1,208 @@
+"""Image and frame-stream perturbations (measurement): photometry, noise, blur, dropped frames.
+
+These are the stressors of image-fuzzing benchmarks (SLAMFuse) and of the paper's
+introduction (low light), which the paper itself does not sweep. They act on both
+cameras alike; a wrapper at its identity level returns the observation untouched, and
+otherwise writes new arrays (source images may be read-only views of a cache).
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import cv2
+import gymnasium as gym
+import numpy as np
+
+from vio_gym.errors import PerturbationError
+from vio_gym.wrappers.base import PerturbationWrapper, check_number
+
+CAMERAS = ("cam0", "cam1")
+
+
+def _with_images(obs: dict[str, Any], images: dict[str, np.ndarray]) -> dict[str, Any]:
+    out = dict(obs)
+    out.update(images)
+    return out
+
+
+class Photometric(PerturbationWrapper):
+    """Change image brightness, contrast and gamma through one lookup table (measurement).
+
+    A grey level ``v`` becomes
+    ``clip(round((255 (v/255)**gamma - 127.5) * contrast + 127.5 + brightness), 0, 255)``:
+    ``gamma > 1`` and ``brightness < 0`` darken (low light), ``contrast < 1`` flattens.
+
+    Args:
+        env: environment whose observations hold ``cam0``/``cam1`` uint8 images.
+        brightness: grey levels added, within +-255.
+        contrast: gain about mid-grey, within [0, 10].
+        gamma: exponent, within (0, 10].
+
+    Example:
+        >>> from vio_gym.wrappers.testing import tiny_env
+        >>> env = Photometric(tiny_env(), brightness=-40.0, gamma=1.5)
+        >>> obs, _ = env.reset(seed=0)
+        >>> int(obs["cam0"].max()) <= 215
+        True
+    """
+
+    def __init__(
+        self, env: gym.Env, brightness: float = 0.0, contrast: float = 1.0, gamma: float = 1.0
+    ) -> None:
+        brightness = check_number(brightness, "brightness", low=-255.0, high=255.0)
+        contrast = check_number(contrast, "contrast", low=0.0, high=10.0)
+        gamma = check_number(gamma, "gamma", low=0.0, high=10.0, low_open=True)
+        super().__init__(env, brightness=brightness, contrast=contrast, gamma=gamma)
+        self.identity = brightness == 0.0 and contrast == 1.0 and gamma == 1.0
+        v = np.arange(256, dtype=np.float64)
+        out = (255.0 * (v / 255.0) ** gamma - 127.5) * contrast + 127.5 + brightness
+        self.table = np.clip(np.rint(out), 0, 255).astype(np.uint8)
+
+    def _observe(self, obs):
+        if self.identity:
+            return obs
+        return _with_images(obs, {c: cv2.LUT(np.ascontiguousarray(obs[c]), self.table) for c in CAMERAS})
+
+
+class ImageNoise(PerturbationWrapper):
+    """Add white Gaussian noise of ``sigma`` grey levels to every pixel (measurement).
+
+    Each camera and frame draws fresh noise from the seeded generator; the result is
+    rounded and clipped to uint8.
+
+    Args:
+        env: environment whose observations hold ``cam0``/``cam1`` uint8 images.
+        sigma: standard deviation in grey levels, within [0, 255].
+
+    Example:
+        >>> from vio_gym.wrappers.testing import tiny_env
+        >>> env = ImageNoise(tiny_env(), sigma=8.0)
+        >>> obs, _ = env.reset(seed=0)
+        >>> clean, _ = env.unwrapped.reset(seed=0)
+        >>> 6.0 < float(np.std(obs["cam0"].astype(float) - clean["cam0"])) < 10.0
+        True
+    """
+
+    def __init__(self, env: gym.Env, sigma: float = 0.0) -> None:
+        sigma = check_number(sigma, "sigma", low=0.0, high=255.0)
+        super().__init__(env, sigma=sigma)
+        self.sigma = sigma
+
+    def _observe(self, obs):
+        if self.sigma == 0.0:
+            return obs
+        out = {}
+        for c in CAMERAS:
+            img = obs[c]
+            noise = self.rng.standard_normal(img.shape, dtype=np.float32)
+            noise *= np.float32(self.sigma)
+            noise += img
+            np.rint(noise, out=noise)
+            np.clip(noise, 0.0, 255.0, out=noise)
+            out[c] = noise.astype(np.uint8)
+        return _with_images(obs, out)
+
+
+class MotionBlur(PerturbationWrapper):
+    """Blur both images along a line of ``length`` pixels at ``angle`` degrees (measurement).
+
+    The kernel is a normalised line segment (a linear motion during the exposure);
+    ``length <= 1`` is the identity. ``angle`` 0 is horizontal, 90 vertical.
+
+    Args:
+        env: environment whose observations hold ``cam0``/``cam1`` uint8 images.
+        length: blur length in pixels, within [0, 101].
+        angle: direction of motion in degrees.
+
+    Example:
+        >>> from vio_gym.wrappers.testing import tiny_env
+        >>> env = MotionBlur(tiny_env(), length=9.0)
+        >>> obs, _ = env.reset(seed=0)
+        >>> clean, _ = env.unwrapped.reset(seed=0)
+        >>> float(np.abs(np.diff(obs["cam0"].astype(float), axis=1)).mean()) < float(np.abs(np.diff(clean["cam0"].astype(float), axis=1)).mean())
+        True
+    """
+
+    def __init__(self, env: gym.Env, length: float = 0.0, angle: float = 0.0) -> None:
+        length = check_number(length, "length", low=0.0, high=101.0)
+        angle = check_number(angle, "angle", low=-360.0, high=360.0)
+        super().__init__(env, length=length, angle=angle)
+        self.length = length
+        self.angle = angle
+        self.kernel = _line_kernel(length, angle) if length > 1.0 else None
+
+    def _observe(self, obs):
+        if self.kernel is None:
+            return obs
+        k = self.kernel
+        return _with_images(
+            obs, {c: cv2.filter2D(obs[c], -1, k, borderType=cv2.BORDER_REFLECT) for c in CAMERAS}
+        )
+
+
+def _line_kernel(length: float, angle: float) -> np.ndarray:
+    size = int(np.ceil(length)) | 1
+    k = np.zeros((size, size), np.float32)
+    c = (size - 1) / 2.0
+    dx, dy = np.cos(np.radians(angle)), -np.sin(np.radians(angle))
+    half = (length - 1.0) / 2.0
+    # sample the segment densely and splat bilinearly, so fractional lengths are smooth
+    for s in np.linspace(-half, half, max(int(length * 8), 2)):
+        x, y = c + s * dx, c + s * dy
+        x0, y0 = int(np.floor(x)), int(np.floor(y))
+        fx, fy = x - x0, y - y0
+        for xi, yi, w in ((x0, y0, (1 - fx) * (1 - fy)), (x0 + 1, y0, fx * (1 - fy)),
+                          (x0, y0 + 1, (1 - fx) * fy), (x0 + 1, y0 + 1, fx * fy)):
+            if 0 <= xi < size and 0 <= yi < size:
+                k[yi, xi] += w
+    return k / k.sum()
+
+
+class FrameDrop(PerturbationWrapper):
+    """Drop camera frames at random with probability ``rate`` each (measurement).
+
+    A dropped frame is never shown: the environment is stepped past it with the agent's
+    last action (its estimate for the frame it last saw), and the dropped frame's IMU
+    samples are delivered with the next frame shown, so the IMU stream stays complete.
+    The first frame of an episode is never dropped. ``info["frames_dropped"]`` counts
+    the frames skipped before the one returned; rewards of skipped frames are summed.
+
+    Args:
+        env: environment whose observations hold ``imu`` rows.
+        rate: drop probability per frame, within [0, 1).
+
+    Example:
+        >>> from vio_gym.wrappers.testing import tiny_env, truth_action
+        >>> env = FrameDrop(tiny_env(), rate=0.5)
+        >>> obs, _ = env.reset(seed=0)
+        >>> obs, _, _, _, info = env.step(truth_action(env, obs["t"]))
+        >>> info["frames_dropped"] >= 0
+        True
+    """
+
+    def __init__(self, env: gym.Env, rate: float = 0.0) -> None:
+        rate = check_number(rate, "rate", low=0.0, high=1.0)
+        if rate >= 1.0:
+            raise PerturbationError(f"must be < 1 (every frame dropped), got {rate:g}", field="rate")
+        super().__init__(env, rate=rate)
+        self.rate = rate
+
+    def step(self, action: Any):
+        if self.rate == 0.0:
+            return super().step(action)
+        skipped: list[np.ndarray] = []
+        total = 0.0
+        while True:
+            obs, reward, terminated, truncated, info = self.env.step(action)
+            self._frame += 1
+            total += float(reward)
+            if terminated or truncated or self.rng.random() >= self.rate:
+                break
+            skipped.append(obs["imu"])
+        if skipped:
+            obs = dict(obs)
+            obs["imu"] = np.concatenate(skipped + [obs["imu"]], axis=0)
+        info = dict(info)
+        info["frames_dropped"] = len(skipped)
+        return obs, total, terminated, truncated, info

@@ -1,0 +1,336 @@
+"""IMU perturbations: bias, white noise and bias random walk, camera-IMU time offset, gaps.
+
+IMU rows are ``[t, wx, wy, wz, ax, ay, az]`` in the body (IMU) frame (rad/s, m/s^2).
+
+Nominal values (the paper's level tables scale these by ``10**x``):
+
+- ``b_a`` = 0.1 m/s^2: the paper's OpenVINS threshold ``10**0.4`` is quoted as
+  b_a ~ 0.2512 m/s^2, which fixes this nominal.
+- ``b_g`` = 0.01 rad/s (0.57 deg/s): our choice, the order of a MEMS gyroscope's
+  zero-rate offset (the Alphasense's BMI085 specifies +-1 deg/s = 0.017 rad/s), and the
+  same bias-to-noise ratio (10 sqrt(Hz)) the paper's accelerometer nominals imply.
+- ``sigma_a`` = 0.01 m/s^2/sqrt(Hz): implied by the paper's sigma_a ~ 0.02512 at
+  ``10**0.4``.
+- ``sigma_g``: the sequence's calibrated gyroscope noise density (vio_gym's default
+  calibration: 1e-3 rad/s/sqrt(Hz)); the paper gives no number to fix it.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+
+from vio_gym.calibration import Calibration
+from vio_gym.errors import PerturbationError
+from vio_gym.wrappers.base import (
+    BELIEF,
+    MEASUREMENT,
+    TARGETS,
+    PerturbationWrapper,
+    check_axis_spec,
+    check_choice,
+    check_number,
+    stack_of,
+)
+
+NOMINAL_ACCEL_BIAS = 0.1  # m/s^2
+NOMINAL_GYRO_BIAS = 0.01  # rad/s
+NOMINAL_ACCEL_NOISE = 0.01  # m/s^2/sqrt(Hz)
+
+SENSORS = ("accel", "gyro")
+_COLUMNS = {"gyro": slice(1, 4), "accel": slice(4, 7)}
+
+
+def _with_imu(obs: dict[str, Any], imu: np.ndarray) -> dict[str, Any]:
+    out = dict(obs)
+    out["imu"] = imu
+    return out
+
+
+class ImuBias(PerturbationWrapper):
+    """Add a constant bias vector to the accelerometer or gyroscope samples (measurement).
+
+    The bias has magnitude ``nominal * 10**x`` (or ``magnitude`` when given; 0 is the
+    identity) and points along ``axis`` in the body frame: ``"seed"`` (default: reset
+    seeds 0, 1, 2 give +x, +y, +z), ``"random"`` (a unit vector drawn from the seeded
+    generator), ``"x"``/``"-y"``/..., or an explicit 3-vector.
+
+    Args:
+        env: environment whose observations hold ``imu`` rows.
+        sensor: ``"accel"`` (m/s^2, nominal 0.1) or ``"gyro"`` (rad/s, nominal 0.01).
+        x: log10 scale of the nominal magnitude.
+        magnitude: the bias norm itself, overriding ``x`` and ``nominal``.
+        nominal: the magnitude at ``x = 0`` (default: the sensor's nominal above).
+        axis: direction of the bias (see above).
+
+    Example:
+        >>> from vio_gym.wrappers.testing import tiny_env
+        >>> env = ImuBias(tiny_env(), sensor="accel", x=0.4, axis="z")
+        >>> obs, info = env.reset(seed=0)
+        >>> round(float(np.linalg.norm(env.bias)), 4)
+        0.2512
+    """
+
+    def __init__(
+        self,
+        env: gym.Env,
+        sensor: str = "accel",
+        x: float = 0.0,
+        magnitude: float | None = None,
+        nominal: float | None = None,
+        axis: str | list[float] = "seed",
+    ) -> None:
+        check_choice(sensor, "sensor", SENSORS)
+        x = check_number(x, "x", low=-10.0, high=10.0)
+        if nominal is not None:
+            nominal = check_number(nominal, "nominal", low=0.0)
+        if magnitude is not None:
+            magnitude = check_number(magnitude, "magnitude", low=0.0)
+        axis = check_axis_spec(axis, dim=3)
+        super().__init__(env, sensor=sensor, x=x, magnitude=magnitude, nominal=nominal, axis=axis)
+        if magnitude is None:
+            if nominal is None:
+                nominal = NOMINAL_ACCEL_BIAS if sensor == "accel" else NOMINAL_GYRO_BIAS
+            magnitude = nominal * 10.0**x
+        self.sensor = sensor
+        self.magnitude = float(magnitude)
+        self._axis_spec = axis
+        self.bias = np.zeros(3)
+
+    def _start(self, obs, info) -> None:
+        self.bias = self.magnitude * self.axis(self._axis_spec)
+
+    def _observe(self, obs):
+        if self.magnitude == 0.0:
+            return obs
+        imu = np.array(obs["imu"], dtype=np.float64, copy=True)
+        imu[:, _COLUMNS[self.sensor]] += self.bias
+        return _with_imu(obs, imu)
+
+
+class ImuNoise(PerturbationWrapper):
+    """Scale the accelerometer or gyroscope noise density by ``10**x``, in data or in belief.
+
+    ``target="measurement"``: white noise is added so the stream's density becomes
+    ``nominal * 10**x``, assuming the data carries ``nominal`` already: the added density
+    is ``nominal * sqrt(10**(2x) - 1)`` (none for ``x <= 0``: noise cannot be removed),
+    per-sample standard deviation ``density * sqrt(rate)``; ``added_density`` sets the
+    added density directly instead. ``random_walk`` (units/s/sqrt(Hz)) adds a bias random
+    walk as well. ``target="belief"``: the agent's calibration states the noise density
+    ``nominal * 10**x`` (the data stays true).
+
+    ``nominal`` defaults to 0.01 m/s^2/sqrt(Hz) for ``accel`` (the paper's) and to the
+    sequence's calibrated density for ``gyro``.
+
+    Args:
+        env: environment whose observations hold ``imu`` rows.
+        sensor: ``"accel"`` or ``"gyro"``.
+        x: log10 scale of the noise density.
+        target: ``"measurement"`` or ``"belief"``.
+        nominal: density at ``x = 0``.
+        added_density: measurement only: the added white-noise density, overriding ``x``.
+        random_walk: measurement only: density of an added bias random walk.
+
+    Example:
+        >>> from vio_gym.wrappers.testing import tiny_env
+        >>> env = ImuNoise(tiny_env(), sensor="gyro", x=1.0, target="belief")
+        >>> obs, info = env.reset(seed=0)
+        >>> float(info["calibration"].imu.gyro_noise_density)
+        0.01
+    """
+
+    def __init__(
+        self,
+        env: gym.Env,
+        sensor: str = "accel",
+        x: float = 0.0,
+        target: str = MEASUREMENT,
+        nominal: float | None = None,
+        added_density: float | None = None,
+        random_walk: float = 0.0,
+    ) -> None:
+        check_choice(sensor, "sensor", SENSORS)
+        check_choice(target, "target", TARGETS)
+        x = check_number(x, "x", low=-10.0, high=10.0)
+        if nominal is not None:
+            nominal = check_number(nominal, "nominal", low=0.0)
+        if added_density is not None:
+            added_density = check_number(added_density, "added_density", low=0.0)
+        random_walk = check_number(random_walk, "random_walk", low=0.0)
+        if target == BELIEF and (added_density is not None or random_walk != 0.0):
+            raise PerturbationError(
+                "added_density and random_walk change the data: use target='measurement'",
+                field="target",
+            )
+        super().__init__(
+            env, sensor=sensor, x=x, target=target, nominal=nominal,
+            added_density=added_density, random_walk=random_walk,
+        )
+        self.sensor = sensor
+        self.target = target
+        self.x = x
+        self._nominal = nominal
+        self._added = added_density
+        self.random_walk = random_walk
+        self.density = 0.0  # added white-noise density (measurement)
+        self._sigma = 0.0
+        self._walk_sigma = 0.0
+        self._walk = np.zeros(3)
+
+    def nominal_density(self) -> float:
+        if self._nominal is not None:
+            return self._nominal
+        if self.sensor == "accel":
+            return NOMINAL_ACCEL_NOISE
+        return self.true_calibration.imu.gyro_noise_density
+
+    def _start(self, obs, info) -> None:
+        if self.target == BELIEF:
+            return
+        if self._added is not None:
+            self.density = self._added
+        else:
+            factor2 = 10.0 ** (2.0 * self.x)
+            self.density = self.nominal_density() * float(np.sqrt(max(factor2 - 1.0, 0.0)))
+        rate = self.true_calibration.imu.rate
+        self._sigma = self.density * float(np.sqrt(rate))
+        self._walk_sigma = self.random_walk / float(np.sqrt(rate))
+        self._walk = np.zeros(3)
+
+    def _observe(self, obs):
+        if self.target == BELIEF or (self._sigma == 0.0 and self._walk_sigma == 0.0):
+            return obs
+        imu = np.array(obs["imu"], dtype=np.float64, copy=True)
+        n = imu.shape[0]
+        cols = _COLUMNS[self.sensor]
+        if self._sigma > 0.0:
+            imu[:, cols] += self._sigma * self.rng.standard_normal((n, 3))
+        if self._walk_sigma > 0.0 and n:
+            steps = self._walk_sigma * self.rng.standard_normal((n, 3))
+            walk = self._walk + np.cumsum(steps, axis=0)
+            imu[:, cols] += walk
+            self._walk = walk[-1].copy()
+        return _with_imu(obs, imu)
+
+    def _believe(self, calibration: Calibration) -> Calibration:
+        key = "accel_noise_density" if self.sensor == "accel" else "gyro_noise_density"
+        value = self.nominal_density() * 10.0**self.x
+        return calibration.replace(imu=calibration.imu.replace(**{key: value}))
+
+
+_IMU_MEASUREMENT = ("ImuBias", "ImuNoise", "ImuGap")
+
+
+class TimeOffset(PerturbationWrapper):
+    """Shift the IMU clock against the camera clock by ``offset`` seconds.
+
+    ``target="measurement"`` (default): an IMU sample taken at camera-clock time ``tau`` is
+    stamped ``tau + offset`` (Kalibr's ``t_imu = t_cam + timeshift``), and each frame
+    delivers the samples whose stamps fall in ``(t_prev, t]``; the calibration still says
+    the clocks agree. The rows come from the sequence (``env.unwrapped.sequence.imu``),
+    so this wrapper must sit inside (be applied before) any other IMU measurement wrapper.
+    ``target="belief"``: the agent's ``calibration.time_offset`` is shifted instead.
+
+    Args:
+        env: a VioEnv (or a stack of belief/image wrappers around one).
+        offset: seconds, within +-1.
+        target: ``"measurement"`` or ``"belief"``.
+
+    Example:
+        >>> from vio_gym.wrappers.testing import tiny_env, truth_action
+        >>> env = TimeOffset(tiny_env(), offset=0.005)
+        >>> obs, info = env.reset(seed=0)
+        >>> obs, *_ = env.step(truth_action(env, obs["t"]))
+        >>> bool(np.all(obs["imu"][:, 0] <= obs["t"]))
+        True
+    """
+
+    def __init__(self, env: gym.Env, offset: float = 0.0, target: str = MEASUREMENT) -> None:
+        offset = check_number(offset, "offset", low=-1.0, high=1.0)
+        check_choice(target, "target", TARGETS)
+        if target == MEASUREMENT:
+            below = [type(w).__name__ for w in stack_of(env) if type(w).__name__ in _IMU_MEASUREMENT
+                     and getattr(w, "target", MEASUREMENT) == MEASUREMENT]
+            if below:
+                raise PerturbationError(
+                    f"TimeOffset re-reads the IMU from the sequence and would undo {below[0]}: "
+                    "apply TimeOffset first",
+                    field="TimeOffset",
+                )
+        super().__init__(env, offset=offset, target=target)
+        self.offset = offset
+        self.target = target
+        self._t_prev = -np.inf
+
+    def _start(self, obs, info) -> None:
+        imu = obs["imu"]
+        self._t_prev = float(imu[0, 0]) - 1e-9 if len(imu) else float(obs["t"])
+        seq_imu = self.env.unwrapped.sequence.imu
+        self._stamps = seq_imu[:, 0] + self.offset
+
+    def _observe(self, obs):
+        if self.target == BELIEF or self.offset == 0.0:
+            return obs
+        t = float(obs["t"])
+        seq_imu = self.env.unwrapped.sequence.imu
+        i0 = int(np.searchsorted(self._stamps, self._t_prev, side="right"))
+        i1 = int(np.searchsorted(self._stamps, t, side="right"))
+        rows = np.array(seq_imu[i0:i1], dtype=np.float64, copy=True)
+        rows[:, 0] = self._stamps[i0:i1]
+        self._t_prev = t
+        return _with_imu(obs, rows)
+
+    def _believe(self, calibration: Calibration) -> Calibration:
+        return calibration.replace(time_offset=calibration.time_offset + self.offset)
+
+
+class ImuGap(PerturbationWrapper):
+    """Drop every IMU sample in one window of ``duration`` seconds (measurement).
+
+    The window starts ``start`` seconds after the first frame; with ``start=None`` the
+    start is drawn uniformly from the seeded generator so that the window lies within the
+    sequence. ``duration = 0`` is the identity.
+
+    Args:
+        env: environment whose observations hold ``imu`` rows.
+        duration: length of the gap in seconds (>= 0).
+        start: seconds after the first frame, or ``None`` (random).
+
+    Example:
+        >>> from vio_gym.wrappers.testing import tiny_env, truth_action
+        >>> env = ImuGap(tiny_env(), duration=0.5, start=0.0)
+        >>> obs, info = env.reset(seed=0)
+        >>> obs, *_ = env.step(truth_action(env, obs["t"]))
+        >>> obs["imu"].shape[0]
+        0
+    """
+
+    def __init__(self, env: gym.Env, duration: float = 0.0, start: float | None = None) -> None:
+        duration = check_number(duration, "duration", low=0.0)
+        if start is not None:
+            start = check_number(start, "start", low=0.0)
+        super().__init__(env, duration=duration, start=start)
+        self.duration = duration
+        self._start_spec = start
+        self.window = (0.0, 0.0)
+
+    def _start(self, obs, info) -> None:
+        t0 = float(obs["t"])
+        if self._start_spec is None:
+            room = max(float(self.env.unwrapped.sequence.duration) - self.duration, 0.0)
+            begin = t0 + float(self.rng.uniform(0.0, room))
+        else:
+            begin = t0 + self._start_spec
+        self.window = (begin, begin + self.duration)
+
+    def _observe(self, obs):
+        if self.duration == 0.0:
+            return obs
+        imu = obs["imu"]
+        t = imu[:, 0]
+        keep = (t < self.window[0]) | (t >= self.window[1])
+        if keep.all():
+            return obs
+        return _with_imu(obs, np.array(imu[keep], dtype=np.float64, copy=True))

@@ -1,0 +1,364 @@
+"""Perturbation specs: build a wrapper stack from data, read the data back from a stack.
+
+A spec is a list of entries, applied in order (the first entry wraps the environment
+first, innermost). An entry is ``{"name": "Occlusion", "rate": 0.3, ...}``, the one-key
+form ``{"Occlusion": {"rate": 0.3}}``, or a bare name for the defaults. A mapping
+``{"ImuBias": {...}, "Occlusion": {...}}`` is one entry per key, and a YAML path holds
+either form (or a mapping with key ``perturbations``).
+
+Units: every argument has one canonical unit (the wrapper's: degrees, centimetres,
+pixels, seconds, fractions). A spec may write a value in another unit, as a string
+(``"5 mm"``, ``"30 %"``) or with the entry's ``unit`` key, which applies to the entry's
+level argument (``{"name": "ExtrinsicRotationError", "angle": 0.01, "unit": "rad"}``).
+An entry may state its ``target`` (``measurement``/``belief``); it must match.
+
+Any problem, an unknown perturbation or argument (with the closest name suggested), a
+unit that does not fit, a level out of range, is one :class:`PerturbationError` that
+names the entry (``[index] Name.argument``) and the file.
+"""
+
+from __future__ import annotations
+
+import difflib
+import inspect
+import itertools
+import math
+import re
+from collections.abc import Mapping
+from dataclasses import dataclass, field
+from os import PathLike
+from pathlib import Path
+from typing import Any
+
+import gymnasium as gym
+
+from vio_gym.errors import PerturbationError
+from vio_gym.wrappers.base import BELIEF, MEASUREMENT, PerturbationWrapper, stack_of
+from vio_gym.wrappers.calibration import (
+    DistortionError,
+    ExtrinsicRotationError,
+    ExtrinsicTranslationError,
+    FocalLengthError,
+    PrincipalPointError,
+)
+from vio_gym.wrappers.image import FrameDrop, ImageNoise, MotionBlur, Photometric
+from vio_gym.wrappers.imu import ImuBias, ImuGap, ImuNoise, TimeOffset
+from vio_gym.wrappers.occlusion import Occlusion
+
+#: Every perturbation, by the name a spec uses.
+PERTURBATIONS: dict[str, type[PerturbationWrapper]] = {
+    cls.__name__: cls
+    for cls in (
+        ImuBias, ImuNoise, ExtrinsicRotationError, ExtrinsicTranslationError, FocalLengthError,
+        PrincipalPointError, DistortionError, Occlusion, TimeOffset, Photometric, ImageNoise,
+        MotionBlur, FrameDrop, ImuGap,
+    )
+}
+
+_ANGLE = {"deg": 1.0, "degree": 1.0, "degrees": 1.0, "rad": 180.0 / math.pi, "mrad": 0.18 / math.pi}
+_CM = {"cm": 1.0, "m": 100.0, "mm": 0.1}
+_PX = {"px": 1.0, "pixel": 1.0, "pixels": 1.0}
+_SECONDS = {"s": 1.0, "ms": 1e-3, "us": 1e-6}
+_FRACTION = {"fraction": 1.0, "%": 0.01, "percent": 0.01}
+_GREY = {"DN": 1.0, "grey": 1.0, "gray": 1.0}
+_METRES = {"m": 1.0, "cm": 0.01, "mm": 0.001}
+_ACCEL = {"m/s^2": 1.0, "m/s2": 1.0}
+_GYRO = {"rad/s": 1.0, "deg/s": math.pi / 180.0}
+_ACCEL_DENSITY = {"m/s^2/sqrt(Hz)": 1.0, "m/s^2/rtHz": 1.0}
+_GYRO_DENSITY = {"rad/s/sqrt(Hz)": 1.0, "rad/s/rtHz": 1.0, "deg/s/sqrt(Hz)": math.pi / 180.0}
+_ACCEL_WALK = {"m/s^3/sqrt(Hz)": 1.0}
+_GYRO_WALK = {"rad/s^2/sqrt(Hz)": 1.0}
+
+# argument -> accepted units (factor to the canonical unit); by sensor where it matters
+_UNITS: dict[str, dict[str, Any]] = {
+    "ImuBias": {"magnitude": {"accel": _ACCEL, "gyro": _GYRO}, "nominal": {"accel": _ACCEL, "gyro": _GYRO}},
+    "ImuNoise": {
+        "nominal": {"accel": _ACCEL_DENSITY, "gyro": _GYRO_DENSITY},
+        "added_density": {"accel": _ACCEL_DENSITY, "gyro": _GYRO_DENSITY},
+        "random_walk": {"accel": _ACCEL_WALK, "gyro": _GYRO_WALK},
+    },
+    "ExtrinsicRotationError": {"angle": _ANGLE},
+    "ExtrinsicTranslationError": {"offset": _CM},
+    "PrincipalPointError": {"offset": _PX},
+    "Occlusion": {"rate": _FRACTION, "depth": _METRES, "speed": _PX},
+    "TimeOffset": {"offset": _SECONDS},
+    "ImuGap": {"duration": _SECONDS, "start": _SECONDS},
+    "FrameDrop": {"rate": _FRACTION},
+    "Photometric": {"brightness": _GREY},
+    "ImageNoise": {"sigma": _GREY},
+    "MotionBlur": {"length": _PX, "angle": _ANGLE},
+}
+#: The argument an entry's ``unit`` key applies to.
+LEVEL_ARGUMENT = {
+    "ImuBias": "magnitude", "ImuNoise": "added_density", "ExtrinsicRotationError": "angle",
+    "ExtrinsicTranslationError": "offset", "PrincipalPointError": "offset", "Occlusion": "rate",
+    "TimeOffset": "offset", "ImuGap": "duration", "FrameDrop": "rate", "ImageNoise": "sigma",
+    "MotionBlur": "length", "FocalLengthError": "scale", "DistortionError": "scale",
+    "Photometric": "brightness",
+}
+_DIMENSIONLESS = ("", "1", "x", "factor", "scale")
+_QUANTITY = re.compile(r"^\s*([-+]?(?:\d+\.?\d*|\.\d+)(?:[eE][-+]?\d+)?)\s*(\S.*?)?\s*$")
+
+
+def arguments_of(name: str) -> list[str]:
+    """Constructor arguments of perturbation ``name`` (without ``env``)."""
+    params = inspect.signature(PERTURBATIONS[name].__init__).parameters
+    return [p for p in params if p not in ("self", "env")]
+
+
+def _suggest(word: str, choices: list[str]) -> str:
+    close = difflib.get_close_matches(word, choices, n=1, cutoff=0.5)
+    if not close:
+        lowered = {c.lower(): c for c in choices}
+        close = difflib.get_close_matches(word.lower(), list(lowered), n=1, cutoff=0.5)
+        close = [lowered[c] for c in close]
+    return f" (did you mean {close[0]!r}?)" if close else ""
+
+
+def _units_for(name: str, arg: str, kwargs: Mapping[str, Any]) -> dict[str, float] | None:
+    table = _UNITS.get(name, {}).get(arg)
+    if table is None:
+        return None
+    if "accel" in table or "gyro" in table:
+        return table[kwargs.get("sensor", "accel")] if kwargs.get("sensor", "accel") in table else None
+    return table
+
+
+def _convert(name: str, arg: str, value: Any, unit: str | None, kwargs: Mapping[str, Any], where: str) -> Any:
+    if isinstance(value, str) and unit is None:
+        m = _QUANTITY.match(value)
+        if m is None:
+            return value  # a word (axis "seed", style "black"): the wrapper validates it
+        value, unit = float(m.group(1)), m.group(2)
+        if unit is None:
+            return value
+    if unit is None:
+        return value
+    units = _units_for(name, arg, kwargs)
+    if units is None:
+        if unit in _DIMENSIONLESS:
+            return value
+        raise PerturbationError(f"is dimensionless, got unit {unit!r}", field=where)
+    if unit not in units:
+        raise PerturbationError(
+            f"wrong unit {unit!r}; expected one of {sorted(units)}{_suggest(unit, list(units))}",
+            field=where,
+        )
+    if isinstance(value, bool) or not isinstance(value, (int, float)):
+        raise PerturbationError(f"expected a number, got {value!r}", field=where)
+    return float(value) * units[unit]
+
+
+@dataclass(frozen=True)
+class Entry:
+    """One validated spec entry: a perturbation name and its canonical arguments."""
+
+    name: str
+    kwargs: dict[str, Any] = field(default_factory=dict)
+    line: int | None = None
+
+    def to_dict(self) -> dict[str, Any]:
+        return {"name": self.name, **self.kwargs}
+
+
+def parse_entry(raw: Any, index: int, *, file: str | None = None, line: int | None = None) -> Entry:
+    """Validate one entry's name, arguments, units and target (not yet its ranges)."""
+    tag = f"[{index}]"
+
+    def fail(message: str, where: str) -> PerturbationError:
+        return PerturbationError(message, file=file, field=where, line=line)
+
+    if isinstance(raw, str):
+        name, args = raw, {}
+    elif isinstance(raw, Mapping) and "name" in raw:
+        args = dict(raw)
+        name = args.pop("name")
+    elif isinstance(raw, Mapping) and len(raw) == 1:
+        name, args = next(iter(raw.items()))
+        args = {} if args is None else args
+        if not isinstance(args, Mapping):
+            raise fail(f"arguments must be a mapping, got {args!r}", f"{tag} {name}")
+        args = dict(args)
+    else:
+        raise fail(
+            "an entry is a perturbation name, {name: ..., args} or {Name: {args}}, "
+            f"got {raw!r}", tag,
+        )
+    if not isinstance(name, str) or name not in PERTURBATIONS:
+        raise fail(
+            f"unknown perturbation {name!r}{_suggest(str(name), list(PERTURBATIONS))}", f"{tag} name"
+        )
+    cls = PERTURBATIONS[name]
+    allowed = arguments_of(name)
+    unit = args.pop("unit", None)
+    if "target" in args and "target" not in allowed:
+        target = args.pop("target")
+        if target != cls.target:
+            raise fail(
+                f"{name} changes the {cls.target}, not the {target!r} "
+                f"(targets: {MEASUREMENT}, {BELIEF})",
+                f"{tag} {name}.target",
+            )
+    unknown = [a for a in args if a not in allowed]
+    if unknown:
+        raise fail(
+            f"unknown argument {unknown[0]!r}{_suggest(unknown[0], allowed)}; "
+            f"{name} takes {allowed}", f"{tag} {name}.{unknown[0]}",
+        )
+    out = {}
+    level = LEVEL_ARGUMENT.get(name)
+    if unit is not None and level not in args:
+        raise fail(f"'unit' applies to {level!r}, which the entry does not set", f"{tag} {name}.unit")
+    for arg, value in args.items():
+        try:
+            out[arg] = _convert(name, arg, value, unit if arg == level else None, args, f"{tag} {name}.{arg}")
+        except PerturbationError as exc:
+            raise fail(exc.message, exc.field) from None
+    return Entry(name, out, line)
+
+
+def _load(spec: Any) -> tuple[list[Any], str | None, list[int | None]]:
+    file = None
+    lines: list[int | None] = []
+    if isinstance(spec, (str, PathLike)):
+        import yaml
+
+        file = str(spec)
+        try:
+            text = Path(spec).read_text(encoding="utf-8")
+        except OSError as exc:
+            raise PerturbationError(f"cannot read spec ({exc.strerror})", file=file) from None
+        try:
+            spec = yaml.safe_load(text)
+            node = yaml.compose(text)
+        except yaml.YAMLError as exc:
+            mark = getattr(exc, "problem_mark", None)
+            raise PerturbationError(
+                f"malformed YAML ({getattr(exc, 'problem', exc)})", file=file,
+                line=mark.line + 1 if mark else None,
+            ) from None
+        if isinstance(spec, Mapping) and "perturbations" in spec:
+            spec = spec["perturbations"]
+            node = next((v for k, v in node.value if k.value == "perturbations"), None)
+        if node is not None and isinstance(node.value, list):
+            lines = [(item[0] if isinstance(item, tuple) else item).start_mark.line + 1 for item in node.value]
+    if spec is None:
+        entries: list[Any] = []
+    elif isinstance(spec, Mapping):
+        entries = [spec] if "name" in spec else [{k: v} for k, v in spec.items()]
+    elif isinstance(spec, (list, tuple)):
+        entries = list(spec)
+    else:
+        raise PerturbationError(f"a spec is a list, a mapping or a YAML path, got {type(spec).__name__}", file=file)
+    lines = lines if len(lines) == len(entries) else [None] * len(entries)
+    return entries, file, lines
+
+
+def parse_spec(spec: Any) -> list[Entry]:
+    """Validated entries of a spec (list, mapping or YAML path); nothing is built."""
+    entries, file, lines = _load(spec)
+    return [parse_entry(raw, i, file=file, line=ln) for i, (raw, ln) in enumerate(zip(entries, lines))]
+
+
+def perturb(env: gym.Env, spec: Any) -> gym.Env:
+    """Wrap ``env`` in the perturbations of ``spec`` (list, mapping or YAML path), in order.
+
+    Example:
+        >>> from vio_gym.wrappers.testing import tiny_env
+        >>> env = perturb(tiny_env(), [{"name": "ImuBias", "sensor": "gyro", "x": 0.4},
+        ...                            {"Occlusion": {"rate": "30 %", "dynamics": 2}}])
+        >>> [e["name"] for e in perturbation_spec(env)]
+        ['ImuBias', 'Occlusion']
+    """
+    entries, file, lines = _load(spec)
+    parsed = [parse_entry(raw, i, file=file, line=ln) for i, (raw, ln) in enumerate(zip(entries, lines))]
+    for i, entry in enumerate(parsed):
+        try:
+            env = PERTURBATIONS[entry.name](env, **entry.kwargs)
+        except PerturbationError as exc:
+            arg = exc.field if exc.field and exc.field not in PERTURBATIONS else None
+            where = f"[{i}] {entry.name}" + (f".{arg.split('.')[-1]}" if arg else "")
+            raise PerturbationError(exc.message, file=file, field=where, line=entry.line) from None
+    return env
+
+
+def perturbation_spec(env: gym.Env) -> list[dict[str, Any]]:
+    """The spec of ``env``'s perturbations, innermost first: ``perturb(base, spec)`` rebuilds it."""
+    out = []
+    for w in reversed(stack_of(env)):
+        if isinstance(w, PerturbationWrapper):
+            kwargs = {k: v for k, v in w._saved_kwargs.items() if k != "env"}
+            out.append({"name": type(w).__name__, **kwargs})
+    return out
+
+
+# -- level tables (scenarios/levels/*.yaml) ----------------------------------------
+
+
+@dataclass(frozen=True)
+class LevelTable:
+    """One parameter's levels: a perturbation, fixed arguments and level axes.
+
+    ``axes`` maps an argument to its levels in the canonical unit; several axes form a
+    grid (occlusion rate x dynamics).
+    """
+
+    parameter: str
+    perturbation: str
+    fixed: dict[str, Any]
+    axes: dict[str, tuple[float, ...]]
+
+    def entries(self) -> list[dict[str, Any]]:
+        """One spec entry per level (grid point), in table order."""
+        names = list(self.axes)
+        return [
+            {"name": self.perturbation, **self.fixed, **dict(zip(names, values))}
+            for values in itertools.product(*(self.axes[n] for n in names))
+        ]
+
+
+def load_levels(path: str | PathLike[str]) -> tuple[dict[str, LevelTable], tuple[int, ...]]:
+    """Read a level-table file (e.g. ``scenarios/levels/paper.yaml``): ``(tables, seeds)``.
+
+    Every level is parsed as a spec entry (names, arguments, units), so a bad table fails
+    here; ranges are checked when the wrappers are built.
+    """
+    import yaml
+
+    file = str(path)
+    try:
+        doc = yaml.safe_load(Path(path).read_text(encoding="utf-8"))
+    except OSError as exc:
+        raise PerturbationError(f"cannot read level tables ({exc.strerror})", file=file) from None
+    except yaml.YAMLError as exc:
+        raise PerturbationError(f"malformed YAML ({exc})", file=file) from None
+    if not isinstance(doc, Mapping) or not isinstance(doc.get("tables"), Mapping):
+        raise PerturbationError("expected a mapping with key 'tables'", file=file, field="tables")
+    seeds = tuple(int(s) for s in doc.get("seeds", [0]))
+    tables = {}
+    for key, t in doc["tables"].items():
+        where = f"tables.{key}"
+        if not isinstance(t, Mapping) or "perturbation" not in t or not isinstance(t.get("levels"), Mapping):
+            raise PerturbationError("needs 'perturbation' and a 'levels' mapping", file=file, field=where)
+        fixed = dict(t.get("fixed") or {})
+        axes = {}
+        for arg, spec in t["levels"].items():
+            unit, values = (spec.get("unit"), spec.get("values")) if isinstance(spec, Mapping) else (None, spec)
+            if not isinstance(values, list) or not values:
+                raise PerturbationError("levels must be a non-empty list", file=file, field=f"{where}.levels.{arg}")
+            converted = []
+            for v in values:
+                entry = {"name": t["perturbation"], **fixed, arg: v}
+                if unit is not None:
+                    entry["unit"] = unit if arg == LEVEL_ARGUMENT.get(t["perturbation"]) else None
+                    entry = {k: val for k, val in entry.items() if val is not None}
+                    if "unit" not in entry:
+                        entry[arg] = f"{v} {unit}"
+                try:
+                    converted.append(parse_entry(entry, 0, file=file).kwargs[arg])
+                except PerturbationError as exc:
+                    raise PerturbationError(exc.message, file=file, field=f"{where}: {exc.field}") from None
+            axes[arg] = tuple(converted)
+        table = LevelTable(str(key), t["perturbation"], fixed, axes)
+        tables[str(key)] = table
+    return tables, seeds
