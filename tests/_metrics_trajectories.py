@@ -64,3 +64,70 @@ def to_evo(tr: Trajectory):
     q = tr.quaternions
     return PoseTrajectory3D(positions_xyz=tr.positions, orientations_quat_wxyz=q[:, [3, 0, 1, 2]],
                             timestamps=np.array(tr.t))
+
+
+# ---- files in the formats vio-gym eval reads --------------------------------------
+
+def write_euroc(path, tr, extra=True):
+    q = tr.quaternions
+    lines = ["#timestamp [ns],p_RS_R_x [m],p_RS_R_y [m],p_RS_R_z [m],q_RS_w [],q_RS_x [],"
+             "q_RS_y [],q_RS_z []" + (",v_x,v_y,v_z,bw_x,bw_y,bw_z,ba_x,ba_y,ba_z" if extra else "")]
+    for ti, pi, qi in zip(tr.t, tr.positions, q):
+        row = [str(int(round(ti * 1e9)))] + [f"{v:.9f}" for v in (*pi, qi[3], qi[0], qi[1], qi[2])]
+        if extra:
+            row += ["0.0"] * 9
+        lines.append(",".join(row))
+    path.write_text("\n".join(lines) + "\n")
+
+
+def write_kitti(path, tr):
+    rows = [" ".join(f"{v:.9e}" for v in T[:3, :].reshape(-1)) for T in tr.T]
+    path.write_text("\n".join(rows) + "\n")
+
+
+def stamp_msg(ts, t):
+    sec = int(np.floor(t))
+    return ts.types["builtin_interfaces/msg/Time"](sec=sec, nanosec=int(round((t - sec) * 1e9)))
+
+
+def write_ros1_bag(path, tr):
+    from rosbags.rosbag1 import Writer
+    from rosbags.typesys import Stores, get_types_from_msg, get_typestore
+
+    ts = get_typestore(Stores.ROS1_NOETIC)
+    ts.register(get_types_from_msg("geometry_msgs/TransformStamped[] transforms",
+                                   "tf2_msgs/msg/TFMessage"))
+    ty = ts.types
+    p, q = tr.positions, tr.quaternions
+    with Writer(path) as w:
+        c_pose = w.add_connection("/pose", "geometry_msgs/msg/PoseStamped", typestore=ts)
+        c_odom = w.add_connection("/odom", "nav_msgs/msg/Odometry", typestore=ts)
+        c_tf = w.add_connection("/tf", "tf2_msgs/msg/TFMessage", typestore=ts)
+        for k, (ti, pi, qi) in enumerate(zip(tr.t, p, q)):
+            hdr = ty["std_msgs/msg/Header"](seq=k, stamp=stamp_msg(ts, ti), frame_id="world")
+            pose = ty["geometry_msgs/msg/Pose"](
+                position=ty["geometry_msgs/msg/Point"](x=pi[0], y=pi[1], z=pi[2]),
+                orientation=ty["geometry_msgs/msg/Quaternion"](x=qi[0], y=qi[1], z=qi[2], w=qi[3]))
+            rec = int(round(ti * 1e9)) + 5_000_000   # record time differs from header.stamp
+            w.write(c_pose, rec, ts.serialize_ros1(
+                ty["geometry_msgs/msg/PoseStamped"](header=hdr, pose=pose), c_pose.msgtype))
+            cov = np.zeros(36)
+            odom = ty["nav_msgs/msg/Odometry"](
+                header=hdr, child_frame_id="base",
+                pose=ty["geometry_msgs/msg/PoseWithCovariance"](pose=pose, covariance=cov),
+                twist=ty["geometry_msgs/msg/TwistWithCovariance"](
+                    twist=ty["geometry_msgs/msg/Twist"](
+                        linear=ty["geometry_msgs/msg/Vector3"](x=0.0, y=0.0, z=0.0),
+                        angular=ty["geometry_msgs/msg/Vector3"](x=0.0, y=0.0, z=0.0)),
+                    covariance=cov))
+            w.write(c_odom, rec, ts.serialize_ros1(odom, c_odom.msgtype))
+            tfs = []
+            for child, dz in (("base", 0.0), ("camera", 1.0)):
+                tfs.append(ty["geometry_msgs/msg/TransformStamped"](
+                    header=hdr, child_frame_id=child,
+                    transform=ty["geometry_msgs/msg/Transform"](
+                        translation=ty["geometry_msgs/msg/Vector3"](x=pi[0], y=pi[1], z=pi[2] + dz),
+                        rotation=ty["geometry_msgs/msg/Quaternion"](x=qi[0], y=qi[1], z=qi[2],
+                                                                    w=qi[3]))))
+            w.write(c_tf, rec, ts.serialize_ros1(ty["tf2_msgs/msg/TFMessage"](transforms=tfs),
+                                                 c_tf.msgtype))

@@ -1,0 +1,153 @@
+"""``vio-gym eval GT EST``: ATE (or RPE) of an estimate against ground truth, like evo_ape.
+
+GT and EST are TUM, EuRoC CSV or KITTI files (detected; ``--format`` forces) or a bag
+topic ``BAG:TOPIC[:CHILD_FRAME]``. KITTI poses carry no time: when either side is
+KITTI, the poses pair by index (both must hold the same number).
+"""
+
+from __future__ import annotations
+
+import argparse
+
+COMMAND = "eval"
+HELP = "ATE/RPE of an estimated trajectory against ground truth (evo_ape-compatible numbers)"
+
+_TITLES = {
+    "se3": "(with SE(3) Umeyama alignment)",
+    "sim3": "(with Sim(3) Umeyama alignment)",
+    "posyaw": "(with 4-DoF position + yaw alignment)",
+    "none": "(not aligned)",
+}
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("gt", metavar="GT", help="ground-truth trajectory file or BAG:TOPIC")
+    parser.add_argument("est", metavar="EST", help="estimated trajectory file or BAG:TOPIC")
+    parser.add_argument("--align", choices=("se3", "sim3", "posyaw", "none"), default="se3",
+                        help="alignment of the estimate (default: se3)")
+    parser.add_argument("--n-align", type=int, default=None, metavar="N",
+                        help="fit the alignment on the first N pairs only")
+    parser.add_argument("--max-diff", type=float, default=0.01, metavar="S",
+                        help="largest time difference of an associated pair (s, default 0.01)")
+    parser.add_argument("--offset", type=float, default=0.0, metavar="S",
+                        help="time offset added to the estimate's stamps (s)")
+    parser.add_argument("--interpolate", action="store_true",
+                        help="interpolate the ground truth at the estimate's stamps")
+    parser.add_argument("--max-gap", type=float, default=1.0, metavar="S",
+                        help="with --interpolate: never bridge GT gaps longer than this (s)")
+    parser.add_argument("--format", choices=("auto", "tum", "euroc", "kitti", "bag"),
+                        default="auto", help="format of both files (default: detect)")
+    parser.add_argument("--gt-format", choices=("auto", "tum", "euroc", "kitti", "bag"),
+                        default=None, help="format of GT (overrides --format)")
+    parser.add_argument("--est-format", choices=("auto", "tum", "euroc", "kitti", "bag"),
+                        default=None, help="format of EST (overrides --format)")
+    parser.add_argument("--relation", choices=("trans", "rot", "both"), default="trans",
+                        help="translation (m), rotation (deg) or both (default: trans)")
+    parser.add_argument("--rpe", type=float, default=None, metavar="DELTA",
+                        help="relative pose error over windows of DELTA instead of ATE")
+    parser.add_argument("--delta-unit", choices=("m", "frames", "s"), default="m",
+                        help="unit of the RPE window (default: m)")
+    parser.add_argument("--all-pairs", action="store_true", help="RPE: use all pairs")
+    parser.add_argument("--json", action="store_true", help="print the result as JSON")
+    parser.add_argument("--plot", metavar="FILE", default=None,
+                        help="save a figure (trajectories and error over time) to FILE")
+
+
+def _load(spec: str, fmt: str):
+    from vio_gym.trajectory_formats import detect_format, read_trajectory
+
+    fmt = detect_format(spec) if fmt == "auto" else fmt
+    return read_trajectory(spec, fmt), fmt
+
+
+def _pair_by_index(gt, est, gt_spec, est_spec):
+    import numpy as np
+
+    from vio_gym.errors import TrajectoryError
+    from vio_gym.trajectory import Trajectory
+
+    if len(gt) != len(est):
+        raise TrajectoryError(
+            f"KITTI poses pair by index, but {gt_spec} has {len(gt)} poses and {est_spec} "
+            f"{len(est)}", file=est_spec)
+    idx = np.arange(len(gt), dtype=np.float64)
+    return Trajectory(idx, gt.T), Trajectory(idx, est.T)
+
+
+def _plot(path, result, title: str) -> None:
+    import io
+
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from vio_gym.atomic import atomic_write
+
+    fig, (ax0, ax1) = plt.subplots(1, 2, figsize=(11, 4.5))
+    ax0.plot(result.p_ref[:, 0], result.p_ref[:, 1], "k-", lw=1.2, label="ground truth")
+    ax0.plot(result.p_est[:, 0], result.p_est[:, 1], "C1-", lw=1.0, label="estimate (aligned)")
+    ax0.set_xlabel("x [m]")
+    ax0.set_ylabel("y [m]")
+    ax0.set_aspect("equal", adjustable="datalim")
+    ax0.legend(loc="best")
+    ax1.plot(result.t - result.t[0], result.errors, "C0-", lw=1.0)
+    ax1.axhline(result.trans.rmse, color="C3", ls="--", lw=1, label=f"rmse {result.trans.rmse:.4f} m")
+    ax1.set_xlabel("t [s]")
+    ax1.set_ylabel("translation error [m]")
+    ax1.legend(loc="best")
+    fig.suptitle(title)
+    fig.tight_layout()
+    fmt = str(path).rsplit(".", 1)[-1].lower() if "." in str(path) else "png"
+    buf = io.BytesIO()
+    fig.savefig(buf, format=fmt, dpi=120)
+    plt.close(fig)
+    atomic_write(path, buf.getvalue())
+
+
+def run(args: argparse.Namespace) -> int:
+    import json
+
+    from vio_gym.errors import TrajectoryError
+    from vio_gym.metrics import ate, rpe
+
+    gt, gt_fmt = _load(args.gt, args.gt_format or args.format)
+    est, est_fmt = _load(args.est, args.est_format or args.format)
+    max_diff, offset = args.max_diff, args.offset
+    if "kitti" in (gt_fmt, est_fmt):
+        gt, est = _pair_by_index(gt, est, args.gt, args.est)
+        max_diff, offset = 0.0, 0.0
+    kw = dict(align=args.align, max_diff=max_diff, offset=offset, n_align=args.n_align,
+              interpolate=args.interpolate, max_gap=args.max_gap)
+    try:
+        if args.rpe is not None:
+            res = rpe(gt, est, delta=args.rpe, delta_unit=args.delta_unit,
+                      all_pairs=args.all_pairs, **kw)
+            name = f"RPE for delta = {args.rpe:g} ({args.delta_unit})"
+        else:
+            res = ate(gt, est, **kw)
+            name = "APE"
+    except TrajectoryError as exc:
+        if exc.file is None:
+            raise TrajectoryError(exc.message, file=f"{args.gt} vs {args.est}",
+                                  field=exc.field) from None
+        raise
+    if args.json:
+        print(json.dumps(res.to_dict(), indent=2))
+    else:
+        sections = {"trans": ("translation part (m)", res.trans),
+                    "rot": ("rotation angle in degrees (deg)", res.rot)}
+        keys = ("trans", "rot") if args.relation == "both" else (args.relation,)
+        blocks = []
+        for k in keys:
+            label, stats = sections[k]
+            blocks.append(f"{name} w.r.t. {label}\n{_TITLES[args.align]}\n\n{stats.format()}")
+        print("\n\n".join(blocks))
+        print(f"\n     pairs\t{res.n_pairs}")
+    if args.plot:
+        if args.rpe is not None:
+            ares = ate(gt, est, **kw)
+        else:
+            ares = res
+        _plot(args.plot, ares, f"{args.est} vs {args.gt} — ATE rmse {ares.trans.rmse:.4f} m")
+    return 0
