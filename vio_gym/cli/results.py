@@ -1,0 +1,34 @@
+"""``vio-gym results OUT``: print the results table of a sweep, or export it."""
+
+from __future__ import annotations
+
+import argparse
+
+COMMAND = "results"
+HELP = "print or export (CSV, Parquet) the results table of a sweep folder"
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("out", help="results folder written by 'vio-gym sweep'")
+    parser.add_argument("--csv", metavar="FILE", help="write the table as CSV")
+    parser.add_argument("--parquet", metavar="FILE", help="write the table as Parquet (needs pyarrow)")
+    parser.add_argument("--all", action="store_true",
+                        help="include runs no longer in the scenario's last plan")
+    parser.add_argument("--status", choices=("ok", "failed", "error"), help="only runs with this status")
+
+
+def run(args: argparse.Namespace) -> int:
+    from vio_gym.report.table import format_table, results_table, write_csv, write_parquet
+    from vio_gym.sweep.store import ResultStore
+
+    with ResultStore(args.out) as store:
+        columns, rows = results_table(store, planned_only=not args.all)
+    if args.status:
+        rows = [r for r in rows if r["status"] == args.status]
+    if args.csv:
+        write_csv(args.csv, columns, rows)
+    if args.parquet:
+        write_parquet(args.parquet, columns, rows)
+    if not (args.csv or args.parquet):
+        print(format_table(columns, rows))
+    return 0

@@ -1,0 +1,283 @@
+"""From the results table to the paper's numbers: level curves, thresholds, coverage,
+relative RMSE and occlusion grids. Pure functions of rows (``ResultStore.rows``)."""
+
+from __future__ import annotations
+
+import math
+from collections import defaultdict
+from collections.abc import Iterable, Sequence
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+#: The paper's 3x3 sensitivity grid, row by row (Fig. "sensitivity grid").
+PAPER_GRID = ("b_a", "b_g", "R_IC", "sigma_a", "sigma_g", "t_IC", "f", "c_p", "k1")
+#: Axis labels of the paper's parameters.
+PAPER_LABELS = {
+    "b_a": r"accelerometer bias $b_a$",
+    "b_g": r"gyroscope bias $b_g$",
+    "R_IC": r"extrinsic rotation $R_{IC}$",
+    "sigma_a": r"accelerometer noise $\sigma_a$",
+    "sigma_g": r"gyroscope noise $\sigma_g$",
+    "t_IC": r"extrinsic translation $t_{IC}$",
+    "f": r"focal length $f$",
+    "c_p": r"principal point $c_p$",
+    "k1": r"radial distortion $k_1$",
+}
+
+
+def metric_value(row: dict[str, Any], metric: str) -> float:
+    """The row's ``metric`` (falling back to ``ate_rmse``), NaN if absent."""
+    for key in (metric, "ate_rmse"):
+        v = row.get(key)
+        if isinstance(v, (int, float)) and not isinstance(v, bool):
+            return float(v)
+    return float("nan")
+
+
+def _is_number(v: Any) -> bool:
+    return isinstance(v, (int, float)) and not isinstance(v, bool)
+
+
+@dataclass
+class Curve:
+    """One estimator's RMSE over one parameter's levels (mean and std over seeds)."""
+
+    label: str
+    parameter: str
+    levels: list[Any]
+    mean: list[float]
+    std: list[float]
+    n: list[int]
+    n_failed: list[int]
+    values: list[list[float]] = field(default_factory=list)
+    failed_values: list[list[float]] = field(default_factory=list)
+
+
+def _nanstats(vals: Sequence[float]) -> tuple[float, float]:
+    a = np.asarray([v for v in vals if math.isfinite(v)], dtype=float)
+    if a.size == 0:
+        return float("nan"), float("nan")
+    return float(a.mean()), float(a.std())
+
+
+def level_order(levels: Iterable[Any], declared: Sequence[Any] | None = None) -> list[Any]:
+    """Levels in the declared order (the scenario's), else sorted (numbers) or as met."""
+    seen: list[Any] = []
+    for v in levels:
+        if v not in seen:
+            seen.append(v)
+    if declared:
+        return [v for v in declared if v in seen] + [v for v in seen if v not in declared]
+    if all(_is_number(v) for v in seen):
+        return sorted(seen)
+    return seen
+
+
+def curves(rows: Sequence[dict], protocol: str, metric: str, parameters: dict[str, dict] | None = None) -> dict[str, list[Curve]]:
+    """``{parameter: [Curve per estimator label]}`` of an ``oat`` protocol."""
+    parameters = parameters or {}
+    groups: dict[tuple[str, str], dict[Any, list[dict]]] = defaultdict(lambda: defaultdict(list))
+    for r in rows:
+        if r.get("protocol") != protocol or r.get("status") == "error" or r.get("parameter") is None:
+            continue
+        groups[(r["parameter"], r["label"])][_key(r.get("level"))].append(r)
+    out: dict[str, list[Curve]] = defaultdict(list)
+    for (par, label), by_level in groups.items():
+        declared = parameters.get(par, {}).get("levels")
+        levels = level_order(by_level, [_key(v) for v in declared] if declared else None)
+        c = Curve(label, par, levels, [], [], [], [])
+        for lv in levels:
+            rs = by_level[lv]
+            vals = [metric_value(r, metric) for r in rs]
+            m, s = _nanstats(vals)
+            c.mean.append(m)
+            c.std.append(s)
+            c.n.append(len(rs))
+            c.n_failed.append(sum(r["status"] == "failed" for r in rs))
+            c.values.append(vals)
+            c.failed_values.append([v for v, r in zip(vals, rs) if r["status"] == "failed"])
+        out[par].append(c)
+    for par in out:
+        out[par].sort(key=lambda c: c.label)
+    return dict(out)
+
+
+def _key(v: Any) -> Any:
+    return tuple(v) if isinstance(v, list) else v
+
+
+def baselines(rows: Sequence[dict], metric: str) -> dict[tuple[str, str, int], float]:
+    """Metric of the unperturbed run per (sequence, label, seed)."""
+    out = {}
+    for r in rows:
+        if r.get("protocol") == "baseline" and r.get("status") != "error":
+            out[(r["sequence"], r["label"], r["seed"])] = metric_value(r, metric)
+    return out
+
+
+def relative(rows: Sequence[dict], metric: str) -> list[float]:
+    """Relative RMSE of every row (NaN where the baseline run is missing)."""
+    from vio_gym.metrics import relative_rmse
+
+    base = baselines(rows, metric)
+    out = []
+    for r in rows:
+        b = base.get((r["sequence"], r["label"], r["seed"]))
+        out.append(float("nan") if b is None else relative_rmse(metric_value(r, metric), b))
+    return out
+
+
+def guess_nominal(levels: Sequence[Any], declared: Any = None) -> float | None:
+    """The unperturbed level: declared, else 0 or 1 if present, else the middle level."""
+    if _is_number(declared):
+        return float(declared)
+    nums = sorted(float(v) for v in levels if _is_number(v))
+    if not nums:
+        return None
+    for cand in (0.0, 1.0):
+        if cand in nums:
+            return cand
+    return nums[len(nums) // 2]
+
+
+@dataclass
+class ThresholdRow:
+    label: str
+    parameter: str
+    nominal: float | None
+    lower: float | None
+    upper: float | None
+    lower_bracket: tuple
+    upper_bracket: tuple
+    nominal_failed: bool
+    n_runs: int
+    n_failed: int
+    coverage_mean: float
+    coverage_min: float
+    rel_rmse_max: float
+    rel_rmse_max_level: Any
+
+
+def summary_rows(
+    rows: Sequence[dict],
+    protocol: str,
+    metric: str,
+    parameters: dict[str, dict] | None = None,
+    factor: float | None = None,
+) -> list[ThresholdRow]:
+    """Failure threshold (with brackets), coverage and worst relative RMSE per
+    estimator label and parameter of an ``oat`` protocol."""
+    from vio_gym.metrics import failure_threshold
+
+    parameters = parameters or {}
+    rel_all = relative(rows, metric)
+    groups: dict[tuple[str, str], list[tuple[dict, float]]] = defaultdict(list)
+    for r, rel in zip(rows, rel_all):
+        if r.get("protocol") == protocol and r.get("status") != "error" and r.get("parameter") is not None:
+            groups[(r["label"], r["parameter"])].append((r, rel))
+    out = []
+    for (label, par), items in sorted(groups.items()):
+        info = parameters.get(par, {})
+        levels = [r.get("level") for r, _ in items]
+        nominal = guess_nominal(info.get("levels") or levels, info.get("nominal"))
+        numeric = nominal is not None and all(_is_number(v) for v in levels)
+        failed = [r["status"] == "failed" for r, _ in items]
+        rels = [rel for _, rel in items]
+        th = None
+        if numeric:
+            kw = {}
+            if factor is not None:
+                kw = {"relative_rmse": [0.0 if math.isnan(x) else x for x in rels], "factor": factor}
+            th = failure_threshold([float(v) for v in levels], failed, nominal, **kw)
+        cov = [float(r["coverage"]) for r, _ in items if _is_number(r.get("coverage"))]
+        # worst relative RMSE: of the per-level mean over seeds
+        by_level: dict[Any, list[float]] = defaultdict(list)
+        for (r, rel) in items:
+            if math.isfinite(rel):
+                by_level[_key(r.get("level"))].append(rel)
+        worst_level, worst = None, float("nan")
+        for lv, vals in by_level.items():
+            m = float(np.mean(vals))
+            if not math.isfinite(worst) or m > worst:
+                worst_level, worst = lv, m
+        out.append(
+            ThresholdRow(
+                label=label,
+                parameter=par,
+                nominal=nominal,
+                lower=None if th is None else th.lower,
+                upper=None if th is None else th.upper,
+                lower_bracket=(None, None) if th is None else tuple(th.lower_bracket),
+                upper_bracket=(None, None) if th is None else tuple(th.upper_bracket),
+                nominal_failed=False if th is None else th.nominal_failed,
+                n_runs=len(items),
+                n_failed=sum(failed),
+                coverage_mean=float(np.mean(cov)) if cov else float("nan"),
+                coverage_min=float(np.min(cov)) if cov else float("nan"),
+                rel_rmse_max=worst,
+                rel_rmse_max_level=worst_level,
+            )
+        )
+    return out
+
+
+@dataclass
+class Heatmap:
+    """Mean metric over seeds on a two-axis grid, for one estimator label."""
+
+    label: str
+    row_axis: str
+    col_axis: str
+    row_levels: list[Any]
+    col_levels: list[Any]
+    mean: np.ndarray  # (rows, cols), NaN where no run
+    failed: np.ndarray  # (rows, cols) number of failed runs
+    n: np.ndarray  # (rows, cols) number of runs
+
+
+def heatmaps(rows: Sequence[dict], protocol: str, metric: str, axes: Sequence[tuple[str, Sequence[Any]]]) -> list[Heatmap]:
+    """One :class:`Heatmap` per estimator label of a two-axis ``grid`` protocol."""
+    if len(axes) != 2:
+        return []
+    (ra, rl), (ca, cl) = axes
+    rl, cl = list(rl), list(cl)
+    by_label: dict[str, list[dict]] = defaultdict(list)
+    for r in rows:
+        if r.get("protocol") == protocol and r.get("status") != "error" and isinstance(r.get("axes"), dict):
+            by_label[r["label"]].append(r)
+    out = []
+    for label, rs in sorted(by_label.items()):
+        vals: dict[tuple[int, int], list[float]] = defaultdict(list)
+        fails: dict[tuple[int, int], int] = defaultdict(int)
+        for r in rs:
+            a = r["axes"]
+            if a.get(ra) not in rl or a.get(ca) not in cl:
+                continue
+            ij = (rl.index(a[ra]), cl.index(a[ca]))
+            vals[ij].append(metric_value(r, metric))
+            fails[ij] += r["status"] == "failed"
+        mean = np.full((len(rl), len(cl)), np.nan)
+        failed = np.zeros((len(rl), len(cl)), dtype=int)
+        n = np.zeros((len(rl), len(cl)), dtype=int)
+        for ij, v in vals.items():
+            mean[ij] = _nanstats(v)[0]
+            failed[ij] = fails[ij]
+            n[ij] = len(v)
+        out.append(Heatmap(label, ra, ca, rl, cl, mean, failed, n))
+    return out
+
+
+def worst_runs(rows: Sequence[dict], protocol: str, metric: str) -> dict[tuple[str, str], dict]:
+    """The run with the largest metric per (label, parameter) of a protocol."""
+    out: dict[tuple[str, str], dict] = {}
+    for r in rows:
+        if r.get("protocol") != protocol or r.get("status") == "error" or r.get("parameter") is None:
+            continue
+        v = metric_value(r, metric)
+        key = (r["label"], r["parameter"])
+        best = out.get(key)
+        if best is None or (math.isfinite(v) and not (metric_value(best, metric) >= v)):
+            out[key] = r
+    return out

@@ -1,0 +1,188 @@
+"""Execute one run in this process: environment + perturbations + estimator + episode.
+
+:func:`execute_run` never raises for a problem of the run itself: it returns a
+:class:`RunRecord` whose status says what happened (``ok``, ``failed`` by the failure
+rule or by an estimator exception, ``error`` when the run could not be set up). A crash
+of native code kills the process; :func:`vio_gym.sweep.isolation.run_isolated` records
+that case.
+"""
+
+from __future__ import annotations
+
+import importlib
+import platform
+import sys
+import time
+import traceback
+from functools import lru_cache
+from typing import Any
+
+from vio_gym.errors import EstimatorError, VioGymError
+from vio_gym.sweep.spec import RunRecord, RunSpec, thaw
+
+
+@lru_cache(maxsize=1)
+def versions() -> dict[str, str]:
+    """Versions of vio_gym, Python, the main libraries and the host that ran a run."""
+    from importlib import metadata
+
+    out = {"vio_gym": _version("vio-gym"), "python": platform.python_version(), "host": platform.node()}
+    for dist in ("numpy", "scipy", "gymnasium", "opencv-python-headless"):
+        try:
+            out[dist] = metadata.version(dist)
+        except metadata.PackageNotFoundError:
+            pass
+    return out
+
+
+def _version(dist: str) -> str:
+    from importlib import metadata
+
+    try:
+        return metadata.version(dist)
+    except metadata.PackageNotFoundError:
+        import vio_gym
+
+        return vio_gym.__version__
+
+
+def make_run_estimator(name: str, config: dict[str, Any]) -> Any:
+    """The estimator of a run: a registered name, or ``module:Class`` (not registered)."""
+    if ":" in name:
+        module, _, attr = name.partition(":")
+        try:
+            cls = getattr(importlib.import_module(module), attr)
+        except (ImportError, AttributeError) as exc:
+            raise EstimatorError(f"cannot load estimator {name!r} ({exc})", field="estimator") from None
+        return cls(**config)
+    from vio_gym.estimators import make_estimator
+
+    return make_estimator(name, **config)
+
+
+def make_run_env(spec: RunSpec) -> Any:
+    """The (perturbed) environment of a run."""
+    from vio_gym.env import VioEnv
+
+    env = VioEnv(spec.sequence, sequence_options=thaw(spec.sequence_options), **thaw(spec.failure_rule))
+    if spec.perturbations:
+        from vio_gym.wrappers import perturb
+
+        env = perturb(env, thaw(spec.perturbations))
+    return env
+
+
+def _short_exc(exc: BaseException) -> str:
+    if isinstance(exc, VioGymError):
+        return str(exc)
+    frames = traceback.extract_tb(exc.__traceback__)
+    where = f" at {frames[-1].filename.rsplit('/', 1)[-1]}:{frames[-1].lineno}" if frames else ""
+    return f"{type(exc).__name__}: {exc}{where}"
+
+
+def _float(x: Any) -> Any:
+    try:
+        return float(x)
+    except (TypeError, ValueError):
+        return x
+
+
+def execute_run(spec: RunSpec) -> RunRecord:
+    """Run ``spec`` here and now; see the module docstring for the statuses."""
+    started = time.time()
+    env = estimator = None
+    stage = "environment"
+    try:
+        env = make_run_env(spec)
+        pert_spec: list = []
+        if spec.perturbations:
+            from vio_gym.wrappers import perturbation_spec
+
+            pert_spec = perturbation_spec(env)
+        stage = "estimator"
+        estimator = make_run_estimator(spec.estimator, thaw(spec.estimator_config))
+        stage = "episode"
+        from vio_gym.run.episode import run_episode
+
+        result = run_episode(env, estimator, seed=spec.seed)
+        stage = "scoring"
+        truth = body_truth(env.unwrapped.sequence)
+    except Exception as exc:  # noqa: BLE001 - every setup problem becomes a recorded error
+        return RunRecord(
+            spec=spec,
+            status="error",
+            reason=f"{stage}: {_short_exc(exc)}",
+            versions=versions(),
+            started=started,
+            finished=time.time(),
+        )
+    finally:
+        for obj in (estimator, env):
+            if obj is not None:
+                try:
+                    obj.close()
+                except Exception:  # noqa: BLE001, S110 - closing must not hide the result
+                    pass
+    return record_from_episode(spec, result, pert_spec, started, truth)
+
+
+def body_truth(sequence: Any) -> Any:
+    """The sequence's ground truth as body poses ``T_W_B = T_W_G @ T_G_B`` (or None)."""
+    from vio_gym.geometry import inv_T
+
+    gt = getattr(sequence, "ground_truth", None)
+    if gt is None or len(gt.t) < 2:
+        return None
+    return gt.transform(right=inv_T(sequence.calibration.T_B_G))
+
+
+def _truth_at(truth: Any, times: Any) -> Any:
+    if truth is None or times is None or len(times) == 0:
+        return None
+    inside = times[(times >= truth.t[0]) & (times <= truth.t[-1])]
+    return truth.interpolate(inside) if inside.size else None
+
+
+def record_from_episode(
+    spec: RunSpec, result: Any, pert_spec: list, started: float, truth: Any = None
+) -> RunRecord:
+    """The record of a finished episode (a :class:`vio_gym.run.EpisodeResult`).
+
+    ``truth`` (body poses) is sampled at the estimate's times, for the report's plots.
+    """
+    failure = result.failure
+    reason = None
+    failure_time = None
+    if failure is not None:
+        detail = failure.detail or ""
+        reason = f"{failure.reason}: {detail}" if detail else str(failure.reason)
+        if result.exception:
+            last = [ln for ln in result.exception.strip().splitlines() if ln.strip()][-1:]
+            reason += f" ({last[0].strip()})" if last and last[0].strip() not in reason else ""
+        failure_time = float(failure.time)
+    metrics = {k: _float(v) for k, v in dict(result.metrics).items() if not isinstance(v, str)}
+    diagnostics = dict(result.diagnostics_summary or {})
+    trajectory = result.final if result.final is not None and len(result.final) else result.online
+    if trajectory is not None and len(trajectory) == 0:
+        trajectory = None
+    ground_truth = _truth_at(truth, None if trajectory is None else trajectory.t)
+    return RunRecord(
+        spec=spec,
+        status="failed" if failure is not None else "ok",
+        reason=reason,
+        failure_time=failure_time,
+        metrics=metrics,
+        diagnostics={k: _float(v) for k, v in diagnostics.items()},
+        perturbation_spec=tuple(pert_spec),
+        versions=versions(),
+        started=started,
+        finished=time.time(),
+        trajectory=trajectory,
+        ground_truth=ground_truth,
+    )
+
+
+if __name__ == "__main__":  # pragma: no cover - manual check of one run
+    import json
+
+    print(json.dumps(execute_run(RunSpec.from_dict(json.loads(sys.argv[1]))).to_json_dict(), indent=2))
