@@ -92,9 +92,18 @@ def closest_topic(name: str, topics: list[str]) -> str | None:
 
 
 def missing_topic_error(name: str, role: str, topics: Mapping[str, str | None], file: str | None) -> BagError:
-    """The error for a topic that is not in the bag: lists what exists and the closest match."""
+    """The error for a topic that is not in the bag: lists what exists and the closest match.
+
+    The closest match is looked for among topics of the role's message type first (and,
+    for a camera, on the same side: left/0 or right/1), then among all topics.
+    """
     names = sorted(topics)
-    close = closest_topic(name, names)
+    allowed = {"cam0": (IMAGE, COMPRESSED), "cam1": (IMAGE, COMPRESSED), "imu": (IMU,)}.get(role, POSE_TYPES)
+    typed = [t for t in names if topics[t] in allowed]
+    if role in ("cam0", "cam1"):
+        side = [t for t in typed if _camera_side(t) == int(role[-1])]
+        typed = side or typed
+    close = closest_topic(name, typed) or (typed[0] if len(typed) == 1 else None) or closest_topic(name, names)
     listing = ", ".join(f"{t} [{(topics[t] or '?').replace('/msg/', '/')}]" for t in names) or "none"
     hint = f"; closest match: {close}" if close else ""
     return BagError(f"topic {name!r} not in bag{hint}; topics: {listing}", file=file, field=f"topics.{role}")

@@ -1,0 +1,76 @@
+"""``vio-gym cerberus ...``: the CERBERUS catalog and its active-locomotion segments."""
+
+from __future__ import annotations
+
+import argparse
+
+COMMAND = "cerberus"
+HELP = "CERBERUS archive: cut active-locomotion segments by ground-truth speed, list seq0..seq7."
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    sub = parser.add_subparsers(dest="verb", metavar="VERB", required=True)
+    seg = sub.add_parser("segments", help="cut active segments from ground truth and show the seq0..seq7 catalog")
+    seg.add_argument("--archive", help="archive folder (default: $VIO_GYM_CERBERUS or the config file)")
+    seg.add_argument("--ground-truth", "--gt", dest="gt", nargs="+",
+                     help="cut these ground-truth files (TUM/CSV) instead of an archive")
+    seg.add_argument("--min-speed", type=float, default=None, help="m/s (default 0.15)")
+    seg.add_argument("--smooth", type=float, default=None, help="speed averaging window, s (default 2)")
+    seg.add_argument("--max-gap", type=float, default=None, help="pauses bridged, s (default 5)")
+    seg.add_argument("--min-duration", type=float, default=None, help="s (default 60)")
+    seg.add_argument("--max-duration", type=float, default=None, help="s (default 240; 0: no cap)")
+    seg.add_argument("--json", action="store_true", help="print JSON")
+    sub.add_parser("list", help="list the catalog's sequence names")
+
+
+def _rule(args):
+    from vio_gym.data.cerberus import SegmentRule
+
+    kw = {k: getattr(args, k) for k in ("min_speed", "smooth", "max_gap", "min_duration", "max_duration")
+          if getattr(args, k) is not None}
+    if kw.get("max_duration") == 0:
+        kw["max_duration"] = None
+    return SegmentRule(**kw)
+
+
+def run(args: argparse.Namespace) -> int:
+    import json
+    from dataclasses import asdict
+    from pathlib import Path
+
+    from vio_gym.data import cerberus
+
+    if args.verb == "list":
+        for n in cerberus.sequence_names():
+            print(f"cerberus/{n}")
+        return 0
+    rule = _rule(args)
+    out: dict = {"rule": asdict(rule), "segments": [], "catalog": []}
+    if args.gt:
+        from vio_gym.data.groundtruth import read_ground_truth
+
+        by_robot = {}
+        for f in args.gt:
+            name = Path(f).stem
+            by_robot[name] = cerberus.cut_segments(read_ground_truth(f), rule, robot=name)
+            out["segments"].extend(s.to_dict() for s in by_robot[name])
+        chosen = cerberus.select_sequences(by_robot)[: cerberus.N_SEQUENCES]
+    else:
+        entries = cerberus.catalog(args.archive, rule)
+        chosen = [s for _m, s in entries]
+        out["segments"] = [s.to_dict() for s in chosen]
+    out["catalog"] = [{"name": f"cerberus/seq{i}"} | s.to_dict() for i, s in enumerate(chosen)]
+    if args.json:
+        print(json.dumps(out, indent=2))
+        return 0
+    r = rule
+    print(f"rule: speed >= {r.min_speed} m/s (averaged over {r.smooth} s), pauses < {r.max_gap} s bridged, "
+          f"length >= {r.min_duration} s, capped at {r.max_duration} s")
+    print(f"{'sequence':<16} {'robot':<16} {'t0':>16} {'t1':>16} {'dur s':>8} {'dist m':>8} {'v m/s':>6}")
+    total = 0.0
+    for c in out["catalog"]:
+        total += c["duration"]
+        print(f"{c['name']:<16} {c['robot']:<16} {c['t0']:>16.3f} {c['t1']:>16.3f} {c['duration']:>8.1f} "
+              f"{c['distance']:>8.1f} {c['mean_speed']:>6.2f}")
+    print(f"{len(out['catalog'])} sequences, {total / 60:.1f} min in total")
+    return 0

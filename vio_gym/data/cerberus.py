@@ -1,0 +1,293 @@
+"""The CERBERUS DARPA SubT Final dataset (ANYmal C robots, Alphasense Core, Louisville Mega Cavern).
+
+The archive cannot be downloaded by vio_gym: the user gives its local path once, by
+option (``archive=``), environment variable ``VIO_GYM_CERBERUS``, or the config file
+``$VIO_GYM_CONFIG`` / ``~/.config/vio_gym/config.yaml`` (key ``cerberus: {archive: PATH}``).
+
+Layout. If the archive root holds ``cerberus.yaml`` it lists the missions::
+
+    missions:
+      - robot: anymal_1
+        bags: ["anymal_1/*.bag"]             # globs relative to the root (split bags)
+        ground_truth: anymal_1/compslam_post.tum
+        calibration: anymal_1/alphasense.yaml  # Sevensense or Kalibr
+        imu_calibration: null
+    topics: cerberus                         # preset or {cam0, cam1, imu}
+    T_B_G: [[...4x4...]]                     # robot base in the IMU frame, if known
+
+Without it every sub-folder with ``.bag`` files is one robot's mission; its ground truth
+is the first ``*compslam*post*`` ``.tum``/``.txt``/``.csv`` file (else any ``.tum``), its
+calibration the first YAML in a dialect vio_gym reads. Bags whose name contains
+``compslam`` are ground-truth bags and are not read as sensor bags.
+
+Sequences ``seq0``..``seq7``: the paper curated eight "active locomotion" segments
+(~22 min) by hand; here they are re-derived from the ground truth by
+:func:`cut_segments` (speed above a threshold, short pauses bridged, a minimum length),
+then the two longest segments of each robot (robots in name order, segments in time
+order) become seq0..seq7. ``vio-gym cerberus segments`` prints them and their rule.
+Ground truth is the robot base in the DARPA frame at LiDAR times, so a sequence carries
+``T_B_G`` (identity unless given) and metrics should interpolate.
+"""
+
+from __future__ import annotations
+
+import os
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from vio_gym.errors import SequenceError
+from vio_gym.trajectory import Trajectory
+
+ENV_VAR = "VIO_GYM_CERBERUS"
+N_SEQUENCES = 8
+SEGMENTS_PER_ROBOT = 2
+
+
+@dataclass(frozen=True)
+class SegmentRule:
+    """How "active locomotion" is cut from a mission's ground truth.
+
+    Args:
+        min_speed: a pose is active when the smoothed speed is at least this (m/s).
+        smooth: width of the moving-average window of the speed (s).
+        max_gap: inactive stretches shorter than this inside activity are bridged (s).
+        min_duration: shorter active segments are dropped (s).
+        max_duration: longer segments are cut to this length from their start (s; None: no cap).
+    """
+
+    min_speed: float = 0.15
+    smooth: float = 2.0
+    max_gap: float = 5.0
+    min_duration: float = 60.0
+    max_duration: float | None = 240.0
+
+
+@dataclass(frozen=True)
+class Segment:
+    """One active segment: ``[t0, t1]`` in ground-truth seconds."""
+
+    t0: float
+    t1: float
+    distance: float
+    mean_speed: float
+    robot: str = ""
+
+    @property
+    def duration(self) -> float:
+        return self.t1 - self.t0
+
+    def to_dict(self) -> dict[str, Any]:
+        return asdict(self) | {"duration": self.duration}
+
+
+@dataclass(frozen=True)
+class Mission:
+    """One robot's recording in the archive."""
+
+    robot: str
+    bags: tuple[Path, ...]
+    ground_truth: Path
+    calibration: Path | None
+    imu_calibration: Path | None = None
+    options: dict[str, Any] = field(default_factory=dict)
+
+
+def speed_profile(gt: Trajectory, smooth: float = 2.0) -> np.ndarray:
+    """(N,) speed of the ground truth (m/s), moving-averaged over ``smooth`` seconds."""
+    if len(gt) < 2:
+        return np.zeros(len(gt))
+    p = gt.positions
+    t = gt.t
+    v = np.linalg.norm(np.gradient(p, t, axis=0), axis=1)
+    if smooth <= 0:
+        return v
+    cd = np.concatenate([[0.0], np.cumsum(np.diff(t) * 0.5 * (v[1:] + v[:-1]))])  # integral of speed
+    lo = np.clip(t - smooth / 2, t[0], t[-1])
+    hi = np.clip(t + smooth / 2, t[0], t[-1])
+    width = np.maximum(hi - lo, 1e-9)
+    return (np.interp(hi, t, cd) - np.interp(lo, t, cd)) / width
+
+
+def cut_segments(gt: Trajectory, rule: SegmentRule | None = None, *, robot: str = "") -> list[Segment]:
+    """Active-locomotion segments of a mission, in time order (see :class:`SegmentRule`)."""
+    rule = rule or SegmentRule()
+    if len(gt) < 2:
+        return []
+    t = gt.t
+    active = speed_profile(gt, rule.smooth) >= rule.min_speed
+    runs: list[list[float]] = []
+    i = 0
+    n = len(t)
+    while i < n:
+        if not active[i]:
+            i += 1
+            continue
+        j = i
+        while j + 1 < n and active[j + 1]:
+            j += 1
+        if runs and t[i] - runs[-1][1] < rule.max_gap:
+            runs[-1][1] = t[j]
+        else:
+            runs.append([t[i], t[j]])
+        i = j + 1
+    cd = gt.cumulative_distance()
+    out = []
+    for t0, t1 in runs:
+        if rule.max_duration is not None and t1 - t0 > rule.max_duration:
+            t1 = t0 + rule.max_duration
+        if t1 - t0 < rule.min_duration:
+            continue
+        dist = float(np.interp(t1, t, cd) - np.interp(t0, t, cd))
+        out.append(Segment(float(t0), float(t1), dist, dist / (t1 - t0), robot))
+    return out
+
+
+def select_sequences(segments_by_robot: dict[str, list[Segment]], *, per_robot: int = SEGMENTS_PER_ROBOT) -> list[Segment]:
+    """The catalog: the ``per_robot`` longest segments of each robot, robot then time order."""
+    out: list[Segment] = []
+    for robot in sorted(segments_by_robot):
+        segs = sorted(segments_by_robot[robot], key=lambda s: (-s.duration, s.t0))[:per_robot]
+        out.extend(sorted(segs, key=lambda s: s.t0))
+    return out
+
+
+# -- the archive -----------------------------------------------------------------------
+def archive_root(archive: str | os.PathLike[str] | None = None) -> Path:
+    """The archive folder from the option, ``VIO_GYM_CERBERUS`` or the config file."""
+    if archive is None:
+        archive = os.environ.get(ENV_VAR)
+    if archive is None:
+        cfg = Path(os.environ.get("VIO_GYM_CONFIG") or Path.home() / ".config" / "vio_gym" / "config.yaml")
+        if cfg.is_file():
+            import yaml
+
+            try:
+                d = yaml.safe_load(cfg.read_text(encoding="utf-8")) or {}
+            except yaml.YAMLError as exc:
+                raise SequenceError(f"malformed YAML ({exc})", file=cfg) from None
+            archive = (d.get("cerberus") or {}).get("archive") if isinstance(d, dict) else None
+    if archive is None:
+        raise SequenceError(
+            f"CERBERUS archive not configured: pass archive=PATH, set {ENV_VAR}=PATH, or put "
+            "'cerberus: {archive: PATH}' in ~/.config/vio_gym/config.yaml",
+            field="archive",
+        )
+    root = Path(archive).expanduser()
+    if not root.is_dir():
+        raise SequenceError("CERBERUS archive folder not found", file=root, field="archive")
+    return root
+
+
+def _first(paths: list[Path]) -> Path | None:
+    return sorted(paths)[0] if paths else None
+
+
+def find_missions(root: Path) -> list[Mission]:
+    """The missions of the archive (from ``cerberus.yaml`` or by discovery)."""
+    import yaml
+
+    cfg = root / "cerberus.yaml"
+    if cfg.is_file():
+        try:
+            d = yaml.safe_load(cfg.read_text(encoding="utf-8")) or {}
+        except yaml.YAMLError as exc:
+            raise SequenceError(f"malformed YAML ({exc})", file=cfg) from None
+        missions = []
+        common = {k: d[k] for k in ("topics", "T_B_G") if k in d}
+        for i, m in enumerate(d.get("missions") or []):
+            where = f"missions[{i}]"
+            for key in ("robot", "bags", "ground_truth"):
+                if key not in m:
+                    raise SequenceError("missing key", file=cfg, field=f"{where}.{key}")
+            bags = [Path(p) for g in m["bags"] for p in sorted(root.glob(g))]
+            if not bags:
+                raise SequenceError(f"no bag matches {m['bags']}", file=cfg, field=f"{where}.bags")
+            opts = common | {k: m[k] for k in ("topics", "T_B_G") if k in m}
+            missions.append(Mission(
+                robot=str(m["robot"]), bags=tuple(bags), ground_truth=root / m["ground_truth"],
+                calibration=root / m["calibration"] if m.get("calibration") else None,
+                imu_calibration=root / m["imu_calibration"] if m.get("imu_calibration") else None,
+                options=opts,
+            ))
+        return missions
+    from vio_gym.data.calibration_files import calibration_dialect
+    from vio_gym.data.kalibr import read_yaml
+
+    missions = []
+    for sub in sorted(p for p in root.iterdir() if p.is_dir()):
+        files = [p for p in sub.rglob("*") if p.is_file()]
+        bags = sorted(p for p in files if p.suffix == ".bag" and "compslam" not in p.name.lower())
+        if not bags:
+            continue
+        gts = [p for p in files if p.suffix.lower() in (".tum", ".txt", ".csv")
+               and "compslam" in p.name.lower() and "post" in p.name.lower()]
+        gt = _first(gts) or _first([p for p in files if p.suffix.lower() == ".tum"])
+        if gt is None:
+            raise SequenceError("no ground truth (*compslam*post*.tum/.csv) in mission folder", file=sub)
+        cal = None
+        for y in sorted(p for p in files if p.suffix.lower() in (".yaml", ".yml")):
+            try:
+                if calibration_dialect(read_yaml(y)) in ("kalibr", "sevensense"):
+                    cal = y
+                    break
+            except Exception:  # an unrelated or broken YAML is not a calibration candidate
+                continue
+        missions.append(Mission(robot=sub.name, bags=tuple(bags), ground_truth=gt, calibration=cal))
+    if not missions:
+        raise SequenceError("no mission folders with .bag files in the CERBERUS archive", file=root)
+    return missions
+
+
+def catalog(archive: str | os.PathLike[str] | None = None, rule: SegmentRule | None = None) -> list[tuple[Mission, Segment]]:
+    """``(mission, segment)`` of seq0..seq7 (fewer if the archive yields fewer segments)."""
+    from vio_gym.data.groundtruth import read_ground_truth
+
+    root = archive_root(archive)
+    missions = {m.robot: m for m in find_missions(root)}
+    by_robot = {r: cut_segments(read_ground_truth(m.ground_truth), rule, robot=r) for r, m in missions.items()}
+    per_robot = max(SEGMENTS_PER_ROBOT, -(-N_SEQUENCES // max(len(missions), 1)))
+    chosen = select_sequences(by_robot, per_robot=per_robot)[:N_SEQUENCES]
+    return [(missions[s.robot], s) for s in chosen]
+
+
+def sequence_names() -> list[str]:
+    return [f"seq{i}" for i in range(N_SEQUENCES)]
+
+
+def open_sequence(name: str, *, archive: str | os.PathLike[str] | None = None,
+                  rule: SegmentRule | dict[str, Any] | None = None, **options: Any):
+    """Open ``cerberus/seqK``: the K-th catalog segment as a bag sequence (options pass on)."""
+    from vio_gym.data.rosbag import BagSequence
+
+    if name not in sequence_names():
+        raise SequenceError(f"unknown CERBERUS sequence {name!r}; known: {', '.join(sequence_names())}", field="sequence")
+    if isinstance(rule, dict):
+        rule = SegmentRule(**rule)
+    k = int(name[3:])
+    entries = catalog(archive, rule)
+    if k >= len(entries):
+        raise SequenceError(
+            f"the archive yields only {len(entries)} active segments; {name} does not exist "
+            "(see `vio-gym cerberus segments`)",
+            file=archive_root(archive), field="sequence",
+        )
+    mission, seg = entries[k]
+    if mission.calibration is None and "calibration" not in options:
+        raise SequenceError("no calibration file found for this mission; pass calibration=",
+                            file=mission.bags[0].parent, field="calibration")
+    opts: dict[str, Any] = {
+        "topics": mission.options.get("topics", "cerberus"),
+        "calibration": mission.calibration,
+        "imu_calibration": mission.imu_calibration,
+        "ground_truth": mission.ground_truth,
+        "start": seg.t0,
+        "end": seg.t1,
+        "id": f"cerberus/{name}",
+    }
+    if "T_B_G" in mission.options:
+        opts["T_B_G"] = np.asarray(mission.options["T_B_G"], dtype=np.float64)
+    opts.update(options)
+    return BagSequence(list(mission.bags), **opts)
