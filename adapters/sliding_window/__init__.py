@@ -1,0 +1,23 @@
+"""Keyframe-based sliding-window visual-inertial optimiser (the ``sliding_window`` estimator).
+
+Modules, along the algorithm:
+- :mod:`.preintegration`: on-manifold IMU preintegration with bias Jacobians (Forster);
+- :mod:`.factors`: keyframe states, vectorised stereo reprojection factors, priors;
+- :mod:`.solver`: Levenberg-Marquardt with a Schur complement on landmarks, Huber loss;
+- :mod:`.marginalization`: Schur complement of the oldest keyframe into a prior;
+- :mod:`.estimator`: the loop (preintegrate, track, select keyframe, optimise, marginalise);
+- :mod:`.config`: :class:`SlidingWindowConfig`, every setting with its default.
+
+Example::
+
+    from vio_gym_adapters.sliding_window import SlidingWindow
+    est = SlidingWindow(window_size=8)
+    est.reset(sequence.calibration, seed=0)
+    estimate = est.step({"cam0": img0, "cam1": img1, "imu": imu_rows, "t": t})
+    est.diagnostics()  # info_rank, info_dim, jacobian_cond, hessian_min_eig, ...
+"""
+
+from .config import SlidingWindowConfig
+from .estimator import SlidingWindow, hessian_diagnostics
+
+__all__ = ["SlidingWindow", "SlidingWindowConfig", "hessian_diagnostics"]

@@ -1,0 +1,91 @@
+"""Settings of the sliding-window optimiser, with their defaults in one place."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+from vio_gym_adapters.frontend import TrackerConfig
+
+from .solver import SolverOptions
+
+
+@dataclass(frozen=True)
+class SlidingWindowConfig:
+    """Configuration of :class:`~vio_gym_adapters.sliding_window.SlidingWindow`.
+
+    Window and keyframes:
+        window_size: keyframes kept in the optimisation window (the oldest is
+            marginalised when a new one would exceed it).
+        keyframe_min_interval: no new keyframe sooner than this after the last (s).
+        keyframe_max_interval: a new keyframe at least this often (s), so the IMU
+            factors stay short and biases stay observable when standing still.
+        keyframe_parallax: a new keyframe when the median feature displacement since the
+            last keyframe exceeds this (px).
+        keyframe_min_tracked: a new keyframe when fewer window landmarks than this are
+            seen in the current frame.
+
+    Measurements:
+        pixel_sigma: reprojection noise (px); whitening uses fx, fy of the believed
+            calibration.
+        huber: Huber threshold on the whitened reprojection error (sigmas).
+        outlier_gate: whitened error beyond which an observation is rejected after a
+            window solve (sigmas; 3.03 is the 99 % chi-square bound of 2 dof).
+        min_depth, max_depth: accepted stereo triangulation depths (m).
+
+    Solver:
+        window_solver: LM settings of the window solve at each keyframe.
+        tracking_iterations: LM iterations of the motion-only solve on other frames.
+
+    Initialisation and priors (the gauge prior on the first keyframe):
+        init_duration: at most this much IMU before the first keyframe gives roll and
+            pitch (mean specific force); for this long after it every frame is a
+            keyframe (the bootstrap that estimates velocity and gravity direction).
+        standstill_gyro_std, standstill_accel_std: below these sample standard deviations
+            (rad/s, m/s^2; the gyro mean must be below ``standstill_gyro_std`` too) and
+            with image motion below ``standstill_flow`` (px/frame) the start is a
+            standstill: gyro bias = mean rate, velocity 0.
+        prior_position_sigma, prior_yaw_sigma: gauge of the world frame (m, rad).
+        prior_tilt_sigma: roll/pitch from gravity (rad).
+        prior_velocity_sigma_still, prior_velocity_sigma_moving: initial velocity (m/s).
+        prior_gyro_bias_sigma, prior_accel_bias_sigma: initial biases (rad/s, m/s^2).
+            Large values make a "weak prior" (biases free to be estimated from data).
+
+    Tracking health:
+        min_tracked: fewer inlier landmarks than this in a frame is a visual failure.
+        lost_after: visual failures for longer than this (s) report LOST and restart
+            the window from the IMU-propagated state.
+
+    tracker: front-end settings (:class:`~vio_gym_adapters.frontend.TrackerConfig`).
+    """
+
+    window_size: int = 10
+    keyframe_min_interval: float = 0.1
+    keyframe_max_interval: float = 0.5
+    keyframe_parallax: float = 20.0
+    keyframe_min_tracked: int = 40
+
+    pixel_sigma: float = 1.0
+    huber: float = 1.5
+    outlier_gate: float = 3.03
+    min_depth: float = 0.2
+    max_depth: float = 40.0
+
+    window_solver: SolverOptions = field(default_factory=lambda: SolverOptions(max_iterations=6))
+    tracking_iterations: int = 4
+
+    init_duration: float = 0.3
+    standstill_gyro_std: float = 0.02
+    standstill_accel_std: float = 0.15
+    standstill_flow: float = 0.5
+    prior_position_sigma: float = 1e-3
+    prior_yaw_sigma: float = 1e-3
+    prior_tilt_sigma: float = 0.1
+    prior_velocity_sigma_still: float = 0.05
+    prior_velocity_sigma_moving: float = 2.0
+    prior_gyro_bias_sigma: float = 0.01
+    prior_accel_bias_sigma: float = 0.2
+
+    min_tracked: int = 8
+    lost_after: float = 0.5
+
+    tracker: TrackerConfig = field(default_factory=TrackerConfig)

@@ -1,0 +1,486 @@
+"""Keyframe-based sliding-window visual-inertial odometry.
+
+Per frame (see :meth:`SlidingWindow.process`):
+
+1. **preintegrate** the IMU samples since the last keyframe (:mod:`.preintegration`);
+2. **track** features with the shared stereo KLT front-end and estimate the frame's
+   state by a motion-only solve (IMU factor from the last keyframe + reprojections of
+   the window's landmarks, held fixed);
+3. **select keyframe** by time, parallax and the number of tracked landmarks;
+4. at a keyframe, **triangulate** new landmarks from stereo, **optimise** the window
+   (all keyframe states and landmarks, Levenberg-Marquardt with a Schur complement,
+   :mod:`.solver`), reject outliers;
+5. **marginalise** the oldest keyframe into a prior when the window is full
+   (:mod:`.marginalization`).
+
+Every calibration value (intrinsics through the front-end's undistortion and the
+reprojection whitening, extrinsics ``T_B_C``, IMU noise densities, time offset) comes
+from the :class:`~vio_gym.calibration.Calibration` given to :meth:`reset`, so belief
+perturbations reach the estimator.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from vio_gym_adapters.frontend import FrameFeatures, StereoTracker
+
+from vio_gym.calibration import Calibration
+from vio_gym.errors import CalibrationError, EstimatorError
+from vio_gym.estimator import Estimate, Status
+from vio_gym.geometry import GRAVITY_W, so3_exp
+from vio_gym.trajectory import Trajectory
+
+from .config import SlidingWindowConfig
+from .factors import KeyframeState, Observations, Prior, StereoRig, reprojection
+from .marginalization import marginalize_oldest
+from .preintegration import STATE_DIM, ImuNoise, Preintegration, imu_segment
+from .solver import Graph, SolverOptions, solve
+
+
+@dataclass
+class _Landmark:
+    P_W: np.ndarray
+    birth_key: int  # first keyframe whose observations belong to this landmark
+
+
+def hessian_diagnostics(S: np.ndarray, rank_tolerance: float = 1e-10) -> dict[str, float]:
+    """Observability numbers of a (reduced) Hessian.
+
+    ``S`` is equilibrated by its diagonal first (``D^-1/2 S D^-1/2``) so units of
+    different state blocks (rad, m, m/s) do not decide the numbers; a direction the
+    data does not constrain stays (near) singular after scaling.
+
+    Returns:
+        ``info_dim`` (size), ``info_rank`` (eigenvalues above ``rank_tolerance`` times
+        the largest, scaled), ``jacobian_cond`` (sqrt of the scaled Hessian's condition
+        number = condition of the column-equilibrated Jacobian), ``hessian_min_eig``
+        (smallest eigenvalue of ``S`` itself).
+    """
+    S = 0.5 * (S + S.T)
+    d = np.sqrt(np.maximum(np.diag(S), 1e-300))
+    w = np.linalg.eigvalsh(S / d[:, None] / d[None, :])
+    w_max = max(float(w.max()), 1e-300)
+    w_min = float(w.min())
+    return {
+        "info_dim": int(S.shape[0]),
+        "info_rank": int(np.sum(w > rank_tolerance * w_max)),
+        "jacobian_cond": float(np.sqrt(w_max / max(w_min, 1e-300 * w_max))) if w_min > 0 else float("inf"),
+        "hessian_min_eig": float(np.linalg.eigvalsh(S).min()),
+    }
+
+
+class SlidingWindow:
+    """Sliding-window visual-inertial optimiser (the ``sliding_window`` estimator).
+
+    Args:
+        config: a :class:`SlidingWindowConfig`; keyword arguments override its fields
+            (``SlidingWindow(window_size=8)``), as the estimator registry passes them.
+    """
+
+    def __init__(self, config: SlidingWindowConfig | None = None, **overrides) -> None:
+        config = config or SlidingWindowConfig()
+        if overrides:
+            import dataclasses
+
+            try:
+                config = dataclasses.replace(config, **overrides)
+            except TypeError as exc:
+                raise EstimatorError(f"unknown sliding_window setting: {exc}", field="config") from None
+        self.config = config
+        self._calibration: Calibration | None = None
+
+    # -- protocol ------------------------------------------------------------------------
+    def reset(self, calibration: Calibration, seed: int | None = None) -> None:
+        if not calibration.stereo:
+            raise CalibrationError("sliding_window needs a stereo calibration", field="cameras")
+        c = self.config
+        self._calibration = calibration
+        imu = calibration.imu
+        self._noise = ImuNoise(
+            imu.gyro_noise_density, imu.accel_noise_density, imu.gyro_random_walk, imu.accel_random_walk
+        )
+        self._rig = StereoRig.from_calibration(calibration, c.pixel_sigma)
+        self._R_C0_B = calibration.cameras[0].T_C_B[:3, :3]
+        self._time_offset = calibration.time_offset
+        self._tracker = StereoTracker(calibration, c.tracker)
+        self._imu = np.zeros((0, 7))
+        self._t_prev: float | None = None
+        self._initialized = False
+        self._window_start = 0.0
+        self._init_feats: FrameFeatures | None = None
+        self._keys: list[int] = []
+        self._states: list[KeyframeState] = []
+        self._features: list[FrameFeatures] = []
+        self._imu_factors: list[Preintegration] = []  # factor k links states k and k+1
+        self._prior: Prior | None = None
+        self._landmarks: dict[int, _Landmark] = {}
+        self._rejected: set[tuple[int, int]] = set()
+        self._next_key = 0
+        self._pre: Preintegration | None = None
+        self._current: KeyframeState | None = None
+        self._last_visual_ok = 0.0
+        self._status = Status.NOT_INITIALIZED
+        self._diag: dict[str, float] = {}
+        self._history: dict[int, tuple[float, np.ndarray]] = {}
+
+    def step(self, observation) -> Estimate:
+        if self._calibration is None:
+            raise EstimatorError("step() before reset()", field="calibration")
+        t = float(observation["t"])
+        imu = np.asarray(observation["imu"], dtype=np.float64).reshape(-1, 7)
+        R_prev_cur = self._gyro_rotation(imu, t)
+        R_C = self._R_C0_B @ R_prev_cur @ self._R_C0_B.T
+        feats = self._tracker.track(t, observation["cam0"], observation["cam1"], R_C0prev_C0=R_C)
+        return self.process(t, imu, feats)
+
+    def close(self) -> None:
+        self._calibration = None
+
+    def diagnostics(self) -> dict[str, float]:
+        return dict(self._diag)
+
+    def final_trajectory(self) -> Trajectory | None:
+        """Keyframe poses after their last window solve (marginalised ones included)."""
+        for key, st in zip(self._keys, self._states):
+            self._history[key] = (st.t, st.T_W_B)
+        if len(self._history) < 2:
+            return None
+        items = sorted(self._history.values(), key=lambda x: x[0])
+        return Trajectory(np.array([x[0] for x in items]), np.array([x[1] for x in items]))
+
+    # -- the algorithm -------------------------------------------------------------------
+    def process(self, t: float, imu: np.ndarray, feats: FrameFeatures) -> Estimate:
+        """One frame: IMU samples in ``(t_prev, t]`` and the front-end's features."""
+        self._append_imu(imu)
+        t_prev, self._t_prev = self._t_prev, t
+        if not self._initialized:
+            return self._initialize(t, feats)
+        self._preintegrate(t_prev, t)
+        predicted = self._predict()
+        state, inliers = self._track(predicted, feats)
+        if inliers < self.config.min_tracked:
+            return self._visual_failure(t, predicted, feats)
+        self._last_visual_ok = t
+        self._current = state
+        if self._is_keyframe(t, feats):
+            self._add_keyframe(state, feats)
+            self._optimize_window()
+            if len(self._states) > self.config.window_size:
+                self._marginalize()
+            self._current = self._states[-1]
+        self._status = Status.OK
+        return Estimate(self._current.T_W_B, Status.OK)
+
+    # -- initialisation -------------------------------------------------------------------
+    def _initialize(self, t: float, feats: FrameFeatures) -> Estimate:
+        """Start the window at the first frame with IMU data and enough stereo features.
+
+        Roll and pitch come from the mean specific force of the IMU samples seen so far
+        (at most ``init_duration``); a standstill start also gives the gyro bias and a
+        zero velocity. A moving start leaves the velocity to the window: during the first
+        ``init_duration`` every frame is a keyframe, so stereo poses and IMU factors
+        estimate velocity and gravity direction jointly (the bootstrap).
+        """
+        c = self.config
+        prev, self._init_feats = self._init_feats, feats
+        covered = len(self._imu) and self._imu[0, 0] <= t + self._time_offset - c.init_duration
+        if not covered or np.count_nonzero(feats.stereo) < 3 * c.min_tracked:
+            return Estimate.not_initialized()
+        window = self._imu[self._imu[:, 0] > t + self._time_offset - c.init_duration]
+        gyro, acc = window[:, 1:4], window[:, 4:7]
+        still = bool(
+            np.all(gyro.std(axis=0) < c.standstill_gyro_std)
+            and np.linalg.norm(gyro.mean(axis=0)) < c.standstill_gyro_std
+            and np.all(acc.std(axis=0) < c.standstill_accel_std)
+            and abs(np.linalg.norm(acc.mean(axis=0)) - np.linalg.norm(GRAVITY_W)) < c.standstill_accel_std
+            and self._image_motion(prev, feats) < c.standstill_flow
+        )
+        f = acc.mean(axis=0)
+        # Specific force at rest is -g in the body frame: R_W_B f = -GRAVITY_W (yaw set to 0).
+        R0 = _rotation_aligning(f / np.linalg.norm(f), -GRAVITY_W / np.linalg.norm(GRAVITY_W))
+        bg = gyro.mean(axis=0) if still else np.zeros(3)
+        state = KeyframeState(t, R0, np.zeros(3), np.zeros(3), bg, np.zeros(3))
+        self._prior = self._gauge_prior(state, still)
+        self._start_window(state, feats)
+        self._initialized = True
+        self._last_visual_ok = t
+        self._status = Status.OK
+        return Estimate(state.T_W_B, Status.OK)
+
+    def _image_motion(self, prev: FrameFeatures | None, feats: FrameFeatures) -> float:
+        """Median left-image displacement (px) of features common to two frames."""
+        if prev is None:
+            return float("inf")
+        _, i_prev, i_cur = np.intersect1d(prev.ids, feats.ids, return_indices=True)
+        if len(i_cur) == 0:
+            return float("inf")
+        fx = self._calibration.cameras[0].intrinsics[0]
+        return float(np.median(np.linalg.norm(feats.xy0[i_cur] - prev.xy0[i_prev], axis=1)) * fx)
+
+    def _gauge_prior(self, state: KeyframeState, still: bool) -> Prior:
+        """Prior on the first keyframe: fixes position and yaw (the unobservable gauge)."""
+        c = self.config
+        info_theta_W = np.diag(
+            [c.prior_tilt_sigma**-2, c.prior_tilt_sigma**-2, c.prior_yaw_sigma**-2]
+        )
+        # body-frame perturbation dtheta rotates the world frame by R dtheta
+        H = np.zeros((STATE_DIM, STATE_DIM))
+        H[0:3, 0:3] = state.R.T @ info_theta_W @ state.R
+        H[3:6, 3:6] = np.eye(3) * c.prior_position_sigma**-2
+        sv = c.prior_velocity_sigma_still if still else c.prior_velocity_sigma_moving
+        H[6:9, 6:9] = np.eye(3) * sv**-2
+        H[9:12, 9:12] = np.eye(3) * c.prior_gyro_bias_sigma**-2
+        H[12:15, 12:15] = np.eye(3) * c.prior_accel_bias_sigma**-2
+        return Prior.from_information([self._next_key], [state], H, np.zeros(STATE_DIM), eps=0.0)
+
+    def _start_window(self, state: KeyframeState, feats: FrameFeatures) -> None:
+        self._keys, self._states, self._features, self._imu_factors = [], [], [], []
+        self._landmarks, self._rejected = {}, set()
+        self._window_start = state.t
+        self._add_keyframe(state, feats)
+        self._current = state
+
+    # -- IMU ---------------------------------------------------------------------------------
+    def _append_imu(self, imu: np.ndarray) -> None:
+        if len(imu):
+            self._imu = np.concatenate([self._imu, imu])
+        if self._states:
+            keep = self._imu[:, 0] > self._states[-1].t + self._time_offset - 1.0
+            keep[-2:] = True
+            self._imu = self._imu[keep]
+
+    def _gyro_rotation(self, imu: np.ndarray, t: float) -> np.ndarray | None:
+        """Rotation of the body at ``t`` in the body at the previous frame, from the gyro."""
+        if self._t_prev is None or len(imu) == 0:
+            return None
+        bg = self._current.bg if self._current is not None else np.zeros(3)
+        samples = np.concatenate([self._imu[-1:], imu]) if len(self._imu) else imu
+        dt, w, _ = imu_segment(samples, self._t_prev + self._time_offset, t + self._time_offset)
+        R = np.eye(3)
+        for h, wk in zip(dt, w):
+            R = R @ so3_exp((wk - bg) * h)
+        return R
+
+    def _preintegrate(self, t0: float, t1: float) -> None:
+        off = self._time_offset
+        self._pre.integrate(*imu_segment(self._imu, t0 + off, t1 + off))
+
+    def _predict(self) -> KeyframeState:
+        kf = self._states[-1]
+        R, p, v = self._pre.predict(kf.R, kf.p, kf.v, kf.bg, kf.ba)
+        return KeyframeState(self._t_prev, R, p, v, kf.bg.copy(), kf.ba.copy())
+
+    # -- tracking ------------------------------------------------------------------------------
+    def _frame_observations(self, feats: FrameFeatures, index: dict[int, int], state: int, key: int):
+        """Observations of known landmarks in one frame (left always, right if matched)."""
+        rows_s, rows_l, rows_c, rows_xy = [], [], [], []
+        for n, fid in enumerate(feats.ids.tolist()):
+            li = index.get(fid)
+            if li is None or (key, fid) in self._rejected:
+                continue
+            rows_l.append(li)
+            rows_c.append(0)
+            rows_xy.append(feats.xy0[n])
+            if feats.stereo[n]:
+                rows_l.append(li)
+                rows_c.append(1)
+                rows_xy.append(feats.xy1[n])
+        m = len(rows_l)
+        rows_s = [state] * m
+        return rows_s, rows_l, rows_c, rows_xy
+
+    def _track(self, predicted: KeyframeState, feats: FrameFeatures) -> tuple[KeyframeState, int]:
+        """Motion-only solve of the current frame; returns the state and its inlier count."""
+        c = self.config
+        fids = sorted(self._landmarks)
+        index = {f: i for i, f in enumerate(fids)}
+        P = np.array([self._landmarks[f].P_W for f in fids]).reshape(-1, 3)
+        s, lm, cam, xy = self._frame_observations(feats, index, 1, -1)
+        if len(lm) < 2 * c.min_tracked:
+            return predicted, len(set(lm))
+        obs = Observations(np.array(s), np.array(lm), np.array(cam), np.array(xy))
+        graph = Graph(
+            [self._keys[-1], -1], [self._states[-1], predicted], P, obs, [(0, 1, self._pre)], None, self._rig
+        )
+        opts = SolverOptions(max_iterations=c.tracking_iterations, huber=c.huber)
+        result = solve(graph, opts, fixed=(0,), optimize_landmarks=False)
+        state = result.states[1]
+        R, p = np.array([s_.R for s_ in result.states]), np.array([s_.p for s_ in result.states])
+        r, valid, _, _ = reprojection(R, p, P, obs, self._rig, jacobians=False)
+        good = valid & (np.linalg.norm(r, axis=1) < c.outlier_gate)
+        inliers = len(set(obs.landmark[good].tolist()))
+        return state, inliers
+
+    def _visual_failure(self, t: float, predicted: KeyframeState, feats: FrameFeatures) -> Estimate:
+        """Too few landmarks: coast on the IMU briefly, then report LOST and restart."""
+        self._current = predicted
+        if t - self._last_visual_ok <= self.config.lost_after and self._status == Status.OK:
+            if t - self._states[-1].t >= self.config.keyframe_max_interval:
+                # keep the IMU factor short: the coasting state becomes a keyframe
+                self._add_keyframe(predicted, feats)
+                self._optimize_window()
+                if len(self._states) > self.config.window_size:
+                    self._marginalize()
+                self._current = self._states[-1]
+            return Estimate(self._current.T_W_B, Status.OK)
+        self._status = Status.LOST
+        if np.count_nonzero(feats.stereo) >= 3 * self.config.min_tracked:
+            # restart the window from the propagated state, with a loose prior
+            for key, st in zip(self._keys, self._states):
+                self._history[key] = (st.t, st.T_W_B)
+            self._prior = self._gauge_prior(predicted, still=False)
+            self._start_window(predicted, feats)
+            self._last_visual_ok = t
+            self._status = Status.OK
+            return Estimate(predicted.T_W_B, Status.OK)
+        return Estimate.lost()
+
+    # -- keyframes -------------------------------------------------------------------------------
+    def _is_keyframe(self, t: float, feats: FrameFeatures) -> bool:
+        c = self.config
+        if t - self._window_start < c.init_duration:
+            return True  # bootstrap: every frame, until velocity and tilt are known
+        dt = t - self._states[-1].t
+        if dt >= c.keyframe_max_interval:
+            return True
+        if dt < c.keyframe_min_interval:
+            return False
+        tracked = sum(1 for f in feats.ids.tolist() if f in self._landmarks)
+        if tracked < c.keyframe_min_tracked:
+            return True
+        last = self._features[-1]
+        common, i_last, i_cur = np.intersect1d(last.ids, feats.ids, return_indices=True)
+        if len(common) == 0:
+            return True
+        fx = self._calibration.cameras[0].intrinsics[0]
+        parallax = np.median(np.linalg.norm(feats.xy0[i_cur] - last.xy0[i_last], axis=1)) * fx
+        return bool(parallax > c.keyframe_parallax)
+
+    def _add_keyframe(self, state: KeyframeState, feats: FrameFeatures) -> None:
+        key = self._next_key
+        self._next_key += 1
+        if self._states:
+            self._imu_factors.append(self._pre)
+        self._keys.append(key)
+        self._states.append(state.copy())
+        self._features.append(feats)
+        self._triangulate(state, feats, key)
+        self._pre = Preintegration(state.bg, state.ba, self._noise)
+
+    def _triangulate(self, state: KeyframeState, feats: FrameFeatures, key: int) -> None:
+        """New landmarks from the stereo matches of features not yet in the window."""
+        c = self.config
+        new = np.array([bool(s) and f not in self._landmarks for f, s in zip(feats.ids.tolist(), feats.stereo)], bool)
+        if not np.any(new):
+            return
+        T_C0_C1 = self._calibration.T_C0_C1
+        R01, t01 = T_C0_C1[:3, :3], T_C0_C1[:3, 3]
+        f0 = np.column_stack([feats.xy0[new], np.ones(np.count_nonzero(new))])
+        f1 = np.column_stack([feats.xy1[new], np.ones(np.count_nonzero(new))]) @ R01.T
+        # midpoint of the two rays: d0 f0 - d1 f1 = t01 (least squares)
+        a = np.einsum("ij,ij->i", f0, f0)
+        b = np.einsum("ij,ij->i", f0, f1)
+        cc = np.einsum("ij,ij->i", f1, f1)
+        e = f0 @ t01
+        g = f1 @ t01
+        den = a * cc - b * b
+        ok = np.abs(den) > 1e-12
+        den = np.where(ok, den, 1.0)
+        d0 = (cc * e - b * g) / den
+        d1 = (b * e - a * g) / den
+        P_C0 = f0 * d0[:, None]
+        depth = P_C0[:, 2]
+        ok &= (depth > c.min_depth) & (depth < c.max_depth) & (d1 > c.min_depth)
+        T_W_C0 = state.T_W_B @ self._calibration.cameras[0].T_B_C
+        P_W = P_C0 @ T_W_C0[:3, :3].T + T_W_C0[:3, 3]
+        for fid, P, good in zip(feats.ids[new].tolist(), P_W, ok):
+            if good:
+                self._landmarks[fid] = _Landmark(P, key)
+
+    # -- window optimisation -------------------------------------------------------------------
+    def _graph(self) -> tuple[Graph, list[int]]:
+        fids = sorted(self._landmarks)
+        index = {f: i for i, f in enumerate(fids)}
+        P = np.array([self._landmarks[f].P_W for f in fids]).reshape(-1, 3)
+        S, L, C, XY = [], [], [], []
+        for s, (key, feats) in enumerate(zip(self._keys, self._features)):
+            live = {f: i for f, i in index.items() if self._landmarks[f].birth_key <= key}
+            a, b, cc, d = self._frame_observations(feats, live, s, key)
+            S += a
+            L += b
+            C += cc
+            XY += d
+        if L:
+            obs = Observations(np.array(S), np.array(L), np.array(C), np.array(XY))
+        else:
+            obs = Observations.empty()
+        imu = [(k, k + 1, pre) for k, pre in enumerate(self._imu_factors)]
+        return Graph(list(self._keys), list(self._states), P, obs, imu, self._prior, self._rig), fids
+
+    def _optimize_window(self) -> None:
+        c = self.config
+        graph, fids = self._graph()
+        opts = SolverOptions(
+            max_iterations=c.window_solver.max_iterations,
+            huber=c.huber,
+            initial_lambda=c.window_solver.initial_lambda,
+            relative_tolerance=c.window_solver.relative_tolerance,
+        )
+        result = solve(graph, opts)
+        self._states = result.states
+        for f, P in zip(fids, result.landmarks):
+            self._landmarks[f].P_W = P
+        self._diag = hessian_diagnostics(result.reduced_hessian)
+        self._diag.update({"keyframes": len(self._states), "landmarks": len(fids), "cost": result.cost_final})
+        self._reject_outliers(graph, result, fids)
+        self._repropagate_if_needed()
+
+    def _reject_outliers(self, graph: Graph, result, fids: list[int]) -> None:
+        obs = graph.obs
+        if not len(obs):
+            return
+        R = np.array([s.R for s in result.states])
+        p = np.array([s.p for s in result.states])
+        r, valid, _, _ = reprojection(R, p, result.landmarks, obs, self._rig, jacobians=False)
+        bad = ~valid | (np.linalg.norm(r, axis=1) > self.config.outlier_gate)
+        for s, li in zip(obs.state[bad].tolist(), obs.landmark[bad].tolist()):
+            self._rejected.add((self._keys[s], fids[li]))
+        # landmarks behind a camera or left with a single keyframe's worth of support go
+        count = np.bincount(obs.landmark[~bad], minlength=len(fids))
+        for li in np.flatnonzero(count == 0).tolist():
+            self._landmarks.pop(fids[li], None)
+
+    def _repropagate_if_needed(self) -> None:
+        """Re-integrate IMU factors whose bias estimate moved far from their linearisation."""
+        for k, pre in enumerate(self._imu_factors):
+            st = self._states[k]
+            if np.linalg.norm(st.bg - pre.bg) > 2e-3 or np.linalg.norm(st.ba - pre.ba) > 5e-2:
+                pre.repropagate(st.bg, st.ba)
+
+    def _marginalize(self) -> None:
+        graph, fids = self._graph()
+        prior, gone = marginalize_oldest(graph, self.config.huber)
+        self._history[self._keys[0]] = (self._states[0].t, self._states[0].T_W_B)
+        self._prior = prior
+        for li in np.flatnonzero(gone).tolist():
+            self._landmarks.pop(fids[li], None)
+        old = self._keys[0]
+        self._rejected = {x for x in self._rejected if x[0] != old}
+        self._keys.pop(0)
+        self._states.pop(0)
+        self._features.pop(0)
+        self._imu_factors.pop(0)
+
+
+def _rotation_aligning(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """The smallest rotation R with ``R a = b`` (unit vectors)."""
+    axis = np.cross(a, b)
+    s = np.linalg.norm(axis)
+    if s < 1e-12:
+        return np.eye(3) if a @ b > 0 else so3_exp(np.array([np.pi, 0.0, 0.0]))
+    return so3_exp(axis / s * np.arctan2(s, a @ b))
+
+
+__all__ = ["SlidingWindow", "hessian_diagnostics"]

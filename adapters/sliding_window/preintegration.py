@@ -1,0 +1,258 @@
+"""On-manifold IMU preintegration with bias Jacobians (Forster et al., TRO 2017).
+
+Between two keyframes i and j the IMU measurements are summarised, once, as relative
+motion increments expressed in the body frame of i, independent of the (unknown) states
+at i and j:
+
+    dR_ij = prod Exp((w_k - bg) dt)                         (rotation, B_i <- B_j)
+    dv_ij = sum dR_ik (a_k - ba) dt                          (m/s, in B_i)
+    dp_ij = sum dv_ik dt + 1/2 dR_ik (a_k - ba) dt^2         (m,   in B_i)
+
+with the first-order Jacobians of the increments with respect to the biases, so a small
+bias change in the optimiser corrects the increments without re-integrating; and the
+9x9 covariance of ``[dphi, dv, dp]`` propagated from the IMU noise densities.
+
+The residual of a factor between states ``x_i = (R_i, p_i, v_i, bg_i, ba_i)`` and
+``x_j`` is (world gravity ``GRAVITY_W`` along -z):
+
+    r_R = Log( (dR_ij Exp(J_R^g dbg))^T R_i^T R_j )
+    r_v = R_i^T (v_j - v_i - g dt_ij) - (dv_ij + J_v^g dbg + J_v^a dba)
+    r_p = R_i^T (p_j - p_i - v_i dt_ij - 1/2 g dt_ij^2) - (dp_ij + J_p^g dbg + J_p^a dba)
+    r_bg = bg_j - bg_i,   r_ba = ba_j - ba_i        (bias random walk)
+
+with ``dbg = bg_i - bg_hat`` relative to the biases the increments were integrated
+with. The state error convention (shared by the whole optimiser) is the 15-vector
+``[dtheta, dp, dv, dbg, dba]`` with ``R <- R Exp(dtheta)`` (right, body-frame
+perturbation) and additive world-frame position and velocity.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from vio_gym.geometry import GRAVITY_W, right_jacobian_so3, skew, so3_exp, so3_log
+
+#: Slices of the 15-dim state error ``[dtheta, dp, dv, dbg, dba]``.
+THETA, POS, VEL, BG, BA = slice(0, 3), slice(3, 6), slice(6, 9), slice(9, 12), slice(12, 15)
+STATE_DIM = 15
+
+
+def right_jacobian_so3_inv(phi: np.ndarray) -> np.ndarray:
+    """Inverse of the right Jacobian of SO(3) at rotation vector ``phi`` (rad)."""
+    phi = np.asarray(phi, dtype=np.float64)
+    theta = float(np.linalg.norm(phi))
+    K = skew(phi)
+    if theta < 1e-7:
+        return np.eye(3) + 0.5 * K + K @ K / 12.0
+    # 1/theta^2 - (1 + cos) / (2 theta sin), written with cot(theta/2) to stay finite.
+    coef = 1.0 / theta**2 - 0.5 / (theta * np.tan(0.5 * theta))
+    return np.eye(3) + 0.5 * K + coef * K @ K
+
+
+@dataclass(frozen=True)
+class ImuNoise:
+    """Continuous-time IMU noise (Kalibr units), taken from ``ImuCalibration``.
+
+    Args:
+        gyro_noise: gyroscope white noise density, rad/s/sqrt(Hz).
+        accel_noise: accelerometer white noise density, m/s^2/sqrt(Hz).
+        gyro_walk: gyroscope bias random walk, rad/s^2/sqrt(Hz).
+        accel_walk: accelerometer bias random walk, m/s^3/sqrt(Hz).
+    """
+
+    gyro_noise: float
+    accel_noise: float
+    gyro_walk: float
+    accel_walk: float
+
+
+def imu_segment(samples: np.ndarray, t0: float, t1: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Piecewise-linear IMU signal on ``[t0, t1]`` as midpoint intervals.
+
+    Args:
+        samples: (n, 7) rows ``[t, wx, wy, wz, ax, ay, az]`` covering ``[t0, t1]`` (a
+            sample at or before t0 and one at or after t1 give exact boundaries; missing
+            ones are held constant).
+        t0, t1: interval on the IMU clock (s).
+
+    Returns:
+        ``(dt (m,), gyro (m,3), accel (m,3))``: the interval split at every sample time,
+        each piece with the mean of the linearly interpolated signal at its ends.
+    """
+    s = np.asarray(samples, dtype=np.float64)
+    if s.shape[0] == 0 or t1 <= t0:
+        return np.zeros(0), np.zeros((0, 3)), np.zeros((0, 3))
+    t = s[:, 0]
+    inner = t[(t > t0) & (t < t1)]
+    knots = np.concatenate([[t0], inner, [t1]])
+    vals = np.stack([np.interp(knots, t, s[:, c]) for c in range(1, 7)], axis=1)
+    mid = 0.5 * (vals[1:] + vals[:-1])
+    return np.diff(knots), mid[:, :3], mid[:, 3:]
+
+
+class Preintegration:
+    """IMU increments between two keyframes, their covariance and bias Jacobians.
+
+    Args:
+        bg, ba: the bias estimates (linearisation point) the increments use.
+        noise: IMU noise densities.
+    """
+
+    def __init__(self, bg: np.ndarray, ba: np.ndarray, noise: ImuNoise) -> None:
+        self.bg = np.array(bg, dtype=np.float64)
+        self.ba = np.array(ba, dtype=np.float64)
+        self.noise = noise
+        self.dt = 0.0
+        self.dR = np.eye(3)
+        self.dv = np.zeros(3)
+        self.dp = np.zeros(3)
+        self.cov = np.zeros((9, 9))  # order [dphi, dv, dp]
+        self.J_R_bg = np.zeros((3, 3))
+        self.J_v_bg = np.zeros((3, 3))
+        self.J_v_ba = np.zeros((3, 3))
+        self.J_p_bg = np.zeros((3, 3))
+        self.J_p_ba = np.zeros((3, 3))
+        self._segments: list[tuple[np.ndarray, np.ndarray, np.ndarray]] = []
+
+    # -- integration ------------------------------------------------------------------
+    def integrate(self, dt: np.ndarray, gyro: np.ndarray, accel: np.ndarray) -> None:
+        """Add IMU pieces (durations (m,), body rates (m,3), specific forces (m,3))."""
+        dt = np.asarray(dt, dtype=np.float64)
+        gyro = np.asarray(gyro, dtype=np.float64)
+        accel = np.asarray(accel, dtype=np.float64)
+        self._segments.append((dt.copy(), gyro.copy(), accel.copy()))
+        ng2 = self.noise.gyro_noise**2
+        na2 = self.noise.accel_noise**2
+        for h, w, a in zip(dt, gyro, accel):
+            if h <= 0.0:
+                continue
+            w_c = w - self.bg
+            a_c = a - self.ba
+            dR_k = so3_exp(w_c * h)
+            Jr = right_jacobian_so3(w_c * h)
+            # Specific force rotated with the mid-interval attitude: second-order accurate
+            # (the plain Forster step is first order and biases dv by w*a*dt/2 per step).
+            half_R = so3_exp(0.5 * w_c * h)
+            R_mid = self.dR @ half_R
+            Ra = R_mid @ skew(a_c)
+            J_Rmid_bg = half_R.T @ self.J_R_bg - right_jacobian_so3(0.5 * w_c * h) * (0.5 * h)
+            # Bias Jacobians (position first: it uses the old velocity and rotation terms).
+            self.J_p_ba += self.J_v_ba * h - 0.5 * R_mid * h * h
+            self.J_p_bg += self.J_v_bg * h - 0.5 * Ra @ J_Rmid_bg * h * h
+            self.J_v_ba -= R_mid * h
+            self.J_v_bg -= Ra @ J_Rmid_bg * h
+            self.J_R_bg = dR_k.T @ self.J_R_bg - Jr * h
+            # Covariance of [dphi, dv, dp].
+            A = np.eye(9)
+            A[0:3, 0:3] = dR_k.T
+            A[3:6, 0:3] = -Ra * h
+            A[6:9, 0:3] = -0.5 * Ra * h * h
+            A[6:9, 3:6] = np.eye(3) * h
+            Bg = np.zeros((9, 3))
+            Bg[0:3] = Jr * h
+            Ba = np.zeros((9, 3))
+            Ba[3:6] = R_mid * h
+            Ba[6:9] = 0.5 * R_mid * h * h
+            self.cov = A @ self.cov @ A.T + (ng2 / h) * Bg @ Bg.T + (na2 / h) * Ba @ Ba.T
+            # Mean increments.
+            self.dp = self.dp + self.dv * h + 0.5 * R_mid @ a_c * h * h
+            self.dv = self.dv + R_mid @ a_c * h
+            self.dR = self.dR @ dR_k
+            self.dt += h
+
+    def repropagate(self, bg: np.ndarray, ba: np.ndarray) -> None:
+        """Integrate the stored measurements again about new bias estimates."""
+        segments = self._segments
+        self.__init__(bg, ba, self.noise)
+        for seg in segments:
+            self.integrate(*seg)
+
+    def merged(self, other: Preintegration) -> Preintegration:
+        """A new preintegration i->k from this one (i->j) and ``other`` (j->k), re-integrated."""
+        out = Preintegration(self.bg, self.ba, self.noise)
+        for seg in self._segments + other._segments:
+            out.integrate(*seg)
+        return out
+
+    # -- bias-corrected increments ------------------------------------------------------
+    def corrected(self, bg: np.ndarray, ba: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """``(dR, dv, dp)`` corrected to first order for biases ``bg, ba``."""
+        dbg = np.asarray(bg) - self.bg
+        dba = np.asarray(ba) - self.ba
+        dR = self.dR @ so3_exp(self.J_R_bg @ dbg)
+        dv = self.dv + self.J_v_bg @ dbg + self.J_v_ba @ dba
+        dp = self.dp + self.J_p_bg @ dbg + self.J_p_ba @ dba
+        return dR, dv, dp
+
+    def predict(self, R_i, p_i, v_i, bg, ba) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """State at j predicted from state at i: ``(R_j, p_j, v_j)``."""
+        dR, dv, dp = self.corrected(bg, ba)
+        T = self.dt
+        R_j = R_i @ dR
+        v_j = v_i + GRAVITY_W * T + R_i @ dv
+        p_j = p_i + v_i * T + 0.5 * GRAVITY_W * T * T + R_i @ dp
+        return R_j, p_j, v_j
+
+    # -- factor ----------------------------------------------------------------------------
+    def information(self) -> np.ndarray:
+        """15x15 information of the residual ``[r_R, r_p, r_v, r_bg, r_ba]``."""
+        cov = np.zeros((15, 15))
+        # reorder [dphi, dv, dp] -> [r_R, r_p, r_v]
+        order = np.r_[0:3, 6:9, 3:6]
+        cov[:9, :9] = self.cov[np.ix_(order, order)]
+        T = max(self.dt, 1e-6)
+        cov[BG, BG] = np.eye(3) * self.noise.gyro_walk**2 * T
+        cov[BA, BA] = np.eye(3) * self.noise.accel_walk**2 * T
+        cov[:9, :9] += np.eye(9) * 1e-12
+        return np.linalg.inv(cov)
+
+    def residual(self, xi, xj) -> np.ndarray:
+        """The 15-dim residual ``[r_R, r_p, r_v, r_bg, r_ba]`` between states ``xi, xj``.
+
+        States are tuples ``(R, p, v, bg, ba)``.
+        """
+        return self.residual_and_jacobians(xi, xj, jacobians=False)[0]
+
+    def residual_and_jacobians(self, xi, xj, jacobians: bool = True):
+        """Residual (15,) and its Jacobians (15x15 each) w.r.t. the errors of ``xi``, ``xj``."""
+        R_i, p_i, v_i, bg_i, ba_i = xi
+        R_j, p_j, v_j, bg_j, ba_j = xj
+        T = self.dt
+        g = GRAVITY_W
+        dbg = bg_i - self.bg
+        dba = ba_i - self.ba
+        dR_corr = self.dR @ so3_exp(self.J_R_bg @ dbg)
+        dv = self.dv + self.J_v_bg @ dbg + self.J_v_ba @ dba
+        dp = self.dp + self.J_p_bg @ dbg + self.J_p_ba @ dba
+        RiT = R_i.T
+        vel_term = RiT @ (v_j - v_i - g * T)
+        pos_term = RiT @ (p_j - p_i - v_i * T - 0.5 * g * T * T)
+        E = dR_corr.T @ RiT @ R_j
+        r_R = so3_log(E)
+        r = np.concatenate([r_R, pos_term - dp, vel_term - dv, bg_j - bg_i, ba_j - ba_i])
+        if not jacobians:
+            return r, None, None
+        Jri = right_jacobian_so3_inv(r_R)
+        Ji = np.zeros((15, 15))
+        Jj = np.zeros((15, 15))
+        Ji[THETA, THETA] = -Jri @ R_j.T @ R_i
+        Jj[THETA, THETA] = Jri
+        Ji[THETA, BG] = -Jri @ E.T @ right_jacobian_so3(self.J_R_bg @ dbg) @ self.J_R_bg
+        Ji[POS, THETA] = skew(pos_term)
+        Ji[POS, POS] = -RiT
+        Jj[POS, POS] = RiT
+        Ji[POS, VEL] = -RiT * T
+        Ji[POS, BG] = -self.J_p_bg
+        Ji[POS, BA] = -self.J_p_ba
+        Ji[VEL, THETA] = skew(vel_term)
+        Ji[VEL, VEL] = -RiT
+        Jj[VEL, VEL] = RiT
+        Ji[VEL, BG] = -self.J_v_bg
+        Ji[VEL, BA] = -self.J_v_ba
+        Ji[BG, BG] = -np.eye(3)
+        Jj[BG, BG] = np.eye(3)
+        Ji[BA, BA] = -np.eye(3)
+        Jj[BA, BA] = np.eye(3)
+        return r, Ji, Jj

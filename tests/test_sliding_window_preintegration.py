@@ -1,0 +1,171 @@
+"""Specification of the IMU preintegration (Forster et al.): increments, bias Jacobians,
+factor Jacobians, covariance."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from vio_gym_adapters.sliding_window.preintegration import (
+    ImuNoise,
+    Preintegration,
+    imu_segment,
+    right_jacobian_so3_inv,
+)
+
+from vio_gym.geometry import GRAVITY_W, right_jacobian_so3, so3_exp, so3_log
+
+ZERO3 = np.zeros(3)
+NOISE = ImuNoise(gyro_noise=1.7e-4, accel_noise=2.0e-3, gyro_walk=1.9e-5, accel_walk=3.0e-3)
+
+
+def _pose(t: float):
+    R = so3_exp(np.array([0.3 * np.sin(t), 0.2 * t, 0.1 * np.cos(2 * t)]))
+    p = np.array([np.sin(t), np.cos(0.7 * t), 0.3 * t * t])
+    return R, p
+
+
+def _vel(t: float) -> np.ndarray:
+    return np.array([np.cos(t), -0.7 * np.sin(0.7 * t), 0.6 * t])
+
+
+def _acc_world(t: float) -> np.ndarray:
+    return np.array([-np.sin(t), -0.49 * np.cos(0.7 * t), 0.6])
+
+
+def _imu(t0: float, t1: float, rate: float = 1000.0, bg=ZERO3, ba=ZERO3) -> np.ndarray:
+    ts = np.arange(t0, t1 + 0.5 / rate, 1.0 / rate)
+    rows = []
+    h = 1e-5
+    for t in ts:
+        R, _ = _pose(t)
+        w = so3_log(_pose(t - h)[0].T @ _pose(t + h)[0]) / (2 * h)
+        a = R.T @ (_acc_world(t) - GRAVITY_W)
+        rows.append(np.concatenate([[t], w + bg, a + ba]))
+    return np.array(rows)
+
+
+def _state(t: float, bg=ZERO3, ba=ZERO3):
+    R, p = _pose(t)
+    return (R, p, _vel(t), np.array(bg, float), np.array(ba, float))
+
+
+def _preintegrate(imu, t0, t1, bg=ZERO3, ba=ZERO3) -> Preintegration:
+    pre = Preintegration(bg, ba, NOISE)
+    pre.integrate(*imu_segment(imu, t0, t1))
+    return pre
+
+
+def test_increments_match_true_relative_motion():
+    imu = _imu(0.0, 1.0)
+    pre = _preintegrate(imu, 0.2, 0.7)
+    xi, xj = _state(0.2), _state(0.7)
+    r = pre.residual(xi, xj)
+    assert pre.dt == pytest.approx(0.5)
+    assert np.linalg.norm(r[:3]) < 1e-5  # rad
+    assert np.linalg.norm(r[3:9]) < 1e-4  # m, m/s
+    R_j, p_j, v_j = pre.predict(*xi)
+    assert np.allclose(p_j, xj[1], atol=1e-4)
+    assert np.allclose(v_j, xj[2], atol=1e-4)
+
+
+def test_bias_jacobians_match_reintegration():
+    imu = _imu(0.0, 1.0)
+    pre = _preintegrate(imu, 0.1, 0.6)
+    rng = np.random.default_rng(0)
+    for _ in range(3):
+        dbg = rng.normal(0, 2e-3, 3)
+        dba = rng.normal(0, 2e-2, 3)
+        exact = _preintegrate(imu, 0.1, 0.6, bg=dbg, ba=dba)
+        dR, dv, dp = pre.corrected(dbg, dba)
+        zero_R = so3_log(dR.T @ exact.dR)
+        # first-order correction: errors are second order in the bias change
+        assert np.linalg.norm(zero_R) < 1e-6
+        assert np.linalg.norm(dv - exact.dv) < 1e-5
+        assert np.linalg.norm(dp - exact.dp) < 1e-5
+        # and the uncorrected increments are clearly worse (the test can fail)
+        assert np.linalg.norm(pre.dv - exact.dv) > 10 * np.linalg.norm(dv - exact.dv)
+
+
+def test_bias_jacobians_by_finite_differences():
+    imu = _imu(0.0, 1.0)
+    pre = _preintegrate(imu, 0.0, 0.8)
+    eps = 1e-6
+    for k in range(3):
+        e = np.zeros(3)
+        e[k] = eps
+        plus = _preintegrate(imu, 0.0, 0.8, bg=e)
+        minus = _preintegrate(imu, 0.0, 0.8, bg=-e)
+        dR_num = so3_log(minus.dR.T @ plus.dR) / (2 * eps)
+        assert np.allclose(pre.J_R_bg[:, k], dR_num, atol=1e-5)
+        assert np.allclose(pre.J_v_bg[:, k], (plus.dv - minus.dv) / (2 * eps), atol=1e-5)
+        assert np.allclose(pre.J_p_bg[:, k], (plus.dp - minus.dp) / (2 * eps), atol=1e-5)
+        plus = _preintegrate(imu, 0.0, 0.8, ba=e)
+        minus = _preintegrate(imu, 0.0, 0.8, ba=-e)
+        assert np.allclose(pre.J_v_ba[:, k], (plus.dv - minus.dv) / (2 * eps), atol=1e-6)
+        assert np.allclose(pre.J_p_ba[:, k], (plus.dp - minus.dp) / (2 * eps), atol=1e-6)
+
+
+def _retract(x, d):
+    R, p, v, bg, ba = x
+    return (R @ so3_exp(d[0:3]), p + d[3:6], v + d[6:9], bg + d[9:12], ba + d[12:15])
+
+
+def test_factor_jacobians_match_numeric():
+    imu = _imu(0.0, 1.0)
+    pre = _preintegrate(imu, 0.3, 0.9, bg=np.array([1e-3, -2e-3, 5e-4]), ba=np.array([0.02, 0.0, -0.01]))
+    rng = np.random.default_rng(1)
+    xi = _retract(_state(0.3), rng.normal(0, 0.05, 15))
+    xj = _retract(_state(0.9), rng.normal(0, 0.05, 15))
+    r0, Ji, Jj = pre.residual_and_jacobians(xi, xj)
+    eps = 1e-6
+    for which, J in ((0, Ji), (1, Jj)):
+        num = np.zeros((15, 15))
+        for k in range(15):
+            d = np.zeros(15)
+            d[k] = eps
+            if which == 0:
+                rp, rm = pre.residual(_retract(xi, d), xj), pre.residual(_retract(xi, -d), xj)
+            else:
+                rp, rm = pre.residual(xi, _retract(xj, d)), pre.residual(xi, _retract(xj, -d))
+            num[:, k] = (rp - rm) / (2 * eps)
+        assert np.allclose(J, num, atol=1e-5), np.abs(J - num).max()
+
+
+def test_covariance_matches_monte_carlo():
+    """The propagated 9x9 covariance agrees with the spread of noisy re-integrations."""
+    rate = 200.0
+    imu = _imu(0.0, 0.5, rate=rate)
+    pre = _preintegrate(imu, 0.0, 0.5)
+    rng = np.random.default_rng(2)
+    errs = []
+    for _ in range(300):
+        noisy = imu.copy()
+        noisy[:, 1:4] += rng.normal(0, NOISE.gyro_noise * np.sqrt(rate), (len(imu), 3))
+        noisy[:, 4:7] += rng.normal(0, NOISE.accel_noise * np.sqrt(rate), (len(imu), 3))
+        # zero-order pieces: one noisy sample per piece, as the covariance model assumes
+        dt = np.full(len(imu) - 1, 1.0 / rate)
+        p = Preintegration(np.zeros(3), np.zeros(3), NOISE)
+        p.integrate(dt, noisy[1:, 1:4], noisy[1:, 4:7])
+        q = Preintegration(np.zeros(3), np.zeros(3), NOISE)
+        q.integrate(dt, imu[1:, 1:4], imu[1:, 4:7])
+        errs.append(np.concatenate([so3_log(q.dR.T @ p.dR), p.dv - q.dv, p.dp - q.dp]))
+    emp = np.cov(np.array(errs).T)
+    for block in (slice(0, 3), slice(3, 6), slice(6, 9)):
+        ratio = np.trace(emp[block, block]) / np.trace(pre.cov[block, block])
+        assert 0.7 < ratio < 1.4, ratio
+
+
+def test_right_jacobian_inverse():
+    for phi in (np.zeros(3), np.array([1e-9, 0, 0]), np.array([0.3, -1.2, 0.5])):
+        assert np.allclose(right_jacobian_so3_inv(phi) @ right_jacobian_so3(phi), np.eye(3), atol=1e-9)
+
+
+def test_merged_equals_direct_integration():
+    imu = _imu(0.0, 1.0)
+    a = _preintegrate(imu, 0.0, 0.4)
+    b = _preintegrate(imu, 0.4, 0.9)
+    ab = a.merged(b)
+    direct = _preintegrate(imu, 0.0, 0.9)
+    assert ab.dt == pytest.approx(direct.dt)
+    assert np.allclose(ab.dp, direct.dp, atol=1e-9)
+    assert np.allclose(ab.cov, direct.cov, atol=1e-12)
