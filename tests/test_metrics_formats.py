@@ -137,3 +137,15 @@ def test_ros2_mcap_pose_topic(tmp_path, traj):
             w.write(c, int(ti * 1e9), ts.serialize_cdr(msg, c.msgtype))
     got = read_trajectory(f"{path}:/pose")
     np.testing.assert_allclose(got.positions, traj.positions, atol=1e-9)
+
+
+def test_euroc_header_without_hash_and_nan_in_first_row(tmp_path, traj):
+    f = tmp_path / "plain.csv"
+    write_euroc(f, traj, extra=False)
+    f.write_text(f.read_text().lstrip("#"))
+    np.testing.assert_allclose(read_trajectory(f).t, traj.t, atol=1e-6)
+    g = tmp_path / "nan.csv"
+    g.write_text("1000,nan,0,0,1,0,0,0\n2000,0,0,0,1,0,0,0\n")
+    with pytest.raises(TrajectoryError, match="NaN") as exc:
+        read_trajectory(g)
+    assert exc.value.line == 1

@@ -124,9 +124,47 @@ def _check_quaternions(path: Path, q: np.ndarray, linenos: list[int]) -> None:
         raise TrajectoryError("zero quaternion", file=path, line=linenos[int(bad[0])])
 
 
+def _fast_table(path: Path, delimiter: str | None, ncols: int, min_cols: bool = False,
+                skip_header: bool = False) -> np.ndarray | None:
+    """The numbers of a clean file in one C pass, or None if anything looks wrong.
+
+    Only a fast path: on None the caller re-reads line by line, which names the bad line.
+    """
+    import warnings
+
+    try:
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            a = np.loadtxt(path, comments="#", delimiter=delimiter, ndmin=2,
+                           skiprows=1 if skip_header else 0)
+    except (ValueError, OSError):
+        return None
+    if a.shape[0] == 0 or (a.shape[1] < ncols if min_cols else a.shape[1] != ncols):
+        return None
+    a = a[:, :ncols]
+    if not np.all(np.isfinite(a)):
+        return None
+    return a
+
+
+def _has_text_header(path: Path) -> bool:
+    """True if the file's first line is a header without '#' (starts with a letter)."""
+    try:
+        with open(path, encoding="utf-8") as fh:
+            first = fh.readline().lstrip()
+    except (OSError, UnicodeDecodeError):
+        return False
+    return first[:1].isalpha()
+
+
 def read_tum(path: str | PathLike[str]) -> Trajectory:
     """TUM file (seconds; nanosecond stamps are detected and converted)."""
-    tr = Trajectory.from_tum(path)
+    a = _fast_table(Path(path), None, 8)
+    if (a is not None and np.all(np.diff(a[:, 0]) > 0)
+            and np.all(np.linalg.norm(a[:, 4:8], axis=1) >= 1e-12)):
+        tr = Trajectory.from_pq(a[:, 0], a[:, 1:4], a[:, 4:8])
+    else:
+        tr = Trajectory.from_tum(path)  # names the offending line
     if len(tr) and tr.t[0] > _NS_THRESHOLD:
         tr = Trajectory(tr.t * 1e-9, tr.T)
     return tr
@@ -135,7 +173,14 @@ def read_tum(path: str | PathLike[str]) -> Trajectory:
 def read_euroc_csv(path: str | PathLike[str]) -> Trajectory:
     """EuRoC CSV: ns stamps, position, quaternion ``w x y z`` (extra columns ignored)."""
     p = Path(path)
-    a, linenos = _table(p, _data_lines(p), ",", 8, min_cols=True)
+    a = _fast_table(p, ",", 8, min_cols=True)
+    if a is None and _has_text_header(p):
+        a = _fast_table(p, ",", 8, min_cols=True, skip_header=True)
+    if a is None or not np.all(np.diff(a[:, 0]) > 0) or np.any(
+            np.linalg.norm(a[:, 4:8], axis=1) < 1e-12):
+        a, linenos = _table(p, _data_lines(p), ",", 8, min_cols=True)
+    else:
+        linenos = []
     t = a[:, 0] * 1e-9
     _check_increasing(p, t, linenos)
     q_wxyz = a[:, 4:8]
@@ -149,7 +194,11 @@ def read_kitti(path: str | PathLike[str]) -> Trajectory:
     The rotation blocks (printed with few digits) are projected onto SO(3) by SVD.
     """
     p = Path(path)
-    a, linenos = _table(p, _data_lines(p), None, 12)
+    a = _fast_table(p, None, 12)
+    if a is None or np.any(np.abs(np.linalg.det(a.reshape(-1, 3, 4)[:, :, :3]) - 1.0) > 0.1):
+        a, linenos = _table(p, _data_lines(p), None, 12)
+    else:
+        linenos = []
     M = a.reshape(-1, 3, 4)
     U, _, Vt = np.linalg.svd(M[:, :, :3])
     D = np.ones((len(a), 3))

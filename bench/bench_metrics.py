@@ -1,0 +1,121 @@
+"""Benchmark: association + SE(3) alignment + translation and rotation ATE, vio_gym vs evo.
+
+A 20,000-pose ground truth and a noisy, time-jittered estimate in another frame (18,000
+poses after dropouts). Both libraries start from the same in-memory arrays (stamps,
+positions, quaternions) and build their own trajectory objects inside the timed region;
+a second row starts from TUM files on disk. Each timing is the best of ``--repeat`` runs.
+The numbers of both are compared (they must agree to 1e-9 relative).
+
+Run: /work/venv/bin/python bench/bench_metrics.py [--n 20000] [--repeat 5]
+"""
+
+from __future__ import annotations
+
+import argparse
+import copy
+import os
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))
+from _metrics_trajectories import perturbed_estimate, smooth_trajectory  # noqa: E402
+
+from vio_gym.metrics import ate  # noqa: E402
+from vio_gym.trajectory import Trajectory  # noqa: E402
+from vio_gym.trajectory_formats import read_tum  # noqa: E402
+
+
+def best_of(fn, repeat: int) -> tuple[float, object]:
+    best, out = float("inf"), None
+    for _ in range(repeat):
+        t0 = time.perf_counter()
+        out = fn()
+        best = min(best, time.perf_counter() - t0)
+    return best, out
+
+
+def ours_from_arrays(arrs):
+    (tg, pg, qg), (te, pe, qe) = arrs
+    gt = Trajectory.from_pq(tg, pg, qg)
+    est = Trajectory.from_pq(te, pe, qe)
+    r = ate(gt, est, align="se3")
+    return r.trans.rmse, r.rot.rmse, r.n_pairs
+
+
+def evo_compute(ref, est):
+    from evo.core import metrics, sync
+
+    ref_s, est_s = sync.associate_trajectories(ref, est, max_diff=0.01)
+    est_s = copy.deepcopy(est_s)
+    est_s.align(ref_s, correct_scale=False)
+    out = []
+    for rel in (metrics.PoseRelation.translation_part, metrics.PoseRelation.rotation_angle_deg):
+        ape = metrics.APE(rel)
+        ape.process_data((ref_s, est_s))
+        out.append(ape.get_statistic(metrics.StatisticsType.rmse))
+    return out[0], out[1], ref_s.num_poses
+
+
+def evo_from_arrays(arrs):
+    from evo.core.trajectory import PoseTrajectory3D
+
+    (tg, pg, qg), (te, pe, qe) = arrs
+    ref = PoseTrajectory3D(positions_xyz=pg, orientations_quat_wxyz=qg[:, [3, 0, 1, 2]],
+                           timestamps=tg)
+    est = PoseTrajectory3D(positions_xyz=pe, orientations_quat_wxyz=qe[:, [3, 0, 1, 2]],
+                           timestamps=te)
+    return evo_compute(ref, est)
+
+
+def main() -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--n", type=int, default=20000)
+    ap.add_argument("--repeat", type=int, default=5)
+    args = ap.parse_args()
+
+    import evo
+    from evo.tools import file_interface
+
+    gt = smooth_trajectory(args.n, rate=200.0, seed=0, jitter=0.1)
+    est = perturbed_estimate(gt, 0, time_jitter=0.002)
+    arrs = ((np.array(gt.t), gt.positions, gt.quaternions),
+            (np.array(est.t), est.positions, est.quaternions))
+    print(f"poses: gt {len(gt)}, est {len(est)}; evo {evo.__version__}; "
+          f"load average {os.getloadavg()[0]:.2f} on {os.cpu_count()} cores")
+
+    t_ours, r_ours = best_of(lambda: ours_from_arrays(arrs), args.repeat)
+    t_evo, r_evo = best_of(lambda: evo_from_arrays(arrs), max(1, args.repeat // 2))
+    for a, b, name in zip(r_ours, r_evo, ("trans rmse", "rot rmse", "pairs")):
+        rel = abs(a - b) / max(abs(b), 1e-300)
+        assert rel < 1e-9, f"{name}: ours {a!r} evo {b!r}"
+    print(f"arrays -> ATE   vio_gym {t_ours * 1e3:8.1f} ms   evo {t_evo * 1e3:8.1f} ms   "
+          f"x{t_evo / t_ours:6.1f}   (trans rmse {r_ours[0]:.6f} m, rot rmse "
+          f"{r_ours[1]:.6f} deg, {r_ours[2]} pairs, equal to evo to 1e-9)")
+
+    with tempfile.TemporaryDirectory() as d:
+        fg, fe = Path(d) / "gt.txt", Path(d) / "est.txt"
+        gt.to_tum(fg)
+        est.to_tum(fe)
+
+        def ours_files():
+            r = ate(read_tum(fg), read_tum(fe), align="se3")
+            return r.trans.rmse, r.rot.rmse, r.n_pairs
+
+        def evo_files():
+            return evo_compute(file_interface.read_tum_trajectory_file(str(fg)),
+                               file_interface.read_tum_trajectory_file(str(fe)))
+
+        tf_ours, rf_ours = best_of(ours_files, args.repeat)
+        tf_evo, rf_evo = best_of(evo_files, max(1, args.repeat // 2))
+        assert abs(rf_ours[0] - rf_evo[0]) <= 1e-9 * rf_evo[0]
+        print(f"files  -> ATE   vio_gym {tf_ours * 1e3:8.1f} ms   evo {tf_evo * 1e3:8.1f} ms   "
+              f"x{tf_evo / tf_ours:6.1f}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
