@@ -1,0 +1,164 @@
+"""Named presets of the synthetic tunnel: geometry, motion, light, camera and IMU values.
+
+Every value is a plain number in SI units so a preset (and any override of it) is small,
+serialisable and part of the cache key. ``open_sequence(name, **params)`` accepts any
+field of :class:`SynthParams` as a keyword.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from dataclasses import dataclass
+from typing import Any
+
+from vio_gym.errors import SequenceError
+
+
+@dataclass(frozen=True)
+class SynthParams:
+    """All parameters of a synthetic sequence (SI units, angles in degrees).
+
+    Geometry: the tunnel is a chain of straight drifts of an elliptic-arch cross-section
+    (half-width ``half_width``, arch semi-axis ``arch_height`` centred ``arch_center`` above
+    a flat floor), joined at bends of up to ``max_turn_deg`` per joint; ``bend_rate`` is the
+    probability that a joint starts a bend.
+
+    Motion: a legged robot walking ``speed_min``..``speed_max`` m/s along the drift,
+    ``body_height`` above the floor, with a gait of ``gait_freq_min``..``gait_freq_max`` Hz
+    (frequency grows with speed) giving vertical bob, lateral sway, roll and pitch.
+
+    Light: a headlamp of relative power ``light_power`` at the rig with beam half-angle
+    ``beam_deg``, ``ambient`` light, sensor ``read_noise`` and ``shot_noise`` (in linear
+    full-scale units) and ``gain``.
+    """
+
+    # geometry
+    half_width: float = 2.2
+    arch_height: float = 2.5
+    arch_center: float = 1.1
+    segment_min: float = 5.0
+    segment_max: float = 14.0
+    max_turn_deg: float = 14.0
+    bend_rate: float = 0.35
+    # texture
+    smooth_fraction: float = 0.25
+    mesh_fraction: float = 0.15
+    # motion
+    speed_min: float = 0.5
+    speed_max: float = 1.0
+    body_height: float = 0.55
+    lateral_offset: float = 0.35
+    gait_freq_min: float = 1.5
+    gait_freq_max: float = 3.0
+    bob_amplitude: float = 0.010
+    sway_amplitude: float = 0.012
+    roll_amplitude_deg: float = 1.2
+    pitch_amplitude_deg: float = 0.8
+    yaw_amplitude_deg: float = 1.0
+    standstill: float = 0.0
+    # light and sensor
+    light_power: float = 1.0
+    beam_deg: float = 38.0
+    ambient: float = 0.004
+    gain: float = 1.0
+    read_noise: float = 0.0015
+    shot_noise: float = 0.0008
+    # camera (Alphasense-like)
+    width: int = 720
+    height: int = 540
+    focal: float = 350.0
+    cx: float = 357.6
+    cy: float = 271.3
+    k1: float = -0.045
+    k2: float = 0.008
+    baseline: float = 0.11
+    camera_pitch_deg: float = 6.0
+    # IMU (values in continuous-time Kalibr units; EuRoC-like ADIS16448 magnitudes)
+    imu_rate: float = 200.0
+    camera_rate: float = 20.0
+    gyro_noise_density: float = 1.7e-4
+    gyro_random_walk: float = 1.9e-5
+    accel_noise_density: float = 2.0e-3
+    accel_random_walk: float = 3.0e-3
+    gyro_bias_sigma: float = 2.0e-3
+    accel_bias_sigma: float = 3.0e-2
+
+    def replace(self, **changes: Any) -> SynthParams:
+        return dataclasses.replace(self, **changes)
+
+    def to_dict(self) -> dict[str, Any]:
+        return dataclasses.asdict(self)
+
+
+_BASE = SynthParams()
+
+PRESETS: dict[str, SynthParams] = {
+    # the default: a mine drift with a few bends
+    "tunnel": _BASE,
+    # one straight drift: the easy case
+    "straight": _BASE.replace(max_turn_deg=0.0, bend_rate=0.0, lateral_offset=0.2),
+    # frequent, sharper bends and a narrower drift
+    "winding": _BASE.replace(
+        half_width=1.9, arch_height=2.3, max_turn_deg=20.0, bend_rate=0.75,
+        segment_min=4.0, segment_max=9.0, lateral_offset=0.25,
+    ),
+    # the tunnel with a weak lamp: much less light, high gain, so much more noise
+    "dark": _BASE.replace(light_power=0.18, ambient=0.0005, gain=4.0, read_noise=0.003,
+                          shot_noise=0.0012),
+}
+
+PARAM_NAMES = frozenset(f.name for f in dataclasses.fields(SynthParams))
+
+
+def preset(name: str, **overrides: Any) -> SynthParams:
+    """The preset ``name`` with keyword overrides (unknown keys raise SequenceError)."""
+    if name not in PRESETS:
+        raise SequenceError(
+            f"unknown synthetic preset {name!r}; known: {', '.join(sorted(PRESETS))}",
+            field="preset",
+        )
+    unknown = set(overrides) - PARAM_NAMES
+    if unknown:
+        raise SequenceError(f"unknown synthetic parameter(s) {sorted(unknown)}", field="params")
+    base = PRESETS[name]
+    cast: dict[str, Any] = {}
+    for key, value in overrides.items():
+        want = type(getattr(base, key))
+        try:
+            cast[key] = want(value)
+        except (TypeError, ValueError):
+            raise SequenceError(f"expected a {want.__name__}, got {value!r}", field=key) from None
+    params = base.replace(**cast)
+    _validate(params)
+    return params
+
+
+def _validate(p: SynthParams) -> None:
+    checks = [
+        ("half_width", p.half_width > 0.5),
+        ("arch_height", p.arch_height > p.arch_center + 0.3),
+        ("arch_center", 0 <= p.arch_center < p.arch_height),
+        ("segment_min", 0 < p.segment_min <= p.segment_max),
+        ("speed_min", 0 < p.speed_min <= p.speed_max <= 3.0),
+        ("body_height", 0.1 < p.body_height < p.arch_center + p.arch_height - 0.3),
+        ("gait_freq_min", 0 < p.gait_freq_min <= p.gait_freq_max < 10.0),
+        ("max_turn_deg", 0 <= p.max_turn_deg <= 40.0),
+        ("bend_rate", 0 <= p.bend_rate <= 1.0),
+        ("width", p.width >= 16),
+        ("height", p.height >= 16),
+        ("focal", p.focal > 0),
+        ("baseline", p.baseline > 0),
+        ("imu_rate", p.imu_rate > 0 and p.imu_rate >= p.camera_rate),
+        ("camera_rate", p.camera_rate > 0),
+        ("light_power", p.light_power >= 0),
+        ("gain", p.gain > 0),
+        ("standstill", p.standstill >= 0),
+    ]
+    for name, ok in checks:
+        if not ok:
+            raise SequenceError(f"invalid value {getattr(p, name)!r}", field=name)
+    for name in ("gyro_noise_density", "gyro_random_walk", "accel_noise_density",
+                 "accel_random_walk", "gyro_bias_sigma", "accel_bias_sigma", "read_noise",
+                 "shot_noise", "ambient", "lateral_offset", "bob_amplitude", "sway_amplitude"):
+        if not getattr(p, name) >= 0:
+            raise SequenceError(f"must not be negative, got {getattr(p, name)!r}", field=name)
