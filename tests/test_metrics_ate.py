@@ -180,3 +180,51 @@ def test_to_dict_is_plain_data():
     json.dumps(d)
     assert set(d) == {"trans", "rot", "n_pairs", "alignment"}
     assert d["trans"]["rmse"] > 0
+
+
+# ---- properties -------------------------------------------------------------------------
+
+from hypothesis import given  # noqa: E402
+from hypothesis import strategies as st  # noqa: E402
+
+
+def _grid_stamps(draw, n_max=60):
+    ticks = draw(st.lists(st.integers(0, 400), min_size=1, max_size=n_max, unique=True))
+    return np.sort(np.array(ticks)) * 0.005     # exact ties happen on this grid
+
+
+@st.composite
+def stamp_pairs(draw):
+    return (_grid_stamps(draw), _grid_stamps(draw),
+            draw(st.sampled_from([0.0, 0.005, 0.01, 0.0125, 0.05])),
+            draw(st.sampled_from([0.0, 0.0025, -0.01, 0.3])))
+
+
+@given(stamp_pairs())
+def test_association_equals_evo_on_arbitrary_stamps(case):
+    t_ref, t_est, max_diff, offset = case
+    i_ref, i_est = associate(t_ref, t_est, max_diff=max_diff, offset=offset)
+    eye = lambda n: np.tile(np.eye(4), (n, 1, 1))  # noqa: E731
+    try:
+        ref_e, est_e = evo_sync.associate_trajectories(
+            to_evo(Trajectory(t_ref, eye(t_ref.size))), to_evo(Trajectory(t_est, eye(t_est.size))),
+            max_diff=max_diff, offset_2=offset)
+    except evo_sync.SyncException:
+        assert i_ref.size == 0
+        return
+    np.testing.assert_array_equal(t_ref[i_ref], ref_e.timestamps)
+    np.testing.assert_array_equal(t_est[i_est], est_e.timestamps)
+
+
+@given(seed=st.integers(0, 10_000), scale=st.floats(0.05, 20.0),
+       method=st.sampled_from(["se3", "sim3"]))
+def test_alignment_recovers_any_similarity(seed, scale, method):
+    rng = np.random.default_rng(seed)
+    src = rng.normal(size=(30, 3)) * rng.uniform(0.1, 10, 3)
+    R, t, _ = random_rigid(seed)
+    s = scale if method == "sim3" else 1.0
+    dst = s * src @ R.T + t
+    a = fit_alignment(src, dst, method)
+    np.testing.assert_allclose(a.R, R, atol=1e-9)
+    assert a.scale == pytest.approx(s, rel=1e-9)
+    np.testing.assert_allclose(s * src @ a.R.T + a.t, dst, atol=1e-9 * max(1.0, np.abs(dst).max()))
