@@ -96,6 +96,17 @@ def main() -> int:
           f"x{t_evo / t_ours:6.1f}   (trans rmse {r_ours[0]:.6f} m, rot rmse "
           f"{r_ours[1]:.6f} deg, {r_ours[2]} pairs, equal to evo to 1e-9)")
 
+    from vio_gym.metrics import associate, fit_alignment
+    from vio_gym.metrics.ate import rotation_errors_deg
+
+    t_as, (i_r, i_e) = best_of(lambda: associate(gt.t, est.t), args.repeat)
+    pe, pr = est.T[i_e, :3, 3], gt.T[i_r, :3, 3]
+    t_al, al = best_of(lambda: fit_alignment(pe, pr, "se3"), args.repeat)
+    Ta = al.apply(est.T[i_e])
+    t_rot, _ = best_of(lambda: rotation_errors_deg(Ta[:, :3, :3], gt.T[i_r, :3, :3]), args.repeat)
+    print(f"vio_gym stages: associate {t_as * 1e3:.1f} ms, SE(3) fit {t_al * 1e3:.2f} ms, "
+          f"rotation errors {t_rot * 1e3:.1f} ms")
+
     with tempfile.TemporaryDirectory() as d:
         fg, fe = Path(d) / "gt.txt", Path(d) / "est.txt"
         gt.to_tum(fg)
