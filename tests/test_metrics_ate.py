@@ -228,3 +228,24 @@ def test_alignment_recovers_any_similarity(seed, scale, method):
     np.testing.assert_allclose(a.R, R, atol=1e-9)
     assert a.scale == pytest.approx(s, rel=1e-9)
     np.testing.assert_allclose(s * src @ a.R.T + a.t, dst, atol=1e-9 * max(1.0, np.abs(dst).max()))
+
+
+def test_posyaw_alignment_is_the_least_squares_yaw_and_translation():
+    from scipy.optimize import minimize
+
+    rng = np.random.default_rng(3)
+    src = rng.normal(size=(80, 3)) * [4, 3, 1]
+    c, s = np.cos(0.7), np.sin(0.7)
+    Rz = np.array([[c, -s, 0], [s, c, 0], [0, 0, 1.0]])
+    dst = src @ Rz.T + [1.0, -2.0, 0.5] + rng.normal(0, 0.2, src.shape)
+    a = fit_alignment(src, dst, "posyaw")
+
+    def cost(x):
+        cc, ss = np.cos(x[0]), np.sin(x[0])
+        R = np.array([[cc, -ss, 0], [ss, cc, 0], [0, 0, 1.0]])
+        return np.sum((src @ R.T + x[1:] - dst) ** 2)
+
+    best = minimize(cost, np.zeros(4), method="BFGS", options={"gtol": 1e-10})
+    ours = cost(np.r_[np.arctan2(a.R[1, 0], a.R[0, 0]), a.t])
+    assert ours <= best.fun + 1e-9
+    np.testing.assert_allclose(a.R[2], [0, 0, 1])
