@@ -12,8 +12,10 @@ from __future__ import annotations
 
 import json
 import os
+import queue
 import shutil
 import tempfile
+import threading
 from pathlib import Path
 from typing import Any
 
@@ -46,7 +48,11 @@ def open_frames(key: str) -> tuple[np.ndarray, dict[str, np.ndarray]] | None:
 
 
 class FrameWriter:
-    """Fills a new store frame by frame; :meth:`commit` publishes it."""
+    """Appends frames to a new store in order; :meth:`commit` publishes it.
+
+    Frames are written with plain sequential ``write`` calls (no memory map while
+    writing): a fresh mapped page costs a fault, a write goes straight to the page cache.
+    """
 
     def __init__(self, key: str, n_max: int, shape: tuple[int, int, int]) -> None:
         self.key = key
@@ -54,18 +60,50 @@ class FrameWriter:
         parent = cache_root() / "frames"
         parent.mkdir(parents=True, exist_ok=True)
         self.tmp = Path(tempfile.mkdtemp(prefix=f".bag-{key}.", dir=parent))
-        self.n_max = n_max
-        self.mm = np.memmap(self.tmp / "frames.u8", dtype=np.uint8, mode="w+", shape=(n_max, *shape))
+        self.fh = open(self.tmp / "frames.u8", "wb", buffering=0)
+        self.n = 0
+        # writes release the GIL: a writer thread overlaps them with the caller's decoding
+        self._queue: queue.Queue = queue.Queue(maxsize=32)
+        self._error: BaseException | None = None
+        self._thread = threading.Thread(target=self._drain, name="vio_gym-frame-writer", daemon=True)
+        self._thread.start()
+
+    def _drain(self) -> None:
+        while True:
+            item = self._queue.get()
+            if item is None:
+                return
+            if self._error is None:
+                try:
+                    for img in item:
+                        self.fh.write(img)
+                except BaseException as exc:  # reported to the caller by put/commit
+                    self._error = exc
 
     def put(self, i: int, cam0: np.ndarray, cam1: np.ndarray) -> None:
-        self.mm[i, 0] = cam0
-        self.mm[i, 1] = cam1
+        if i != self.n:
+            raise ValueError(f"frames must be appended in order (expected {self.n}, got {i})")
+        if self._error is not None:
+            raise self._error
+        for img in (cam0, cam1):
+            if img.shape != self.shape[1:] or img.dtype != np.uint8:
+                raise ValueError(f"frame {i} has shape {img.shape} {img.dtype}, store holds {self.shape[1:]} uint8")
+        self._queue.put(tuple(im if im.flags.c_contiguous else np.ascontiguousarray(im) for im in (cam0, cam1)))
+        self.n += 1
+
+    def _stop(self) -> None:
+        if self._thread.is_alive():
+            self._queue.put(None)
+            self._thread.join()
+        if not self.fh.closed:
+            self.fh.close()
 
     def commit(self, n: int, index: dict[str, np.ndarray]) -> np.ndarray:
-        self.mm.flush()
-        del self.mm
-        item = int(np.prod(self.shape))
-        os.truncate(self.tmp / "frames.u8", n * item)
+        if n != self.n:
+            raise ValueError(f"committing {n} frames but {self.n} were written")
+        self._stop()
+        if self._error is not None:
+            raise self._error
         np.savez(self.tmp / "index.npz", **index)
         (self.tmp / "meta.json").write_text(json.dumps({"shape": [n, *self.shape]}))
         final = _final(self.key)
@@ -78,7 +116,7 @@ class FrameWriter:
         return got[0]
 
     def abort(self) -> None:
-        self.mm = None
+        self._stop()
         shutil.rmtree(self.tmp, ignore_errors=True)
 
 

@@ -1,0 +1,162 @@
+"""Bag source throughput vs a bare rosbags loop, and frame-cache reads vs the bag.
+
+Writes a CERBERUS-like bag (720x540 mono8 stereo at 20 Hz, IMU at 200 Hz) with rosbags,
+then, in the same process and on the same bag:
+
+- baseline: a bare ``AnyReader`` loop deserialising every camera and IMU message and
+  reshaping the image buffers (what any rosbags user writes);
+- bag source: ``BagSequence`` opening the bag with a cold frame cache (one pass that
+  reads IMU, pairs stereo frames by stamp and decodes them into the cache), then every
+  frame read;
+- bag source streaming without cache (``cache=False``, ``iter_images``);
+- cache reads: a second open of the same bag (warm cache) reading every frame as a copy.
+
+Each measurement is the best of ``--repeat`` runs (the machine is shared: the best run
+is the least disturbed). Rates are stereo frames per second.
+
+Usage: /work/venv/bin/python bench/bench_data.py [--frames 200] [--repeat 3]
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import shutil
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+
+
+def make_sequence(n: int):
+    from vio_gym.calibration import Calibration, CameraCalibration
+    from vio_gym.data.memory import ArraySequence
+    from vio_gym.geometry import make_T
+
+    rng = np.random.default_rng(0)
+    W, H = 720, 540
+    base = rng.integers(0, 256, (H + 64, W + 64), dtype=np.uint8)
+    frames = np.empty((n, 2, H, W), np.uint8)
+    for i in range(n):
+        frames[i, 0] = base[i % 64: i % 64 + H, :W]
+        frames[i, 1] = base[i % 64: i % 64 + H, 8: 8 + W]
+    t0 = 1_600_000_000_000_000_000
+    ft = (t0 + np.arange(n) * 50_000_000) / 1e9
+    ti = (t0 + np.arange(n * 10) * 5_000_000) / 1e9
+    imu = np.c_[ti, rng.normal(size=(n * 10, 6))]
+    cam = CameraCalibration(W, H, (348.13, 348.13, 353.86, 264.06), name="cam0")
+    cal = Calibration(cameras=(cam, cam.replace(T_B_C=make_T(np.eye(3), [0.0994, 0, 0]), name="cam1")))
+    return ArraySequence(ft, frames, imu, cal, id="bench/cerberus_like")
+
+
+def bare_loop(path: Path) -> tuple[float, int]:
+    from rosbags.highlevel import AnyReader
+    from rosbags.typesys import Stores, get_typestore
+
+    t = time.perf_counter()
+    n_img = 0
+    with AnyReader([path], default_typestore=get_typestore(Stores.ROS1_NOETIC)) as reader:
+        conns = [c for c in reader.connections if c.topic.startswith("/alphasense_driver_ros/")]
+        for conn, _ts, raw in reader.messages(connections=conns):
+            msg = reader.deserialize(raw, conn.msgtype)
+            if conn.msgtype == "sensor_msgs/msg/Image":
+                msg.data.reshape(msg.height, msg.width)
+                n_img += 1
+            elif conn.msgtype == "sensor_msgs/msg/CompressedImage":
+                import cv2
+
+                cv2.imdecode(msg.data, cv2.IMREAD_UNCHANGED)
+                n_img += 1
+    return time.perf_counter() - t, n_img // 2
+
+
+def source_cold(path: Path, cache_dir: Path) -> tuple[float, int]:
+    from vio_gym.data.rosbag import BagSequence
+
+    shutil.rmtree(cache_dir, ignore_errors=True)
+    t = time.perf_counter()
+    seq = BagSequence(path)
+    s = 0
+    for i in range(len(seq)):
+        a, b = seq.images(i)
+        s += int(a[0, 0]) + int(b[0, 0])
+    dt = time.perf_counter() - t
+    n = len(seq)
+    seq.close()
+    return dt, n
+
+
+def source_stream(path: Path) -> tuple[float, int]:
+    from vio_gym.data.rosbag import BagSequence
+
+    t = time.perf_counter()
+    seq = BagSequence(path, cache=False)
+    n = sum(1 for _ in seq.iter_images())
+    dt = time.perf_counter() - t
+    seq.close()
+    return dt, n
+
+
+def cache_reads(path: Path) -> tuple[float, int]:
+    from vio_gym.data.rosbag import BagSequence
+
+    seq = BagSequence(path)  # warm: the previous cold run filled the cache
+    t = time.perf_counter()
+    for i in range(len(seq)):
+        a, b = seq.images(i)
+        a.copy(), b.copy()  # what VioEnv does for every observation
+    dt = time.perf_counter() - t
+    n = len(seq)
+    seq.close()
+    return dt, n
+
+
+def best(fn, repeat: int, *args) -> tuple[float, int]:
+    runs = [fn(*args) for _ in range(repeat)]
+    return min(runs, key=lambda r: r[0])
+
+
+def main() -> int:
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--frames", type=int, default=200)
+    ap.add_argument("--repeat", type=int, default=3)
+    args = ap.parse_args()
+    from vio_gym.data.export import export_bag
+
+    work = Path(tempfile.mkdtemp(prefix="vio_gym_bench_data_"))
+    os.environ["VIO_GYM_CACHE"] = str(work / "cache")
+    try:
+        seq = make_sequence(args.frames)
+        print(f"load average: {os.getloadavg()[0]:.2f} on {os.cpu_count()} cores")
+        print(f"{'bag':<22} {'bare fps':>9} {'source fps':>11} {'ratio':>6} {'stream fps':>11} "
+              f"{'ratio':>6} {'cache fps':>10} {'cache/bag':>10}")
+        rows = []
+        for label, kw in (("ros1 plain", dict(ros_version=1)),
+                          ("ros1 lz4", dict(ros_version=1, compression="lz4")),
+                          ("ros2 mcap", dict(ros_version=2)),
+                          ("ros1 png", dict(ros_version=1, image_format="png"))):
+            path = work / (label.replace(" ", "_") + (".bag" if kw["ros_version"] == 1 else ""))
+            export_bag(seq, path, ground_truth_topic=None, **kw)
+            bare_loop(path)  # warm the page cache
+            tb, nb = best(bare_loop, args.repeat, path)
+            tc, nc = best(source_cold, args.repeat, path, work / "cache")
+            ts, ns = best(source_stream, args.repeat, path)
+            tr, nr = best(cache_reads, args.repeat, path)
+            assert nb == nc == ns == nr == args.frames, (nb, nc, ns, nr)
+            bare, src, stream, cache = nb / tb, nc / tc, ns / ts, nr / tr
+            rows.append((label, bare, src, stream, cache))
+            print(f"{label:<22} {bare:>9.0f} {src:>11.0f} {src / bare:>6.2f} {stream:>11.0f} "
+                  f"{stream / bare:>6.2f} {cache:>10.0f} {cache / src:>10.1f}")
+            shutil.rmtree(path, ignore_errors=True) if path.is_dir() else path.unlink()
+        print(f"load average after: {os.getloadavg()[0]:.2f}")
+        ok = all(r[2] / r[1] >= 0.8 and r[4] / r[2] >= 10 for r in rows)
+        print("targets (source >= 0.8x bare, cache >= 10x bag source):", "met" if ok else "NOT met")
+        return 0
+    finally:
+        shutil.rmtree(work, ignore_errors=True)
+
+
+if __name__ == "__main__":
+    sys.exit(main())
