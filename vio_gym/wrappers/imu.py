@@ -265,10 +265,11 @@ class TimeOffset(PerturbationWrapper):
         self._t_prev = -np.inf
 
     def _start(self, obs, info) -> None:
-        imu = obs["imu"]
-        self._t_prev = float(imu[0, 0]) - 1e-9 if len(imu) else float(obs["t"])
-        seq_imu = self.env.unwrapped.sequence.imu
-        self._stamps = seq_imu[:, 0] + self.offset
+        # the first frame carries one nominal frame interval, as VioEnv's does
+        times = np.asarray(self.env.unwrapped.sequence.frame_times)
+        dt = float(np.median(np.diff(times))) if times.size > 1 else 0.05
+        self._t_prev = float(obs["t"]) - dt
+        self._stamps = self.env.unwrapped.sequence.imu[:, 0] + self.offset
 
     def _observe(self, obs):
         if self.target == BELIEF or self.offset == 0.0:
