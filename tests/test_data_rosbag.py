@@ -80,15 +80,27 @@ def test_jpeg_bag_reads_within_jpeg_tolerance(tmp_path):
     assert any(not np.array_equal(back.images(i)[0], frames[i, 0]) for i in range(len(back)))  # it is lossy
 
 
-def test_frame_cache_is_reused_and_read_only(tmp_path):
+def test_frame_cache_is_shared_reused_and_read_only(tmp_path):
     seq = tiny_sequence()
     export_bag(seq, tmp_path / "c.bag")
     a = BagSequence(tmp_path / "c.bag")
-    b = BagSequence(tmp_path / "c.bag")
+    entry = a._cache.dir
+    assert (entry / "index.npz").is_file() and (entry / "data.bin").is_file()
+    stamp = (entry / "index.npz").stat().st_mtime_ns
+    b = BagSequence(tmp_path / "c.bag")  # a second reader: same entry, nothing decoded again
+    assert b._cache.dir == entry and (entry / "index.npz").stat().st_mtime_ns == stamp
     img = b.images(3)[0]
     assert not img.flags.writeable
-    assert isinstance(b._frames, np.memmap) and a.fingerprint() == b.fingerprint()
     np.testing.assert_array_equal(img, seq.images(3)[0])
+    assert a.fingerprint() == b.fingerprint()
+    # an entry without its index (a reader killed mid-scan) is filled again, not trusted
+    (entry / "index.npz").unlink()
+    c = BagSequence(tmp_path / "c.bag")
+    np.testing.assert_array_equal(c.images(11)[1], seq.images(11)[1])
+    assert (entry / "index.npz").is_file()
+    # another window of the same bag is another entry
+    d = BagSequence(tmp_path / "c.bag", start=seq.frame_times[2])
+    assert d._cache.dir != entry and len(d) == len(seq) - 2
 
 
 def test_split_bags_read_as_one(tmp_path):

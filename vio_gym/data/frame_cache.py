@@ -175,6 +175,35 @@ class FrameCache:
         self._data[i] = frame
         self._filled[i] = 1
 
+    def put_parts(self, i: int, *parts: np.ndarray) -> None:
+        """Store frame ``i`` from its parts along the first axis (e.g. the two images of a
+        stereo pair), without stacking them into a temporary first."""
+        i = self._index(i)
+        if len(parts) != self.shape[0]:
+            raise StoreError(f"{len(parts)} parts for a frame of {self.shape[0]}", field="shape")
+        for k, part in enumerate(parts):
+            if np.shape(part) != self.shape[1:]:
+                raise StoreError(f"part shape {np.shape(part)} != {self.shape[1:]}", field="shape")
+            self._data[i, k] = part
+        self._filled[i] = 1
+
+    def save_arrays(self, name: str, **arrays: np.ndarray) -> None:
+        """Store small side arrays (an index, timestamps) with the entry, atomically."""
+        import io
+
+        buf = io.BytesIO()
+        np.savez(buf, **arrays)
+        atomic_write(self.dir / f"{name}.npz", buf.getvalue())
+
+    def load_arrays(self, name: str) -> dict[str, np.ndarray] | None:
+        """The side arrays saved under ``name``, or None if there are none (or unreadable)."""
+        p = self.dir / f"{name}.npz"
+        try:
+            with np.load(p) as z:
+                return {k: z[k] for k in z.files}
+        except (OSError, ValueError):
+            return None
+
     def get_or_compute(self, i: int, compute: Callable[[int], np.ndarray]) -> np.ndarray:
         """Frame ``i`` from the cache, computing and storing it first if missing."""
         if not self.has(i):

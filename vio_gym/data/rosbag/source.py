@@ -179,7 +179,8 @@ class BagSequence(Sequence):
         self._id = id or side.get("id") or f"bag/{self._paths[0].stem}"
         self._use_cache = bool(cache)
         self._reader = None
-        self._frames = None  # cached (N, 2, H, W) array when decoded
+        self._cache = None
+        self._frames = None  # (N, 2, H, W) read-only memory map of the frame cache
         self._open()
 
     # -- Sequence API ----------------------------------------------------------------
@@ -226,7 +227,7 @@ class BagSequence(Sequence):
         index %= n
         if self._frames is not None:
             pair = self._frames[index]
-            return pair[0], pair[1]
+            return pair[0], pair[1]  # read-only views of the shared memory map
         return self._read_pair(index)
 
     def iter_images(self) -> Iterator[tuple[int, np.ndarray, np.ndarray]]:
@@ -267,6 +268,9 @@ class BagSequence(Sequence):
             except Exception:  # already closed or broken file: nothing to release
                 pass
             self._reader = None
+        if self._cache is not None:
+            self._cache.close()
+            self._cache = None
         self._frames = None
 
     def describe(self) -> dict[str, Any]:
@@ -276,8 +280,6 @@ class BagSequence(Sequence):
 
     # -- opening -----------------------------------------------------------------------
     def _open(self) -> None:
-        from vio_gym.data import frame_store
-
         self._reader = open_reader(self._paths)
         self._resolve_topics()
         key_src = {
@@ -286,29 +288,25 @@ class BagSequence(Sequence):
             "shift": self._shift, "gt_frames": self._gt_frames,
         }
         self._scan_key = json.dumps(key_src, sort_keys=True, default=str)
-        frame_key = hashlib.sha1(self._scan_key.encode()).hexdigest()[:20]
-        cams = self._calibration.cameras
-        shape = (2, cams[0].height, cams[0].width)
-        if self._use_cache:
-            cached = frame_store.open_frames(frame_key)
-            if cached is not None:
-                frames, index = cached
-                if frames.shape[1:] == shape:
-                    self._load_index(index)
-                    self._frames = frames
-                    self._finish_gt()
-                    return
-            n_max = min(self._counts[0], self._counts[1] if self._resolved.cam1 else self._counts[0])
-            writer = frame_store.create_frames(frame_key, max(n_max, 1), shape)
-            try:
-                index = self._scan(writer)
-                self._frames = writer.commit(len(index["frame_times"]), index)
-            except BaseException:
-                writer.abort()
-                raise
-            self._load_index(index)
-        else:
+        if not self._use_cache:
             self._load_index(self._scan(None))
+            self._finish_gt()
+            return
+        from vio_gym.data.frame_cache import FrameCache, cache_key
+
+        cams = self._calibration.cameras
+        n_max = min(self._counts[0], self._counts[1] if self._resolved.cam1 else self._counts[0])
+        # n_max bounds the pairs (the unused tail of the sparse entry costs no disk)
+        cache = FrameCache("bag", cache_key(key_src), shape=(2, cams[0].height, cams[0].width),
+                           dtype=np.uint8, count=max(n_max, 1),
+                           meta={"paths": [str(p) for p in self._paths], "topics": self._resolved.to_dict()})
+        index = cache.load_arrays("index")  # saved after every frame: its presence = complete
+        if index is None or not all(cache.has(i) for i in range(len(index["frame_times"]))):
+            index = self._scan(cache)
+            cache.save_arrays("index", **index)
+        self._load_index(index)
+        self._cache = cache
+        self._frames = cache.array()[: len(self._frame_times)]
         self._finish_gt()
 
     def _resolve_topics(self) -> None:
@@ -389,7 +387,7 @@ class BagSequence(Sequence):
         return img
 
     def _scan(self, writer: Any) -> dict[str, np.ndarray]:
-        """The single pass: IMU, truth, frame headers (and frames into ``writer``)."""
+        """The single pass: IMU, truth, frame headers (and frames into the cache ``writer``)."""
         start, end, duration = self._window
         stereo = self._resolved.cam1 is not None
         role = {}
@@ -468,7 +466,7 @@ class BagSequence(Sequence):
                     file=self._where, field=self._resolved.cam0,
                 )
             if writer is not None:
-                writer.put(len(frame_times), a[2], b[2])
+                writer.put_parts(len(frame_times), a[2], b[2])
             frame_times.append(t0)
             refs.append((a[0], to_ns(a[1]), b[0], to_ns(b[1])))
         if not frame_times:
