@@ -137,7 +137,7 @@ def _gravel(rng, shape, params: SynthParams) -> np.ndarray:
     base = _fractal(rng, shape, (120, 40, 12, 4, 2), gain=0.7)
     lab, crack = _voronoi(rng, shape, n_points=int(h * w / (9.0**2)), scale=2)
     stone = rng.uniform(-1.0, 1.0, size=lab.max() + 1).astype(np.float32)[lab]
-    albedo = 0.30 + 0.06 * base + 0.06 * stone - 0.05 * crack
+    albedo = 0.28 + 0.08 * base + 0.10 * stone - 0.10 * crack
     # two smooth ruts along the drift
     rows = np.arange(h, dtype=np.float32)[:, None]
     for centre in (0.3 * h, 0.7 * h):
@@ -154,7 +154,7 @@ def pyramid(atlas: np.ndarray, levels: int = LEVELS) -> list[np.ndarray]:
     return out
 
 
-_ATLAS_VERSION = 1
+_ATLAS_VERSION = 2
 
 
 @functools.lru_cache(maxsize=4)

@@ -145,114 +145,143 @@ class Tunnel:
         return s, self.A[seg] + off[:, None] * self.T[seg]
 
     # -- ray casting ----------------------------------------------------------------
-    def cast(self, origin: np.ndarray, d: np.ndarray, *, max_steps: int = 10,
-             max_range: float = 80.0) -> Hits:
-        """Cast rays from one ``origin`` (3,) along unit directions ``d`` (N,3) in W."""
+    def cast(self, origin: np.ndarray, dx: np.ndarray, dy: np.ndarray, dz: np.ndarray, *,
+             max_steps: int = 12, max_range: float = 80.0) -> Hits:
+        """Cast rays from one ``origin`` (3,) along unit directions ``(dx, dy, dz)`` (world,
+        float32 arrays of one length).
+
+        Rays are processed in groups sharing their current segment, so every group works
+        with scalar segment parameters; a group's rays that leave into a neighbour form
+        the next step's group of that neighbour.
+        """
         o = np.asarray(origin, dtype=np.float64)
         ox, oy, oz = float(o[0]), float(o[1]), float(o[2])
-        n_rays = d.shape[0]
-        dt = d.dtype
-        t_out = np.empty(n_rays, dtype=dt)
+        n_rays = dx.shape[0]
+        f32 = np.float32
+        t_out = np.empty(n_rays, dtype=f32)
         seg_out = np.empty(n_rays, dtype=np.int32)
         kind_out = np.empty(n_rays, dtype=np.uint8)
-        dx = np.ascontiguousarray(d[:, 0])
-        dy = np.ascontiguousarray(d[:, 1])
-        dz = np.ascontiguousarray(d[:, 2])
-        with np.errstate(divide="ignore", invalid="ignore"):
-            t_floor = np.where(dz < -1e-7, -oz / dz, np.inf).astype(dt)
-        # origin in every segment's local frame (scalars per segment)
-        u0_all, y0_all = self.local(np.arange(len(self)), np.full(len(self), ox), np.full(len(self), oy))
-        iW2 = 1.0 / self.W**2
-        iH2 = 1.0 / self.Hs**2
-        zr = oz - self.zc
-        start = self.segment_of(o)
-        idx = None  # None: all rays, all in segment `start`
-        cur: np.ndarray | int = start
+        u_out = np.empty(n_rays, dtype=f32)
+        y_out = np.empty(n_rays, dtype=f32)
         n_seg = len(self)
+        all_seg = np.arange(n_seg)
+        u0_all, y0_all = self.local(all_seg, np.full(n_seg, ox), np.full(n_seg, oy))
+        zr = oz - self.zc
+        c_all = y0_all**2 / self.W**2 + zr**2 / self.Hs**2 - 1.0
+        iW2 = f32(1.0 / self.W**2)
+        iH2 = f32(1.0 / self.Hs**2)
+        # how far before its end a segment's points can already lie inside the neighbour
+        reach = self.W + 0.1 + float(np.maximum(self.umax - self.length, -self.umin).max())
+        queue: list[tuple[int, np.ndarray | None]] = [(self.segment_of(o), None)]
         for step in range(max_steps):
-            if idx is None:
-                Tx, Ty = self.T[start]
-                Nx, Ny = self.N[start]
-                u0, y0 = u0_all[start], y0_all[start]
-                umin, umax = self.umin[start], self.umax[start]
-                ax, ay, az, tf = dx, dy, dz, t_floor
-            else:
-                Tx, Ty = self.T[cur, 0].astype(dt), self.T[cur, 1].astype(dt)
-                Nx, Ny = self.N[cur, 0].astype(dt), self.N[cur, 1].astype(dt)
-                u0, y0 = u0_all[cur].astype(dt), y0_all[cur].astype(dt)
-                umin, umax = self.umin[cur].astype(dt), self.umax[cur].astype(dt)
-                ax, ay, az, tf = dx[idx], dy[idx], dz[idx], t_floor[idx]
-            du = ax * Tx + ay * Ty
-            dl = ax * Nx + ay * Ny
-            a = dl * dl * iW2 + az * az * iH2
-            b = dl * (y0 * iW2) + az * (zr * iH2)
-            c = y0 * y0 * iW2 + zr * zr * iH2 - 1.0
-            disc = b * b - a * c
-            np.maximum(disc, 0.0, out=disc)
-            with np.errstate(divide="ignore", invalid="ignore"):
-                t_wall = (np.sqrt(disc) - b) / a
-                t_cap = np.where(du > 0, (umax - u0) / du, (umin - u0) / du)
-            t_cap = np.where(np.abs(du) > 1e-9, t_cap, np.inf)
-            t_exit = np.minimum(t_wall, t_cap)
-            kind = np.where(t_cap < t_wall, CAP, WALL).astype(np.uint8)
-            floor_hit = tf <= t_exit
-            t_exit = np.where(floor_hit, tf, t_exit)
-            kind[floor_hit] = FLOOR
-            # candidates to continue: wall/cap exits that lie inside a neighbour segment
-            go_on = (~floor_hit) & (t_exit < max_range)
-            seg_here = np.full(t_exit.shape, start, dtype=np.int32) if idx is None else cur
-            nxt = np.full(t_exit.shape, -1, dtype=np.int32)
-            if step < max_steps - 1 and np.any(go_on):
-                cand = np.flatnonzero(go_on)
-                tc = t_exit[cand].astype(np.float64)
-                px = ox + tc * ax[cand]
-                py = oy + tc * ay[cand]
-                pz = oz + tc * az[cand]
-                sc = seg_here[cand]
-                for delta in (1, -1):
-                    j = sc + delta
-                    valid = (j >= 0) & (j < n_seg) & (nxt[cand] < 0)
-                    if not np.any(valid):
-                        continue
-                    jj = np.clip(j, 0, n_seg - 1)
-                    ins = valid & self.inside(jj, px, py, pz)
-                    nxt[cand[ins]] = jj[ins]
-            cont = nxt >= 0
-            fin = ~cont
-            out_idx = np.flatnonzero(fin) if idx is None else idx[fin]
-            t_out[out_idx] = t_exit[fin]
-            seg_out[out_idx] = seg_here[fin]
-            kind_out[out_idx] = kind[fin]
-            if not np.any(cont):
+            nxt: dict[int, list[np.ndarray]] = {}
+            for j, idx in queue:
+                if idx is None:
+                    ax, ay, az = dx, dy, dz
+                else:
+                    ax, ay, az = dx[idx], dy[idx], dz[idx]
+                Tx, Ty = f32(self.T[j, 0]), f32(self.T[j, 1])
+                u0, y0, c = f32(u0_all[j]), f32(y0_all[j]), f32(c_all[j])
+                du = ax * Tx
+                du += ay * Ty
+                dl = ay * Tx
+                dl -= ax * Ty  # N = (-Ty, Tx)
+                # arch: (y0 + t dl)^2/W^2 + (zr + t dz)^2/Hs^2 = 1, larger root
+                a = dl * dl
+                a *= iW2
+                a += az * az * iH2
+                b = dl * f32(y0 * iW2)
+                b += az * f32(zr * iH2)
+                disc = b * b
+                disc -= a * c
+                np.maximum(disc, 0.0, out=disc)
+                np.sqrt(disc, out=disc)
+                disc -= b
+                with np.errstate(divide="ignore", invalid="ignore"):
+                    t_exit = np.divide(disc, a, out=disc)
+                    inv = 1.0 / du
+                    t_cap = np.where(inv > 0, f32(self.umax[j]) - u0, f32(self.umin[j]) - u0)
+                    t_cap *= inv
+                    if idx is not None:
+                        t_cap[~(t_cap >= 0)] = np.inf
+                    t_floor = np.where(az < -1e-7, f32(-oz) / az, f32(np.inf))
+                kind = (t_cap < t_exit).view(np.uint8) * np.uint8(CAP)
+                np.minimum(t_exit, t_cap, out=t_exit)
+                floor_hit = t_floor <= t_exit
+                np.minimum(t_exit, t_floor, out=t_exit)
+                kind[floor_hit] = FLOOR
+                u_hit = u0 + t_exit * du
+                y_hit = y0 + t_exit * dl
+                cont = np.zeros(t_exit.shape, dtype=bool)
+                if step < max_steps - 1:
+                    live = ~floor_hit
+                    live &= t_exit < max_range
+                    for k, near in ((j + 1, u_hit > f32(self.umax[j] - reach)),
+                                    (j - 1, u_hit < f32(self.umin[j] + reach))):
+                        if not 0 <= k < n_seg:
+                            continue
+                        cand = np.flatnonzero(near & live & ~cont)
+                        if cand.size == 0:
+                            continue
+                        ins = self._inside_along(k, ox, oy, oz, ax[cand], ay[cand], az[cand], t_exit[cand])
+                        go = cand[ins]
+                        if go.size:
+                            cont[go] = True
+                            nxt.setdefault(k, []).append(go if idx is None else idx[go])
+                fin = ~cont
+                if idx is None and not cont.any():
+                    t_out[:], seg_out[:], kind_out[:] = t_exit, j, kind
+                    u_out[:], y_out[:] = u_hit, y_hit
+                    continue
+                where_ = np.flatnonzero(fin)
+                out_idx = where_ if idx is None else idx[where_]
+                t_out[out_idx] = t_exit[where_]
+                seg_out[out_idx] = j
+                kind_out[out_idx] = kind[where_]
+                u_out[out_idx] = u_hit[where_]
+                y_out[out_idx] = y_hit[where_]
+            if not nxt:
                 break
-            idx = np.flatnonzero(cont) if idx is None else idx[cont]
-            cur = nxt[cont]
-        # local coordinates of the hit points
-        tt = t_out.astype(np.float64)
-        px = ox + tt * dx
-        py = oy + tt * dy
-        pz = oz + tt * dz
-        u, yl = self.local(seg_out, px, py)
-        return Hits(t_out, seg_out, kind_out, u.astype(dt), yl.astype(dt), pz.astype(dt))
+            queue = [(k, np.concatenate(v) if len(v) > 1 else v[0]) for k, v in nxt.items()]
+        pz = f32(oz) + t_out * dz
+        return Hits(t_out, seg_out, kind_out, u_out, y_out, pz)
 
-    def normals(self, hits: Hits, d: np.ndarray) -> np.ndarray:
-        """Unit surface normals (N,3) at the hits, facing the incoming rays."""
+    def _inside_along(self, k: int, ox: float, oy: float, oz: float, ax, ay, az, t) -> np.ndarray:
+        """Whether the points ``origin + t * (ax, ay, az)`` lie strictly inside segment k."""
+        f32 = np.float32
+        Tx, Ty = self.T[k]
+        Ax, Ay = self.A[k]
+        u0 = f32((ox - Ax) * Tx + (oy - Ay) * Ty)
+        y0 = f32((oy - Ay) * Tx - (ox - Ax) * Ty)
+        u = u0 + t * (ax * f32(Tx) + ay * f32(Ty))
+        yl = y0 + t * (ay * f32(Tx) - ax * f32(Ty))
+        z = f32(oz) + t * az
+        e = yl * yl * f32(1.0 / self.W**2)
+        zz = z - f32(self.zc)
+        e += zz * zz * f32(1.0 / self.Hs**2)
+        return (u > f32(self.umin[k] + _EPS)) & (u < f32(self.umax[k] - _EPS)) & (e < f32(1.0 - _EPS)) & (z > f32(_EPS))
+
+    def normals(self, hits: Hits) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Unit surface normals at the hits, pointing into the tunnel (toward the viewer),
+        as float32 components (nx, ny, nz)."""
+        f32 = np.float32
         seg = hits.seg
-        gy = hits.y / self.W**2
-        gz = (hits.z - self.zc) / self.Hs**2
-        nx = self.N[seg, 0] * gy
-        ny = self.N[seg, 1] * gy
-        nz = gz
+        gy = hits.y * f32(-1.0 / self.W**2)
+        nz = (hits.z - f32(self.zc)) * f32(-1.0 / self.Hs**2)
+        Tx = self.T[seg, 0].astype(f32)
+        Ty = self.T[seg, 1].astype(f32)
+        nx = -Ty * gy  # N = (-Ty, Tx)
+        ny = Tx * gy
         floor = hits.kind == FLOOR
-        cap = hits.kind == CAP
-        nx = np.where(floor, 0.0, nx)
-        ny = np.where(floor, 0.0, ny)
-        nz = np.where(floor, 1.0, nz)
-        nx = np.where(cap, self.T[seg, 0], nx)
-        ny = np.where(cap, self.T[seg, 1], ny)
-        nz = np.where(cap, 0.0, nz)
-        n = np.stack([nx, ny, nz], axis=1).astype(d.dtype)
-        n /= np.linalg.norm(n, axis=1, keepdims=True)
-        flip = np.einsum("ij,ij->i", n, d) > 0
-        n[flip] *= -1.0
-        return n
+        nx[floor] = 0.0
+        ny[floor] = 0.0
+        nz[floor] = 1.0
+        cap = np.flatnonzero(hits.kind == CAP)
+        if cap.size:
+            # an end plane faces back into its segment
+            sgn = np.where(hits.u[cap] > 0.5 * self.length[seg[cap]], -1.0, 1.0).astype(f32)
+            nx[cap] = sgn * Tx[cap]
+            ny[cap] = sgn * Ty[cap]
+            nz[cap] = 0.0
+        inv = 1.0 / np.sqrt(nx * nx + ny * ny + nz * nz)
+        return nx * inv, ny * inv, nz * inv
