@@ -55,6 +55,8 @@ class SlidingWindowConfig:
         lost_after: visual failures for longer than this (s) report LOST and restart
             the window from the IMU-propagated state.
 
+    single_thread: run linear algebra on one BLAS thread (the window's matrices are
+        small; threaded BLAS is 10-40x slower on them on a loaded machine).
     tracker: front-end settings (:class:`~vio_gym_adapters.frontend.TrackerConfig`).
     """
 
@@ -88,4 +90,5 @@ class SlidingWindowConfig:
     min_tracked: int = 8
     lost_after: float = 0.5
 
+    single_thread: bool = True
     tracker: TrackerConfig = field(default_factory=TrackerConfig)

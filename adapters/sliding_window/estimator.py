@@ -24,6 +24,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
+from threadpoolctl import ThreadpoolController
 from vio_gym_adapters.frontend import FrameFeatures, StereoTracker
 
 from vio_gym.calibration import Calibration
@@ -105,6 +106,7 @@ class SlidingWindow:
         self._R_C0_B = calibration.cameras[0].T_C_B[:3, :3]
         self._time_offset = calibration.time_offset
         self._tracker = StereoTracker(calibration, c.tracker)
+        self._threads = ThreadpoolController() if c.single_thread else None
         self._imu = np.zeros((0, 7))
         self._t_prev: float | None = None
         self._initialized = False
@@ -128,10 +130,16 @@ class SlidingWindow:
     def step(self, observation) -> Estimate:
         if self._calibration is None:
             raise EstimatorError("step() before reset()", field="calibration")
+        if self._threads is None:
+            return self._step(observation)
+        with self._threads.limit(limits=1, user_api="blas"):
+            return self._step(observation)
+
+    def _step(self, observation) -> Estimate:
         t = float(observation["t"])
         imu = np.asarray(observation["imu"], dtype=np.float64).reshape(-1, 7)
         R_prev_cur = self._gyro_rotation(imu, t)
-        R_C = self._R_C0_B @ R_prev_cur @ self._R_C0_B.T
+        R_C = None if R_prev_cur is None else self._R_C0_B @ R_prev_cur @ self._R_C0_B.T
         feats = self._tracker.track(t, observation["cam0"], observation["cam1"], R_C0prev_C0=R_C)
         return self.process(t, imu, feats)
 
