@@ -142,21 +142,21 @@ class GroundTruthReplay:
         position_noise: std (m) of white noise added to each position.
         rotation_noise: std (rad) of white noise (rotation vector) applied to each attitude.
         init_time: report NOT_INITIALIZED for this long (s, from the first frame).
-        failure_time: report LOST from this time on (s from the first frame).
+        failure_time: report LOST from this time on (s from the first frame), always.
         recover_time: report OK again from this time on (s from the first frame).
         raise_at: raise ``RuntimeError`` at this time (s from the first frame) — to test
             how the harness survives a crashing estimator.
         tolerance: ``{key: bound}`` over :data:`DEVIATION_KEYS`: if the calibration
             received at ``reset`` deviates from the truth by more than a bound (see
-            :func:`calibration_deviation`), the replay is LOST from ``failure_time``
-            (default: from the start).
+            :func:`calibration_deviation`), the replay is LOST from ``trigger_time``.
         params, param_bounds: free-form numbers (e.g. perturbation levels a search passes
             in) and bounds on their absolute values; any ``|params[k]| > param_bounds[k]``
-            also makes it LOST from ``failure_time`` (default: the start).
+            also makes it LOST from ``trigger_time``.
         fail_if: a callable (or ``"module:function"``)
             ``fail_if(believed, true, params) -> bool | float | None``: True = LOST from
-            ``failure_time`` (default: the start), a number = LOST from that time (s),
-            False/None = no failure.
+            ``trigger_time``, a number = LOST from that time (s), False/None = no failure.
+        trigger_time: when a tolerance, bound or predicate triggers, LOST from this time
+            (s from the first frame; default 0, the start).
         world: 4x4 pose ``T_W'_W`` of the truth's world in the replay's own world (the
             agent's world frame is its own; scoring is alignment-free or aligned).
         final: ``"none"`` (no re-optimised trajectory), ``"truth"`` (noise-free truth at
@@ -179,6 +179,7 @@ class GroundTruthReplay:
         params: Mapping[str, float] | None = None,
         param_bounds: Mapping[str, float] | None = None,
         fail_if: Callable[..., Any] | str | None = None,
+        trigger_time: float = 0.0,
         world: Any = None,
         final: str = "none",
         sequence: str | None = None,
@@ -206,6 +207,7 @@ class GroundTruthReplay:
         self.params = dict(params or {})
         self.param_bounds = dict(param_bounds or {})
         self.fail_if = _resolve(fail_if)
+        self.trigger_time = float(trigger_time)
         self.world = np.eye(4) if world is None else np.asarray(world, dtype=np.float64)
         self.final = final
         self._source = _TruthSource(sequence, sequence_options)
@@ -230,7 +232,7 @@ class GroundTruthReplay:
         self._t0 = None
         self._final_t, self._final_T, self._online_T = [], [], []
         self._lost_from, self.failure_cause = self.failure_time, None
-        scripted = self.failure_time if self.failure_time is not None else 0.0
+        scripted = self.trigger_time
         self.deviation = calibration_deviation(calibration, truth.calibration)
         over = {k: self.deviation[k] for k, b in self.tolerance.items() if self.deviation[k] > b}
         over_p = {k: v for k, v in self.params.items()
@@ -244,6 +246,8 @@ class GroundTruthReplay:
             self._lost_from, self.failure_cause = scripted, "fail_if returned True"
         elif verdict is not None and verdict is not False:
             self._lost_from, self.failure_cause = float(verdict), f"fail_if returned {float(verdict)}"
+        if self.failure_time is not None and self._lost_from is not None:
+            self._lost_from = min(self._lost_from, self.failure_time)
         if self.failure_cause is None and self.failure_time is not None:
             self.failure_cause = f"scripted failure at {self.failure_time:g} s"
 

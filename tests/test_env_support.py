@@ -9,6 +9,7 @@ from __future__ import annotations
 import hashlib
 
 import numpy as np
+import pytest
 
 from vio_gym.calibration import Calibration, CameraCalibration, ImuCalibration
 from vio_gym.data.sequence import Sequence
@@ -71,3 +72,34 @@ class TinySequence(Sequence):
 
     def fingerprint(self) -> str:
         return hashlib.sha1(self._id.encode()).hexdigest()[:12]
+
+
+def tiny_env(**kwargs):
+    """A VioEnv over a fresh TinySequence (module-level: picklable for AsyncVectorEnv)."""
+    from vio_gym.env import VioEnv
+
+    duration = kwargs.pop("duration", 3.0)
+    return VioEnv(TinySequence(duration=duration), **kwargs)
+
+
+TINY_ID = "vio_gym_test/Tiny-v0"
+
+
+def register_tiny() -> str:
+    import gymnasium
+
+    if TINY_ID not in gymnasium.registry:
+        gymnasium.register(id=TINY_ID, entry_point="test_env_support:tiny_env")
+    return TINY_ID
+
+
+@pytest.fixture(scope="session")
+def synthetic() -> None:
+    """Skip unless the synthetic tunnel source can be opened."""
+    from vio_gym.data import open_sequence
+    from vio_gym.errors import VioGymError
+
+    try:
+        open_sequence("synthetic/tunnel", duration=1.0).close()
+    except (VioGymError, ImportError) as exc:
+        pytest.skip(f"synthetic tunnel unavailable: {exc}")

@@ -77,10 +77,12 @@ def load_estimator(name: str) -> Callable[..., Any]:
         return eps[name].load()
     except Exception as exc:  # ImportError, missing attribute, error at import time
         raise EstimatorError(
-            f"estimator {name!r} is unavailable: {eps[name].value} failed to load "
-            f"({type(exc).__name__}: {exc})",
-            field="estimator",
+            f"estimator {name!r} is unavailable: {_load_failure(eps[name], exc)}", field="estimator"
         ) from exc
+
+
+def _load_failure(ep: metadata.EntryPoint, exc: Exception) -> str:
+    return f"{ep.value} failed to load ({type(exc).__name__}: {exc})"
 
 
 def make_estimator(name: str, **config: Any) -> Any:
@@ -124,7 +126,10 @@ def estimator_status() -> dict[str, tuple[bool, str]]:
         try:
             factory = load_estimator(name)
         except EstimatorError as exc:
-            out[name] = (False, exc.message)
+            cause = exc.__cause__
+            ep = _entry_points().get(name)
+            why = _load_failure(ep, cause) if ep is not None and isinstance(cause, Exception) else exc.message
+            out[name] = (False, why)
             continue
         check = getattr(factory, "available", None)
         if check is None:
