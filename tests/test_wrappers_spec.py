@@ -215,3 +215,21 @@ def test_every_paper_level_builds_a_wrapper():
         for entry in table.entries():
             env = perturb(tiny_env(frames=2), [entry])
             env.reset(seed=0)
+
+
+@pytest.mark.filterwarnings("ignore:.*different from the unwrapped version")
+def test_the_perturbed_env_passes_gymnasium_check_env():
+    from gymnasium.utils.env_checker import check_env
+
+    env = perturb(tiny_env(frames=8), ALL)
+    check_env(env, skip_render_check=True)
+
+
+@pytest.mark.parametrize("module", ["imu", "calibration", "occlusion", "image", "spec"])
+def test_docstring_examples_run(module):
+    import doctest
+    import importlib
+
+    mod = importlib.import_module(f"vio_gym.wrappers.{module}")
+    result = doctest.testmod(mod, optionflags=doctest.ELLIPSIS)
+    assert result.attempted > 0 and result.failed == 0

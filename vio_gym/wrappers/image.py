@@ -68,8 +68,8 @@ class Photometric(PerturbationWrapper):
 class ImageNoise(PerturbationWrapper):
     """Add white Gaussian noise of ``sigma`` grey levels to every pixel (measurement).
 
-    Each camera and frame draws fresh noise from the seeded generator; the result is
-    rounded and clipped to uint8.
+    Each camera and frame draws fresh noise, seeded from the wrapper's generator; the
+    noise is rounded to whole grey levels and the sum clipped to uint8.
 
     Args:
         env: environment whose observations hold ``cam0``/``cam1`` uint8 images.
@@ -95,12 +95,14 @@ class ImageNoise(PerturbationWrapper):
         out = {}
         for c in CAMERAS:
             img = obs[c]
-            noise = self.rng.standard_normal(img.shape, dtype=np.float32)
-            noise *= np.float32(self.sigma)
-            noise += img
-            np.rint(noise, out=noise)
-            np.clip(noise, 0.0, 255.0, out=noise)
-            out[c] = noise.astype(np.uint8)
+            # OpenCV's Gaussian generator (2x faster than numpy's here), reseeded from this
+            # wrapper's generator for every image so the stream stays reproducible; its
+            # state is per thread. int16 noise is the rounded Gaussian, and the saturating
+            # add clips to [0, 255].
+            cv2.setRNGSeed(int(self.rng.integers(0, 2**31 - 1)))
+            noise = np.empty(img.shape, np.int16)
+            cv2.randn(noise, 0.0, self.sigma)
+            out[c] = cv2.add(img, noise, dtype=cv2.CV_8U)
         return _with_images(obs, out)
 
 
