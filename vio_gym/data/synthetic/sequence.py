@@ -28,7 +28,7 @@ from vio_gym.data.sequence import Sequence
 from vio_gym.data.synthetic.motion import Motion, generate_motion
 from vio_gym.data.synthetic.presets import SynthParams, preset
 from vio_gym.data.synthetic.tunnel import Tunnel
-from vio_gym.errors import SequenceError
+from vio_gym.errors import CalibrationError, SequenceError
 from vio_gym.geometry import make_T
 from vio_gym.imu import ImuState
 from vio_gym.trajectory import Trajectory
@@ -83,6 +83,10 @@ class SyntheticSequence(Sequence):
             ``gyro_bias`` / ``accel_bias`` (3 values each) set them explicitly instead.
         image_noise: add sensor noise to images (default True).
         gt_frame: ``"body"`` (T_B_G = I) or ``"offset"`` (T_B_G = :data:`GT_OFFSET`).
+        calibration: render another rig: a :class:`Calibration` or the path of a vio_gym
+            calibration YAML. Its first two cameras (any pinhole intrinsics, radtan or
+            equidistant distortion, ``T_B_C``) are rendered, its IMU noise model and rate
+            drive the IMU, its ``T_B_G`` defines G; it is then the sequence's calibration.
         cache: keep rendered frames in the on-disk frame cache (default True).
         **params: overrides of :class:`SynthParams` fields.
     """
@@ -90,7 +94,8 @@ class SyntheticSequence(Sequence):
     def __init__(self, name: str, *, seed: int = 0, duration: float = 60.0,
                  imu_noise: bool = True, imu_bias: bool = True,
                  gyro_bias: Any = None, accel_bias: Any = None, image_noise: bool = True,
-                 gt_frame: str = "body", cache: bool = True, **params: Any) -> None:
+                 gt_frame: str = "body", calibration: Calibration | str | None = None,
+                 cache: bool = True, **params: Any) -> None:
         self._name = name
         self.params = preset(name, **params)
         try:
@@ -115,6 +120,17 @@ class SyntheticSequence(Sequence):
         self.image_noise = bool(image_noise)
         self.gt_frame = gt_frame
         self.use_cache = bool(cache)
+        custom = self._load_calibration(calibration)
+        if custom is not None:
+            c0 = custom.cameras[0]
+            self.params = self.params.replace(
+                width=c0.width, height=c0.height, imu_rate=custom.imu.rate,
+                gyro_noise_density=custom.imu.gyro_noise_density,
+                gyro_random_walk=custom.imu.gyro_random_walk,
+                accel_noise_density=custom.imu.accel_noise_density,
+                accel_random_walk=custom.imu.accel_random_walk)
+            if self.params.imu_rate < self.params.camera_rate:
+                raise SequenceError("IMU rate below the camera rate", field="calibration.imu.rate")
         p = self.params
         self.horizon = 60.0 * math.ceil(duration / 60.0 - 1e-9)
         self._gyro_bias0, self._accel_bias0 = self._constant_biases(gyro_bias, accel_bias)
@@ -127,7 +143,11 @@ class SyntheticSequence(Sequence):
         self._frame_times = np.arange(n_frames) / p.camera_rate
         self._frame_times.setflags(write=False)
         self._n_frames_horizon = int(math.floor(self.horizon * p.camera_rate + 1e-9)) + 1
-        self._calibration = rig_calibration(p, T_B_G=GT_OFFSET if gt_frame == "offset" else None)
+        if custom is not None:
+            self._calibration = custom
+        else:
+            self._calibration = rig_calibration(p, T_B_G=GT_OFFSET if gt_frame == "offset" else None)
+        self._custom = custom is not None
         self._renderers = None
         self._cache: FrameCache | None = None
 
@@ -212,7 +232,7 @@ class SyntheticSequence(Sequence):
     @cached_property
     def ground_truth(self) -> Trajectory:
         body = self.body_trajectory
-        if self.gt_frame == "body":
+        if np.array_equal(self._calibration.T_B_G, np.eye(4)):
             return body
         return body.transform(right=self._calibration.T_B_G)
 
@@ -232,6 +252,7 @@ class SyntheticSequence(Sequence):
             "seed": self.seed, "duration": self._duration, "imu_noise": self.imu_noise,
             "imu_bias": self.imu_bias, "gyro_bias": self._gyro_bias0, "accel_bias": self._accel_bias0,
             "image_noise": self.image_noise, "gt_frame": self.gt_frame,
+            "calibration": self._calibration.to_dict() if self._custom else None,
         }, length=16)
 
     def describe(self) -> dict[str, Any]:
@@ -242,8 +263,9 @@ class SyntheticSequence(Sequence):
 
     # -- images ------------------------------------------------------------------------
     def _frame_key(self) -> str:
+        cams = [c.to_dict() for c in self._calibration.cameras[:2]] if self._custom else None
         return cache_key({"v": GENERATOR_VERSION, "params": self.params.to_dict(), "seed": self.seed,
-                          "horizon": self.horizon, "image_noise": self.image_noise})
+                          "horizon": self.horizon, "image_noise": self.image_noise, "cameras": cams})
 
     def _get_renderers(self):
         if self._renderers is None:
@@ -255,7 +277,7 @@ class SyntheticSequence(Sequence):
             lamp_axis = np.array([np.cos(th), 0.0, -np.sin(th)])
             lamp = np.array([0.08, 0.0, 0.12])
             self._renderers = tuple(Renderer(c, self.tunnel, mips, self.params, lamp, lamp_axis)
-                                    for c in self._calibration.cameras)
+                                    for c in self._calibration.cameras[:2])
         return self._renderers
 
     def _check_index(self, index: int) -> int:
@@ -300,6 +322,19 @@ class SyntheticSequence(Sequence):
             self._cache = None
 
     # -- helpers -----------------------------------------------------------------------
+    @staticmethod
+    def _load_calibration(calibration: Calibration | str | Any) -> Calibration | None:
+        if calibration is None:
+            return None
+        if not isinstance(calibration, Calibration):
+            calibration = Calibration.from_yaml(calibration)
+        cams = calibration.cameras
+        if len(cams) < 2:
+            raise CalibrationError("a stereo rig needs two cameras", field="cameras")
+        if cams[0].resolution != cams[1].resolution:
+            raise CalibrationError("both cameras must have one resolution", field="cameras[1]")
+        return calibration
+
     def _constant_biases(self, gyro_bias: Any, accel_bias: Any) -> tuple[np.ndarray, np.ndarray]:
         rng = np.random.default_rng([self.seed, 5])
         drawn_g = rng.normal(0.0, self.params.gyro_bias_sigma, 3)

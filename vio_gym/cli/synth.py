@@ -1,0 +1,120 @@
+"""``vio-gym synth PRESET --out DIR``: write a synthetic tunnel sequence to a folder.
+
+Layout of DIR (all times in seconds on the sequence clock)::
+
+    cam0/000000.png ...   left images, mono8 PNG, one per frame index
+    cam1/000000.png ...   right images
+    frames.csv            index,t           frame index and timestamp
+    imu.csv               t,wx,wy,wz,ax,ay,az   rad/s and m/s^2 in the IMU frame
+    groundtruth.txt       TUM: t x y z qx qy qz qw, poses T_W_G at 200 Hz
+    calibration.yaml      vio_gym calibration (Calibration.to_yaml), the true one
+    sequence.yaml         id, preset, seed, duration, options and parameters
+
+The folder is written under a temporary name and renamed into place when complete, so
+DIR either does not exist or holds the whole sequence. An existing DIR is refused
+(``--force`` replaces it).
+"""
+
+from __future__ import annotations
+
+import argparse
+
+COMMAND = "synth"
+HELP = "Write a synthetic subterranean sequence (images, IMU, ground truth, calibration) to a folder."
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("preset", help="preset: tunnel, straight, winding or dark")
+    parser.add_argument("--out", required=True, help="output folder (must not exist)")
+    parser.add_argument("--seed", type=int, default=0, help="random seed (default 0)")
+    parser.add_argument("--duration", type=float, default=60.0, help="seconds (default 60)")
+    parser.add_argument("--calibration", default=None,
+                        help="render the rig of this vio_gym calibration YAML instead of the preset's")
+    parser.add_argument("--no-imu-noise", action="store_true", help="exact IMU (no white noise, no random walk)")
+    parser.add_argument("--no-imu-bias", action="store_true", help="no constant IMU biases")
+    parser.add_argument("--no-image-noise", action="store_true", help="noise-free images")
+    parser.add_argument("--gt-frame", choices=("body", "offset"), default="body",
+                        help="ground-truth frame G: the IMU frame, or an offset mount (T_B_G != I)")
+    parser.add_argument("--param", "-p", action="append", default=[], metavar="KEY=VALUE",
+                        help="override a preset parameter, e.g. -p light_power=0.5 (repeatable)")
+    parser.add_argument("--force", action="store_true", help="replace an existing output folder")
+    parser.add_argument("--quiet", "-q", action="store_true", help="no progress output")
+
+
+def _params(items: list[str]) -> dict:
+    import yaml
+
+    from vio_gym.errors import SequenceError
+
+    out = {}
+    for item in items:
+        key, sep, value = item.partition("=")
+        if not sep or not key:
+            raise SequenceError(f"expected KEY=VALUE, got {item!r}", field="--param")
+        out[key.strip()] = yaml.safe_load(value)
+    return out
+
+
+def run(args: argparse.Namespace) -> int:
+    import shutil
+    import sys
+    import tempfile
+    from pathlib import Path
+
+    import cv2
+    import numpy as np
+    import yaml
+
+    from vio_gym.data.synthetic import open_sequence, sequence_names
+    from vio_gym.errors import SequenceError
+
+    if args.preset not in sequence_names():
+        raise SequenceError(
+            f"unknown synthetic preset {args.preset!r}; known: {', '.join(sequence_names())}",
+            field="preset")
+    out = Path(args.out)
+    if out.exists() and not args.force:
+        raise SequenceError("output folder exists (use --force to replace it)", file=out)
+    seq = open_sequence(
+        args.preset, seed=args.seed, duration=args.duration,
+        imu_noise=not args.no_imu_noise, imu_bias=not args.no_imu_bias,
+        image_noise=not args.no_image_noise, gt_frame=args.gt_frame,
+        calibration=args.calibration, **_params(args.param))
+    out.parent.mkdir(parents=True, exist_ok=True)
+    tmp = Path(tempfile.mkdtemp(prefix=f".{out.name}.", dir=out.parent))
+    try:
+        for cam in ("cam0", "cam1"):
+            (tmp / cam).mkdir()
+        n = len(seq)
+        for i in range(n):
+            left, right = seq.images(i)
+            for cam, img in (("cam0", left), ("cam1", right)):
+                ok, buf = cv2.imencode(".png", img)
+                if not ok:  # pragma: no cover - OpenCV failure
+                    raise SequenceError(f"PNG encoding failed for frame {i}", field=cam)
+                (tmp / cam / f"{i:06d}.png").write_bytes(buf.tobytes())
+            if not args.quiet and (i % 100 == 0 or i == n - 1):
+                print(f"\rframes {i + 1}/{n}", end="", file=sys.stderr, flush=True)
+        if not args.quiet:
+            print(file=sys.stderr)
+        ft = seq.frame_times
+        np.savetxt(tmp / "frames.csv", np.column_stack([np.arange(n), ft]),
+                   fmt=["%d", "%.9f"], delimiter=",", header="index,t", comments="")
+        np.savetxt(tmp / "imu.csv", seq.imu, fmt="%.9f", delimiter=",",
+                   header="t,wx,wy,wz,ax,ay,az", comments="")
+        seq.ground_truth.to_tum(tmp / "groundtruth.txt")
+        seq.calibration.to_yaml(tmp / "calibration.yaml")
+        desc = seq.describe()
+        desc["params"] = seq.params.to_dict()
+        (tmp / "sequence.yaml").write_text(yaml.safe_dump(desc, sort_keys=False), encoding="utf-8")
+        if out.exists():
+            shutil.rmtree(out)
+        tmp.rename(out)
+    except BaseException:
+        shutil.rmtree(tmp, ignore_errors=True)
+        raise
+    finally:
+        seq.close()
+    if not args.quiet:
+        print(f"wrote {seq.id} ({n} frames, {seq.duration:.2f} s) to {out}")
+    return 0
