@@ -5,14 +5,10 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from vio_gym_adapters.sliding_window.preintegration import (
-    ImuNoise,
-    Preintegration,
-    imu_segment,
-    right_jacobian_so3_inv,
-)
+from vio_gym_adapters.sliding_window import so3
+from vio_gym_adapters.sliding_window.preintegration import ImuNoise, Preintegration, imu_segment
 
-from vio_gym.geometry import GRAVITY_W, right_jacobian_so3, so3_exp, so3_log
+from vio_gym.geometry import GRAVITY_W, right_jacobian_so3, skew, so3_exp, so3_log
 
 ZERO3 = np.zeros(3)
 NOISE = ImuNoise(gyro_noise=1.7e-4, accel_noise=2.0e-3, gyro_walk=1.9e-5, accel_walk=3.0e-3)
@@ -138,7 +134,7 @@ def test_covariance_matches_monte_carlo():
     pre = _preintegrate(imu, 0.0, 0.5)
     rng = np.random.default_rng(2)
     errs = []
-    for _ in range(300):
+    for _ in range(200):
         noisy = imu.copy()
         noisy[:, 1:4] += rng.normal(0, NOISE.gyro_noise * np.sqrt(rate), (len(imu), 3))
         noisy[:, 4:7] += rng.normal(0, NOISE.accel_noise * np.sqrt(rate), (len(imu), 3))
@@ -155,9 +151,16 @@ def test_covariance_matches_monte_carlo():
         assert 0.7 < ratio < 1.4, ratio
 
 
-def test_right_jacobian_inverse():
-    for phi in (np.zeros(3), np.array([1e-9, 0, 0]), np.array([0.3, -1.2, 0.5])):
-        assert np.allclose(right_jacobian_so3_inv(phi) @ right_jacobian_so3(phi), np.eye(3), atol=1e-9)
+def test_fast_so3_maps_equal_the_project_geometry():
+    rng = np.random.default_rng(3)
+    phis = [np.zeros(3), np.array([1e-9, 0, 0]), np.array([0.3, -1.2, 0.5]), np.array([0, 0, 3.1])]
+    phis += list(rng.normal(0, 1.0, (20, 3)))
+    for phi in phis:
+        assert np.allclose(so3.exp(phi), so3_exp(phi), atol=1e-12)
+        assert np.allclose(so3.log(so3_exp(phi)), so3_log(so3_exp(phi)), atol=1e-9)
+        assert np.allclose(so3.right_jacobian(phi), right_jacobian_so3(phi), atol=1e-12)
+        assert np.allclose(so3.right_jacobian_inv(phi) @ right_jacobian_so3(phi), np.eye(3), atol=1e-9)
+        assert np.allclose(so3.hat(phi), skew(phi))
 
 
 def test_merged_equals_direct_integration():

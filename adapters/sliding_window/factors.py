@@ -12,9 +12,11 @@ from dataclasses import dataclass
 import numpy as np
 
 from vio_gym.calibration import Calibration
-from vio_gym.geometry import skew, so3_exp, so3_log
+from vio_gym.geometry import skew
 
 from .preintegration import STATE_DIM
+from .so3 import exp as so3_exp
+from .so3 import log as so3_log
 
 
 @dataclass
@@ -157,9 +159,10 @@ def reprojection(
     """
     k, lm, c = obs.state, obs.landmark, obs.cam
     Rk = R[k]
-    P_B = np.einsum("mji,mj->mi", Rk, P_W[lm] - p[k])
+    RkT = np.transpose(Rk, (0, 2, 1))
+    P_B = (RkT @ (P_W[lm] - p[k])[:, :, None])[:, :, 0]
     R_CB = rig.R_CB[c]
-    P_C = np.einsum("mij,mj->mi", R_CB, P_B) + rig.t_CB[c]
+    P_C = (R_CB @ P_B[:, :, None])[:, :, 0] + rig.t_CB[c]
     z = P_C[:, 2]
     valid = z > min_depth
     zs = np.where(valid, z, 1.0)
@@ -178,7 +181,7 @@ def reprojection(
     Jproj *= s[:, :, None]
     Jproj[~valid] = 0.0
     A = Jproj @ R_CB  # d r / d P_B
-    J_lm = A @ np.transpose(Rk, (0, 2, 1))
+    J_lm = A @ RkT
     J_pose = np.empty((len(k), 2, 6))
     J_pose[:, :, 0:3] = A @ skew(P_B)
     J_pose[:, :, 3:6] = -J_lm

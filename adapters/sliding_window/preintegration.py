@@ -32,23 +32,17 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from vio_gym.geometry import GRAVITY_W, right_jacobian_so3, skew, so3_exp, so3_log
+from vio_gym.geometry import GRAVITY_W
+
+from .so3 import exp as so3_exp
+from .so3 import hat as skew
+from .so3 import log as so3_log
+from .so3 import right_jacobian as right_jacobian_so3
+from .so3 import right_jacobian_inv as right_jacobian_so3_inv
 
 #: Slices of the 15-dim state error ``[dtheta, dp, dv, dbg, dba]``.
 THETA, POS, VEL, BG, BA = slice(0, 3), slice(3, 6), slice(6, 9), slice(9, 12), slice(12, 15)
 STATE_DIM = 15
-
-
-def right_jacobian_so3_inv(phi: np.ndarray) -> np.ndarray:
-    """Inverse of the right Jacobian of SO(3) at rotation vector ``phi`` (rad)."""
-    phi = np.asarray(phi, dtype=np.float64)
-    theta = float(np.linalg.norm(phi))
-    K = skew(phi)
-    if theta < 1e-7:
-        return np.eye(3) + 0.5 * K + K @ K / 12.0
-    # 1/theta^2 - (1 + cos) / (2 theta sin), written with cot(theta/2) to stay finite.
-    coef = 1.0 / theta**2 - 0.5 / (theta * np.tan(0.5 * theta))
-    return np.eye(3) + 0.5 * K + coef * K @ K
 
 
 @dataclass(frozen=True)
@@ -115,6 +109,7 @@ class Preintegration:
         self.J_p_bg = np.zeros((3, 3))
         self.J_p_ba = np.zeros((3, 3))
         self._segments: list[tuple[np.ndarray, np.ndarray, np.ndarray]] = []
+        self._information: np.ndarray | None = None
 
     # -- integration ------------------------------------------------------------------
     def integrate(self, dt: np.ndarray, gyro: np.ndarray, accel: np.ndarray) -> None:
@@ -123,6 +118,7 @@ class Preintegration:
         gyro = np.asarray(gyro, dtype=np.float64)
         accel = np.asarray(accel, dtype=np.float64)
         self._segments.append((dt.copy(), gyro.copy(), accel.copy()))
+        self._information = None
         ng2 = self.noise.gyro_noise**2
         na2 = self.noise.accel_noise**2
         for h, w, a in zip(dt, gyro, accel):
@@ -198,6 +194,8 @@ class Preintegration:
     # -- factor ----------------------------------------------------------------------------
     def information(self) -> np.ndarray:
         """15x15 information of the residual ``[r_R, r_p, r_v, r_bg, r_ba]``."""
+        if self._information is not None:
+            return self._information
         cov = np.zeros((15, 15))
         # reorder [dphi, dv, dp] -> [r_R, r_p, r_v]
         order = np.r_[0:3, 6:9, 3:6]
@@ -206,7 +204,8 @@ class Preintegration:
         cov[BG, BG] = np.eye(3) * self.noise.gyro_walk**2 * T
         cov[BA, BA] = np.eye(3) * self.noise.accel_walk**2 * T
         cov[:9, :9] += np.eye(9) * 1e-12
-        return np.linalg.inv(cov)
+        self._information = np.linalg.inv(cov)
+        return self._information
 
     def residual(self, xi, xj) -> np.ndarray:
         """The 15-dim residual ``[r_R, r_p, r_v, r_bg, r_ba]`` between states ``xi, xj``.

@@ -90,6 +90,15 @@ class SolveResult:
     free_dims: np.ndarray = field(default_factory=lambda: np.zeros(0, np.int64))
 
 
+def scatter_sum(index: np.ndarray, values: np.ndarray, n: int) -> np.ndarray:
+    """``out[i] = sum of values[m] with index[m] == i`` (faster than ``np.add.at``)."""
+    flat = values.reshape(len(index), -1)
+    out = np.empty((n, flat.shape[1]))
+    for c in range(flat.shape[1]):
+        out[:, c] = np.bincount(index, weights=flat[:, c], minlength=n)
+    return out.reshape((n,) + values.shape[1:])
+
+
 def _poses(states: list[KeyframeState]) -> tuple[np.ndarray, np.ndarray]:
     return np.array([s.R for s in states]), np.array([s.p for s in states])
 
@@ -144,18 +153,18 @@ def linearize(
         Jl = Jl * sw
         rw = r * sw[:, :, 0]
         k, lm = obs.state, obs.landmark
-        Hpp = np.zeros((K, 6, 6))
-        np.add.at(Hpp, k, np.einsum("mai,maj->mij", Jx, Jx))
-        gp = np.zeros((K, 6))
-        np.add.at(gp, k, np.einsum("mai,ma->mi", Jx, rw))
+        JxT = Jx.transpose(0, 2, 1)
+        Hpp = scatter_sum(k, JxT @ Jx, K)
+        gp = scatter_sum(k, (JxT @ rw[:, :, None])[:, :, 0], K)
         for s in range(K):
             sl = slice(STATE_DIM * s, STATE_DIM * s + 6)
             A[sl, sl] += Hpp[s]
             g[sl] += gp[s]
         if with_landmarks:
-            np.add.at(lin.Bd, (k, lm), np.einsum("mai,maj->mij", Jx, Jl))
-            np.add.at(lin.C, lm, np.einsum("mai,maj->mij", Jl, Jl))
-            np.add.at(lin.gl, lm, np.einsum("mai,ma->mi", Jl, rw))
+            JlT = Jl.transpose(0, 2, 1)
+            lin.Bd = scatter_sum(k * L + lm, JxT @ Jl, K * L).reshape(K, L, 6, 3)
+            lin.C = scatter_sum(lm, JlT @ Jl, L)
+            lin.gl = scatter_sum(lm, (JlT @ rw[:, :, None])[:, :, 0], L)
     for f, (i, j, pre) in enumerate(graph.imu):
         if imu_mask is not None and not imu_mask[f]:
             continue
@@ -205,7 +214,7 @@ def eliminate_landmarks(
     diag += lam * diag + 1e-9
     Cinv = np.linalg.inv(C)
     K, L = Bd.shape[0], Bd.shape[1]
-    BC = np.einsum("klij,ljm->klim", Bd, Cinv)
+    BC = Bd @ Cinv[None]
     Bm = Bd.transpose(0, 2, 1, 3).reshape(6 * K, 3 * L)
     BCm = BC.transpose(0, 2, 1, 3).reshape(6 * K, 3 * L)
     pidx = _pose_index(K)
@@ -249,8 +258,8 @@ def solve(
         new_landmarks = current.landmarks
         if optimize_landmarks and Cinv is not None:
             dpose = dx[pidx].reshape(K, 6)
-            rhs = -lin.gl - np.einsum("klij,ki->lj", lin.Bd, dpose)
-            new_landmarks = current.landmarks + np.einsum("lij,lj->li", Cinv, rhs)
+            rhs = -lin.gl - np.einsum("klij,ki->lj", lin.Bd, dpose, optimize=True)
+            new_landmarks = current.landmarks + (Cinv @ rhs[:, :, None])[:, :, 0]
         trial = Graph(graph.keys, new_states, new_landmarks, graph.obs, graph.imu, graph.prior, graph.rig)
         new_cost = total_cost(trial, options.huber)
         # predicted decrease of the (halved) cost from the damped quadratic model
