@@ -19,6 +19,10 @@ import time
 
 import numpy as np
 
+#: CPU time of this process (all its threads): on a machine shared with other jobs it
+#: measures the work done, where wall time measures the queue (``--wall`` switches).
+CLOCK = time.process_time
+
 MEASUREMENT_STACK = [
     {"name": "TimeOffset", "offset": 0.005},
     {"name": "ImuBias", "sensor": "accel", "x": 0.4},
@@ -35,11 +39,12 @@ MEASUREMENT_STACK = [
 
 
 def best_of(fn, repeats: int) -> float:
+    """Best wall time of ``repeats`` calls."""
     best = np.inf
     for _ in range(repeats):
-        t0 = time.perf_counter()
+        t0 = CLOCK()
         fn()
-        best = min(best, time.perf_counter() - t0)
+        best = min(best, CLOCK() - t0)
     return best
 
 
@@ -79,26 +84,30 @@ def bench_occlusion(repeats: int) -> list[tuple[str, float, float]]:
     return rows
 
 
-def step_time(env, actions, repeats: int) -> float:
-    """Best mean seconds per step over whole episodes (actions precomputed)."""
+def episode_time(env, actions) -> float:
+    """Mean seconds per step over one whole episode (actions precomputed)."""
+    obs, _ = env.reset(seed=0)
+    k = 0
+    done = False
+    t0 = CLOCK()
+    while not done:
+        obs, _, term, trunc, _ = env.step(actions[min(k, len(actions) - 1)])
+        k += 1
+        done = term or trunc
+    return (CLOCK() - t0) / k
 
-    def episode():
-        obs, _ = env.reset(seed=0)
-        k = 0
-        done = False
-        while not done:
-            obs, _, term, trunc, _ = env.step(actions[min(k, len(actions) - 1)])
-            k += 1
-            done = term or trunc
-        episode.steps = k
 
-    episode.steps = 0
-    best = np.inf
+def paired(base_env, env, actions, repeats: int) -> tuple[float, float, float]:
+    """Interleave baseline and wrapped episodes (the machine's load drifts): best step
+    times of each and the median of the per-pair overheads."""
+    b, w, r = [], [], []
     for _ in range(repeats):
-        t0 = time.perf_counter()
-        episode()
-        best = min(best, (time.perf_counter() - t0) / episode.steps)
-    return best
+        tb = episode_time(base_env, actions)
+        tw = episode_time(env, actions)
+        b.append(tb)
+        w.append(tw)
+        r.append((tw - tb) / tb)
+    return min(b), min(w), float(np.median(r))
 
 
 def bench_stack(duration: float, repeats: int) -> tuple[float, list[tuple[str, float, float]]]:
@@ -111,30 +120,32 @@ def bench_stack(duration: float, repeats: int) -> tuple[float, list[tuple[str, f
     def make():
         return gym.make("vio_gym/SyntheticTunnel-v0", sequence_options={"duration": duration}).unwrapped
 
-    env = make()
-    actions = [truth_action(env, t) for t in env.frame_times]
-    step_time(env, actions, 1)  # warm the frame cache (renders once)
-    base = step_time(env, actions, repeats)
+    base = make()
+    actions = [truth_action(base, t) for t in base.frame_times]
+    episode_time(base, actions)  # warm the frame cache (renders once)
     rows = []
-    for entry in MEASUREMENT_STACK:
-        one = perturb(make(), [entry])
-        t = step_time(one, actions, repeats)
-        rows.append((f"{entry['name']} {({k: v for k, v in entry.items() if k != 'name'})}", t * 1e3, (t - base) / base))
-    stack = perturb(make(), MEASUREMENT_STACK)
-    t = step_time(stack, actions, repeats)
-    rows.append(("all measurement wrappers stacked", t * 1e3, (t - base) / base))
-    # the stack without the two per-pixel random/convolution stressors
+    bests = []
     light = [e for e in MEASUREMENT_STACK if e["name"] not in ("ImageNoise", "MotionBlur")]
-    t = step_time(perturb(make(), light), actions, repeats)
-    rows.append(("stack without ImageNoise and MotionBlur", t * 1e3, (t - base) / base))
-    return base, rows
+    configs = [(f"{e['name']} {({k: v for k, v in e.items() if k != 'name'})}", [e]) for e in MEASUREMENT_STACK]
+    configs += [("all measurement wrappers stacked", MEASUREMENT_STACK),
+                ("stack without ImageNoise and MotionBlur", light)]
+    for name, spec in configs:
+        tb, tw, overhead = paired(base, perturb(make(), spec), actions, repeats)
+        bests.append(tb)
+        rows.append((name, tw * 1e3, overhead))
+    return min(bests), rows
 
 
 def main() -> None:
     ap = argparse.ArgumentParser()
     ap.add_argument("--duration", type=float, default=5.0)
     ap.add_argument("--repeats", type=int, default=3)
+    ap.add_argument("--wall", action="store_true", help="time wall clock instead of process CPU")
     args = ap.parse_args()
+    global CLOCK
+    if args.wall:
+        CLOCK = time.perf_counter
+    print(f"clock: {'wall (perf_counter)' if args.wall else 'process CPU time (process_time)'}")
     print(f"load average: {os.getloadavg()[0]:.2f} (2 cores)")
     print("\n1. Occlusion per 720x540 stereo pair (best of repeats, 200 frames each)")
     for name, ms, ratio in bench_occlusion(args.repeats):
@@ -143,7 +154,7 @@ def main() -> None:
     print(f"\n2. Environment step, synthetic tunnel {args.duration:g} s, 720x540 stereo")
     print(f"  {'unwrapped VioEnv (baseline)':42s} {base * 1e3:7.3f} ms")
     for name, ms, overhead in rows:
-        print(f"  {name[:60]:60s} {ms:7.3f} ms   overhead {overhead * 100:+6.1f} %")
+        print(f"  {name[:60]:60s} {ms:7.3f} ms   overhead {overhead * 100:+7.1f} % (median of pairs)")
 
 
 if __name__ == "__main__":
