@@ -10,7 +10,7 @@ description: >
   optimiser, five OAT parameters x five levels and a 3 x 3 occlusion grid.
 sequences:
   - id: synthetic/tunnel
-    options: {duration: 20.0}
+    options: {duration: 15.0}
 estimators:
   - msckf
   - sliding_window

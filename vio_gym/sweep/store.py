@@ -104,6 +104,7 @@ class ResultStore:
                     "choose another --out",
                     file=self.root,
                 )
+            atomic_write(meta, _json({"format": FORMAT, "scenario": None}))
         self._create = create
         self._db: sqlite3.Connection | None = None
 
@@ -168,13 +169,13 @@ class ResultStore:
         A folder belongs to one scenario name: another raises StoreError.
         """
         meta = self._meta()
-        if meta and meta.get("scenario") != scenario_name:
+        if meta.get("scenario") not in (None, scenario_name):
             raise StoreError(
                 f"results folder belongs to scenario {meta.get('scenario')!r}, not "
                 f"{scenario_name!r}; choose another --out",
                 file=self.root,
             )
-        if not meta:
+        if meta.get("scenario") is None:
             atomic_write(self.root / "store.json", _json({"format": FORMAT, "scenario": scenario_name}))
         if scenario_text is not None:
             atomic_write(self.root / "scenario.yaml", scenario_text)
