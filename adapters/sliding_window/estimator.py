@@ -409,22 +409,34 @@ class SlidingWindow:
 
     # -- window optimisation -------------------------------------------------------------------
     def _graph(self) -> tuple[Graph, list[int]]:
+        """The window's graph; landmarks seen from a single keyframe are left out (their
+        stereo observations say nothing about the states and would only cost time)."""
         fids = sorted(self._landmarks)
         index = {f: i for i, f in enumerate(fids)}
-        P = np.array([self._landmarks[f].P_W for f in fids]).reshape(-1, 3)
+        birth = np.array([self._landmarks[f].birth_key for f in fids], dtype=np.int64)
         S, L, C, XY = [], [], [], []
         for s, (key, feats) in enumerate(zip(self._keys, self._features)):
-            live = {f: i for f, i in index.items() if self._landmarks[f].birth_key <= key}
+            live = {f: index[f] for f in feats.ids.tolist() if f in index and birth[index[f]] <= key}
             a, b, cc, d = self._frame_observations(feats, live, s, key)
             S += a
             L += b
             C += cc
             XY += d
-        if L:
-            obs = Observations(np.array(S), np.array(L), np.array(C), np.array(XY))
-        else:
-            obs = Observations.empty()
         imu = [(k, k + 1, pre) for k, pre in enumerate(self._imu_factors)]
+        if not L:
+            P = np.zeros((0, 3))
+            return Graph(list(self._keys), list(self._states), P, Observations.empty(), imu, self._prior, self._rig), []
+        S, L = np.array(S), np.array(L)
+        n_kf = np.zeros(len(fids), np.int64)
+        pairs = np.unique(L * len(self._keys) + S)
+        np.add.at(n_kf, pairs // len(self._keys), 1)
+        used = np.flatnonzero(n_kf >= 2)
+        remap = -np.ones(len(fids), np.int64)
+        remap[used] = np.arange(len(used))
+        keep = remap[L] >= 0
+        obs = Observations(S[keep], remap[L[keep]], np.array(C)[keep], np.array(XY).reshape(-1, 2)[keep])
+        fids = [fids[i] for i in used]
+        P = np.array([self._landmarks[f].P_W for f in fids]).reshape(-1, 3)
         return Graph(list(self._keys), list(self._states), P, obs, imu, self._prior, self._rig), fids
 
     def _optimize_window(self) -> None:
