@@ -35,6 +35,7 @@ def test_identity_levels_are_bit_identical(seed, steps):
         lambda e: ImuBias(e, sensor="gyro", magnitude=0.0, axis="random"),
         lambda e: ImuNoise(e, sensor="accel", x=0.0),  # total density = nominal: nothing added
         lambda e: ImuNoise(e, sensor="gyro", x=0.0, target="belief"),
+        lambda e: ImuNoise(e, sensor="accel", x=0.0, target="belief"),
         lambda e: TimeOffset(e, offset=0.0),
         lambda e: ImuGap(e, duration=0.0),
     ):

@@ -194,7 +194,7 @@ def test_paper_level_tables_are_exactly_the_papers():
     for key in ("b_a", "b_g", "sigma_a", "sigma_g"):
         assert tables[key].axes == {"x": x}
     assert tables["b_a"].fixed["nominal"] == 0.1
-    assert tables["sigma_a"].fixed["nominal"] == 0.01
+    assert "nominal" not in tables["sigma_a"].fixed  # the sequence's calibration: x = 0 is the identity
     assert sorted(tables["R_IC"].axes["angle"]) == sorted([0.0] + [s * v for v in (0.4, 0.8, 1.2, 1.6, 2.0) for s in (1, -1)])
     assert sorted(tables["t_IC"].axes["offset"]) == list(range(-5, 6))
     assert tables["f"].axes["scale"] == (0.89, 0.91, 0.93, 0.95, 0.98, 1.0, 1.02, 1.05, 1.07, 1.1, 1.12)

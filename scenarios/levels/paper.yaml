@@ -10,12 +10,14 @@
 # Seeds s0, s1, s2 are the reset seeds 0, 1, 2; with axis/direction "seed" they choose
 # the body or camera axis x, y, z (image direction +u, +v, diagonal for c_p).
 #
-# Nominals: b_a = 0.1 m/s^2 (the paper's threshold 10^0.4 is quoted as 0.2512 m/s^2),
-# sigma_a = 0.01 m/s^2/sqrt(Hz) (quoted 0.02512 at 10^0.4); b_g = 0.01 rad/s and
-# sigma_g = the sequence's calibrated density are vio_gym's choices (the paper gives no
-# number; see vio_gym/wrappers/imu.py). The noise tables change the density the estimator
-# believes (target: belief), the reading that fits the paper's low-noise instabilities;
-# target: measurement adds noise to the data instead.
+# Nominals: b_a = 0.1 m/s^2 (the paper's threshold 10^0.4 is quoted as 0.2512 m/s^2);
+# b_g = 0.01 rad/s is vio_gym's choice (the paper gives no number; see
+# vio_gym/wrappers/imu.py). sigma_a, sigma_g: the sequence's calibrated densities, so
+# x = 0 is the unperturbed run on any sequence; the paper's quoted 0.02512 at 10^0.4
+# implies sigma_a = 0.01 m/s^2/sqrt(Hz) on CERBERUS (add `nominal: 0.01` to `fixed` to
+# impose that absolute scale on another sequence). The noise tables change the density
+# the estimator believes (target: belief), the reading that fits the paper's low-noise
+# instabilities; target: measurement adds noise to the data instead.
 
 seeds: [0, 1, 2]
 
@@ -34,7 +36,7 @@ tables:
 
   sigma_a:
     perturbation: ImuNoise
-    fixed: {sensor: accel, target: belief, nominal: 0.01}
+    fixed: {sensor: accel, target: belief}
     levels:
       x: [-2.0, -1.6, -1.2, -0.8, -0.4, 0.0, 0.4, 0.8, 1.2, 1.6, 2.0]
 

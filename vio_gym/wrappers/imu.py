@@ -9,10 +9,10 @@ Nominal values (the paper's level tables scale these by ``10**x``):
 - ``b_g`` = 0.01 rad/s (0.57 deg/s): our choice, the order of a MEMS gyroscope's
   zero-rate offset (the Alphasense's BMI085 specifies +-1 deg/s = 0.017 rad/s), and the
   same bias-to-noise ratio (10 sqrt(Hz)) the paper's accelerometer nominals imply.
-- ``sigma_a`` = 0.01 m/s^2/sqrt(Hz): implied by the paper's sigma_a ~ 0.02512 at
-  ``10**0.4``.
-- ``sigma_g``: the sequence's calibrated gyroscope noise density (vio_gym's default
-  calibration: 1e-3 rad/s/sqrt(Hz)); the paper gives no number to fix it.
+- ``sigma_a``, ``sigma_g``: the sequence's calibrated noise densities, so ``x = 0`` is
+  the unperturbed run on any sequence. The paper's sigma_a ~ 0.02512 at ``10**0.4``
+  implies 0.01 m/s^2/sqrt(Hz) for CERBERUS (``NOMINAL_ACCEL_NOISE``; pass
+  ``nominal=0.01`` to use that absolute scale); it gives no number for sigma_g.
 """
 
 from __future__ import annotations
@@ -37,7 +37,7 @@ from vio_gym.wrappers.base import (
 
 NOMINAL_ACCEL_BIAS = 0.1  # m/s^2
 NOMINAL_GYRO_BIAS = 0.01  # rad/s
-NOMINAL_ACCEL_NOISE = 0.01  # m/s^2/sqrt(Hz)
+NOMINAL_ACCEL_NOISE = 0.01  # m/s^2/sqrt(Hz), the paper's CERBERUS value (not a default)
 
 SENSORS = ("accel", "gyro")
 _COLUMNS = {"gyro": slice(1, 4), "accel": slice(4, 7)}
@@ -121,8 +121,8 @@ class ImuNoise(PerturbationWrapper):
     walk as well. ``target="belief"``: the agent's calibration states the noise density
     ``nominal * 10**x`` (the data stays true).
 
-    ``nominal`` defaults to 0.01 m/s^2/sqrt(Hz) for ``accel`` (the paper's) and to the
-    sequence's calibrated density for ``gyro``.
+    ``nominal`` defaults to the sequence's calibrated density (the true data's), so
+    ``x = 0`` is the identity in both targets.
 
     Args:
         env: environment whose observations hold ``imu`` rows.
@@ -180,11 +180,11 @@ class ImuNoise(PerturbationWrapper):
         self._walk = np.zeros(3)
 
     def nominal_density(self) -> float:
+        """Density at ``x = 0``: ``nominal``, else the sequence's calibrated density."""
         if self._nominal is not None:
             return self._nominal
-        if self.sensor == "accel":
-            return NOMINAL_ACCEL_NOISE
-        return self.true_calibration.imu.gyro_noise_density
+        imu = self.true_calibration.imu
+        return imu.accel_noise_density if self.sensor == "accel" else imu.gyro_noise_density
 
     def _start(self, obs, info) -> None:
         if self.target == BELIEF:
