@@ -155,9 +155,9 @@ def generate_motion(params: SynthParams, tunnel: Tunnel, rng: np.random.Generato
     deg = np.pi / 180.0
     yaw = heading + p.yaw_amplitude_deg * deg * walk_k * np.sin(0.5 * ph_k + 2.1)
     pitch = p.pitch_amplitude_deg * deg * walk_k * np.sin(ph_k + 1.1) \
-        + 0.6 * deg * _smooth_noise(rng, tk, (4.0, 12.0), n=2)
+        + 0.6 * deg * walk_k * _smooth_noise(rng, tk, (4.0, 12.0), n=2)
     roll = p.roll_amplitude_deg * deg * walk_k * np.sin(0.5 * ph_k + 0.4) \
-        + 0.5 * deg * _smooth_noise(rng, tk, (4.0, 12.0), n=2)
+        + 0.5 * deg * walk_k * _smooth_noise(rng, tk, (4.0, 12.0), n=2)
     pos = tuple(make_interp_spline(tk, c, k=5) for c in (x, y, z))
     euler = tuple(make_interp_spline(tk, c, k=5) for c in (yaw, pitch, roll))
     return Motion(pos, euler, float(t_end))  # type: ignore[arg-type]

@@ -103,8 +103,8 @@ PRESETS: dict[str, SynthParams] = {
         segment_min=4.0, segment_max=9.0, lateral_offset=0.25,
     ),
     # the tunnel with a weak lamp: much less light, high gain, so much more noise
-    "dark": _BASE.replace(light_power=0.18, ambient=0.0005, gain=4.0, read_noise=0.003,
-                          shot_noise=0.0012),
+    "dark": _BASE.replace(light_power=0.1, ambient=0.0003, gain=3.0, read_noise=0.004,
+                          shot_noise=0.0015),
 }
 
 PARAM_NAMES = frozenset(f.name for f in dataclasses.fields(SynthParams))

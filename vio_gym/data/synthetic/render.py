@@ -20,6 +20,9 @@ noise run at full resolution. :meth:`Renderer.depth` is always exact per pixel.
 
 from __future__ import annotations
 
+import functools
+import json
+
 import cv2
 import numpy as np
 
@@ -43,6 +46,22 @@ def pixel_rays(cam: CameraCalibration, u: np.ndarray, v: np.ndarray) -> np.ndarr
     return np.ascontiguousarray(rays.T.astype(np.float32))
 
 
+@functools.lru_cache(maxsize=8)
+def _camera_rays(cam_json: str) -> tuple[np.ndarray, np.ndarray]:
+    """Full-resolution and half-resolution ray grids of a camera (cached per process)."""
+    cam = CameraCalibration.from_dict(json.loads(cam_json))
+    H, W = cam.height, cam.width
+    u, v = np.meshgrid(np.arange(W, dtype=np.float64), np.arange(H, dtype=np.float64))
+    full = pixel_rays(cam, u, v)
+    # coarse grid: sample (i, j) sits at full-res (2j + 0.5, 2i + 0.5), which is where
+    # cv2.resize(INTER_LINEAR) by 2 takes its source samples from
+    uc, vc = np.meshgrid(2.0 * np.arange((W + 1) // 2) + 0.5, 2.0 * np.arange((H + 1) // 2) + 0.5)
+    coarse = pixel_rays(cam, uc, vc)
+    full.setflags(write=False)
+    coarse.setflags(write=False)
+    return full, coarse
+
+
 class Renderer:
     """Renders images (and exact depth) of one camera of the rig from body poses."""
 
@@ -53,13 +72,8 @@ class Renderer:
         self.mips = mips
         self.params = params
         H, W = cam.height, cam.width
-        u, v = np.meshgrid(np.arange(W, dtype=np.float64), np.arange(H, dtype=np.float64))
-        self.rays = pixel_rays(cam, u, v)
-        # coarse grid: sample (i, j) sits at full-res (2j + 0.5, 2i + 0.5), which is where
-        # cv2.resize(INTER_LINEAR) by 2 takes its source samples from
+        self.rays, self.rays_c = _camera_rays(json.dumps(cam.to_dict(), sort_keys=True))
         self.Hc, self.Wc = (H + 1) // 2, (W + 1) // 2
-        uc, vc = np.meshgrid(2.0 * np.arange(self.Wc) + 0.5, 2.0 * np.arange(self.Hc) + 0.5)
-        self.rays_c = pixel_rays(cam, uc, vc)
         self.lamp_B = np.asarray(lamp_B, dtype=np.float64)
         axis = np.asarray(lamp_axis_B, dtype=np.float64)
         self.lamp_axis_B = axis / np.linalg.norm(axis)

@@ -27,33 +27,48 @@ LEVELS = 6
 
 
 def _noise(rng: np.random.Generator, shape: tuple[int, int], cell: int) -> np.ndarray:
-    """Value noise with feature size ``cell`` texels, periodic along x, float32 ~N(0,1)."""
+    """Value noise with feature size ~``cell`` texels, periodic along x, float32 ~N(0,1).
+
+    The width must be a power of two; the cell is rounded so whole cells fit the period.
+    """
     h, w = shape
-    gh = max(2, int(np.ceil(h / cell)) + 1)
-    gw = max(2, w // cell)
+    gw = max(2, 1 << int(round(np.log2(max(w / cell, 2)))))
+    c = w // gw
+    gh = max(2, -(-h // c) + 1)
     g = rng.standard_normal((gh, gw)).astype(np.float32)
     g = np.concatenate([g[:, -2:], g, g[:, :3]], axis=1)  # wrap padding along x
-    big = cv2.resize(g, ((gw + 5) * cell, gh * cell), interpolation=cv2.INTER_CUBIC)
-    x0 = 2 * cell + cell // 2
-    return big[:h, x0 : x0 + w] if big.shape[1] >= x0 + w else cv2.resize(g, (w, h))
+    interp = cv2.INTER_CUBIC if c >= 32 else cv2.INTER_LINEAR
+    big = cv2.resize(g, ((gw + 5) * c, gh * c), interpolation=interp)
+    return big[:h, 2 * c : 2 * c + w]
 
 
 def _fractal(rng, shape, cells, gain=0.55) -> np.ndarray:
     out = np.zeros(shape, dtype=np.float32)
     amp = 1.0
     for c in cells:
-        out += amp * _noise(rng, shape, c)
+        n = _noise(rng, shape, c)
+        n *= np.float32(amp)
+        out += n
         amp *= gain
-    return out / np.float32(np.sqrt(sum(gain ** (2 * i) for i in range(len(cells)))))
+    out *= np.float32(1.0 / np.sqrt(sum(gain ** (2 * i) for i in range(len(cells)))))
+    return out
+
+
+def _low(rng, shape, cell, q=4) -> np.ndarray:
+    """Smooth noise of a large ``cell``, made at 1/q resolution and upsampled."""
+    h, w = shape
+    small = _noise(rng, (-(-h // q), w // q), max(2, cell // q))
+    return cv2.resize(small, (w, small.shape[0] * q), interpolation=cv2.INTER_LINEAR)[:h]
 
 
 def _voronoi(rng, shape, n_points, scale=2, margin=48) -> tuple[np.ndarray, np.ndarray]:
-    """Voronoi cell labels (int32) and a crack mask (cell borders), computed at 1/scale.
+    """Voronoi cells with a random value in [-1, 1] each, and a crack mask (cell borders),
+    computed at 1/scale and upsampled (float32, full size).
 
     Seeds are padded by ``margin`` cells of wrap-around along x so cells continue across
     the atlas period.
     """
-    h, w = shape[0] // scale, shape[1] // scale
+    h, w = -(-shape[0] // scale), shape[1] // scale
     seeds = np.full((h, w), 255, dtype=np.uint8)
     ys = rng.integers(0, h, n_points)
     xs = rng.integers(0, w, n_points)
@@ -65,9 +80,11 @@ def _voronoi(rng, shape, n_points, scale=2, margin=48) -> tuple[np.ndarray, np.n
     edges[:, :-1] += lab[:, :-1] != lab[:, 1:]
     edges[:-1, :] += lab[:-1, :] != lab[1:, :]
     np.minimum(edges, 1.0, out=edges)
-    lab_full = cv2.resize(lab, (shape[1], shape[0]), interpolation=cv2.INTER_NEAREST)
-    edge_full = cv2.resize(edges, (shape[1], shape[0]), interpolation=cv2.INTER_LINEAR)
-    return lab_full, edge_full
+    value = rng.uniform(-1.0, 1.0, size=int(lab.max()) + 1).astype(np.float32)[lab]
+    size = (shape[1], h * scale)
+    val_full = cv2.resize(value, size, interpolation=cv2.INTER_NEAREST)[: shape[0]]
+    edge_full = cv2.resize(edges, size, interpolation=cv2.INTER_LINEAR)[: shape[0]]
+    return val_full, edge_full
 
 
 def band_heights(params: SynthParams) -> tuple[int, int]:
@@ -94,56 +111,80 @@ def make_atlas(params: SynthParams, rng: np.random.Generator) -> np.ndarray:
 
 def _rock(rng, shape, params: SynthParams) -> np.ndarray:
     h, w = shape
-    base = _fractal(rng, shape, (160, 64, 24, 8, 3))
-    lab, crack = _voronoi(rng, shape, n_points=int(h * w / (70.0**2)), scale=4)
-    block = rng.uniform(-1.0, 1.0, size=lab.max() + 1).astype(np.float32)[lab]
-    lab2, crack2 = _voronoi(rng, shape, n_points=int(h * w / (22.0**2)), scale=2)
-    chip = rng.uniform(-1.0, 1.0, size=lab2.max() + 1).astype(np.float32)[lab2]
-    albedo = 0.42 + 0.07 * base + 0.09 * block + 0.04 * chip
-    albedo -= 0.22 * np.clip(crack * 1.5, 0, 1) + 0.06 * crack2
-    # strata: faint horizontal banding (rows are the arch coordinate)
-    rows = np.arange(h, dtype=np.float32)[:, None]
-    albedo += 0.03 * np.sin(rows / 37.0 + 0.3 * _noise(rng, shape, 300))
+    f32 = np.float32
+    albedo = _fractal(rng, shape, (160, 64, 24, 8, 3))
+    albedo *= f32(0.07)
+    albedo += f32(0.42)
+    block, crack = _voronoi(rng, shape, n_points=int(h * w / (70.0**2)), scale=4)
+    chip, crack2 = _voronoi(rng, shape, n_points=int(h * w / (22.0**2)), scale=2)
+    block *= f32(0.09)
+    albedo += block
+    chip *= f32(0.04)
+    albedo += chip
+    crack *= f32(1.5)
+    np.minimum(crack, 1.0, out=crack)
+    crack *= f32(0.22)
+    albedo -= crack
+    crack2 *= f32(0.06)
+    albedo -= crack2
+    # strata: faint banding along the arch coordinate (rows), wavy
+    rows = np.arange(h, dtype=f32)[:, None]
+    strata = np.sin(rows / f32(37.0) + f32(0.3) * _low(rng, shape, 300))
+    strata *= f32(0.03)
+    albedo += strata
     # low-gradient patches: shotcrete / dust, where contrast nearly vanishes
-    smooth = _noise(rng, shape, 700)
-    thr = np.quantile(smooth[:: 16, :: 16], 1.0 - params.smooth_fraction) if params.smooth_fraction > 0 else np.inf
-    m = np.clip((smooth - thr) * 3.0, 0.0, 1.0)
-    flat = 0.50 + 0.015 * _noise(rng, shape, 40)
-    albedo = albedo * (1 - m) + flat * m
-    # wire mesh and bolt plates over some stretches (repetitive texture)
+    if params.smooth_fraction > 0:
+        smooth = _low(rng, shape, 700)
+        thr = np.quantile(smooth[::16, ::16], 1.0 - params.smooth_fraction)
+        m = (smooth - f32(thr)) * f32(3.0)
+        np.clip(m, 0.0, 1.0, out=m)
+        flat = _low(rng, shape, 40, q=2)
+        flat *= f32(0.015)
+        flat += f32(0.50)
+        flat -= albedo
+        flat *= m
+        albedo += flat
+    # wire mesh with bolt plates over some stretches of the drift: a repetitive pattern
     if params.mesh_fraction > 0:
-        xs = np.arange(w, dtype=np.float32)[None, :]
-        pitch = 20.0  # texels (10 cm mesh)
-        a = np.abs(((xs + rows) / pitch) % 1.0 - 0.5)
-        b = np.abs(((xs - rows) / pitch) % 1.0 - 0.5)
-        wire = np.clip(1.0 - np.minimum(a, b) * pitch / 1.2, 0.0, 1.0)
-        bolt_x = np.abs(((xs / 240.0) % 1.0) - 0.5) * 240.0
-        bolt_y = np.abs(((rows / 240.0) % 1.0) - 0.5) * 240.0
-        bolt = ((bolt_x < 18) & (bolt_y < 18)).astype(np.float32)
         col = np.arange(w)
         n_stretch = max(1, int(round(params.mesh_fraction * 6)))
-        mask_x = np.zeros(w, dtype=np.float32)
+        mask_x = np.zeros(w, dtype=bool)
         for _ in range(n_stretch):
-            c0 = rng.integers(0, w)
-            length = int(w * params.mesh_fraction / n_stretch)
-            mask_x[(col - c0) % w < length] = 1.0
-        mesh = mask_x[None, :]
-        albedo = albedo * (1 - 0.55 * wire * mesh) + 0.25 * bolt * mesh
-    return np.clip(albedo, 0.03, 0.95).astype(np.float32)
+            c0 = int(rng.integers(0, w))
+            mask_x[(col - c0) % w < int(w * params.mesh_fraction / n_stretch)] = True
+        cols = np.flatnonzero(mask_x)
+        xs = cols.astype(f32)[None, :]
+        pitch = f32(20.0)  # texels (10 cm mesh)
+        a = np.abs(((xs + rows) / pitch) % f32(1.0) - f32(0.5))
+        b = np.abs(((xs - rows) / pitch) % f32(1.0) - f32(0.5))
+        wire = np.clip(f32(1.0) - np.minimum(a, b) * (pitch / f32(1.2)), 0.0, 1.0)
+        bolt_x = np.abs(((xs / f32(240.0)) % f32(1.0)) - f32(0.5)) * f32(240.0)
+        bolt_y = np.abs(((rows / f32(240.0)) % f32(1.0)) - f32(0.5)) * f32(240.0)
+        bolt = ((bolt_x < 18) & (bolt_y < 18)).astype(f32)
+        sub = albedo[:, cols]
+        albedo[:, cols] = sub * (f32(1.0) - f32(0.55) * wire) + f32(0.25) * bolt
+    np.clip(albedo, 0.03, 0.95, out=albedo)
+    return albedo
 
 
 def _gravel(rng, shape, params: SynthParams) -> np.ndarray:
     h, w = shape
-    base = _fractal(rng, shape, (120, 40, 12, 4, 2), gain=0.7)
-    lab, crack = _voronoi(rng, shape, n_points=int(h * w / (9.0**2)), scale=2)
-    stone = rng.uniform(-1.0, 1.0, size=lab.max() + 1).astype(np.float32)[lab]
-    albedo = 0.28 + 0.08 * base + 0.10 * stone - 0.10 * crack
+    f32 = np.float32
+    albedo = _fractal(rng, shape, (120, 40, 12, 4, 2), gain=0.7)
+    albedo *= f32(0.08)
+    albedo += f32(0.28)
+    stone, crack = _voronoi(rng, shape, n_points=int(h * w / (9.0**2)), scale=2)
+    stone *= f32(0.10)
+    albedo += stone
+    crack *= f32(0.10)
+    albedo -= crack
     # two smooth ruts along the drift
-    rows = np.arange(h, dtype=np.float32)[:, None]
+    rows = np.arange(h, dtype=f32)[:, None]
     for centre in (0.3 * h, 0.7 * h):
-        rut = np.exp(-(((rows - centre) / (0.06 * h)) ** 2))
-        albedo = albedo * (1 - 0.8 * rut) + (0.27 + 0.01 * base) * 0.8 * rut
-    return np.clip(albedo, 0.03, 0.9).astype(np.float32)
+        rut = np.exp(-(((rows - f32(centre)) / f32(0.06 * h)) ** 2)) * f32(0.8)
+        albedo = albedo * (f32(1.0) - rut) + f32(0.27) * rut
+    np.clip(albedo, 0.03, 0.9, out=albedo)
+    return albedo
 
 
 def pyramid(atlas: np.ndarray, levels: int = LEVELS) -> list[np.ndarray]:
@@ -154,7 +195,7 @@ def pyramid(atlas: np.ndarray, levels: int = LEVELS) -> list[np.ndarray]:
     return out
 
 
-_ATLAS_VERSION = 2
+_ATLAS_VERSION = 3
 
 
 @functools.lru_cache(maxsize=4)
