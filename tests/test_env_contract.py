@@ -92,7 +92,7 @@ def test_observation_holds_the_frame_images_and_the_imu_since_the_previous_frame
         ({"pose": np.array([0, 0, np.inf, 0, 0, 0, 1.0]), "status": 0}, "not finite"),
         ({"pose": np.array([0, 0, 0, 0, 0, 0, 1.0]), "status": 7}, "status"),
         ({"pose": np.array([0, 0, 0, 0, 0, 0, 0.0]), "status": 0}, "quaternion"),
-        ({"pose": np.array([2e6, 0, 0, 0, 0, 0, 1.0]), "status": 0}, "1e6"),
+        ({"pose": np.array([2e6, 0, 0, 0, 0, 0, 1.0]), "status": 0}, "beyond"),
         ({"status": 0}, "keys"),
         (np.zeros(7), "dict"),
     ],

@@ -51,6 +51,20 @@ def inv_T(T: np.ndarray) -> np.ndarray:
 def T_from_pq(p: np.ndarray, q_xyzw: np.ndarray) -> np.ndarray:
     """Transform(s) from position(s) and quaternion(s) ``qx qy qz qw`` (normalised here)."""
     q = np.asarray(q_xyzw, dtype=np.float64)
+    p_arr = np.asarray(p, dtype=np.float64)
+    if q.shape == (4,) and p_arr.shape == (3,):
+        # one pose: the same (Hamilton, scalar-last) formula without scipy's per-call cost
+        x, y, z, w = q.tolist()
+        n = (x * x + y * y + z * z + w * w) ** 0.5
+        if 0.0 < n < float("inf"):  # else scipy below decides (zero / NaN quaternions)
+            x, y, z, w = x / n, y / n, z / n, w / n
+            a, b, c = p_arr.tolist()
+            return np.array((
+                (1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w), a),
+                (2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w), b),
+                (2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y), c),
+                (0.0, 0.0, 0.0, 1.0),
+            ))
     return make_T(Rotation.from_quat(q).as_matrix(), p)
 
 

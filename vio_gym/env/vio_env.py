@@ -13,10 +13,10 @@ import numpy as np
 from vio_gym.data.sequence import Sequence
 from vio_gym.env.failure import Failure, FailureMonitor, FailureRule
 from vio_gym.env.record import EpisodeRecord
-from vio_gym.env.spaces import action_space, observation_space
+from vio_gym.env.spaces import POSITION_BOUND, action_space, observation_space
 from vio_gym.errors import ActionError, SequenceError, VioGymError
 from vio_gym.estimator import Estimate, Status
-from vio_gym.geometry import inv_T, rotation_angle
+from vio_gym.geometry import T_from_pq, inv_T, pq_from_T, rotation_angle
 from vio_gym.trajectory import Trajectory
 
 #: Reward rate (m/s) charged while no pair of valid estimates exists: the drift rate of
@@ -52,7 +52,7 @@ class VioEnv(gymnasium.Env):
     ``reward = -||trans(D_k)||`` (m) when frames k-1 and k both have OK estimates and truth;
     ``reward = -penalty_rate * (t_k - t_{k-1})`` when either estimate is not OK (the
     drift charged by the paper's penalised RMSE); 0 for the first frame or without truth.
-    The rotation part (degrees) is reported in ``info["error_rotation"]``.
+    The rotation part of ``D_k`` (degrees) is in the episode record (``error_rotation``).
 
     Termination: ``terminated`` when the run fails by the :class:`FailureRule`
     (``lost_timeout``, ``init_timeout``, ``divergence``); ``truncated`` when the data ends
@@ -124,6 +124,7 @@ class VioEnv(gymnasium.Env):
         if self._times.size == 0:
             raise SequenceError(f"sequence {seq.id!r} has no frames", field="frame_times")
         self._n = int(self._times.size)
+        self._times_list: list[float] = self._times.tolist()  # fast scalar access per step
         dts = np.diff(self._times)
         self._dt = float(np.median(dts)) if dts.size else 0.05
         self._calibration = seq.calibration
@@ -183,27 +184,39 @@ class VioEnv(gymnasium.Env):
         status, pose, T = _parse_action(action)
         diagnostics = action.get("diagnostics") if isinstance(action, dict) else None
         k = self._k
-        t = float(self._times[k])
+        times = self._times_list
+        t = times[k]
         valid = status == Status.OK
-        err_t = err_r = math.nan
+        err_t = math.nan
+        err_R = None
         truth = self._truth
+        has = truth.has_list
+        prev = self._prev_T
         if k == 0:
             reward = 0.0
-        elif valid and self._prev_T is not None:
-            if truth.has[k] and truth.has[k - 1]:
-                D = inv_T(truth.delta[k]) @ (inv_T(self._prev_T) @ T)
-                err_t = math.sqrt(float(D[:3, 3] @ D[:3, 3]))
-                err_r = math.degrees(float(rotation_angle(D[:3, :3])))
+        elif valid and prev is not None:
+            if has[k] and has[k - 1]:
+                # D = (G_{k-1}^-1 G_k)^-1 (E_{k-1}^-1 E_k), written out for 4x4 rigid poses
+                R0t = prev[:3, :3].T
+                dR = R0t @ T[:3, :3]
+                dp = R0t @ (T[:3, 3] - prev[:3, 3])
+                Rgt = truth.delta_Rt[k]
+                e = Rgt @ (dp - truth.delta_t[k])
+                err_t = math.sqrt(float(e @ e))
+                err_R = Rgt @ dR
                 reward = -err_t
             else:
                 reward = 0.0
         else:
-            reward = -self.penalty_rate * float(self._times[k] - self._times[k - 1])
-        self._update_view(k, valid, T)
+            reward = -self.penalty_rate * (t - times[k - 1])
         failure = self._monitor.update(
-            t, k, valid, None if T is None else T[:3, 3], truth.path[k] if truth.has[k] else None
+            t, k, valid, None if T is None else T[:3, 3], truth.path_list[k] if has[k] else None
         )
-        self._append(k, t, status, pose, err_t, err_r, reward, answered - self._returned_at, diagnostics)
+        self._rows.append((
+            k, t, int(status), _NAN7 if pose is None else pose, err_t, err_R, reward,
+            answered - self._returned_at, None if diagnostics is None else dict(diagnostics),
+            self._view_position(k, valid, T),
+        ))
         self._prev_T = T if valid else None
         self._steps += 1
 
@@ -222,7 +235,6 @@ class VioEnv(gymnasium.Env):
             "t": t,
             "status": int(status),
             "error_translation": None if math.isnan(err_t) else err_t,
-            "error_rotation": None if math.isnan(err_r) else err_r,
         }
         if terminated or truncated:
             self._done = True
@@ -252,15 +264,15 @@ class VioEnv(gymnasium.Env):
         k = self._k
         t = float(self._times[k])
         if not self._done:
-            self._append(
-                k, t, Status.LOST, None, math.nan, math.nan, 0.0,
-                time.perf_counter() - self._returned_at, None,
-            )
+            self._rows.append((
+                k, t, int(Status.LOST), _NAN7, math.nan, None, 0.0,
+                time.perf_counter() - self._returned_at, None, _NO_VIEW,
+            ))
             self._steps += 1
             self._failure = Failure(t, reason, k, detail)
         elif self._failure is None:
-            if self._t:
-                k, t = self._index[-1], self._t[-1]
+            if self._rows:
+                k, t = self._rows[-1][0], self._rows[-1][1]
             self._failure = Failure(t, reason, k, detail)
         self._end = "failure"
         self._done = True
@@ -270,7 +282,7 @@ class VioEnv(gymnasium.Env):
         """End an open episode from outside (a wrapper truncated it): applies the
         end-of-data part of the failure rule (never initialised = failed)."""
         if not self._done:
-            k = self._index[-1] if self._index else 0
+            k = self._rows[-1][0] if self._rows else 0
             failure = self._monitor.at_end(float(self._times[k]), k)
             self._failure = failure
             self._end = "failure" if failure is not None else end
@@ -286,9 +298,10 @@ class VioEnv(gymnasium.Env):
         if self._renderer is None:
             self._renderer = TopDownRenderer(self._truth.xy())
         cam0, cam1 = self._sequence.images(self._k)
-        status = self._status[-1] if self._status else int(Status.NOT_INITIALIZED)
+        status = self._rows[-1][2] if self._rows else int(Status.NOT_INITIALIZED)
+        view = np.array([r[9] for r in self._rows], dtype=np.float64).reshape(-1, 2)
         return self._renderer.draw(
-            cam0, cam1, np.asarray(self._view_xy).reshape(-1, 2), self._k, float(self._times[self._k]),
+            cam0, cam1, view, self._k, float(self._times[self._k]),
             Status(status), self._failure,
         )
 
@@ -306,69 +319,53 @@ class VioEnv(gymnasium.Env):
         self._monitor = FailureMonitor(self.rule, float(self._times[0]))
         self._failure: Failure | None = None
         self._end = "open"
-        self._index: list[int] = []
-        self._t: list[float] = []
-        self._status: list[int] = []
-        self._pose: list[np.ndarray] = []
-        self._err_t: list[float] = []
-        self._err_r: list[float] = []
-        self._reward: list[float] = []
-        self._agent_time: list[float] = []
-        self._diagnostics: list[dict[str, Any] | None] = []
-        self._view_xy: list[tuple[float, float]] = []
+        # one tuple per answered frame: (index, t, status, pose7, error_translation,
+        # rotation of D_k or None (angles computed at the end), reward, agent_time,
+        # diagnostics, display position xy)
+        self._rows: list[tuple] = []
         self._anchor: np.ndarray | None = None
         self._returned_at = time.perf_counter()
 
     def _observation(self, k: int, t_prev: float | None) -> dict[str, np.ndarray]:
         cam0, cam1 = self._sequence.images(k)
-        t = self._times[k]
-        imu = (
-            np.zeros((0, 7)) if t_prev is None
-            else np.asarray(self._sequence.imu_between(t_prev, t), dtype=np.float64)
-        )
+        t = self._times_list[k]
+        imu = np.zeros((0, 7)) if t_prev is None else self._sequence.imu_between(t_prev, t)
+        if imu.dtype != np.float64:
+            imu = imu.astype(np.float64)
         return {
             "cam0": np.array(cam0, dtype=np.uint8, copy=True),
             "cam1": np.array(cam1, dtype=np.uint8, copy=True),
             "imu": imu,
-            "t": np.array(t, dtype=np.float64),
+            "t": np.array(t),
         }
 
-    def _append(self, k, t, status, pose, err_t, err_r, reward, agent_time, diagnostics) -> None:
-        self._index.append(k)
-        self._t.append(t)
-        self._status.append(int(status))
-        self._pose.append(_NAN7 if pose is None else pose)
-        self._err_t.append(err_t)
-        self._err_r.append(err_r)
-        self._reward.append(reward)
-        self._agent_time.append(agent_time)
-        self._diagnostics.append(None if diagnostics is None else dict(diagnostics))
-
-    def _update_view(self, k: int, valid: bool, T: np.ndarray | None) -> None:
+    def _view_position(self, k: int, valid: bool, T: np.ndarray | None) -> tuple[float, float]:
         """Top-down display position: each tracking segment anchored to the truth at its start."""
-        if not valid or not self._truth.has[k]:
-            if not valid:
-                self._anchor = None
-            self._view_xy.append((math.nan, math.nan))
-            return
+        if not valid:
+            self._anchor = None
+            return _NO_VIEW
+        if not self._truth.has_list[k]:
+            return _NO_VIEW
         if self._anchor is None:
             self._anchor = self._truth.G[k] @ inv_T(T)
         p = self._anchor[:3, :3] @ T[:3, 3] + self._anchor[:3, 3]
-        self._view_xy.append((float(p[0]), float(p[1])))
+        return (float(p[0]), float(p[1]))
 
     def _make_record(self) -> EpisodeRecord:
-        n = len(self._t)
+        rows = self._rows
+        n = len(rows)
+        cols = list(zip(*rows)) if rows else [()] * 10
         return EpisodeRecord(
             sequence_id=self._sequence.id,
-            frame_index=np.array(self._index, dtype=np.int64),
-            t=np.array(self._t, dtype=np.float64),
-            status=np.array(self._status, dtype=np.int64),
-            pose=np.array(self._pose, dtype=np.float64).reshape(n, 7),
-            error_translation=np.array(self._err_t, dtype=np.float64),
-            error_rotation=np.array(self._err_r, dtype=np.float64),
-            reward=np.array(self._reward, dtype=np.float64),
-            agent_time=np.array(self._agent_time, dtype=np.float64),
-            diagnostics=list(self._diagnostics),
+            frame_index=np.array(cols[0], dtype=np.int64),
+            t=np.array(cols[1], dtype=np.float64),
+            status=np.array(cols[2], dtype=np.int64),
+            pose=np.array(cols[3], dtype=np.float64).reshape(n, 7),
+            error_translation=np.array(cols[4], dtype=np.float64),
+            error_rotation=_angles_deg(list(cols[5])),
+            reward=np.array(cols[6], dtype=np.float64),
+            agent_time=np.array(cols[7], dtype=np.float64),
+            diagnostics=list(cols[8]),
             failure=self._failure,
             end=self._end,
             rule=self.rule,
@@ -378,25 +375,53 @@ class VioEnv(gymnasium.Env):
 
 _NAN7 = np.full(7, np.nan)
 _NAN7.setflags(write=False)
+_NO_VIEW = (math.nan, math.nan)
+_STATUSES = tuple(Status)
+_N_STATUS = len(_STATUSES)
 
 
 def _parse_action(action: Any) -> tuple[Status, np.ndarray | None, np.ndarray | None]:
-    """(status, pose7 with unit quaternion or None, T_W_B or None); ActionError if malformed."""
+    """(status, pose7 with unit quaternion or None, T_W_B or None); ActionError if malformed.
+
+    Well-formed dict actions take a fast path; anything else goes through
+    :meth:`Estimate.from_action`, which raises the precise error.
+    """
+    if type(action) is dict and "pose" in action and "status" in action:
+        pose = action["pose"]
+        if type(pose) is not np.ndarray or pose.dtype != np.float64:
+            try:
+                pose = np.asarray(pose, dtype=np.float64)
+            except (TypeError, ValueError):
+                pose = None
+        try:
+            code = int(action["status"])
+        except (TypeError, ValueError):
+            code = -1
+        if pose is not None and pose.shape == (7,) and 0 <= code < _N_STATUS:
+            if code:
+                return _STATUSES[code], None, None
+            q = pose[3:]
+            qn = math.sqrt(float(q @ q))
+            if 0.5 < qn < 1.5 and bool(np.all(np.abs(pose[:3]) <= POSITION_BOUND)):
+                pose7 = pose.copy()
+                pose7[3:] /= qn
+                return Status.OK, pose7, T_from_pq(pose7[:3], pose7[3:])
     est = Estimate.from_action(action)
     if est.status != Status.OK:
         return est.status, None, None
-    if isinstance(action, Estimate):
-        from vio_gym.geometry import pq_from_T
-
-        p, q = pq_from_T(est.T_W_B)
-        pose = np.concatenate([p, q])
-    else:
-        pose = np.array(action["pose"], dtype=np.float64).reshape(7)
-        pose[3:] /= np.linalg.norm(pose[3:])
     T = est.T_W_B
-    if np.any(np.abs(T[:3, 3]) > 1e6):
-        raise ActionError(f"pose position {T[:3, 3]} is beyond 1e6 m", field="action.pose")
-    return est.status, pose, T
+    if np.any(np.abs(T[:3, 3]) > POSITION_BOUND):
+        raise ActionError(f"pose position {T[:3, 3]} is beyond {POSITION_BOUND:g} m", field="action.pose")
+    p, q = pq_from_T(T)
+    return est.status, np.concatenate([p, q]), T
+
+
+def _angles_deg(rotations: list[np.ndarray | None]) -> np.ndarray:
+    out = np.full(len(rotations), np.nan)
+    idx = [i for i, R in enumerate(rotations) if R is not None]
+    if idx:
+        out[idx] = np.degrees(rotation_angle(np.stack([rotations[i] for i in idx])))
+    return out
 
 
 class _TruthAtFrames:
@@ -407,7 +432,8 @@ class _TruthAtFrames:
         self.has = np.zeros(n, dtype=bool)
         self.G = np.full((n, 4, 4), np.nan)
         self.path = np.full(n, np.nan)
-        self.delta = np.full((n, 4, 4), np.nan)
+        self.delta_Rt = np.full((n, 3, 3), np.nan)  # R^T of G_{k-1}^-1 G_k
+        self.delta_t = np.full((n, 3), np.nan)  # translation of G_{k-1}^-1 G_k
         if len(gt) >= 2:
             self.has = (times >= gt.t[0]) & (times <= gt.t[-1])
             if np.any(self.has):
@@ -417,9 +443,13 @@ class _TruthAtFrames:
                 self.path[self.has] = np.concatenate([[0.0], np.cumsum(steps)])
                 both = self.has[1:] & self.has[:-1]
                 idx = np.flatnonzero(both) + 1
-                self.delta[idx] = inv_T(self.G[idx - 1]) @ self.G[idx]
-        for a in (self.has, self.G, self.path, self.delta):
+                delta = inv_T(self.G[idx - 1]) @ self.G[idx]
+                self.delta_Rt[idx] = np.swapaxes(delta[:, :3, :3], 1, 2)
+                self.delta_t[idx] = delta[:, :3, 3]
+        for a in (self.has, self.G, self.path, self.delta_Rt, self.delta_t):
             a.setflags(write=False)
+        self.has_list: list[bool] = self.has.tolist()
+        self.path_list: list[float] = self.path.tolist()
 
     def xy(self) -> np.ndarray:
         return self.G[self.has][:, :2, 3]
