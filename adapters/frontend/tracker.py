@@ -18,10 +18,14 @@ class TrackerConfig:
 
     Args:
         max_features: target number of tracked features on the left image.
+        detector: ``"fast"`` (FAST corners by response, as OpenVINS) or ``"shi-tomasi"``
+            (``cv2.goodFeaturesToTrack``).
+        fast_threshold: FAST intensity threshold.
         grid_cols, grid_rows: grid that spreads features; each cell holds at most
             ``ceil(max_features / cells)`` features.
         min_distance: minimum distance between corners (px).
         quality_level: Shi-Tomasi quality relative to the best corner of the image.
+        opencv_threads: OpenCV threads while tracking (restored afterwards).
         klt_window: KLT window side (px).
         klt_levels: pyramid levels above the base image.
         klt_iterations, klt_epsilon: KLT stopping criteria.
@@ -36,6 +40,8 @@ class TrackerConfig:
     """
 
     max_features: int = 200
+    detector: str = "fast"
+    fast_threshold: int = 15
     grid_cols: int = 8
     grid_rows: int = 6
     min_distance: int = 15
@@ -49,6 +55,7 @@ class TrackerConfig:
     min_parallax_for_ransac: float = 1.0
     stereo_epipolar_threshold: float = 2.0
     border: int = 8
+    opencv_threads: int = 1
 
 
 @dataclass(frozen=True, eq=False)
@@ -113,6 +120,9 @@ class StereoTracker:
             "maxLevel": c.klt_levels,
             "criteria": (cv2.TERM_CRITERIA_COUNT | cv2.TERM_CRITERIA_EPS, c.klt_iterations, c.klt_epsilon),
         }
+        if self.config.detector not in ("fast", "shi-tomasi"):
+            raise CalibrationError(f"unknown detector {self.config.detector!r}", field="tracker.detector")
+        self._fast = cv2.FastFeatureDetector_create(self.config.fast_threshold, True)
         self.reset()
 
     def reset(self) -> None:
@@ -130,6 +140,14 @@ class StereoTracker:
         R_C0prev_C0: np.ndarray | None = None,
     ) -> FrameFeatures:
         """Process one stereo pair; returns the features visible in it."""
+        threads = cv2.getNumThreads()
+        cv2.setNumThreads(self.config.opencv_threads)
+        try:
+            return self._track(t, cam0, cam1, R_C0prev_C0)
+        finally:
+            cv2.setNumThreads(threads)
+
+    def _track(self, t: float, cam0: np.ndarray, cam1: np.ndarray, R_C0prev_C0: np.ndarray | None) -> FrameFeatures:
         pyr0 = self._pyramid(cam0)
         pyr1 = self._pyramid(cam1)
         if self._prev_pyr is not None and len(self._tracks.ids):
@@ -219,7 +237,7 @@ class StereoTracker:
         return inliers[best]
 
     def _detect(self, img0: np.ndarray) -> None:
-        """Top up the grid with new Shi-Tomasi corners away from existing tracks."""
+        """Top up the grid with new corners away from existing tracks."""
         c, tr, cam = self.config, self._tracks, self.cam0
         need = c.max_features - len(tr.ids)
         if need <= max(5, c.max_features // 20):
@@ -234,21 +252,30 @@ class StereoTracker:
         for u, v in tr.uv0:
             occupancy[min(int(v / ch), c.grid_rows - 1), min(int(u / cw), c.grid_cols - 1)] += 1
             cv2.circle(mask, (int(round(u)), int(round(v))), c.min_distance, 0, -1)
-        corners = cv2.goodFeaturesToTrack(
-            img0, maxCorners=2 * c.max_features, qualityLevel=c.quality_level,
-            minDistance=c.min_distance, mask=mask, blockSize=5,
-        )
-        if corners is None:
+        pts = self._corners(img0, mask)  # strongest first
+        if len(pts) == 0:
             return
-        new: np.ndarray = []
-        for uv in corners.reshape(-1, 2):  # sorted by corner quality
-            r = min(int(uv[1] / ch), c.grid_rows - 1)
-            q = min(int(uv[0] / cw), c.grid_cols - 1)
-            if occupancy[r, q] < cap:
-                occupancy[r, q] += 1
-                new.append(uv)
-                if len(new) >= need:
-                    break
+        r = np.minimum((pts[:, 1] / ch).astype(int), c.grid_rows - 1)
+        q = np.minimum((pts[:, 0] / cw).astype(int), c.grid_cols - 1)
+        cell = r * c.grid_cols + q
+        # per cell keep the strongest few (twice the free room: some fall to min_distance)
+        order = np.lexsort((np.arange(len(pts)), cell))
+        first = np.searchsorted(cell[order], cell[order], side="left")
+        rank = np.empty(len(pts), np.int64)
+        rank[order] = np.arange(len(pts)) - first
+        room = cap - occupancy.reshape(-1)[cell]
+        pts = pts[rank < 2 * room]
+        new: list[np.ndarray] = []
+        for uv in pts:
+            rr = min(int(uv[1] / ch), c.grid_rows - 1)
+            qq = min(int(uv[0] / cw), c.grid_cols - 1)
+            if occupancy[rr, qq] >= cap or mask[int(uv[1]), int(uv[0])] == 0:
+                continue
+            occupancy[rr, qq] += 1
+            new.append(uv)
+            cv2.circle(mask, (int(round(uv[0])), int(round(uv[1]))), c.min_distance, 0, -1)
+            if len(new) >= need:
+                break
         if not new:
             return
         n = len(new)
@@ -258,6 +285,22 @@ class StereoTracker:
         tr.uv1 = np.concatenate([tr.uv1, np.full((n, 2), np.nan, np.float32)])
         tr.stereo = np.concatenate([tr.stereo, np.zeros(n, bool)])
         tr.age = np.concatenate([tr.age, np.ones(n, np.int64)])
+
+    def _corners(self, img: np.ndarray, mask: np.ndarray) -> np.ndarray:
+        """Candidate corners (K,2), strongest first: FAST (as OpenVINS) or Shi-Tomasi."""
+        c = self.config
+        if c.detector == "fast":
+            kps = self._fast.detect(img, mask)
+            if not kps:
+                return np.zeros((0, 2), np.float32)
+            resp = np.array([k.response for k in kps])
+            pts = np.array([k.pt for k in kps], np.float32)
+            return pts[np.argsort(-resp, kind="stable")]
+        corners = cv2.goodFeaturesToTrack(
+            img, maxCorners=4 * c.max_features, qualityLevel=c.quality_level,
+            minDistance=c.min_distance, mask=mask, blockSize=5,
+        )
+        return np.zeros((0, 2), np.float32) if corners is None else corners.reshape(-1, 2)
 
     def _match_stereo(self, pyr0: np.ndarray, pyr1: np.ndarray) -> None:
         """KLT left -> right, kept only on the believed epipolar line."""

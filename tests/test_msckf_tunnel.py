@@ -1,0 +1,89 @@
+"""The MSCKF end to end on the synthetic tunnel, through VioEnv and run_episode.
+
+The issue's accuracy bar: online ATE RMSE <= 0.5 % of the path length at nominal
+calibration (seeds 0, 1, 2). Full 60 s numbers are in bench/RESULTS.md.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from vio_gym_adapters.msckf import Msckf
+
+from vio_gym.env import VioEnv
+from vio_gym.estimator import Status
+from vio_gym.geometry import make_T, so3_exp
+from vio_gym.run.episode import run_episode
+
+
+def _episode(duration: float, seed: int, calibration_change=None, **sequence_options):
+    env = VioEnv("synthetic/tunnel", sequence_options={"seed": seed, "duration": duration, **sequence_options})
+    est = Msckf()
+    if calibration_change is not None:
+        # a belief perturbation: the estimator is handed a wrong calibration, the data is true
+        reset = est.reset
+        est.reset = lambda calibration, seed=None: reset(calibration_change(calibration), seed)
+    res = run_episode(env, est, seed=seed)
+    path = env.unwrapped.sequence.ground_truth.path_length()
+    env.close()
+    return res, path
+
+
+def test_msckf_initialises_then_tracks_a_short_tunnel_run():
+    res, path = _episode(8.0, seed=0)
+    assert res.exception is None, res.exception
+    status = np.asarray(res.record.status)
+    assert status[0] == Status.NOT_INITIALIZED  # it needs its ~1 s window first
+    first_ok = int(np.argmax(status == Status.OK))
+    assert 5 <= first_ok <= 40
+    assert np.all(status[first_ok:] == Status.OK)
+    assert not res.failed
+    assert res.metrics["ate_rmse"] <= 0.005 * path, (res.metrics["ate_rmse"], path)
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_msckf_ate_within_half_a_percent_of_path_on_the_tunnel(seed):
+    res, path = _episode(25.0, seed=seed)
+    assert not res.failed, res.failure
+    assert res.metrics["coverage"] > 0.99
+    assert res.metrics["ate_rmse"] <= 0.005 * path, (res.metrics["ate_rmse"], path)
+
+
+@pytest.mark.slow
+def test_msckf_standing_still_ten_seconds_drifts_less_than_two_centimetres():
+    """The tunnel with a 12 s standstill (the body only sways in pitch/roll): from the
+    static initialisation to 11 s the estimated position moves < 2 cm."""
+    res, _ = _episode(11.0, seed=0, standstill=12.0)
+    assert not res.failed, res.failure
+    p = res.online.positions
+    assert res.online.t[0] <= 1.2
+    assert np.max(np.linalg.norm(p - p[0], axis=1)) < 0.02
+
+
+def _focal(scale):
+    def change(calib):
+        cams = [c.replace(intrinsics=(c.intrinsics[0] * scale, c.intrinsics[1] * scale, *c.intrinsics[2:]))
+                for c in calib.cameras]
+        return calib.replace(cameras=tuple(cams))
+    return change
+
+
+def _r_ic(deg):
+    def change(calib):
+        dR = make_T(so3_exp(np.deg2rad(deg) * np.array([1.0, 1.0, 0.0]) / np.sqrt(2)), np.zeros(3))
+        # the whole rig rotated in the body frame (R_IC of both cameras, stereo intact)
+        cams = [c.replace(T_B_C=dR @ c.T_B_C) for c in calib.cameras]
+        return calib.replace(cameras=tuple(cams))
+    return change
+
+
+@pytest.mark.slow
+def test_focal_and_extrinsic_rotation_errors_increase_the_error():
+    """Physics: a 5 % focal error (scale/geometry) and a 2 deg R_IC error each increase ATE."""
+    nominal, _ = _episode(20.0, seed=1)
+    focal, _ = _episode(20.0, seed=1, calibration_change=_focal(1.05))
+    ric, _ = _episode(20.0, seed=1, calibration_change=_r_ic(2.0))
+    base = nominal.metrics["penalised_rmse"]
+    assert focal.metrics["penalised_rmse"] > 1.5 * base, (focal.metrics, base)
+    assert ric.metrics["penalised_rmse"] > 1.5 * base, (ric.metrics, base)
