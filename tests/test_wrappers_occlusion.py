@@ -32,6 +32,7 @@ def test_occluder_covers_requested_fraction_within_half_a_percent(rate, footprin
     for obs in frames:
         fraction = float(np.mean(obs["cam0"] == 0))
         assert abs(fraction - rate) <= 0.005
+        assert np.sum(obs["cam0"] == 0) == round(rate * W * H)  # in fact exact to the pixel
     assert env.footprint in ("person", "machine", "box")
 
 
@@ -41,9 +42,10 @@ def test_auto_footprint_is_a_person_for_few_percent_and_a_machine_for_large():
 
 
 @settings(max_examples=15)
-@given(rate=st.floats(0.01, 0.95), width=st.integers(160, 400), height=st.integers(120, 300))
-def test_any_rate_and_image_size_is_covered_within_tolerance(rate, width, height):
-    _, frames = covered(rate, width=width, height=height, frames=3, dynamics=5.0)
+@given(rate=st.floats(0.0, 1.0), width=st.integers(16, 400), height=st.integers(16, 300),
+       footprint=st.sampled_from(["auto", "person", "machine", "box"]))
+def test_any_rate_and_image_size_is_covered_within_tolerance(rate, width, height, footprint):
+    _, frames = covered(rate, footprint, width=width, height=height, frames=3, dynamics=5.0)
     for obs in frames:
         assert abs(float(np.mean(obs["cam0"] == 0)) - rate) <= 0.005
 
@@ -70,6 +72,14 @@ def test_camera1_sees_the_occluder_at_the_stereo_disparity_of_its_depth(depth):
     assert abs(env.disparity[0] - expected) <= 1.5
     m0, m1 = obs["cam0"] == 0, obs["cam1"] == 0
     assert np.array_equal(np.roll(m0, env.disparity[0], axis=1), m1)
+
+
+def test_a_near_occluder_covers_camera1_beyond_camera0s_border():
+    env = Occlusion(tiny_env(frames=2, width=W, height=H, constant=255), rate=1.0, style="black",
+                    footprint="person", depth=1.0)
+    obs, _ = env.reset(seed=0)
+    assert env.disparity[0] < -10
+    assert np.all(obs["cam0"] == 0) and np.all(obs["cam1"] == 0)
 
 
 @pytest.mark.parametrize("d", PAPER_DYNAMICS)

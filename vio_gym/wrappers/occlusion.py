@@ -90,17 +90,28 @@ def _draw(shape: list, scale: float, width: int, height: int) -> np.ndarray:
 
 
 @lru_cache(maxsize=32)
-def silhouette(footprint: str, rate: float, width: int, height: int) -> Silhouette:
-    """The outline covering ``rate`` of a width x height image, centred (cached)."""
+def silhouette(footprint: str, rate: float, width: int, height: int, margin: int = 0) -> Silhouette:
+    """The outline covering ``rate`` of a width x height image, centred (cached).
+
+    The outline is kept ``margin`` pixels beyond the image on every side, so a camera
+    that sees it shifted (camera 1, by the disparity) sees the part beyond camera 0's
+    border too; ``x0, y0`` are in image coordinates (negative when it extends beyond).
+    """
     shape = _SHAPES[footprint]
     target = rate * width * height
+    W, H = width + 2 * margin, height + 2 * margin
+    window = (slice(margin, margin + height), slice(margin, margin + width))
+
+    def visible(scale: float) -> int:
+        return int(_draw(shape, scale, W, H)[window].sum())
+
     lo, hi = 0.0, float(max(width, height))
-    while int(_draw(shape, hi, width, height).sum()) < target and hi < 1e6:
+    while visible(hi) < target and hi < 1e6:
         hi *= 2.0
     best, best_err = hi, np.inf
     for _ in range(48):
         mid = 0.5 * (lo + hi)
-        area = int(_draw(shape, mid, width, height).sum())
+        area = visible(mid)
         if abs(area - target) < best_err:
             best, best_err = mid, abs(area - target)
         if area < target:
@@ -109,8 +120,8 @@ def silhouette(footprint: str, rate: float, width: int, height: int) -> Silhouet
             hi = mid
         if best_err < 1.0:
             break
-    canvas = _draw(shape, best, width, height).astype(bool)
-    area = int(canvas.sum())
+    canvas = _exact_area(_draw(shape, best, W, H).astype(bool), window, int(round(target)))
+    area = int(canvas[window].sum())
     if abs(area - target) > AREA_TOLERANCE * width * height:
         raise PerturbationError(
             f"cannot cover {rate:.4f} of a {width}x{height} image with footprint {footprint!r} "
@@ -118,12 +129,44 @@ def silhouette(footprint: str, rate: float, width: int, height: int) -> Silhouet
             field="Occlusion.rate",
         )
     ys, xs = np.nonzero(canvas)
+    if ys.size == 0:  # less than half a pixel: nothing to draw
+        return Silhouette(mask=np.zeros((0, 0), bool), x0=0, y0=0, area=0, clipped=False)
     y0, y1, x0, x1 = int(ys.min()), int(ys.max()) + 1, int(xs.min()), int(xs.max()) + 1
-    # clipped: the unclipped outline would leave the image (it touches a border)
-    clipped = y0 == 0 or x0 == 0 or y1 == height or x1 == width
+    # clipped: the outline reaches (or passes) an image border, so it cannot sway
+    clipped = y0 <= margin or x0 <= margin or y1 >= margin + height or x1 >= margin + width
     mask = np.ascontiguousarray(canvas[y0:y1, x0:x1])
     mask.setflags(write=False)
-    return Silhouette(mask=mask, x0=x0, y0=y0, area=area, clipped=clipped)
+    return Silhouette(mask=mask, x0=x0 - margin, y0=y0 - margin, area=area, clipped=clipped)
+
+
+def _exact_area(canvas: np.ndarray, window: tuple[slice, slice], target: int) -> np.ndarray:
+    """Grow (shrink) the outline by its nearest (farthest) boundary pixels, measured from
+    the centre, until exactly ``target`` pixels are inside ``window``: the raster steps of
+    a scaled outline (a whole row or column at a time for a box) become single pixels."""
+    if int(canvas[window].sum()) == target:
+        return canvas
+    height, width = canvas.shape
+    yy, xx = np.mgrid[0:height, 0:width]
+    dist = (yy - height / 2.0) ** 2 + (xx - width / 2.0) ** 2
+    inside = np.zeros_like(canvas)
+    inside[window] = True
+    kernel = np.ones((3, 3), np.uint8)
+    for _ in range(64):
+        diff = target - int(canvas[window].sum())
+        if diff == 0:
+            break
+        c8 = canvas.astype(np.uint8)
+        if diff > 0:
+            ring = (cv2.dilate(c8, kernel) > 0) & ~canvas & inside
+            order = np.argsort(dist[ring], kind="stable")[:diff]
+        else:
+            ring = canvas & ~(cv2.erode(c8, kernel, borderType=cv2.BORDER_REPLICATE) > 0) & inside
+            order = np.argsort(-dist[ring], kind="stable")[:-diff]
+        ys, xs = np.nonzero(ring)
+        if ys.size == 0:
+            break
+        canvas[ys[order], xs[order]] = diff > 0
+    return canvas
 
 
 class Occlusion(PerturbationWrapper):
@@ -185,12 +228,14 @@ class Occlusion(PerturbationWrapper):
         if self.rate == 0.0:
             return
         height, width = obs["cam0"].shape
-        self.shape = silhouette(self.footprint, self.rate, width, height)
+        self.disparity = self._stereo_shift(width, height)
+        sway_max = int(_SWAY_FRACTION * width)
+        margin = min(abs(self.disparity[0]) + abs(self.disparity[1]) + sway_max + 2, 4 * max(width, height))
+        self.shape = silhouette(self.footprint, self.rate, width, height, margin)
         bh, bw = self.shape.mask.shape
         x0, x1 = self.shape.x0, self.shape.x0 + bw
         room = 0 if self.shape.clipped else min(x0, width - x1)
-        self.sway_amplitude = int(min(_SWAY_FRACTION * width, max(room - 1, 0)))
-        self.disparity = self._stereo_shift(width, height)
+        self.sway_amplitude = int(min(sway_max, max(room - 1, 0)))
         self._period = max(2 * width, bw + 1)
         self._texture = self._make_texture(bh, bw)
         self._mask255 = np.where(self.shape.mask, np.uint8(255), np.uint8(0))
@@ -241,7 +286,7 @@ class Occlusion(PerturbationWrapper):
 
     # -- rendering ------------------------------------------------------------------
     def _observe(self, obs):
-        if self.rate == 0.0:
+        if self.rate == 0.0 or self.shape.area == 0:
             return obs
         k = self.frame_index
         content, sway = self.state(k)
