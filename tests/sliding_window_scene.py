@@ -52,7 +52,8 @@ class Motion:
         w = self.wobble
         return np.array([0.0, -w * 0.363 * np.sin(1.1 * t), -w * 0.289 * np.sin(1.7 * t)])
 
-    def imu(self, t0: float, t1: float, rate: float = 200.0, bg=ZERO3, ba=ZERO3) -> np.ndarray:
+    def imu(self, t0: float, t1: float, rate: float = 200.0, bg=ZERO3, ba=ZERO3, noise=None, seed: int = 0) -> np.ndarray:
+        """IMU rows; ``noise`` (an ImuCalibration) adds white noise and bias random walks."""
         ts = np.arange(t0, t1 + 0.5 / rate, 1.0 / rate)
         h = 1e-5
         rows = []
@@ -60,7 +61,15 @@ class Motion:
             w = so3_log(self.R(t - h).T @ self.R(t + h)) / (2 * h)
             acc = self.R(t).T @ (self.a(t) - GRAVITY_W)
             rows.append(np.concatenate([[t], w + bg, acc + ba]))
-        return np.array(rows)
+        rows = np.array(rows)
+        if noise is not None:
+            rng = np.random.default_rng(seed + 1000)
+            n = len(ts)
+            rows[:, 1:4] += rng.normal(0, noise.gyro_noise_density * np.sqrt(rate), (n, 3))
+            rows[:, 4:7] += rng.normal(0, noise.accel_noise_density * np.sqrt(rate), (n, 3))
+            rows[:, 1:4] += np.cumsum(rng.normal(0, noise.gyro_random_walk / np.sqrt(rate), (n, 3)), axis=0)
+            rows[:, 4:7] += np.cumsum(rng.normal(0, noise.accel_random_walk / np.sqrt(rate), (n, 3)), axis=0)
+        return rows
 
 
 def landmarks(n: int = 400, seed: int = 0, length: float = 25.0) -> np.ndarray:
@@ -88,7 +97,16 @@ def observe(calib: Calibration, T_W_B: np.ndarray, P_W: np.ndarray, max_depth: f
     return ids, out[0][0][ids], out[1][0][ids]
 
 
-def frame_features(t: float, calib: Calibration, T_W_B: np.ndarray, P_W: np.ndarray, rng=None, pixel_noise=0.0):
+def _to_belief(xy: np.ndarray, true_cam, belief_cam) -> np.ndarray:
+    """Normalised coordinates as a front-end believing ``belief_cam`` would compute them."""
+    fx, fy, cx, cy = true_cam.intrinsics
+    bx, by, bcx, bcy = belief_cam.intrinsics
+    u, v = fx * xy[:, 0] + cx, fy * xy[:, 1] + cy
+    return np.stack([(u - bcx) / bx, (v - bcy) / by], axis=1)
+
+
+def frame_features(t: float, calib: Calibration, T_W_B: np.ndarray, P_W: np.ndarray, rng=None, pixel_noise=0.0,
+                   belief: Calibration | None = None):
     """A :class:`FrameFeatures` as the front-end would give it, from exact projections."""
     from vio_gym_adapters.frontend import FrameFeatures
 
@@ -97,6 +115,9 @@ def frame_features(t: float, calib: Calibration, T_W_B: np.ndarray, P_W: np.ndar
         f = calib.cameras[0].intrinsics[0]
         xy0 = xy0 + rng.normal(0, pixel_noise / f, xy0.shape)
         xy1 = xy1 + rng.normal(0, pixel_noise / f, xy1.shape)
+    if belief is not None:
+        xy0 = _to_belief(xy0, calib.cameras[0], belief.cameras[0])
+        xy1 = _to_belief(xy1, calib.cameras[1], belief.cameras[1])
     n = len(ids)
     return FrameFeatures(
         t, ids.astype(np.int64), xy0, xy1, np.ones(n, bool), np.zeros((n, 2)), np.zeros((n, 2)), np.ones(n, np.int64)
@@ -104,20 +125,28 @@ def frame_features(t: float, calib: Calibration, T_W_B: np.ndarray, P_W: np.ndar
 
 
 def run(estimator, motion: Motion, duration: float, *, rate: float = 20.0, pixel_noise: float = 0.5, seed: int = 0,
-        calib: Calibration | None = None, belief: Calibration | None = None, points: np.ndarray | None = None):
-    """Drive ``estimator.process`` with synthetic features; returns (times, estimates, truths)."""
+        calib: Calibration | None = None, belief: Calibration | None = None, points: np.ndarray | None = None,
+        imu_noise: bool = False, blackout: tuple[float, float] | None = None):
+    """Drive ``estimator.process`` with synthetic features; returns (times, estimates, truths).
+
+    ``belief`` is the calibration handed to the estimator (data stay true); ``blackout``
+    ``(t0, t1)`` removes all features in that interval.
+    """
     calib = calib or calibration()
     estimator.reset(belief or calib, seed=seed)
     P_W = landmarks(length=motion.speed * duration + 20.0) if points is None else points
     rng = np.random.default_rng(seed)
-    imu = motion.imu(0.0, duration + 0.1)
+    imu = motion.imu(0.0, duration + 0.1, noise=calib.imu if imu_noise else None, seed=seed)
     times = np.arange(0.0, duration, 1.0 / rate)
     out, truth = [], []
     t_prev = -1.0
     for t in times:
         rows = imu[(imu[:, 0] > t_prev) & (imu[:, 0] <= t + 1e-9)]
         T = make_T(motion.R(t), motion.p(t))
-        est = estimator.process(float(t), rows, frame_features(float(t), calib, T, P_W, rng, pixel_noise))
+        feats = frame_features(float(t), calib, T, P_W, rng, pixel_noise, belief)
+        if blackout is not None and blackout[0] <= t < blackout[1]:
+            feats = type(feats).empty(float(t))
+        est = estimator.process(float(t), rows, feats)
         out.append(est)
         truth.append(T)
         t_prev = t

@@ -21,6 +21,7 @@ perturbations reach the estimator.
 
 from __future__ import annotations
 
+import contextlib
 from dataclasses import dataclass
 
 import numpy as np
@@ -60,7 +61,9 @@ def hessian_diagnostics(S: np.ndarray, rank_tolerance: float = 1e-10) -> dict[st
         (smallest eigenvalue of ``S`` itself).
     """
     S = 0.5 * (S + S.T)
-    d = np.sqrt(np.maximum(np.diag(S), 1e-300))
+    diag = np.diag(S)
+    # a state with (numerically) no information at all stays a zero row after scaling
+    d = np.where(diag > 1e-14 * max(float(diag.max()), 1e-300), np.sqrt(np.abs(diag)), np.inf)
     w = np.linalg.eigvalsh(S / d[:, None] / d[None, :])
     w_max = max(float(w.max()), 1e-300)
     w_min = float(w.min())
@@ -130,18 +133,13 @@ class SlidingWindow:
     def step(self, observation) -> Estimate:
         if self._calibration is None:
             raise EstimatorError("step() before reset()", field="calibration")
-        if self._threads is None:
-            return self._step(observation)
-        with self._threads.limit(limits=1, user_api="blas"):
-            return self._step(observation)
-
-    def _step(self, observation) -> Estimate:
-        t = float(observation["t"])
-        imu = np.asarray(observation["imu"], dtype=np.float64).reshape(-1, 7)
-        R_prev_cur = self._gyro_rotation(imu, t)
-        R_C = None if R_prev_cur is None else self._R_C0_B @ R_prev_cur @ self._R_C0_B.T
-        feats = self._tracker.track(t, observation["cam0"], observation["cam1"], R_C0prev_C0=R_C)
-        return self.process(t, imu, feats)
+        with self._one_thread():
+            t = float(observation["t"])
+            imu = np.asarray(observation["imu"], dtype=np.float64).reshape(-1, 7)
+            R_prev_cur = self._gyro_rotation(imu, t)
+            R_C = None if R_prev_cur is None else self._R_C0_B @ R_prev_cur @ self._R_C0_B.T
+            feats = self._tracker.track(t, observation["cam0"], observation["cam1"], R_C0prev_C0=R_C)
+            return self._process(t, imu, feats)
 
     def close(self) -> None:
         self._calibration = None
@@ -160,7 +158,17 @@ class SlidingWindow:
 
     # -- the algorithm -------------------------------------------------------------------
     def process(self, t: float, imu: np.ndarray, feats: FrameFeatures) -> Estimate:
-        """One frame: IMU samples in ``(t_prev, t]`` and the front-end's features."""
+        """One frame given its features: IMU samples in ``(t_prev, t]`` and the output of
+        a :class:`~vio_gym_adapters.frontend.StereoTracker` (or features from elsewhere)."""
+        with self._one_thread():
+            return self._process(t, imu, feats)
+
+    def _one_thread(self):
+        if self._threads is None:
+            return contextlib.nullcontext()
+        return self._threads.limit(limits=1, user_api="blas")
+
+    def _process(self, t: float, imu: np.ndarray, feats: FrameFeatures) -> Estimate:
         self._append_imu(imu)
         t_prev, self._t_prev = self._t_prev, t
         if not self._initialized:

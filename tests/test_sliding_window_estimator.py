@@ -1,0 +1,106 @@
+"""The sliding-window estimator on a known scene: accuracy, standstill drift, statuses,
+diagnostics on degenerate motion, and response to calibration errors."""
+
+from __future__ import annotations
+
+import numpy as np
+import sliding_window_scene as scene
+from vio_gym_adapters.sliding_window import SlidingWindow, SlidingWindowConfig, hessian_diagnostics
+
+from vio_gym.estimator import Status
+from vio_gym.geometry import make_T, so3_exp
+from vio_gym.metrics import ate
+from vio_gym.trajectory import Trajectory
+
+
+def _ate(times, estimates, truth):
+    ok = np.array([e.status == Status.OK for e in estimates])
+    est = Trajectory(times[ok], np.array([e.T_W_B for e in estimates])[ok])
+    gt = Trajectory(times, truth)
+    return ate(gt, est).trans.rmse, gt.path_length()
+
+
+def test_moving_start_tracks_within_half_a_percent_of_path():
+    times, out, truth = scene.run(SlidingWindow(), scene.Motion(), 6.0, imu_noise=True)
+    statuses = [e.status for e in out]
+    assert statuses[0] == Status.NOT_INITIALIZED
+    assert Status.LOST not in statuses
+    assert statuses[-1] == Status.OK
+    rmse, length = _ate(times, out, truth)
+    assert rmse < 0.005 * length, (rmse, length)
+
+
+def test_standstill_ten_seconds_drifts_less_than_2cm():
+    times, out, truth = scene.run(SlidingWindow(), scene.Motion(speed=0.0, wobble=0.0), 10.5, imu_noise=True)
+    ok = [i for i, e in enumerate(out) if e.status == Status.OK]
+    assert times[ok[-1]] - times[ok[0]] >= 10.0
+    p = np.array([out[i].T_W_B[:3, 3] for i in ok])
+    drift = np.linalg.norm(p - p[0], axis=1).max()
+    assert drift < 0.02, drift
+
+
+def test_reports_lost_when_features_vanish_and_never_a_silent_pose():
+    cfg = SlidingWindowConfig(lost_after=0.3)
+    times, out, _ = scene.run(SlidingWindow(cfg), scene.Motion(), 4.0, blackout=(2.0, 3.0))
+    during = [e.status for t, e in zip(times, out) if 2.35 <= t < 3.0]
+    assert during and all(s == Status.LOST for s in during)
+    assert all(e.status == Status.OK for t, e in zip(times, out) if 2.0 <= t < 2.25)  # coasting on IMU
+    assert out[-1].status == Status.OK  # restarted when features came back
+
+
+def _condition(motion, weak: bool, duration: float = 3.0) -> dict:
+    cfg = SlidingWindowConfig(
+        prior_accel_bias_sigma=1e3 if weak else 0.2,
+        prior_gyro_bias_sigma=1e2 if weak else 0.01,
+        prior_tilt_sigma=3.0 if weak else 0.1,
+    )
+    est = SlidingWindow(cfg)
+    scene.run(est, motion, duration, imu_noise=True)
+    return est.diagnostics()
+
+
+def test_diagnostics_flag_standstill_with_weak_prior_but_not_nominal_motion():
+    still = _condition(scene.Motion(speed=0.0, wobble=0.0), weak=True)
+    moving = _condition(scene.Motion(), weak=True)
+    for d in (still, moving):
+        assert {"info_rank", "info_dim", "jacobian_cond", "hessian_min_eig"} <= set(d)
+    degenerate = still["info_rank"] < still["info_dim"] or still["jacobian_cond"] > 1e5
+    assert degenerate, still
+    assert moving["info_rank"] == moving["info_dim"], moving
+    assert moving["jacobian_cond"] < 1e5, moving
+    assert still["jacobian_cond"] > 30 * moving["jacobian_cond"]
+
+
+def test_hessian_diagnostics_of_singular_matrices():
+    d = hessian_diagnostics(np.diag([1.0, 2.0, 3.0, 0.0]))
+    assert d["info_dim"] == 4 and d["info_rank"] == 3
+    assert d["hessian_min_eig"] < 1e-12
+    J = np.random.default_rng(0).normal(size=(10, 4)) * [1.0, 1e3, 1.0, 1.0]
+    J[:, 3] = 2.0 * J[:, 0]  # two states the data cannot tell apart
+    d = hessian_diagnostics(J.T @ J)
+    assert d["info_rank"] == 3 and d["jacobian_cond"] > 1e6
+    J[:, 3] += np.random.default_rng(1).normal(size=10)
+    d = hessian_diagnostics(J.T @ J)
+    assert d["info_rank"] == 4 and d["jacobian_cond"] < 100  # scaling removes the 1e3 units
+
+
+def _perturbed_error(belief) -> float:
+    times, out, truth = scene.run(SlidingWindow(), scene.Motion(), 5.0, belief=belief, imu_noise=True)
+    return _ate(times, out, truth)[0]
+
+
+def test_calibration_errors_in_the_belief_increase_the_error():
+    calib = scene.calibration()
+    nominal = _perturbed_error(calib)
+    fx, fy, cx, cy = calib.cameras[0].intrinsics
+    focal = calib
+    for i in (0, 1):
+        cam = calib.cameras[i]
+        focal = focal.with_camera(i, cam.replace(intrinsics=(fx * 1.05, fy * 1.05, cx, cy)))
+    dR = make_T(so3_exp(np.radians(2.0) * np.array([0.0, 1.0, 0.0])), np.zeros(3))
+    rot = calib
+    for i in (0, 1):
+        cam = calib.cameras[i]
+        rot = rot.with_camera(i, cam.replace(T_B_C=dR @ cam.T_B_C))
+    assert _perturbed_error(focal) > 1.5 * nominal
+    assert _perturbed_error(rot) > 1.5 * nominal
