@@ -319,7 +319,8 @@ class VocabularySource:
         for sid in self.sequences:
             synthetic = sid.startswith("synthetic/")
             for seed in self.seeds if synthetic else (None,):
-                seq = open_sequence(sid, **({"seed": seed} if synthetic else {}), **opts)
+                # the options (duration...) are the synthetic generator's; a user's sequence opens as is
+                seq = open_sequence(sid, **({"seed": seed, **opts} if synthetic else {}))
                 try:
                     n = len(seq.frame_times)
                     for i in np.unique(np.linspace(0, n - 1, min(n, self.frames_per_sequence)).astype(int)):

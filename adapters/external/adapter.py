@@ -1,0 +1,359 @@
+"""An external estimator process driven by a spec: export, write config, launch, parse.
+
+External systems (OpenVINS, SchurVINS, AirSLAM, ORB-SLAM3's own binaries) read a whole
+recording and write a trajectory file, so they run after the stream is complete:
+
+1. :class:`ExternalProcess` records the (perturbed) stream the environment produces,
+   frame by frame, into its work folder;
+2. :meth:`ExternalProcess.final_trajectory` exports it (EuRoC folder or ROS bag, with
+   :mod:`vio_gym.data.export`), writes the system's calibration dialect from the believed
+   calibration, runs the command (an argument list, in its own process group, with the
+   spec's timeout) and reads the trajectory;
+3. :func:`run_offline_episode` plays the environment twice: once to record, once to
+   answer each frame from the parsed trajectory (:class:`TrajectoryReplay`), so the
+   environment scores the system as it scores online agents (failures, coverage,
+   penalised RMSE) and the final ATE is the trajectory's.
+
+A process that exits non-zero, times out or writes no trajectory raises
+:class:`~vio_gym.errors.EstimatorError` with the reason and the tail of its log; in
+:func:`run_offline_episode` that is a failed episode.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import glob
+import os
+import shutil
+import signal
+import subprocess
+import sys
+import tempfile
+from collections.abc import Iterator, Mapping
+from os import PathLike
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from vio_gym_adapters.external.dialects import write_dialect
+from vio_gym_adapters.external.spec import ExternalSpec, fill, load_spec, placeholders_used
+
+from vio_gym.calibration import Calibration
+from vio_gym.errors import EstimatorError
+from vio_gym.estimator import Estimate, Observation, Status
+from vio_gym.geometry import T_from_pq, inv_T
+from vio_gym.trajectory import Trajectory
+
+
+def read_trajectory(path: str | PathLike[str], fmt: str) -> Trajectory:
+    """``tum`` (s, extra columns ignored: OpenVINS's covariance) or ``euroc_ns`` rows."""
+    p = Path(path)
+    rows = []
+    for i, line in enumerate(p.read_text().splitlines(), start=1):
+        s = line.strip()
+        if not s or s.startswith("#"):
+            continue
+        parts = s.replace(",", " ").split()
+        try:
+            vals = [float(x) for x in parts[:8]]
+        except ValueError:
+            raise EstimatorError("malformed trajectory row", file=p, line=i) from None
+        if len(vals) < 8:
+            raise EstimatorError(f"expected at least 8 columns, got {len(parts)}", file=p, line=i)
+        rows.append(vals)
+    if not rows:
+        return Trajectory.empty()
+    a = np.array(rows)
+    t = a[:, 0] * (1e-9 if fmt == "euroc_ns" else 1.0)
+    order = np.argsort(t, kind="stable")
+    a, t = a[order], t[order]
+    keep = np.r_[np.diff(t) > 0, True]  # repeated stamps: keep the last
+    q = a[keep, 4:8]
+    return Trajectory(t[keep], T_from_pq(a[keep, 1:4], q / np.linalg.norm(q, axis=1, keepdims=True)))
+
+
+def _tail(path: Path, n: int = 8) -> str:
+    try:
+        lines = [ln.rstrip() for ln in path.read_text(errors="replace").splitlines() if ln.strip()]
+    except OSError:
+        return ""
+    return " | ".join(lines[-n:])
+
+
+class ExternalProcess:
+    """An estimator that is an external program described by a spec.
+
+    Args:
+        spec: a spec mapping, a YAML path, or a shipped spec's name (``openvins``,
+            ``schurvins``, ``airslam``, ``orbslam3_upstream``).
+        timeout: overrides the spec's timeout (s).
+        options: overrides of the dialect options (e.g. ``{"calib_cam_intrinsics": True}``).
+        vocabulary: ORB vocabulary for ``{vocabulary}`` (default: as the orbslam3 adapter).
+        workdir: parent folder of the episode folders (default: the temp folder);
+            ``keep_workdir`` keeps them after ``close``.
+    """
+
+    offline = True
+
+    def __init__(self, spec: str | PathLike[str] | Mapping[str, Any], *, timeout: float | None = None,
+                 options: Mapping[str, Any] | None = None, vocabulary: str | None = None,
+                 workdir: str | PathLike[str] | None = None, keep_workdir: bool = False) -> None:
+        base = load_spec(spec)
+        changes: dict[str, Any] = {}
+        if timeout is not None:
+            if not float(timeout) > 0:
+                raise EstimatorError(f"must be positive, got {timeout}", field="timeout")
+            changes["timeout"] = float(timeout)
+        if options:
+            changes["dialect_options"] = {**base.dialect_options, **dict(options)}
+        self.spec: ExternalSpec = dataclasses.replace(base, **changes) if changes else base
+        self.vocabulary = vocabulary
+        self.workdir_parent = None if workdir is None else Path(workdir)
+        self.keep_workdir = bool(keep_workdir)
+        self._workdir: Path | None = None
+        self._calibration: Calibration | None = None
+        self._n = 0
+        self._times: list[float] = []
+        self._final: Trajectory | None = None
+        self.run_info: dict[str, Any] = {}
+
+    @classmethod
+    def available_for(cls, spec: str | PathLike[str] | Mapping[str, Any]) -> tuple[bool, str]:
+        try:
+            s = load_spec(spec)
+        except EstimatorError as exc:
+            return False, str(exc)
+        prog = s.program
+        if "{" in prog:
+            return True, ""
+        found = shutil.which(prog)
+        return (True, f"{prog} at {found}") if found else (False, f"{prog!r} not found on PATH")
+
+    # -- the estimator protocol ------------------------------------------------------------
+    def reset(self, calibration: Calibration, seed: int | None = None) -> None:
+        self.close()
+        self._calibration = calibration
+        parent = self.workdir_parent
+        if parent is not None:
+            parent.mkdir(parents=True, exist_ok=True)
+        self._workdir = Path(tempfile.mkdtemp(prefix=f"vio_gym_{self.spec.name}_", dir=parent))
+        (self._workdir / "stream").mkdir()
+        self._n, self._times, self._final, self.run_info = 0, [], None, {}
+
+    def step(self, observation: Observation) -> Estimate:
+        """Record the frame; an offline system has no online estimate (NOT_INITIALIZED)."""
+        if self._workdir is None:
+            raise EstimatorError("step() before reset()", field="reset")
+        t = float(np.asarray(observation["t"]))
+        np.savez(self._workdir / "stream" / f"{self._n:07d}.npz", t=np.float64(t),
+                 cam0=np.asarray(observation["cam0"]), cam1=np.asarray(observation["cam1"]),
+                 imu=np.asarray(observation["imu"], dtype=np.float64).reshape(-1, 7))
+        self._n += 1
+        self._times.append(t)
+        return Estimate.not_initialized()
+
+    def _frames(self) -> Iterator[Any]:
+        from vio_gym.data.export import Frame
+
+        for i in range(self._n):
+            with np.load(self._workdir / "stream" / f"{i:07d}.npz") as z:
+                yield Frame(float(z["t"]), z["cam0"], z["cam1"], z["imu"])
+
+    def final_trajectory(self) -> Trajectory | None:
+        """Run the system on the recorded stream and return its trajectory (T_W_B)."""
+        if self._final is not None:
+            return self._final if len(self._final) else None
+        if self._workdir is None or self._calibration is None or self._n == 0:
+            return None
+        self._final = self._run()
+        return self._final if len(self._final) else None
+
+    def _run(self) -> Trajectory:
+        from vio_gym.data.export import export_bag, export_euroc
+
+        spec, wd, cal = self.spec, self._workdir, self._calibration
+        data = wd / ("euroc" if spec.input_format == "euroc" else ("data.bag" if spec.ros_version == 1 else "data_bag"))
+        if spec.input_format == "euroc":
+            export_euroc(self._frames(), data, calibration=cal)
+        else:
+            export_bag(self._frames(), data, ros_version=spec.ros_version, topics=spec.topics,
+                       image_format=spec.image_format, calibration=cal, ground_truth_topic=None)
+        shutil.rmtree(wd / "stream", ignore_errors=True)
+        config_dir = wd / "config"
+        output = wd / "output"
+        output.mkdir(exist_ok=True)
+        files: dict[str, Path] = {}
+        if spec.dialect is not None:
+            opts = dict(spec.dialect_options)
+            if spec.dialect == "orbslam3":
+                opts.setdefault("frame_times", np.array(self._times))
+            if spec.dialect == "openvins" and isinstance(spec.topics, Mapping):
+                opts.setdefault("topics", dict(spec.topics))
+            files = write_dialect(spec.dialect, config_dir, cal, **opts)
+        else:
+            config_dir.mkdir(exist_ok=True)
+        values = {"workdir": str(wd), "data": str(data), "euroc_mav0": str(data / "mav0"),
+                  "config": str(config_dir), "output": str(output), "python": sys.executable}
+        values.update({f"config.{role}": str(p) for role, p in files.items()})
+        if "vocabulary" in placeholders_used(spec):
+            from vio_gym.vocabulary import resolve_vocabulary
+
+            values["vocabulary"] = str(resolve_vocabulary(self.vocabulary))
+        args = [fill(a, values, file=spec.file) for a in spec.command]
+        cwd = Path(fill(spec.cwd, values, file=spec.file, field="cwd"))
+        env = dict(os.environ, **{k: fill(v, values, file=spec.file, field="env") for k, v in spec.env.items()})
+        log = wd / "process.log"
+        self.run_info = {"command": args, "cwd": str(cwd), "timeout": spec.timeout,
+                         "dialect": spec.dialect, "dialect_options": {k: v for k, v in spec.dialect_options.items()},
+                         "log": str(log)}
+        with open(log, "wb") as fh:
+            try:
+                proc = subprocess.Popen(args, cwd=cwd, env=env, stdout=fh, stderr=subprocess.STDOUT,
+                                        stdin=subprocess.DEVNULL, start_new_session=True)
+            except OSError as exc:
+                raise EstimatorError(f"cannot start {args[0]!r}: {exc}", file=spec.file, field="command") from None
+            try:
+                code = proc.wait(timeout=spec.timeout)
+            except subprocess.TimeoutExpired:
+                os.killpg(proc.pid, signal.SIGKILL)
+                proc.wait()
+                self.run_info["returncode"] = None
+                raise EstimatorError(f"{spec.name} timed out after {spec.timeout:g} s (killed)"
+                                     + self._log_note(log), field="timeout") from None
+        self.run_info["returncode"] = code
+        if code != 0:
+            how = f"killed by signal {-code}" if code < 0 else f"exited with code {code}"
+            raise EstimatorError(f"{spec.name} {how}" + self._log_note(log), field="command")
+        pattern = fill(spec.trajectory.path, values, file=spec.file, field="trajectory.path")
+        found = sorted(glob.glob(pattern))
+        if not found:
+            raise EstimatorError(f"{spec.name} wrote no trajectory at {pattern}" + self._log_note(log),
+                                 field="trajectory.path")
+        traj = read_trajectory(found[-1], spec.trajectory.format)
+        self.run_info["trajectory_file"] = found[-1]
+        if len(traj) == 0:
+            return traj
+        traj = Trajectory(traj.t + spec.trajectory.time_offset, traj.T)
+        if spec.trajectory.frame == "cam0":
+            traj = traj.transform(right=inv_T(cal.cameras[0].T_B_C))
+        return _snap(traj, np.array(self._times))
+
+    @staticmethod
+    def _log_note(log: Path) -> str:
+        tail = _tail(log)
+        return f"; its output ended: {tail}" if tail else ""
+
+    @property
+    def workdir(self) -> Path | None:
+        return self._workdir
+
+    def close(self) -> None:
+        if self._workdir is not None and not self.keep_workdir:
+            shutil.rmtree(self._workdir, ignore_errors=True)
+        self._workdir = None
+
+
+def _snap(traj: Trajectory, frame_times: np.ndarray, tol: float = 1e-3) -> Trajectory:
+    """Snap trajectory stamps to the nearest frame time within ``tol`` (file precision)."""
+    if not len(frame_times):
+        return traj
+    t = traj.t.copy()
+    j = np.clip(np.searchsorted(frame_times, t), 1, max(len(frame_times) - 1, 1))
+    if len(frame_times) == 1:
+        near = np.zeros(len(t), int)
+    else:
+        near = np.where(np.abs(frame_times[j - 1] - t) <= np.abs(frame_times[j] - t), j - 1, j)
+    close = np.abs(frame_times[near] - t) < tol
+    t[close] = frame_times[near][close]
+    keep = np.r_[np.diff(t) > 0, True]
+    return Trajectory(t[keep], traj.T[keep])
+
+
+class TrajectoryReplay:
+    """Answers each frame from a finished trajectory (T_W_B): OK where it has a pose (or can
+    interpolate across a gap of at most ``max_gap`` s), NOT_INITIALIZED before its first
+    pose, LOST after its last or in longer gaps."""
+
+    def __init__(self, trajectory: Trajectory | None, *, max_gap: float = 0.5,
+                 error: BaseException | None = None) -> None:
+        self.trajectory = trajectory if trajectory is not None else Trajectory.empty()
+        self.max_gap = float(max_gap)
+        self.error = error
+
+    def reset(self, calibration: Calibration, seed: int | None = None) -> None:
+        if self.error is not None:
+            raise self.error
+
+    def step(self, observation: Observation) -> Estimate:
+        tr, t = self.trajectory, float(np.asarray(observation["t"]))
+        if len(tr) == 0 or t < tr.t[0] - 1e-6:
+            return Estimate.not_initialized()
+        if t > tr.t[-1] + 1e-6:
+            return Estimate.lost()
+        i = int(np.searchsorted(tr.t, t))
+        if i < len(tr) and abs(tr.t[i] - t) <= 1e-6:
+            return Estimate(tr.T[i], Status.OK)
+        if i > 0 and abs(tr.t[i - 1] - t) <= 1e-6:
+            return Estimate(tr.T[i - 1], Status.OK)
+        if 0 < i < len(tr) and tr.t[i] - tr.t[i - 1] <= self.max_gap:
+            return Estimate(tr.select(np.array([i - 1, i])).interpolate(np.array([t])).T[0], Status.OK)
+        return Estimate.lost()
+
+    def final_trajectory(self) -> Trajectory | None:
+        return self.trajectory if len(self.trajectory) else None
+
+    def close(self) -> None:
+        pass
+
+
+def run_offline_episode(env: Any, estimator: ExternalProcess, *, seed: int | None = None,
+                        options: dict[str, Any] | None = None) -> Any:
+    """Record the stream, run the external system, replay its trajectory through ``env``.
+
+    Returns the :class:`~vio_gym.run.EpisodeResult` of the replay (``estimator`` set to the
+    external adapter's name); a process failure is a failed episode with the reason.
+    """
+    from vio_gym.run.episode import run_episode
+
+    obs, info = env.reset(seed=seed, options=options)
+    error: BaseException | None = None
+    traj = None
+    try:
+        estimator.reset(info["calibration"], seed)
+        placeholder = Estimate(np.eye(4), Status.OK).to_action()  # keeps the recording pass alive
+        while True:
+            estimator.step(obs)
+            obs, _, terminated, truncated, _ = env.step(placeholder)
+            if terminated or truncated:
+                break
+        traj = estimator.final_trajectory()
+    except Exception as exc:
+        error = exc
+    finally:
+        run_info = dict(estimator.run_info)
+        estimator.close()
+    replay = TrajectoryReplay(traj, max_gap=estimator.spec.trajectory.max_gap, error=error)
+    result = run_episode(env, replay, seed=seed, options=options)
+    result.metrics["external"] = estimator.spec.name
+    result.metrics["external_returncode"] = run_info.get("returncode")
+    result.notes.append(f"external run: {run_info}")
+    return dataclasses.replace(result, estimator=f"{type(estimator).__name__}:{estimator.spec.name}")
+
+
+def _shipped(cls_name: str, name: str, doc: str) -> type[ExternalProcess]:
+    def __init__(self, **kw: Any) -> None:
+        ExternalProcess.__init__(self, name, **kw)
+
+    def available() -> tuple[bool, str]:
+        return ExternalProcess.available_for(name)
+
+    return type(cls_name, (ExternalProcess,), {
+        "__init__": __init__, "available": staticmethod(available), "__doc__": doc,
+        "__module__": __name__})
+
+
+OpenVins = _shipped("OpenVins", "openvins", "OpenVINS (ROS 1 serial node on an exported bag), spec specs/openvins.yaml.")
+SchurVins = _shipped("SchurVins", "schurvins", "SchurVINS (ROS 1, bag played), spec specs/schurvins.yaml.")
+AirSlam = _shipped("AirSlam", "airslam", "AirSLAM (ROS 1 launch on an EuRoC folder), spec specs/airslam.yaml.")
+OrbSlam3Upstream = _shipped("OrbSlam3Upstream", "orbslam3_upstream",
+                            "ORB-SLAM3's stereo_inertial_euroc binary, spec specs/orbslam3_upstream.yaml.")
