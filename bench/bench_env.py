@@ -7,8 +7,8 @@ root is ``VIO_GYM_CACHE`` or ``~/.cache/vio_gym``), then each variant plays ever
 
 - ``views``: ``seq.images(i)`` (read-only views of the cache) and ``seq.imu_between`` —
   the lower bound, nothing is read;
-- ``owned``: the same, plus a copy of both images into arrays the consumer owns — the
-  least work that hands an agent its data (the environment must do this: it may not
+- ``owned``: the same, plus a copy of both images into arrays the consumer owns and holds
+  until the next frame — the least work that hands an agent its data (the environment must do this: it may not
   return buffers it keeps). This is the baseline of the <= 5 % target;
 - ``env, do-nothing``: ``VioEnv`` (built once, outside the timed region; each episode is
   ``reset`` + every step) stepped by an agent answering NOT_INITIALIZED (with
@@ -18,7 +18,10 @@ root is ``VIO_GYM_CACHE`` or ``~/.cache/vio_gym``), then each variant plays ever
 - ``run_episode, do-nothing``: the do-nothing agent through ``run_episode`` (adds the
   runner's timing, scoring with vio_gym.metrics at the end).
 
-Best of ``--repeat`` runs of each (variants interleaved), so machine load is seen by all.
+Each frame is timed on its own and the best time of each frame over ``--repeat`` runs is
+summed (variants interleaved in random order), so preemption by other jobs on a loaded
+machine does not decide the comparison. ``run_episode`` is timed as a whole (best run),
+and compared with the best whole run of the bare environment.
 """
 
 from __future__ import annotations
@@ -36,35 +39,55 @@ from vio_gym.env import VioEnv
 from vio_gym.estimator import Estimate
 from vio_gym.run import run_episode
 
+# Each variant returns the wall time of every frame (and of the reset, as frame -1), so the
+# comparison can take, per frame, the best over repeats: under heavy machine load a whole
+# 100 ms episode is always preempted somewhere, a single 0.2 ms frame mostly is not.
 
-def iterate_views(seq) -> None:
+
+def iterate_views(seq) -> np.ndarray:
     times = seq.frame_times
-    dt = times[1] - times[0]
-    t_prev = times[0] - dt
+    out = np.zeros(len(seq) + 1)
+    t_prev = times[0] - (times[1] - times[0])
+    clock = time.perf_counter
     for i in range(len(seq)):
+        t0 = clock()
         cam0, cam1 = seq.images(i)
         seq.imu_between(t_prev, times[i])
+        out[i + 1] = clock() - t0
         t_prev = times[i]
+    return out
 
 
-def iterate_owned(seq) -> None:
+def iterate_owned(seq) -> np.ndarray:
     times = seq.frame_times
-    dt = times[1] - times[0]
-    t_prev = times[0] - dt
+    out = np.zeros(len(seq) + 1)
+    t_prev = times[0] - (times[1] - times[0])
+    clock = time.perf_counter
     for i in range(len(seq)):
+        t0 = clock()
         cam0, cam1 = seq.images(i)
-        np.array(cam0, copy=True)
-        np.array(cam1, copy=True)
-        seq.imu_between(t_prev, times[i])
+        frame = (np.array(cam0, copy=True), np.array(cam1, copy=True), seq.imu_between(t_prev, times[i]))
+        out[i + 1] = clock() - t0
+        del frame
         t_prev = times[i]
+    return out
 
 
-def env_episode(env, action) -> None:
-    env.reset(seed=0)
-    done = False
-    while not done:
-        _, _, term, trunc, _ = env.step(action)
-        done = term or trunc
+def env_episode(env, action) -> np.ndarray:
+    """Frame 0 is handed over by reset, frame i+1 by the step answering frame i."""
+    out = np.zeros(len(env.sequence) + 1)
+    clock = time.perf_counter
+    t0 = clock()
+    obs, _ = env.reset(seed=0)
+    out[0] = clock() - t0
+    i = 1
+    while True:
+        t0 = clock()
+        obs, _, term, trunc, _ = env.step(action)
+        out[i] = clock() - t0
+        i += 1
+        if term or trunc:
+            return out
 
 
 class DoNothing:
@@ -78,8 +101,37 @@ class DoNothing:
         pass
 
 
-def runner_episode(env) -> None:
+def runner_episode(env) -> np.ndarray:
+    out = np.zeros(len(env.sequence) + 1)
+    t0 = time.perf_counter()
     run_episode(env, DoNothing(), seed=0)
+    out[0] = time.perf_counter() - t0  # one number: the whole episode
+    return out
+
+
+def _best(variants: dict, repeat: int) -> tuple[dict[str, float], dict[str, float]]:
+    """Per variant: (sum over frames of each frame's best time over ``repeat`` runs,
+    best whole-run time)."""
+    frames = {name: None for name in variants}
+    whole = dict.fromkeys(variants, math.inf)
+    order = np.random.default_rng(0)
+    for _ in range(repeat):
+        for name in order.permutation(list(variants)):  # no variant always runs first
+            times = variants[name]()
+            frames[name] = times if frames[name] is None else np.minimum(frames[name], times)
+            whole[name] = min(whole[name], float(times.sum()))
+    return {name: float(v.sum()) for name, v in frames.items()}, whole
+
+
+def _small_copy(seq):
+    """The same timeline, IMU and truth with 32x24 frames (in memory)."""
+    from vio_gym.data.memory import ArraySequence
+
+    cal = seq.calibration
+    cams = tuple(c.replace(width=32, height=24) for c in cal.cameras)
+    frames = np.random.default_rng(0).integers(0, 256, (len(seq), 2, 24, 32), dtype=np.uint8)
+    return ArraySequence(seq.frame_times, frames, seq.imu, cal.replace(cameras=cams),
+                         seq.ground_truth, id=seq.id + "-small")
 
 
 def main() -> int:
@@ -110,20 +162,33 @@ def main() -> int:
         "env, constant pose": lambda: env_episode(env, pose),
         "run_episode, do-nothing": lambda: runner_episode(env),
     }
-    best = dict.fromkeys(variants, math.inf)
-    for _ in range(args.repeat):
-        for name, fn in variants.items():
-            t = time.perf_counter()
-            fn()
-            best[name] = min(best[name], time.perf_counter() - t)
+    best, whole = _best(variants, args.repeat)
     base = best["owned"]
-    print(f"\n{'variant':26s} {'total ms':>9s} {'us/frame':>9s} {'vs owned':>9s}")
+    print(f"\n{'variant':26s} {'us/frame':>9s} {'vs owned':>9s}   (best whole run: ms, vs env)")
     for name, v in best.items():
-        print(f"{name:26s} {1e3 * v:9.1f} {1e6 * v / n:9.1f} {100 * (v / base - 1):+8.1f}%")
+        rel = f"{100 * (v / base - 1):+8.1f}%" if name != "run_episode, do-nothing" else "      n/a"
+        us = f"{1e6 * v / n:9.1f}" if name != "run_episode, do-nothing" else "      n/a"
+        print(f"{name:26s} {us} {rel}   ({1e3 * whole[name]:7.1f} ms, "
+              f"{100 * (whole[name] / whole['env, do-nothing'] - 1):+.0f}%)")
     overhead = best["env, do-nothing"] / base - 1
     print(f"\nenv overhead (do-nothing agent) vs owned frames: {100 * overhead:+.1f}% "
           f"(target <= 5%): {'met' if overhead <= 0.05 else 'NOT met'}; "
           f"load average {os.getloadavg()[0]:.1f}")
+
+    # The same episode on 32x24 frames isolates the environment's own per-step cost
+    # (copies become negligible): env minus owned, in microseconds per step.
+    small = _small_copy(seq)
+    small_env = VioEnv(small, init_timeout=math.inf)
+    b_small, _ = _best({
+        "owned": lambda: iterate_owned(small),
+        "env, do-nothing": lambda: env_episode(small_env, nothing),
+        "env, constant pose": lambda: env_episode(small_env, pose),
+    }, args.repeat)
+    per_step = {k: 1e6 * (v - b_small["owned"]) / n for k, v in b_small.items() if k != "owned"}
+    frame_cost = 1e6 * base / n
+    for k, v in per_step.items():
+        print(f"own cost per step, {k:20s}: {v:6.1f} us = {100 * v / frame_cost:4.1f}% of the "
+              f"{frame_cost:.0f} us it takes to hand over one {w}x{h} stereo frame")
     seq.close()
     return 0
 

@@ -69,7 +69,8 @@ def test_observation_holds_the_frame_images_and_the_imu_since_the_previous_frame
     obs, info = env.reset(seed=0)
     assert info["sequence_id"] == "test/tiny" and info["frame_index"] == 0
     assert isinstance(info["calibration"], Calibration) and info["calibration"] == seq.calibration
-    assert info["calibration"] is not seq.calibration
+    with pytest.raises(ValueError):  # handed out as is: frozen, arrays read-only
+        info["calibration"].cameras[0].T_B_C[0, 0] = 2.0
     times = seq.frame_times
     dt = times[1] - times[0]
     assert obs["t"].shape == () and obs["t"].dtype == np.float64 and float(obs["t"]) == times[0]

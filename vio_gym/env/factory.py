@@ -20,6 +20,9 @@ def make_env(
     namespace may be left out) or a sequence id for ``open_sequence`` (``synthetic/tunnel``,
     ``bag:/data/run.bag``).
 
+    Ids of catalogued dataset sequences (``vio_gym/CerberusSeq3-v0``) are registered on
+    first need (``import vio_gym`` registers only the synthetic presets, to stay light).
+
     ``duration`` (s) shortens the episode: synthetic sequences are generated that long
     (their ``duration`` option); other sources are cut with ``max_steps``.
     """
@@ -27,6 +30,10 @@ def make_env(
 
     opts = dict(sequence_options or {})
     env_id = name if name in gymnasium.registry else f"{NAMESPACE}/{name}"
+    if env_id not in gymnasium.registry and env_id.startswith(f"{NAMESPACE}/"):
+        from vio_gym.env.registration import register_catalog
+
+        register_catalog()  # dataset ids (CerberusSeq3-v0 ...) register on first need
     if env_id in gymnasium.registry:
         spec = gymnasium.registry[env_id]
         sequence = spec.kwargs.get("sequence")

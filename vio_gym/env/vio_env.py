@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import copy
 import math
 import time
 from typing import Any
@@ -128,6 +127,11 @@ class VioEnv(gymnasium.Env):
         dts = np.diff(self._times)
         self._dt = float(np.median(dts)) if dts.size else 0.05
         self._calibration = seq.calibration
+        # IMU rows of frame k are imu[bounds[k]:bounds[k+1]], i.e. t in (t_{k-1}, t_k], with
+        # t_{-1} = t_0 - dt: the same rows as seq.imu_between, found once for all frames
+        self._imu = np.asarray(seq.imu, dtype=np.float64).reshape(-1, 7)
+        edges = np.concatenate([[self._times[0] - self._dt], self._times])
+        self._imu_bounds: list[int] = np.searchsorted(self._imu[:, 0], edges, side="right").tolist()
         self._truth = _TruthAtFrames(seq.ground_truth, self._calibration.T_B_G, self._times)
         self.observation_space = observation_space(self._calibration, self._times[0], self._times[-1])
         self.action_space = action_space()
@@ -168,9 +172,10 @@ class VioEnv(gymnasium.Env):
             raise VioGymError(f"unknown reset option(s) {sorted(options)}", field="options")
         self._begin_episode()
         self._done = False
-        obs = self._observation(0, self._times[0] - self._dt)
+        obs = self._observation(0)
         info = {
-            "calibration": copy.deepcopy(self._calibration),
+            # frozen, with read-only arrays: safe to hand out; belief wrappers replace it
+            "calibration": self._calibration,
             "sequence_id": self._sequence.id,
             "frame_index": 0,
         }
@@ -238,12 +243,12 @@ class VioEnv(gymnasium.Env):
         }
         if terminated or truncated:
             self._done = True
-            obs = self._observation(k, None)
+            obs = self._observation(k, terminal=True)
             info["episode"] = self._make_record()
             info["failure"] = None if self._failure is None else self._failure.to_dict()
         else:
             self._k = k + 1
-            obs = self._observation(k + 1, t)
+            obs = self._observation(k + 1)
             info["frame_index"] = k + 1
         self._returned_at = time.perf_counter()
         return obs, float(reward), terminated, truncated, info
@@ -326,17 +331,16 @@ class VioEnv(gymnasium.Env):
         self._anchor: np.ndarray | None = None
         self._returned_at = time.perf_counter()
 
-    def _observation(self, k: int, t_prev: float | None) -> dict[str, np.ndarray]:
+    def _observation(self, k: int, terminal: bool = False) -> dict[str, np.ndarray]:
+        """Fresh arrays for frame k: IMU rows in (t_{k-1}, t_k] (none for the terminal one)."""
         cam0, cam1 = self._sequence.images(k)
-        t = self._times_list[k]
-        imu = np.zeros((0, 7)) if t_prev is None else self._sequence.imu_between(t_prev, t)
-        if imu.dtype != np.float64:
-            imu = imu.astype(np.float64)
+        i0, i1 = self._imu_bounds[k], self._imu_bounds[k + 1]
+        imu = self._imu[i0:i1].copy() if not terminal else np.zeros((0, 7))
         return {
             "cam0": np.array(cam0, dtype=np.uint8, copy=True),
             "cam1": np.array(cam1, dtype=np.uint8, copy=True),
             "imu": imu,
-            "t": np.array(t),
+            "t": np.array(self._times_list[k]),
         }
 
     def _view_position(self, k: int, valid: bool, T: np.ndarray | None) -> tuple[float, float]:
