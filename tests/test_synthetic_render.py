@@ -109,3 +109,14 @@ def test_depth_is_positive_and_bounded(clean):
     d = clean.depth(0, 1)
     assert d.shape == (540, 720) and d.dtype == np.float32
     assert np.all(np.isfinite(d)) and d.min() > 0.3 and d.max() < 100.0
+
+
+def test_half_resolution_shading_matches_exact_per_pixel_rendering(clean):
+    """The fast path (attributes at half resolution, exact at edges) is within 3 DN of
+    rendering every pixel from its own ray, and equal on average."""
+    r = clean._get_renderers()[0]
+    T = clean.pose(clean.frame_times[30])
+    fast = r.render(T, None).astype(np.int16)
+    exact = r.render(T, None, exact=True).astype(np.int16)
+    diff = np.abs(fast - exact)
+    assert diff.max() <= 3 and diff.mean() < 0.05

@@ -154,12 +154,17 @@ class Renderer:
         return tex_x, tex_y, lod, irr, t, hits.seg, hits.kind
 
     # -- image -------------------------------------------------------------------------
-    def render(self, T_W_B: np.ndarray, rng: np.random.Generator | None) -> np.ndarray:
+    def render(self, T_W_B: np.ndarray, rng: np.random.Generator | None, *,
+               exact: bool = False) -> np.ndarray:
         """The uint8 (H, W) image seen from body pose ``T_W_B``; ``rng`` draws the sensor
-        noise (None: noise-free)."""
+        noise (None: noise-free). ``exact=True`` computes every pixel's attributes from its
+        own ray (the slow reference the half-resolution path is checked against)."""
         H, W = self.cam.height, self.cam.width
         Hc, Wc = self.Hc, self.Wc
         o, R = self._camera(T_W_B)
+        if exact:
+            full = [a.reshape(H, W) for a in self._attributes(T_W_B, o, R @ self.rays)[:4]]
+            return self._shade(full, rng)
         # coarse attributes, upsampled
         tx, ty, lod, irr, t, seg, kind = self._attributes(T_W_B, o, R @ self.rays_c)
         fields = [np.ascontiguousarray(a.reshape(Hc, Wc)) for a in (tx, ty, lod, irr)]
@@ -184,7 +189,12 @@ class Renderer:
             ex = self._attributes(T_W_B, o, d)[:4]
             for f, e in zip(full, ex):
                 f.ravel()[sel] = e
-        tex_x, tex_y, lod, irr = (f.ravel() for f in full)
+        return self._shade(full, rng)
+
+    def _shade(self, full: list[np.ndarray], rng: np.random.Generator | None) -> np.ndarray:
+        """Texture lookup, lighting and the sensor, from per-pixel attribute images."""
+        H, W = self.cam.height, self.cam.width
+        tex_x, tex_y, lod, irr = (np.ascontiguousarray(f).ravel() for f in full)
         np.mod(tex_x, ATLAS_WIDTH, out=tex_x)
         albedo = self._sample(tex_x, tex_y, lod)
         signal = albedo * irr
