@@ -196,3 +196,12 @@ def test_status_values_are_recorded():
     for st in (Status.NOT_INITIALIZED, Status.LOST):
         env.step({"pose": np.r_[0, 0, 0, 0, 0, 0, 1.0], "status": int(st)})
     assert env.unwrapped.record.status.tolist() == [1, 2]
+
+
+def test_gymnasium_render_wrappers_collect_frames():
+    env = gymnasium.wrappers.RenderCollection(gymnasium.make(register_tiny(), render_mode="rgb_array"))
+    env.reset(seed=0)
+    for _ in range(3):
+        env.step(Estimate(np.eye(4)).to_action())
+    frames = env.render()
+    assert len(frames) == 4 and all(f.shape == (24, 88, 3) and f.dtype == np.uint8 for f in frames)

@@ -8,7 +8,11 @@ from __future__ import annotations
 
 from typing import Any
 
-from vio_gym.env.registration import register_sequence, registered_ids  # noqa: F401
+from vio_gym.env.registration import (  # noqa: F401
+    register_catalog,
+    register_sequence,
+    registered_ids,
+)
 
 _LAZY = {
     "VioEnv": "vio_gym.env.vio_env",
@@ -18,9 +22,10 @@ _LAZY = {
     "PaddedImu": "vio_gym.env.padded_imu",
     "unpad_imu": "vio_gym.env.padded_imu",
     "PoseSpace": "vio_gym.env.spaces",
+    "make_env": "vio_gym.env.factory",
 }
 
-__all__ = ["registered_ids", "register_sequence", *_LAZY]
+__all__ = ["registered_ids", "register_sequence", "register_catalog", *_LAZY]
 
 
 def __getattr__(name: str) -> Any:
