@@ -120,3 +120,27 @@ def test_half_resolution_shading_matches_exact_per_pixel_rendering(clean):
     exact = r.render(T, None, exact=True).astype(np.int16)
     diff = np.abs(fast - exact)
     assert diff.max() <= 3 and diff.mean() < 0.05
+
+
+def test_klt_flow_between_frames_matches_the_true_motion():
+    """Corners tracked by KLT from frame i to i+1 land where depth + ground-truth motion +
+    calibration predict (the sequence is trackable and consistent over time)."""
+    seq = open_sequence("synthetic/tunnel", seed=0, duration=2.0)
+    cam = seq.calibration.cameras[0]
+    i = 12
+    a, b = seq.images(i)[0], seq.images(i + 1)[0]
+    pts = cv2.goodFeaturesToTrack(a, 300, 0.01, 10)
+    assert pts is not None and len(pts) >= 200
+    nxt, status, _ = cv2.calcOpticalFlowPyrLK(a, b, pts, None, winSize=(21, 21), maxLevel=3)
+    p, q, ok = pts.reshape(-1, 2), nxt.reshape(-1, 2), status.ravel() == 1
+    inv_depth = 1.0 / seq.depth(i, 0)
+    z = np.array([1.0 / cv2.getRectSubPix(inv_depth, (1, 1), (float(u), float(v)))[0, 0] for u, v in p])
+    xy = cam.undistort_points(p)
+    P1 = np.column_stack([xy * z[:, None], z, np.ones(len(z))])
+    T1 = seq.pose(seq.frame_times[i]) @ cam.T_B_C
+    T2 = seq.pose(seq.frame_times[i + 1]) @ cam.T_B_C
+    P2 = (inv_T(T2) @ T1 @ P1.T).T[:, :3]
+    pred, visible = cam.project(P2)
+    err = np.linalg.norm(pred - q, axis=1)[ok & visible]
+    assert len(err) >= 200
+    assert np.median(err) < 0.3 and np.mean(err < 1.0) > 0.9
