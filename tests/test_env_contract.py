@@ -111,7 +111,7 @@ def test_stepping_an_ended_episode_is_an_error():
     a = Estimate(np.eye(4)).to_action()
     env.step(a)
     _, _, term, trunc, info = env.step(a)
-    assert trunc and not term and info["episode"].end == "max_steps"
+    assert trunc and not term and info["episode_record"].end == "max_steps"
     with pytest.raises(VioGymError, match="reset"):
         env.step(a)
 
@@ -205,3 +205,14 @@ def test_gymnasium_render_wrappers_collect_frames():
         env.step(Estimate(np.eye(4)).to_action())
     frames = env.render()
     assert len(frames) == 4 and all(f.shape == (24, 88, 3) and f.dtype == np.uint8 for f in frames)
+
+
+def test_works_under_gymnasium_episode_statistics():
+    # the record's info key must not collide with RecordEpisodeStatistics' "episode"
+    env = gymnasium.wrappers.RecordEpisodeStatistics(gymnasium.make(register_tiny(), max_episode_steps=5))
+    env.reset(seed=0)
+    done = False
+    while not done:
+        _, _, term, trunc, info = env.step(Estimate(np.eye(4)).to_action())
+        done = term or trunc
+    assert info["episode"]["l"] == 5

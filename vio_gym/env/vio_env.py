@@ -55,7 +55,7 @@ class VioEnv(gymnasium.Env):
 
     Termination: ``terminated`` when the run fails by the :class:`FailureRule`
     (``lost_timeout``, ``init_timeout``, ``divergence``); ``truncated`` when the data ends
-    or after ``max_steps`` steps. The final ``info`` holds ``episode`` (an
+    or after ``max_steps`` steps. The final ``info`` holds ``episode_record`` (an
     :class:`EpisodeRecord`) and ``failure`` (dict or None).
 
     Args:
@@ -244,7 +244,7 @@ class VioEnv(gymnasium.Env):
         if terminated or truncated:
             self._done = True
             obs = self._observation(k, terminal=True)
-            info["episode"] = self._make_record()
+            info["episode_record"] = self._make_record()
             info["failure"] = None if self._failure is None else self._failure.to_dict()
         else:
             self._k = k + 1
