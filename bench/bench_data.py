@@ -30,6 +30,15 @@ from pathlib import Path
 import numpy as np
 
 
+def _clock() -> float:
+    """CPU seconds of this process (all its threads): on a shared, overloaded machine the
+    wall clock mostly measures the other tenants; ``--wall`` switches to it."""
+    return time.perf_counter() if WALL else time.process_time()
+
+
+WALL = False
+
+
 def make_sequence(n: int):
     from vio_gym.calibration import Calibration, CameraCalibration
     from vio_gym.data.memory import ArraySequence
@@ -55,7 +64,7 @@ def bare_loop(path: Path) -> tuple[float, int]:
     from rosbags.highlevel import AnyReader
     from rosbags.typesys import Stores, get_typestore
 
-    t = time.perf_counter()
+    t = _clock()
     n_img = 0
     with AnyReader([path], default_typestore=get_typestore(Stores.ROS1_NOETIC)) as reader:
         conns = [c for c in reader.connections if c.topic.startswith("/alphasense_driver_ros/")]
@@ -69,20 +78,20 @@ def bare_loop(path: Path) -> tuple[float, int]:
 
                 cv2.imdecode(msg.data, cv2.IMREAD_UNCHANGED)
                 n_img += 1
-    return time.perf_counter() - t, n_img // 2
+    return _clock() - t, n_img // 2
 
 
 def source_cold(path: Path, cache_dir: Path) -> tuple[float, int]:
     from vio_gym.data.rosbag import BagSequence
 
     shutil.rmtree(cache_dir, ignore_errors=True)
-    t = time.perf_counter()
+    t = _clock()
     seq = BagSequence(path)
     s = 0
     for i in range(len(seq)):
         a, b = seq.images(i)
         s += int(a[0, 0]) + int(b[0, 0])
-    dt = time.perf_counter() - t
+    dt = _clock() - t
     n = len(seq)
     seq.close()
     return dt, n
@@ -91,10 +100,10 @@ def source_cold(path: Path, cache_dir: Path) -> tuple[float, int]:
 def source_stream(path: Path) -> tuple[float, int]:
     from vio_gym.data.rosbag import BagSequence
 
-    t = time.perf_counter()
+    t = _clock()
     seq = BagSequence(path, cache=False)
     n = sum(1 for _ in seq.iter_images())
-    dt = time.perf_counter() - t
+    dt = _clock() - t
     seq.close()
     return dt, n
 
@@ -103,33 +112,44 @@ def cache_reads(path: Path) -> tuple[float, int]:
     from vio_gym.data.rosbag import BagSequence
 
     seq = BagSequence(path)  # warm: the previous cold run filled the cache
-    t = time.perf_counter()
+    t = _clock()
     for i in range(len(seq)):
         a, b = seq.images(i)
         a.copy(), b.copy()  # what VioEnv does for every observation
-    dt = time.perf_counter() - t
+    dt = _clock() - t
     n = len(seq)
     seq.close()
     return dt, n
 
 
-def best(fn, repeat: int, *args) -> tuple[float, int]:
-    runs = [fn(*args) for _ in range(repeat)]
-    return min(runs, key=lambda r: r[0])
+def interleaved(jobs, repeat: int) -> list[tuple[float, int]]:
+    """Best time of each job over ``repeat`` rounds, the jobs taking turns within a round,
+    so a burst of load from other tenants hits all of them alike."""
+    best: list[tuple[float, int] | None] = [None] * len(jobs)
+    for _ in range(repeat):
+        for k, (fn, fargs) in enumerate(jobs):
+            r = fn(*fargs)
+            if best[k] is None or r[0] < best[k][0]:
+                best[k] = r
+    return best  # type: ignore[return-value]
 
 
 def main() -> int:
     ap = argparse.ArgumentParser()
     ap.add_argument("--frames", type=int, default=200)
-    ap.add_argument("--repeat", type=int, default=3)
+    ap.add_argument("--repeat", type=int, default=5)
+    ap.add_argument("--wall", action="store_true", help="wall-clock time instead of process CPU time")
     args = ap.parse_args()
+    global WALL
+    WALL = args.wall
     from vio_gym.data.export import export_bag
 
     work = Path(tempfile.mkdtemp(prefix="vio_gym_bench_data_"))
     os.environ["VIO_GYM_CACHE"] = str(work / "cache")
     try:
         seq = make_sequence(args.frames)
-        print(f"load average: {os.getloadavg()[0]:.2f} on {os.cpu_count()} cores")
+        print(f"load average: {os.getloadavg()[0]:.2f} on {os.cpu_count()} cores; "
+              f"clock: {'wall' if WALL else 'process CPU'}; {args.frames} stereo frames 720x540, best of {args.repeat}")
         print(f"{'bag':<22} {'bare fps':>9} {'source fps':>11} {'ratio':>6} {'stream fps':>11} "
               f"{'ratio':>6} {'cache fps':>10} {'cache/bag':>10}")
         rows = []
@@ -140,10 +160,9 @@ def main() -> int:
             path = work / (label.replace(" ", "_") + (".bag" if kw["ros_version"] == 1 else ""))
             export_bag(seq, path, ground_truth_topic=None, **kw)
             bare_loop(path)  # warm the page cache
-            tb, nb = best(bare_loop, args.repeat, path)
-            tc, nc = best(source_cold, args.repeat, path, work / "cache")
-            ts, ns = best(source_stream, args.repeat, path)
-            tr, nr = best(cache_reads, args.repeat, path)
+            (tb, nb), (tc, nc), (ts, ns), (tr, nr) = interleaved(
+                [(bare_loop, (path,)), (source_cold, (path, work / "cache")), (source_stream, (path,)),
+                 (cache_reads, (path,))], args.repeat)
             assert nb == nc == ns == nr == args.frames, (nb, nc, ns, nr)
             bare, src, stream, cache = nb / tb, nc / tc, ns / ts, nr / tr
             rows.append((label, bare, src, stream, cache))

@@ -10,7 +10,12 @@ from data_helpers import calibration
 from vio_gym.calibration import Calibration
 from vio_gym.data.calibration_files import load_calibration
 from vio_gym.data.kalibr import read_camchain, read_imu, write_kalibr
-from vio_gym.data.sevensense import OPENCV_COEFFICIENTS, SEVENSENSE_COEFFICIENTS, read_sevensense, write_sevensense
+from vio_gym.data.sevensense import (
+    OPENCV_COEFFICIENTS,
+    SEVENSENSE_COEFFICIENTS,
+    read_sevensense,
+    write_sevensense,
+)
 from vio_gym.errors import CalibrationError
 
 KALIBR_CAMCHAIN = """

@@ -82,7 +82,7 @@ def test_jpeg_bag_reads_within_jpeg_tolerance(tmp_path):
 
 def test_frame_cache_is_shared_reused_and_read_only(tmp_path):
     seq = tiny_sequence()
-    export_bag(seq, tmp_path / "c.bag")
+    export_bag(seq, tmp_path / "c.bag", compression="lz4")  # compressed: frames decoded into the cache
     a = BagSequence(tmp_path / "c.bag")
     entry = a._cache.dir
     assert (entry / "index.npz").is_file() and (entry / "data.bin").is_file()
@@ -101,6 +101,21 @@ def test_frame_cache_is_shared_reused_and_read_only(tmp_path):
     # another window of the same bag is another entry
     d = BagSequence(tmp_path / "c.bag", start=seq.frame_times[2])
     assert d._cache.dir != entry and len(d) == len(seq) - 2
+
+
+def test_uncompressed_ros1_frames_are_zero_copy_views_of_the_bag(tmp_path):
+    seq = tiny_sequence()
+    export_bag(seq, tmp_path / "p.bag")
+    a = BagSequence(tmp_path / "p.bag")
+    assert a._direct is not None and a._cache is None  # no second copy of the pixels on disk
+    img = a.images(4)[1]
+    assert not img.flags.writeable
+    np.testing.assert_array_equal(img, seq.images(4)[1])
+    b = BagSequence(tmp_path / "p.bag")  # index reused from the cache
+    assert b._direct is not None
+    assert_same_sequence(seq, b)
+    a.close()
+    b.close()
 
 
 def test_split_bags_read_as_one(tmp_path):
@@ -173,8 +188,6 @@ def test_image_encodings_become_gray(tmp_path, encoding):
 
 
 def test_ground_truth_from_odometry_and_tf_topics(tmp_path):
-    from rosbags.typesys import Stores, get_typestore
-
     fac = MessageFactory(2)
     ts = fac.typestore
     types = ts.types
@@ -192,12 +205,13 @@ def test_ground_truth_from_odometry_and_tf_topics(tmp_path):
                                             twist=TwistC(twist=Twist(linear=Vec(x=0, y=0, z=0), angular=Vec(x=0, y=0, z=0)),
                                                          covariance=np.zeros(36)))
         msgs.append(("/gt/odom", "nav_msgs/msg/Odometry", ns, odo))
-        tr = lambda parent, child, x: TrS(header=fac.header(ns, parent), child_frame_id=child,  # noqa: E731
-                                          transform=Tr(translation=Vec(x=x, y=1.0, z=2.0), rotation=Quat(x=q[0], y=q[1], z=q[2], w=q[3])))
+        def tr(parent, child, x, ns=ns):
+            return TrS(header=fac.header(ns, parent), child_frame_id=child,
+                       transform=Tr(translation=Vec(x=x, y=1.0, z=2.0), rotation=Quat(x=q[0], y=q[1], z=q[2], w=q[3])))
+
         msgs.append(("/tf", "tf2_msgs/msg/TFMessage", ns, TF(transforms=[tr("odom", "base", -1.0), tr("map", "base", 0.1 * k)])))
     msgs.sort(key=lambda m: m[2])
     write_raw_bag(tmp_path / "g", msgs, ros_version=2)
-    del Stores, get_typestore
     topics = {**CERBERUS.to_dict(), "ground_truth": "/gt/odom"}
     a = BagSequence(tmp_path / "g", calibration=calibration(), topics=topics)
     b = BagSequence(tmp_path / "g", calibration=calibration(), topics={**topics, "ground_truth": "/tf"},

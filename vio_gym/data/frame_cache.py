@@ -181,10 +181,16 @@ class FrameCache:
         i = self._index(i)
         if len(parts) != self.shape[0]:
             raise StoreError(f"{len(parts)} parts for a frame of {self.shape[0]}", field="shape")
+        part_bytes = self._frame_bytes // self.shape[0]
+        if getattr(self, "_wfd", None) is None:
+            # pwrite goes straight to the page cache the maps share; storing through a
+            # fresh memory map would page-fault on every 4 KiB of a sparse file instead
+            self._wfd = os.open(self.dir / "data.bin", os.O_WRONLY)
         for k, part in enumerate(parts):
             if np.shape(part) != self.shape[1:]:
                 raise StoreError(f"part shape {np.shape(part)} != {self.shape[1:]}", field="shape")
-            self._data[i, k] = part
+            buf = np.ascontiguousarray(part, dtype=self.dtype)
+            os.pwrite(self._wfd, buf, i * self._frame_bytes + k * part_bytes)
         self._filled[i] = 1
 
     def save_arrays(self, name: str, **arrays: np.ndarray) -> None:
@@ -233,6 +239,9 @@ class FrameCache:
 
     def close(self) -> None:
         """Drop the memory maps (views handed out stay valid until garbage-collected)."""
+        if getattr(self, "_wfd", None) is not None:
+            os.close(self._wfd)
+            self._wfd = None
         self._data = None  # type: ignore[assignment]
         self._filled = None  # type: ignore[assignment]
 

@@ -181,6 +181,7 @@ class BagSequence(Sequence):
         self._reader = None
         self._cache = None
         self._frames = None  # (N, 2, H, W) read-only memory map of the frame cache
+        self._direct = None  # zero-copy frames of an uncompressed ROS 1 bag
         self._open()
 
     # -- Sequence API ----------------------------------------------------------------
@@ -225,6 +226,9 @@ class BagSequence(Sequence):
         if not -n <= index < n:
             raise IndexError(f"frame {index} out of range (sequence has {n})")
         index %= n
+        if self._direct is not None:
+            a, b = self._locs[index]
+            return self._direct.view(*a), self._direct.view(*b)  # read-only views of the bag's map
         if self._frames is not None:
             pair = self._frames[index]
             return pair[0], pair[1]  # read-only views of the shared memory map
@@ -232,7 +236,7 @@ class BagSequence(Sequence):
 
     def iter_images(self) -> Iterator[tuple[int, np.ndarray, np.ndarray]]:
         """``(index, cam0, cam1)`` for every frame in order (one sequential bag pass when uncached)."""
-        if self._frames is not None:
+        if self._frames is not None or self._direct is not None:
             for i in range(len(self)):
                 yield (i, *self.images(i))
             return
@@ -243,10 +247,10 @@ class BagSequence(Sequence):
                 want[(1, r1, s1)] = i
         got: dict[int, list] = {}
         conns = [c for c in self._conns[0] + self._conns[1]]
-        side_of = {c.id: 0 for c in self._conns[0]} | {c.id: 1 for c in self._conns[1]}
+        side_of = {(id(c.owner), c.id): 0 for c in self._conns[0]} | {(id(c.owner), c.id): 1 for c in self._conns[1]}
         nxt = 0
-        for conn, rec, msg, mt in self._stream(conns):
-            side = side_of[conn.id]
+        for conn, rec, msg, mt, _raw in self._stream(conns):
+            side = side_of[(id(conn.owner), conn.id)]
             key = (side, rec, to_ns(stamp_seconds(msg.header.stamp)))
             i = want.get(key)
             if i is None:
@@ -271,6 +275,9 @@ class BagSequence(Sequence):
         if self._cache is not None:
             self._cache.close()
             self._cache = None
+        if self._direct is not None:
+            self._direct.close()
+            self._direct = None
         self._frames = None
 
     def describe(self) -> dict[str, Any]:
@@ -293,6 +300,27 @@ class BagSequence(Sequence):
             self._finish_gt()
             return
         from vio_gym.data.frame_cache import FrameCache, cache_key
+        from vio_gym.data.rosbag.direct import DirectFrames, NotDirect, direct_possible
+
+        if direct_possible(self._reader, self._conns[0] + self._conns[1]):
+            # uncompressed ROS 1 bag: the bag is the frame store; the cache keeps the index
+            holder = FrameCache("bag-direct", cache_key(key_src), shape=(1,), dtype=np.uint8, count=1,
+                                meta={"paths": [str(p) for p in self._paths]})
+            direct = DirectFrames(self._paths, self._record_window()[0])
+            index = holder.load_arrays("index")
+            if index is None or "locs" not in index:
+                try:
+                    index = self._scan(None, direct=direct)
+                    holder.save_arrays("index", **index)
+                except NotDirect:
+                    direct.close()
+                    direct = None
+            if direct is not None:
+                self._load_index(index)
+                self._direct = direct
+                self._locs = [tuple(tuple(int(v) for v in side) for side in f) for f in index["locs"]]
+                self._finish_gt()
+                return
 
         cams = self._calibration.cameras
         n_max = min(self._counts[0], self._counts[1] if self._resolved.cam1 else self._counts[0])
@@ -350,7 +378,7 @@ class BagSequence(Sequence):
             raise SequenceError("bag has a second camera but the calibration has one", file=self._where, field="calibration")
 
     def _stream(self, conns: list, start_ns: int | None = None, stop_ns: int | None = None) -> Iterator:
-        """``(conn, record_ns, msg, msgtype)``; read errors become BagError naming the topic."""
+        """``(conn, record_ns, msg, msgtype, raw)``; read errors become BagError naming the topic."""
         reader = self._reader
         it = reader.messages(connections=conns, start=start_ns, stop=stop_ns)
         conn = None
@@ -371,7 +399,7 @@ class BagSequence(Sequence):
                     f"cannot deserialise {conn.msgtype} at record time {rec / 1e9:.9f} ({exc})",
                     file=self._where, field=conn.topic,
                 ) from None
-            yield conn, rec, msg, conn.msgtype
+            yield conn, rec, msg, conn.msgtype, raw
 
     def _decode(self, msg: Any, msgtype: str, side: int) -> np.ndarray:
         topic = self._resolved.cam0 if side == 0 else self._resolved.cam1
@@ -386,17 +414,25 @@ class BagSequence(Sequence):
             )
         return img
 
-    def _scan(self, writer: Any) -> dict[str, np.ndarray]:
-        """The single pass: IMU, truth, frame headers (and frames into the cache ``writer``)."""
+    def _record_window(self) -> tuple[int | None, int | None]:
+        """Record-time bounds (ns) of the messages to read for the header-time window."""
+        start, end, _ = self._window
+        margin = 10.0 + self._imu_margin  # record time vs header stamp latency
+        start_ns = None if start is None else max(0, to_ns(start - margin))
+        stop_ns = None if end is None else to_ns(end + margin)
+        return start_ns, stop_ns
+
+    def _scan(self, writer: Any, direct: Any = None) -> dict[str, np.ndarray]:
+        """The single pass: IMU, truth, frame headers; frames go into the cache ``writer``
+        or, zero-copy, are located in the bag file by ``direct``."""
         start, end, duration = self._window
         stereo = self._resolved.cam1 is not None
         role = {}
         for r, cs in enumerate(self._conns):
             for c in cs:
-                role[c.id] = r
-        margin = 10.0 + self._imu_margin  # record time vs header stamp latency
-        start_ns = None if start is None else max(0, to_ns(start - margin))
-        stop_ns = None if end is None else to_ns(end + margin)
+                role[(id(c.owner), c.id)] = r
+        start_ns, stop_ns = self._record_window()
+        locs: list[tuple] = []
         pairer = _Pairer(self._tol)
         frame_times: list[float] = []
         refs: list[tuple[int, int, int, int]] = []
@@ -406,19 +442,11 @@ class BagSequence(Sequence):
         t_lo = start
         t_hi = end
         checked = [False, False]
-        for conn, rec, msg, mt in self._stream(sum(self._conns, []), start_ns, stop_ns):
-            r = role[conn.id]
+        for conn, rec, msg, mt, raw in self._stream(sum(self._conns, []), start_ns, stop_ns):
+            r = role[(id(conn.owner), conn.id)]
             if r == 2:
                 row = imu_row(msg)
-                t = row[0]
-                if not np.all(np.isfinite(row)):
-                    bad = [n for n, v in zip(("t", "angular_velocity.x", "angular_velocity.y", "angular_velocity.z",
-                                              "linear_acceleration.x", "linear_acceleration.y",
-                                              "linear_acceleration.z"), row) if not np.isfinite(v)]
-                    raise BagError(
-                        f"NaN or infinite {', '.join(bad)} in IMU message {len(imu_rows)} at t={t:.9f}",
-                        file=self._where, field=conn.topic,
-                    )
+                t = row[0]  # NaN is checked for all rows at once after the pass
                 if t <= last[2]:
                     raise BagError(
                         f"timestamps go backwards: IMU stamp {t:.9f} after {last[2]:.9f}",
@@ -443,6 +471,11 @@ class BagSequence(Sequence):
                 continue
             if writer is not None:
                 item = (rec, t, self._decode(msg, mt, r))
+            elif direct is not None:
+                if not checked[r]:
+                    self._decode(msg, mt, r)  # size check once per camera
+                    checked[r] = True
+                item = (rec, t, direct.locate(conn, raw, msg))
             else:
                 if not checked[r]:
                     self._decode(msg, mt, r)  # size check once per camera
@@ -467,6 +500,8 @@ class BagSequence(Sequence):
                 )
             if writer is not None:
                 writer.put_parts(len(frame_times), a[2], b[2])
+            elif direct is not None:
+                locs.append((a[2], b[2]))
             frame_times.append(t0)
             refs.append((a[0], to_ns(a[1]), b[0], to_ns(b[1])))
         if not frame_times:
@@ -478,17 +513,30 @@ class BagSequence(Sequence):
             )
         ft = np.array(frame_times)
         imu = np.array(imu_rows, dtype=np.float64).reshape(-1, 7)
+        finite = np.isfinite(imu)
+        if not finite.all():
+            k = int(np.flatnonzero(~finite.all(axis=1))[0])
+            names = ("t", "angular_velocity.x", "angular_velocity.y", "angular_velocity.z",
+                     "linear_acceleration.x", "linear_acceleration.y", "linear_acceleration.z")
+            bad = [n for n, ok in zip(names, finite[k]) if not ok]
+            raise BagError(
+                f"NaN or infinite {', '.join(bad)} in IMU message {k} at t={imu[k, 0]:.9f}",
+                file=self._where, field=self._resolved.imu,
+            )
         keep = (imu[:, 0] >= ft[0] - self._imu_margin) & (imu[:, 0] <= ft[-1] + self._imu_margin)
         imu = imu[keep]
         if imu.shape[0] == 0:
             raise BagError("no IMU samples overlap the frames", file=self._where, field=self._resolved.imu)
         gt = np.array([(t, *p, *q) for t, p, q in gt_rows], dtype=np.float64).reshape(-1, 8)
-        return {
+        out = {
             "frame_times": ft,
             "refs": np.array(refs, dtype=np.int64).reshape(-1, 4),
             "imu": imu,
             "gt": gt,
         }
+        if direct is not None:
+            out["locs"] = np.array(locs, dtype=np.int64).reshape(-1, 2, 5)
+        return out
 
     def _load_index(self, index: Mapping[str, np.ndarray]) -> None:
         ft = np.array(index["frame_times"], dtype=np.float64)
@@ -527,11 +575,11 @@ class BagSequence(Sequence):
         r0, s0, r1, s1 = self._refs[index]
         stereo = self._resolved.cam1 is not None
         conns = self._conns[0] + (self._conns[1] if stereo else [])
-        side_of = {c.id: 0 for c in self._conns[0]} | {c.id: 1 for c in self._conns[1]}
+        side_of = {(id(c.owner), c.id): 0 for c in self._conns[0]} | {(id(c.owner), c.id): 1 for c in self._conns[1]}
         lo, hi = (min(r0, r1), max(r0, r1)) if stereo else (r0, r0)
         out: list[np.ndarray | None] = [None, None]
-        for conn, rec, msg, mt in self._stream(conns, lo, hi + 1):
-            side = side_of[conn.id]
+        for conn, rec, msg, mt, _raw in self._stream(conns, lo, hi + 1):
+            side = side_of[(id(conn.owner), conn.id)]
             want = (r0, s0) if side == 0 else (r1, s1)
             if (rec, to_ns(stamp_seconds(msg.header.stamp))) == want and out[side] is None:
                 out[side] = self._decode(msg, mt, side)
