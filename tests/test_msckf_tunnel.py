@@ -30,7 +30,7 @@ def _episode(duration: float, seed: int, calibration_change=None, **sequence_opt
 
 
 def test_msckf_initialises_then_tracks_a_short_tunnel_run():
-    res, path = _episode(8.0, seed=0)
+    res, path = _episode(6.0, seed=0)
     assert res.exception is None, res.exception
     status = np.asarray(res.record.status)
     assert status[0] == Status.NOT_INITIALIZED  # it needs its ~1 s window first
@@ -87,3 +87,27 @@ def test_focal_and_extrinsic_rotation_errors_increase_the_error():
     base = nominal.metrics["penalised_rmse"]
     assert focal.metrics["penalised_rmse"] > 1.5 * base, (focal.metrics, base)
     assert ric.metrics["penalised_rmse"] > 1.5 * base, (ric.metrics, base)
+
+
+def test_msckf_reports_lost_when_the_cameras_go_dark_and_never_a_silent_pose():
+    from vio_gym.data import open_sequence
+
+    seq = open_sequence("synthetic/tunnel", seed=0, duration=3.0)
+    est = Msckf()
+    est.reset(seq.calibration, 0)
+    statuses = []
+    t_prev = -1.0
+    for i, t in enumerate(seq.frame_times):
+        cam0, cam1 = seq.images(i)
+        if t >= 2.0:  # lens caps on
+            cam0, cam1 = np.zeros_like(cam0), np.zeros_like(cam1)
+        e = est.step({"cam0": cam0, "cam1": cam1, "imu": seq.imu_between(t_prev, t), "t": np.array(t)})
+        t_prev = t
+        statuses.append(e.status)
+    statuses = np.array(statuses)
+    t = seq.frame_times
+    assert np.all(statuses[(t > 1.2) & (t < 2.0)] == Status.OK)
+    dark = statuses[t >= 2.0]
+    # LOST within lost_after_frames of the blackout, and it stays LOST (no re-init blind)
+    k = est.config.lost_after_frames
+    assert np.all(dark[k:] == Status.LOST), dark

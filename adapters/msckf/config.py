@@ -23,7 +23,11 @@ class MsckfConfig:
 
     Measurement model:
         pixel_noise: believed standard deviation of a feature measurement [px]; divided by
-            each camera's focal length from the calibration.
+            each camera's focal length from the calibration. KLT errors are ~0.7 px per
+            frame on the synthetic tunnel but correlated along a track (a track drifts),
+            which the white-noise model cannot represent; 3 px keeps the filter consistent
+            there (pose NEES inside its 95 % bounds) and gave the lowest ATE of 1, 2, 3 px
+            (bench/RESULTS.md).
         chi2_multiplier: a feature is rejected when its Mahalanobis distance exceeds this
             times the 95 % chi-square quantile of its dimension (OpenVINS ``chi2_multipler``).
         max_reprojection_error: triangulation is refused above this RMS error [px].
@@ -55,7 +59,7 @@ class MsckfConfig:
     max_clones: int = 11
     min_track_length: int = 3
     max_features: int = 150
-    pixel_noise: float = 1.0
+    pixel_noise: float = 3.0
     chi2_multiplier: float = 1.0
     max_reprojection_error: float = 3.0
     min_depth: float = 0.2
