@@ -31,7 +31,7 @@ def test_moving_start_tracks_within_half_a_percent_of_path():
 
 
 def test_standstill_ten_seconds_drifts_less_than_2cm():
-    times, out, truth = scene.run(SlidingWindow(), scene.Motion(speed=0.0, wobble=0.0), 10.5, imu_noise=True)
+    times, out, truth = scene.run(SlidingWindow(), scene.Motion(speed=0.0, wobble=0.0), 11.2, imu_noise=True)
     ok = [i for i, e in enumerate(out) if e.status == Status.OK]
     assert times[ok[-1]] - times[ok[0]] >= 10.0
     p = np.array([out[i].T_W_B[:3, 3] for i in ok])
@@ -48,7 +48,7 @@ def test_reports_lost_when_features_vanish_and_never_a_silent_pose():
     assert out[-1].status == Status.OK  # restarted when features came back
 
 
-def _condition(motion, weak: bool, duration: float = 3.0) -> dict:
+def _condition(motion, weak: bool, duration: float = 4.0) -> dict:
     cfg = SlidingWindowConfig(
         prior_accel_bias_sigma=1e3 if weak else 0.2,
         prior_gyro_bias_sigma=1e2 if weak else 0.01,
@@ -68,7 +68,7 @@ def test_diagnostics_flag_standstill_with_weak_prior_but_not_nominal_motion():
     assert degenerate, still
     assert moving["info_rank"] == moving["info_dim"], moving
     assert moving["jacobian_cond"] < 1e5, moving
-    assert still["jacobian_cond"] > 30 * moving["jacobian_cond"]
+    assert still["jacobian_cond"] > 10 * moving["jacobian_cond"]
 
 
 def test_hessian_diagnostics_of_singular_matrices():

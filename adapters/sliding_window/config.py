@@ -5,6 +5,7 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 
 from vio_gym_adapters.frontend import TrackerConfig
+from vio_gym_adapters.initialization import InitializerConfig
 
 from .solver import SolverOptions
 
@@ -37,16 +38,14 @@ class SlidingWindowConfig:
         tracking_iterations: LM iterations of the motion-only solve on other frames.
 
     Initialisation and priors (the gauge prior on the first keyframe):
-        init_duration: at most this much IMU before the first keyframe gives roll and
-            pitch (mean specific force); for this long after it every frame is a
-            keyframe (the bootstrap that estimates velocity and gravity direction).
-        standstill_gyro_std, standstill_accel_std: below these sample standard deviations
-            (rad/s, m/s^2; the gyro mean must be below ``standstill_gyro_std`` too) and
-            with image motion below ``standstill_flow`` (px/frame) the start is a
-            standstill: gyro bias = mean rate, velocity 0.
+        initializer: settings of the shared initialiser
+            (:class:`~vio_gym_adapters.initialization.InitializerConfig`).
+        bootstrap_duration: after initialisation every frame is a keyframe for this long
+            (s), so the window refines velocity, gravity direction and biases early.
         prior_position_sigma, prior_yaw_sigma: gauge of the world frame (m, rad).
         prior_tilt_sigma: roll/pitch from gravity (rad).
-        prior_velocity_sigma_still, prior_velocity_sigma_moving: initial velocity (m/s).
+        prior_velocity_sigma_still, prior_velocity_sigma_moving: initial velocity from
+            a standstill / a moving initialisation (m/s).
         prior_gyro_bias_sigma, prior_accel_bias_sigma: initial biases (rad/s, m/s^2).
             Large values make a "weak prior" (biases free to be estimated from data).
 
@@ -75,15 +74,13 @@ class SlidingWindowConfig:
     window_solver: SolverOptions = field(default_factory=lambda: SolverOptions(max_iterations=6))
     tracking_iterations: int = 4
 
-    init_duration: float = 0.3
-    standstill_gyro_std: float = 0.02
-    standstill_accel_std: float = 0.15
-    standstill_flow: float = 0.5
+    initializer: InitializerConfig = field(default_factory=InitializerConfig)
+    bootstrap_duration: float = 0.3
     prior_position_sigma: float = 1e-3
     prior_yaw_sigma: float = 1e-3
     prior_tilt_sigma: float = 0.1
     prior_velocity_sigma_still: float = 0.05
-    prior_velocity_sigma_moving: float = 2.0
+    prior_velocity_sigma_moving: float = 0.5
     prior_gyro_bias_sigma: float = 0.01
     prior_accel_bias_sigma: float = 0.2
 

@@ -27,11 +27,12 @@ from dataclasses import dataclass
 import numpy as np
 from threadpoolctl import ThreadpoolController
 from vio_gym_adapters.frontend import FrameFeatures, StereoTracker
+from vio_gym_adapters.initialization import Initializer
 
 from vio_gym.calibration import Calibration
 from vio_gym.errors import CalibrationError, EstimatorError
 from vio_gym.estimator import Estimate, Status
-from vio_gym.geometry import GRAVITY_W, so3_exp
+from vio_gym.geometry import so3_exp
 from vio_gym.trajectory import Trajectory
 
 from .config import SlidingWindowConfig
@@ -109,12 +110,12 @@ class SlidingWindow:
         self._R_C0_B = calibration.cameras[0].T_C_B[:3, :3]
         self._time_offset = calibration.time_offset
         self._tracker = StereoTracker(calibration, c.tracker)
+        self._initializer = Initializer(calibration, c.initializer)
         self._threads = ThreadpoolController() if c.single_thread else None
         self._imu = np.zeros((0, 7))
         self._t_prev: float | None = None
         self._initialized = False
         self._window_start = 0.0
-        self._init_feats: FrameFeatures | None = None
         self._keys: list[int] = []
         self._states: list[KeyframeState] = []
         self._features: list[FrameFeatures] = []
@@ -170,6 +171,8 @@ class SlidingWindow:
 
     def _process(self, t: float, imu: np.ndarray, feats: FrameFeatures) -> Estimate:
         self._append_imu(imu)
+        if not self._initialized:
+            self._initializer.add_imu(imu)
         t_prev, self._t_prev = self._t_prev, t
         if not self._initialized:
             return self._initialize(t, feats)
@@ -191,49 +194,25 @@ class SlidingWindow:
 
     # -- initialisation -------------------------------------------------------------------
     def _initialize(self, t: float, feats: FrameFeatures) -> Estimate:
-        """Start the window at the first frame with IMU data and enough stereo features.
+        """Feed the shared initialiser until it gives a state, then start the window.
 
-        Roll and pitch come from the mean specific force of the IMU samples seen so far
-        (at most ``init_duration``); a standstill start also gives the gyro bias and a
-        zero velocity. A moving start leaves the velocity to the window: during the first
-        ``init_duration`` every frame is a keyframe, so stereo poses and IMU factors
-        estimate velocity and gravity direction jointly (the bootstrap).
+        The initialiser (:mod:`vio_gym_adapters.initialization`) finds gravity, gyro bias
+        and velocity from a standstill or a moving stereo window. After it, every frame
+        is a keyframe for ``bootstrap_duration`` so the window refines velocity, gravity
+        direction and biases jointly before keyframes thin out.
         """
-        c = self.config
-        prev, self._init_feats = self._init_feats, feats
-        covered = len(self._imu) and self._imu[0, 0] <= t + self._time_offset - c.init_duration
-        if not covered or np.count_nonzero(feats.stereo) < 3 * c.min_tracked:
+        init = self._initializer.add_frame(t, feats)
+        if init is None or np.count_nonzero(feats.stereo) < 3 * self.config.min_tracked:
             return Estimate.not_initialized()
-        window = self._imu[self._imu[:, 0] > t + self._time_offset - c.init_duration]
-        gyro, acc = window[:, 1:4], window[:, 4:7]
-        still = bool(
-            np.all(gyro.std(axis=0) < c.standstill_gyro_std)
-            and np.linalg.norm(gyro.mean(axis=0)) < c.standstill_gyro_std
-            and np.all(acc.std(axis=0) < c.standstill_accel_std)
-            and abs(np.linalg.norm(acc.mean(axis=0)) - np.linalg.norm(GRAVITY_W)) < c.standstill_accel_std
-            and self._image_motion(prev, feats) < c.standstill_flow
+        state = KeyframeState(
+            t, init.R_W_B.copy(), init.p_W_B.copy(), init.v_W_B.copy(), init.bias_gyro.copy(), init.bias_accel.copy()
         )
-        f = acc.mean(axis=0)
-        # Specific force at rest is -g in the body frame: R_W_B f = -GRAVITY_W (yaw set to 0).
-        R0 = _rotation_aligning(f / np.linalg.norm(f), -GRAVITY_W / np.linalg.norm(GRAVITY_W))
-        bg = gyro.mean(axis=0) if still else np.zeros(3)
-        state = KeyframeState(t, R0, np.zeros(3), np.zeros(3), bg, np.zeros(3))
-        self._prior = self._gauge_prior(state, still)
+        self._prior = self._gauge_prior(state, init.static)
         self._start_window(state, feats)
         self._initialized = True
         self._last_visual_ok = t
         self._status = Status.OK
         return Estimate(state.T_W_B, Status.OK)
-
-    def _image_motion(self, prev: FrameFeatures | None, feats: FrameFeatures) -> float:
-        """Median left-image displacement (px) of features common to two frames."""
-        if prev is None:
-            return float("inf")
-        _, i_prev, i_cur = np.intersect1d(prev.ids, feats.ids, return_indices=True)
-        if len(i_cur) == 0:
-            return float("inf")
-        fx = self._calibration.cameras[0].intrinsics[0]
-        return float(np.median(np.linalg.norm(feats.xy0[i_cur] - prev.xy0[i_prev], axis=1)) * fx)
 
     def _gauge_prior(self, state: KeyframeState, still: bool) -> Prior:
         """Prior on the first keyframe: fixes position and yaw (the unobservable gauge)."""
@@ -356,7 +335,7 @@ class SlidingWindow:
     # -- keyframes -------------------------------------------------------------------------------
     def _is_keyframe(self, t: float, feats: FrameFeatures) -> bool:
         c = self.config
-        if t - self._window_start < c.init_duration:
+        if t - self._window_start < c.bootstrap_duration:
             return True  # bootstrap: every frame, until velocity and tilt are known
         dt = t - self._states[-1].t
         if dt >= c.keyframe_max_interval:
@@ -500,15 +479,6 @@ class SlidingWindow:
         self._states.pop(0)
         self._features.pop(0)
         self._imu_factors.pop(0)
-
-
-def _rotation_aligning(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """The smallest rotation R with ``R a = b`` (unit vectors)."""
-    axis = np.cross(a, b)
-    s = np.linalg.norm(axis)
-    if s < 1e-12:
-        return np.eye(3) if a @ b > 0 else so3_exp(np.array([np.pi, 0.0, 0.0]))
-    return so3_exp(axis / s * np.arctan2(s, a @ b))
 
 
 __all__ = ["SlidingWindow", "hessian_diagnostics"]
