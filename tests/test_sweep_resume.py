@@ -115,10 +115,12 @@ def test_killed_driver_leaves_no_run_process_behind(tmp_path):
     )
     deadline = time.monotonic() + 120
     children: list[int] = []
-    while not children:
+    while len(children) < 3:  # at least one run process besides the pool's helpers
         assert time.monotonic() < deadline and proc.poll() is None
         children = _children(proc.pid)
         time.sleep(0.05)
+    time.sleep(0.5)
+    children = _children(proc.pid)
     proc.send_signal(signal.SIGKILL)  # only the driver: its run processes must follow it
     proc.wait()
     deadline = time.monotonic() + 20
@@ -128,18 +130,25 @@ def test_killed_driver_leaves_no_run_process_behind(tmp_path):
 
 
 def _children(pid: int) -> list[int]:
-    try:
-        text = Path(f"/proc/{pid}/task/{pid}/children").read_text()
-    except OSError:
-        pytest.skip("/proc children list not available")
-    kids = [int(x) for x in text.split()]
-    # the threads of the run pool start the runs: collect every task's children
-    for task in Path(f"/proc/{pid}/task").iterdir():
+    """Every descendant of ``pid`` (runs are children of the sweep or of its fork server)."""
+    if not Path(f"/proc/{pid}/task").exists():
+        pytest.skip("/proc not available")
+    out: list[int] = []
+    todo = [pid]
+    while todo:
+        p = todo.pop()
         try:
-            kids += [int(x) for x in (task / "children").read_text().split()]
+            tasks = list(Path(f"/proc/{p}/task").iterdir())
         except OSError:
-            pass
-    return sorted(set(kids))
+            continue
+        for task in tasks:
+            try:
+                kids = [int(x) for x in (task / "children").read_text().split()]
+            except OSError:
+                continue
+            out += kids
+            todo += kids
+    return sorted(set(out))
 
 
 def _alive(pid: int) -> bool:

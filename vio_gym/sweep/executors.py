@@ -8,7 +8,9 @@ and timeout wherever it lands, and only the small spec crosses the wire.
   fresh child process (:class:`RunPool`).
 - ``dask``: ``distributed.Client(address).get_executor(pure=False)`` (``pure=False``:
   two identical submissions must both run); without an address a
-  ``LocalCluster`` with ``workers`` single-threaded worker processes on loopback.
+  ``LocalCluster`` with ``workers`` single-threaded, non-daemonic worker processes on
+  loopback (so their runs fork from a preloaded server; on daemonic workers of a remote
+  cluster each run starts a fresh interpreter instead).
 - ``ray``: :class:`RayExecutor`, a submit shim over ``ObjectRef.future()``.
 """
 
@@ -119,6 +121,14 @@ def open_executor(
             else:
                 if scratch is None:
                     scratch = stack.enter_context(tempfile.TemporaryDirectory(prefix="vio_gym_dask_"))
+                import dask
+
+                # non-daemonic workers may fork runs from a preloaded server (a fresh
+                # interpreter per run costs ~2 s more here)
+                stack.enter_context(dask.config.set({
+                    "distributed.worker.daemon": False,
+                    "temporary-directory": str(scratch),  # else dask-scratch-space in the cwd
+                }))
                 cluster = stack.enter_context(
                     LocalCluster(
                         n_workers=n,

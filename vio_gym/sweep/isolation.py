@@ -33,7 +33,7 @@ _SINGLE_THREAD = {
     "NUMEXPR_NUM_THREADS": "1",
 }
 
-_live: set[subprocess.Popen] = set()
+_live: set = set()
 _live_lock = threading.Lock()
 
 
@@ -46,7 +46,7 @@ def kill_live_runs() -> int:
     return len(procs)
 
 
-def _kill_group(proc: subprocess.Popen) -> None:
+def _kill_group(proc) -> None:
     try:
         os.killpg(proc.pid, signal.SIGKILL)
     except (ProcessLookupError, PermissionError):
@@ -63,20 +63,66 @@ def _tail(path: Path, n_chars: int = 400) -> str:
     return tail[-n_chars:]
 
 
-def run_isolated(spec: RunSpec | dict, timeout: float | None = None) -> RunRecord:
-    """Run ``spec`` in a child process; a crash or timeout becomes a ``failed`` record."""
-    if not isinstance(spec, RunSpec):
-        spec = RunSpec.from_dict(spec)
-    started = time.time()
-    with tempfile.TemporaryDirectory(prefix="vio_gym_run_") as tmp:
-        tmp_path = Path(tmp)
-        spec_path = tmp_path / "spec.json"
-        out_path = tmp_path / "record.pkl"
-        err_path = tmp_path / "stderr.txt"
-        spec_path.write_text(json.dumps(spec.to_dict()), encoding="utf-8")
+class _ForkedRun:
+    """A run forked from a server process that has vio_gym imported already.
+
+    Saves each run the interpreter start and imports (about a second of CPU) that a
+    fresh ``python -m`` pays. Not usable inside daemonic processes (Dask workers), which
+    may not have children of their own: those start a fresh interpreter instead.
+    """
+
+    _ctx = None
+    _ctx_lock = threading.Lock()
+
+    def __init__(self, spec_path: Path, out_path: Path, err_path: Path) -> None:
+        ctx = self.context()
+        self._proc = ctx.Process(
+            target=_forked_main, args=(str(spec_path), str(out_path), str(err_path), os.getpid()),
+            daemon=False,
+        )
+        self._proc.start()
+        self.pid = self._proc.pid
+
+    @classmethod
+    def context(cls):
+        with cls._ctx_lock:
+            if cls._ctx is None:
+                import multiprocessing as mp
+
+                ctx = mp.get_context("forkserver")
+                ctx.set_forkserver_preload(list(_PRELOAD))
+                saved = {k: os.environ.get(k) for k in _SINGLE_THREAD}
+                os.environ.update({k: os.environ.get(k) or v for k, v in _SINGLE_THREAD.items()})
+                try:  # start the server now, with single-threaded BLAS in its environment
+                    from multiprocessing import forkserver
+
+                    forkserver.ensure_running()
+                finally:
+                    for k, v in saved.items():
+                        if v is None:
+                            os.environ.pop(k, None)
+                        else:
+                            os.environ[k] = v
+                cls._ctx = ctx
+            return cls._ctx
+
+    def wait(self, timeout: float | None) -> None:
+        self._proc.join(timeout)
+        if self._proc.exitcode is None:
+            raise subprocess.TimeoutExpired("run", timeout or 0.0)
+
+    @property
+    def returncode(self) -> int | None:
+        return self._proc.exitcode
+
+
+class _FreshRun:
+    """A run in a fresh interpreter, ``python -m vio_gym.sweep.isolation SPEC OUT``."""
+
+    def __init__(self, spec_path: Path, out_path: Path, err_path: Path) -> None:
         env = {**_SINGLE_THREAD, **os.environ, "VIO_GYM_PARENT_PID": str(os.getpid())}
         with open(err_path, "wb") as err:
-            proc = subprocess.Popen(
+            self._proc = subprocess.Popen(
                 [sys.executable, "-m", "vio_gym.sweep.isolation", str(spec_path), str(out_path)],
                 stdin=subprocess.DEVNULL,
                 stdout=subprocess.DEVNULL,
@@ -84,19 +130,68 @@ def run_isolated(spec: RunSpec | dict, timeout: float | None = None) -> RunRecor
                 env=env,
                 start_new_session=True,  # its own process group: killed as a whole
             )
+        self.pid = self._proc.pid
+
+    def wait(self, timeout: float | None) -> None:
+        self._proc.wait(timeout=timeout)
+
+    @property
+    def returncode(self) -> int | None:
+        return self._proc.returncode
+
+
+#: Modules the fork server imports once for all runs.
+_PRELOAD = (
+    "vio_gym.sweep.execute",
+    "vio_gym.env",
+    "vio_gym.wrappers",
+    "vio_gym.run.episode",
+    "vio_gym.estimators",
+    "vio_gym.data.synthetic",
+)
+
+
+def _can_fork() -> bool:
+    import multiprocessing as mp
+
+    return not mp.current_process().daemon and sys.platform.startswith("linux")
+
+
+def run_isolated(spec: RunSpec | dict, timeout: float | None = None, *, fresh: bool | None = None) -> RunRecord:
+    """Run ``spec`` in a child process; a crash or timeout becomes a ``failed`` record.
+
+    Args:
+        spec: the run (or its ``to_dict()``).
+        timeout: seconds before the run is killed (None: no limit).
+        fresh: start a fresh interpreter (True) or fork from a preloaded server (False);
+            default: fork where allowed (not inside daemonic processes such as Dask
+            workers), else fresh.
+    """
+    if not isinstance(spec, RunSpec):
+        spec = RunSpec.from_dict(spec)
+    if fresh is None:
+        fresh = not _can_fork()
+    started = time.time()
+    with tempfile.TemporaryDirectory(prefix="vio_gym_run_") as tmp:
+        tmp_path = Path(tmp)
+        spec_path = tmp_path / "spec.json"
+        out_path = tmp_path / "record.pkl"
+        err_path = tmp_path / "stderr.txt"
+        spec_path.write_text(json.dumps(spec.to_dict()), encoding="utf-8")
+        proc = (_FreshRun if fresh else _ForkedRun)(spec_path, out_path, err_path)
+        with _live_lock:
+            _live.add(proc)
+        reason = None
+        try:
+            proc.wait(timeout)
+        except subprocess.TimeoutExpired:
+            _kill_group(proc)
+            proc.wait(None)
+            reason = f"timeout: no result after {timeout:g} s, killed"
+        finally:
+            _kill_group(proc)  # helpers the run left behind
             with _live_lock:
-                _live.add(proc)
-            reason = None
-            try:
-                proc.wait(timeout=timeout)
-            except subprocess.TimeoutExpired:
-                _kill_group(proc)
-                proc.wait()
-                reason = f"timeout: no result after {timeout:g} s, killed"
-            finally:
-                _kill_group(proc)  # helpers the run left behind
-                with _live_lock:
-                    _live.discard(proc)
+                _live.discard(proc)
         if reason is None and out_path.exists():
             try:
                 with open(out_path, "rb") as fh:
@@ -140,14 +235,63 @@ def _die_with_parent() -> None:
         os._exit(137)
 
 
-def _child_main(argv: list[str]) -> int:
-    _die_with_parent()
-    spec_path, out_path = argv
+def _run_and_write(spec_path: str, out_path: str) -> None:
     from vio_gym.sweep.execute import execute_run
 
     spec = RunSpec.from_dict(json.loads(Path(spec_path).read_text(encoding="utf-8")))
     record = execute_run(spec)
     atomic_write(out_path, pickle.dumps(record, protocol=pickle.HIGHEST_PROTOCOL))
+
+
+def _alive(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:
+        return True
+    try:  # a killed process not yet reaped still answers kill(pid, 0)
+        with open(f"/proc/{pid}/stat", encoding="ascii") as fh:
+            return fh.read().rsplit(")", 1)[-1].split()[0] not in ("Z", "X")
+    except OSError:
+        return True
+
+
+def _watch_driver(driver_pid: int, period: float = 0.5) -> None:
+    """Kill this run (its whole process group) once the sweep that started it is gone.
+
+    A forked run's parent is the fork server, not the sweep, so the kernel's
+    parent-death signal alone would let it outlive a killed sweep.
+    """
+    while True:
+        time.sleep(period)
+        if not _alive(driver_pid):
+            os.killpg(0, signal.SIGKILL)
+
+
+def _forked_main(spec_path: str, out_path: str, err_path: str, driver_pid: int) -> None:
+    os.setsid()  # its own process group: killed as a whole
+    os.environ["VIO_GYM_PARENT_PID"] = str(os.getppid())
+    _die_with_parent()
+    if not _alive(driver_pid):
+        os._exit(137)
+    threading.Thread(target=_watch_driver, args=(driver_pid,), daemon=True).start()
+    fd = os.open(err_path, os.O_WRONLY | os.O_CREAT | os.O_TRUNC, 0o644)
+    os.dup2(fd, 2)
+    devnull = os.open(os.devnull, os.O_WRONLY)
+    os.dup2(devnull, 1)
+    sys.stdout = open(1, "w", closefd=False)  # noqa: SIM115
+    sys.stderr = open(2, "w", closefd=False)  # noqa: SIM115
+    import faulthandler
+
+    faulthandler.enable()
+    _run_and_write(spec_path, out_path)
+
+
+def _child_main(argv: list[str]) -> int:
+    _die_with_parent()
+    spec_path, out_path = argv
+    _run_and_write(spec_path, out_path)
     return 0
 
 

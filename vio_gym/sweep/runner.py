@@ -11,7 +11,10 @@ never touches an existing results folder and a kill never loses a finished run:
 
 from __future__ import annotations
 
+import contextlib
+import signal
 import sys
+import threading
 import time
 from collections.abc import Callable
 from concurrent.futures import FIRST_COMPLETED, Future, wait
@@ -148,7 +151,7 @@ def run_sweep(
                 flush=True,
             )
         if todo:
-            with open_executor(executor, workers=workers, address=address) as ex:
+            with _terminate_as_interrupt(), open_executor(executor, workers=workers, address=address) as ex:
                 _drain(ex, todo, timeout, store, bar, on_record)
     return SweepSummary(
         out=out,
@@ -159,6 +162,23 @@ def run_sweep(
         errors=bar.errors,
         seconds=time.monotonic() - t0,
     )
+
+
+@contextlib.contextmanager
+def _terminate_as_interrupt():
+    """SIGTERM stops the sweep like Ctrl-C: runs in flight are killed, records kept."""
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+
+    def handler(signum, frame):
+        raise KeyboardInterrupt(f"signal {signum}")
+
+    old = signal.signal(signal.SIGTERM, handler)
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGTERM, old)
 
 
 def _drain(ex, todo, timeout, store, bar, on_record) -> None:

@@ -1,0 +1,135 @@
+"""Sweep throughput: runs per hour with 1 and 2 workers, and what the executors cost.
+
+Measured in one process, against a baseline from the same run:
+
+- baseline: the runs executed one after another in this process (``execute_run``, no
+  isolation, no store);
+- the local pool (each run forked from a preloaded server) with 1 and 2 workers:
+  runs/hour and scaling efficiency ``rate(2) / (2 rate(1))``;
+- a Dask ``LocalCluster`` (2 single-threaded workers on loopback) on the same runs:
+  overhead ``wall(dask) / wall(process) - 1`` (its runs start a fresh interpreter, as
+  Dask workers may not fork children of their own);
+- the fixed cost per run of isolation: fork from the server vs a fresh interpreter,
+  on a run that does almost nothing.
+
+Usage: ``/work/venv/bin/python bench/bench_sweep.py [--runs N] [--duration S] [--estimator E]``
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import statistics
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+
+def bench_scenario(n: int, duration: float, estimator: str):
+    """``n`` runs of ``estimator``: focal-length beliefs 1 +- 1 %, 2 %, ... (one seed)."""
+    from vio_gym.sweep import parse_scenario
+
+    levels = [round(1.0 + 0.01 * (i - n // 2), 4) for i in range(n)]
+    return parse_scenario(
+        {
+            "name": "bench",
+            "sequences": [{"id": "synthetic/tunnel", "options": {"duration": duration}}],
+            "estimators": [estimator],
+            "baseline": False,
+            "timeout": 3600,
+            "protocols": {"oat": {"kind": "oat", "parameters": {"f": {
+                "perturbation": {"name": "FocalLengthError", "scale": "$level"}, "levels": levels}}}},
+        }
+    )
+
+
+def warm(duration: float) -> None:
+    from vio_gym.data import open_sequence
+
+    seq = open_sequence("synthetic/tunnel", duration=duration)
+    for i in range(len(seq.frame_times)):
+        seq.images(i)
+    seq.close()
+
+
+def timed_sweep(scenario, executor: str, workers: int) -> tuple[float, int]:
+    from vio_gym.sweep import run_sweep
+
+    with tempfile.TemporaryDirectory(prefix="bench_sweep_") as tmp:
+        t0 = time.perf_counter()
+        summary = run_sweep(scenario, Path(tmp) / "out", executor=executor, workers=workers, progress=False)
+        wall = time.perf_counter() - t0
+    assert summary.errors == 0, "bench runs errored"
+    return wall, summary.executed
+
+
+def main() -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--runs", type=int, default=8)
+    ap.add_argument("--duration", type=float, default=4.0)
+    ap.add_argument("--estimator", default="msckf")
+    args = ap.parse_args()
+
+    from vio_gym.sweep import RunSpec, execute_run, run_isolated
+
+    load0 = os.getloadavg()
+    warm(args.duration)
+    scenario = bench_scenario(args.runs, args.duration, args.estimator)
+    runs = scenario.expand()
+    n = len(runs)
+    print(f"{n} runs of {args.estimator} on a {args.duration:g} s synthetic tunnel; "
+          f"{os.cpu_count()} cores, load {load0[0]:.1f}", flush=True)
+
+    t0 = time.perf_counter()
+    for spec in runs:
+        rec = execute_run(spec)
+        assert rec.status != "error", rec.reason
+    base = time.perf_counter() - t0
+    results = {"baseline (in-process loop)": (base, 1)}
+    print(f"baseline: {base:.1f} s", flush=True)
+    for executor, workers in (("process", 1), ("process", 2), ("dask", 2)):
+        wall, done = timed_sweep(scenario, executor, workers)
+        assert done == n
+        results[f"{executor} x{workers}"] = (wall, workers)
+        print(f"{executor} x{workers}: {wall:.1f} s", flush=True)
+
+    tiny = RunSpec(sequence="synthetic/tunnel", sequence_options={"duration": 0.5}, estimator="gt_replay")
+    warm(0.5)
+    cost = {}
+    for label, fresh in (("forked from preloaded server", False), ("fresh interpreter", True)):
+        run_isolated(tiny, 120, fresh=fresh)  # the server starts on first use
+        samples = []
+        for _ in range(5):
+            t = time.perf_counter()
+            run_isolated(tiny, 120, fresh=fresh)
+            samples.append(time.perf_counter() - t)
+        cost[label] = statistics.median(samples)
+    t = time.perf_counter()
+    for _ in range(5):
+        execute_run(tiny)
+    cost["in-process (no isolation)"] = (time.perf_counter() - t) / 5
+    load1 = os.getloadavg()
+
+    rate = {k: n / w * 3600 for k, (w, _) in results.items()}
+    eff = rate["process x2"] / (2 * rate["process x1"])
+    dask_over = results["dask x2"][0] / results["process x2"][0] - 1
+    iso_over = results["process x1"][0] / base - 1
+    print()
+    print("| configuration | wall (s) | runs/hour |")
+    print("|---|---:|---:|")
+    for k, (w, _) in results.items():
+        print(f"| {k} | {w:.1f} | {rate[k]:.0f} |")
+    print()
+    print(f"scaling efficiency 1 -> 2 workers: {eff:.0%}")
+    print(f"Dask overhead vs process pool (2 workers): {dask_over:+.0%}")
+    print(f"process pool (1 worker) vs in-process loop: {iso_over:+.0%}")
+    print("fixed cost per run (median of 5, a 0.5 s gt_replay run):")
+    for k, v in cost.items():
+        print(f"  {k}: {v:.2f} s")
+    print(f"load average: {load0[0]:.1f} at start, {load1[0]:.1f} at end")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
