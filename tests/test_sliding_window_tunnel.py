@@ -7,12 +7,12 @@ slow; the full 60 s numbers are in ``bench/RESULTS.md`` (``bench/bench_sliding_w
 from __future__ import annotations
 
 import pytest
+from vio_gym_adapters.sliding_window import SlidingWindow, SlidingWindowConfig
 
 from vio_gym.env import VioEnv
 from vio_gym.estimators import make_estimator
 from vio_gym.run.episode import run_episode
 from vio_gym.wrappers import ExtrinsicRotationError, FocalLengthError
-from vio_gym_adapters.sliding_window import SlidingWindow, SlidingWindowConfig
 
 DURATION = 8.0
 
