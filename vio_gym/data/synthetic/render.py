@@ -112,7 +112,10 @@ class Renderer:
         # texture coordinates (texels)
         theta = np.arctan2((hits.z - _F32(tun.zc)) * _F32(1.0 / tun.Hs), hits.y * _F32(1.0 / tun.W))
         theta[theta < -0.5 * np.pi] += _F32(2.0 * np.pi)
-        tex_x = tun.s0[hits.seg].astype(_F32)
+        # along the drift: the segment's own start in the atlas (wrapped to the atlas
+        # period here so float32 keeps sub-texel precision)
+        start = np.mod(tun.tex_offset, ATLAS_WIDTH * TEXEL).astype(_F32)
+        tex_x = start[hits.seg]
         tex_x += hits.u
         tex_y = (theta - _F32(tun.theta_floor)) * _F32(tun.arch_radius)
         if np.any(cap):

@@ -1,7 +1,8 @@
 """Procedural rock albedo: one texture atlas (walls/roof band + floor band) and its mip pyramid.
 
 Texels are ``TEXEL`` metres. The atlas repeats along the drift every ``width * TEXEL``
-metres (about 20 m). Its look, from coarse to fine:
+metres (about 41 m (each drift segment starts at its own random
+place in it, so the walls do not repeat with one spatial period)). Its look, from coarse to fine:
 
 - rock faces: Voronoi blocks of random albedo separated by dark cracks, over fractal
   value noise (corners and edges for feature trackers);
@@ -22,7 +23,7 @@ import numpy as np
 from vio_gym.data.synthetic.presets import SynthParams
 
 TEXEL = 0.005  # metres per texel
-ATLAS_WIDTH = 4096  # texels along the drift (20.48 m period)
+ATLAS_WIDTH = 8192  # texels along the drift (40.96 m period)
 LEVELS = 6
 
 
@@ -195,7 +196,7 @@ def pyramid(atlas: np.ndarray, levels: int = LEVELS) -> list[np.ndarray]:
     return out
 
 
-_ATLAS_VERSION = 3
+_ATLAS_VERSION = 4
 
 
 @functools.lru_cache(maxsize=4)

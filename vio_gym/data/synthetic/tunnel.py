@@ -65,6 +65,7 @@ class Tunnel:
         self.theta_floor = -np.arcsin(min(1.0, self.zc / self.Hs))
         self.arch_radius = float(np.sqrt((self.W**2 + self.Hs**2) / 2.0))
         self.arch_length = (np.pi - 2.0 * self.theta_floor) * self.arch_radius
+        self.tex_offset = np.zeros(n)
 
     # -- construction ---------------------------------------------------------------
     @classmethod
@@ -107,7 +108,10 @@ class Tunnel:
         A[0] = (-start_back, 0.0)
         for i in range(1, len(L)):
             A[i] = A[i - 1] + L[i - 1] * np.array([np.cos(h[i - 1]), np.sin(h[i - 1])])
-        return cls(A, h, L, np.array(turns), params)
+        tunnel = cls(A, h, L, np.array(turns), params)
+        # where each segment's walls start in the texture atlas (metres along it)
+        tunnel.tex_offset = rng.uniform(0.0, 1.0e4, size=len(L))
+        return tunnel
 
     # -- queries --------------------------------------------------------------------
     def __len__(self) -> int:
