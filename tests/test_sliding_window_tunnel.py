@@ -6,6 +6,7 @@ slow; the full 60 s numbers are in ``bench/RESULTS.md`` (``bench/bench_sliding_w
 
 from __future__ import annotations
 
+import numpy as np
 import pytest
 from vio_gym_adapters.sliding_window import SlidingWindow, SlidingWindowConfig
 
@@ -51,3 +52,13 @@ def test_tunnel_focal_and_extrinsic_errors_increase_the_error():
     rot = _episode(ExtrinsicRotationError(VioEnv("synthetic/tunnel", sequence_options=opts), angle=2.0, axis="seed"))
     assert focal.metrics["ate_rmse"] > 1.5 * nominal
     assert rot.metrics["ate_rmse"] > 1.2 * nominal
+
+
+@pytest.mark.slow
+def test_tunnel_standstill_ten_seconds_drifts_less_than_2cm():
+    env = VioEnv("synthetic/tunnel", sequence_options={"seed": 0, "duration": 11.5, "standstill": 12.0})
+    res = _episode(env)
+    online = res.online
+    assert online.t[-1] - online.t[0] >= 10.0
+    p = online.positions
+    assert np.linalg.norm(p - p[0], axis=1).max() < 0.02

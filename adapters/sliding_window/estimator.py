@@ -146,6 +146,9 @@ class SlidingWindow:
         self._calibration = None
 
     def diagnostics(self) -> dict[str, float]:
+        """Numbers of the latest window solve's Hessian (landmarks eliminated, prior
+        included; see :func:`hessian_diagnostics`), plus ``keyframes``, ``landmarks``,
+        ``cost`` of that solve and ``tracked_landmarks`` of the latest frame."""
         return dict(self._diag)
 
     def final_trajectory(self) -> Trajectory | None:
@@ -293,7 +296,7 @@ class SlidingWindow:
         index = {f: i for i, f in enumerate(fids)}
         P = np.array([self._landmarks[f].P_W for f in fids]).reshape(-1, 3)
         s, lm, cam, xy = self._frame_observations(feats, index, 1, -1)
-        if len(lm) < 2 * c.min_tracked:
+        if len(set(lm)) < c.min_tracked:
             return predicted, len(set(lm))
         obs = Observations(np.array(s), np.array(lm), np.array(cam), np.array(xy))
         graph = Graph(
@@ -306,6 +309,7 @@ class SlidingWindow:
         r, valid, _, _ = reprojection(R, p, P, obs, self._rig, jacobians=False)
         good = valid & (np.linalg.norm(r, axis=1) < c.outlier_gate)
         inliers = len(set(obs.landmark[good].tolist()))
+        self._diag["tracked_landmarks"] = inliers
         return state, inliers
 
     def _visual_failure(self, t: float, predicted: KeyframeState, feats: FrameFeatures) -> Estimate:

@@ -10,6 +10,11 @@ remaining states)``. Landmarks and then ``x_0`` are eliminated:
 
 and ``(H*, b*)`` becomes a :class:`~.factors.Prior` on the remaining states, kept at
 its linearisation point (first-estimate Jacobians, see :class:`~.factors.Prior`).
+
+Approximation (documented, as in VINS-Mono and OKVIS): only the prior keeps its first
+estimate; the other factors of the same states are re-linearised at the current
+estimate, so over long runs a little spurious information can enter the unobservable
+directions (global position and yaw). Huber weights are frozen at their current values.
 The marginalised landmarks leave the window; a feature still tracked later starts a
 new landmark from its next keyframe observation.
 """
