@@ -443,7 +443,10 @@ class SlidingWindow:
         self._states = result.states
         for f, P in zip(fids, result.landmarks):
             self._landmarks[f].P_W = P
+        tracked = self._diag.get("tracked_landmarks")
         self._diag = hessian_diagnostics(result.reduced_hessian)
+        if tracked is not None:
+            self._diag["tracked_landmarks"] = tracked
         self._diag.update({"keyframes": len(self._states), "landmarks": len(fids), "cost": result.cost_final})
         self._reject_outliers(graph, result, fids)
         self._repropagate_if_needed()
