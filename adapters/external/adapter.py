@@ -248,9 +248,10 @@ class ExternalProcess:
         return self._workdir
 
     def close(self) -> None:
+        """Remove the episode folder unless kept (idempotent); a kept folder stays in ``workdir``."""
         if self._workdir is not None and not self.keep_workdir:
             shutil.rmtree(self._workdir, ignore_errors=True)
-        self._workdir = None
+            self._workdir = None
 
 
 def _snap(traj: Trajectory, frame_times: np.ndarray, tol: float = 1e-3) -> Trajectory:
