@@ -9,9 +9,9 @@ import numpy as np
 import pytest
 import yaml
 from external_helpers import believed, changed_keys, flatten, known_calibration
+from vio_gym_adapters.external.dialects import write_dialect
 
 from vio_gym.errors import CalibrationError
-from vio_gym_adapters.external.dialects import write_dialect
 
 GOLDEN = Path(__file__).parent / "golden"
 GOLDEN_FILES = {

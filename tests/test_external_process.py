@@ -14,12 +14,12 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from vio_gym_adapters.external import ExternalProcess, load_spec, parse_spec, run_offline_episode
 
 from vio_gym.errors import EstimatorError
 from vio_gym.geometry import pq_from_T
 from vio_gym.wrappers import perturb
 from vio_gym.wrappers.testing import tiny_env
-from vio_gym_adapters.external import ExternalProcess, load_spec, parse_spec, run_offline_episode
 
 STANDIN = r'''
 import json, sys, time

@@ -7,14 +7,14 @@ from pathlib import Path
 import numpy as np
 import pytest
 from external_helpers import believed, changed_keys, known_calibration
-
-from vio_gym.errors import CalibrationError
 from vio_gym_adapters.orbslam3.settings import (
     keys_reaching_orbslam3,
     read_settings,
     settings_text,
     write_settings,
 )
+
+from vio_gym.errors import CalibrationError
 
 GOLDEN = Path(__file__).parent / "golden"
 
