@@ -107,3 +107,25 @@ def test_synthetic_frames_are_read_back_without_rendering():
     # a sequence of another duration in the same minute shares the entry
     third = open_sequence("synthetic/straight", seed=0, duration=3.0)
     assert np.array_equal(third.images(4)[1], want[1]) and third._renderers is None
+
+
+def test_unwritable_cache_folder_falls_back_to_rendering(tmp_path, monkeypatch):
+    blocker = tmp_path / "file"
+    blocker.write_text("not a folder")
+    monkeypatch.setenv("VIO_GYM_CACHE", str(blocker / "cache"))
+    seq = open_sequence("synthetic/straight", seed=0, duration=0.5)
+    with pytest.warns(UserWarning, match="frame cache unavailable"):
+        left, _ = seq.images(1)
+    assert np.array_equal(left, seq.render(1)[0])
+
+
+def test_sequences_pickle_without_their_buffers():
+    import pickle
+
+    seq = open_sequence("synthetic/straight", seed=0, duration=0.5)
+    seq.images(0)
+    blob = pickle.dumps(seq)
+    assert len(blob) < 5_000_000
+    other = pickle.loads(blob)
+    assert other.fingerprint() == seq.fingerprint()
+    assert np.array_equal(other.images(0)[0], seq.images(0)[0])

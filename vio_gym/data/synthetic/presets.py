@@ -153,6 +153,8 @@ def _validate(p: SynthParams) -> None:
         ("light_power", p.light_power >= 0),
         ("gain", p.gain > 0),
         ("standstill", p.standstill >= 0),
+        # the rig must stay well inside the drift (bends cut corners by up to ~0.3 m)
+        ("lateral_offset", p.lateral_offset + p.sway_amplitude < 0.6 * p.half_width - 0.3),
     ]
     for name, ok in checks:
         if not ok:

@@ -17,6 +17,7 @@ same whole minute share one underlying run (the trajectory, IMU noise and images
 from __future__ import annotations
 
 import math
+import warnings
 from functools import cached_property
 from typing import Any
 
@@ -303,10 +304,16 @@ class SyntheticSequence(Sequence):
             return pair[0], pair[1]
         if self._cache is None:
             p = self.params
-            self._cache = FrameCache(
-                "synthetic", self._frame_key(), shape=(2, p.height, p.width), dtype=np.uint8,
-                count=self._n_frames_horizon,
-                meta={"preset": self._name, "seed": self.seed, "horizon": self.horizon})
+            try:
+                self._cache = FrameCache(
+                    "synthetic", self._frame_key(), shape=(2, p.height, p.width), dtype=np.uint8,
+                    count=self._n_frames_horizon,
+                    meta={"preset": self._name, "seed": self.seed, "horizon": self.horizon})
+            except OSError as exc:  # unwritable or full cache folder: render every time
+                warnings.warn(f"frame cache unavailable ({exc}); rendering without it", stacklevel=2)
+                self.use_cache = False
+                pair = self.render(i)
+                return pair[0], pair[1]
         pair = self._cache.get_or_compute(i, self.render)
         return pair[0], pair[1]
 
@@ -315,6 +322,13 @@ class SyntheticSequence(Sequence):
         i = self._check_index(index)
         T_W_B = self.motion.pose(np.array([self._frame_times[i]]))[0]
         return self._get_renderers()[cam].depth(T_W_B)
+
+    def __getstate__(self) -> dict[str, Any]:
+        # renderers and memory maps are rebuilt on demand in the receiving process
+        state = self.__dict__.copy()
+        state["_cache"] = None
+        state["_renderers"] = None
+        return state
 
     def close(self) -> None:
         if self._cache is not None:

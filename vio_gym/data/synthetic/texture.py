@@ -212,10 +212,18 @@ def atlas_pyramid(params: SynthParams, seed: int) -> list[np.ndarray]:
     key = cache_key({"v": _ATLAS_VERSION, "seed": int(seed), "fields": fields,
                      "width": ATLAS_WIDTH, "texel": TEXEL})
     hw, hf = band_heights(params)
-    cache = FrameCache("synthetic-texture", key, shape=(hw + hf, ATLAS_WIDTH), dtype=np.uint8,
-                       count=1, meta={"seed": int(seed), "fields": fields})
-    atlas = cache.get_or_compute(0, lambda _: make_atlas(params, np.random.default_rng([int(seed), 6])))
-    return pyramid(np.ascontiguousarray(atlas))
+
+    def make(_: int) -> np.ndarray:
+        return make_atlas(params, np.random.default_rng([int(seed), 6]))
+
+    try:
+        cache = FrameCache("synthetic-texture", key, shape=(hw + hf, ATLAS_WIDTH), dtype=np.uint8,
+                           count=1, meta={"seed": int(seed), "fields": fields})
+        atlas = np.array(cache.get_or_compute(0, make))
+        cache.close()
+    except OSError:  # no usable cache folder: generate in memory
+        atlas = make(0)
+    return pyramid(atlas)
 
 
 _TEXTURE_FIELDS = ("half_width", "arch_height", "arch_center", "smooth_fraction", "mesh_fraction")
