@@ -88,3 +88,14 @@ def test_figures_render_to_png(tmp_path):
     for f in (p, h):
         img = matplotlib.image.imread(f)
         assert img.shape[0] > 200 and not math.isnan(float(img.mean()))
+
+
+def test_threshold_table_formats_brackets_for_the_page_and_csv():
+    from vio_gym.report.page import threshold_table
+
+    (t,) = threshold_table(analysis.summary_rows(paper_like_rows(), "oat", "penalised_rmse"))
+    assert (t["threshold_low"], t["bracket_low"]) == (-2.0, "[-1.2, -2]")
+    assert (t["threshold_high"], t["bracket_high"]) == (2.0, "[1.2, 2]")
+    rows = [r for r in paper_like_rows() if r["level"] != 2.0 and r["level"] != -2.0]
+    (t,) = threshold_table(analysis.summary_rows(rows, "oat", "penalised_rmse"))
+    assert t["threshold_high"] is None and t["bracket_high"] == "none up to 1.2"

@@ -78,7 +78,7 @@ def test_threshold_table_has_a_row_per_estimator_and_parameter(smoke):
     by = {(r["estimator"], r["parameter"]): r for r in rows}
     ba = by[("dead_reckoning", "b_a")]
     assert float(ba["nominal"]) == 0.0 and ba["failed"] == "0" and ba["runs"] == "3"
-    assert ba["bracket_high"] == "[1, –]"  # passing up to the largest level, no failure
+    assert ba["bracket_high"] == "none up to 1"  # passing up to the largest level, no failure
     assert float(ba["coverage_mean"]) == 1.0
     assert float(ba["rel_rmse_max"]) > 3 and float(ba["rel_rmse_max_level"]) == 1.0
 

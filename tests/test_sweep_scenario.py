@@ -147,7 +147,8 @@ def test_bad_scenario_exits_2_and_leaves_the_results_folder_untouched(tmp_path, 
     (out / "keep.txt").write_text("precious")
     before = sorted((p.name, p.stat().st_mtime_ns) for p in out.iterdir())
     for bad in (GOOD.replace("seeds: 3", "seedz: 3"), GOOD.replace("- gt_replay", "- orbslam"),
-                "name: [unclosed", GOOD.replace("levels: [-2.0, 0.0, 2.0]", "levels: []")):
+                "name: [unclosed", GOOD.replace("levels: [-2.0, 0.0, 2.0]", "levels: []"),
+                GOOD.replace("id: synthetic/tunnel", "id: synthetic/tunel")):  # fails preflight
         code = main(["sweep", str(write(tmp_path, bad)), "--out", str(out)])
         err = capsys.readouterr().err
         assert code == 2

@@ -46,8 +46,11 @@ def _fmt(v: Any) -> str:
 
 
 def _bracket(b: tuple) -> str:
+    """``[last passing, first failing]``; ``none up to L`` when no level on that side fails."""
     if not b or all(x is None for x in b):
         return "–"
+    if b[1] is None:
+        return f"none up to {_fmt(b[0])}"
     return f"[{_fmt(b[0])}, {_fmt(b[1])}]"
 
 

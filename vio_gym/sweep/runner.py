@@ -25,7 +25,7 @@ from typing import IO
 from vio_gym.sweep.executors import open_executor
 from vio_gym.sweep.isolation import kill_live_runs, run_isolated
 from vio_gym.sweep.scenario import Scenario, scenario_summary
-from vio_gym.sweep.spec import RunRecord, RunSpec
+from vio_gym.sweep.spec import RunRecord, RunSpec, thaw
 from vio_gym.sweep.store import ResultStore
 
 
@@ -100,6 +100,39 @@ class Progress:
         print(line, file=self.stream, flush=True)
 
 
+def preflight(scenario: Scenario) -> None:
+    """Fail before any run (and before the results folder is touched) if a sequence
+    cannot be opened or a registered estimator is unavailable: one clear error instead
+    of thousands of errored runs."""
+    from vio_gym.errors import EstimatorError
+
+    names = {e for e, _, _ in scenario.estimators if ":" not in e}
+    if names:
+        from vio_gym.estimators import estimator_status
+
+        status = estimator_status()
+        for i, (name, _, _) in enumerate(scenario.estimators):
+            ok, why = status.get(name, (True, ""))
+            if name in names and not ok:
+                raise EstimatorError(f"estimator {name!r} is unavailable: {why}",
+                                     file=scenario.path, field=f"estimators[{i}].name")
+    from vio_gym.data.catalog import open_sequence
+    from vio_gym.errors import VioGymError
+
+    seen = set()
+    for i, (sid, options) in enumerate(scenario.sequences):
+        key = (sid, repr(sorted(options.items())))
+        if key in seen:
+            continue
+        seen.add(key)
+        try:
+            seq = open_sequence(sid, **thaw(options))
+        except VioGymError as exc:
+            raise type(exc)(f"sequence {sid!r} cannot be opened: {exc.message}",
+                            file=scenario.path, field=f"sequences[{i}]") from None
+        seq.close()
+
+
 def pending_runs(specs: list[RunSpec], statuses: dict[str, str], retry_failed: bool) -> list[RunSpec]:
     """The runs still to do: no record yet, or (with ``retry_failed``) not ok."""
     redo = {"failed", "error"} if retry_failed else set()
@@ -133,6 +166,7 @@ def run_sweep(
     t0 = time.monotonic()
     specs = scenario.expand()
     timeout = float(timeout or scenario.timeout)
+    preflight(scenario)
     out = Path(out)
     store = ResultStore(out, create=True)
     with store, store.lock():

@@ -524,7 +524,7 @@ def _table_entry(c: _Checker, table: Mapping, key: str) -> dict:
         if single:
             (arg,) = axes
             out["levels"] = axes[arg]
-            out["unit"] = t.get("unit") or units[arg]
+            out["unit"] = t.get("unit") or units[arg] or ("x: 10^x × nominal" if arg == "x" else arg)
         for k in ("nominal", "label", "description"):
             if k in t:
                 out[k] = t[k]
