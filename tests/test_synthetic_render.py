@@ -53,9 +53,9 @@ def test_block_matching_disparity_matches_raycast_depth(clean):
     assert np.median(err) < 0.2
 
 
-def test_known_points_project_where_the_calibration_says(clean):
-    """Points placed on the floor and the walls (known 3D positions) project, by
-    CameraCalibration.project, onto pixels whose ray-cast depth is the point's depth."""
+def _check_known_points(clean) -> int:
+    """Place points on the floor and walls; check that each projects (by the calibration)
+    onto a pixel whose ray-cast depth is the point's depth. Returns the number checked."""
     i = 10
     T_W_B = clean.pose(clean.frame_times[i])
     tun = clean.tunnel
@@ -89,7 +89,19 @@ def test_known_points_project_where_the_calibration_says(clean):
             zi = 1.0 / cv2.getRectSubPix(inv_depth, (1, 1), (float(u_), float(v_)))[0, 0]
             assert zi == pytest.approx(z, rel=1e-3)
             checked += 1
-    assert checked >= 15
+    return checked
+
+
+def test_known_points_project_where_the_calibration_says(clean):
+    assert _check_known_points(clean) >= 15
+
+
+def test_equidistant_rig_is_rendered_with_its_own_model():
+    seq = open_sequence("synthetic/tunnel", seed=0, duration=1.0, image_noise=False,
+                        distortion_model="equidistant", k1=-0.012, k2=0.002)
+    cam = seq.calibration.cameras[0]
+    assert cam.distortion_model == "equidistant" and cam.distortion == (-0.012, 0.002, 0.0, 0.0)
+    assert _check_known_points(seq) >= 15
 
 
 def test_distortion_is_in_the_pixels(clean):

@@ -27,6 +27,11 @@ class SynthParams:
     ``body_height`` above the floor, with a gait of ``gait_freq_min``..``gait_freq_max`` Hz
     (frequency grows with speed) giving vertical bob, lateral sway, roll and pitch.
 
+    Camera: ``width`` x ``height`` pinhole (``focal``, ``cx``, ``cy``) with distortion
+    ``distortion_model`` (``radtan``: coefficients ``k1 k2 0 0``; ``equidistant``, the
+    Alphasense factory model: ``k1 k2 0 0`` on the angle), stereo ``baseline`` along the
+    camera x axis, both cameras pitched down by ``camera_pitch_deg``.
+
     Light: a headlamp of relative power ``light_power`` at the rig with beam half-angle
     ``beam_deg``, ``ambient`` light, sensor ``read_noise`` and ``shot_noise`` (in linear
     full-scale units) and ``gain``.
@@ -69,6 +74,7 @@ class SynthParams:
     focal: float = 350.0
     cx: float = 357.6
     cy: float = 271.3
+    distortion_model: str = "radtan"
     k1: float = -0.045
     k2: float = 0.008
     baseline: float = 0.11
@@ -153,6 +159,7 @@ def _validate(p: SynthParams) -> None:
         ("light_power", p.light_power >= 0),
         ("gain", p.gain > 0),
         ("standstill", p.standstill >= 0),
+        ("distortion_model", p.distortion_model in ("radtan", "equidistant", "none")),
         # the rig must stay well inside the drift (bends cut corners by up to ~0.3 m)
         ("lateral_offset", p.lateral_offset + p.sway_amplitude < 0.6 * p.half_width - 0.3),
     ]

@@ -62,7 +62,8 @@ def rig_calibration(p: SynthParams, imu_noise_model: ImuCalibration | None = Non
         T_B_C = make_T(R_B_C, np.array([0.08, side * p.baseline / 2.0, 0.05]))
         cams.append(CameraCalibration(
             width=p.width, height=p.height, intrinsics=(p.focal, p.focal, p.cx, p.cy),
-            distortion_model="radtan", distortion=(p.k1, p.k2, 0.0, 0.0), T_B_C=T_B_C,
+            distortion_model=p.distortion_model,
+            distortion=() if p.distortion_model == "none" else (p.k1, p.k2, 0.0, 0.0), T_B_C=T_B_C,
             name=f"cam{i}"))
     imu = imu_noise_model or ImuCalibration(
         rate=p.imu_rate, gyro_noise_density=p.gyro_noise_density,
