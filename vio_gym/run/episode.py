@@ -161,17 +161,22 @@ def run_episode(
                 t0 = time.perf_counter()
                 try:
                     est = estimator.step(obs)
-                    if not isinstance(est, Estimate):
-                        est = Estimate.from_action(est)
-                    action = est.to_action()
                     diag = diagnostics_of(estimator)
-                    if diag is not None:
-                        action["diagnostics"] = diag
                 except Exception as exc:
                     agent_time.append(time.perf_counter() - t0)
                     crashed("step", exc)
                     break
+                # agent time: the estimator's step and diagnostics, not the conversion below
                 agent_time.append(time.perf_counter() - t0)
+                try:
+                    if not isinstance(est, Estimate):
+                        est = Estimate.from_action(est)
+                    action = est.to_action()
+                except Exception as exc:  # an invalid estimate is the estimator's failure
+                    crashed("step", exc)
+                    break
+                if diag is not None:
+                    action["diagnostics"] = diag
                 obs, _, terminated, truncated, info = env.step(action)
                 if terminated or truncated:
                     break
