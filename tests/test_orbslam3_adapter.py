@@ -1,0 +1,172 @@
+"""ORB-SLAM3 through pyorbslam3 in a worker process: states, trajectories, world jumps, exit().
+
+The default loop runs ORB-SLAM3 for real on a few seconds of a low-resolution synthetic
+tunnel with a small vocabulary built in the session. The accuracy tests on the default
+tunnel (60 s, 720x540, vio_gym's default vocabulary) are slow-marked.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+from vio_gym_adapters.orbslam3 import map_state, read_euroc_trajectory
+from vio_gym_adapters.orbslam3.segments import WorldJumpSegmenter, gyro_rotation
+
+from vio_gym.estimator import Status
+from vio_gym.geometry import inv_T, make_T, so3_exp
+from vio_gym.sweep.execute import execute_run
+from vio_gym.sweep.spec import RunSpec
+from vio_gym.trajectory import Trajectory
+
+pytest.importorskip("pyorbslam3")
+
+#: a half-resolution tunnel: cheap to render, still tracked by ORB-SLAM3
+SMALL = {"duration": 3.0, "width": 360, "height": 270, "focal": 175.0, "cx": 178.8, "cy": 135.65}
+
+
+@pytest.fixture(scope="session")
+def small_vocabulary(tmp_path_factory):
+    from vio_gym.vocabulary import VocabularySource, build_vocabulary
+
+    # the test episode's own frames (seed 0): already rendered for the runs, and enough for plumbing
+    source = VocabularySource(sequences=("synthetic/tunnel",), seeds=(0,), frames_per_sequence=5,
+                              sequence_options=tuple(SMALL.items()))
+    return build_vocabulary(source, k=8, levels=3, out=tmp_path_factory.mktemp("voc") / "small.txt")
+
+
+@pytest.mark.parametrize("state, valid, expected", [
+    ("OK", True, Status.OK), ("OK_KLT", True, Status.OK), ("OK", False, Status.LOST),
+    ("RECENTLY_LOST", True, Status.LOST), ("LOST", False, Status.LOST),
+    ("NOT_INITIALIZED", False, Status.NOT_INITIALIZED), ("NO_IMAGES_YET", False, Status.NOT_INITIALIZED),
+    ("SYSTEM_NOT_READY", False, Status.NOT_INITIALIZED),
+])
+def test_tracking_states_map_to_statuses(state, valid, expected):
+    assert map_state(state, valid) == expected
+
+
+def test_recently_lost_may_count_as_ok_when_asked():
+    assert map_state("RECENTLY_LOST", True, recently_lost="ok") == Status.OK
+
+
+def test_saved_euroc_trajectory_is_read_in_seconds_and_snapped_to_frames(tmp_path):
+    path = tmp_path / "f.txt"
+    # ORB-SLAM3 prints ns with few significant digits; a repeated stamp keeps the last row
+    path.write_text("50000012 1 2 3 0 0 0 1\n100000000.0 1 2 4 0 0 0.7071068 0.7071068\n"
+                    "100000000 1 2 5 0 0 0 1")
+    tr = read_euroc_trajectory(path, frame_times=np.array([0.0, 0.05, 0.1]))
+    np.testing.assert_array_equal(tr.t, [0.05, 0.1])
+    np.testing.assert_allclose(tr.positions, [[1, 2, 3], [1, 2, 5]])
+    assert len(read_euroc_trajectory(tmp_path / "missing.txt")) == 0
+
+
+def _walk(n: int = 60, dt: float = 0.05):
+    """A body walking a curve: poses, and gyro rows consistent with them."""
+    t = np.arange(n) * dt
+    yaw_rate = 0.3
+    T = np.array([make_T(so3_exp([0, 0, yaw_rate * ti]), [np.sin(ti), 0.8 * ti, 0.02 * np.sin(7 * ti)]) for ti in t])
+    ti = np.arange(0, t[-1] + 1e-9, 0.005)
+    imu = np.zeros((len(ti), 7))
+    imu[:, 0], imu[:, 3], imu[:, 6] = ti, yaw_rate, 9.81
+    return t, T, imu
+
+
+def test_world_jumps_are_cut_and_bridged_into_one_trajectory():
+    t, T, imu = _walk()
+    jump = make_T(so3_exp([0.0, 0.4, 1.2]), [3.0, -2.0, 0.5])  # ORB-SLAM3 redefines its world
+    live = np.array([Ti if k < 30 else jump @ Ti for k, Ti in enumerate(T)])
+    seg = WorldJumpSegmenter()
+    out = []
+    for k in range(len(t)):
+        seg.add_imu(imu[(imu[:, 0] > (t[k - 1] if k else -1)) & (imu[:, 0] <= t[k])])
+        out.append(seg.update(t[k], live[k]))
+    out = np.array(out)
+    assert [s.cause for s in seg.segments][0] == "start" and len(seg.segments) == 2
+    assert "jump" in seg.segments[1].cause and seg.segments[1].start == pytest.approx(t[30])
+    # one alignment now fits the whole trajectory: the output is the truth up to one transform
+    D = T[0] @ inv_T(out[0])
+    err = np.linalg.norm((D @ out)[:, :3, 3] - T[:, :3, 3], axis=1)
+    assert err.max() < 0.03  # the bridged step is predicted, not measured
+    # without segmenting, one alignment of the live poses is off by metres
+    assert np.linalg.norm((T[0] @ inv_T(live[0]) @ live)[:, :3, 3] - T[:, :3, 3], axis=1).max() > 1.0
+
+
+def test_smooth_motion_is_one_segment():
+    t, T, imu = _walk()
+    seg = WorldJumpSegmenter()
+    for k in range(len(t)):
+        seg.add_imu(imu[(imu[:, 0] > (t[k - 1] if k else -1)) & (imu[:, 0] <= t[k])])
+        seg.update(t[k], T[k])
+    assert len(seg.segments) == 1 and seg.segments[0].frames == len(t)
+
+
+def test_gyro_rotation_integrates_the_rate():
+    imu = np.zeros((11, 7))
+    imu[:, 0] = np.linspace(0, 0.1, 11)
+    imu[:, 3] = 1.0
+    R = gyro_rotation(imu, 0.0, 0.1)
+    assert math.degrees(math.acos((np.trace(R) - 1) / 2)) == pytest.approx(math.degrees(0.1), rel=1e-6)
+    assert gyro_rotation(imu, 1.0, 2.0) is None
+
+
+def _spec(vocabulary, **config) -> RunSpec:
+    return RunSpec(sequence="synthetic/tunnel", sequence_options=SMALL, estimator="orbslam3",
+                   estimator_config={"vocabulary": str(vocabulary), "timeout": 60, **config}, seed=0)
+
+
+def test_settings_that_make_orbslam3_exit_fail_the_run_and_the_next_run_runs(small_vocabulary):
+    broken = execute_run(_spec(small_vocabulary, settings_drop=["Viewer.KeyFrameSize"]))
+    assert broken.status in ("failed", "error")
+    assert "exited with code" in broken.reason and "Viewer.KeyFrameSize" in broken.reason
+    healthy = execute_run(_spec(small_vocabulary))
+    assert healthy.status in ("ok", "failed"), healthy.reason
+    assert healthy.reason is None or "estimator_error" not in healthy.reason
+    assert healthy.metrics["frames"] == 61
+    assert healthy.metrics["frames_ok"] > 30  # ORB-SLAM3 tracked the small tunnel
+
+
+def test_orbslam3_answers_through_vioenv_with_a_final_trajectory(small_vocabulary):
+    from vio_gym_adapters.orbslam3 import OrbSlam3
+
+    from vio_gym.env import VioEnv
+    from vio_gym.run import run_episode
+
+    env = VioEnv("synthetic/tunnel", sequence_options=SMALL)
+    est = OrbSlam3(vocabulary=small_vocabulary)
+    res = run_episode(env, est, seed=0)
+    assert res.exception is None
+    assert set(est.states) <= {"OK", "OK_KLT", "NOT_INITIALIZED", "NO_IMAGES_YET", "RECENTLY_LOST", "LOST"}
+    # the trajectory ORB-SLAM3 saved after shutdown (its largest map), on the frame clock
+    assert isinstance(res.final, Trajectory) and len(res.final) > 10
+    assert set(np.round(res.final.t, 6)) <= set(np.round(env.unwrapped.sequence.frame_times, 6))
+    est.close()  # idempotent after run_episode closed it
+    assert est.workdir is None
+
+
+def test_a_hung_worker_is_killed_at_the_timeout(small_vocabulary, tmp_path):
+    from vio_gym_adapters.orbslam3.process import OrbSlam3Died, SlamProcess
+
+    proc = SlamProcess(tmp_path, timeout=1.0)
+    try:
+        with pytest.raises(OrbSlam3Died, match="did not answer 'open' within 1 s"):
+            # ORB-SLAM3 reads its settings from /dev/zero forever: a hang, not a crash
+            proc.request("open", str(small_vocabulary), "/dev/zero", timeout=1.0)
+    finally:
+        proc.close(timeout=1.0)
+    assert not proc.alive
+
+
+@pytest.mark.slow
+def test_default_tunnel_final_ate_within_0_1_percent_and_focal_error_grows_it():
+    """The issue's acceptance numbers (see bench/bench_orbslam3.py for fps)."""
+    base = RunSpec(sequence="synthetic/tunnel", estimator="orbslam3", seed=0)
+    nominal = execute_run(base)
+    assert nominal.status == "ok", nominal.reason
+    from vio_gym.data import open_sequence
+
+    path = open_sequence("synthetic/tunnel").ground_truth.path_length()
+    assert nominal.metrics["final_ate_rmse"] <= 0.001 * path
+    focal = execute_run(RunSpec(sequence="synthetic/tunnel", estimator="orbslam3", seed=0,
+                                perturbations=({"name": "FocalLengthError", "scale": 1.05},)))
+    assert focal.metrics["final_ate_rmse"] > 5 * nominal.metrics["final_ate_rmse"]
