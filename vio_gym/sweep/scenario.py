@@ -60,6 +60,7 @@ from __future__ import annotations
 import difflib
 import fnmatch
 import importlib.util
+import itertools
 import re
 from collections.abc import Iterator, Mapping
 from dataclasses import dataclass, field
@@ -123,7 +124,7 @@ class Protocol:
                     yield {"parameter": par.name, "level": level}, stack
         elif self.kind == "grid":
             names = [a for a, _ in self.axes]
-            for values in _product([v for _, v in self.axes]):
+            for values in itertools.product(*(v for _, v in self.axes)):
                 point = dict(zip(names, values))
                 yield {"axes": point}, substitute(self.perturbation, point)
         else:
@@ -182,15 +183,6 @@ class Scenario:
                     if par.name == name:
                         return par
         return None
-
-
-def _product(lists: list[tuple[Any, ...]]) -> Iterator[tuple[Any, ...]]:
-    if not lists:
-        yield ()
-        return
-    for head in lists[0]:
-        for tail in _product(lists[1:]):
-            yield (head, *tail)
 
 
 def substitute(template: Any, values: Mapping[str, Any]) -> Any:
