@@ -11,6 +11,8 @@ import dataclasses
 from dataclasses import dataclass
 from typing import Any
 
+import numpy as np
+
 from vio_gym.errors import SequenceError
 
 
@@ -22,6 +24,9 @@ class SynthParams:
     (half-width ``half_width``, arch semi-axis ``arch_height`` centred ``arch_center`` above
     a flat floor), joined at bends of up to ``max_turn_deg`` per joint; ``bend_rate`` is the
     probability that a joint starts a bend.
+
+    A ventilation duct (a ribbed cylinder of radius ``duct_radius``) hangs along the
+    drift, ``duct_offset`` left of the axis at height ``duct_height``.
 
     Motion: a legged robot walking ``speed_min``..``speed_max`` m/s along the drift,
     ``body_height`` above the floor, with a gait of ``gait_freq_min``..``gait_freq_max`` Hz
@@ -45,6 +50,10 @@ class SynthParams:
     segment_max: float = 14.0
     max_turn_deg: float = 14.0
     bend_rate: float = 0.35
+    # ventilation duct under the roof (radius 0: none)
+    duct_radius: float = 0.28
+    duct_offset: float = 1.0
+    duct_height: float = 2.7
     # texture
     smooth_fraction: float = 0.25
     mesh_fraction: float = 0.15
@@ -107,6 +116,7 @@ PRESETS: dict[str, SynthParams] = {
     "winding": _BASE.replace(
         half_width=1.9, arch_height=2.3, max_turn_deg=20.0, bend_rate=0.75,
         segment_min=4.0, segment_max=9.0, lateral_offset=0.25,
+        duct_radius=0.25, duct_offset=0.7, duct_height=2.6,
     ),
     # the tunnel with a weak lamp: much less light, high gain, so much more noise
     "dark": _BASE.replace(light_power=0.1, ambient=0.0003, gain=3.0, read_noise=0.004,
@@ -139,6 +149,15 @@ def preset(name: str, **overrides: Any) -> SynthParams:
     return params
 
 
+def _duct_fits(p: SynthParams) -> bool:
+    """The duct lies inside the arch (with 5 cm to spare) and well above the rig."""
+    ang = np.linspace(0, 2 * np.pi, 64)
+    y = p.duct_offset + (p.duct_radius + 0.05) * np.cos(ang)
+    z = p.duct_height + (p.duct_radius + 0.05) * np.sin(ang)
+    inside = (y / p.half_width) ** 2 + ((z - p.arch_center) / p.arch_height) ** 2 < 1.0
+    return bool(np.all(inside) and p.duct_height - p.duct_radius > p.body_height + 0.8)
+
+
 def _validate(p: SynthParams) -> None:
     checks = [
         ("half_width", p.half_width > 0.5),
@@ -160,6 +179,7 @@ def _validate(p: SynthParams) -> None:
         ("gain", p.gain > 0),
         ("standstill", p.standstill >= 0),
         ("distortion_model", p.distortion_model in ("radtan", "equidistant", "none")),
+        ("duct_radius", p.duct_radius == 0 or _duct_fits(p)),
         # the rig must stay well inside the drift (bends cut corners by up to ~0.3 m)
         ("lateral_offset", p.lateral_offset + p.sway_amplitude < 0.6 * p.half_width - 0.3),
     ]

@@ -29,7 +29,7 @@ import numpy as np
 from vio_gym.calibration import CameraCalibration
 from vio_gym.data.synthetic.presets import SynthParams
 from vio_gym.data.synthetic.texture import ATLAS_WIDTH, LEVELS, TEXEL, band_heights
-from vio_gym.data.synthetic.tunnel import CAP, FLOOR, Tunnel
+from vio_gym.data.synthetic.tunnel import CAP, DUCT, FLOOR, Tunnel
 
 _R0_SQ = 0.25  # softening of the inverse-square law near the lamp (m^2)
 _LAMP_SCALE = 5.0  # irradiance at 1 m on the beam axis for light_power = 1
@@ -78,7 +78,7 @@ class Renderer:
         axis = np.asarray(lamp_axis_B, dtype=np.float64)
         self.lamp_axis_B = axis / np.linalg.norm(axis)
         self.vignette = (self.rays[2] ** 3).reshape(H, W).astype(_F32)
-        self.wall_rows, self.floor_rows = band_heights(params)
+        self.wall_rows, self.floor_rows, _ = band_heights(params)
         self.focal = 0.5 * (cam.intrinsics[0] + cam.intrinsics[1])
         border = np.zeros((H, W), dtype=np.uint8)
         border[[0, 1, -2, -1], :] = 1
@@ -122,6 +122,11 @@ class Renderer:
             tex_x[cap] = hits.y[cap] + _F32(7.3) * hits.seg[cap]
             tex_y[cap] = hits.z[cap]
         tex_y[floor] = hits.y[floor] + _F32(tun.W + (self.wall_rows - 8) * TEXEL)
+        duct = np.flatnonzero(hits.kind == DUCT)
+        if duct.size:
+            phi = np.arctan2(hits.z[duct] - _F32(tun.duct_z), hits.y[duct] - _F32(tun.duct_y))
+            tex_y[duct] = (phi + _F32(np.pi)) * _F32(tun.duct_r) + _F32(
+                (self.wall_rows + self.floor_rows - 8) * TEXEL)
         tex_x *= _F32(1.0 / TEXEL)
         tex_y *= _F32(1.0 / TEXEL)
         tex_y += _F32(8.0)

@@ -88,26 +88,43 @@ def _voronoi(rng, shape, n_points, scale=2, margin=48) -> tuple[np.ndarray, np.n
     return val_full, edge_full
 
 
-def band_heights(params: SynthParams) -> tuple[int, int]:
-    """Texel rows of the wall band and of the floor band."""
-    from vio_gym.data.synthetic.tunnel import Tunnel  # noqa: F401  (geometry formulas)
-
+def band_heights(params: SynthParams) -> tuple[int, int, int]:
+    """Texel rows of the wall band, the floor band and the duct band."""
     W, Hs, zc = params.half_width, params.arch_height, params.arch_center
     theta_floor = -np.arcsin(min(1.0, zc / Hs))
     arch_len = (np.pi - 2 * theta_floor) * np.sqrt((W**2 + Hs**2) / 2.0)
     wall = int(np.ceil(max(arch_len, zc + Hs) / TEXEL)) + 16
     floor = int(np.ceil(2 * W / TEXEL)) + 16
-    return wall, floor
+    duct = int(np.ceil(2 * np.pi * params.duct_radius / TEXEL)) + 16
+    return wall, floor, duct
 
 
 def make_atlas(params: SynthParams, rng: np.random.Generator) -> np.ndarray:
-    """The uint8 albedo atlas (rows: wall band then floor band; columns: along the drift)."""
-    hw, hf = band_heights(params)
+    """The uint8 albedo atlas (rows: wall, floor and duct bands; columns: along the drift)."""
+    hw, hf, hd = band_heights(params)
     W = ATLAS_WIDTH
     wall = _rock(rng, (hw, W), params)
     floor = _gravel(rng, (hf, W), params)
-    atlas = np.concatenate([wall, floor], axis=0)
+    duct = _duct(rng, (hd, W))
+    atlas = np.concatenate([wall, floor, duct], axis=0)
     return np.clip(atlas * 255.0, 0, 255).astype(np.uint8)
+
+
+def _duct(rng, shape) -> np.ndarray:
+    """Ribbed flexible ventilation duct: rings every 25 cm (a repetitive pattern), a seam,
+    dust streaks."""
+    h, w = shape
+    f32 = np.float32
+    xs = np.arange(w, dtype=f32)[None, :]
+    rows = np.arange(h, dtype=f32)[:, None]
+    rib = np.cos(xs * f32(2 * np.pi / 50.0)) ** 8  # 50 texels = 25 cm
+    albedo = f32(0.62) - f32(0.18) * rib + f32(0.0) * rows
+    albedo += f32(0.03) * _noise(rng, shape, 24)
+    albedo -= f32(0.08) * np.clip(_noise(rng, shape, 200), 0.0, None)
+    seam = np.abs(rows - f32(0.8 * h)) < 2
+    albedo = np.where(seam, albedo - f32(0.15), albedo)
+    np.clip(albedo, 0.05, 0.9, out=albedo)
+    return albedo.astype(f32)
 
 
 def _rock(rng, shape, params: SynthParams) -> np.ndarray:
@@ -196,7 +213,7 @@ def pyramid(atlas: np.ndarray, levels: int = LEVELS) -> list[np.ndarray]:
     return out
 
 
-_ATLAS_VERSION = 4
+_ATLAS_VERSION = 5
 
 
 @functools.lru_cache(maxsize=4)
@@ -211,13 +228,13 @@ def atlas_pyramid(params: SynthParams, seed: int) -> list[np.ndarray]:
     fields = {k: getattr(params, k) for k in _TEXTURE_FIELDS}
     key = cache_key({"v": _ATLAS_VERSION, "seed": int(seed), "fields": fields,
                      "width": ATLAS_WIDTH, "texel": TEXEL})
-    hw, hf = band_heights(params)
+    rows = sum(band_heights(params))
 
     def make(_: int) -> np.ndarray:
         return make_atlas(params, np.random.default_rng([int(seed), 6]))
 
     try:
-        cache = FrameCache("synthetic-texture", key, shape=(hw + hf, ATLAS_WIDTH), dtype=np.uint8,
+        cache = FrameCache("synthetic-texture", key, shape=(rows, ATLAS_WIDTH), dtype=np.uint8,
                            count=1, meta={"seed": int(seed), "fields": fields})
         atlas = np.array(cache.get_or_compute(0, make))
         cache.close()
@@ -226,4 +243,5 @@ def atlas_pyramid(params: SynthParams, seed: int) -> list[np.ndarray]:
     return pyramid(atlas)
 
 
-_TEXTURE_FIELDS = ("half_width", "arch_height", "arch_center", "smooth_fraction", "mesh_fraction")
+_TEXTURE_FIELDS = ("half_width", "arch_height", "arch_center", "smooth_fraction", "mesh_fraction",
+                   "duct_radius")

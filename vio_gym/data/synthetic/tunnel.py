@@ -21,14 +21,14 @@ import numpy as np
 from vio_gym.data.synthetic.presets import SynthParams
 
 #: Hit kinds returned by :meth:`Tunnel.cast`.
-WALL, FLOOR, CAP = 0, 1, 2
+WALL, FLOOR, CAP, DUCT = 0, 1, 2, 3
 _EPS = 1e-4
 
 
 @dataclass(frozen=True, eq=False)
 class Hits:
     """Ray-cast result per ray: distance ``t`` (m, along the unit ray), segment index,
-    kind (WALL / FLOOR / CAP) and the hit point in the segment's local coordinates."""
+    kind (WALL / FLOOR / CAP / DUCT) and the hit point in the segment's local coordinates."""
 
     t: np.ndarray
     seg: np.ndarray
@@ -66,6 +66,10 @@ class Tunnel:
         self.arch_radius = float(np.sqrt((self.W**2 + self.Hs**2) / 2.0))
         self.arch_length = (np.pi - 2.0 * self.theta_floor) * self.arch_radius
         self.tex_offset = np.zeros(n)
+        # ventilation duct hanging under the roof (radius 0: none)
+        self.duct_r = float(params.duct_radius)
+        self.duct_y = float(params.duct_offset)
+        self.duct_z = float(params.duct_height)
 
     # -- construction ---------------------------------------------------------------
     @classmethod
@@ -214,11 +218,20 @@ class Tunnel:
                 floor_hit = t_floor <= t_exit
                 np.minimum(t_exit, t_floor, out=t_exit)
                 kind[floor_hit] = FLOOR
+                final = floor_hit
+                if self.duct_r > 0:
+                    duct = self._duct_hits(j, ox, oy, oz, ax, ay, az, du, dl, t_exit)
+                    if duct is not None:
+                        sel, t_d = duct
+                        t_exit[sel] = t_d
+                        kind[sel] = DUCT
+                        final = final.copy()
+                        final[sel] = True
                 u_hit = u0 + t_exit * du
                 y_hit = y0 + t_exit * dl
                 cont = np.zeros(t_exit.shape, dtype=bool)
                 if step < max_steps - 1:
-                    live = ~floor_hit
+                    live = ~final
                     live &= t_exit < max_range
                     for k, near in ((j + 1, u_hit > f32(self.umax[j] - reach)),
                                     (j - 1, u_hit < f32(self.umin[j] + reach))):
@@ -250,6 +263,37 @@ class Tunnel:
         pz = f32(oz) + t_out * dz
         return Hits(t_out, seg_out, kind_out, u_out, y_out, pz)
 
+    def _duct_hits(self, j, ox, oy, oz, ax, ay, az, du, dl, t_exit):
+        """Rays of a group that hit segment j's duct before leaving the segment: their
+        indices and hit distances (or None). The duct is the cylinder
+        ``(y - duct_y)^2 + (z - duct_z)^2 = duct_r^2`` along the segment."""
+        f32 = np.float32
+        Tx, Ty = self.T[j]
+        Ax, Ay = self.A[j]
+        py = f32((oy - Ay) * Tx - (ox - Ax) * Ty - self.duct_y)
+        pz = f32(oz - self.duct_z)
+        c = float(py) ** 2 + float(pz) ** 2 - self.duct_r**2
+        if c <= 0:  # the camera inside the duct cannot happen; be safe
+            return None
+        b = dl * py
+        b += az * pz
+        cand = np.flatnonzero(b < 0)  # moving toward the duct axis
+        if cand.size == 0:
+            return None
+        dlc, azc, bc = dl[cand], az[cand], b[cand]
+        a = dlc * dlc + azc * azc
+        disc = bc * bc - a * f32(c)
+        ok = disc > 0
+        t_d = (-bc - np.sqrt(np.maximum(disc, 0.0))) / np.maximum(a, f32(1e-12))
+        ok &= t_d < t_exit[cand]
+        # the hit must lie on this segment's piece of duct
+        u0 = f32((ox - Ax) * Tx + (oy - Ay) * Ty)
+        u_d = u0 + t_d * du[cand]
+        ok &= (u_d >= f32(self.umin[j])) & (u_d <= f32(self.umax[j]))
+        if not ok.any():
+            return None
+        return cand[ok], t_d[ok]
+
     def _inside_along(self, k: int, ox: float, oy: float, oz: float, ax, ay, az, t) -> np.ndarray:
         """Whether the points ``origin + t * (ax, ay, az)`` lie strictly inside segment k."""
         f32 = np.float32
@@ -280,6 +324,12 @@ class Tunnel:
         nx[floor] = 0.0
         ny[floor] = 0.0
         nz[floor] = 1.0
+        duct = np.flatnonzero(hits.kind == DUCT)
+        if duct.size:
+            gy = (hits.y[duct] - f32(self.duct_y))
+            nx[duct] = -Ty[duct] * gy
+            ny[duct] = Tx[duct] * gy
+            nz[duct] = hits.z[duct] - f32(self.duct_z)
         cap = np.flatnonzero(hits.kind == CAP)
         if cap.size:
             # an end plane faces back into its segment
