@@ -103,19 +103,25 @@ def test_frame_cache_is_shared_reused_and_read_only(tmp_path):
     assert d._cache.dir != entry and len(d) == len(seq) - 2
 
 
-def test_uncompressed_ros1_frames_are_zero_copy_views_of_the_bag(tmp_path):
+@pytest.mark.parametrize("kw", [dict(ros_version=1), dict(ros_version=2, storage="mcap")])
+def test_uncompressed_frames_are_zero_copy_views_of_the_bag(tmp_path, kw):
     seq = tiny_sequence()
-    export_bag(seq, tmp_path / "p.bag")
-    a = BagSequence(tmp_path / "p.bag")
+    path = tmp_path / ("p.bag" if kw["ros_version"] == 1 else "p")
+    export_bag(seq, path, **kw)
+    a = BagSequence(path)
     assert a._direct is not None and a._cache is None  # no second copy of the pixels on disk
     img = a.images(4)[1]
     assert not img.flags.writeable
     np.testing.assert_array_equal(img, seq.images(4)[1])
-    b = BagSequence(tmp_path / "p.bag")  # index reused from the cache
+    b = BagSequence(path)  # index reused from the cache
     assert b._direct is not None
     assert_same_sequence(seq, b)
     a.close()
     b.close()
+    w = BagSequence(path, start=seq.frame_times[3], end=seq.frame_times[8], cache=True)
+    assert w._direct is not None
+    np.testing.assert_array_equal(w.images(0)[0], seq.images(3)[0])
+    assert len(w) == 6
 
 
 def test_split_bags_read_as_one(tmp_path):

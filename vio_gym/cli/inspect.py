@@ -13,6 +13,25 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--json", action="store_true", help="print JSON instead of a table")
 
 
+def _rate(info, duration: float) -> float | None:
+    """Messages per second of a topic: from the record times of ROS 1's index when
+    rosbags has it (exact), else the count over the bag's duration (a lower bound)."""
+    times = []
+    for c in info.connections:
+        index = getattr(c.owner, "indexes", None)
+        if not isinstance(index, dict) or c.id not in index:
+            times = None
+            break
+        entries = index[c.id]
+        if entries:
+            times += [entries[0].time, entries[-1].time]
+    if times and info.msgcount > 1 and max(times) > min(times):
+        return round((info.msgcount - 1) / ((max(times) - min(times)) / 1e9), 2)
+    if duration and info.msgcount > 1:
+        return round(info.msgcount / duration, 2)
+    return None
+
+
 def inspect_bag(paths_spec) -> dict:
     """Summary of a bag: ``{"paths", "duration", "topics": [...], "proposed": map|None, "notes"}``."""
     from vio_gym.data.rosbag.messages import IMAGE_TYPES, decode_image
@@ -28,7 +47,7 @@ def inspect_bag(paths_spec) -> dict:
         rows = []
         for name, info in sorted(reader.topics.items()):
             row = {"topic": name, "type": info.msgtype, "count": info.msgcount,
-                   "rate_hz": round(info.msgcount / duration, 2) if duration and info.msgcount > 1 else None}
+                   "rate_hz": _rate(info, duration)}
             if info.msgtype in IMAGE_TYPES and info.msgcount:
                 try:
                     for conn, _t, raw in reader.messages(connections=info.connections):
@@ -48,7 +67,7 @@ def inspect_bag(paths_spec) -> dict:
         types = {r["topic"]: r["type"] for r in rows}
         proposed, notes = propose_topic_map(types)
         presets = [k for k, tm in PRESETS.items() if all(
-            t in types for t in (tm.cam0, tm.cam1, tm.imu) if t)]
+            t in types or f"{t}/compressed" in types for t in (tm.cam0, tm.cam1, tm.imu) if t)]
         return {"paths": [str(p) for p in paths], "duration": round(duration, 3),
                 "messages": reader.message_count, "topics": rows,
                 "proposed": proposed.to_dict() if proposed else None,

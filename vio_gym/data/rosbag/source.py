@@ -306,7 +306,8 @@ class BagSequence(Sequence):
             # uncompressed ROS 1 bag: the bag is the frame store; the cache keeps the index
             holder = FrameCache("bag-direct", cache_key(key_src), shape=(1,), dtype=np.uint8, count=1,
                                 meta={"paths": [str(p) for p in self._paths]})
-            direct = DirectFrames(self._paths, self._record_window()[0])
+            direct = DirectFrames(self._reader, self._record_window()[0],
+                                  [t for t in (self._resolved.cam0, self._resolved.cam1) if t])
             index = holder.load_arrays("index")
             if index is None or "locs" not in index:
                 try:
@@ -475,7 +476,7 @@ class BagSequence(Sequence):
                 if not checked[r]:
                     self._decode(msg, mt, r)  # size check once per camera
                     checked[r] = True
-                item = (rec, t, direct.locate(conn, raw, msg))
+                item = (rec, t, direct.locate(conn, raw, msg, rec))
             else:
                 if not checked[r]:
                     self._decode(msg, mt, r)  # size check once per camera
