@@ -104,3 +104,28 @@ def test_calibration_errors_in_the_belief_increase_the_error():
         rot = rot.with_camera(i, cam.replace(T_B_C=dR @ cam.T_B_C))
     assert _perturbed_error(focal) > 1.5 * nominal
     assert _perturbed_error(rot) > 1.5 * nominal
+
+
+def test_corrupt_imu_is_ignored_and_divergence_reports_lost_then_initialises_again():
+    est = SlidingWindow()
+    calib = scene.calibration()
+    est.reset(calib, seed=0)
+    motion = scene.Motion()
+    P = scene.landmarks(length=30.0)
+    imu = motion.imu(0.0, 4.0)
+    statuses = []
+    t_prev = -1.0
+    for t in np.arange(0.0, 3.5, 0.05):
+        rows = imu[(imu[:, 0] > t_prev) & (imu[:, 0] <= t + 1e-9)].copy()
+        if abs(t - 1.5) < 1e-9:
+            rows[:, 4:7] = 1e5  # a burst no body survives: the state diverges
+        if abs(t - 1.2) < 1e-9:
+            rows[:, 1:4] = np.nan  # corrupt samples: dropped
+        feats = scene.frame_features(float(t), calib, make_T(motion.R(t), motion.p(t)), P)
+        statuses.append((t, est.process(float(t), rows, feats).status))
+        t_prev = t
+    at = dict((round(t, 2), s) for t, s in statuses)
+    assert at[1.2] == Status.OK and at[1.4] == Status.OK
+    assert at[1.5] == Status.LOST
+    assert at[1.55] == Status.NOT_INITIALIZED
+    assert statuses[-1][1] == Status.OK

@@ -53,6 +53,8 @@ class SlidingWindowConfig:
         min_tracked: fewer inlier landmarks than this in a frame is a visual failure.
         lost_after: visual failures for longer than this (s) report LOST and restart
             the window from the IMU-propagated state.
+        max_speed: a non-finite state or one faster than this (m/s) is divergence:
+            LOST, and the estimator initialises again.
 
     single_thread: run linear algebra on one BLAS thread (the window's matrices are
         small; threaded BLAS is 10-40x slower on them on a loaded machine).
@@ -86,6 +88,7 @@ class SlidingWindowConfig:
 
     min_tracked: int = 8
     lost_after: float = 0.5
+    max_speed: float = 30.0
 
     single_thread: bool = True
     tracker: TrackerConfig = field(default_factory=TrackerConfig)

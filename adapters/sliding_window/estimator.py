@@ -173,6 +173,7 @@ class SlidingWindow:
         return self._threads.limit(limits=1, user_api="blas")
 
     def _process(self, t: float, imu: np.ndarray, feats: FrameFeatures) -> Estimate:
+        imu = imu[np.all(np.isfinite(imu), axis=1)]  # a corrupt sample carries nothing
         self._append_imu(imu)
         if not self._initialized:
             self._initializer.add_imu(imu)
@@ -181,6 +182,8 @@ class SlidingWindow:
             return self._initialize(t, feats)
         self._preintegrate(t_prev, t)
         predicted = self._predict()
+        if not _plausible(predicted, self.config.max_speed):
+            return self._diverged()
         state, inliers = self._track(predicted, feats)
         if inliers < self.config.min_tracked:
             return self._visual_failure(t, predicted, feats)
@@ -192,8 +195,20 @@ class SlidingWindow:
             if len(self._states) > self.config.window_size:
                 self._marginalize()
             self._current = self._states[-1]
+        if not _plausible(self._current, self.config.max_speed):
+            return self._diverged()
         self._status = Status.OK
         return Estimate(self._current.T_W_B, Status.OK)
+
+    def _diverged(self) -> Estimate:
+        """A non-finite or implausible state: report LOST and initialise again."""
+        self._status = Status.LOST
+        self._initialized = False
+        self._initializer.reset()
+        self._states, self._keys, self._features, self._imu_factors = [], [], [], []
+        self._landmarks, self._prior, self._current = {}, None, None
+        self._imu = np.zeros((0, 7))
+        return Estimate.lost()
 
     # -- initialisation -------------------------------------------------------------------
     def _initialize(self, t: float, feats: FrameFeatures) -> Estimate:
@@ -314,6 +329,8 @@ class SlidingWindow:
 
     def _visual_failure(self, t: float, predicted: KeyframeState, feats: FrameFeatures) -> Estimate:
         """Too few landmarks: coast on the IMU briefly, then report LOST and restart."""
+        if not _plausible(predicted, self.config.max_speed):
+            return self._diverged()
         self._current = predicted
         if t - self._last_visual_ok <= self.config.lost_after and self._status == Status.OK:
             if t - self._states[-1].t >= self.config.keyframe_max_interval:
@@ -486,6 +503,11 @@ class SlidingWindow:
         self._states.pop(0)
         self._features.pop(0)
         self._imu_factors.pop(0)
+
+
+def _plausible(state: KeyframeState, max_speed: float) -> bool:
+    arrays = (state.R, state.p, state.v, state.bg, state.ba)
+    return all(np.all(np.isfinite(a)) for a in arrays) and float(np.linalg.norm(state.v)) < max_speed
 
 
 __all__ = ["SlidingWindow", "hessian_diagnostics"]
