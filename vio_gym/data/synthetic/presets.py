@@ -75,8 +75,8 @@ class SynthParams:
     beam_deg: float = 38.0
     ambient: float = 0.004
     gain: float = 1.0
-    read_noise: float = 0.0015
-    shot_noise: float = 0.0008
+    read_noise: float = 0.0012
+    shot_noise: float = 0.0005
     # camera (Alphasense-like)
     width: int = 720
     height: int = 540
@@ -118,9 +118,9 @@ PRESETS: dict[str, SynthParams] = {
         segment_min=4.0, segment_max=9.0, lateral_offset=0.25,
         duct_radius=0.25, duct_offset=0.7, duct_height=2.6,
     ),
-    # the tunnel with a weak lamp: much less light, high gain, so much more noise
-    "dark": _BASE.replace(light_power=0.1, ambient=0.0003, gain=3.0, read_noise=0.004,
-                          shot_noise=0.0015),
+    # the tunnel with a weak lamp: 8x less light, 3x gain (same sensor: SNR ~3x lower,
+    # output noise ~2x higher)
+    "dark": _BASE.replace(light_power=0.12, ambient=0.0003, gain=3.0, read_noise=0.0015),
 }
 
 PARAM_NAMES = frozenset(f.name for f in dataclasses.fields(SynthParams))
