@@ -50,7 +50,9 @@ def test_example_runs_an_episode_from_the_cli(tmp_path):
 
     folder = export_euroc(tiny_sequence(frames=30), tmp_path / "tiny_euroc")
     listed = _cli("list", "estimators")
-    assert listed.returncode == 0 and "strapdown" in listed.stdout
+    assert listed.returncode == 0
+    line = next(ln for ln in listed.stdout.splitlines() if ln.startswith("strapdown"))
+    assert "plug-in vio-gym-example-adapter" in line and "available" in line
     run = _cli("run", "strapdown", f"euroc:{folder}")
     assert run.returncode == 0, run.stderr
     assert "estimator  strapdown (Strapdown)" in run.stdout

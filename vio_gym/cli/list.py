@@ -26,10 +26,16 @@ def run(args: argparse.Namespace) -> int:
         for env_id in registered_ids():
             print(f"{env_id:36s} {gymnasium.registry[env_id].kwargs.get('sequence', '')}")
     elif args.what == "estimators":
-        from vio_gym.estimators import estimator_status
+        from importlib import metadata
 
+        from vio_gym.estimators import GROUP, estimator_status
+
+        # built-in (shipped with vio-gym) or the plug-in distribution that registered it
+        origin = {ep.name: getattr(ep.dist, "name", None) or "?" for ep in metadata.entry_points(group=GROUP)}
         for name, (ok, why) in estimator_status().items():
-            print(f"{name:18s} {'available' if ok else 'unavailable'}{': ' + why if why else ''}")
+            src = origin.get(name, "in-process")
+            src = "built-in" if src == "vio-gym" else f"plug-in {src}" if src != "in-process" else src
+            print(f"{name:18s} {src:34s} {'available' if ok else 'unavailable'}{': ' + why if why else ''}")
     else:
         from vio_gym.data import list_sequences
 
