@@ -48,7 +48,7 @@ def main() -> int:
 
         def render_all(exact: bool) -> float:
             t = clock()
-            for k, (i, T) in enumerate(zip(idx, poses)):
+            for i, T in zip(idx, poses):
                 for c, r in enumerate(renderers):
                     r.render(T, np.random.default_rng([0, 4, int(i), c]), exact=exact)
             return clock() - t

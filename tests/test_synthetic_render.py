@@ -70,7 +70,7 @@ def _check_known_points(clean) -> int:
             pts.append([xy[0], xy[1], 0.0])
         # on the arch at half height, both walls: solve (y/W)^2 + ((z-zc)/H)^2 = 1
         z = 1.6
-        yw = tun.W * np.sqrt(1 - ((z - tun.zc) / tun.Hs) ** 2)
+        yw = tun.Wseg[seg] * np.sqrt(1 - ((z - tun.zc) / tun.Hseg[seg]) ** 2)
         off = np.dot(base - A, N)
         for side in (-1, 1):
             xy = base + (side * yw - off) * N

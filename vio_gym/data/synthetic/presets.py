@@ -23,7 +23,9 @@ class SynthParams:
     Geometry: the tunnel is a chain of straight drifts of an elliptic-arch cross-section
     (half-width ``half_width``, arch semi-axis ``arch_height`` centred ``arch_center`` above
     a flat floor), joined at bends of up to ``max_turn_deg`` per joint; ``bend_rate`` is the
-    probability that a joint starts a bend.
+    probability that a joint starts a bend. Each drift's width and arch height vary by up
+    to ``profile_variation`` (a fraction) around the nominal ones, which leaves steps in the
+    rock at the joints.
 
     A ventilation duct (a ribbed cylinder of radius ``duct_radius``) hangs along the
     drift, ``duct_offset`` left of the axis at height ``duct_height``.
@@ -50,6 +52,7 @@ class SynthParams:
     segment_max: float = 14.0
     max_turn_deg: float = 14.0
     bend_rate: float = 0.35
+    profile_variation: float = 0.06
     # ventilation duct under the roof (radius 0: none)
     duct_radius: float = 0.28
     duct_offset: float = 1.0
@@ -154,7 +157,8 @@ def _duct_fits(p: SynthParams) -> bool:
     ang = np.linspace(0, 2 * np.pi, 64)
     y = p.duct_offset + (p.duct_radius + 0.05) * np.cos(ang)
     z = p.duct_height + (p.duct_radius + 0.05) * np.sin(ang)
-    inside = (y / p.half_width) ** 2 + ((z - p.arch_center) / p.arch_height) ** 2 < 1.0
+    shrink = 1.0 - p.profile_variation  # the smallest cross-section of any segment
+    inside = (y / (shrink * p.half_width)) ** 2 + ((z - p.arch_center) / (shrink * p.arch_height)) ** 2 < 1.0
     return bool(np.all(inside) and p.duct_height - p.duct_radius > p.body_height + 0.8)
 
 
@@ -181,7 +185,9 @@ def _validate(p: SynthParams) -> None:
         ("distortion_model", p.distortion_model in ("radtan", "equidistant", "none")),
         ("duct_radius", p.duct_radius == 0 or _duct_fits(p)),
         # the rig must stay well inside the drift (bends cut corners by up to ~0.3 m)
-        ("lateral_offset", p.lateral_offset + p.sway_amplitude < 0.6 * p.half_width - 0.3),
+        ("lateral_offset", p.lateral_offset + p.sway_amplitude
+         < 0.6 * (1.0 - p.profile_variation) * p.half_width - 0.3),
+        ("profile_variation", 0 <= p.profile_variation <= 0.2),
     ]
     for name, ok in checks:
         if not ok:

@@ -110,18 +110,20 @@ class Renderer:
         floor = hits.kind == FLOOR
         cap = hits.kind == CAP
         # texture coordinates (texels)
-        theta = np.arctan2((hits.z - _F32(tun.zc)) * _F32(1.0 / tun.Hs), hits.y * _F32(1.0 / tun.W))
+        seg = hits.seg
+        theta = np.arctan2((hits.z - _F32(tun.zc)) * (1.0 / tun.Hseg).astype(_F32)[seg],
+                           hits.y * (1.0 / tun.Wseg).astype(_F32)[seg])
         theta[theta < -0.5 * np.pi] += _F32(2.0 * np.pi)
         # along the drift: the segment's own start in the atlas (wrapped to the atlas
         # period here so float32 keeps sub-texel precision)
         start = np.mod(tun.tex_offset, ATLAS_WIDTH * TEXEL).astype(_F32)
         tex_x = start[hits.seg]
         tex_x += hits.u
-        tex_y = (theta - _F32(tun.theta_floor)) * _F32(tun.arch_radius)
+        tex_y = (theta - tun.theta_floor.astype(_F32)[seg]) * tun.arch_radius.astype(_F32)[seg]
         if np.any(cap):
             tex_x[cap] = hits.y[cap] + _F32(7.3) * hits.seg[cap]
             tex_y[cap] = hits.z[cap]
-        tex_y[floor] = hits.y[floor] + _F32(tun.W + (self.wall_rows - 8) * TEXEL)
+        tex_y[floor] = hits.y[floor] + (tun.Wseg.astype(_F32) + _F32((self.wall_rows - 8) * TEXEL))[seg[floor]]
         duct = np.flatnonzero(hits.kind == DUCT)
         if duct.size:
             phi = np.arctan2(hits.z[duct] - _F32(tun.duct_z), hits.y[duct] - _F32(tun.duct_y))

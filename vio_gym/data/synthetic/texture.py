@@ -90,7 +90,8 @@ def _voronoi(rng, shape, n_points, scale=2, margin=48) -> tuple[np.ndarray, np.n
 
 def band_heights(params: SynthParams) -> tuple[int, int, int]:
     """Texel rows of the wall band, the floor band and the duct band."""
-    W, Hs, zc = params.half_width, params.arch_height, params.arch_center
+    grow = 1.0 + params.profile_variation  # the largest cross-section of any segment
+    W, Hs, zc = params.half_width * grow, params.arch_height * grow, params.arch_center
     theta_floor = -np.arcsin(min(1.0, zc / Hs))
     arch_len = (np.pi - 2 * theta_floor) * np.sqrt((W**2 + Hs**2) / 2.0)
     wall = int(np.ceil(max(arch_len, zc + Hs) / TEXEL)) + 16
@@ -244,4 +245,4 @@ def atlas_pyramid(params: SynthParams, seed: int) -> list[np.ndarray]:
 
 
 _TEXTURE_FIELDS = ("half_width", "arch_height", "arch_center", "smooth_fraction", "mesh_fraction",
-                   "duct_radius")
+                   "duct_radius", "profile_variation")

@@ -42,9 +42,9 @@ class Tunnel:
     """The drift's geometry; build with :meth:`generate`."""
 
     def __init__(self, A: np.ndarray, heading: np.ndarray, length: np.ndarray,
-                 turn: np.ndarray, params: SynthParams) -> None:
+                 turn: np.ndarray, params: SynthParams, profile: np.ndarray | None = None) -> None:
         self.params = params
-        self.W = float(params.half_width)
+        self.W = float(params.half_width)  # nominal values; per segment: Wseg, Hseg
         self.Hs = float(params.arch_height)
         self.zc = float(params.arch_center)
         self.A = np.asarray(A, dtype=np.float64)
@@ -53,17 +53,23 @@ class Tunnel:
         self.T = np.stack([np.cos(self.heading), np.sin(self.heading)], axis=1)
         self.N = np.stack([-np.sin(self.heading), np.cos(self.heading)], axis=1)
         n = len(self.length)
+        prof = np.ones((n, 2)) if profile is None else np.asarray(profile, dtype=np.float64).reshape(n, 2)
+        self.Wseg = self.W * prof[:, 0]
+        self.Hseg = self.Hs * prof[:, 1]
         # turn[i] is the heading change at the joint between segment i and i+1 (n-1 values)
-        ext = self.W * np.tan(np.abs(np.asarray(turn, dtype=np.float64)) / 2.0) + 0.01
+        w_joint = np.maximum(self.Wseg[:-1], self.Wseg[1:])
+        ext = w_joint * np.tan(np.abs(np.asarray(turn, dtype=np.float64)) / 2.0) + 0.01
         self.umin = np.zeros(n)
         self.umax = self.length.copy()
         self.umin[1:] -= ext
         self.umax[:-1] += ext
         self.s0 = np.concatenate([[0.0], np.cumsum(self.length)[:-1]])
-        # floor half-width (where the arch meets the floor)
-        self.floor_half_width = self.W * np.sqrt(max(0.0, 1.0 - (self.zc / self.Hs) ** 2))
-        self.theta_floor = -np.arcsin(min(1.0, self.zc / self.Hs))
-        self.arch_radius = float(np.sqrt((self.W**2 + self.Hs**2) / 2.0))
+        # per segment: floor half-width (where the arch meets the floor), the arch angle at
+        # the floor, and the radius / length used for the texture's arch coordinate
+        ratio = np.minimum(1.0, self.zc / self.Hseg)
+        self.floor_half_width = self.Wseg * np.sqrt(1.0 - ratio**2)
+        self.theta_floor = -np.arcsin(ratio)
+        self.arch_radius = np.sqrt((self.Wseg**2 + self.Hseg**2) / 2.0)
         self.arch_length = (np.pi - 2.0 * self.theta_floor) * self.arch_radius
         self.tex_offset = np.zeros(n)
         # ventilation duct hanging under the roof (radius 0: none)
@@ -86,6 +92,7 @@ class Tunnel:
         max_turn = np.deg2rad(params.max_turn_deg)
         bend_left = 0
         bend_sign = 1.0
+        profile = [(1.0, 1.0)]
         while total < length:
             if bend_left > 0:
                 angle = bend_sign * max_turn * rng.uniform(0.6, 1.0)
@@ -101,7 +108,9 @@ class Tunnel:
             else:
                 angle = float(np.clip(rng.normal(0.0, max_turn / 5.0), -max_turn, max_turn)) if max_turn > 0 else 0.0
                 seg_len = rng.uniform(params.segment_min, params.segment_max)
-            # consume the draws even when unused so presets differ only where they should
+            # the cross-section varies a little from drift to drift (overbreak)
+            v = params.profile_variation
+            profile.append((1.0 + v * rng.uniform(-1, 1), 1.0 + v * rng.uniform(-1, 1)))
             turns.append(float(angle))
             heading.append(heading[-1] + float(angle))
             lengths.append(float(seg_len))
@@ -112,7 +121,7 @@ class Tunnel:
         A[0] = (-start_back, 0.0)
         for i in range(1, len(L)):
             A[i] = A[i - 1] + L[i - 1] * np.array([np.cos(h[i - 1]), np.sin(h[i - 1])])
-        tunnel = cls(A, h, L, np.array(turns), params)
+        tunnel = cls(A, h, L, np.array(turns), params, np.array(profile))
         # where each segment's walls start in the texture atlas (metres along it)
         tunnel.tex_offset = rng.uniform(0.0, 1.0e4, size=len(L))
         return tunnel
@@ -134,7 +143,7 @@ class Tunnel:
     def inside(self, seg, x, y, z, eps: float = _EPS) -> np.ndarray:
         """Whether world points lie strictly inside segment(s) ``seg``."""
         u, yl = self.local(seg, x, y)
-        e = (yl / self.W) ** 2 + ((z - self.zc) / self.Hs) ** 2
+        e = (yl / self.Wseg[seg]) ** 2 + ((z - self.zc) / self.Hseg[seg]) ** 2
         return (u > self.umin[seg] + eps) & (u < self.umax[seg] - eps) & (e < 1.0 - eps) & (z > eps)
 
     def segment_of(self, p: np.ndarray) -> int:
@@ -175,11 +184,9 @@ class Tunnel:
         all_seg = np.arange(n_seg)
         u0_all, y0_all = self.local(all_seg, np.full(n_seg, ox), np.full(n_seg, oy))
         zr = oz - self.zc
-        c_all = y0_all**2 / self.W**2 + zr**2 / self.Hs**2 - 1.0
-        iW2 = f32(1.0 / self.W**2)
-        iH2 = f32(1.0 / self.Hs**2)
+        c_all = y0_all**2 / self.Wseg**2 + zr**2 / self.Hseg**2 - 1.0
         # how far before its end a segment's points can already lie inside the neighbour
-        reach = self.W + 0.1 + float(np.maximum(self.umax - self.length, -self.umin).max())
+        reach = float(self.Wseg.max()) + 0.1 + float(np.maximum(self.umax - self.length, -self.umin).max())
         queue: list[tuple[int, np.ndarray | None]] = [(self.segment_of(o), None)]
         for step in range(max_steps):
             nxt: dict[int, list[np.ndarray]] = {}
@@ -190,6 +197,7 @@ class Tunnel:
                     ax, ay, az = dx[idx], dy[idx], dz[idx]
                 Tx, Ty = f32(self.T[j, 0]), f32(self.T[j, 1])
                 u0, y0, c = f32(u0_all[j]), f32(y0_all[j]), f32(c_all[j])
+                iW2, iH2 = f32(1.0 / self.Wseg[j] ** 2), f32(1.0 / self.Hseg[j] ** 2)
                 du = ax * Tx
                 du += ay * Ty
                 dl = ay * Tx
@@ -304,9 +312,9 @@ class Tunnel:
         u = u0 + t * (ax * f32(Tx) + ay * f32(Ty))
         yl = y0 + t * (ay * f32(Tx) - ax * f32(Ty))
         z = f32(oz) + t * az
-        e = yl * yl * f32(1.0 / self.W**2)
+        e = yl * yl * f32(1.0 / self.Wseg[k] ** 2)
         zz = z - f32(self.zc)
-        e += zz * zz * f32(1.0 / self.Hs**2)
+        e += zz * zz * f32(1.0 / self.Hseg[k] ** 2)
         return (u > f32(self.umin[k] + _EPS)) & (u < f32(self.umax[k] - _EPS)) & (e < f32(1.0 - _EPS)) & (z > f32(_EPS))
 
     def normals(self, hits: Hits) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -314,8 +322,8 @@ class Tunnel:
         as float32 components (nx, ny, nz)."""
         f32 = np.float32
         seg = hits.seg
-        gy = hits.y * f32(-1.0 / self.W**2)
-        nz = (hits.z - f32(self.zc)) * f32(-1.0 / self.Hs**2)
+        gy = hits.y * (-1.0 / self.Wseg[seg] ** 2).astype(f32)
+        nz = (hits.z - f32(self.zc)) * (-1.0 / self.Hseg[seg] ** 2).astype(f32)
         Tx = self.T[seg, 0].astype(f32)
         Ty = self.T[seg, 1].astype(f32)
         nx = -Ty * gy  # N = (-Ty, Tx)
