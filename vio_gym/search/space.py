@@ -131,10 +131,11 @@ class Dimension:
         return level(self.low, self.high, identity=self.identity, resolution=self.resolution)
 
 
-def dimension(axis: Any, low: float, high: float, resolution: float | None = None, *, label: str = "",
+def dimension(spec: Any, low: float, high: float, resolution: float | None = None, /, *, label: str = "",
               **fixed: Any) -> Dimension:
-    """A :class:`Dimension` of ``axis`` (``"Name.argument"``, template, or Axis) with ``fixed`` arguments."""
-    ax = Axis.parse(axis, label)
+    """A :class:`Dimension` of ``spec`` (``"Name.argument"``, template, or Axis) with ``fixed``
+    arguments (``axis="seed"`` is the perturbation's own ``axis`` argument)."""
+    ax = Axis.parse(spec, label)
     if fixed:
         ax = Axis(ax.name, ax.argument, {**ax.fixed, **fixed}, ax.label)
     return Dimension(ax, low, high, resolution)

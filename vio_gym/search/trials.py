@@ -254,6 +254,7 @@ class Evaluator:
         self.store = store
         self.cache = RunCache() if cache is True else (None if cache is False or cache is None else cache)
         self.runs: list[Trial] = []  # every trial asked for, in order (cache hits included)
+        self.specs: list[Any] = []  # RunSpecs of the episodes run (named evaluators)
         self.executed = 0  # episodes actually run
         if self.named:
             seq, opts, rule = _resolve_env_id(env, self.sequence_options)
@@ -283,6 +284,27 @@ class Evaluator:
         self.runs.append(trial)
         return trial
 
+    def save_plan(self, name: str = "search", metric: str = "penalised_rmse") -> None:
+        """Add the runs made so far to the store's plan, so ``vio-gym report`` lists them
+        (as a ``list`` protocol named after the ``protocol`` tag). Runs of earlier
+        searches saved under the same ``name`` stay in the plan."""
+        if self.store is None or not self.specs:
+            return
+        from vio_gym.sweep import RunSpec
+
+        protocol = str(self.tags.get("protocol", "search"))
+        previous = self.store.plan()
+        same = previous.get("scenario", {}).get("name") == name
+        protocols = list(previous["scenario"].get("protocols", [])) if same else []
+        if protocol not in [p["name"] for p in protocols]:
+            protocols.append({"name": protocol, "kind": "list", "parameters": [], "axes": []})
+        specs = [RunSpec.from_dict(r["spec"]) for r in previous.get("runs", [])] if same else []
+        specs += self.specs
+        unique = list({s.run_id: s for s in specs}.values())
+        summary = {"name": name, "path": None, "metric": metric, "failure_factor": None, "timeout": None,
+                   "seeds": sorted({s.seed for s in unique}), "protocols": protocols, "source": None}
+        self.store.begin(name, None, summary, unique)
+
     def describe(self) -> str:
         """The estimator and environment, for messages."""
         est = self.estimator if isinstance(self.estimator, str) else getattr(
@@ -309,6 +331,7 @@ class Evaluator:
         from vio_gym.sweep import execute_run
 
         spec = self.run_spec(stack, seed, **_json_tags(tags))
+        self.specs.append(spec)
         record = execute_run(spec)
         if record.status == "error":
             raise VioGymError(f"run could not be set up: {record.reason}", field="perturbations")

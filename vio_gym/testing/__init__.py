@@ -14,7 +14,8 @@
 """
 
 from vio_gym.testing.check_estimator import CheckReport, EstimatorCheckError, check_estimator
+from vio_gym.testing.profile import estimator_settings
 from vio_gym.testing.tracking import DEFAULT_CACHE, TrackingError, assert_tracks, normalise_stack
 
 __all__ = ["check_estimator", "CheckReport", "EstimatorCheckError"]
-__all__ += ["DEFAULT_CACHE", "TrackingError", "assert_tracks", "normalise_stack"]
+__all__ += ["DEFAULT_CACHE", "TrackingError", "assert_tracks", "estimator_settings", "normalise_stack"]

@@ -1,8 +1,13 @@
 """pytest plugin for property tests of estimators: fixtures and a hypothesis profile.
 
-Enable it in a test module or your root ``conftest.py``::
+Enable it in your root ``conftest.py`` (or a test module, for the fixtures)::
 
     pytest_plugins = ["vio_gym.testing.pytest_plugin"]
+
+Hypothesis fixes a test's settings when ``@given`` decorates it, so the profile below
+reaches the tests of modules imported after the plugin loads: those of a root
+``conftest.py`` plugin, not the module that names it. Decorate such tests with
+:func:`vio_gym.testing.estimator_settings` instead (it works with or without the plugin).
 
 It is not registered as an automatic (``pytest11``) plugin: loading it selects a
 hypothesis settings profile, which must not happen to every project that merely has
@@ -37,18 +42,7 @@ from typing import Any
 
 import pytest
 
-PROFILE = "vio_gym"
-CI_PROFILE = "vio_gym-ci"
-
-
-def register_profiles() -> None:
-    """Register the ``vio_gym`` and ``vio_gym-ci`` hypothesis profiles."""
-    from hypothesis import HealthCheck, settings
-
-    relaxed = [HealthCheck.too_slow, HealthCheck.data_too_large]
-    settings.register_profile(PROFILE, deadline=None, max_examples=20, suppress_health_check=relaxed)
-    settings.register_profile(CI_PROFILE, parent=settings.get_profile("ci"), deadline=None,
-                              suppress_health_check=relaxed)
+from vio_gym.testing.profile import CI_PROFILE, PROFILE, register_profiles
 
 
 def choose_profile(explicit: str | None = None) -> str | None:
