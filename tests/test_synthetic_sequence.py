@@ -178,7 +178,8 @@ def test_custom_calibration_is_rendered_and_reported(tmp_path, tunnel):
 @pytest.mark.parametrize(
     "kwargs, error, field",
     [({"duration": -1.0}, SequenceError, "duration"), ({"duration": 0}, SequenceError, "duration"),
-     ({"seed": -2}, SequenceError, "seed"), ({"light_powr": 1.0}, SequenceError, "params"),
+     ({"seed": -2}, SequenceError, "seed"), ({"seed": 1.5}, SequenceError, "seed"),
+     ({"imu_noise": "maybe"}, SequenceError, "imu_noise"), ({"light_powr": 1.0}, SequenceError, "params"),
      ({"speed_min": "fast"}, SequenceError, "speed_min"), ({"gt_frame": "map"}, SequenceError, "gt_frame"),
      ({"calibration": "/nonexistent/rig.yaml"}, CalibrationError, None)],
 )
@@ -187,6 +188,11 @@ def test_bad_options_raise_typed_errors(kwargs, error, field):
         open_sequence("synthetic/tunnel", **kwargs)
     if field:
         assert exc.value.field == field
+
+
+def test_flags_accept_strings_from_the_command_line():
+    seq = open_sequence("synthetic/straight", duration=1.0, imu_noise="false", imu_bias="no")
+    assert np.array_equal(seq.imu, seq.imu_clean)
 
 
 def test_unknown_preset_names_the_closest():

@@ -73,6 +73,21 @@ def rig_calibration(p: SynthParams, imu_noise_model: ImuCalibration | None = Non
                        T_B_G=np.eye(4) if T_B_G is None else T_B_G, time_offset=0.0)
 
 
+def _flag(value: Any, name: str) -> bool:
+    """A boolean option: a bool, 0/1, or the strings true/false/yes/no/on/off."""
+    if isinstance(value, (bool, np.bool_)):
+        return bool(value)
+    if isinstance(value, (int, np.integer)) and value in (0, 1):
+        return bool(value)
+    if isinstance(value, str) and value.strip().lower() in _TRUE | _FALSE:
+        return value.strip().lower() in _TRUE
+    raise SequenceError(f"expected true or false, got {value!r}", field=name)
+
+
+_TRUE = {"true", "yes", "on", "1"}
+_FALSE = {"false", "no", "off", "0"}
+
+
 class SyntheticSequence(Sequence):
     """A procedural drift walked by a legged robot (see the module docstring).
 
@@ -100,10 +115,9 @@ class SyntheticSequence(Sequence):
                  cache: bool = True, **params: Any) -> None:
         self._name = name
         self.params = preset(name, **params)
-        try:
-            self.seed = int(seed)
-        except (TypeError, ValueError):
-            raise SequenceError(f"seed must be an integer, got {seed!r}", field="seed") from None
+        if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)):
+            raise SequenceError(f"seed must be an integer, got {seed!r}", field="seed")
+        self.seed = int(seed)
         if self.seed < 0:
             raise SequenceError(f"seed must not be negative, got {seed}", field="seed")
         try:
@@ -117,11 +131,11 @@ class SyntheticSequence(Sequence):
         if gt_frame not in ("body", "offset"):
             raise SequenceError(f"gt_frame must be 'body' or 'offset', got {gt_frame!r}", field="gt_frame")
         self._duration = duration
-        self.imu_noise = bool(imu_noise)
-        self.imu_bias = bool(imu_bias)
-        self.image_noise = bool(image_noise)
+        self.imu_noise = _flag(imu_noise, "imu_noise")
+        self.imu_bias = _flag(imu_bias, "imu_bias")
+        self.image_noise = _flag(image_noise, "image_noise")
         self.gt_frame = gt_frame
-        self.use_cache = bool(cache)
+        self.use_cache = _flag(cache, "cache")
         custom = self._load_calibration(calibration)
         if custom is not None:
             c0 = custom.cameras[0]
