@@ -128,6 +128,11 @@ def integrate_states(
     The first row must be at ``state.t`` (or later: the gap up to it is integrated with the
     first sample held constant). Returns ``(t (N,), R (N,3,3), p (N,3), v (N,3))`` with the
     state at each row's time (row 0 at max(state.t, t0)).
+
+    Integrating frame by frame: start each chunk with a row at the state's time (the last
+    row of the previous chunk, or one interpolated there) -- or call :func:`integrate` with
+    the whole stream and ``t_end``, which does that and uses the rows around the chunk as
+    interpolation neighbours.
     """
     if method not in METHODS:
         raise VioGymError(f"unknown integration method {method!r}; expected one of {METHODS}", field="method")
