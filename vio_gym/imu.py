@@ -131,8 +131,7 @@ def integrate_states(
 
     Integrating frame by frame: start each chunk with a row at the state's time (the last
     row of the previous chunk, or one interpolated there) -- or call :func:`integrate` with
-    the whole stream and ``t_end``, which does that and uses the rows around the chunk as
-    interpolation neighbours.
+    the whole stream and ``t_end``, which interpolates rows at both ends for you.
     """
     if method not in METHODS:
         raise VioGymError(f"unknown integration method {method!r}; expected one of {METHODS}", field="method")
