@@ -238,8 +238,9 @@ def integrate(
 ) -> ImuState:
     """Integrate from ``state`` through the IMU rows, to ``t_end`` (default: the last row).
 
-    Rows after ``t_end`` are used only as interpolation neighbours; if ``t_end`` lies past
-    the last row the last sample is held constant up to it.
+    Samples at ``state.t`` and ``t_end`` are interpolated linearly from the rows around
+    them when no row falls exactly there; if ``t_end`` lies past the last row, the last
+    sample is held constant up to it.
     """
     imu = _check_rows(imu)
     if t_end is None:
