@@ -33,7 +33,7 @@ PINHOLE_KEYS = {
     "ORBextractor.iniThFAST", "ORBextractor.minThFAST",
     "Viewer.KeyFrameSize", "Viewer.KeyFrameLineWidth", "Viewer.GraphLineWidth", "Viewer.PointSize",
     "Viewer.CameraSize", "Viewer.CameraLineWidth", "Viewer.ViewpointX", "Viewer.ViewpointY",
-    "Viewer.ViewpointZ", "Viewer.ViewpointF",
+    "Viewer.ViewpointZ", "Viewer.ViewpointF", "loopClosing",
 }
 KB_KEYS = (PINHOLE_KEYS - {"Camera1.p1", "Camera1.p2", "Camera2.p1", "Camera2.p2"}) | {
     "Camera1.k3", "Camera1.k4", "Camera2.k3", "Camera2.k4",
@@ -76,6 +76,14 @@ def test_equidistant_gives_kannala_brandt8_with_overlap_keys(tmp_path):
     assert set(s) == KB_KEYS
     assert s["Camera1.k4"] == pytest.approx(-0.00004)
     assert (s["Camera1.overlappingBegin"], s["Camera1.overlappingEnd"]) == (0, 639)
+
+
+def test_loop_closing_is_off_unless_asked(tmp_path):
+    from vio_gym_adapters.orbslam3.settings import OrbSlam3Options
+
+    assert read_settings(write_settings(tmp_path / "a.yaml", known_calibration()))["loopClosing"] == 0
+    on = write_settings(tmp_path / "b.yaml", known_calibration(), OrbSlam3Options(loop_closing=True))
+    assert read_settings(on)["loopClosing"] == 1
 
 
 def test_kannala_brandt_camera2_distortion_does_not_reach_orbslam3():

@@ -46,6 +46,10 @@ class OrbSlam3Options:
     fps: int | None = None  # default: from the IMU/camera rate given to write_settings
     rgb: int = 0
     insert_kfs_when_lost: int = 1
+    # Off by default: vio_gym scores odometry, and in a self-similar tunnel that never loops
+    # ORB-SLAM3 found a false loop (measured: one "*Loop detected" wrecked a 60 s run's saved
+    # trajectory to 10 m ATE while the live poses stayed at 6 cm). Written as ``loopClosing``.
+    loop_closing: bool = False
 
     @classmethod
     def from_dict(cls, d: Mapping[str, Any] | None) -> OrbSlam3Options:
@@ -117,7 +121,8 @@ def settings_entries(calibration: Calibration, options: OrbSlam3Options | None =
             ("Viewer.KeyFrameSize", 0.05), ("Viewer.KeyFrameLineWidth", 1.0),
             ("Viewer.GraphLineWidth", 0.9), ("Viewer.PointSize", 2.0), ("Viewer.CameraSize", 0.08),
             ("Viewer.CameraLineWidth", 3.0), ("Viewer.ViewpointX", 0.0), ("Viewer.ViewpointY", -0.7),
-            ("Viewer.ViewpointZ", -1.8), ("Viewer.ViewpointF", 500.0)]
+            ("Viewer.ViewpointZ", -1.8), ("Viewer.ViewpointF", 500.0),
+            ("loopClosing", int(bool(opt.loop_closing)))]
     return out
 
 
