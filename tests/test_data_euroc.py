@@ -56,3 +56,16 @@ def test_euroc_image_size_mismatch_is_named(tmp_path):
 def test_not_an_euroc_folder(tmp_path):
     with pytest.raises(SequenceError, match="no mav0/cam0"):
         open_sequence(f"euroc:{tmp_path}")
+
+
+def test_euroc_frames_are_cached_once_decoded(tmp_path):
+    seq = tiny_sequence(n=4)
+    root = export_euroc(seq, tmp_path / "c")
+    a = EurocSequence(root)
+    a.images(2)
+    assert a._cache.has(2) and not a._cache.has(1)
+    png = sorted((root / "mav0" / "cam0" / "data").iterdir())[2]
+    png.unlink()  # a second reader gets frame 2 from the cache, not from the file
+    b = EurocSequence(root)
+    np.testing.assert_array_equal(b.images(2)[0], seq.images(2)[0])
+    assert not b.images(2)[0].flags.writeable

@@ -263,3 +263,15 @@ def test_iter_images_streams_in_order_without_cache(tmp_path):
     back = BagSequence(tmp_path / "i.bag", cache=False)
     seen = [i for i, a, b in back.iter_images() if np.array_equal(a, seq.images(i)[0]) and np.array_equal(b, seq.images(i)[1])]
     assert seen == list(range(len(seq)))
+
+
+@pytest.mark.parametrize("compression", [None, "lz4"])
+def test_unusable_cache_folder_falls_back_to_reading_the_bag(tmp_path, monkeypatch, compression):
+    seq = tiny_sequence(n=6)
+    export_bag(seq, tmp_path / "f.bag", compression=compression)
+    (tmp_path / "not_a_dir").write_text("")
+    monkeypatch.setenv("VIO_GYM_CACHE", str(tmp_path / "not_a_dir" / "cache"))
+    with pytest.warns(UserWarning, match="frame cache unavailable"):
+        back = BagSequence(tmp_path / "f.bag")
+    assert back._cache is None and back._direct is None
+    assert_same_sequence(seq, back)

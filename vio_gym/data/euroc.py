@@ -104,6 +104,7 @@ class EurocSequence(Sequence):
         T_B_G: override of the ground truth's ``T_BS``.
         stereo_tolerance: largest |t0 - t1| of a stereo pair (s).
         start, end: time window of the frames kept (s).
+        cache: keep decoded frames in the frame cache (filled lazily, shared by processes).
         id: sequence id (default ``euroc/<folder name>``).
     """
 
@@ -117,6 +118,7 @@ class EurocSequence(Sequence):
         stereo_tolerance: float = 0.003,
         start: float | None = None,
         end: float | None = None,
+        cache: bool = True,
         id: str | None = None,
     ) -> None:
         root = Path(path).expanduser()
@@ -196,6 +198,21 @@ class EurocSequence(Sequence):
             gt = Trajectory.empty()
         self._gt = gt
         self._check_sizes()
+        self._cache = self._open_cache() if cache else None
+
+    def _open_cache(self):
+        from vio_gym.data.frame_cache import FrameCache
+
+        c0 = self._calibration.cameras[0]
+        try:
+            return FrameCache("euroc", self.fingerprint(), shape=(2, c0.height, c0.width), dtype=np.uint8,
+                              count=len(self), meta={"folder": str(self._mav)})
+        except OSError as exc:  # read-only or full cache folder: decode every time instead
+            import warnings
+
+            warnings.warn(f"frame cache unavailable ({exc}); EuRoC frames are decoded on every read",
+                          stacklevel=3)
+            return None
 
     def _read_imu(self, path: Path) -> np.ndarray:
         rows = _csv_rows(path)
@@ -259,7 +276,19 @@ class EurocSequence(Sequence):
         return self._gt
 
     def images(self, index: int) -> tuple[np.ndarray, np.ndarray]:
-        return self._load(self._files[0][index]), self._load(self._files[1][index])
+        c = self._cache
+        if c is not None and c.has(index):
+            pair = c.get(index)
+            return pair[0], pair[1]
+        a, b = self._load(self._files[0][index]), self._load(self._files[1][index])
+        if c is not None and a.shape == b.shape == c.shape[1:]:
+            c.put_parts(index, a, b)
+        return a, b
+
+    def close(self) -> None:
+        if self._cache is not None:
+            self._cache.close()
+            self._cache = None
 
     def fingerprint(self) -> str:
         h = hashlib.sha1(str(self._mav.resolve()).encode())

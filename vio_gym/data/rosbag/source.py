@@ -272,13 +272,7 @@ class BagSequence(Sequence):
             except Exception:  # already closed or broken file: nothing to release
                 pass
             self._reader = None
-        if self._cache is not None:
-            self._cache.close()
-            self._cache = None
-        if self._direct is not None:
-            self._direct.close()
-            self._direct = None
-        self._frames = None
+        self.close_cache()
 
     def describe(self) -> dict[str, Any]:
         d = super().describe()
@@ -299,6 +293,28 @@ class BagSequence(Sequence):
             self._load_index(self._scan(None))
             self._finish_gt()
             return
+        try:
+            self._open_cached(key_src)
+        except OSError as exc:  # read-only or full cache folder: fall back to reading the bag
+            import warnings
+
+            warnings.warn(f"frame cache unavailable ({exc}); frames are read from the bag on demand",
+                          stacklevel=3)
+            self.close_cache()
+            self._reader = self._reader or open_reader(self._paths)
+            self._load_index(self._scan(None))
+            self._finish_gt()
+
+    def close_cache(self) -> None:
+        """Release the frame cache or the bag's memory map (frames handed out stay valid)."""
+        for attr in ("_cache", "_direct"):
+            obj = getattr(self, attr)
+            if obj is not None:
+                obj.close()
+                setattr(self, attr, None)
+        self._frames = None
+
+    def _open_cached(self, key_src: dict[str, Any]) -> None:
         from vio_gym.data.frame_cache import FrameCache, cache_key
         from vio_gym.data.rosbag.direct import DirectFrames, NotDirect, direct_possible
 
