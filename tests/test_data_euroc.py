@@ -69,3 +69,29 @@ def test_euroc_frames_are_cached_once_decoded(tmp_path):
     b = EurocSequence(root)
     np.testing.assert_array_equal(b.images(2)[0], seq.images(2)[0])
     assert not b.images(2)[0].flags.writeable
+
+
+def test_perturbed_env_stream_exports_and_reads_back(tmp_path):
+    from vio_gym.env import VioEnv
+    from vio_gym.estimator import Estimate, Status
+    from vio_gym.wrappers import perturb
+
+    seq = tiny_sequence(n=10)
+    env = perturb(VioEnv(seq, init_timeout=1e9),
+                  [{"name": "ImuBias", "sensor": "gyro", "x": 0.4}, {"Occlusion": {"rate": "30 %", "dynamics": 2}}])
+    obs, info = env.reset(seed=0)
+    frames = [Frame.from_observation(obs)]
+    idle = Estimate(np.eye(4), Status.NOT_INITIALIZED).to_action()
+    while True:
+        obs, _r, terminated, truncated, _i = env.step(idle)
+        if terminated or truncated:
+            break
+        frames.append(Frame.from_observation(obs))
+    root = export_euroc(iter(frames), tmp_path / "perturbed", calibration=info["calibration"])
+    back = open_sequence(f"euroc:{root}")
+    assert len(back) == len(frames) == len(seq)
+    for i, f in enumerate(frames):
+        np.testing.assert_array_equal(back.images(i)[0], f.cam0)
+    assert any(not np.array_equal(f.cam0, seq.images(i)[0]) for i, f in enumerate(frames))  # occluded
+    np.testing.assert_array_equal(back.imu, np.concatenate([f.imu for f in frames]))
+    assert not np.array_equal(back.imu[:, 1:4], seq.imu_between(-np.inf, seq.frame_times[-1])[-len(back.imu):, 1:4])
