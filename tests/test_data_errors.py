@@ -46,7 +46,7 @@ def test_truncated_bag(tmp_path, ros_version):
     f.write_bytes(data[: len(data) // 2])
     with pytest.raises(BagError) as exc:
         BagSequence(path, calibration=calibration())
-    assert f.name in str(exc.value) or path.name in str(exc.value)
+    assert f.name in str(exc.value)  # the damaged file itself (the .mcap inside a ROS 2 folder)
     assert "truncated" in str(exc.value)
     assert_clean_failure(cli("inspect", str(path)), path.name)
 

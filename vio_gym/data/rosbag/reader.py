@@ -62,7 +62,12 @@ def open_reader(paths: list[Path]) -> Any:
         reader = AnyReader(paths, default_typestore=store)
         reader.open()
     except Exception as exc:  # rosbags raises several unrelated types for broken files
-        raise BagError(f"cannot open bag ({_why(exc)}); is the file truncated or not a bag?", file=where) from None
+        why = _why(exc)
+        if is2 and len(paths) == 1 and paths[0].is_dir():
+            files = sorted(p.name for p in paths[0].iterdir() if p.suffix in (".mcap", ".db3"))
+            where = f"{paths[0]} (storage: {', '.join(files) or 'none'})"
+        hint = "; if the recording was cut, `rosbag reindex` may repair it" if "index" in why.lower() and not is2 else ""
+        raise BagError(f"cannot open bag ({why}); is the file truncated or not a bag?{hint}", file=where) from None
     return reader
 
 
