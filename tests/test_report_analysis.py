@@ -99,3 +99,10 @@ def test_threshold_table_formats_brackets_for_the_page_and_csv():
     rows = [r for r in paper_like_rows() if r["level"] != 2.0 and r["level"] != -2.0]
     (t,) = threshold_table(analysis.summary_rows(rows, "oat", "penalised_rmse"))
     assert t["threshold_high"] is None and t["bracket_high"] == "none up to 1.2"
+
+
+def test_gallery_prefers_the_worst_run_that_tracked_something():
+    rows = [row("msckf", 2.0, 0, 0.7, status="failed") | {"frames_ok": 0},
+            row("msckf", 0.8, 0, 0.05) | {"frames_ok": 300},
+            row("msckf", 0.0, 0, 0.01) | {"frames_ok": 300}]
+    assert analysis.worst_runs(rows, "oat", "penalised_rmse")[("msckf", "R_IC")]["level"] == 0.8

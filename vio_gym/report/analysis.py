@@ -270,14 +270,19 @@ def heatmaps(rows: Sequence[dict], protocol: str, metric: str, axes: Sequence[tu
 
 
 def worst_runs(rows: Sequence[dict], protocol: str, metric: str) -> dict[tuple[str, str], dict]:
-    """The run with the largest metric per (label, parameter) of a protocol."""
+    """The run with the largest metric per (label, parameter) of a protocol, among the
+    runs that tracked at least one frame (a run with no pose has nothing to draw)."""
     out: dict[tuple[str, str], dict] = {}
+
+    def rank(r: dict) -> tuple[bool, float]:
+        v = metric_value(r, metric)
+        tracked = not (_is_number(r.get("frames_ok")) and r["frames_ok"] == 0)
+        return tracked, v if math.isfinite(v) else -math.inf
+
     for r in rows:
         if r.get("protocol") != protocol or r.get("status") == "error" or r.get("parameter") is None:
             continue
-        v = metric_value(r, metric)
         key = (r["label"], r["parameter"])
-        best = out.get(key)
-        if best is None or (math.isfinite(v) and not (metric_value(best, metric) >= v)):
+        if key not in out or rank(r) > rank(out[key]):
             out[key] = r
     return out

@@ -182,7 +182,9 @@ def gallery(
                      f"{metric} {vtxt}, {row.get('status')}", fontsize=8)
         est, gt = rec.trajectory, rec.ground_truth
         if est is None or gt is None or len(gt.t) < 2:
-            ax.text(0.5, 0.5, "no trajectory", ha="center", va="center", transform=ax.transAxes, color="0.5")
+            ax.text(0.5, 0.5, "no pose tracked", ha="center", va="center", transform=ax.transAxes, color="0.5")
+            ax.set_xticks([])
+            ax.set_yticks([])
             continue
         # ground truth is stored at the estimate's times (those inside its span)
         common, i_est, i_gt = np.intersect1d(np.round(est.t, 6), np.round(gt.t, 6), return_indices=True)
