@@ -78,12 +78,12 @@ def test_equidistant_gives_kannala_brandt8_with_overlap_keys(tmp_path):
     assert (s["Camera1.overlappingBegin"], s["Camera1.overlappingEnd"]) == (0, 639)
 
 
-def test_loop_closing_is_off_unless_asked(tmp_path):
+def test_loop_closing_is_recorded_in_the_settings(tmp_path):
     from vio_gym_adapters.orbslam3.settings import OrbSlam3Options
 
-    assert read_settings(write_settings(tmp_path / "a.yaml", known_calibration()))["loopClosing"] == 0
-    on = write_settings(tmp_path / "b.yaml", known_calibration(), OrbSlam3Options(loop_closing=True))
-    assert read_settings(on)["loopClosing"] == 1
+    assert read_settings(write_settings(tmp_path / "a.yaml", known_calibration()))["loopClosing"] == 1
+    off = write_settings(tmp_path / "b.yaml", known_calibration(), OrbSlam3Options(loop_closing=False))
+    assert read_settings(off)["loopClosing"] == 0
 
 
 def test_kannala_brandt_camera2_distortion_does_not_reach_orbslam3():

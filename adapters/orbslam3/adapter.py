@@ -21,6 +21,7 @@ with its IMU-predicted pose when ``recently_lost="ok"``.
 from __future__ import annotations
 
 import importlib.util
+import os
 import shutil
 import tempfile
 from collections.abc import Mapping, Sequence
@@ -97,6 +98,9 @@ def read_euroc_trajectory(path: str | PathLike[str], frame_times: np.ndarray | N
 class OrbSlam3:
     """ORB-SLAM3 stereo-inertial through pyorbslam3, in a worker process.
 
+    Not deterministic (``deterministic = False``): ORB-SLAM3's mapping threads race with
+    tracking, so two runs on the same data differ.
+
     Args:
         vocabulary: path of a DBoW2 text vocabulary (e.g. the official ``ORBvoc.txt``);
             default ``$VIO_GYM_ORBVOC`` or vio_gym's own (built and cached if missing).
@@ -112,6 +116,8 @@ class OrbSlam3:
         workdir: parent folder for each episode's work folder (settings, log, trajectory);
             default the system temp folder. ``keep_workdir`` keeps it after ``close``.
     """
+
+    deterministic = False
 
     def __init__(
         self,
@@ -153,6 +159,8 @@ class OrbSlam3:
         self._times: list[float] = []
         self._final: Trajectory | None = None
         self.states: list[str] = []
+        #: frame times (s) at which ORB-SLAM3 reported a big map change (loop closure, merge)
+        self.map_events: list[float] = []
         self.vocabulary_path: Path | None = None
 
     @staticmethod
@@ -160,8 +168,6 @@ class OrbSlam3:
         """Whether pyorbslam3 is installed (the vocabulary is built on first use if missing)."""
         if importlib.util.find_spec("pyorbslam3") is None:
             return False, "pyorbslam3 is not installed (pip install 'vio-gym[orbslam3]')"
-        import os
-
         from vio_gym.vocabulary import ENV_VAR, default_vocabulary_path
 
         if os.environ.get(ENV_VAR):
@@ -186,7 +192,7 @@ class OrbSlam3:
         settings = write_settings(self._workdir / "settings.yaml", calibration, self.options,
                                   fps=None, drop=self.settings_drop, extra=self.settings_extra)
         self.segmenter.reset()
-        self._times, self.states, self._final = [], [], None
+        self._times, self.states, self._final, self.map_events = [], [], None, []
         self._proc = SlamProcess(self._workdir, timeout=self.timeout, open_timeout=self.open_timeout)
         self._proc.request("open", str(self.vocabulary_path), str(settings), timeout=self.open_timeout)
 
@@ -198,7 +204,9 @@ class OrbSlam3:
         imu = np.array(observation["imu"], dtype=np.float64).reshape(-1, 7)
         left = np.ascontiguousarray(observation["cam0"], dtype=np.uint8)
         right = np.ascontiguousarray(observation["cam1"], dtype=np.uint8)
-        state, pose_valid, pose_wc, _n, _imu_time = self._proc.request("track", t, left, right, imu)
+        state, pose_valid, pose_wc, _n, _imu_time, map_changed = self._proc.request("track", t, left, right, imu)
+        if map_changed:  # a loop closure, map merge or global BA since the last frame
+            self.map_events.append(t_cam)
         name = STATE_NAMES.get(state, str(state))
         self.states.append(name)
         self._times.append(t_cam)

@@ -70,17 +70,16 @@ class SlamProcess:
         try:
             self.conn.send(msg)
             ready = self.conn.poll(limit)
-            if not ready:
-                self.kill()
-                raise OrbSlam3Died(f"ORB-SLAM3 did not answer {msg[0]!r} within {limit:g} s (killed)"
-                                   + self._log_note(), field="timeout")
-            status, payload = self.conn.recv()
-        except (EOFError, BrokenPipeError, ConnectionResetError, OSError) as exc:
-            if isinstance(exc, OrbSlam3Died):
-                raise
+            reply = self.conn.recv() if ready else None
+        except (EOFError, OSError):  # the worker died: a closed socket
             code = self._reap()
             raise OrbSlam3Died(f"ORB-SLAM3 worker {describe_exit(code)} during {msg[0]!r}"
                                + self._log_note(), field="orbslam3") from None
+        if reply is None:
+            self.kill()
+            raise OrbSlam3Died(f"ORB-SLAM3 did not answer {msg[0]!r} within {limit:g} s (killed)"
+                               + self._log_note(), field="timeout")
+        status, payload = reply
         if status != "ok":
             raise EstimatorError(f"ORB-SLAM3 worker: {payload}", field="orbslam3")
         return payload

@@ -46,10 +46,10 @@ class OrbSlam3Options:
     fps: int | None = None  # default: from the IMU/camera rate given to write_settings
     rgb: int = 0
     insert_kfs_when_lost: int = 1
-    # Off by default: vio_gym scores odometry, and in a self-similar tunnel that never loops
-    # ORB-SLAM3 found a false loop (measured: one "*Loop detected" wrecked a 60 s run's saved
-    # trajectory to 10 m ATE while the live poses stayed at 6 cm). Written as ``loopClosing``.
-    loop_closing: bool = False
+    # Written as ``loopClosing``. ORB-SLAM3's default (on). Measured with pyorbslam3 0.1.1:
+    # ``loopClosing: 0`` makes it segfault within the first frames, so switching place
+    # recognition off is not an option with that build.
+    loop_closing: bool = True
 
     @classmethod
     def from_dict(cls, d: Mapping[str, Any] | None) -> OrbSlam3Options:

@@ -50,7 +50,7 @@ def serve(conn: Connection) -> None:
                 r = slam.track_stereo(left, right, t, imu=imu)
                 pose = np.asarray(r.pose_wc, dtype=np.float64) if r.pose_valid else None
                 conn.send(("ok", (int(r.state), bool(r.pose_valid), pose, int(r.num_tracked_points),
-                                  float(slam.time_from_imu_init()))))
+                                  float(slam.time_from_imu_init()), bool(slam.map_changed()))))
             elif kind == "finish":
                 _, path = msg
                 slam.shutdown()
