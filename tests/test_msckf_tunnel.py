@@ -16,21 +16,23 @@ from vio_gym.geometry import make_T, so3_exp
 from vio_gym.run.episode import run_episode
 
 
-def _episode(duration: float, seed: int, calibration_change=None, **sequence_options):
-    env = VioEnv("synthetic/tunnel", sequence_options={"seed": seed, "duration": duration, **sequence_options})
+def _episode(duration: float, seed: int, calibration_change=None, sequence="synthetic/tunnel",
+             **sequence_options):
+    env = VioEnv(sequence, sequence_options={"seed": seed, "duration": duration, **sequence_options})
     est = Msckf()
     if calibration_change is not None:
         # a belief perturbation: the estimator is handed a wrong calibration, the data is true
         reset = est.reset
         est.reset = lambda calibration, seed=None: reset(calibration_change(calibration), seed)
     res = run_episode(env, est, seed=seed)
-    path = env.unwrapped.sequence.ground_truth.path_length()
+    seq = env.unwrapped.sequence
+    path = seq.ground_truth.path_length()
     env.close()
-    return res, path
+    return res, path, seq
 
 
 def test_msckf_initialises_then_tracks_a_short_tunnel_run():
-    res, path = _episode(6.0, seed=0)
+    res, path, _ = _episode(6.0, seed=0)
     assert res.exception is None, res.exception
     status = np.asarray(res.record.status)
     assert status[0] == Status.NOT_INITIALIZED  # it needs its ~1 s window first
@@ -44,7 +46,7 @@ def test_msckf_initialises_then_tracks_a_short_tunnel_run():
 @pytest.mark.slow
 @pytest.mark.parametrize("seed", [0, 1, 2])
 def test_msckf_ate_within_half_a_percent_of_path_on_the_tunnel(seed):
-    res, path = _episode(25.0, seed=seed)
+    res, path, _ = _episode(25.0, seed=seed)
     assert not res.failed, res.failure
     assert res.metrics["coverage"] > 0.99
     assert res.metrics["ate_rmse"] <= 0.005 * path, (res.metrics["ate_rmse"], path)
@@ -54,7 +56,7 @@ def test_msckf_ate_within_half_a_percent_of_path_on_the_tunnel(seed):
 def test_msckf_standing_still_ten_seconds_drifts_less_than_two_centimetres():
     """The tunnel with a 12 s standstill (the body only sways in pitch/roll): from the
     static initialisation to 11 s the estimated position moves < 2 cm."""
-    res, _ = _episode(11.0, seed=0, standstill=12.0)
+    res, _, _ = _episode(11.0, seed=0, standstill=12.0)
     assert not res.failed, res.failure
     p = res.online.positions
     assert res.online.t[0] <= 1.2
@@ -71,22 +73,40 @@ def _focal(scale):
 
 def _r_ic(deg):
     def change(calib):
-        dR = make_T(so3_exp(np.deg2rad(deg) * np.array([1.0, 1.0, 0.0]) / np.sqrt(2)), np.zeros(3))
-        # the whole rig rotated in the body frame (R_IC of both cameras, stereo intact)
+        # the whole rig pitched about the body y axis (= the cameras' x axis) in the belief:
+        # R_IC of both cameras, stereo intact. The believed optical axis tilts by `deg`, so
+        # the estimate climbs (or sinks) along the path, which alignment cannot undo once
+        # the path bends.
+        dR = make_T(so3_exp([0.0, np.deg2rad(deg), 0.0]), np.zeros(3))
         cams = [c.replace(T_B_C=dR @ c.T_B_C) for c in calib.cameras]
         return calib.replace(cameras=tuple(cams))
     return change
 
 
+def _posyaw_ate(res, seq) -> float:
+    """ATE after a position + yaw alignment: the gauge of VIO (roll and pitch are observable
+    through gravity), so a path tilted against gravity counts as error."""
+    from vio_gym.metrics import ate
+
+    return ate(seq.ground_truth, res.online, align="posyaw", T_B_G=seq.calibration.T_B_G).trans.rmse
+
+
 @pytest.mark.slow
 def test_focal_and_extrinsic_rotation_errors_increase_the_error():
-    """Physics: a 5 % focal error (scale/geometry) and a 2 deg R_IC error each increase ATE."""
-    nominal, _ = _episode(20.0, seed=1)
-    focal, _ = _episode(20.0, seed=1, calibration_change=_focal(1.05))
-    ric, _ = _episode(20.0, seed=1, calibration_change=_r_ic(2.0))
-    base = nominal.metrics["penalised_rmse"]
-    assert focal.metrics["penalised_rmse"] > 1.5 * base, (focal.metrics, base)
-    assert ric.metrics["penalised_rmse"] > 1.5 * base, (ric.metrics, base)
+    """Physics: a 5 % focal error scales the geometry (error grows with the path, any
+    alignment); a 2 deg pitch error of R_IC tilts the believed optical axis, so the estimate
+    climbs at ~2 deg relative to gravity: hidden by an SE(3) alignment on a near-straight
+    path (a rigid rotation), visible with the VIO gauge alignment (position + yaw)."""
+    runs = {}
+    for name, change in (("nominal", None), ("focal", _focal(1.05)), ("ric", _r_ic(2.0))):
+        res, path, seq = _episode(20.0, seed=1, calibration_change=change)
+        assert not res.failed, (name, res.failure)
+        runs[name] = (res.metrics["ate_rmse"], _posyaw_ate(res, seq), path)
+    (se3_0, yaw_0, path) = runs["nominal"]
+    assert runs["focal"][0] > 3 * se3_0, runs
+    assert runs["ric"][1] > 3 * yaw_0, runs
+    # a 2 deg climb over the path is the right size: tan(2 deg) * distance / sqrt(3)-ish
+    assert runs["ric"][1] > 0.2 * np.tan(np.deg2rad(2.0)) * path, runs
 
 
 def test_msckf_reports_lost_when_the_cameras_go_dark_and_never_a_silent_pose():

@@ -37,6 +37,8 @@ class Msckf:
             raise EstimatorError("give either a config or keyword options, not both", field="msckf")
         self.config = config or MsckfConfig.from_kwargs(**overrides)
         self._calibration: Calibration | None = None
+        self.state: State | None = None
+        self._diag: dict[str, float] = self._empty_diagnostics()
 
     # -- Estimator protocol ------------------------------------------------------------
     def reset(self, calibration: Calibration, seed: int | None = None) -> None:
