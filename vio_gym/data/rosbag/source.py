@@ -181,8 +181,12 @@ class BagSequence(Sequence):
         self._reader = None
         self._cache = None
         self._frames = None  # (N, 2, H, W) read-only memory map of the frame cache
-        self._direct = None  # zero-copy frames of an uncompressed ROS 1 bag
-        self._open()
+        self._direct = None  # zero-copy frames of an uncompressed ROS 1 bag or MCAP file
+        try:
+            self._open()
+        except BaseException:
+            self.close()  # release the bag's file handles before reporting
+            raise
 
     # -- Sequence API ----------------------------------------------------------------
     @property
@@ -232,6 +236,8 @@ class BagSequence(Sequence):
         if self._frames is not None:
             pair = self._frames[index]
             return pair[0], pair[1]  # read-only views of the shared memory map
+        if self._reader is None:
+            raise SequenceError("sequence is closed", file=self._where)
         return self._read_pair(index)
 
     def iter_images(self) -> Iterator[tuple[int, np.ndarray, np.ndarray]]:
@@ -295,6 +301,9 @@ class BagSequence(Sequence):
             return
         try:
             self._open_cached(key_src)
+            # frames come from the cache or the bag's memory map: the reader is done
+            self._reader.close()
+            self._reader = None
         except OSError as exc:  # read-only or full cache folder: fall back to reading the bag
             import warnings
 
@@ -319,7 +328,7 @@ class BagSequence(Sequence):
         from vio_gym.data.rosbag.direct import DirectFrames, NotDirect, direct_possible
 
         if direct_possible(self._reader, self._conns[0] + self._conns[1]):
-            # uncompressed ROS 1 bag: the bag is the frame store; the cache keeps the index
+            # uncompressed ROS 1 / MCAP: the bag is the frame store; the cache keeps the index
             holder = FrameCache("bag-direct", cache_key(key_src), shape=(1,), dtype=np.uint8, count=1,
                                 meta={"paths": [str(p) for p in self._paths]})
             direct = DirectFrames(self._reader, self._record_window()[0],
