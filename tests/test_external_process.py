@@ -159,6 +159,14 @@ def test_bag_export_launch_and_parse_with_covariance_columns(standin, tmp_path):
     assert result.metrics["coverage"] == pytest.approx(1.0)
 
 
+def test_play_is_the_offline_episode(standin, tmp_path):
+    env = tiny_env(frames=8, width=48, height=36)
+    est = ExternalProcess(_spec(standin, _truth_file(env, tmp_path), "bag"))
+    result = est.play(env, seed=0)
+    assert not result.failed and result.estimator == "ExternalProcess:standin_bag"
+    assert len(result.final) == 8
+
+
 def test_timeout_kills_the_process_and_fails_the_episode(standin, tmp_path):
     env = tiny_env(frames=6, width=32, height=24)
     est = ExternalProcess(_spec(standin, _truth_file(env, tmp_path), "sleep", timeout=1.5))

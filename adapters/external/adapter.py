@@ -238,6 +238,14 @@ class ExternalProcess:
             traj = traj.transform(right=inv_T(cal.cameras[0].T_B_C))
         return _snap(traj, np.array(self._times))
 
+    def play(self, env: Any, *, seed: int | None = None, options: dict[str, Any] | None = None) -> Any:
+        """Play one episode of ``env`` the offline way (:func:`run_offline_episode`).
+
+        A runner that finds ``play`` on an estimator calls it instead of ``run_episode``:
+        an offline system cannot answer frame by frame.
+        """
+        return run_offline_episode(env, self, seed=seed, options=options)
+
     @staticmethod
     def _log_note(log: Path) -> str:
         tail = _tail(log)
