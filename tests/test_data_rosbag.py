@@ -275,3 +275,25 @@ def test_unusable_cache_folder_falls_back_to_reading_the_bag(tmp_path, monkeypat
         back = BagSequence(tmp_path / "f.bag")
     assert back._cache is None and back._direct is None
     assert_same_sequence(seq, back)
+
+
+def _open_and_sum(path: str, cache_root: str) -> tuple[int, str]:
+    import os
+
+    os.environ["VIO_GYM_CACHE"] = cache_root
+    seq = BagSequence(path)
+    total = sum(int(seq.images(i)[s].astype(np.int64).sum()) for i in range(len(seq)) for s in (0, 1))
+    return total, seq.fingerprint()
+
+
+@pytest.mark.parametrize("compression", [None, "lz4"])
+def test_processes_opening_one_bag_at_once_agree(tmp_path, compression):
+    import multiprocessing as mp
+
+    seq = tiny_sequence(n=30)
+    export_bag(seq, tmp_path / "m.bag", compression=compression)
+    want = sum(int(np.stack(seq.images(i)).astype(np.int64).sum()) for i in range(len(seq)))
+    ctx = mp.get_context("spawn")
+    with ctx.Pool(3) as pool:  # cold cache: all three race to fill the same entry
+        got = pool.starmap(_open_and_sum, [(str(tmp_path / "m.bag"), str(tmp_path / "cache"))] * 3)
+    assert {g[0] for g in got} == {want} and len({g[1] for g in got}) == 1
