@@ -156,3 +156,16 @@ def test_klt_flow_between_frames_matches_the_true_motion():
     err = np.linalg.norm(pred - q, axis=1)[ok & visible]
     assert len(err) >= 200
     assert np.median(err) < 0.3 and np.mean(err < 1.0) > 0.9
+
+
+def test_odd_image_sizes_render_like_the_exact_reference(clean):
+    cal = clean.calibration
+    cams = tuple(c.replace(width=201, height=151, intrinsics=(100.0, 100.0, 100.0, 75.0)) for c in cal.cameras)
+    seq = open_sequence("synthetic/tunnel", seed=0, duration=1.0, image_noise=False,
+                        calibration=cal.replace(cameras=cams))
+    r = seq._get_renderers()[1]
+    T = seq.pose(0.5)
+    fast = r.render(T, None).astype(np.int16)
+    exact = r.render(T, None, exact=True).astype(np.int16)
+    assert fast.shape == (151, 201)
+    assert np.mean(np.abs(fast - exact) > 2) < 2e-3

@@ -178,7 +178,9 @@ class Renderer:
         # coarse attributes, upsampled
         tx, ty, lod, irr, t, seg, kind = self._attributes(T_W_B, o, R @ self.rays_c)
         fields = [np.ascontiguousarray(a.reshape(Hc, Wc)) for a in (tx, ty, lod, irr)]
-        full = [cv2.resize(f, (2 * Wc, 2 * Hc), interpolation=cv2.INTER_LINEAR)[:H, :W] for f in fields]
+        # (contiguous even for odd sizes: the exact edge pixels are written in place below)
+        full = [np.ascontiguousarray(cv2.resize(f, (2 * Wc, 2 * Hc), interpolation=cv2.INTER_LINEAR)[:H, :W])
+                for f in fields]
         # where the coarse grid straddles an edge, recompute exactly
         code = (seg.astype(np.int32) * 4 + kind).reshape(Hc, Wc)
         tc = t.reshape(Hc, Wc)
