@@ -64,38 +64,75 @@ def timed_sweep(scenario, executor: str, workers: int) -> tuple[float, int]:
     return wall, summary.executed
 
 
+def steady_state(runs: list, executor: str, workers: int) -> tuple[float, float]:
+    """(startup s, wall s of the runs) on an open executor whose workers have each done
+    one tiny run already (cluster up, fork servers preloaded): the per-run cost of the
+    executor itself, apart from its one-time start."""
+    from concurrent.futures import wait
+
+    from vio_gym.sweep import RunSpec, run_isolated
+    from vio_gym.sweep.executors import open_executor
+
+    tiny = RunSpec(sequence="synthetic/tunnel", sequence_options={"duration": 0.5}, estimator="gt_replay")
+    t0 = time.perf_counter()
+    with open_executor(executor, workers=workers) as ex:
+        wait([ex.submit(run_isolated, {**tiny.to_dict(), "seed": i}, 600) for i in range(2 * workers)])
+        startup = time.perf_counter() - t0
+        t1 = time.perf_counter()
+        futs = [ex.submit(run_isolated, r.to_dict(), 3600) for r in runs]
+        wait(futs)
+        wall = time.perf_counter() - t1
+    assert all(f.result().status != "error" for f in futs)
+    return startup, wall
+
+
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--runs", type=int, default=8)
     ap.add_argument("--duration", type=float, default=4.0)
     ap.add_argument("--estimator", default="msckf")
+    ap.add_argument("--rounds", type=int, default=2, help="interleaved repetitions (best is kept)")
     args = ap.parse_args()
 
     from vio_gym.sweep import RunSpec, execute_run, run_isolated
 
     load0 = os.getloadavg()
     warm(args.duration)
+    warm(0.5)
     scenario = bench_scenario(args.runs, args.duration, args.estimator)
     runs = scenario.expand()
     n = len(runs)
     print(f"{n} runs of {args.estimator} on a {args.duration:g} s synthetic tunnel; "
           f"{os.cpu_count()} cores, load {load0[0]:.1f}", flush=True)
 
-    t0 = time.perf_counter()
-    for spec in runs:
-        rec = execute_run(spec)
-        assert rec.status != "error", rec.reason
-    base = time.perf_counter() - t0
-    results = {"baseline (in-process loop)": (base, 1)}
-    print(f"baseline: {base:.1f} s", flush=True)
-    for executor, workers in (("process", 1), ("process", 2), ("dask", 2)):
-        wall, done = timed_sweep(scenario, executor, workers)
-        assert done == n
-        results[f"{executor} x{workers}"] = (wall, workers)
-        print(f"{executor} x{workers}: {wall:.1f} s", flush=True)
+    # Configurations interleaved over rounds, best of the rounds: other jobs on a shared
+    # machine slow some rounds down, the minimum is the least disturbed measurement.
+    results: dict[str, tuple[float, int]] = {}
+    steady: dict[str, tuple[float, float]] = {}
+
+    def keep(key: str, wall: float, workers: int) -> None:
+        if key not in results or wall < results[key][0]:
+            results[key] = (wall, workers)
+
+    for rnd in range(args.rounds):
+        t0 = time.perf_counter()
+        for spec in runs:
+            rec = execute_run(spec)
+            assert rec.status != "error", rec.reason
+        keep("baseline (in-process loop)", time.perf_counter() - t0, 1)
+        for executor, workers in (("process", 1), ("process", 2), ("dask", 2)):
+            wall, done = timed_sweep(scenario, executor, workers)
+            assert done == n
+            keep(f"{executor} x{workers}", wall, workers)
+        for executor in ("process", "dask"):
+            st = steady_state(runs, executor, 2)
+            if executor not in steady or st[1] < steady[executor][1]:
+                steady[executor] = st
+        print(f"round {rnd + 1}: " + ", ".join(f"{k} {w:.1f} s" for k, (w, _) in results.items())
+              + ", " + ", ".join(f"steady {k} {v[1]:.1f} s" for k, v in steady.items())
+              + f" (load {os.getloadavg()[0]:.1f})", flush=True)
 
     tiny = RunSpec(sequence="synthetic/tunnel", sequence_options={"duration": 0.5}, estimator="gt_replay")
-    warm(0.5)
     cost = {}
     for label, fresh in (("forked from preloaded server", False), ("fresh interpreter", True)):
         run_isolated(tiny, 120, fresh=fresh)  # the server starts on first use
@@ -114,16 +151,21 @@ def main() -> int:
     rate = {k: n / w * 3600 for k, (w, _) in results.items()}
     eff = rate["process x2"] / (2 * rate["process x1"])
     dask_over = results["dask x2"][0] / results["process x2"][0] - 1
-    iso_over = results["process x1"][0] / base - 1
+    iso_over = results["process x1"][0] / results["baseline (in-process loop)"][0] - 1
+    (sp, wp), (sd, wd) = steady["process"], steady["dask"]
     print()
+    print(f"best of {args.rounds} interleaved rounds")
     print("| configuration | wall (s) | runs/hour |")
     print("|---|---:|---:|")
     for k, (w, _) in results.items():
         print(f"| {k} | {w:.1f} | {rate[k]:.0f} |")
     print()
     print(f"scaling efficiency 1 -> 2 workers: {eff:.0%}")
-    print(f"Dask overhead vs process pool (2 workers): {dask_over:+.0%}")
     print(f"process pool (1 worker) vs in-process loop: {iso_over:+.0%}")
+    print(f"Dask overhead vs process pool (2 workers), whole sweep incl. cluster start: {dask_over:+.0%}")
+    print(f"steady state (executors up and warm), 2 workers: process {wp:.1f} s, dask {wd:.1f} s "
+          f"-> Dask overhead {wd / wp - 1:+.0%}; one-time start: process {sp:.1f} s, dask {sd:.1f} s "
+          "(includes 4 tiny warm-up runs)")
     print("fixed cost per run (median of 5, a 0.5 s gt_replay run):")
     for k, v in cost.items():
         print(f"  {k}: {v:.2f} s")
