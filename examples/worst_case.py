@@ -7,6 +7,8 @@ the box's bounds. Every run is written to a results folder that ``vio-gym report
 
     python examples/worst_case.py                          # msckf, 10 s tunnel, 40 runs
     python examples/worst_case.py --estimator gt_replay --duration 2 --budget 8
+    python examples/worst_case.py --dim R_IC=ExtrinsicRotationError.angle:-1.5:1.5:0.01 \
+        --dim t_IC=ExtrinsicTranslationError.offset:-3:3:0.01      # another box
 """
 
 from __future__ import annotations
@@ -15,7 +17,7 @@ import argparse
 import json
 import time
 
-from vio_gym.search import Evaluator, dimension, worst_case
+from vio_gym.search import Evaluator, dimension, parse_dimension, worst_case
 
 #: The box: each error alone is a mild one.
 BOX = [
@@ -35,19 +37,22 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--seed", type=int, default=0, help="episode seed")
     parser.add_argument("--out", default=None, help="results folder (default: none)")
     parser.add_argument("--json", default=None, help="write the result as JSON here")
+    parser.add_argument("--dim", action="append", default=None, metavar="SPEC",
+                        help="replace the box: [label=]Name.argument:low:high[:resolution][,key=value...]")
     args = parser.parse_args(argv)
 
     evaluate = Evaluator(args.estimator, args.sequence, sequence_options={"duration": args.duration},
                          store=args.out, tags={"protocol": "worst_case"})
     t0 = time.perf_counter()
-    result = worst_case(evaluate, BOX, budget=args.budget, seed=args.seed)
+    box = BOX if args.dim is None else [parse_dimension(d) for d in args.dim]
+    result = worst_case(evaluate, box, budget=args.budget, seed=args.seed)
     seconds = time.perf_counter() - t0
     evaluate.save_plan("worst_case")
     print(f"{args.estimator} on {args.sequence} ({args.duration:g} s), {result.executed} runs in {seconds:.0f} s")
     for label, trials in result.single_axis.items():
         for t in trials:
-            level = t.perturbations[0][next(k for k in t.perturbations[0] if k in ("angle", "scale", "offset",
-                                                                                      "magnitude"))]
+            (entry,) = t.perturbations
+            level = next(v for k, v in entry.items() if k in ("angle", "scale", "offset", "magnitude", "x"))
             print(f"  single axis {label} = {level:+g}: penalised RMSE {t.penalised_rmse:.4f} m ({t.status})")
     print(f"  worst combination {result.levels}: penalised RMSE {result.value:.4f} m")
     print("  beats every single-axis run" if result.exceeds_single_axis

@@ -70,3 +70,13 @@ def test_seeds_and_occlusion():
     assert occ["rate"] == pytest.approx(0.205) and occ["dynamics"] == 1.0
     with pytest.raises(Exception, match="no strategy"):
         vst.perturbation("ImuBais")
+
+
+@pytest.mark.parametrize("module", ["vio_gym.search", "vio_gym.testing.strategies", "vio_gym.testing.tracking",
+                                    "vio_gym.testing.scripted"])
+def test_docstring_examples(module):
+    import doctest
+    import importlib
+
+    result = doctest.testmod(importlib.import_module(module), optionflags=doctest.ELLIPSIS)
+    assert result.attempted > 0 and result.failed == 0

@@ -113,8 +113,9 @@ def find_threshold(
     judged: list[tuple[float, bool]] = []
 
     def fails(level: float) -> bool:
-        entry = ax.entry(level)
-        trials = [evaluate(fixed + [entry], seed=s, parameter=ax.label, level=level) for s in seeds]
+        # TimeOffset re-reads the IMU: it must sit below (before) the other IMU wrappers
+        stack = sorted(fixed + [ax.entry(level)], key=lambda e: 0 if e["name"] == "TimeOffset" else 1)
+        trials = [evaluate(stack, seed=s, parameter=ax.label, level=level) for s in seeds]
         bad = judge(trials, fail_fraction)
         judged.append((level, bad))
         return bad
