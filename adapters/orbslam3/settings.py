@@ -35,13 +35,18 @@ CAMERA_TYPES = {"radtan": "PinHole", "none": "PinHole", "equidistant": "KannalaB
 
 @dataclass(frozen=True)
 class OrbSlam3Options:
-    """Tracking options written next to the calibration (ORB-SLAM3's EuRoC values)."""
+    """Tracking options written next to the calibration.
 
-    n_features: int = 1200
+    ORB-SLAM3's EuRoC values except the extractor's: 2000 features with FAST thresholds
+    12/5 (EuRoC: 1200, 20/7) suit the low-contrast rock of the synthetic tunnel — measured on
+    its 30 s default: final ATE 9.8 mm instead of 35.5 mm (bench/RESULTS.md).
+    """
+
+    n_features: int = 2000
     scale_factor: float = 1.2
     n_levels: int = 8
-    ini_th_fast: int = 20
-    min_th_fast: int = 7
+    ini_th_fast: int = 12
+    min_th_fast: int = 5
     th_depth: float = 60.0  # close/far point threshold, in baselines
     fps: int | None = None  # default: from the IMU/camera rate given to write_settings
     rgb: int = 0

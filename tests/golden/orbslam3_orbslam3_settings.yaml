@@ -40,11 +40,11 @@ IMU.GyroWalk: 1.9e-05
 IMU.AccWalk: 0.003
 IMU.Frequency: 200.0
 IMU.InsertKFsWhenLost: 1
-ORBextractor.nFeatures: 1200
+ORBextractor.nFeatures: 2000
 ORBextractor.scaleFactor: 1.2
 ORBextractor.nLevels: 8
-ORBextractor.iniThFAST: 20
-ORBextractor.minThFAST: 7
+ORBextractor.iniThFAST: 12
+ORBextractor.minThFAST: 5
 Viewer.KeyFrameSize: 0.05
 Viewer.KeyFrameLineWidth: 1.0
 Viewer.GraphLineWidth: 0.9
