@@ -22,6 +22,7 @@ perturbations reach the estimator.
 from __future__ import annotations
 
 import contextlib
+import dataclasses
 from dataclasses import dataclass
 
 import numpy as np
@@ -87,8 +88,6 @@ class SlidingWindow:
     def __init__(self, config: SlidingWindowConfig | None = None, **overrides) -> None:
         config = config or SlidingWindowConfig()
         if overrides:
-            import dataclasses
-
             try:
                 config = dataclasses.replace(config, **overrides)
             except TypeError as exc:
