@@ -162,11 +162,12 @@ class Msckf:
         """MSCKF update with lost features and with the tracks of the clone about to be
         marginalised (S-MSCKF), then drop the oldest clone when the window is full."""
         c, db, s = self.config, self.features, self.state
-        use = [i for i in db.lost(feats.ids)]
+        use = db.lost(feats.ids)
         marg = len(s.clones) > c.max_clones
         oldest = s.clones[0].frame
         if marg:
-            use += [i for i in db.seen_in(oldest) if i not in set(use)]
+            lost = set(use)
+            use += [i for i in db.seen_in(oldest) if i not in lost]
         tracks = [db.track(i) for i in use if db.n_frames(i) >= c.min_track_length]
         for i in use:
             db.remove(i)
