@@ -126,3 +126,75 @@ def test_bad_tum_file_names_file_and_line(tmp_path):
     path.write_text("0 nan 0 0 0 0 0 1\n")
     with pytest.raises(TrajectoryError, match=r"bad\.txt:1: NaN"):
         Trajectory.from_tum(path)
+
+
+def _is_rigid_numpy(T, tol):
+    """The numpy formulation is_rigid had before its plain-float fast path (the oracle)."""
+    T = np.asarray(T, dtype=np.float64)
+    if T.shape != (4, 4) or not np.all(np.isfinite(T)):
+        return False
+    R = T[:3, :3]
+    return bool(
+        np.allclose(R.T @ R, np.eye(3), atol=tol)
+        and abs(np.linalg.det(R) - 1.0) < tol
+        and np.allclose(T[3], [0.0, 0.0, 0.0, 1.0], atol=tol)
+    )
+
+
+def _hard_poses(rng):
+    """Rotations of every kind the fast paths branch on, and broken matrices."""
+    poses = [np.eye(4), make_T(np.diag([1.0, -1.0, -1.0]), [1, 2, 3])]  # identity, pi about x
+    for axis in np.eye(3):  # near pi about each axis: the diagonal branches
+        poses.append(make_T(Rotation.from_rotvec((np.pi - 1e-9) * axis).as_matrix(), [0, 0, 1]))
+    poses += list(make_T(Rotation.random(300, random_state=1).as_matrix(), rng.normal(size=(300, 3))))
+    for eps in (1e-13, 1e-11, 1e-9, 5e-5, 2e-4, 1e-2):  # slightly non-orthonormal
+        T = make_T(Rotation.random(random_state=2).as_matrix(), [1, 0, 0])
+        T[:3, :3] += eps * rng.normal(size=(3, 3))
+        poses.append(T)
+    bad_last = np.eye(4)
+    bad_last[3, 0] = 5e-5
+    nan = np.eye(4)
+    nan[1, 2] = np.nan
+    poses += [bad_last, nan, make_T(np.diag([1.0, 1.0, -1.0]), [0, 0, 0]), 1.00001 * np.eye(4)]
+    return poses
+
+
+def test_is_rigid_fast_path_agrees_with_the_numpy_formulation():
+    from vio_gym.geometry import is_rigid
+
+    rng = np.random.default_rng(0)
+    for T in _hard_poses(rng):
+        for tol in (1e-6, 1e-4):
+            assert is_rigid(T, tol=tol) == _is_rigid_numpy(T, tol), (T, tol)
+    assert not is_rigid(np.eye(3)) and not is_rigid(np.zeros((2, 4, 4)))
+
+
+def test_pq_from_T_fast_path_equals_scipy():
+    from vio_gym.geometry import pq_from_T
+
+    rng = np.random.default_rng(0)
+    for T in _hard_poses(rng):
+        if not np.all(np.isfinite(T)) or np.linalg.det(T[:3, :3]) <= 0:
+            continue  # scipy's own error / NaN handling, unchanged
+        q_ref = Rotation.from_matrix(T[:3, :3]).as_quat()
+        q_ref = -q_ref if q_ref[3] < 0 else q_ref
+        p, q = pq_from_T(T)
+        np.testing.assert_allclose(q, q_ref, rtol=0, atol=1e-14)
+        np.testing.assert_array_equal(p, T[:3, 3])
+        assert q[3] >= 0
+    batch = make_T(Rotation.random(5, random_state=3).as_matrix(), np.zeros((5, 3)))
+    np.testing.assert_allclose(pq_from_T(batch)[1], np.stack([pq_from_T(T)[1] for T in batch]), atol=1e-14)
+
+
+def test_estimate_action_round_trip_keeps_the_pose():
+    from vio_gym.estimator import Estimate, Status
+
+    for T in make_T(Rotation.random(50, random_state=4).as_matrix(), np.arange(150.0).reshape(50, 3)):
+        a = Estimate(T).to_action()
+        assert a["pose"].dtype == np.float64 and a["pose"].shape == (7,) and a["status"] == 0
+        np.testing.assert_allclose(Estimate.from_action(a).T_W_B, T, atol=1e-12)
+    bent = np.eye(4)
+    bent[0, 1] = 1e-3
+    with pytest.raises(Exception, match="rigid"):
+        Estimate(bent)
+    assert Estimate(bent, Status.LOST).to_action()["status"] == 2

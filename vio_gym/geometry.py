@@ -9,6 +9,8 @@ Conventions (fixed project-wide):
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 from scipy.spatial.transform import Rotation
 
@@ -71,9 +73,45 @@ def T_from_pq(p: np.ndarray, q_xyzw: np.ndarray) -> np.ndarray:
 def pq_from_T(T: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Position(s) and quaternion(s) ``qx qy qz qw`` (with qw >= 0) of transform(s)."""
     T = np.asarray(T, dtype=np.float64)
+    if T.shape == (4, 4):
+        q1 = _quat_of_orthonormal(T)
+        if q1 is not None:
+            return T[:3, 3].copy(), q1
     q = Rotation.from_matrix(T[..., :3, :3]).as_quat()
     q = np.where(q[..., 3:4] < 0, -q, q)
     return T[..., :3, 3].copy(), q
+
+
+def _quat_of_orthonormal(T: np.ndarray) -> np.ndarray | None:
+    """``qx qy qz qw`` (qw >= 0) of one 4x4's rotation, or None to leave it to scipy.
+
+    The per-call cost of scipy dominates for a single pose (one per environment step).
+    This is scipy's own branch for rotations orthonormal to 1e-12 (largest of the
+    diagonal and the trace picks the formula); anything else -- a rotation scipy would
+    first project by SVD, a reflection, NaN -- returns None so scipy decides.
+    """
+    (a, b, c, _), (d, e, f, _), (g, h, i, _), _ = T.tolist()
+    gram = (
+        a * a + b * b + c * c - 1.0, d * d + e * e + f * f - 1.0, g * g + h * h + i * i - 1.0,
+        a * d + b * e + c * f, a * g + b * h + c * i, d * g + e * h + f * i,
+    )
+    if not all(abs(x) <= 1e-12 for x in gram):  # also False for NaN
+        return None
+    if a * (e * i - f * h) - b * (d * i - f * g) + c * (d * h - e * g) <= 0.0:
+        return None
+    trace = a + e + i
+    best = max(a, e, i, trace)
+    if best == a:
+        q = (1.0 - trace + 2.0 * a, d + b, g + c, h - f)
+    elif best == e:
+        q = (d + b, 1.0 - trace + 2.0 * e, h + f, c - g)
+    elif best == i:
+        q = (g + c, h + f, 1.0 - trace + 2.0 * i, d - b)
+    else:
+        q = (h - f, c - g, d - b, 1.0 + trace)
+    n = (q[0] * q[0] + q[1] * q[1] + q[2] * q[2] + q[3] * q[3]) ** 0.5
+    s = -1.0 / n if q[3] < 0.0 else 1.0 / n
+    return np.array((q[0] * s, q[1] * s, q[2] * s, q[3] * s))
 
 
 def skew(v: np.ndarray) -> np.ndarray:
@@ -116,13 +154,24 @@ def right_jacobian_so3(phi: np.ndarray) -> np.ndarray:
 def is_rigid(T: np.ndarray, tol: float = 1e-6) -> bool:
     """True if T is a finite 4x4 rigid transform: orthonormal R with det +1, last row 0 0 0 1."""
     T = np.asarray(T, dtype=np.float64)
-    if T.shape != (4, 4) or not np.all(np.isfinite(T)):
+    if T.shape != (4, 4):
         return False
-    R = T[:3, :3]
-    return bool(
-        np.allclose(R.T @ R, np.eye(3), atol=tol)
-        and abs(np.linalg.det(R) - 1.0) < tol
-        and np.allclose(T[3], [0.0, 0.0, 0.0, 1.0], atol=tol)
+    # The same test as np.allclose (atol=tol, rtol=1e-5) on plain floats: one 4x4 is
+    # checked every environment step, where numpy's per-call overhead dominated.
+    (a, b, c, _), (d, e, f, _), (g, h, i, _), last = rows = T.tolist()
+    if not all(math.isfinite(x) for row in rows for x in row):
+        return False
+    diag = tol + 1e-5  # allclose's atol + rtol * |1|
+    return (
+        abs(a * a + d * d + g * g - 1.0) <= diag
+        and abs(b * b + e * e + h * h - 1.0) <= diag
+        and abs(c * c + f * f + i * i - 1.0) <= diag
+        and abs(a * b + d * e + g * h) <= tol
+        and abs(a * c + d * f + g * i) <= tol
+        and abs(b * c + e * f + h * i) <= tol
+        and abs(a * (e * i - f * h) - b * (d * i - f * g) + c * (d * h - e * g) - 1.0) < tol
+        and abs(last[0]) <= tol and abs(last[1]) <= tol and abs(last[2]) <= tol
+        and abs(last[3] - 1.0) <= diag
     )
 
 
