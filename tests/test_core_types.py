@@ -198,3 +198,21 @@ def test_estimate_action_round_trip_keeps_the_pose():
     with pytest.raises(Exception, match="rigid"):
         Estimate(bent)
     assert Estimate(bent, Status.LOST).to_action()["status"] == 2
+
+
+def test_yaml_input_errors_name_file_line_and_option():
+    from vio_gym.errors import PerturbationError, VioGymError
+    from vio_gym.yaml_input import load_yaml, parse_key_values
+
+    assert load_yaml("a: [1, 2]") == {"a": [1, 2]}
+    with pytest.raises(PerturbationError) as exc:
+        load_yaml("a: 1\nb: [2\nc: 3\n", error=PerturbationError, file="spec.yaml")
+    assert exc.value.file == "spec.yaml" and exc.value.line is not None
+    assert str(exc.value).startswith(f"spec.yaml:{exc.value.line}: malformed YAML")
+    assert parse_key_values(["seed=3", " noise_free =true", "name=x=y"], field="--option") == {
+        "seed": 3, "noise_free": True, "name": "x=y"}
+    for bad in ("seed", "=3"):
+        with pytest.raises(VioGymError, match="KEY=VALUE"):
+            parse_key_values([bad], field="--option")
+    with pytest.raises(VioGymError, match="--option seed: malformed YAML"):
+        parse_key_values(["seed=[1"], field="--option")

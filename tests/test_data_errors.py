@@ -157,3 +157,27 @@ def test_exporters_refuse_to_overwrite(tmp_path, good_bag):
         export_bag(seq, good_bag)
     before = good_bag.read_bytes()
     assert np.frombuffer(before[:4], np.uint8).size == 4 and good_bag.read_bytes() == before
+
+
+def test_malformed_sidecar_yaml_names_file_and_line(good_bag):
+    from vio_gym.data.rosbag.source import sidecar_path
+
+    side = sidecar_path([good_bag])
+    assert side.is_file()
+    side.write_text("id: bag/good\ntopics: {cam0: /a\nground_truth: x\n")
+    with pytest.raises(SequenceError) as exc:
+        open_sequence(f"bag:{good_bag}")
+    assert f"{side.name}:" in str(exc.value) and "malformed YAML" in str(exc.value)
+    assert exc.value.line is not None
+
+
+def test_export_option_with_bad_yaml_is_one_line_and_exit_2(tmp_path, capsys):
+    from vio_gym.cli import main
+
+    out = tmp_path / "x"
+    assert main(["export", "synthetic/straight", str(out), "-o", "duration=[1"]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "--option duration" in err and "malformed YAML" in err
+    assert main(["export", "synthetic/straight", str(out), "-o", "=3"]) == 2
+    assert "KEY=VALUE" in capsys.readouterr().err
+    assert not out.exists()

@@ -389,18 +389,14 @@ class Calibration:
     @classmethod
     def from_yaml(cls, path: str | PathLike[str]) -> Calibration:
         """Read vio_gym's own calibration YAML; malformed files raise CalibrationError."""
-        import yaml
+        from vio_gym.yaml_input import load_yaml
 
         try:
             with open(path, encoding="utf-8") as fh:
-                d = yaml.safe_load(fh)
+                text = fh.read()
         except FileNotFoundError:
             raise CalibrationError("file not found", file=path) from None
-        except yaml.YAMLError as exc:
-            mark = getattr(exc, "problem_mark", None)
-            line = mark.line + 1 if mark is not None else None
-            raise CalibrationError(f"malformed YAML ({getattr(exc, 'problem', exc)})", file=path, line=line) from None
-        return cls.from_dict(d, file=path)
+        return cls.from_dict(load_yaml(text, error=CalibrationError, file=path), file=path)
 
     def __eq__(self, other: object) -> bool:
         return isinstance(other, Calibration) and self.to_dict() == other.to_dict()

@@ -21,18 +21,12 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    import yaml
-
     from vio_gym.data import open_sequence
     from vio_gym.data.export import export_bag, export_euroc
     from vio_gym.errors import SequenceError
+    from vio_gym.yaml_input import parse_key_values
 
-    opts = {}
-    for kv in args.option:
-        key, sep, val = kv.partition("=")
-        if not sep:
-            raise SequenceError(f"expected KEY=VALUE, got {kv!r}", field="--option")
-        opts[key] = yaml.safe_load(val)
+    opts = parse_key_values(args.option, field="--option", error=SequenceError)
     seq = open_sequence(args.sequence, **opts)
     try:
         if args.format == "euroc":

@@ -30,23 +30,6 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="write result.json and the online/final trajectories (TUM) into DIR")
 
 
-def _pairs(items: list[str], flag: str) -> dict:
-    import yaml
-
-    from vio_gym.errors import VioGymError
-
-    out = {}
-    for item in items:
-        key, sep, value = item.partition("=")
-        if not sep or not key:
-            raise VioGymError(f"expected KEY=VALUE, got {item!r}", field=flag)
-        try:
-            out[key] = yaml.safe_load(value)
-        except yaml.YAMLError as exc:
-            raise VioGymError(f"value of {key!r} is not valid YAML ({exc})", field=flag) from None
-    return out
-
-
 def run(args: argparse.Namespace) -> int:
     import json
     import math
@@ -56,6 +39,7 @@ def run(args: argparse.Namespace) -> int:
     from vio_gym.errors import VioGymError
     from vio_gym.estimators import make_estimator
     from vio_gym.run import run_episode
+    from vio_gym.yaml_input import parse_key_values
 
     if args.duration is not None and not args.duration > 0:
         raise VioGymError(f"must be > 0, got {args.duration}", field="--duration")
@@ -64,8 +48,8 @@ def run(args: argparse.Namespace) -> int:
         env_kwargs["lost_timeout"] = args.lost_timeout
     if args.init_timeout is not None:
         env_kwargs["init_timeout"] = args.init_timeout
-    estimator = make_estimator(args.estimator, **_pairs(args.config, "--config"))
-    env = make_env(args.env, sequence_options=_pairs(args.option, "--option"),
+    estimator = make_estimator(args.estimator, **parse_key_values(args.config, field="--config"))
+    env = make_env(args.env, sequence_options=parse_key_values(args.option, field="--option"),
                    duration=args.duration, **env_kwargs)
     try:
         result = run_episode(env, estimator, seed=args.seed)

@@ -41,20 +41,6 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--quiet", "-q", action="store_true", help="no progress output")
 
 
-def _params(items: list[str]) -> dict:
-    import yaml
-
-    from vio_gym.errors import SequenceError
-
-    out = {}
-    for item in items:
-        key, sep, value = item.partition("=")
-        if not sep or not key:
-            raise SequenceError(f"expected KEY=VALUE, got {item!r}", field="--param")
-        out[key.strip()] = yaml.safe_load(value)
-    return out
-
-
 def run(args: argparse.Namespace) -> int:
     import shutil
     import sys
@@ -67,6 +53,7 @@ def run(args: argparse.Namespace) -> int:
 
     from vio_gym.data.synthetic import open_sequence, sequence_names
     from vio_gym.errors import SequenceError
+    from vio_gym.yaml_input import parse_key_values
 
     if args.preset not in sequence_names():
         raise SequenceError(
@@ -79,7 +66,7 @@ def run(args: argparse.Namespace) -> int:
         args.preset, seed=args.seed, duration=args.duration,
         imu_noise=not args.no_imu_noise, imu_bias=not args.no_imu_bias,
         image_noise=not args.no_image_noise, gt_frame=args.gt_frame,
-        calibration=args.calibration, **_params(args.param))
+        calibration=args.calibration, **parse_key_values(args.param, field="--param", error=SequenceError))
     out.parent.mkdir(parents=True, exist_ok=True)
     tmp = Path(tempfile.mkdtemp(prefix=f".{out.name}.", dir=out.parent))
     try:

@@ -162,12 +162,9 @@ def archive_root(archive: str | os.PathLike[str] | None = None) -> Path:
     if archive is None:
         cfg = Path(os.environ.get("VIO_GYM_CONFIG") or Path.home() / ".config" / "vio_gym" / "config.yaml")
         if cfg.is_file():
-            import yaml
+            from vio_gym.yaml_input import load_yaml
 
-            try:
-                d = yaml.safe_load(cfg.read_text(encoding="utf-8")) or {}
-            except yaml.YAMLError as exc:
-                raise SequenceError(f"malformed YAML ({exc})", file=cfg) from None
+            d = load_yaml(cfg.read_text(encoding="utf-8"), error=SequenceError, file=cfg) or {}
             archive = (d.get("cerberus") or {}).get("archive") if isinstance(d, dict) else None
     if archive is None:
         raise SequenceError(
@@ -187,14 +184,11 @@ def _first(paths: list[Path]) -> Path | None:
 
 def find_missions(root: Path) -> list[Mission]:
     """The missions of the archive (from ``cerberus.yaml`` or by discovery)."""
-    import yaml
+    from vio_gym.yaml_input import load_yaml
 
     cfg = root / "cerberus.yaml"
     if cfg.is_file():
-        try:
-            d = yaml.safe_load(cfg.read_text(encoding="utf-8")) or {}
-        except yaml.YAMLError as exc:
-            raise SequenceError(f"malformed YAML ({exc})", file=cfg) from None
+        d = load_yaml(cfg.read_text(encoding="utf-8"), error=SequenceError, file=cfg) or {}
         missions = []
         common = {k: d[k] for k in ("topics", "T_B_G") if k in d}
         for i, m in enumerate(d.get("missions") or []):

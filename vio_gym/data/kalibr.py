@@ -24,7 +24,7 @@ _DISTORTION = {"radtan": "radtan", "plumb_bob": "radtan", "equidistant": "equidi
 
 def read_yaml(path: str | PathLike[str]) -> Any:
     """Parse a YAML file; errors name the file and line."""
-    import yaml
+    from vio_gym.yaml_input import load_yaml
 
     path = Path(path)
     try:
@@ -34,14 +34,7 @@ def read_yaml(path: str | PathLike[str]) -> Any:
     # OpenCV FileStorage YAML starts with a %YAML:1.0 directive PyYAML rejects
     if text.startswith("%YAML:"):
         text = text.split("\n", 1)[1] if "\n" in text else ""
-    try:
-        return yaml.safe_load(text)
-    except yaml.YAMLError as exc:
-        mark = getattr(exc, "problem_mark", None)
-        raise CalibrationError(
-            f"malformed YAML ({getattr(exc, 'problem', exc)})", file=path,
-            line=None if mark is None else mark.line + 1,
-        ) from None
+    return load_yaml(text, error=CalibrationError, file=path)
 
 
 def need(d: Any, key: str, where: str, file: Path) -> Any:

@@ -223,6 +223,8 @@ def _load(spec: Any) -> tuple[list[Any], str | None, list[int | None]]:
     if isinstance(spec, (str, PathLike)):
         import yaml
 
+        from vio_gym.yaml_input import yaml_error
+
         file = str(spec)
         try:
             text = Path(spec).read_text(encoding="utf-8")
@@ -232,11 +234,7 @@ def _load(spec: Any) -> tuple[list[Any], str | None, list[int | None]]:
             spec = yaml.safe_load(text)
             node = yaml.compose(text)
         except yaml.YAMLError as exc:
-            mark = getattr(exc, "problem_mark", None)
-            raise PerturbationError(
-                f"malformed YAML ({getattr(exc, 'problem', exc)})", file=file,
-                line=mark.line + 1 if mark else None,
-            ) from None
+            raise yaml_error(exc, PerturbationError, file=file) from None
         if isinstance(spec, Mapping) and "perturbations" in spec:
             spec = spec["perturbations"]
             node = next((v for k, v in node.value if k.value == "perturbations"), None)
@@ -323,15 +321,14 @@ def load_levels(path: str | PathLike[str]) -> tuple[dict[str, LevelTable], tuple
     Every level is parsed as a spec entry (names, arguments, units), so a bad table fails
     here; ranges are checked when the wrappers are built.
     """
-    import yaml
+    from vio_gym.yaml_input import load_yaml
 
     file = str(path)
     try:
-        doc = yaml.safe_load(Path(path).read_text(encoding="utf-8"))
+        text = Path(path).read_text(encoding="utf-8")
     except OSError as exc:
         raise PerturbationError(f"cannot read level tables ({exc.strerror})", file=file) from None
-    except yaml.YAMLError as exc:
-        raise PerturbationError(f"malformed YAML ({exc})", file=file) from None
+    doc = load_yaml(text, error=PerturbationError, file=file)
     if not isinstance(doc, Mapping) or not isinstance(doc.get("tables"), Mapping):
         raise PerturbationError("expected a mapping with key 'tables'", file=file, field="tables")
     seeds = tuple(int(s) for s in doc.get("seeds", [0]))

@@ -61,15 +61,12 @@ def sidecar_path(paths: list[Path]) -> Path:
 
 def read_sidecar(paths: list[Path]) -> dict[str, Any]:
     """The exporter's sidecar beside the bag (``{}`` if there is none)."""
-    import yaml
+    from vio_gym.yaml_input import load_yaml
 
     p = sidecar_path(paths)
     if not p.is_file():
         return {}
-    try:
-        d = yaml.safe_load(p.read_text(encoding="utf-8")) or {}
-    except yaml.YAMLError as exc:
-        raise SequenceError(f"malformed YAML ({exc})", file=p) from None
+    d = load_yaml(p.read_text(encoding="utf-8"), error=SequenceError, file=p) or {}
     if not isinstance(d, dict):
         raise SequenceError("top level must be a mapping", file=p)
     base = p.parent
