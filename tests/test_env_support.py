@@ -6,72 +6,40 @@ environment must not hand out without copying.
 
 from __future__ import annotations
 
-import hashlib
-
 import numpy as np
 import pytest
 
 from vio_gym.calibration import Calibration, CameraCalibration, ImuCalibration
-from vio_gym.data.sequence import Sequence
+from vio_gym.data.memory import ArraySequence
 from vio_gym.geometry import make_T, so3_exp
 from vio_gym.trajectory import Trajectory
 
 
-class TinySequence(Sequence):
+class TinySequence(ArraySequence):
     """A body moving on a circle of radius 2 m at 0.5 m/s; 20 Hz stereo 32x24, 200 Hz IMU."""
 
     def __init__(self, duration: float = 3.0, rate: float = 20.0, name: str = "tiny") -> None:
         n = int(round(duration * rate)) + 1
-        self._id = f"test/{name}"
-        self._times = np.arange(n) / rate
-        self._times.setflags(write=False)
+        times = np.arange(n) / rate
         cam0 = CameraCalibration(32, 24, (30.0, 30.0, 16.0, 12.0), name="cam0")
         cam1 = CameraCalibration(32, 24, (30.0, 30.0, 16.0, 12.0), name="cam1",
                                  T_B_C=make_T(np.eye(3), [0.1, 0.0, 0.0]))
-        self._cal = Calibration(cameras=(cam0, cam1), imu=ImuCalibration(rate=200.0),
-                                T_B_G=make_T(so3_exp([0.0, 0.0, 0.3]), [0.05, 0.0, 0.0]))
+        cal = Calibration(cameras=(cam0, cam1), imu=ImuCalibration(rate=200.0),
+                          T_B_G=make_T(so3_exp([0.0, 0.0, 0.3]), [0.05, 0.0, 0.0]))
         rng = np.random.default_rng(7)
-        self._frames = rng.integers(0, 256, size=(n, 2, 24, 32), dtype=np.uint8)
-        self._frames.setflags(write=False)
+        frames = rng.integers(0, 256, size=(n, 2, 24, 32), dtype=np.uint8)
         tg = np.arange(int(round(duration * 100)) + 1) / 100.0
         ang = 0.25 * tg
         T_W_B = make_T(so3_exp(np.stack([0 * ang, 0 * ang, ang + np.pi / 2], 1)),
                        np.stack([2 * np.cos(ang), 2 * np.sin(ang), 0 * ang], 1))
-        self._gt = Trajectory(tg, T_W_B @ self._cal.T_B_G)
+        gt = Trajectory(tg, T_W_B @ cal.T_B_G)
         ti = np.arange(int(round(duration * 200)) + 1) / 200.0 - 0.1
         imu = np.zeros((ti.size, 7))
         imu[:, 0] = ti
         imu[:, 3] = 0.25
         imu[:, 6] = 9.81
-        imu.setflags(write=False)
-        self._imu = imu
-
-    @property
-    def id(self) -> str:
-        return self._id
-
-    @property
-    def calibration(self) -> Calibration:
-        return self._cal
-
-    @property
-    def frame_times(self) -> np.ndarray:
-        return self._times
-
-    @property
-    def imu(self) -> np.ndarray:
-        return self._imu
-
-    @property
-    def ground_truth(self) -> Trajectory:
-        return self._gt
-
-    def images(self, index: int) -> tuple[np.ndarray, np.ndarray]:
-        f = self._frames[index]
-        return f[0], f[1]
-
-    def fingerprint(self) -> str:
-        return hashlib.sha1(self._id.encode()).hexdigest()[:12]
+        super().__init__(times, frames, imu, cal, gt, id=f"test/{name}")
+        self._frames = self._fr  # the stored buffer images are views of
 
 
 def tiny_env(**kwargs):
