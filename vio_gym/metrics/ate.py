@@ -16,9 +16,9 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.spatial.transform import Rotation
 
 from vio_gym.errors import TrajectoryError
+from vio_gym.geometry import rotation_angle
 from vio_gym.metrics.alignment import Alignment, fit_alignment
 from vio_gym.metrics.association import associate, interpolation_pairs
 from vio_gym.metrics.statistics import ErrorStats
@@ -97,7 +97,7 @@ def rotation_errors_deg(R_est: np.ndarray, R_ref: np.ndarray) -> np.ndarray:
     E = np.swapaxes(R_est, -1, -2) @ R_ref
     if E.shape[0] == 0:
         return np.zeros(0)
-    return np.rad2deg(np.linalg.norm(Rotation.from_matrix(E).as_rotvec(), axis=-1))
+    return np.rad2deg(rotation_angle(E))
 
 
 @dataclass(frozen=True, eq=False)
