@@ -68,9 +68,7 @@ class ExtrinsicRotationError(_BeliefWrapper):
         cameras: str | list[int] = "all",
     ) -> None:
         angle = check_number(angle, "angle", low=-180.0, high=180.0)
-        axis = check_axis_spec(axis, dim=3)
-        check_choice(mode, "mode", (RIG, PER_CAMERA))
-        cameras = check_cameras(cameras)
+        axis, mode, cameras = _check_extrinsic_args(axis, mode, cameras)
         super().__init__(env, angle=angle, axis=axis, mode=mode, cameras=cameras)
         self.angle = angle
         self._axis_spec = axis
@@ -129,9 +127,7 @@ class ExtrinsicTranslationError(_BeliefWrapper):
         cameras: str | list[int] = "all",
     ) -> None:
         offset = check_number(offset, "offset", low=-100.0, high=100.0)
-        axis = check_axis_spec(axis, dim=3)
-        check_choice(mode, "mode", (RIG, PER_CAMERA))
-        cameras = check_cameras(cameras)
+        axis, mode, cameras = _check_extrinsic_args(axis, mode, cameras)
         super().__init__(env, offset=offset, axis=axis, mode=mode, cameras=cameras)
         self.offset = offset
         self._axis_spec = axis
@@ -281,6 +277,13 @@ class DistortionError(_BeliefWrapper):
             dist = (cam.distortion[0] * self.scale,) + tuple(cam.distortion[1:])
             calibration = calibration.with_camera(i, cam.replace(distortion=dist))
         return calibration
+
+
+def _check_extrinsic_args(axis, mode, cameras) -> tuple:
+    """The validated ``(axis, mode, cameras)`` of the two extrinsic wrappers."""
+    axis = check_axis_spec(axis, dim=3)
+    check_choice(mode, "mode", (RIG, PER_CAMERA))
+    return axis, mode, check_cameras(cameras)
 
 
 def _set_extrinsics(calibration: Calibration, T_B_Cs: list[np.ndarray]) -> Calibration:
