@@ -216,3 +216,14 @@ def test_yaml_input_errors_name_file_line_and_option():
             parse_key_values([bad], field="--option")
     with pytest.raises(VioGymError, match="--option seed: malformed YAML"):
         parse_key_values(["seed=[1"], field="--option")
+
+
+@pytest.mark.parametrize("imu", [None, [1.0, 2.0], "fast"])
+def test_imu_section_that_is_not_a_mapping_names_file_and_field(tmp_path, imu):
+    path = tmp_path / "rig.yaml"
+    d = Calibration(cameras=(_cam(),)).to_dict()
+    d["imu"] = imu
+    path.write_text(__import__("yaml").safe_dump(d))
+    with pytest.raises(CalibrationError) as exc:
+        Calibration.from_yaml(path)
+    assert exc.value.file == str(path) and exc.value.field == "imu" and "mapping" in exc.value.message

@@ -275,6 +275,8 @@ class ImuCalibration:
 
     @classmethod
     def from_dict(cls, d: dict[str, Any]) -> ImuCalibration:
+        if not isinstance(d, dict):
+            raise CalibrationError(f"must be a mapping, got {d!r}", field="imu")
         unknown = set(d) - {f.name for f in dataclasses.fields(cls)}
         if unknown:
             raise CalibrationError(f"unknown key(s) {sorted(unknown)}", field="imu")
