@@ -227,3 +227,12 @@ def test_imu_section_that_is_not_a_mapping_names_file_and_field(tmp_path, imu):
     with pytest.raises(CalibrationError) as exc:
         Calibration.from_yaml(path)
     assert exc.value.file == str(path) and exc.value.field == "imu" and "mapping" in exc.value.message
+
+
+def test_tum_reader_names_a_folder_or_binary_file(tmp_path):
+    binary = tmp_path / "traj.tum"
+    binary.write_bytes(b"\xff\xfe\x00garbage")
+    for path in (tmp_path, binary):
+        with pytest.raises(TrajectoryError) as exc:
+            Trajectory.from_tum(path)
+        assert exc.value.file == str(path) and "not a TUM text file" in exc.value.message

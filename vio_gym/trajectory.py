@@ -75,30 +75,32 @@ class Trajectory:
         rows: list[list[float]] = []
         lines: list[int] = []
         try:
-            fh = open(path, encoding="utf-8")
+            with open(path, encoding="utf-8") as fh:
+                text = fh.read()
         except FileNotFoundError:
             raise TrajectoryError("file not found", file=path) from None
-        with fh:
-            for lineno, raw in enumerate(fh, start=1):
-                s = raw.strip()
-                if not s or s.startswith("#"):
-                    continue
-                parts = s.replace(",", " ").split()
-                if len(parts) != 8:
-                    raise TrajectoryError(
-                        f"expected 8 columns 't x y z qx qy qz qw', got {len(parts)}",
-                        file=path, line=lineno,
-                    )
-                try:
-                    vals = [float(x) for x in parts]
-                except ValueError:
-                    raise TrajectoryError(f"not a number in {s!r}", file=path, line=lineno) from None
-                if not all(np.isfinite(vals)):
-                    raise TrajectoryError("NaN or infinite value", file=path, line=lineno)
-                if abs(np.linalg.norm(vals[4:8])) < 1e-12:
-                    raise TrajectoryError("zero quaternion", file=path, line=lineno)
-                rows.append(vals)
-                lines.append(lineno)
+        except (UnicodeDecodeError, IsADirectoryError) as exc:
+            raise TrajectoryError(f"not a TUM text file ({exc.__class__.__name__})", file=path) from None
+        for lineno, raw in enumerate(text.splitlines(), start=1):
+            s = raw.strip()
+            if not s or s.startswith("#"):
+                continue
+            parts = s.replace(",", " ").split()
+            if len(parts) != 8:
+                raise TrajectoryError(
+                    f"expected 8 columns 't x y z qx qy qz qw', got {len(parts)}",
+                    file=path, line=lineno,
+                )
+            try:
+                vals = [float(x) for x in parts]
+            except ValueError:
+                raise TrajectoryError(f"not a number in {s!r}", file=path, line=lineno) from None
+            if not all(np.isfinite(vals)):
+                raise TrajectoryError("NaN or infinite value", file=path, line=lineno)
+            if abs(np.linalg.norm(vals[4:8])) < 1e-12:
+                raise TrajectoryError("zero quaternion", file=path, line=lineno)
+            rows.append(vals)
+            lines.append(lineno)
         if not rows:
             raise TrajectoryError("no poses in file", file=path)
         a = np.array(rows)
