@@ -1,6 +1,7 @@
 # The README's main job (`make demo`): the paper's protocol in miniature on the
-# synthetic tunnel, with the two built-in estimators, in about 10-15 minutes on a
-# 2-core laptop. A reduced one-at-a-time set (five of the nine parameters, five of the
+# synthetic tunnel, with the two built-in estimators: 70 runs of 12 s of data, about
+# 10-15 minutes on an otherwise idle 2-core machine (26 min with 15 s runs while seven
+# other jobs loaded this one to a load average of ~15). A reduced one-at-a-time set (five of the nine parameters, five of the
 # eleven levels each, the paper's values) and a 3 x 3 occlusion-by-dynamics grid.
 #   vio-gym sweep scenarios/demo.yaml --out results/demo && vio-gym report results/demo
 # Interrupt it at any time: the same command resumes where it stopped.
@@ -10,7 +11,7 @@ description: >
   optimiser, five OAT parameters x five levels and a 3 x 3 occlusion grid.
 sequences:
   - id: synthetic/tunnel
-    options: {duration: 15.0}
+    options: {duration: 12.0}
 estimators:
   - msckf
   - sliding_window

@@ -30,5 +30,12 @@ def run(args: argparse.Namespace) -> int:
     if args.parquet:
         write_parquet(args.parquet, columns, rows)
     if not (args.csv or args.parquet):
-        print(format_table(columns, rows))
+        import os
+        import sys
+
+        try:
+            print(format_table(columns, rows))
+            sys.stdout.flush()
+        except BrokenPipeError:  # `vio-gym results OUT | head`
+            os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
     return 0
