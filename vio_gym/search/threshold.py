@@ -130,22 +130,27 @@ def find_threshold(
     if fails(identity):
         return result(None, identity)
     lo, hi = identity, None
-    level = identity + step
+    k = 0
     while budget_left():
-        level = limit if abs(level - identity) >= abs(span) else level
+        level = limit if abs(step) * 2**k >= abs(span) else _tidy(identity + step * 2**k)
         if fails(level):
             hi = level
             break
         lo = level
         if level == limit:
             return result(limit, None)
-        level = identity + 2.0 * (level - identity)
+        k += 1
     if hi is None:
         return result(lo, None)
     while abs(hi - lo) > tol and budget_left():
-        mid = 0.5 * (lo + hi)
+        mid = _tidy(0.5 * (lo + hi))
         if fails(mid):
             hi = mid
         else:
             lo = mid
     return result(lo, hi)
+
+
+def _tidy(x: float) -> float:
+    """``x`` rounded to 12 significant digits (1.05, not 1.0499999999999998)."""
+    return float(f"{x:.12g}")
