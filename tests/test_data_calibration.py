@@ -178,3 +178,11 @@ def test_unknown_dialect_and_bad_values_are_named(tmp_path):
     (tmp_path / "broken.yaml").write_text("cam0: [1, 2\n")
     with pytest.raises(CalibrationError, match="broken.yaml"):
         load_calibration(tmp_path / "broken.yaml")
+
+
+def test_kalibr_timeshift_that_is_not_a_number_is_named(tmp_path):
+    assert "timeshift_cam_imu: 0.0025" in KALIBR_CAMCHAIN
+    (tmp_path / "camchain.yaml").write_text(KALIBR_CAMCHAIN.replace("timeshift_cam_imu: 0.0025", "timeshift_cam_imu: soon"))
+    with pytest.raises(CalibrationError) as exc:
+        read_camchain(tmp_path / "camchain.yaml")
+    assert exc.value.file == str(tmp_path / "camchain.yaml") and exc.value.field == "cam0.timeshift_cam_imu"

@@ -87,7 +87,11 @@ def read_camchain(path: str | PathLike[str]) -> tuple[list[CameraCalibration], f
             T_cn_cnm1 = _matrix(need(c, "T_cn_cnm1", name, path), f"{name}.T_cn_cnm1", path)
             T_B_C = T_B_prev @ inv_T(T_cn_cnm1)
         if i == 0:
-            shift = float(c.get("timeshift_cam_imu", 0.0))
+            try:
+                shift = float(c.get("timeshift_cam_imu", 0.0))
+            except (TypeError, ValueError):
+                raise CalibrationError(f"expected seconds, got {c['timeshift_cam_imu']!r}", file=path,
+                                       field=f"{name}.timeshift_cam_imu") from None
         if "rostopic" in c:
             topics[name] = str(c["rostopic"])
         try:
