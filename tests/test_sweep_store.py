@@ -122,3 +122,17 @@ def test_rows_follow_the_plan_and_flatten_metrics(tmp_path):
     assert [r["run_id"] for r in rows] == [s1.run_id, s0.run_id]
     assert rows[0]["level"] == 1.1 and rows[0]["ate_rmse"] == pytest.approx(1.1)
     assert len(store.rows(planned_only=False)) == 3
+
+
+def test_sweep_into_another_scenarios_folder_is_refused_before_touching_it(tmp_path):
+    from vio_gym.sweep import parse_scenario, run_sweep
+
+    store = ResultStore(tmp_path, create=True)
+    store.begin("other", None, {"name": "other"}, [])
+    store.close()
+    before = sorted((p.name, p.stat().st_mtime_ns) for p in tmp_path.iterdir())
+    s = parse_scenario({"name": "mine", "sequences": ["synthetic/tunnel"], "estimators": ["gt_replay"],
+                        "protocols": {"l": {"kind": "list", "runs": [{"label": "x", "perturbations": []}]}}})
+    with pytest.raises(StoreError, match="belongs to scenario 'other'"):
+        run_sweep(s, tmp_path, progress=False)
+    assert sorted((p.name, p.stat().st_mtime_ns) for p in tmp_path.iterdir()) == before

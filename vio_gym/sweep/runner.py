@@ -169,6 +169,7 @@ def run_sweep(
     preflight(scenario)
     out = Path(out)
     store = ResultStore(out, create=True)
+    store.check_owner(scenario.name)
     with store, store.lock():
         store.repair()
         text = None

@@ -163,11 +163,8 @@ class ResultStore:
         finally:
             fh.close()
 
-    def begin(self, scenario_name: str, scenario_text: str | None, summary: dict, specs: list[RunSpec]) -> None:
-        """Record which scenario this folder belongs to and the runs of this sweep.
-
-        A folder belongs to one scenario name: another raises StoreError.
-        """
+    def check_owner(self, scenario_name: str) -> dict[str, Any]:
+        """Raise StoreError if this folder belongs to another scenario (touches nothing)."""
         meta = self._meta()
         if meta.get("scenario") not in (None, scenario_name):
             raise StoreError(
@@ -175,6 +172,14 @@ class ResultStore:
                 f"{scenario_name!r}; choose another --out",
                 file=self.root,
             )
+        return meta
+
+    def begin(self, scenario_name: str, scenario_text: str | None, summary: dict, specs: list[RunSpec]) -> None:
+        """Record which scenario this folder belongs to and the runs of this sweep.
+
+        A folder belongs to one scenario name: another raises StoreError.
+        """
+        meta = self.check_owner(scenario_name)
         if meta.get("scenario") is None:
             atomic_write(self.root / "store.json", _json({"format": FORMAT, "scenario": scenario_name}))
         if scenario_text is not None:
