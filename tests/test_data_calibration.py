@@ -14,6 +14,7 @@ from vio_gym.data.sevensense import (
     OPENCV_COEFFICIENTS,
     SEVENSENSE_COEFFICIENTS,
     read_sevensense,
+    sevensense_dict,
     write_sevensense,
 )
 from vio_gym.errors import CalibrationError
@@ -186,3 +187,24 @@ def test_kalibr_timeshift_that_is_not_a_number_is_named(tmp_path):
     with pytest.raises(CalibrationError) as exc:
         read_camchain(tmp_path / "camchain.yaml")
     assert exc.value.file == str(tmp_path / "camchain.yaml") and exc.value.field == "cam0.timeshift_cam_imu"
+
+
+@pytest.mark.parametrize("bad, field", [
+    ("image_width: 720", "image_width: wide"),
+    ("image_width: 720", "image_width: [720]"),
+])
+def test_sevensense_bad_image_size_is_named(tmp_path, bad, field):
+    assert bad in SEVENSENSE
+    (tmp_path / "alphasense.yaml").write_text(SEVENSENSE.replace(bad, field, 1))
+    with pytest.raises(CalibrationError) as exc:
+        read_sevensense(tmp_path / "alphasense.yaml")
+    assert exc.value.file == str(tmp_path / "alphasense.yaml") and exc.value.field == "cameras[0].camera"
+
+
+def test_sevensense_imu_rate_that_is_not_a_number_is_named(tmp_path):
+    d = sevensense_dict(calibration())
+    d["imu"]["rate"] = "fast"
+    (tmp_path / "s.yaml").write_text(yaml.safe_dump(d))
+    with pytest.raises(CalibrationError) as exc:
+        read_sevensense(tmp_path / "s.yaml")
+    assert exc.value.file == str(tmp_path / "s.yaml") and exc.value.field == "imu"

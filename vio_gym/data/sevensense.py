@@ -100,6 +100,8 @@ def _imu(d: Any, file: Path, rate: float | None) -> ImuCalibration:
         if exc.file is None:
             raise CalibrationError(exc.message, file=file, field=exc.field) from None
         raise
+    except (TypeError, ValueError) as exc:  # a rate that is not a number
+        raise CalibrationError(f"malformed values ({exc})", file=file, field=where or "rate") from None
 
 
 def read_sevensense(path: str | PathLike[str], *, imu: str | PathLike[str] | None = None,
@@ -112,6 +114,8 @@ def read_sevensense(path: str | PathLike[str], *, imu: str | PathLike[str] | Non
         where = f"cameras[{i}]"
         cam = need(entry, "camera", where, path)
         cw = f"{where}.camera"
+        if not isinstance(cam, dict):
+            raise CalibrationError("must be a mapping", file=path, field=cw)
         ctype = str(cam.get("type", "pinhole"))
         if ctype != "pinhole":
             raise CalibrationError(f"unsupported camera type {ctype!r} (only pinhole)", file=path, field=f"{cw}.type")
@@ -132,6 +136,8 @@ def read_sevensense(path: str | PathLike[str], *, imu: str | PathLike[str] | Non
             ))
         except CalibrationError as exc:
             raise CalibrationError(exc.message, file=path, field=f"{where}:{exc.field}") from None
+        except (TypeError, ValueError) as exc:  # image_width / image_height not integers
+            raise CalibrationError(f"malformed values ({exc})", file=path, field=cw) from None
     imu_cal = _imu(read_yaml(imu), Path(imu), imu_rate) if imu is not None else _imu(d, path, imu_rate)
     return Calibration(cameras=tuple(cams), imu=imu_cal)
 
