@@ -181,3 +181,14 @@ def test_export_option_with_bad_yaml_is_one_line_and_exit_2(tmp_path, capsys):
     assert main(["export", "synthetic/straight", str(out), "-o", "=3"]) == 2
     assert "KEY=VALUE" in capsys.readouterr().err
     assert not out.exists()
+
+
+def test_array_sequence_rejects_imu_rows_that_are_not_t_w_a():
+    from vio_gym.data.memory import ArraySequence
+
+    seq = tiny_sequence()
+    frames = np.stack([np.stack(seq.images(i)) for i in range(len(seq))])
+    with pytest.raises(SequenceError, match=r"\(M, 7\).*got \(\d+, 6\)") as exc:
+        ArraySequence(seq.frame_times, frames, seq.imu[:, :6], seq.calibration)
+    assert exc.value.field == "imu"
+    assert ArraySequence(seq.frame_times, frames, np.zeros(0), seq.calibration).imu.shape == (0, 7)

@@ -30,7 +30,11 @@ class ArraySequence(Sequence):
                  id: str = "memory/sequence") -> None:
         ft = np.array(frame_times, dtype=np.float64).reshape(-1)
         fr = np.array(frames, dtype=np.uint8)
-        im = np.array(imu, dtype=np.float64).reshape(-1, 7)
+        im = np.array(imu, dtype=np.float64)
+        if im.ndim != 2 or im.shape[1] != 7:
+            if im.size:
+                raise SequenceError(f"IMU must be (M, 7) rows [t, wx, wy, wz, ax, ay, az], got {im.shape}", field="imu")
+            im = im.reshape(0, 7)
         if fr.ndim != 4 or fr.shape[0] != ft.shape[0] or fr.shape[1] != 2:
             raise SequenceError(f"frames must be (N, 2, H, W) with N = {ft.shape[0]}, got {fr.shape}", field="frames")
         if ft.size > 1 and not np.all(np.diff(ft) > 0):
