@@ -192,3 +192,24 @@ def test_array_sequence_rejects_imu_rows_that_are_not_t_w_a():
         ArraySequence(seq.frame_times, frames, seq.imu[:, :6], seq.calibration)
     assert exc.value.field == "imu"
     assert ArraySequence(seq.frame_times, frames, np.zeros(0), seq.calibration).imu.shape == (0, 7)
+
+
+def test_euroc_malformed_sensor_and_offset_yaml_are_named(tmp_path):
+    root = export_euroc(tiny_sequence(), tmp_path / "eu")
+    mav = root / "mav0" if (root / "mav0").is_dir() else root
+    sensor = mav / "cam1" / "sensor.yaml"
+    good = sensor.read_text()
+    d = yaml.safe_load(good)
+    d["resolution"] = "wide"
+    sensor.write_text(yaml.safe_dump(d))
+    with pytest.raises(CalibrationError) as exc:
+        open_sequence(f"euroc:{root}")
+    assert exc.value.file == str(sensor)
+    sensor.write_text(good)
+    for text, field in (("- 0.1\n", None), ("time_offset: soon\n", "time_offset")):
+        (mav / "vio_gym.yaml").write_text(text)
+        with pytest.raises(CalibrationError) as exc:
+            open_sequence(f"euroc:{root}")
+        assert exc.value.file == str(mav / "vio_gym.yaml") and exc.value.field == field
+    (mav / "vio_gym.yaml").write_text("time_offset: 0.004\n")
+    assert open_sequence(f"euroc:{root}").calibration.time_offset == 0.004

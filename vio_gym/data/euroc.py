@@ -76,6 +76,8 @@ def read_camera_yaml(path: Path, name: str) -> CameraCalibration:
         )
     except CalibrationError as exc:
         raise CalibrationError(exc.message, file=path, field=exc.field) from None
+    except (TypeError, ValueError, IndexError) as exc:  # resolution / coefficients not lists of numbers
+        raise CalibrationError(f"malformed values ({exc})", file=path) from None
 
 
 def read_imu_yaml(path: Path) -> ImuCalibration:
@@ -92,6 +94,17 @@ def read_imu_yaml(path: Path) -> ImuCalibration:
         if exc.file is None:
             raise CalibrationError(exc.message, file=path, field=exc.field) from None
         raise
+
+
+def _time_offset(path: Path) -> float:
+    """``time_offset`` (s) of the optional ``mav0/vio_gym.yaml`` (0 if absent)."""
+    d = read_yaml(path) or {}
+    if not isinstance(d, dict):
+        raise CalibrationError("top level must be a mapping", file=path)
+    try:
+        return float(d.get("time_offset", 0.0))
+    except (TypeError, ValueError):
+        raise CalibrationError(f"expected seconds, got {d['time_offset']!r}", file=path, field="time_offset") from None
 
 
 class EurocSequence(Sequence):
@@ -178,7 +191,7 @@ class EurocSequence(Sequence):
             imu_yaml = mav / "imu0" / "sensor.yaml"
             imu = read_imu_yaml(imu_yaml) if imu_yaml.is_file() else ImuCalibration()
             extra = mav / "vio_gym.yaml"
-            offset = float((read_yaml(extra) or {}).get("time_offset", 0.0)) if extra.is_file() else 0.0
+            offset = _time_offset(extra) if extra.is_file() else 0.0
             cal = Calibration(cameras=cams, imu=imu, time_offset=offset)
         gt_dir = mav / "state_groundtruth_estimate0"
         if T_B_G is None and calibration is None and (gt_dir / "sensor.yaml").is_file():
