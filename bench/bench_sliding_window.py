@@ -4,6 +4,8 @@ Per seed, episodes through ``VioEnv`` + ``run_episode`` of
 
 - ``sliding_window`` at nominal calibration, and with belief errors focal x 1.05 and
   R_IC 2 deg (``FocalLengthError``, ``ExtrinsicRotationError`` wrappers);
+- with ``--occlusion``, a 30 % textured occlusion at d = 5 for ``sliding_window`` and
+  ``msckf`` (the paper's comparison of the two paradigms);
 - in the same run, the baseline ``dead_reckoning`` (IMU only, started from the true
   state: what the camera adds).
 
@@ -28,7 +30,7 @@ from vio_gym_adapters.sliding_window import SlidingWindow
 
 from vio_gym.env import VioEnv
 from vio_gym.run.episode import run_episode
-from vio_gym.wrappers import ExtrinsicRotationError, FocalLengthError
+from vio_gym.wrappers import ExtrinsicRotationError, FocalLengthError, Occlusion
 
 
 class Timed:
@@ -98,7 +100,7 @@ def episode(env, estimator, seed: int, path: float) -> dict:
     }
 
 
-def run(duration: float, seed: int, perturbed: bool) -> dict:
+def run(duration: float, seed: int, perturbed: bool, occlusion: bool = False) -> dict:
     options = {"seed": seed, "duration": duration}
     env = VioEnv("synthetic/tunnel", sequence_options=options)
     seq = env.unwrapped.sequence
@@ -113,6 +115,15 @@ def run(duration: float, seed: int, perturbed: bool) -> dict:
         out["focal_1.05"] = episode(focal, SlidingWindow(), seed, path)
         rot = ExtrinsicRotationError(VioEnv("synthetic/tunnel", sequence_options=options), angle=2.0, axis="seed")
         out["R_IC_2deg"] = episode(rot, SlidingWindow(), seed, path)
+    if occlusion:
+        from vio_gym_adapters.msckf import Msckf
+
+        def occluded():
+            return Occlusion(VioEnv("synthetic/tunnel", sequence_options=options), rate=0.3, dynamics=5.0)
+
+        out["occlusion_30_d5"] = episode(occluded(), SlidingWindow(), seed, path)
+        out["msckf"] = episode(env, Msckf(), seed, path)
+        out["msckf_occlusion_30_d5"] = episode(occluded(), Msckf(), seed, path)
     env.close()
     return out
 
@@ -122,11 +133,13 @@ def main() -> None:
     ap.add_argument("--duration", type=float, default=60.0)
     ap.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2])
     ap.add_argument("--no-perturbed", action="store_true", help="skip the focal / R_IC runs")
+    ap.add_argument("--occlusion", action="store_true",
+                    help="also 30 %% textured occlusion at d = 5, for sliding_window and msckf")
     ap.add_argument("--json", default=None, help="also write the rows to this file")
     args = ap.parse_args()
     rows = []
     for seed in args.seeds:
-        r = run(args.duration, seed, not args.no_perturbed)
+        r = run(args.duration, seed, not args.no_perturbed, args.occlusion)
         rows.append(r)
         s, d = r["sliding_window"], r["dead_reckoning"]
         line = (
@@ -136,7 +149,7 @@ def main() -> None:
             f"back-end {s['backend_ms_cpu']:.1f} ms) / {s['fps_wall']:.1f} fps wall"
             f" | dead reckoning ATE {d['ate_rmse_m']:.3f} m"
         )
-        for key in ("focal_1.05", "R_IC_2deg"):
+        for key in ("focal_1.05", "R_IC_2deg", "occlusion_30_d5", "msckf", "msckf_occlusion_30_d5"):
             if key in r:
                 line += f" | {key} ATE {r[key]['ate_rmse_m']:.4f} m ({r[key]['ate_percent_path']:.3f} %)"
         print(line, flush=True)
