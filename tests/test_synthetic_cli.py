@@ -67,3 +67,12 @@ def test_existing_output_is_kept(tmp_path):
     (out / "keep.txt").write_text("mine")
     assert main(["synth", "tunnel", "--out", str(out), "--duration", "1", "-q"]) == 2
     assert (out / "keep.txt").read_text() == "mine"
+
+
+def test_output_folder_that_cannot_be_created_is_one_line_and_exit_2(tmp_path, capsys):
+    blocker = tmp_path / "plain_file"
+    blocker.write_text("not a folder")
+    out = blocker / "seq"
+    assert main(["synth", "straight", "--out", str(out), "--duration", "0.2", "-q"]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and err.startswith("vio-gym: error: ") and str(blocker) in err

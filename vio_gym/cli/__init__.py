@@ -4,8 +4,9 @@ Each subcommand is a module in this package defining ``COMMAND`` (its name), ``H
 (one line), ``add_arguments(parser)`` and ``run(args) -> int``. Modules keep heavy
 imports inside ``run`` so ``vio-gym --help`` stays fast.
 
-User errors (:class:`vio_gym.errors.VioGymError`) print as one line on stderr and exit
-with code 2; nothing else is printed.
+User errors (:class:`vio_gym.errors.VioGymError`, and ``OSError`` such as an output
+folder that cannot be created) print as one line on stderr and exit with code 2;
+nothing else is printed.
 """
 
 from __future__ import annotations
@@ -59,6 +60,12 @@ def main(argv: Sequence[str] | None = None) -> int:
         code = args._run(args)
     except VioGymError as exc:
         print(f"vio-gym: error: {exc}", file=sys.stderr)
+        return 2
+    except OSError as exc:
+        # an output folder that cannot be created, a permission, a full disk: the user's
+        # environment, not a bug -- one line naming the path, like any other bad input
+        where = f"{exc.filename}: " if exc.filename else ""
+        print(f"vio-gym: error: {where}{exc.strerror or exc}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:
         print("vio-gym: interrupted", file=sys.stderr)
