@@ -144,6 +144,17 @@ def test_orbslam3_answers_through_vioenv_with_a_final_trajectory(small_vocabular
     assert est.workdir is None
 
 
+def test_orbslam3_passes_check_estimator(small_vocabulary):
+    from vio_gym.testing import check_estimator
+    from vio_gym.wrappers.testing import tiny_env
+    from vio_gym_adapters.orbslam3 import OrbSlam3
+
+    report = check_estimator(OrbSlam3, config={"vocabulary": str(small_vocabulary)},
+                             env=tiny_env(frames=12, width=320, height=240))
+    assert report.passed and report.frames == 12
+    assert report.has_final_trajectory and not report.deterministic_checked  # threads: not deterministic
+
+
 def test_a_hung_worker_is_killed_at_the_timeout(small_vocabulary, tmp_path):
     from vio_gym_adapters.orbslam3.process import OrbSlam3Died, SlamProcess
 

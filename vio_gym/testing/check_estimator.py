@@ -194,6 +194,7 @@ def check_estimator(factory: Callable[..., Any], *, config: dict[str, Any] | Non
     report = CheckReport(estimator=getattr(factory, "__name__", repr(factory)), frames=frames)
     first = _play(factory, config, env, seed, report, checks=True)
     report.statuses = [s for s, _ in first]
+    report.frames = len(first)
     if not first and not report.failures:
         report.failures.append("no frame was answered")
     if not report.failures:
