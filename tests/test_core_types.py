@@ -236,3 +236,19 @@ def test_tum_reader_names_a_folder_or_binary_file(tmp_path):
         with pytest.raises(TrajectoryError) as exc:
             Trajectory.from_tum(path)
         assert exc.value.file == str(path) and "not a TUM text file" in exc.value.message
+
+
+def test_atomic_write_gives_the_permissions_of_a_plain_open(tmp_path):
+    import os
+    import stat
+
+    from vio_gym.atomic import atomic_write
+
+    plain = tmp_path / "plain.txt"
+    plain.write_text("x")
+    out = atomic_write(tmp_path / "atomic.txt", "x")
+    assert stat.S_IMODE(os.stat(out).st_mode) == stat.S_IMODE(os.stat(plain).st_mode)
+    os.chmod(out, 0o640)
+    atomic_write(out, "y")  # a replaced file keeps its mode
+    assert stat.S_IMODE(os.stat(out).st_mode) == 0o640 and out.read_text() == "y"
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["atomic.txt", "plain.txt"]
