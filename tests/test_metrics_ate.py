@@ -249,3 +249,22 @@ def test_posyaw_alignment_is_the_least_squares_yaw_and_translation():
     ours = cost(np.r_[np.arctan2(a.R[1, 0], a.R[0, 0]), a.t])
     assert ours <= best.fun + 1e-9
     np.testing.assert_allclose(a.R[2], [0, 0, 1])
+
+
+def test_no_overlap_message_shows_the_shifted_estimate_span():
+    gt = smooth_trajectory(50, seed=3)
+    t0 = gt.t[0] + 100.0
+    with pytest.raises(TrajectoryError, match=rf"estimate \(with offset \+100 s\) \[{t0:.6f}"):
+        ate(gt, gt, offset=100.0)
+
+
+@pytest.mark.parametrize("kw, field", [
+    (dict(interpolate=True, max_gap=-1.0), "max_gap"),
+    (dict(interpolate=True, offset=float("nan")), "offset"),
+    (dict(offset=float("inf")), "offset"),
+])
+def test_association_parameters_must_be_finite_seconds(kw, field):
+    gt = smooth_trajectory(50, seed=3)
+    with pytest.raises(TrajectoryError) as exc:
+        ate(gt, gt, **kw)
+    assert exc.value.field == field

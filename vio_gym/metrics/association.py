@@ -27,6 +27,12 @@ def _stamps(t: np.ndarray, name: str) -> np.ndarray:
     return t
 
 
+def _check_seconds(value: float, name: str, signed: bool = False) -> None:
+    if not np.isfinite(value) or (not signed and value < 0):
+        want = "a finite number" if signed else "a finite number >= 0"
+        raise TrajectoryError(f"{name} must be {want}, got {value}", field=name)
+
+
 def _nearest_within(
     short: np.ndarray, long: np.ndarray, max_diff: float
 ) -> tuple[np.ndarray, np.ndarray]:
@@ -71,9 +77,8 @@ def associate(
     """
     t_ref = _stamps(t_ref, "t_ref")
     t_est = _stamps(t_est, "t_est")
-    if max_diff < 0 or not np.isfinite(max_diff):
-        raise TrajectoryError(f"max_diff must be a finite number >= 0, got {max_diff}",
-                              field="max_diff")
+    _check_seconds(max_diff, "max_diff")
+    _check_seconds(offset, "offset", signed=True)
     if t_est.size > t_ref.size:
         i_ref, i_est = _nearest_within(t_ref, t_est + offset, max_diff)
     else:
@@ -100,6 +105,8 @@ def interpolation_pairs(
     """
     t_ref = _stamps(t_ref, "t_ref")
     t_est = _stamps(t_est, "t_est")
+    _check_seconds(max_gap, "max_gap")
+    _check_seconds(offset, "offset", signed=True)
     if t_ref.size < 2 or t_est.size == 0:
         return np.zeros(0, dtype=np.int64), np.zeros(0)
     s = t_est + offset

@@ -69,14 +69,14 @@ def pair_poses(
     if interpolate:
         i_est, tq = interpolation_pairs(gt.t, est.t, max_gap=max_gap, offset=offset)
         if i_est.size == 0:
-            raise TrajectoryError(_no_overlap(gt, est, f"interpolation (max_gap {max_gap} s)"))
+            raise TrajectoryError(_no_overlap(gt, est, f"interpolation (max_gap {max_gap} s)", offset))
         ref_T = gt.interpolate(tq).T.copy()
         i_ref = np.full(i_est.shape, -1, dtype=np.int64)
         t = tq
     else:
         i_ref, i_est = associate(gt.t, est.t, max_diff=max_diff, offset=offset)
         if i_ref.size == 0:
-            raise TrajectoryError(_no_overlap(gt, est, f"max_diff {max_diff} s"))
+            raise TrajectoryError(_no_overlap(gt, est, f"max_diff {max_diff} s", offset))
         ref_T = gt.T[i_ref]
         t = gt.t[i_ref]
     est_T = est.T[i_est]
@@ -84,12 +84,13 @@ def pair_poses(
     return PosePairs(t=t, ref=ref_T, est=est_T, i_ref=i_ref, i_est=i_est)
 
 
-def _no_overlap(gt: Trajectory, est: Trajectory, how: str) -> str:
-    def span(tr: Trajectory) -> str:
-        return f"[{tr.t[0]:.6f}, {tr.t[-1]:.6f}] s" if len(tr) else "empty"
+def _no_overlap(gt: Trajectory, est: Trajectory, how: str, offset: float = 0.0) -> str:
+    def span(tr: Trajectory, shift: float = 0.0) -> str:
+        return f"[{tr.t[0] + shift:.6f}, {tr.t[-1] + shift:.6f}] s" if len(tr) else "empty"
 
+    shifted = f" (with offset {offset:+g} s)" if offset else ""
     return (f"no estimate pose matches the ground truth in time ({how}); ground truth "
-            f"spans {span(gt)}, estimate {span(est)}")
+            f"spans {span(gt)}, estimate{shifted} {span(est, offset)}")
 
 
 def rotation_errors_deg(R_est: np.ndarray, R_ref: np.ndarray) -> np.ndarray:
