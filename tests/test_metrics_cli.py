@@ -121,3 +121,11 @@ def test_eval_bad_input_is_one_line_and_exit_2(capsys, tmp_path, files):
     g.to_tum(far)
     code, _, err = run_cli(capsys, gt_f, far)
     assert code == 2 and "no estimate pose matches" in err and str(far) in err
+
+
+def test_plot_type_matplotlib_cannot_write_fails_before_any_output(files, tmp_path, capsys):
+    gt, est = files[:2]
+    assert main(["eval", str(gt), str(est), "--plot", str(tmp_path / "fig.xyz")]) == 2
+    cap = capsys.readouterr()
+    assert cap.out == "" and cap.err.count("\n") == 1 and "--plot" in cap.err and "png" in cap.err
+    assert not (tmp_path / "fig.xyz").exists()

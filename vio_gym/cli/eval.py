@@ -74,6 +74,22 @@ def _pair_by_index(gt, est, gt_spec, est_spec):
     return Trajectory(idx, gt.T), Trajectory(idx, est.T)
 
 
+def _plot_format(path) -> str:
+    return str(path).rsplit(".", 1)[-1].lower() if "." in str(path) else "png"
+
+
+def _check_plot_format(path) -> None:
+    """Refuse an image type matplotlib cannot write before any work is done."""
+    from matplotlib.backend_bases import FigureCanvasBase
+
+    from vio_gym.errors import VioGymError
+
+    known = FigureCanvasBase.get_supported_filetypes()
+    if _plot_format(path) not in known:
+        raise VioGymError(f"cannot write a {_plot_format(path)!r} figure; use one of "
+                          f"{', '.join(sorted(known))}", file=path, field="--plot")
+
+
 def _plot(path, result, title: str) -> None:
     import io
 
@@ -98,7 +114,7 @@ def _plot(path, result, title: str) -> None:
     ax1.legend(loc="best")
     fig.suptitle(title)
     fig.tight_layout()
-    fmt = str(path).rsplit(".", 1)[-1].lower() if "." in str(path) else "png"
+    fmt = _plot_format(path)
     buf = io.BytesIO()
     fig.savefig(buf, format=fmt, dpi=120)
     plt.close(fig)
@@ -111,6 +127,8 @@ def run(args: argparse.Namespace) -> int:
     from vio_gym.errors import TrajectoryError
     from vio_gym.metrics import ate, rpe
 
+    if args.plot:
+        _check_plot_format(args.plot)
     gt, gt_fmt = _load(args.gt, args.gt_format or args.format)
     est, est_fmt = _load(args.est, args.est_format or args.format)
     max_diff, offset = args.max_diff, args.offset
