@@ -57,7 +57,8 @@ def test_no_initialisation_within_init_timeout_fails():
     env = tiny_env(duration=30.0, init_timeout=5.0)
     res = run_episode(env, make_estimator("gt_replay", init_time=8.0), seed=0)
     assert res.failure.reason == "init_timeout" and res.failure.time == pytest.approx(5.0)
-    assert res.metrics["coverage"] == pytest.approx(5.0 / 30.0, abs=1e-6)
+    # nothing was tracked before the rule gave up: no distance covered
+    assert res.metrics["coverage"] == 0.0
 
 
 def test_never_initialising_before_the_data_ends_fails():
@@ -65,6 +66,7 @@ def test_never_initialising_before_the_data_ends_fails():
     res = run_episode(env, make_estimator("gt_replay", init_time=100.0), seed=0)
     assert res.failure.reason == "not_initialized" and res.failure.time == pytest.approx(2.0)
     assert np.isnan(res.metrics["ate_rmse"]) and res.notes
+    assert res.metrics["coverage"] == 0.0
 
 
 def test_a_divergent_estimate_fails_the_run():

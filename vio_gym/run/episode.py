@@ -272,8 +272,11 @@ def score(
     else:
         m["final_ate_rmse"], m["final_ate_rot_rmse"] = m["ate_rmse"], m["ate_rot_rmse"]
         m["final_source"] = "online"
+    # A run that fails without ever giving a valid pose tracked nothing: its coverage
+    # is 0, not the distance up to the moment the rule gave up on it.
+    tf_cov = t_start if (failure is not None and m["frames_ok"] == 0) else tf
     try:
-        m["coverage"] = coverage_ratio(gt, tf, t_start=t_start, t_end=t_end) if t_end > t_start else math.nan
+        m["coverage"] = coverage_ratio(gt, tf_cov, t_start=t_start, t_end=t_end) if t_end > t_start else math.nan
     except TrajectoryError as exc:
         notes.append(f"coverage: {exc}")
         m["coverage"] = math.nan
