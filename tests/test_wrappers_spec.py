@@ -167,6 +167,10 @@ def test_units_convert_to_the_canonical_unit(entry, value):
         ([{"name": "DistortionError", "scale": -0.5}], r"\[0\] DistortionError.scale: must be >= 0"),
         ([{"name": "FocalLengthError", "target": "measurement"}], r"FocalLengthError.target: FocalLengthError changes the belief"),
         ([42], r"\[0\]: an entry is"),
+        ([{"name": "ExtrinsicRotationError", "angle": 1, "axis": ["a", "b", "c"]}],
+         r"\[0\] ExtrinsicRotationError.axis: axis must be a non-zero 3-vector"),
+        ([{"name": "PrincipalPointError", "offset": 5, "direction": [[1, 2], [3]]}],
+         r"\[0\] PrincipalPointError.direction: axis must be a non-zero 2-vector"),
     ],
 )
 def test_bad_specs_are_one_error_naming_the_entry(spec, pattern):

@@ -133,15 +133,16 @@ def resolve_axis(
     dim: int,
     seed: int = 0,
     rng: np.random.Generator | None = None,
+    field: str = "axis",
 ) -> np.ndarray:
-    """Unit vector of an axis spec (see :meth:`PerturbationWrapper.axis`)."""
+    """Unit vector of an axis spec (see :meth:`PerturbationWrapper.axis`); errors name ``field``."""
     if isinstance(spec, str):
         if spec == "seed":
             table = SEED_AXES if dim == 3 else SEED_IMAGE_DIRECTIONS
             return table[seed % 3].copy()
         if spec == "random":
             if rng is None:
-                raise PerturbationError("random axis needs reset() first", field="axis")
+                raise PerturbationError("random axis needs reset() first", field=field)
             while True:
                 v = rng.standard_normal(dim)
                 n = float(np.linalg.norm(v))
@@ -155,20 +156,23 @@ def resolve_axis(
         names = "x, y, z" if dim == 3 else "u, v"
         raise PerturbationError(
             f"unknown axis {spec!r}; expected 'seed', 'random', {names} or a {dim}-vector",
-            field="axis",
+            field=field,
         )
-    v = np.asarray(spec, dtype=np.float64).reshape(-1)
+    try:
+        v = np.asarray(spec, dtype=np.float64).reshape(-1)
+    except (TypeError, ValueError):
+        v = np.zeros(0)  # not numbers: reported below like any other bad vector
     n = float(np.linalg.norm(v)) if v.size == dim else 0.0
     if v.size != dim or not np.isfinite(n) or n < 1e-12:
-        raise PerturbationError(f"axis must be a non-zero {dim}-vector, got {spec!r}", field="axis")
+        raise PerturbationError(f"axis must be a non-zero {dim}-vector, got {spec!r}", field=field)
     return v / n
 
 
-def check_axis_spec(spec: Any, *, dim: int) -> Any:
+def check_axis_spec(spec: Any, *, dim: int, field: str = "axis") -> Any:
     """Validate an axis spec at construction (``random``/``seed`` resolve at reset)."""
     if isinstance(spec, str) and spec in ("seed", "random"):
         return spec
-    resolve_axis(spec, dim=dim)
+    resolve_axis(spec, dim=dim, field=field)
     return spec if isinstance(spec, str) else [float(x) for x in spec]
 
 

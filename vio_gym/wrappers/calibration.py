@@ -217,7 +217,7 @@ class PrincipalPointError(_BeliefWrapper):
         cameras: str | list[int] = "all",
     ) -> None:
         offset = check_number(offset, "offset", low=-1000.0, high=1000.0)
-        direction = check_axis_spec(direction, dim=2)
+        direction = check_axis_spec(direction, dim=2, field="direction")
         cameras = check_cameras(cameras)
         super().__init__(env, offset=offset, direction=direction, cameras=cameras)
         self.offset = offset
