@@ -208,3 +208,18 @@ def test_sevensense_imu_rate_that_is_not_a_number_is_named(tmp_path):
     with pytest.raises(CalibrationError) as exc:
         read_sevensense(tmp_path / "s.yaml")
     assert exc.value.file == str(tmp_path / "s.yaml") and exc.value.field == "imu"
+
+
+def test_one_matrix_reader_for_lists_and_rows_cols_data_blocks(tmp_path):
+    from vio_gym.data.kalibr import matrix4
+
+    T = np.arange(16.0).reshape(4, 4)
+    block = {"rows": 4, "cols": 4, "data": T.reshape(-1).tolist()}
+    for value in (T.tolist(), T.reshape(-1).tolist(), block):
+        np.testing.assert_array_equal(matrix4(value, "T_BS", tmp_path / "s.yaml"), T)
+    for value, field, message in ((T[:3].tolist(), "T_BS", "expected 16 values, got 12"),
+                                  ({"rows": 4}, "T_BS.data", "missing key"),
+                                  ({"data": ["a"] * 16}, "T_BS.data", "not a list of numbers")):
+        with pytest.raises(CalibrationError) as exc:
+            matrix4(value, "T_BS", tmp_path / "s.yaml")
+        assert exc.value.field == field and message in exc.value.message and exc.value.file == str(tmp_path / "s.yaml")

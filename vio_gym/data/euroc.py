@@ -22,7 +22,7 @@ import numpy as np
 
 from vio_gym.calibration import Calibration, CameraCalibration, ImuCalibration
 from vio_gym.data.calibration_files import CalibrationSpec, load_calibration
-from vio_gym.data.kalibr import need, read_yaml
+from vio_gym.data.kalibr import matrix4, need, read_yaml
 from vio_gym.data.sequence import Sequence
 from vio_gym.errors import CalibrationError, SequenceError
 from vio_gym.trajectory import Trajectory
@@ -51,15 +51,6 @@ def _stamps(path: Path, rows: list[tuple[int, list[str]]]) -> np.ndarray:
     return np.array(ns, dtype=np.int64)
 
 
-def _matrix(block: Any, field: str, file: Path) -> np.ndarray:
-    data = block.get("data") if isinstance(block, dict) else block
-    try:
-        T = np.asarray(data, dtype=np.float64).reshape(4, 4)
-    except (TypeError, ValueError):
-        raise CalibrationError("expected a 4x4 matrix (rows, cols, data)", file=file, field=field) from None
-    return T
-
-
 def read_camera_yaml(path: Path, name: str) -> CameraCalibration:
     """One EuRoC camera ``sensor.yaml``."""
     d = read_yaml(path)
@@ -72,7 +63,7 @@ def read_camera_yaml(path: Path, name: str) -> CameraCalibration:
             width=int(res[0]), height=int(res[1]), intrinsics=tuple(need(d, "intrinsics", "", path)),
             distortion_model=_DIST[dm],
             distortion=tuple(need(d, "distortion_coefficients", "", path)) if _DIST[dm] != "none" else (),
-            T_B_C=_matrix(need(d, "T_BS", "", path), "T_BS", path), name=name,
+            T_B_C=matrix4(need(d, "T_BS", "", path), "T_BS", path), name=name,
         )
     except CalibrationError as exc:
         raise CalibrationError(exc.message, file=path, field=exc.field) from None
@@ -197,7 +188,7 @@ class EurocSequence(Sequence):
         if T_B_G is None and calibration is None and (gt_dir / "sensor.yaml").is_file():
             d = read_yaml(gt_dir / "sensor.yaml")
             if isinstance(d, dict) and "T_BS" in d:
-                T_B_G = _matrix(d["T_BS"], "T_BS", gt_dir / "sensor.yaml")
+                T_B_G = matrix4(d["T_BS"], "T_BS", gt_dir / "sensor.yaml")
         if T_B_G is not None:
             cal = cal.replace(T_B_G=np.asarray(T_B_G, dtype=np.float64))
         self._calibration = cal

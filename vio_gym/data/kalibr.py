@@ -46,14 +46,25 @@ def need(d: Any, key: str, where: str, file: Path) -> Any:
     return d[key]
 
 
-def _matrix(value: Any, field: str, file: Path) -> np.ndarray:
+def numbers(value: Any, field: str, file: Path, n: int) -> list[float]:
+    """``n`` numbers of a calibration value: a (nested) list, or a ``{rows, cols, data}``
+    block (EuRoC, maplab/Sevensense, OpenCV); errors name ``field`` in ``file``."""
+    if isinstance(value, dict):
+        if value.get("data") is None:
+            raise CalibrationError("missing key", file=file, field=f"{field}.data")
+        value, field = value["data"], f"{field}.data"
     try:
-        T = np.array(value, dtype=np.float64)
+        vals = [float(x) for x in np.asarray(value, dtype=np.float64).reshape(-1)]
     except (TypeError, ValueError):
-        raise CalibrationError("not a matrix of numbers", file=file, field=field) from None
-    if T.size == 16:
-        return T.reshape(4, 4)
-    raise CalibrationError(f"expected a 4x4 matrix, got {T.size} values", file=file, field=field)
+        raise CalibrationError("not a list of numbers", file=file, field=field) from None
+    if len(vals) != n:
+        raise CalibrationError(f"expected {n} values, got {len(vals)}", file=file, field=field)
+    return vals
+
+
+def matrix4(value: Any, field: str, file: Path) -> np.ndarray:
+    """A 4x4 transform (row-major) from a list or a ``{rows, cols, data}`` block."""
+    return np.array(numbers(value, field, file, 16)).reshape(4, 4)
 
 
 def read_camchain(path: str | PathLike[str]) -> tuple[list[CameraCalibration], float, dict[str, str]]:
@@ -80,11 +91,11 @@ def read_camchain(path: str | PathLike[str]) -> tuple[list[CameraCalibration], f
         coeffs = need(c, "distortion_coeffs", name, path)
         res = need(c, "resolution", name, path)
         if "T_cam_imu" in c:
-            T_B_C = inv_T(_matrix(c["T_cam_imu"], f"{name}.T_cam_imu", path))
+            T_B_C = inv_T(matrix4(c["T_cam_imu"], f"{name}.T_cam_imu", path))
         elif i == 0:
             T_B_C = np.eye(4)
         else:
-            T_cn_cnm1 = _matrix(need(c, "T_cn_cnm1", name, path), f"{name}.T_cn_cnm1", path)
+            T_cn_cnm1 = matrix4(need(c, "T_cn_cnm1", name, path), f"{name}.T_cn_cnm1", path)
             T_B_C = T_B_prev @ inv_T(T_cn_cnm1)
         if i == 0:
             try:

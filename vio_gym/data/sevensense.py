@@ -31,10 +31,8 @@ from os import PathLike
 from pathlib import Path
 from typing import Any
 
-import numpy as np
-
 from vio_gym.calibration import Calibration, CameraCalibration, ImuCalibration
-from vio_gym.data.kalibr import need, read_yaml
+from vio_gym.data.kalibr import matrix4, need, numbers, read_yaml
 from vio_gym.errors import CalibrationError
 
 #: Sevensense's names of the four stored equidistant coefficients, in stored order ...
@@ -43,19 +41,6 @@ SEVENSENSE_COEFFICIENTS = ("k2", "k3", "k4", "k5")
 OPENCV_COEFFICIENTS = ("k1", "k2", "k3", "k4")
 
 _DIST = {"equidistant": "equidistant", "radial-tangential": "radtan", "radtan": "radtan", "none": "none"}
-
-
-def _data(block: Any, where: str, file: Path, n: int) -> list[float]:
-    data = block.get("data") if isinstance(block, dict) else block
-    if data is None:
-        raise CalibrationError("missing key", file=file, field=f"{where}.data")
-    try:
-        vals = [float(x) for x in np.asarray(data, dtype=np.float64).reshape(-1)]
-    except (TypeError, ValueError):
-        raise CalibrationError("not a list of numbers", file=file, field=f"{where}.data") from None
-    if len(vals) != n:
-        raise CalibrationError(f"expected {n} values, got {len(vals)}", file=file, field=f"{where}.data")
-    return vals
 
 
 def _camera_list(d: Any, file: Path) -> list[Any]:
@@ -119,15 +104,15 @@ def read_sevensense(path: str | PathLike[str], *, imu: str | PathLike[str] | Non
         ctype = str(cam.get("type", "pinhole"))
         if ctype != "pinhole":
             raise CalibrationError(f"unsupported camera type {ctype!r} (only pinhole)", file=path, field=f"{cw}.type")
-        intr = _data(need(cam, "intrinsics", cw, path), f"{cw}.intrinsics", path, 4)
+        intr = numbers(need(cam, "intrinsics", cw, path), f"{cw}.intrinsics", path, 4)
         dist = need(cam, "distortion", cw, path)
         dtype = str(need(dist, "type", f"{cw}.distortion", path))
         if dtype not in _DIST:
             raise CalibrationError(f"unknown distortion type {dtype!r}", file=path, field=f"{cw}.distortion.type")
         model = _DIST[dtype]
-        coeffs = [] if model == "none" else _data(need(dist, "parameters", f"{cw}.distortion", path),
-                                                  f"{cw}.distortion.parameters", path, 4)
-        T = np.array(_data(need(entry, "T_B_C", where, path), f"{where}.T_B_C", path, 16)).reshape(4, 4)
+        coeffs = [] if model == "none" else numbers(need(dist, "parameters", f"{cw}.distortion", path),
+                                                    f"{cw}.distortion.parameters", path, 4)
+        T = matrix4(need(entry, "T_B_C", where, path), f"{where}.T_B_C", path)
         try:
             cams.append(CameraCalibration(
                 width=int(need(cam, "image_width", cw, path)), height=int(need(cam, "image_height", cw, path)),
