@@ -213,3 +213,19 @@ def test_euroc_malformed_sensor_and_offset_yaml_are_named(tmp_path):
         assert exc.value.file == str(mav / "vio_gym.yaml") and exc.value.field == field
     (mav / "vio_gym.yaml").write_text("time_offset: 0.004\n")
     assert open_sequence(f"euroc:{root}").calibration.time_offset == 0.004
+
+
+def test_ground_truth_tum_files_read_as_eval_reads_them(tmp_path):
+    from vio_gym.data.groundtruth import read_ground_truth
+    from vio_gym.trajectory_formats import read_trajectory
+
+    gt = tiny_sequence().ground_truth
+    text = gt.to_tum_text()
+    ns = "\n".join(
+        f"{int(round(float(line.split()[0]) * 1e9)) + 1_400_000_000_000_000_000} {line.split(' ', 1)[1]}"
+        if not line.startswith("#") else line for line in text.strip().splitlines())
+    (tmp_path / "gt.tum").write_text(ns + "\n")
+    ours, evals = read_ground_truth(tmp_path / "gt.tum"), read_trajectory(tmp_path / "gt.tum")
+    np.testing.assert_array_equal(ours.t, evals.t)
+    assert ours.t[0] == pytest.approx(1.4e9 + gt.t[0])  # nanoseconds read as seconds
+    np.testing.assert_allclose(ours.T, gt.T, atol=1e-8)

@@ -43,7 +43,7 @@ def _axis_column(names: list[str], kind: str, axis: str) -> int | None:
 
 
 def read_ground_truth(path: str | PathLike[str], *, time_unit: str | None = None) -> Trajectory:
-    """Read a TUM (``.tum``/``.txt``) or CSV (``.csv``) ground-truth file.
+    """Read a TUM (``.tum``/``.txt``; nanosecond stamps converted) or CSV (``.csv``) ground-truth file.
 
     Args:
         path: the file.
@@ -54,7 +54,9 @@ def read_ground_truth(path: str | PathLike[str], *, time_unit: str | None = None
         raise TrajectoryError("ground-truth file not found", file=path)
     if path.suffix.lower() == ".csv":
         return read_csv_trajectory(path, time_unit=time_unit)
-    return Trajectory.from_tum(path)
+    from vio_gym.trajectory_formats import read_tum  # the one TUM reader (also of `vio-gym eval`)
+
+    return read_tum(path)
 
 
 def read_csv_trajectory(path: str | PathLike[str], *, time_unit: str | None = None) -> Trajectory:
