@@ -1,7 +1,7 @@
 # The README's main job (`make demo`): the paper's protocol in miniature on the
-# synthetic tunnel, with the two built-in estimators: 70 runs of 12 s of data, about
-# 10-15 minutes on an otherwise idle 2-core machine (26 min with 15 s runs while seven
-# other jobs loaded this one to a load average of ~15). A reduced one-at-a-time set (five of the nine parameters, five of the
+# synthetic tunnel, with the two built-in estimators: 70 runs of 12 s of data, measured
+# at 9 min 40 s with 2 workers on this 2-core machine while other jobs kept its load
+# average at 9-11 (frames cached; a fresh cache adds the first render). A reduced one-at-a-time set (five of the nine parameters, five of the
 # eleven levels each, the paper's values) and a 3 x 3 occlusion-by-dynamics grid.
 #   vio-gym sweep scenarios/demo.yaml --out results/demo && vio-gym report results/demo
 # Interrupt it at any time: the same command resumes where it stopped.
