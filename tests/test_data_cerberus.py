@@ -107,3 +107,9 @@ def test_cli_segments(archive, tmp_path):
                             "--min-speed", "0.2", "--smooth", "0.1", "--max-gap", "0.1", "--min-duration", "0.5"],
                            capture_output=True, text=True, timeout=120)
     assert table.returncode == 0 and "2 sequences" in table.stdout and "anymal_c2" in table.stdout
+
+
+def test_unknown_segment_rule_key_is_named():
+    with pytest.raises(SequenceError) as exc:
+        open_sequence("cerberus/seq0", rule={"min_sped": 0.2})
+    assert exc.value.field == "rule" and "min_sped" in exc.value.message and "min_speed" in exc.value.message

@@ -32,7 +32,7 @@ Ground truth is the robot base in the DARPA frame at LiDAR times, so a sequence 
 from __future__ import annotations
 
 import os
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass, field, fields
 from pathlib import Path
 from typing import Any
 
@@ -259,6 +259,10 @@ def open_sequence(name: str, *, archive: str | os.PathLike[str] | None = None,
     if name not in sequence_names():
         raise SequenceError(f"unknown CERBERUS sequence {name!r}; known: {', '.join(sequence_names())}", field="sequence")
     if isinstance(rule, dict):
+        known = [f.name for f in fields(SegmentRule)]
+        unknown = sorted(set(rule) - set(known))
+        if unknown:
+            raise SequenceError(f"unknown key(s) {unknown}; known: {', '.join(known)}", field="rule")
         rule = SegmentRule(**rule)
     k = int(name[3:])
     entries = catalog(archive, rule)
