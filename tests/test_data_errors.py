@@ -229,3 +229,14 @@ def test_ground_truth_tum_files_read_as_eval_reads_them(tmp_path):
     np.testing.assert_array_equal(ours.t, evals.t)
     assert ours.t[0] == pytest.approx(1.4e9 + gt.t[0])  # nanoseconds read as seconds
     np.testing.assert_allclose(ours.T, gt.T, atol=1e-8)
+
+
+@pytest.mark.parametrize("scheme, option, hint", [("bag", "strat", "start"), ("euroc", "stereo_tol", None)])
+def test_unknown_source_option_is_named_with_the_known_ones(tmp_path, good_bag, scheme, option, hint):
+    path = good_bag if scheme == "bag" else export_euroc(tiny_sequence(), tmp_path / "eu")
+    with pytest.raises(SequenceError) as exc:
+        open_sequence(f"{scheme}:{path}", **{option: 1})
+    msg = exc.value.message
+    assert exc.value.field == "sequence_options" and repr(option) in msg and "known: " in msg
+    assert "path" not in msg.split("known: ")[1].split(", ")
+    assert hint is None or f"did you mean {hint!r}" in msg

@@ -31,6 +31,27 @@ _SCHEMES: dict[str, str] = {
 }
 
 
+def check_options(factory: Callable[..., Any], options: dict[str, Any], *, what: str) -> None:
+    """Raise :class:`SequenceError` naming an option ``factory`` does not take, and the known ones.
+
+    For sources that pass ``**options`` on to a class: a typo (``durration=``) is then a
+    clear error instead of a ``TypeError`` from deep inside.
+    """
+    import inspect
+
+    params = inspect.signature(factory).parameters
+    if any(p.kind is p.VAR_KEYWORD for p in params.values()):
+        return
+    known = [n for n, p in params.items()  # not the required positional ones (the path)
+             if p.kind is p.KEYWORD_ONLY or (p.kind is p.POSITIONAL_OR_KEYWORD and p.default is not p.empty)]
+    unknown = sorted(set(options) - set(known))
+    if unknown:
+        close = difflib.get_close_matches(unknown[0], known, n=1, cutoff=0.6)
+        hint = f" (did you mean {close[0]!r}?)" if close else ""
+        raise SequenceError(f"unknown option(s) {unknown} for {what}{hint}; known: {', '.join(known)}",
+                            field="sequence_options")
+
+
 def register_dataset(name: str, module: str) -> None:
     """Register a dataset module (imported lazily) under ``name``."""
     _DATASETS[name] = module

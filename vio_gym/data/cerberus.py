@@ -254,8 +254,10 @@ def sequence_names() -> list[str]:
 def open_sequence(name: str, *, archive: str | os.PathLike[str] | None = None,
                   rule: SegmentRule | dict[str, Any] | None = None, **options: Any):
     """Open ``cerberus/seqK``: the K-th catalog segment as a bag sequence (options pass on)."""
+    from vio_gym.data.catalog import check_options
     from vio_gym.data.rosbag import BagSequence
 
+    check_options(BagSequence, options, what=f"cerberus/{name}")
     if name not in sequence_names():
         raise SequenceError(f"unknown CERBERUS sequence {name!r}; known: {', '.join(sequence_names())}", field="sequence")
     if isinstance(rule, dict):

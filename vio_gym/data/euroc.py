@@ -307,4 +307,7 @@ class EurocSequence(Sequence):
 
 def open_sequence(path: str, **options: Any) -> EurocSequence:
     """Open ``euroc:PATH`` (see :class:`EurocSequence` for the options)."""
+    from vio_gym.data.catalog import check_options
+
+    check_options(EurocSequence, options, what="euroc:PATH")
     return EurocSequence(path, **options)

@@ -613,6 +613,9 @@ class BagSequence(Sequence):
 
 def open_sequence(path: str | Iterable[str], **options: Any) -> BagSequence:
     """Open ``bag:PATH`` (see :class:`BagSequence` for the options)."""
+    from vio_gym.data.catalog import check_options
+
+    check_options(BagSequence, options, what="bag:PATH")
     return BagSequence(path, **options)
 
 
