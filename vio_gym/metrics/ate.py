@@ -133,16 +133,16 @@ class AteResult:
 
     def to_dict(self, arrays: bool = False) -> dict:
         """Statistics, pair count and alignment; per-pair arrays too if ``arrays``."""
-        d = {
-            "trans": self.trans.to_dict(),
-            "rot": self.rot.to_dict(),
-            "n_pairs": self.n_pairs,
-            "alignment": self.alignment.to_dict(),
-        }
-        if arrays:
-            d.update(t=self.t.tolist(), errors=self.errors.tolist(),
-                     rot_errors=self.rot_errors.tolist())
-        return d
+        return result_dict(self, arrays)
+
+
+def result_dict(res, arrays: bool, **extra) -> dict:
+    """The JSON form of an ATE or RPE result: statistics, pairs, ``extra``, alignment."""
+    d = {"trans": res.trans.to_dict(), "rot": res.rot.to_dict(), "n_pairs": res.n_pairs,
+         **extra, "alignment": res.alignment.to_dict()}
+    if arrays:
+        d.update(t=res.t.tolist(), errors=res.errors.tolist(), rot_errors=res.rot_errors.tolist())
+    return d
 
 
 def ate_of_pairs(pairs: PosePairs, *, align: str = "se3", n_align: int | None = None) -> AteResult:

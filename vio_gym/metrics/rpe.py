@@ -27,7 +27,7 @@ import numpy as np
 from vio_gym.errors import TrajectoryError
 from vio_gym.geometry import inv_T
 from vio_gym.metrics.alignment import Alignment, fit_alignment
-from vio_gym.metrics.ate import pair_poses, rotation_errors_deg
+from vio_gym.metrics.ate import pair_poses, result_dict, rotation_errors_deg
 from vio_gym.metrics.statistics import ErrorStats
 from vio_gym.trajectory import Trajectory
 
@@ -161,18 +161,7 @@ class RpeResult:
         return self.trans.rmse
 
     def to_dict(self, arrays: bool = False) -> dict:
-        d = {
-            "trans": self.trans.to_dict(),
-            "rot": self.rot.to_dict(),
-            "n_pairs": self.n_pairs,
-            "delta": self.delta,
-            "delta_unit": self.delta_unit,
-            "alignment": self.alignment.to_dict(),
-        }
-        if arrays:
-            d.update(t=self.t.tolist(), errors=self.errors.tolist(),
-                     rot_errors=self.rot_errors.tolist())
-        return d
+        return result_dict(self, arrays, delta=self.delta, delta_unit=self.delta_unit)
 
 
 def rpe(
