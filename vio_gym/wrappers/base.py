@@ -183,8 +183,14 @@ def check_number(
     low: float | None = None,
     high: float | None = None,
     low_open: bool = False,
-) -> float:
-    """A finite float within ``[low, high]`` (``(low, high]`` with ``low_open``), else error."""
+    optional: bool = False,
+) -> float | None:
+    """A finite float within ``[low, high]`` (``(low, high]`` with ``low_open``), else error.
+
+    With ``optional``, None passes through (an argument whose default is computed later).
+    """
+    if optional and value is None:
+        return None
     if isinstance(value, bool):
         raise PerturbationError(f"expected a number, got {value!r}", field=field)
     try:

@@ -84,10 +84,8 @@ class ImuBias(PerturbationWrapper):
     ) -> None:
         check_choice(sensor, "sensor", SENSORS)
         x = check_number(x, "x", low=-10.0, high=10.0)
-        if nominal is not None:
-            nominal = check_number(nominal, "nominal", low=0.0)
-        if magnitude is not None:
-            magnitude = check_number(magnitude, "magnitude", low=0.0)
+        nominal = check_number(nominal, "nominal", low=0.0, optional=True)
+        magnitude = check_number(magnitude, "magnitude", low=0.0, optional=True)
         axis = check_axis_spec(axis, dim=3)
         super().__init__(env, sensor=sensor, x=x, magnitude=magnitude, nominal=nominal, axis=axis)
         if magnitude is None:
@@ -154,10 +152,8 @@ class ImuNoise(PerturbationWrapper):
         check_choice(sensor, "sensor", SENSORS)
         check_choice(target, "target", TARGETS)
         x = check_number(x, "x", low=-10.0, high=10.0)
-        if nominal is not None:
-            nominal = check_number(nominal, "nominal", low=0.0)
-        if added_density is not None:
-            added_density = check_number(added_density, "added_density", low=0.0)
+        nominal = check_number(nominal, "nominal", low=0.0, optional=True)
+        added_density = check_number(added_density, "added_density", low=0.0, optional=True)
         random_walk = check_number(random_walk, "random_walk", low=0.0)
         if target == BELIEF and (added_density is not None or random_walk != 0.0):
             raise PerturbationError(
@@ -310,8 +306,7 @@ class ImuGap(PerturbationWrapper):
 
     def __init__(self, env: gym.Env, duration: float = 0.0, start: float | None = None) -> None:
         duration = check_number(duration, "duration", low=0.0)
-        if start is not None:
-            start = check_number(start, "start", low=0.0)
+        start = check_number(start, "start", low=0.0, optional=True)
         super().__init__(env, duration=duration, start=start)
         self.duration = duration
         self._start_spec = start
