@@ -41,6 +41,12 @@ def test_msckf_initialises_then_tracks_a_short_tunnel_run():
     assert np.all(status[first_ok:] == Status.OK)
     assert not res.failed
     assert res.metrics["ate_rmse"] <= 0.005 * path, (res.metrics["ate_rmse"], path)
+    # diagnostics every step; after an update the information spans all but the gauge
+    diags = [d for d in res.record.diagnostics if d and np.isfinite(d["info_rank"])]
+    assert len(diags) > 0.8 * (len(status) - first_ok)
+    d = diags[-1]
+    assert d["info_rank"] <= d["info_dim"] - 15 - 4  # images inform clones only, less 4 gauge dof
+    assert d["hessian_min_eig"] > 0 and np.isfinite(d["jacobian_cond"])
 
 
 @pytest.mark.slow
