@@ -41,11 +41,11 @@ def test_standstill_ten_seconds_drifts_less_than_2cm():
 
 def test_reports_lost_when_features_vanish_and_never_a_silent_pose():
     cfg = SlidingWindowConfig(lost_after=0.3)
-    times, out, _ = scene.run(SlidingWindow(cfg), scene.Motion(), 4.0, blackout=(2.0, 3.0))
+    times, out, _ = scene.run(SlidingWindow(cfg), scene.Motion(), 5.0, blackout=(2.0, 3.0))
     during = [e.status for t, e in zip(times, out) if 2.35 <= t < 3.0]
     assert during and all(s == Status.LOST for s in during)
     assert all(e.status == Status.OK for t, e in zip(times, out) if 2.0 <= t < 2.25)  # coasting on IMU
-    assert out[-1].status == Status.OK  # restarted when features came back
+    assert out[-1].status == Status.OK  # initialised again when features came back
 
 
 def _condition(motion, weak: bool, duration: float = 4.0) -> dict:
@@ -127,5 +127,5 @@ def test_corrupt_imu_is_ignored_and_divergence_reports_lost_then_initialises_aga
     at = dict((round(t, 2), s) for t, s in statuses)
     assert at[1.2] == Status.OK and at[1.4] == Status.OK
     assert at[1.5] == Status.LOST
-    assert at[1.55] == Status.NOT_INITIALIZED
+    assert at[1.55] == Status.LOST  # until initialised again
     assert statuses[-1][1] == Status.OK

@@ -31,6 +31,9 @@ class SlidingWindowConfig:
         huber: Huber threshold on the whitened reprojection error (sigmas).
         outlier_gate: whitened error beyond which an observation is rejected after a
             window solve (sigmas; 3.03 is the 99 % chi-square bound of 2 dof).
+        prediction_gate: before the frame's motion-only solve, observations farther than
+            this (sigmas) from the IMU-predicted projection are set aside (structured
+            outliers such as features on a moving occluder).
         min_depth, max_depth: accepted stereo triangulation depths (m).
 
     Solver:
@@ -51,8 +54,9 @@ class SlidingWindowConfig:
 
     Tracking health:
         min_tracked: fewer inlier landmarks than this in a frame is a visual failure.
-        lost_after: visual failures for longer than this (s) report LOST and restart
-            the window from the IMU-propagated state.
+        lost_after: visual failures for longer than this (s) report LOST; the shared
+            initialiser then starts a new window, continuing position and yaw from the
+            IMU-propagated state at the loss.
         max_speed: a non-finite state or one faster than this (m/s) is divergence:
             LOST, and the estimator initialises again.
 
@@ -70,6 +74,7 @@ class SlidingWindowConfig:
     pixel_sigma: float = 1.0
     huber: float = 1.5
     outlier_gate: float = 3.03
+    prediction_gate: float = 30.0
     min_depth: float = 0.2
     max_depth: float = 40.0
 

@@ -128,6 +128,8 @@ class SlidingWindow:
         self._last_visual_ok = 0.0
         self._status = Status.NOT_INITIALIZED
         self._diag: dict[str, float] = {}
+        self._gated: set[int] = set()
+        self._anchor: KeyframeState | None = None
         self._history: dict[int, tuple[float, np.ndarray]] = {}
 
     def step(self, observation) -> Estimate:
@@ -190,6 +192,7 @@ class SlidingWindow:
         self._current = state
         if self._is_keyframe(t, feats):
             self._add_keyframe(state, feats)
+            self._rejected |= {(self._keys[-1], f) for f in self._gated}
             self._optimize_window()
             if len(self._states) > self.config.window_size:
                 self._marginalize()
@@ -200,14 +203,9 @@ class SlidingWindow:
         return Estimate(self._current.T_W_B, Status.OK)
 
     def _diverged(self) -> Estimate:
-        """A non-finite or implausible state: report LOST and initialise again."""
-        self._status = Status.LOST
-        self._initialized = False
-        self._initializer.reset()
-        self._states, self._keys, self._features, self._imu_factors = [], [], [], []
-        self._landmarks, self._prior, self._current = {}, None, None
+        """A non-finite or implausible state: LOST, and a fresh start (new world frame)."""
         self._imu = np.zeros((0, 7))
-        return Estimate.lost()
+        return self._lost(anchor=None)
 
     # -- initialisation -------------------------------------------------------------------
     def _initialize(self, t: float, feats: FrameFeatures) -> Estimate:
@@ -220,10 +218,16 @@ class SlidingWindow:
         """
         init = self._initializer.add_frame(t, feats)
         if init is None or np.count_nonzero(feats.stereo) < 3 * self.config.min_tracked:
-            return Estimate.not_initialized()
-        state = KeyframeState(
-            t, init.R_W_B.copy(), init.p_W_B.copy(), init.v_W_B.copy(), init.bias_gyro.copy(), init.bias_accel.copy()
-        )
+            # once tracking has been lost, say so until the estimator is back
+            return Estimate.lost() if self._status == Status.LOST else Estimate.not_initialized()
+        R, p, v = init.R_W_B.copy(), init.p_W_B.copy(), init.v_W_B.copy()
+        if self._anchor is not None:
+            # after a loss: continue the old world frame from the anchor (yaw and position)
+            yaw = np.arctan2(self._anchor.R[1, 0], self._anchor.R[0, 0]) - np.arctan2(R[1, 0], R[0, 0])
+            Rz = so3_exp(np.array([0.0, 0.0, yaw]))
+            R, p, v = Rz @ R, self._anchor.p + Rz @ p, Rz @ v
+            self._anchor = None
+        state = KeyframeState(t, R, p, v, init.bias_gyro.copy(), init.bias_accel.copy())
         self._prior = self._gauge_prior(state, init.static)
         self._start_window(state, feats)
         self._initialized = True
@@ -304,8 +308,17 @@ class SlidingWindow:
         return rows_s, rows_l, rows_c, rows_xy
 
     def _track(self, predicted: KeyframeState, feats: FrameFeatures) -> tuple[KeyframeState, int]:
-        """Motion-only solve of the current frame; returns the state and its inlier count."""
+        """Motion-only solve of the current frame; returns the state and its inlier count.
+
+        Observations far from where the IMU prediction projects their landmark
+        (``prediction_gate`` sigmas) are set aside first: over one frame the IMU is
+        precise to about a pixel, while structured outliers (features on a moving
+        occluder) agree with each other but not with the IMU, and a robust loss alone
+        would follow them once they are the majority. Rejected observations of a frame
+        that becomes a keyframe stay out of the window too.
+        """
         c = self.config
+        self._gated = set()
         fids = sorted(self._landmarks)
         index = {f: i for i, f in enumerate(fids)}
         P = np.array([self._landmarks[f].P_W for f in fids]).reshape(-1, 3)
@@ -313,15 +326,22 @@ class SlidingWindow:
         if len(set(lm)) < c.min_tracked:
             return predicted, len(set(lm))
         obs = Observations(np.array(s), np.array(lm), np.array(cam), np.array(xy))
-        graph = Graph(
-            [self._keys[-1], -1], [self._states[-1], predicted], P, obs, [(0, 1, self._pre)], None, self._rig
-        )
+        states = [self._states[-1], predicted]
+        R, p = np.array([s_.R for s_ in states]), np.array([s_.p for s_ in states])
+        r, valid, _, _ = reprojection(R, p, P, obs, self._rig, jacobians=False)
+        near = valid & (np.linalg.norm(r, axis=1) < c.prediction_gate)
+        self._gated = {fids[i] for i in obs.landmark[~near].tolist()}
+        obs = obs.select(near)
+        if len(set(obs.landmark.tolist())) < c.min_tracked:
+            return predicted, len(set(obs.landmark.tolist()))
+        graph = Graph([self._keys[-1], -1], states, P, obs, [(0, 1, self._pre)], None, self._rig)
         opts = SolverOptions(max_iterations=c.tracking_iterations, huber=c.huber)
         result = solve(graph, opts, fixed=(0,), optimize_landmarks=False)
         state = result.states[1]
         R, p = np.array([s_.R for s_ in result.states]), np.array([s_.p for s_ in result.states])
         r, valid, _, _ = reprojection(R, p, P, obs, self._rig, jacobians=False)
         good = valid & (np.linalg.norm(r, axis=1) < c.outlier_gate)
+        self._gated |= {fids[i] for i in obs.landmark[~good].tolist()}
         inliers = len(set(obs.landmark[good].tolist()))
         self._diag["tracked_landmarks"] = inliers
         return state, inliers
@@ -340,16 +360,23 @@ class SlidingWindow:
                     self._marginalize()
                 self._current = self._states[-1]
             return Estimate(self._current.T_W_B, Status.OK)
+        return self._lost(anchor=predicted)
+
+    def _lost(self, anchor: KeyframeState | None) -> Estimate:
+        """Report LOST and initialise again with the shared initialiser.
+
+        With an ``anchor`` (the IMU-propagated state when tracking was lost) the new
+        window continues in the same world frame: position and yaw follow on from the
+        anchor. Without one (divergence) the new window starts a new world frame.
+        """
+        for key, st in zip(self._keys, self._states):
+            self._history[key] = (st.t, st.T_W_B)
         self._status = Status.LOST
-        if np.count_nonzero(feats.stereo) >= 3 * self.config.min_tracked:
-            # restart the window from the propagated state, with a loose prior
-            for key, st in zip(self._keys, self._states):
-                self._history[key] = (st.t, st.T_W_B)
-            self._prior = self._gauge_prior(predicted, still=False)
-            self._start_window(predicted, feats)
-            self._last_visual_ok = t
-            self._status = Status.OK
-            return Estimate(predicted.T_W_B, Status.OK)
+        self._initialized = False
+        self._initializer.reset()
+        self._anchor = anchor.copy() if anchor is not None else None
+        self._states, self._keys, self._features, self._imu_factors = [], [], [], []
+        self._landmarks, self._prior, self._current = {}, None, None
         return Estimate.lost()
 
     # -- keyframes -------------------------------------------------------------------------------
