@@ -252,3 +252,16 @@ def test_atomic_write_gives_the_permissions_of_a_plain_open(tmp_path):
     atomic_write(out, "y")  # a replaced file keeps its mode
     assert stat.S_IMODE(os.stat(out).st_mode) == 0o640 and out.read_text() == "y"
     assert sorted(p.name for p in tmp_path.iterdir()) == ["atomic.txt", "plain.txt"]
+
+
+@pytest.mark.parametrize("value, message", [
+    ("fast", "expected a number"), (True, "expected a number"), (float("nan"), "must be finite"),
+    (float("inf"), "must be finite"), (0.0, "must be > 0"),
+])
+def test_calibration_numbers_share_the_number_check(value, message):
+    with pytest.raises(CalibrationError) as exc:
+        ImuCalibration(rate=value)
+    assert exc.value.field == "imu.rate" and message in exc.value.message
+    with pytest.raises(CalibrationError, match="must be >= 0"):
+        ImuCalibration(gyro_noise_density=-1e-3)
+    assert ImuCalibration(gyro_noise_density=0).gyro_noise_density == 0.0

@@ -24,7 +24,7 @@ from typing import Any
 
 import numpy as np
 
-from vio_gym.errors import CalibrationError
+from vio_gym.errors import CalibrationError, check_number
 from vio_gym.geometry import inv_T, is_rigid
 
 #: Number of coefficients of each distortion model, in OpenCV / Kalibr order.
@@ -53,17 +53,8 @@ def _frozen_matrix(value: Any, name: str) -> np.ndarray:
 
 
 def _finite(value: Any, name: str, *, positive: bool = False, nonneg: bool = False) -> float:
-    try:
-        v = float(value)
-    except (TypeError, ValueError):
-        raise CalibrationError(f"expected a number, got {value!r}", field=name) from None
-    if not np.isfinite(v):
-        raise CalibrationError(f"must be finite, got {v}", field=name)
-    if positive and v <= 0:
-        raise CalibrationError(f"must be positive, got {v}", field=name)
-    if nonneg and v < 0:
-        raise CalibrationError(f"must not be negative, got {v}", field=name)
-    return v
+    low = 0.0 if positive or nonneg else None
+    return check_number(value, name, error=CalibrationError, low=low, low_open=positive)
 
 
 @dataclass(frozen=True, eq=False)

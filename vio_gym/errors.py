@@ -7,7 +7,9 @@ known, so the command line can print it as one line and exit with code 2.
 
 from __future__ import annotations
 
+import math
 from os import PathLike
+from typing import Any
 
 
 class VioGymError(Exception):
@@ -84,3 +86,36 @@ class ActionError(VioGymError):
 
 class StoreError(VioGymError):
     """A results folder is corrupt or belongs to another scenario."""
+
+
+def check_number(
+    value: Any,
+    field: str,
+    *,
+    error: type[VioGymError] = VioGymError,
+    low: float | None = None,
+    high: float | None = None,
+    low_open: bool = False,
+    optional: bool = False,
+) -> float | None:
+    """``value`` as a finite float within ``[low, high]`` (``(low, high]`` with ``low_open``).
+
+    Anything else -- a string, a bool, NaN, inf, out of range -- raises ``error`` naming
+    ``field``. With ``optional``, None passes through (an argument computed later).
+    """
+    if optional and value is None:
+        return None
+    if isinstance(value, bool):
+        raise error(f"expected a number, got {value!r}", field=field)
+    try:
+        v = float(value)
+    except (TypeError, ValueError):
+        raise error(f"expected a number, got {value!r}", field=field) from None
+    if not math.isfinite(v):
+        raise error(f"must be finite, got {v}", field=field)
+    if low is not None and (v < low or (low_open and v == low)):
+        op = ">" if low_open else ">="
+        raise error(f"must be {op} {low:g}, got {v:g}", field=field)
+    if high is not None and v > high:
+        raise error(f"must be <= {high:g}, got {v:g}", field=field)
+    return v

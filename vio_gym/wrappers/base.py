@@ -25,6 +25,7 @@ import numpy as np
 
 from vio_gym.calibration import Calibration
 from vio_gym.errors import PerturbationError
+from vio_gym.errors import check_number as _check_number
 
 MEASUREMENT = "measurement"
 BELIEF = "belief"
@@ -176,35 +177,9 @@ def check_axis_spec(spec: Any, *, dim: int, field: str = "axis") -> Any:
     return spec if isinstance(spec, str) else [float(x) for x in spec]
 
 
-def check_number(
-    value: Any,
-    field: str,
-    *,
-    low: float | None = None,
-    high: float | None = None,
-    low_open: bool = False,
-    optional: bool = False,
-) -> float | None:
-    """A finite float within ``[low, high]`` (``(low, high]`` with ``low_open``), else error.
-
-    With ``optional``, None passes through (an argument whose default is computed later).
-    """
-    if optional and value is None:
-        return None
-    if isinstance(value, bool):
-        raise PerturbationError(f"expected a number, got {value!r}", field=field)
-    try:
-        v = float(value)
-    except (TypeError, ValueError):
-        raise PerturbationError(f"expected a number, got {value!r}", field=field) from None
-    if not np.isfinite(v):
-        raise PerturbationError(f"must be finite, got {v}", field=field)
-    if low is not None and (v < low or (low_open and v == low)):
-        op = ">" if low_open else ">="
-        raise PerturbationError(f"must be {op} {low:g}, got {v:g}", field=field)
-    if high is not None and v > high:
-        raise PerturbationError(f"must be <= {high:g}, got {v:g}", field=field)
-    return v
+def check_number(value: Any, field: str, **limits: Any) -> float | None:
+    """:func:`vio_gym.errors.check_number` raising :class:`PerturbationError`."""
+    return _check_number(value, field, error=PerturbationError, **limits)
 
 
 def check_choice(value: Any, field: str, choices: tuple[str, ...]) -> str:
