@@ -265,3 +265,13 @@ def test_calibration_numbers_share_the_number_check(value, message):
     with pytest.raises(CalibrationError, match="must be >= 0"):
         ImuCalibration(gyro_noise_density=-1e-3)
     assert ImuCalibration(gyro_noise_density=0).gyro_noise_density == 0.0
+
+
+@pytest.mark.parametrize("status", [3, -1, "ok", None])
+def test_estimate_with_an_unknown_status_is_an_action_error(status):
+    from vio_gym.errors import ActionError
+    from vio_gym.estimator import Estimate
+
+    with pytest.raises(ActionError, match="status must be 0") as exc:
+        Estimate(np.eye(4), status)
+    assert exc.value.field == "status"

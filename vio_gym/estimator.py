@@ -61,7 +61,13 @@ class Estimate:
     status: Status = Status.OK
 
     def __post_init__(self) -> None:
-        object.__setattr__(self, "status", Status(int(self.status)))
+        try:
+            object.__setattr__(self, "status", Status(int(self.status)))
+        except (TypeError, ValueError):
+            raise ActionError(
+                f"status must be 0 (OK), 1 (NOT_INITIALIZED) or 2 (LOST), got {self.status!r}",
+                field="status",
+            ) from None
         T = np.array(self.T_W_B, dtype=np.float64)
         if T.shape != (4, 4):
             raise ActionError(f"T_W_B must be 4x4, got shape {T.shape}", field="T_W_B")
