@@ -92,3 +92,12 @@ def test_run_command_prints_ate_coverage_and_timing(capsys, tmp_path):
     assert main(["run", "dead_reckoning", "synthetic/tunnel", "--duration", "3",
                  "-o", "imu_noise=false", "-o", "imu_bias=false"]) == 0
     assert "outcome    ok" in capsys.readouterr().out
+
+
+def test_run_with_a_save_folder_that_cannot_be_made_fails_before_the_run(capsys, tmp_path):
+    blocker = tmp_path / "plain_file"
+    blocker.write_text("")
+    assert main(["run", "gt_replay", "synthetic/straight", "--duration", "0.5",
+                 "--save", str(blocker / "out")]) == 2
+    cap = capsys.readouterr()
+    assert cap.out == "" and cap.err.count("\n") == 1 and str(blocker) in cap.err

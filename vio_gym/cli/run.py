@@ -43,6 +43,8 @@ def run(args: argparse.Namespace) -> int:
 
     if args.duration is not None and not args.duration > 0:
         raise VioGymError(f"must be > 0, got {args.duration}", field="--duration")
+    if args.save:
+        Path(args.save).mkdir(parents=True, exist_ok=True)  # an unusable folder fails before the run
     env_kwargs = {}
     if args.lost_timeout is not None:
         env_kwargs["lost_timeout"] = args.lost_timeout
@@ -83,7 +85,6 @@ def run(args: argparse.Namespace) -> int:
         from vio_gym.atomic import atomic_write
 
         out = Path(args.save)
-        out.mkdir(parents=True, exist_ok=True)
         atomic_write(out / "result.json", json.dumps(result.to_dict(), indent=1))
         result.online.to_tum(out / "online.tum")
         if result.final is not None:
