@@ -275,3 +275,16 @@ def test_estimate_with_an_unknown_status_is_an_action_error(status):
     with pytest.raises(ActionError, match="status must be 0") as exc:
         Estimate(np.eye(4), status)
     assert exc.value.field == "status"
+
+
+def test_nearest_rotation_restores_a_rounded_rotation_and_never_reflects():
+    from vio_gym.geometry import is_rigid, nearest_rotation
+
+    R = Rotation.random(20, random_state=5).as_matrix()
+    rounded = np.round(R, 4)
+    out = nearest_rotation(rounded)
+    assert out.shape == (20, 3, 3) and np.abs(out - R).max() < 1e-4
+    assert all(is_rigid(make_T(r, np.zeros(3)), tol=1e-12) for r in out)
+    np.testing.assert_allclose(nearest_rotation(R[0]), R[0], atol=1e-14)
+    reflected = R[0] @ np.diag([1.0, 1.0, -1.0])
+    assert np.linalg.det(nearest_rotation(reflected)) == pytest.approx(1.0)

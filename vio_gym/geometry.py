@@ -151,6 +151,17 @@ def right_jacobian_so3(phi: np.ndarray) -> np.ndarray:
     )
 
 
+def nearest_rotation(M: np.ndarray) -> np.ndarray:
+    """The rotation(s) closest to 3x3 matrix (matrices) M in Frobenius norm (SVD, det +1).
+
+    For re-orthonormalising rotations printed with few digits or computed in float32.
+    """
+    U, _, Vt = np.linalg.svd(np.asarray(M, dtype=np.float64))
+    D = np.ones(U.shape[:-1])
+    D[..., 2] = np.sign(np.linalg.det(U @ Vt))
+    return (U * D[..., None, :]) @ Vt
+
+
 def is_rigid(T: np.ndarray, tol: float = 1e-6) -> bool:
     """True if T is a finite 4x4 rigid transform: orthonormal R with det +1, last row 0 0 0 1."""
     T = np.asarray(T, dtype=np.float64)

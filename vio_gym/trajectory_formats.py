@@ -24,7 +24,7 @@ from pathlib import Path
 import numpy as np
 
 from vio_gym.errors import BagError, TrajectoryError
-from vio_gym.geometry import T_from_pq, make_T
+from vio_gym.geometry import T_from_pq, make_T, nearest_rotation
 from vio_gym.trajectory import Trajectory
 
 FORMATS = ("tum", "euroc", "kitti", "bag")
@@ -200,10 +200,7 @@ def read_kitti(path: str | PathLike[str]) -> Trajectory:
     else:
         linenos = []
     M = a.reshape(-1, 3, 4)
-    U, _, Vt = np.linalg.svd(M[:, :, :3])
-    D = np.ones((len(a), 3))
-    D[:, 2] = np.sign(np.linalg.det(U @ Vt))
-    R = (U * D[:, None, :]) @ Vt
+    R = nearest_rotation(M[:, :, :3])
     bad = np.flatnonzero(np.abs(np.linalg.det(M[:, :, :3]) - 1.0) > 0.1)
     if bad.size:
         raise TrajectoryError("rotation block is not a rotation (det far from 1)",
