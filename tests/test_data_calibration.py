@@ -223,3 +223,13 @@ def test_one_matrix_reader_for_lists_and_rows_cols_data_blocks(tmp_path):
         with pytest.raises(CalibrationError) as exc:
             matrix4(value, "T_BS", tmp_path / "s.yaml")
         assert exc.value.field == field and message in exc.value.message and exc.value.file == str(tmp_path / "s.yaml")
+
+
+def test_a_folder_or_binary_file_as_calibration_is_named(tmp_path):
+    binary = tmp_path / "rig.yaml"
+    binary.write_bytes(b"\xff\xfe\x00\x81")
+    for path in (tmp_path, binary):
+        for read in (load_calibration, Calibration.from_yaml):
+            with pytest.raises(CalibrationError, match="not a YAML text file") as exc:
+                read(path)
+            assert exc.value.file == str(path)

@@ -389,6 +389,8 @@ class Calibration:
                 text = fh.read()
         except FileNotFoundError:
             raise CalibrationError("file not found", file=path) from None
+        except (IsADirectoryError, UnicodeDecodeError) as exc:
+            raise CalibrationError(f"not a YAML text file ({exc.__class__.__name__})", file=path) from None
         return cls.from_dict(load_yaml(text, error=CalibrationError, file=path), file=path)
 
     def __eq__(self, other: object) -> bool:

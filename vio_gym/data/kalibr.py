@@ -31,6 +31,8 @@ def read_yaml(path: str | PathLike[str]) -> Any:
         text = path.read_text(encoding="utf-8")
     except FileNotFoundError:
         raise CalibrationError("calibration file not found", file=path) from None
+    except (IsADirectoryError, UnicodeDecodeError) as exc:
+        raise CalibrationError(f"not a YAML text file ({exc.__class__.__name__})", file=path) from None
     # OpenCV FileStorage YAML starts with a %YAML:1.0 directive PyYAML rejects
     if text.startswith("%YAML:"):
         text = text.split("\n", 1)[1] if "\n" in text else ""
