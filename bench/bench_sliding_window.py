@@ -90,6 +90,7 @@ def episode(env, estimator, seed: int, path: float) -> dict:
         "ate_percent_path": 100.0 * m["ate_rmse"] / path,
         "final_ate_rmse_m": m["final_ate_rmse"],
         "coverage": m["coverage"],
+        "penalised_rmse_m": m["penalised_rmse"],
         "failed": bool(m["failed"]),
         "failure_reason": m.get("failure_reason"),
         "fps_cpu": timed.steps / max(timed.cpu, 1e-9),
@@ -151,7 +152,10 @@ def main() -> None:
         )
         for key in ("focal_1.05", "R_IC_2deg", "occlusion_30_d5", "msckf", "msckf_occlusion_30_d5"):
             if key in r:
-                line += f" | {key} ATE {r[key]['ate_rmse_m']:.4f} m ({r[key]['ate_percent_path']:.3f} %)"
+                q = r[key]
+                line += (f" | {key} ATE {q['ate_rmse_m']:.4f} m ({q['ate_percent_path']:.3f} %), coverage "
+                         f"{q['coverage']:.2f}, penalised {q['penalised_rmse_m']:.3f} m"
+                         + (f", failed ({q['failure_reason']})" if q["failed"] else ""))
         print(line, flush=True)
     ates = np.array([r["sliding_window"]["ate_percent_path"] for r in rows])
     print(f"mean ATE {ates.mean():.3f} % of path, max {ates.max():.3f} %")
