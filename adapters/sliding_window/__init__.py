@@ -6,7 +6,11 @@ Modules, along the algorithm:
 - :mod:`.solver`: Levenberg-Marquardt with a Schur complement on landmarks, Huber loss;
 - :mod:`.marginalization`: Schur complement of the oldest keyframe into a prior;
 - :mod:`.estimator`: the loop (preintegrate, track, select keyframe, optimise, marginalise);
-- :mod:`.config`: :class:`SlidingWindowConfig`, every setting with its default.
+- :mod:`.config`: :class:`SlidingWindowConfig`, every setting with its default;
+- :mod:`.so3`: fast single-vector SO(3) maps, same convention as :mod:`vio_gym.geometry`.
+
+The visual front-end (:mod:`vio_gym_adapters.frontend`) and the initialiser
+(:mod:`vio_gym_adapters.initialization`) are shared with ``msckf``.
 
 Example::
 
