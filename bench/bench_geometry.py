@@ -11,38 +11,25 @@ preemption on a loaded machine does not decide the comparison.
 from __future__ import annotations
 
 import argparse
+import sys
 import timeit
+from pathlib import Path
 
 import numpy as np
 from scipy.spatial.transform import Rotation
 
-from vio_gym.estimator import Estimate
-from vio_gym.geometry import is_rigid, make_T, pq_from_T
+sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))
+from _geometry_reference import is_rigid_numpy, quaternion_scipy  # noqa: E402
 
-
-def is_rigid_numpy(T: np.ndarray, tol: float) -> bool:
-    T = np.asarray(T, dtype=np.float64)
-    if T.shape != (4, 4) or not np.all(np.isfinite(T)):
-        return False
-    R = T[:3, :3]
-    return bool(
-        np.allclose(R.T @ R, np.eye(3), atol=tol)
-        and abs(np.linalg.det(R) - 1.0) < tol
-        and np.allclose(T[3], [0.0, 0.0, 0.0, 1.0], atol=tol)
-    )
-
-
-def pq_scipy(T: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    q = Rotation.from_matrix(T[:3, :3]).as_quat()
-    return T[:3, 3].copy(), -q if q[3] < 0 else q
+from vio_gym.estimator import Estimate  # noqa: E402
+from vio_gym.geometry import is_rigid, make_T, pq_from_T  # noqa: E402
 
 
 def step_baseline(T: np.ndarray) -> np.ndarray:
     """What Estimate(T).to_action() cost before: copy, allclose test, scipy quaternion."""
     A = np.array(T, dtype=np.float64)
     assert is_rigid_numpy(A, 1e-4)
-    p, q = pq_scipy(A)
-    return np.concatenate([p, q])
+    return np.concatenate([A[:3, 3], quaternion_scipy(A)])
 
 
 def step_now(T: np.ndarray) -> np.ndarray:
@@ -59,7 +46,7 @@ def main() -> None:
     cases = {
         "is_rigid: np.allclose (baseline)": lambda: is_rigid_numpy(T, 1e-4),
         "is_rigid: plain floats": lambda: is_rigid(T, 1e-4),
-        "quaternion: scipy (baseline)": lambda: pq_scipy(T),
+        "quaternion: scipy (baseline)": lambda: quaternion_scipy(T),
         "quaternion: pq_from_T fast path": lambda: pq_from_T(T),
         "Estimate + to_action: before (baseline)": lambda: step_baseline(T),
         "Estimate + to_action: now": lambda: step_now(T),

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from _geometry_reference import is_rigid_numpy, quaternion_scipy
 from scipy.spatial.transform import Rotation
 
 from vio_gym.calibration import Calibration, CameraCalibration, ImuCalibration
@@ -128,19 +129,6 @@ def test_bad_tum_file_names_file_and_line(tmp_path):
         Trajectory.from_tum(path)
 
 
-def _is_rigid_numpy(T, tol):
-    """The numpy formulation is_rigid had before its plain-float fast path (the oracle)."""
-    T = np.asarray(T, dtype=np.float64)
-    if T.shape != (4, 4) or not np.all(np.isfinite(T)):
-        return False
-    R = T[:3, :3]
-    return bool(
-        np.allclose(R.T @ R, np.eye(3), atol=tol)
-        and abs(np.linalg.det(R) - 1.0) < tol
-        and np.allclose(T[3], [0.0, 0.0, 0.0, 1.0], atol=tol)
-    )
-
-
 def _hard_poses(rng):
     """Rotations of every kind the fast paths branch on, and broken matrices."""
     poses = [np.eye(4), make_T(np.diag([1.0, -1.0, -1.0]), [1, 2, 3])]  # identity, pi about x
@@ -165,7 +153,7 @@ def test_is_rigid_fast_path_agrees_with_the_numpy_formulation():
     rng = np.random.default_rng(0)
     for T in _hard_poses(rng):
         for tol in (1e-6, 1e-4):
-            assert is_rigid(T, tol=tol) == _is_rigid_numpy(T, tol), (T, tol)
+            assert is_rigid(T, tol=tol) == is_rigid_numpy(T, tol), (T, tol)
     assert not is_rigid(np.eye(3)) and not is_rigid(np.zeros((2, 4, 4)))
 
 
@@ -176,8 +164,7 @@ def test_pq_from_T_fast_path_equals_scipy():
     for T in _hard_poses(rng):
         if not np.all(np.isfinite(T)) or np.linalg.det(T[:3, :3]) <= 0:
             continue  # scipy's own error / NaN handling, unchanged
-        q_ref = Rotation.from_matrix(T[:3, :3]).as_quat()
-        q_ref = -q_ref if q_ref[3] < 0 else q_ref
+        q_ref = quaternion_scipy(T)
         p, q = pq_from_T(T)
         np.testing.assert_allclose(q, q_ref, rtol=0, atol=1e-14)
         np.testing.assert_array_equal(p, T[:3, 3])
