@@ -167,6 +167,19 @@ def test_play_is_the_offline_episode(standin, tmp_path):
     assert len(result.final) == 8
 
 
+def test_run_episode_plays_an_offline_system_its_own_way(standin, tmp_path):
+    # sweeps, searches and `vio-gym run` all go through run_episode: an external system
+    # must be played offline there too, not stepped frame by frame
+    from vio_gym.run import run_episode
+
+    env = tiny_env(frames=8, width=48, height=36)
+    est = ExternalProcess(_spec(standin, _truth_file(env, tmp_path), "bag"))
+    result = run_episode(env, est, seed=0)
+    assert not result.failed, result.failure
+    assert result.estimator == "ExternalProcess:standin_bag" and len(result.final) == 8
+    assert result.metrics["frames_ok"] == 8
+
+
 def test_timeout_kills_the_process_and_fails_the_episode(standin, tmp_path):
     env = tiny_env(frames=6, width=32, height=24)
     est = ExternalProcess(_spec(standin, _truth_file(env, tmp_path), "sleep", timeout=1.5))

@@ -132,7 +132,14 @@ def run_episode(
         options: ``env.reset`` options.
         ate_options: extra keyword options for :func:`vio_gym.metrics.ate` (e.g.
             ``{"interpolate": True}`` when the truth is sparser than the frames).
+
+    An estimator that cannot answer frame by frame (an external process that reads a whole
+    recording) defines ``play(env, seed=, options=) -> EpisodeResult``; it is called
+    instead, so sweeps, searches and the command line run such systems too.
     """
+    play = getattr(estimator, "play", None)
+    if callable(play):
+        return play(env, seed=seed, options=options)
     base = env.unwrapped
     seq = base.sequence
     started = time.perf_counter()
