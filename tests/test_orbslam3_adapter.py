@@ -158,11 +158,16 @@ def test_orbslam3_passes_check_estimator(small_vocabulary):
 def test_a_hung_worker_is_killed_at_the_timeout(small_vocabulary, tmp_path):
     from vio_gym_adapters.orbslam3.process import OrbSlam3Died, SlamProcess
 
+    import os
+    import signal
+
     proc = SlamProcess(tmp_path, timeout=1.0)
     try:
+        # a worker that stops answering (here: stopped by the OS, as a deadlocked or
+        # swapping ORB-SLAM3 would be) must be killed at the timeout, not waited for
+        os.kill(proc.proc.pid, signal.SIGSTOP)
         with pytest.raises(OrbSlam3Died, match="did not answer 'open' within 1 s"):
-            # ORB-SLAM3 reads its settings from /dev/zero forever: a hang, not a crash
-            proc.request("open", str(small_vocabulary), "/dev/zero", timeout=1.0)
+            proc.request("open", str(small_vocabulary), str(tmp_path / "settings.yaml"), timeout=1.0)
     finally:
         proc.close(timeout=1.0)
     assert not proc.alive
