@@ -52,3 +52,38 @@ def test_rays_in_all_directions_end_on_the_drift_boundary(preset, seed, t):
         inside_hit |= tun.inside(np.full(len(d), j), P[:, 0], P[:, 1], P[:, 2], eps=2e-3)
     assert inside_back.all()
     assert not inside_hit[k != DUCT].any()
+
+
+def _atlas_interval(tun, k):
+    """Atlas x range (m, start modulo the period, length) used by segment k's walls."""
+    from vio_gym.data.synthetic.texture import ATLAS_PERIOD
+
+    ends = tun.tex_offset[k] + tun.tex_dir[k] * np.array([tun.umin[k], tun.umax[k]])
+    return float(np.mod(ends.min(), ATLAS_PERIOD)), float(tun.umax[k] - tun.umin[k])
+
+
+@settings(max_examples=15, deadline=None)
+@given(preset=st.sampled_from(["tunnel", "straight", "winding"]), seed=st.integers(0, 1000))
+def test_wall_texture_does_not_repeat_within_125_m_of_drift(preset, seed):
+    from vio_gym.data.synthetic.texture import ATLAS_PERIOD
+
+    tun = open_sequence(f"synthetic/{preset}", seed=seed, duration=180.0).tunnel
+    assert tun.total_length > 125.0
+    near = np.flatnonzero(tun.s0 + tun.length < 125.0)
+    assert set(tun.tex_dir[near]) == {1.0, -1.0}  # the second lap of the atlas is mirrored
+    for i in near:
+        a, la = _atlas_interval(tun, i)
+        for j in near[near > i]:
+            if tun.tex_dir[i] != tun.tex_dir[j]:
+                continue  # mirrored texture: no rotation maps one onto the other
+            b, lb = _atlas_interval(tun, j)
+            d = (b - a) % ATLAS_PERIOD
+            assert d >= la and ATLAS_PERIOD - d >= lb, (i, j, a, la, b, lb)
+
+
+def test_texture_layout_is_deterministic_and_seed_dependent():
+    a = open_sequence("synthetic/tunnel", seed=5, duration=5.0).tunnel
+    b = open_sequence("synthetic/tunnel", seed=5, duration=5.0).tunnel
+    c = open_sequence("synthetic/tunnel", seed=6, duration=5.0).tunnel
+    assert np.array_equal(a.tex_offset, b.tex_offset) and np.array_equal(a.tex_dir, b.tex_dir)
+    assert a.tex_offset[0] != c.tex_offset[0]

@@ -28,7 +28,7 @@ import numpy as np
 
 from vio_gym.calibration import CameraCalibration
 from vio_gym.data.synthetic.presets import SynthParams
-from vio_gym.data.synthetic.texture import ATLAS_WIDTH, LEVELS, TEXEL, band_heights
+from vio_gym.data.synthetic.texture import ATLAS_PERIOD, ATLAS_WIDTH, LEVELS, TEXEL, band_heights
 from vio_gym.data.synthetic.tunnel import CAP, DUCT, FLOOR, Tunnel
 
 _R0_SQ = 0.25  # softening of the inverse-square law near the lamp (m^2)
@@ -116,9 +116,10 @@ class Renderer:
         theta[theta < -0.5 * np.pi] += _F32(2.0 * np.pi)
         # along the drift: the segment's own start in the atlas (wrapped to the atlas
         # period here so float32 keeps sub-texel precision)
-        start = np.mod(tun.tex_offset, ATLAS_WIDTH * TEXEL).astype(_F32)
-        tex_x = start[hits.seg]
-        tex_x += hits.u
+        start = np.mod(tun.tex_offset, ATLAS_PERIOD).astype(_F32)
+        tex_x = tun.tex_dir.astype(_F32)[seg]  # +1, or -1 on a mirrored lap
+        tex_x *= hits.u
+        tex_x += start[seg]
         tex_y = (theta - tun.theta_floor.astype(_F32)[seg]) * tun.arch_radius.astype(_F32)[seg]
         if np.any(cap):
             tex_x[cap] = hits.y[cap] + _F32(7.3) * hits.seg[cap]

@@ -35,7 +35,7 @@ from vio_gym.imu import ImuState
 from vio_gym.trajectory import Trajectory
 
 #: Bumped whenever rendering or generation changes what a (params, seed) produces.
-GENERATOR_VERSION = 4
+GENERATOR_VERSION = 5
 #: T_B_G of ``gt_frame="offset"``: a mount 0.3 m above and 0.2 m behind the IMU, turned 30 deg
 #: about z and tilted 5 deg about x.
 GT_OFFSET = make_T(

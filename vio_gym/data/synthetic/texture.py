@@ -1,8 +1,10 @@
 """Procedural rock albedo: one texture atlas (walls/roof band + floor band) and its mip pyramid.
 
-Texels are ``TEXEL`` metres. The atlas repeats along the drift every ``width * TEXEL``
-metres (about 41 m (each drift segment starts at its own random
-place in it, so the walls do not repeat with one spatial period)). Its look, from coarse to fine:
+Texels are ``TEXEL`` metres. The atlas is ``ATLAS_PERIOD`` (about 82 m) long along the
+drift; the segments of a drift are laid one after the other along it, the second lap
+mirrored (:meth:`Tunnel.texture_layout`), so wall texture repeats only after 130-150 m
+of drift. (The width stays below OpenCV's remap limit of 32767 texels.) Its look, from
+coarse to fine:
 
 - rock faces: Voronoi blocks of random albedo separated by dark cracks, over fractal
   value noise (corners and edges for feature trackers);
@@ -23,7 +25,8 @@ import numpy as np
 from vio_gym.data.synthetic.presets import SynthParams
 
 TEXEL = 0.005  # metres per texel
-ATLAS_WIDTH = 8192  # texels along the drift (40.96 m period)
+ATLAS_WIDTH = 16384  # texels along the drift (a power of two)
+ATLAS_PERIOD = ATLAS_WIDTH * TEXEL  # metres (81.92)
 LEVELS = 6
 
 
@@ -214,7 +217,7 @@ def pyramid(atlas: np.ndarray, levels: int = LEVELS) -> list[np.ndarray]:
     return out
 
 
-_ATLAS_VERSION = 5
+_ATLAS_VERSION = 6
 
 
 @functools.lru_cache(maxsize=4)

@@ -19,6 +19,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from vio_gym.data.synthetic.presets import SynthParams
+from vio_gym.data.synthetic.texture import ATLAS_PERIOD
 
 #: Hit kinds returned by :meth:`Tunnel.cast`.
 WALL, FLOOR, CAP, DUCT = 0, 1, 2, 3
@@ -71,7 +72,9 @@ class Tunnel:
         self.theta_floor = -np.arcsin(ratio)
         self.arch_radius = np.sqrt((self.Wseg**2 + self.Hseg**2) / 2.0)
         self.arch_length = (np.pi - 2.0 * self.theta_floor) * self.arch_radius
+        # texture atlas placement per segment (see texture_layout)
         self.tex_offset = np.zeros(n)
+        self.tex_dir = np.ones(n)
         # ventilation duct hanging under the roof (radius 0: none)
         self.duct_r = float(params.duct_radius)
         self.duct_y = float(params.duct_offset)
@@ -122,9 +125,35 @@ class Tunnel:
         for i in range(1, len(L)):
             A[i] = A[i - 1] + L[i - 1] * np.array([np.cos(h[i - 1]), np.sin(h[i - 1])])
         tunnel = cls(A, h, L, np.array(turns), params, np.array(profile))
-        # where each segment's walls start in the texture atlas (metres along it)
-        tunnel.tex_offset = rng.uniform(0.0, 1.0e4, size=len(L))
+        tunnel.tex_offset, tunnel.tex_dir = tunnel.texture_layout(float(rng.uniform(0.0, 1.0)))
         return tunnel
+
+    def texture_layout(self, base: float, gap: float = 0.5) -> tuple[np.ndarray, np.ndarray]:
+        """Where each segment's walls lie in the texture atlas: the atlas x (m) of the
+        segment's ``u = 0`` and the direction (+1 / -1) of ``u`` in the atlas.
+
+        Segments are laid one after the other along the atlas from ``base`` (a fraction of
+        the period), each on ``[umin, umax]`` plus ``gap`` m, so no two segments share atlas
+        columns within a lap of the atlas. A segment that does not fit in what is left of
+        the lap starts the next lap, which runs mirrored (``u`` backwards): a mirrored texture
+        is not a rotation of the original, so rotation-invariant descriptors (ORB) do not
+        match it. Wall texture therefore repeats only after two laps (130-150 m of drift
+        with the presets' segment lengths).
+        """
+        n = len(self)
+        offset = np.empty(n)
+        direction = np.empty(n)
+        lap, cursor = 0, 0.0
+        for k in range(n):
+            span = float(self.umax[k] - self.umin[k])
+            if cursor > 0.0 and cursor + span > ATLAS_PERIOD:
+                lap, cursor = lap + 1, 0.0
+            sign = 1.0 if lap % 2 == 0 else -1.0
+            # direct: u = umin at the cursor; mirrored: u = umax at the cursor
+            offset[k] = base * ATLAS_PERIOD + cursor + (-self.umin[k] if sign > 0 else self.umax[k])
+            direction[k] = sign
+            cursor += span + gap
+        return offset, direction
 
     # -- queries --------------------------------------------------------------------
     def __len__(self) -> int:
