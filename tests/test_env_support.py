@@ -63,11 +63,7 @@ def register_tiny() -> str:
 
 @pytest.fixture(scope="session")
 def synthetic() -> None:
-    """Skip unless the synthetic tunnel source can be opened."""
+    """The synthetic tunnel opens (it is part of vio_gym: a failure here is a failure)."""
     from vio_gym.data import open_sequence
-    from vio_gym.errors import VioGymError
 
-    try:
-        open_sequence("synthetic/tunnel", duration=1.0).close()
-    except (VioGymError, ImportError) as exc:
-        pytest.skip(f"synthetic tunnel unavailable: {exc}")
+    open_sequence("synthetic/tunnel", duration=1.0).close()

@@ -110,10 +110,7 @@ def test_gymnasium_make_perturb_and_env_spec_rebuild_the_same_stack():
 
 
 def test_synthetic_tunnel_stack_rebuilds_from_env_spec():
-    try:
-        env = gym.make("vio_gym/SyntheticTunnel-v0", sequence_options={"duration": 0.5})
-    except Exception as exc:  # the synthetic source is another part; skip until it lands
-        pytest.skip(f"synthetic tunnel unavailable: {exc}")
+    env = gym.make("vio_gym/SyntheticTunnel-v0", sequence_options={"duration": 0.5})
     env = perturb(env, [{"Occlusion": {"rate": 0.2}}, {"ImuBias": {"x": 0.0}}])
     rebuilt = gym.make(env.spec)
     a, _ = rollout(env, seed=0, steps=3)
