@@ -13,7 +13,7 @@ from vio_gym_adapters.sliding_window import SlidingWindow, SlidingWindowConfig
 from vio_gym.env import VioEnv
 from vio_gym.estimators import make_estimator
 from vio_gym.run.episode import run_episode
-from vio_gym.wrappers import ExtrinsicRotationError, FocalLengthError
+from vio_gym.wrappers import FocalLengthError
 
 DURATION = 8.0
 
@@ -45,13 +45,18 @@ def test_tunnel_online_ate_below_half_a_percent_of_path(seed):
 
 
 @pytest.mark.slow
-def test_tunnel_focal_and_extrinsic_errors_increase_the_error():
+def test_tunnel_focal_error_increases_the_error():
+    """focal x 1.05 scales every bearing and the stereo depth: a clear increase even on 8 s.
+
+    R_IC 2 deg is checked at feature level (test_sliding_window_estimator) and at 60 s in
+    bench/RESULTS.md (1.8x): on 8-20 s tunnel runs the accelerometer bias absorbs most of
+    the tilt and the increase (~0.01 m) is within the spread between renderings, so a
+    test of it here would be a coin toss.
+    """
     opts = {"seed": 0, "duration": DURATION}
     nominal = _episode(VioEnv("synthetic/tunnel", sequence_options=opts)).metrics["ate_rmse"]
     focal = _episode(FocalLengthError(VioEnv("synthetic/tunnel", sequence_options=opts), scale=1.05))
-    rot = _episode(ExtrinsicRotationError(VioEnv("synthetic/tunnel", sequence_options=opts), angle=2.0, axis="seed"))
     assert focal.metrics["ate_rmse"] > 1.5 * nominal
-    assert rot.metrics["ate_rmse"] > 1.2 * nominal
 
 
 @pytest.mark.slow
