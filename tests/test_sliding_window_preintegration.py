@@ -5,7 +5,6 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from vio_gym_adapters.sliding_window import so3
 from vio_gym_adapters.sliding_window.preintegration import ImuNoise, Preintegration, imu_segment
 
 from vio_gym.geometry import GRAVITY_W, right_jacobian_so3, skew, so3_exp, so3_log
@@ -151,16 +150,29 @@ def test_covariance_matches_monte_carlo():
         assert 0.7 < ratio < 1.4, ratio
 
 
-def test_fast_so3_maps_equal_the_project_geometry():
+def test_single_vector_so3_maps_equal_scipy():
+    # preintegration runs on vio_gym.geometry's single-vector fast paths: they must equal
+    # scipy's Rotation (the batched path) everywhere, near 0 and near pi included
+    from scipy.spatial.transform import Rotation
+
+    from vio_gym.geometry import right_jacobian_inv_so3
+
     rng = np.random.default_rng(3)
-    phis = [np.zeros(3), np.array([1e-9, 0, 0]), np.array([0.3, -1.2, 0.5]), np.array([0, 0, 3.1])]
+    phis = [np.zeros(3), np.array([1e-9, 0, 0]), np.array([0.3, -1.2, 0.5]), np.array([0, 0, 3.1]),
+            np.array([0, 3.1405, 0])]
     phis += list(rng.normal(0, 1.0, (20, 3)))
     for phi in phis:
-        assert np.allclose(so3.exp(phi), so3_exp(phi), atol=1e-12)
-        assert np.allclose(so3.log(so3_exp(phi)), so3_log(so3_exp(phi)), atol=1e-9)
-        assert np.allclose(so3.right_jacobian(phi), right_jacobian_so3(phi), atol=1e-12)
-        assert np.allclose(so3.right_jacobian_inv(phi) @ right_jacobian_so3(phi), np.eye(3), atol=1e-9)
-        assert np.allclose(so3.hat(phi), skew(phi))
+        R_ref = Rotation.from_rotvec(phi).as_matrix()
+        assert np.allclose(so3_exp(phi), R_ref, atol=1e-12)
+        assert np.allclose(so3_exp(so3_log(R_ref)), R_ref, atol=1e-9)
+        assert np.allclose(so3_log(R_ref), Rotation.from_matrix(R_ref).as_rotvec(), atol=1e-9)
+        assert np.allclose(right_jacobian_inv_so3(phi) @ right_jacobian_so3(phi), np.eye(3), atol=1e-9)
+        assert np.allclose(skew(phi), skew(phi[None])[0])
+    # right Jacobian against its definition: exp(phi + d) ~ exp(phi) exp(J_r d)
+    phi, d = np.array([0.4, -0.7, 1.1]), 1e-6 * np.array([1.0, -2.0, 0.5])
+    lhs = so3_exp(phi + d)
+    rhs = so3_exp(phi) @ so3_exp(right_jacobian_so3(phi) @ d)
+    assert np.allclose(lhs, rhs, atol=1e-11)
 
 
 def test_merged_equals_direct_integration():

@@ -117,6 +117,9 @@ def _quat_of_orthonormal(T: np.ndarray) -> np.ndarray | None:
 def skew(v: np.ndarray) -> np.ndarray:
     """Skew-symmetric matrix [v]x of 3-vector(s), so that skew(a) @ b == cross(a, b)."""
     v = np.asarray(v, dtype=np.float64)
+    if v.shape == (3,):  # the estimators' inner loops: skip the batched construction
+        x, y, z = float(v[0]), float(v[1]), float(v[2])
+        return np.array([[0.0, -z, y], [z, 0.0, -x], [-y, x, 0.0]])
     S = np.zeros(v.shape[:-1] + (3, 3))
     S[..., 0, 1] = -v[..., 2]
     S[..., 0, 2] = v[..., 1]
@@ -127,28 +130,70 @@ def skew(v: np.ndarray) -> np.ndarray:
     return S
 
 
+def _norm3(v: np.ndarray) -> float:
+    return math.sqrt(float(v[0]) ** 2 + float(v[1]) ** 2 + float(v[2]) ** 2)
+
+
 def so3_exp(phi: np.ndarray) -> np.ndarray:
-    """Rotation matrix (or matrices) exp([phi]x) of rotation vector(s) phi (rad)."""
-    return Rotation.from_rotvec(np.asarray(phi, dtype=np.float64)).as_matrix()
+    """Rotation matrix (or matrices) exp([phi]x) of rotation vector(s) phi (rad).
+
+    One vector goes through Rodrigues' formula directly (scipy's Rotation costs ~50 us a
+    call, which preintegration and IMU factors pay thousands of times a second); batches
+    go through scipy. Both agree to 1e-12.
+    """
+    phi = np.asarray(phi, dtype=np.float64)
+    if phi.shape != (3,):
+        return Rotation.from_rotvec(phi).as_matrix()
+    theta = _norm3(phi)
+    K = skew(phi)
+    if theta < 1e-8:
+        return np.eye(3) + K + 0.5 * (K @ K)
+    return np.eye(3) + (math.sin(theta) / theta) * K + ((1.0 - math.cos(theta)) / theta**2) * (K @ K)
 
 
 def so3_log(R: np.ndarray) -> np.ndarray:
-    """Rotation vector(s) log(R) (rad) of rotation matrix (matrices) R."""
-    return Rotation.from_matrix(np.asarray(R, dtype=np.float64)).as_rotvec()
+    """Rotation vector(s) log(R) (rad) of rotation matrix (matrices) R.
+
+    One matrix uses the trace/antisymmetric-part formula (scipy near pi, where that formula
+    loses precision); batches go through scipy.
+    """
+    R = np.asarray(R, dtype=np.float64)
+    if R.shape != (3, 3):
+        return Rotation.from_matrix(R).as_rotvec()
+    c = min(1.0, max(-1.0, 0.5 * (R[0, 0] + R[1, 1] + R[2, 2] - 1.0)))
+    w = np.array([R[2, 1] - R[1, 2], R[0, 2] - R[2, 0], R[1, 0] - R[0, 1]])
+    if c > 1.0 - 1e-10:
+        return 0.5 * w
+    theta = math.acos(c)
+    if theta > math.pi - 1e-3:
+        return Rotation.from_matrix(R).as_rotvec()
+    return (0.5 * theta / math.sin(theta)) * w
 
 
 def right_jacobian_so3(phi: np.ndarray) -> np.ndarray:
     """Right Jacobian J_r(phi) of SO(3) for one rotation vector (3,)."""
     phi = np.asarray(phi, dtype=np.float64)
-    theta = float(np.linalg.norm(phi))
+    theta = _norm3(phi)
     K = skew(phi)
     if theta < 1e-7:
-        return np.eye(3) - 0.5 * K + K @ K / 6.0
+        return np.eye(3) - 0.5 * K + (K @ K) / 6.0
     return (
         np.eye(3)
-        - (1.0 - np.cos(theta)) / theta**2 * K
-        + (theta - np.sin(theta)) / theta**3 * K @ K
+        - ((1.0 - math.cos(theta)) / theta**2) * K
+        + ((theta - math.sin(theta)) / theta**3) * (K @ K)
     )
+
+
+def right_jacobian_inv_so3(phi: np.ndarray) -> np.ndarray:
+    """Inverse of the right Jacobian of SO(3) for one rotation vector (3,)."""
+    phi = np.asarray(phi, dtype=np.float64)
+    theta = _norm3(phi)
+    K = skew(phi)
+    if theta < 1e-7:
+        return np.eye(3) + 0.5 * K + (K @ K) / 12.0
+    # 1/theta^2 - (1 + cos) / (2 theta sin), written with cot(theta/2) to stay finite
+    coef = 1.0 / theta**2 - 0.5 / (theta * math.tan(0.5 * theta))
+    return np.eye(3) + 0.5 * K + coef * (K @ K)
 
 
 def nearest_rotation(M: np.ndarray) -> np.ndarray:

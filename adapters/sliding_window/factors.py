@@ -12,11 +12,9 @@ from dataclasses import dataclass
 import numpy as np
 
 from vio_gym.calibration import Calibration
-from vio_gym.geometry import skew
+from vio_gym.geometry import skew, so3_exp, so3_log
 
 from .preintegration import STATE_DIM
-from .so3 import exp as so3_exp
-from .so3 import log as so3_log
 
 
 @dataclass

@@ -32,13 +32,14 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from vio_gym.geometry import GRAVITY_W
-
-from .so3 import exp as so3_exp
-from .so3 import hat as skew
-from .so3 import log as so3_log
-from .so3 import right_jacobian as right_jacobian_so3
-from .so3 import right_jacobian_inv as right_jacobian_so3_inv
+from vio_gym.geometry import (
+    GRAVITY_W,
+    right_jacobian_so3,
+    skew,
+    so3_exp,
+    so3_log,
+)
+from vio_gym.geometry import right_jacobian_inv_so3 as right_jacobian_so3_inv
 
 #: Slices of the 15-dim state error ``[dtheta, dp, dv, dbg, dba]``.
 THETA, POS, VEL, BG, BA = slice(0, 3), slice(3, 6), slice(6, 9), slice(9, 12), slice(12, 15)
