@@ -376,8 +376,13 @@ def build_vocabulary(
 def _key(source: VocabularySource, k: int, levels: int, orb: OrbConfig, seed: int) -> str:
     import json
 
+    from vio_gym.data.synthetic.sequence import GENERATOR_VERSION
+
+    # the synthetic tunnel's generator version is part of the key: a vocabulary trained on
+    # an older texture must not be served after the renderer changed
     blob = json.dumps({"v": BUILDER_VERSION, "source": source.to_dict(), "k": k, "L": levels,
-                       "orb": orb.__dict__, "seed": seed}, sort_keys=True, default=str)
+                       "orb": orb.__dict__, "seed": seed, "synthetic": GENERATOR_VERSION},
+                      sort_keys=True, default=str)
     return hashlib.sha256(blob.encode()).hexdigest()[:16]
 
 
