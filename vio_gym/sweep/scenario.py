@@ -129,7 +129,8 @@ class Parameter:
 
 @dataclass(frozen=True)
 class Protocol:
-    """``oat`` (parameters one at a time), ``grid`` (cartesian axes) or ``list``."""
+    """``oat`` (parameters one at a time), ``grid`` (cartesian axes), ``list``, or a
+    global design: ``morris`` or ``sobol`` (its :class:`~vio_gym.sensitivity.design.Design`)."""
 
     name: str
     kind: str
@@ -137,10 +138,19 @@ class Protocol:
     axes: tuple[tuple[str, tuple[Any, ...]], ...] = ()
     perturbation: tuple[Mapping[str, Any], ...] = ()
     runs: tuple[tuple[str, tuple[Mapping[str, Any], ...]], ...] = ()
+    design: Any = None
+
+    @property
+    def is_global(self) -> bool:
+        return self.kind in GLOBAL_KINDS
 
     def points(self) -> Iterator[tuple[dict[str, Any], tuple[Mapping[str, Any], ...]]]:
-        """(tags, perturbation stack) for every point of the protocol."""
-        if self.kind == "oat":
+        """(tags, perturbation stack) for every point of the protocol (a global design:
+        one per design row, in row order, tagged with the point as ``axes``)."""
+        if self.is_global:
+            for i in range(len(self.design.X)):
+                yield {"axes": self.design.point(i)}, self.design.stack(i)
+        elif self.kind == "oat":
             for par in self.parameters:
                 for level in par.levels:
                     stack = substitute(par.perturbation, {"level": level})
@@ -176,16 +186,35 @@ class Scenario:
 
     def expand(self) -> list[RunSpec]:
         """All runs, in a stable order; identical runs appear once."""
+        return self._plan()[0]
+
+    def design_runs(self) -> dict[str, list[dict[str, Any]]]:
+        """For each global protocol, the run behind every design point: a list of
+        ``{sequence, sequence_options, label, seed, run_ids}`` (``run_ids[i]`` is the run
+        of design row i) per sequence, estimator label and seed."""
+        return self._plan()[1]
+
+    def _plan(self) -> tuple[list[RunSpec], dict[str, list[dict[str, Any]]]]:
+        """Runs, and the runs of each global design point.
+
+        The ``oat``, ``grid`` and ``list`` points come first, then the global designs. A
+        design point whose run (everything but where it sits in the scenario: sequence,
+        estimator, config and label, stack, seed, rule) is already planned -- by another
+        protocol, or twice in one design -- reuses that run rather than adding one."""
         specs: dict[str, RunSpec] = {}
+        content: dict[str, str] = {}
+        designs: dict[str, list[dict[str, Any]]] = {p.name: [] for p in self.protocols if p.is_global}
+        ordered = [p for p in self.protocols if not p.is_global] + [p for p in self.protocols if p.is_global]
         for seq, seq_opts in self.sequences:
             for est, cfg, label in self.estimators:
-                points: list[tuple[dict[str, Any], tuple]] = []
+                points: list[tuple[Protocol | None, dict[str, Any], tuple]] = []
                 if self.baseline:
-                    points.append(({"protocol": "baseline"}, ()))
-                for proto in self.protocols:
+                    points.append((None, {"protocol": "baseline"}, ()))
+                for proto in ordered:
                     for tags, stack in proto.points():
-                        points.append(({"protocol": proto.name, **tags}, stack))
-                for tags, stack in points:
+                        points.append((proto, {"protocol": proto.name, **tags}, stack))
+                per_seed: dict[tuple[str, int], list[str]] = {}
+                for proto, tags, stack in points:
                     for seed in self.seeds:
                         spec = RunSpec(
                             sequence=seq,
@@ -198,8 +227,41 @@ class Scenario:
                             tags={**tags, "label": label},
                             ground_truth=self.ground_truth,
                         )
-                        specs.setdefault(spec.run_id, spec)
-        return list(specs.values())
+                        ckey = _content_key(spec)
+                        rid = content.get(ckey) if proto is not None and proto.is_global else None
+                        if rid is None:
+                            rid = spec.run_id
+                            specs.setdefault(rid, spec)
+                            content.setdefault(ckey, rid)
+                        if proto is not None and proto.is_global:
+                            per_seed.setdefault((proto.name, seed), []).append(rid)
+                for (pname, seed), ids in per_seed.items():
+                    designs[pname].append({"sequence": seq, "sequence_options": thaw(seq_opts), "label": label,
+                                           "seed": seed, "run_ids": ids})
+        return list(specs.values()), designs
+
+    def range_probes(self) -> list[RunSpec]:
+        """Runs that are never run: each parameter of each global design alone at the two
+        ends of its range (the rest of its wrapper at the others' lows), tagged with the
+        parameter and the level, so validation names the parameter whose range a wrapper
+        refuses (``protocols.P.parameters.NAME``) before it meets the whole design."""
+        if not self.sequences or not self.estimators:
+            return []
+        (seq, seq_opts), (est, cfg, label) = self.sequences[0], self.estimators[0]
+        out = []
+        for proto in self.protocols:
+            if not proto.is_global:
+                continue
+            for f in proto.design.factors:
+                members = [g for g in proto.design.factors if g.group == f.group]
+                for level in (f.low, f.high):
+                    values = {**dict(f.hold), **{g.placeholder: g.low for g in members}, f.placeholder: level}
+                    out.append(RunSpec(sequence=seq, sequence_options=seq_opts, estimator=est,
+                                       estimator_config=cfg, perturbations=substitute(f.template, values),
+                                       seed=self.seeds[0], failure_rule=self.failure_rule,
+                                       tags={"protocol": proto.name, "parameter": f.name, "level": level,
+                                             "label": label}, ground_truth=self.ground_truth))
+        return out
 
     def parameter(self, protocol: str, name: str) -> Parameter | None:
         for proto in self.protocols:
@@ -208,6 +270,16 @@ class Scenario:
                     if par.name == name:
                         return par
         return None
+
+
+def _content_key(spec: RunSpec) -> str:
+    """What a run computes: its spec without the tags that say where it sits in the
+    scenario (the estimator's label stays: the results of two labels are apart)."""
+    from vio_gym.sweep.spec import canonical_json
+
+    d = spec.to_dict()
+    d["tags"] = {"label": spec.label}
+    return canonical_json(d)
 
 
 def substitute(template: Any, values: Mapping[str, Any]) -> Any:
@@ -642,11 +714,16 @@ def _stack(c: _Checker, value: Any, key: str) -> tuple[Mapping[str, Any], ...]:
     return tuple(out)
 
 
+_GLOBAL_COMMON = {"kind": True, "parameters": True, "seed": False, "resamples": False, "confidence": False}
 _PROTOCOL_KEYS = {
     "oat": {"kind": True, "parameters": True},
     "grid": {"kind": True, "axes": False, "perturbation": False, "table": False},
     "list": {"kind": True, "runs": True},
+    "morris": {**_GLOBAL_COMMON, "trajectories": False, "levels": False},
+    "sobol": {**_GLOBAL_COMMON, "N": True, "second_order": False},
 }
+#: Protocol kinds whose points are a global design (:mod:`vio_gym.sensitivity`).
+GLOBAL_KINDS = ("morris", "sobol")
 _PARAM_KEYS = ("perturbation", "levels", "nominal", "unit", "label", "table")
 
 
@@ -662,7 +739,7 @@ def _protocols(c: _Checker, value: Any, tables: dict[str, dict]) -> tuple[Protoc
             raise c.fail(key, "must be a mapping")
         kind = proto.get("kind")
         if kind not in _PROTOCOL_KEYS:
-            raise c.fail(f"{key}.kind", f"must be one of oat, grid, list, got {kind!r}")
+            raise c.fail(f"{key}.kind", f"must be one of {', '.join(_PROTOCOL_KEYS)}, got {kind!r}")
         proto = c.mapping(proto, key, _PROTOCOL_KEYS[kind])
         if kind == "oat":
             out.append(Protocol(pname, kind, parameters=_oat(c, proto["parameters"], key, tables)))
@@ -672,6 +749,8 @@ def _protocols(c: _Checker, value: Any, tables: dict[str, dict]) -> tuple[Protoc
             if missing:
                 raise c.fail(f"{key}.perturbation", f"uses ${sorted(missing)[0]}, which is not an axis")
             out.append(Protocol(pname, kind, axes=axes, perturbation=stack))
+        elif kind in GLOBAL_KINDS:
+            out.append(Protocol(pname, kind, design=_global(c, kind, proto, key, tables)))
         else:
             out.append(Protocol(pname, kind, runs=_runs(c, proto["runs"], f"{key}.runs")))
     return tuple(out)
@@ -779,8 +858,218 @@ def _runs(c: _Checker, value: Any, key: str) -> tuple:
     return tuple(out)
 
 
+_GLOBAL_PARAM_KEYS = ("table", "axis", "range", "distribution", "hold", "perturbation", "unit", "label")
+
+
+def _count(c: _Checker, value: Any, key: str, *, low: int) -> int:
+    if isinstance(value, bool) or not isinstance(value, int) or value < low:
+        raise c.fail(key, f"must be an integer >= {low}, got {value!r}")
+    return int(value)
+
+
+def _global(c: _Checker, kind: str, proto: dict, key: str, tables: dict[str, dict]):
+    """The SALib design of a ``morris`` or ``sobol`` protocol (see :mod:`vio_gym.sensitivity.design`)."""
+    from vio_gym.sensitivity.design import is_power_of_two, sample_design
+
+    settings: dict[str, Any] = {"seed": _count(c, proto.get("seed", 0), f"{key}.seed", low=0)}
+    settings["resamples"] = _count(c, proto.get("resamples", 1000), f"{key}.resamples", low=10)
+    conf = c.number(proto.get("confidence", 0.95), f"{key}.confidence")
+    if not 0.0 < conf < 1.0:
+        raise c.fail(f"{key}.confidence", f"must be between 0 and 1 (exclusive), got {conf!r}")
+    settings["confidence"] = conf
+    if kind == "morris":
+        settings["trajectories"] = _count(c, proto.get("trajectories", 10), f"{key}.trajectories", low=2)
+        levels = _count(c, proto.get("levels", 4), f"{key}.levels", low=2)
+        if levels % 2:
+            raise c.fail(f"{key}.levels", f"must be even (Morris' grid with the step p / (2 (p - 1))), got {levels}")
+        settings["levels"] = levels
+    else:
+        n = _count(c, proto["N"], f"{key}.N", low=2)
+        if not is_power_of_two(n):
+            lo = 1 << (n.bit_length() - 1)
+            raise c.fail(f"{key}.N", f"must be a power of two (Sobol' sequence balance), got {n}; "
+                                     f"try {lo} or {lo * 2}")
+        settings["N"] = n
+        second = proto.get("second_order", False)
+        if not isinstance(second, bool):
+            raise c.fail(f"{key}.second_order", f"must be true or false, got {second!r}")
+        settings["second_order"] = second
+    factors = _factors(c, proto["parameters"], f"{key}.parameters", tables)
+    return sample_design(kind, factors, settings, file=c.file, field=key)
+
+
+def _factors(c: _Checker, value: Any, key: str, tables: dict[str, dict]) -> list:
+    """The parameters of a global protocol as :class:`~vio_gym.sensitivity.design.Factor`."""
+    from vio_gym.sensitivity.design import Factor
+
+    if not isinstance(value, Mapping) or not value:
+        raise c.fail(key, "must be a non-empty mapping of parameter names")
+    out: list[Factor] = []
+    axes_of: dict[str, tuple[str, ...]] = {}
+    for name, entry in value.items():
+        k = f"{key}.{name}"
+        c.name(name, k)
+        entry = c.mapping(entry or {}, k, _GLOBAL_PARAM_KEYS)
+        hold_allowed: tuple[str, ...] = ()
+        if "perturbation" in entry:
+            for bad in ("table", "axis"):
+                if bad in entry:
+                    raise c.fail(f"{k}.{bad}", "an inline 'perturbation' takes no level table")
+            template = _stack(c, entry["perturbation"], f"{k}.perturbation")
+            if _placeholders(template) != {"level"}:
+                raise c.fail(f"{k}.perturbation", "an inline template must use $level, and only $level")
+            if "range" not in entry:
+                raise c.fail(f"{k}.range", "is required for an inline perturbation")
+            levels, unit, placeholder, group, table_name = None, "", "level", str(name), ""
+        else:
+            table_name = str(entry.get("table", name))
+            table = tables.get(table_name)
+            if table is None:
+                why = _closest(table_name, tables) if tables else " (the scenario names no level tables: add 'levels: paper')"
+                raise c.fail(f"{k}.table" if "table" in entry else k, f"no level table {table_name!r}{why}")
+            template = table["perturbation"]
+            multi = "axes" in table and len(table["axes"]) >= 2
+            if multi:
+                axes = dict(table["axes"])
+                axis = entry.get("axis", name if name in axes else None)
+                if axis is None:
+                    raise c.fail(f"{k}.axis", f"table {table_name!r} has axes {', '.join(axes)}: say which one")
+                if axis not in axes:
+                    raise c.fail(f"{k}.axis", f"table {table_name!r} has no axis {axis!r}; it has {', '.join(axes)}")
+                levels, placeholder = axes[axis], str(axis)
+                unit = str(table.get("units", {}).get(axis, "") or "")
+                group = f"table:{table_name}"
+                axes_of[group] = tuple(axes)
+                hold_allowed = tuple(a for a in axes if a != axis)
+            else:
+                if "axis" in entry:
+                    raise c.fail(f"{k}.axis", f"table {table_name!r} has one axis: give no 'axis'")
+                if "levels" not in table:
+                    raise c.fail(k, f"level table {table_name!r} has no levels")
+                levels, placeholder, group = table["levels"], "level", str(name)
+                unit = str(table.get("unit", "") or "")
+        unit = str(entry.get("unit", unit) or "")
+        low, high = _range(c, entry.get("range"), levels, f"{k}.range")
+        dist, shape = _distribution(c, entry.get("distribution"), low, high, f"{k}.distribution")
+        hold = {}
+        if "hold" in entry:
+            given = c.mapping(entry["hold"] or {}, f"{k}.hold", _AnyKeys())
+            for a, v in given.items():
+                if a not in hold_allowed:
+                    allowed = ", ".join(hold_allowed) or "nothing (no other axis)"
+                    raise c.fail(f"{k}.hold.{a}", f"is no other axis of the table; it may hold {allowed}")
+                hold[str(a)] = c.number(v, f"{k}.hold.{a}")
+        label = entry.get("label", "")
+        if not isinstance(label, str):
+            raise c.fail(f"{k}.label", "must be text")
+        out.append(Factor(name=str(name), template=template, placeholder=placeholder, group=group, low=low,
+                          high=high, distribution=dist, shape=shape, hold=FrozenDict(hold), unit=unit,
+                          table=table_name, label=label))
+    return _merge_groups(c, out, axes_of, key)
+
+
+def _merge_groups(c: _Checker, factors: list, axes_of: dict[str, tuple[str, ...]], key: str) -> list:
+    """Check the factors sharing a multi-axis table (one wrapper): one factor per axis,
+    every other axis held, holds that agree; each factor then carries the group's holds."""
+    import dataclasses
+
+    out = list(factors)
+    for group, axes in axes_of.items():
+        members = [f for f in factors if f.group == group]
+        seen: dict[str, str] = {}
+        hold: dict[str, float] = {}
+        for f in members:
+            if f.placeholder in seen:
+                raise c.fail(f"{key}.{f.name}.axis", f"axis {f.placeholder!r} is already parameter {seen[f.placeholder]!r}")
+            seen[f.placeholder] = f.name
+        for f in members:
+            for a, v in f.hold.items():
+                if a in seen:
+                    raise c.fail(f"{key}.{f.name}.hold.{a}", f"axis {a!r} is parameter {seen[a]!r}: it cannot be held")
+                if a in hold and hold[a] != v:
+                    raise c.fail(f"{key}.{f.name}.hold.{a}", f"holds {v!r}, another parameter of the table holds {hold[a]!r}")
+                hold[a] = v
+        table = members[0].table
+        for a in axes:
+            if a not in seen and a not in hold:
+                raise c.fail(f"{key}.{members[0].name}.hold",
+                             f"axis {a!r} of table {table!r} is no parameter: hold it (hold: {{{a}: value}}) "
+                             "or add a parameter for it")
+        for i, f in enumerate(out):
+            if f.group == group:
+                out[i] = dataclasses.replace(f, hold=FrozenDict(hold))
+    return out
+
+
+def _range(c: _Checker, value: Any, levels: tuple | None, key: str) -> tuple[float, float]:
+    """``(low, high)``: given, or the table's extreme levels."""
+    if value is None:
+        nums = [v for v in (levels or ()) if isinstance(v, (int, float)) and not isinstance(v, bool)]
+        if levels is None or len(nums) != len(levels) or len(nums) < 2:
+            raise c.fail(key, "is required (the table's levels are not numbers)")
+        return float(min(nums)), float(max(nums))
+    if not isinstance(value, (list, tuple)) or len(value) != 2:
+        raise c.fail(key, f"must be [low, high], got {value!r}")
+    low, high = c.number(value[0], f"{key}[0]"), c.number(value[1], f"{key}[1]")
+    if not low < high:
+        raise c.fail(key, f"low must be below high, got [{low:g}, {high:g}]")
+    return low, high
+
+
+def _distribution(c: _Checker, value: Any, low: float, high: float, key: str) -> tuple[str, tuple[float, ...]]:
+    """``(name, shape)`` of a parameter's distribution over its range."""
+    from vio_gym.sensitivity.design import DISTRIBUTIONS
+
+    if value is None or value == "uniform":
+        return "uniform", ()
+    if isinstance(value, str):
+        value = {"name": value}
+    entry = c.mapping(value, key, ("name", "peak", "mean", "sd"))
+    name = entry.get("name")
+    if name not in DISTRIBUTIONS:
+        raise c.fail(f"{key}.name", f"must be one of {', '.join(DISTRIBUTIONS)}, got {name!r}")
+    needs = {"uniform": (), "triangular": ("peak",), "normal": ("mean", "sd")}[name]
+    for extra in set(entry) - {"name", *needs}:
+        raise c.fail(f"{key}.{extra}", f"a {name} distribution takes {', '.join(needs) or 'no other key'}")
+    shape = []
+    for n in needs:
+        if n not in entry:
+            raise c.fail(f"{key}.{n}", f"is required for a {name} distribution")
+        shape.append(c.number(entry[n], f"{key}.{n}"))
+    if name == "triangular" and not low <= shape[0] < high:
+        raise c.fail(f"{key}.peak", f"must lie in the range [{low:g}, {high:g}), got {shape[0]:g}")
+    if name == "normal":
+        if not shape[1] > 0:
+            raise c.fail(f"{key}.sd", f"must be > 0, got {shape[1]:g}")
+        if not low <= shape[0] <= high:
+            raise c.fail(f"{key}.mean", f"must lie in the range [{low:g}, {high:g}], got {shape[0]:g}")
+    return str(name), tuple(shape)
+
+
 def scenario_summary(s: Scenario) -> dict[str, Any]:
     """A JSON summary of a scenario (what the store keeps beside the runs)."""
+    designs = s.design_runs() if any(p.is_global for p in s.protocols) else {}
+    protocols = []
+    for p in s.protocols:
+        entry: dict[str, Any] = {
+            "name": p.name,
+            "kind": p.kind,
+            "parameters": [
+                {
+                    "name": par.name,
+                    "levels": list(par.levels),
+                    "nominal": par.nominal,
+                    "unit": par.unit,
+                    "label": par.label,
+                }
+                for par in p.parameters
+            ],
+            "axes": [[a, list(v)] for a, v in p.axes],
+        }
+        if p.is_global:
+            entry["parameters"] = [f.summary() for f in p.design.factors]
+            entry["design"] = {**p.design.summary(), "runs": designs[p.name]}
+        protocols.append(entry)
     return {
         "name": s.name,
         "path": None if s.path is None else str(s.path),
@@ -788,23 +1077,6 @@ def scenario_summary(s: Scenario) -> dict[str, Any]:
         "failure_factor": s.failure_factor,
         "timeout": s.timeout,
         "seeds": list(s.seeds),
-        "protocols": [
-            {
-                "name": p.name,
-                "kind": p.kind,
-                "parameters": [
-                    {
-                        "name": par.name,
-                        "levels": list(par.levels),
-                        "nominal": par.nominal,
-                        "unit": par.unit,
-                        "label": par.label,
-                    }
-                    for par in p.parameters
-                ],
-                "axes": [[a, list(v)] for a, v in p.axes],
-            }
-            for p in s.protocols
-        ],
+        "protocols": protocols,
         "source": thaw(s.source),
     }

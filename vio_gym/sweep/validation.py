@@ -200,6 +200,9 @@ def validate_scenario(scenario: Any, specs: Sequence[RunSpec] | None = None) -> 
     check_available(scenario)
     specs = scenario.expand() if specs is None else specs
     est, seq, stack = scenario_fields(scenario)
+    probes = getattr(scenario, "range_probes", None)
+    if callable(probes) and probes():  # global designs: each parameter's range, named, first
+        validate_runs(probes(), file=scenario.path, estimator_field=est, sequence_field=seq, stack_field=stack)
     return validate_runs(specs, file=scenario.path, estimator_field=est, sequence_field=seq, stack_field=stack)
 
 

@@ -1,0 +1,1 @@
+"""Global sensitivity of an estimator to its perturbations: Morris and Sobol' (SALib)."""
