@@ -8,6 +8,8 @@ Files written into the report folder (default ``OUT/report``)::
     gallery_<protocol>_<label>.png       worst run per parameter of an estimator
     thresholds_<protocol>.csv            failure thresholds, brackets, coverage, relative RMSE
     heatmap_<protocol>.csv               mean RMSE per grid cell and estimator
+    morris_<protocol>.png, sobol_<protocol>.png, global_<protocol>.csv
+                                         a global design's indices (vio_gym.report.sensitivity)
     results.csv                          the whole results table
 """
 
@@ -203,6 +205,10 @@ def write_report(store: ResultStore, to: Path | None = None, *, metric: str | No
             cols = ["estimator", maps[0].row_axis, maps[0].col_axis, metric, "runs", "failed"]
             atomic_write(to / f"heatmap_{pname}.csv", _csv_text(cols, cells))
             parts.append(_html_table(cols, cells, f"{metric} per grid cell"))
+        elif kind in ("morris", "sobol"):
+            from vio_gym.report.sensitivity import page_section
+
+            parts += page_section(summary, proto, rows, to, metric=metric)
         elif kind == "list":
             sel = [r for r in rows if r.get("protocol") == pname]
             cols = ["label", "parameter", "seed", "status", metric, "coverage", "reason"]

@@ -57,7 +57,8 @@ class GlobalIndices:
         method: ``morris`` or ``sobol``.
         protocol, sequence, label: where they come from.
         response: the metric analysed, or ``failure``; ``unit`` its unit.
-        names: the parameters, in design order; ``units`` the unit of each range.
+        names: the parameters, in design order; ``units`` and ``ranges`` (low, high)
+            of each, in its level table's unit and scale.
         indices: ``{index: values per parameter}``: ``mu``, ``mu_star``,
             ``mu_star_conf``, ``sigma``, ``sigma_conf`` (Morris, in ``unit`` per
             parameter range) or ``S1``, ``S1_conf``, ``ST``, ``ST_conf`` (Sobol',
@@ -79,6 +80,7 @@ class GlobalIndices:
     unit: str
     names: tuple[str, ...]
     units: tuple[str, ...]
+    ranges: tuple[tuple[float, float], ...]
     indices: Mapping[str, tuple[float, ...]]
     confidence: float
     used: int
@@ -114,6 +116,7 @@ class GlobalIndices:
         d = {
             "method": self.method, "protocol": self.protocol, "sequence": self.sequence, "label": self.label,
             "response": self.response, "unit": self.unit, "names": list(self.names), "units": list(self.units),
+            "ranges": [list(x) for x in self.ranges],
             "indices": {k: [_jsonable(v) for v in vals] for k, vals in self.indices.items()},
             "confidence": self.confidence, "used": self.used, "planned": self.planned,
             "excluded": dict(self.excluded), "runs": self.runs, "failed": self.failed,
@@ -122,6 +125,21 @@ class GlobalIndices:
         if self.second_order is not None:
             d["second_order"] = {k: [[_jsonable(x) for x in row] for row in m] for k, m in self.second_order.items()}
         return d
+
+
+def morris_class(mu_star: float, ratio: float, largest: float) -> str:
+    """What a parameter's (μ*, σ/μ*) say, after Garcia Sanchez et al. (2014):
+    ``negligible`` (μ* under 5 % of the largest), else by σ/μ*: ``linear`` (< 0.1),
+    ``monotonic`` (< 0.5), ``almost monotonic`` (< 1), ``non-linear or interacting``."""
+    if not (math.isfinite(mu_star) and largest > 0) or mu_star < 0.05 * largest:
+        return "negligible"
+    if ratio < 0.1:
+        return "linear"
+    if ratio < 0.5:
+        return "monotonic"
+    if ratio < 1.0:
+        return "almost monotonic"
+    return "non-linear or interacting"
 
 
 def _num(v: Any) -> float:
@@ -143,6 +161,7 @@ def analyse(
     *,
     metric: str | None = None,
     responses: Sequence[str] | None = None,
+    protocols: Sequence[str] | None = None,
 ) -> list[GlobalIndices]:
     """Indices of every global protocol of a results folder.
 
@@ -152,11 +171,14 @@ def analyse(
         metric: the metric response (default: the scenario's ``metric``).
         responses: which responses: the metric and/or ``failure`` (default both; the
             failure response only where a run of the design failed).
+        protocols: only these protocols (default: every global one).
     """
     metric = metric or summary.get("metric") or "penalised_rmse"
     by_id = {r["run_id"]: r for r in rows}
     out: list[GlobalIndices] = []
     for proto in global_protocols(summary):
+        if protocols is not None and proto["name"] not in protocols:
+            continue
         design = proto["design"]
         groups: dict[tuple[str, str, str], list[list[str]]] = {}
         for entry in design["runs"]:
@@ -219,6 +241,7 @@ def analyse_points(
     factors = design["factors"]
     names = tuple(str(f["name"]) for f in factors)
     units = tuple(str(f.get("unit", "")) for f in factors)
+    ranges = tuple((float(f["low"]), float(f["high"])) for f in factors)
     settings = design["settings"]
     X = np.asarray(design["X"], dtype=np.float64).reshape(-1, len(names))
     block = int(design["block"])
@@ -239,7 +262,7 @@ def analyse_points(
     failed = sum(1 for rid in used_ids if by_id[rid].get("status") == "failed")
     unit = RESPONSE_UNITS.get(response, "")
     base = dict(method=design["method"], protocol=protocol, sequence=sequence, label=label, response=response,
-                unit=unit, names=names, units=units, confidence=float(settings["confidence"]), used=len(keep),
+                unit=unit, names=names, units=units, ranges=ranges, confidence=float(settings["confidence"]), used=len(keep),
                 planned=n_blocks, excluded=FrozenDict(excluded), runs=len(used_ids), failed=failed,
                 mean=float(np.mean(Yk)) if Yk.size else math.nan,
                 variance=float(np.var(Yk)) if Yk.size else math.nan)
@@ -263,8 +286,8 @@ def _morris(problem: dict, X: np.ndarray, Y: np.ndarray, settings: Mapping[str, 
 
     A trajectory holds one elementary effect per parameter, so SALib's μ of a single
     trajectory is its effects; resampling whole trajectories resamples those rows."""
-    from scipy.stats import norm
     from SALib.analyze import morris
+    from scipy.stats import norm
 
     levels, conf = int(settings["levels"]), float(settings["confidence"])
     resamples, seed = int(settings["resamples"]), int(settings["seed"])
