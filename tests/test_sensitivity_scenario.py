@@ -219,3 +219,23 @@ def test_shipped_global_scenarios_have_the_documented_sizes():
     (proto,) = sob.protocols
     assert proto.kind == "sobol" and not proto.design.settings["second_order"]
     assert len(sob.expand()) == proto.design.settings["N"] * (len(proto.design.factors) + 2)
+
+
+def test_the_documented_scenario_block_parses_and_validates():
+    import re
+
+    import yaml
+
+    from vio_gym.sweep.scenario import parse_scenario
+
+    text = (ROOT / "docs" / "sensitivity.md").read_text()
+    block = re.search(r"```yaml\n(.*?)```", text, re.S).group(1)
+    data = yaml.safe_load(block)
+    data.update({"name": "doc", "levels": "paper", "estimators": ["gt_replay"], "baseline": False,
+                 "sequences": [{"id": "synthetic/tunnel", "options": {"duration": 1.0}}]})
+    s = parse_scenario(data)
+    (proto,) = s.protocols
+    assert [f.name for f in proto.design.factors] == ["b_a", "f", "R_IC", "c_p", "occlusion_rate", "blur"]
+    assert len(s.expand()) <= 10 * 7
+    checked = validate_scenario(s)
+    assert checked.stacks >= len(s.expand())

@@ -47,6 +47,17 @@ Schema (keys marked * are required)::
         kind: list
         runs:
           - {label: blur_and_noise, perturbations: [{name: MotionBlur, length: 5}, ...]}
+      screen:                        # global design: Morris (or kind: sobol, N: 64)
+        kind: morris
+        trajectories: 10             # r; levels: 4 (even); seed: 0; resamples, confidence
+        parameters:                  # range default: the table's extreme levels, in its unit
+          b_a: {}
+          f: {range: [0.95, 1.05], distribution: {name: normal, mean: 1.0, sd: 0.02}}
+          occlusion_rate: {table: occlusion, axis: rate, hold: {dynamics: 1}}
+
+A ``morris`` or ``sobol`` protocol is a SALib design (:mod:`vio_gym.sensitivity.design`;
+``docs/sensitivity.md``); each design point is an ordinary run tagged with the point
+(``axes``), and a point whose run another protocol already plans is that run.
 
 In a perturbation template a string ``$name`` is replaced by the value of axis
 ``name`` (``$level`` in an ``oat`` protocol); ``$name*K`` and ``$name/K`` by the value
