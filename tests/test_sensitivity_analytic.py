@@ -20,42 +20,11 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-import yaml
+from sensitivity_helpers import INPUTS, PARAMETERS, POLY, POLYNOMIAL, analytic_scenario, sweep
 
 from vio_gym.sensitivity.analysis import FAILURE, analyse
-from vio_gym.sweep import ResultStore, RunRecord, load_scenario, run_sweep
+from vio_gym.sweep import ResultStore, RunRecord, run_sweep
 from vio_gym.testing.analytic import AnalyticResponse
-
-INPUTS = [
-    {"reading": "focal_scale", "range": [0.9, 1.1]},
-    {"reading": "accel_noise_x", "range": [-2.0, 2.0]},
-    {"reading": "gyro_noise_x", "range": [-2.0, 2.0]},
-]
-PARAMETERS = {"f": {"range": [0.9, 1.1]}, "sigma_a": {}, "sigma_g": {}}
-POLY = [1.0, 0.8, 0.5]  # a z1^2 + b z1 z2 + c z3
-
-
-def scenario_text(protocol: dict, config: dict, *, metric: str = "final_ate_rmse", name: str = "analytic") -> str:
-    return yaml.safe_dump({
-        "name": name,
-        "sequences": [{"id": "synthetic/tunnel", "options": {"duration": 1.0}}],
-        "estimators": [{"name": "vio_gym.testing.analytic:AnalyticResponse", "label": "analytic", "config": config}],
-        "seeds": [0],
-        "baseline": False,
-        "timeout": 300,
-        "metric": metric,
-        "failure_rule": {"lost_timeout": 0.3},
-        "levels": "paper",
-        "protocols": {"global": protocol},
-    }, sort_keys=False)
-
-
-def sweep(tmp_path: Path, text: str, out: str = "out", **kw):
-    path = tmp_path / f"{out}.yaml"
-    path.write_text(text)
-    scenario = load_scenario(path, allow_import=True)
-    summary = run_sweep(scenario, tmp_path / out, workers=2, progress=False, **kw)
-    return scenario, summary, tmp_path / out
 
 
 def indices_of(out: Path, **kw):
@@ -87,10 +56,9 @@ def exact_morris(f, d: int, levels: int = 4) -> tuple[np.ndarray, np.ndarray]:
 @pytest.fixture(scope="module")
 def morris_folder(tmp_path_factory):
     tmp = tmp_path_factory.mktemp("morris_analytic")
-    config = {"function": "polynomial", "coefficients": POLY, "inputs": INPUTS}
-    text = scenario_text({"kind": "morris", "trajectories": 24, "seed": 3, "confidence": 0.95,
-                          "parameters": PARAMETERS}, config)
-    scenario, summary, out = sweep(tmp, text)
+    text = analytic_scenario("analytic", {"global": {"kind": "morris", "trajectories": 24, "seed": 3,
+                                                     "confidence": 0.95, "parameters": PARAMETERS}})
+    scenario, summary, out = sweep(tmp, "out", text)
     assert summary.errors == 0 and summary.failed == 0
     return scenario, out
 
@@ -148,9 +116,9 @@ def test_morris_mu_star_and_sigma_match_their_exact_values_within_the_cis(morris
 @pytest.mark.slow
 def test_sobol_indices_of_the_ishigami_function_match_within_the_cis(tmp_path):
     config = {"function": "ishigami", "inputs": INPUTS, "scale": 0.01}
-    text = scenario_text({"kind": "sobol", "N": 128, "seed": 1, "confidence": 0.99,
-                          "parameters": PARAMETERS}, config)
-    _, summary, out = sweep(tmp_path, text)
+    text = analytic_scenario("ishigami", {"global": {"kind": "sobol", "N": 128, "seed": 1, "confidence": 0.99,
+                                                     "parameters": PARAMETERS}}, config)
+    _, summary, out = sweep(tmp_path, "out", text)
     assert summary.planned == 128 * 5 and summary.errors == 0
     (res,), _, _ = indices_of(out)
     # Ishigami (a = 7, b = 0.1), uniform inputs on [-pi, pi]: analytic indices
@@ -170,9 +138,9 @@ def test_sobol_indices_of_the_ishigami_function_match_within_the_cis(tmp_path):
 
 
 def test_sobol_indices_of_the_polynomial_match_their_analytic_values_within_the_cis(tmp_path):
-    config = {"function": "polynomial", "coefficients": POLY, "inputs": INPUTS}
-    text = scenario_text({"kind": "sobol", "N": 32, "seed": 2, "confidence": 0.95, "parameters": PARAMETERS}, config)
-    _, summary, out = sweep(tmp_path, text)
+    text = analytic_scenario("poly", {"global": {"kind": "sobol", "N": 32, "seed": 2, "confidence": 0.95,
+                                                 "parameters": PARAMETERS}})
+    _, summary, out = sweep(tmp_path, "out", text)
     assert summary.planned == 32 * 5
     (res,), _, _ = indices_of(out)
     a, b, c = POLY  # z_i uniform on [-1, 1]: Var z = 1/3, Var z^2 = 4/45, Var z1 z2 = 1/9
@@ -185,10 +153,10 @@ def test_sobol_indices_of_the_polynomial_match_their_analytic_values_within_the_
 
 
 def test_failures_count_with_their_penalty_and_as_a_failure_response(tmp_path):
-    config = {"function": "polynomial", "coefficients": POLY, "inputs": INPUTS, "fail_above": 1.6}
-    text = scenario_text({"kind": "morris", "trajectories": 8, "seed": 5, "parameters": PARAMETERS}, config,
-                         metric="penalised_rmse")
-    scenario, summary, out = sweep(tmp_path, text)
+    config = {**POLYNOMIAL, "fail_above": 1.6}
+    text = analytic_scenario("failing", {"global": {"kind": "morris", "trajectories": 8, "seed": 5,
+                                                    "parameters": PARAMETERS}}, config, metric="penalised_rmse")
+    scenario, summary, out = sweep(tmp_path, "out", text)
     assert summary.failed > 0 and summary.errors == 0
     results, summ, rows = indices_of(out)
     by = {r.response: r for r in results}
@@ -213,9 +181,9 @@ def test_failures_count_with_their_penalty_and_as_a_failure_response(tmp_path):
 
 
 def test_a_harness_error_never_enters_the_indices_and_a_resume_reruns_it(tmp_path):
-    config = {"function": "polynomial", "coefficients": POLY, "inputs": INPUTS}
-    text = scenario_text({"kind": "morris", "trajectories": 4, "seed": 0, "parameters": PARAMETERS}, config)
-    scenario, _, out = sweep(tmp_path, text)
+    text = analytic_scenario("hurt", {"global": {"kind": "morris", "trajectories": 4, "seed": 0,
+                                                 "parameters": PARAMETERS}})
+    scenario, _, out = sweep(tmp_path, "out", text)
     (full,), summ, _ = indices_of(out)
     ids = summ["protocols"][0]["design"]["runs"][0]["run_ids"]
     victim = ids[6]  # in the second trajectory

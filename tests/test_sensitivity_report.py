@@ -10,44 +10,15 @@ Morris gives sigma_a a large μ* with σ/μ* > 0.5."""
 from __future__ import annotations
 
 import json
-from pathlib import Path
 
 import numpy as np
 import pytest
 import yaml
+from sensitivity_helpers import PARAMETERS, analytic_scenario, sweep
 
 from vio_gym.cli import main
 from vio_gym.report import write_report
 from vio_gym.sweep import ResultStore, load_scenario, run_sweep
-
-CONFIG = {
-    "function": "polynomial",
-    "coefficients": [1.0, 0.8, 0.5],
-    "inputs": [
-        {"reading": "focal_scale", "range": [0.9, 1.1]},
-        {"reading": "accel_noise_x", "range": [-2.0, 2.0]},
-        {"reading": "gyro_noise_x", "range": [-2.0, 2.0]},
-    ],
-}
-PARAMETERS = {"f": {"range": [0.9, 1.1]}, "sigma_a": {}, "sigma_g": {}}
-
-
-def make_folder(tmp: Path, name: str, protocols: dict) -> Path:
-    path = tmp / f"{name}.yaml"
-    path.write_text(yaml.safe_dump({
-        "name": name,
-        "sequences": [{"id": "synthetic/tunnel", "options": {"duration": 1.0}}],
-        "estimators": [{"name": "vio_gym.testing.analytic:AnalyticResponse", "label": "analytic", "config": CONFIG}],
-        "seeds": [0],
-        "baseline": True,
-        "timeout": 300,
-        "metric": "final_ate_rmse",
-        "levels": "paper",
-        "protocols": protocols,
-    }))
-    summary = run_sweep(load_scenario(path, allow_import=True), tmp / name, workers=2, progress=False)
-    assert summary.errors == 0
-    return tmp / name
 
 
 @pytest.fixture(scope="module")
@@ -55,10 +26,12 @@ def folders(tmp_path_factory):
     tmp = tmp_path_factory.mktemp("sensitivity_report")
     oat = {"kind": "oat", "parameters": {"f": {"levels": [0.9, 1.0, 1.1]}, "sigma_a": {"levels": [-2.0, 0.0, 2.0]},
                                          "sigma_g": {"levels": [-2.0, 0.0, 2.0]}}}
-    both = make_folder(tmp, "both", {"oat": oat, "screen": {"kind": "morris", "trajectories": 8, "seed": 4,
-                                                            "parameters": PARAMETERS}})
-    sobol = make_folder(tmp, "sobol", {"quant": {"kind": "sobol", "N": 16, "seed": 0, "parameters": PARAMETERS}})
-    return both, sobol
+    both = sweep(tmp, "both", analytic_scenario("both", {"oat": oat, "screen": {
+        "kind": "morris", "trajectories": 8, "seed": 4, "parameters": PARAMETERS}}, baseline=True))
+    sobol = sweep(tmp, "sobol", analytic_scenario("sobol", {"quant": {
+        "kind": "sobol", "N": 16, "seed": 0, "parameters": PARAMETERS}}, baseline=True))
+    assert both[1].errors == sobol[1].errors == 0
+    return both[2], sobol[2]
 
 
 def test_the_report_shows_the_mu_star_sigma_plot_with_units_cis_and_the_oat_ranking(folders, tmp_path):

@@ -13,36 +13,16 @@ import time
 from pathlib import Path
 
 import pytest
-import yaml
+from sensitivity_helpers import PARAMETERS, analytic_scenario
 
 from vio_gym.sensitivity.analysis import analyse
 from vio_gym.sweep import ResultStore, load_scenario, run_sweep
 
-CONFIG = {
-    "function": "polynomial",
-    "coefficients": [1.0, 0.8, 0.5],
-    "inputs": [
-        {"reading": "focal_scale", "range": [0.9, 1.1]},
-        {"reading": "accel_noise_x", "range": [-2.0, 2.0]},
-        {"reading": "gyro_noise_x", "range": [-2.0, 2.0]},
-    ],
-}
-
 
 def scenario_file(tmp_path: Path, trajectories: int, duration: float = 1.0) -> Path:
     path = tmp_path / "morris.yaml"
-    path.write_text(yaml.safe_dump({
-        "name": "morris_resume",
-        "sequences": [{"id": "synthetic/tunnel", "options": {"duration": duration}}],
-        "estimators": [{"name": "vio_gym.testing.analytic:AnalyticResponse", "label": "analytic", "config": CONFIG}],
-        "seeds": [0],
-        "baseline": False,
-        "timeout": 300,
-        "metric": "final_ate_rmse",
-        "levels": "paper",
-        "protocols": {"screen": {"kind": "morris", "trajectories": trajectories, "seed": 11,
-                                 "parameters": {"f": {"range": [0.9, 1.1]}, "sigma_a": {}, "sigma_g": {}}}},
-    }))
+    path.write_text(analytic_scenario("morris_resume", {"screen": {
+        "kind": "morris", "trajectories": trajectories, "seed": 11, "parameters": PARAMETERS}}, duration=duration))
     return path
 
 

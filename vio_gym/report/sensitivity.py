@@ -62,33 +62,52 @@ def _index_unit(r: GlobalIndices) -> str:
 
 def morris_figure(results: Sequence[GlobalIndices], path: Path, *, title: str = "") -> Path:
     """μ*–σ plot: one panel per (label, response), μ* with its CI horizontally, σ with its
-    CI vertically, each point named; dashed rays σ/μ* = 0.1, 0.5 and 1 (the classes of
-    Garcia Sanchez et al. 2014: linear, monotonic, almost monotonic, beyond: non-linear
-    or interacting)."""
+    CI vertically, each point named; rays σ/μ* = 0.1, 0.5 and 1 (the classes of Garcia
+    Sanchez et al. 2014: linear, monotonic, almost monotonic, beyond: non-linear or
+    interacting). When the μ* span more than a factor 30, both axes are logarithmic (the
+    rays are then parallel lines) and values under the floor are drawn on it."""
     n = len(results)
     cols = min(n, 2)
     rows = math.ceil(n / cols)
-    fig, axes = plt.subplots(rows, cols, figsize=(6.2 * cols, 5.0 * rows), squeeze=False)
+    fig, axes = plt.subplots(rows, cols, figsize=(6.4 * cols, 5.2 * rows), squeeze=False)
     for ax, r in zip(axes.ravel(), results):
         mu, mc = np.asarray(r.indices["mu_star"]), np.asarray(r.indices["mu_star_conf"])
         sg, sc = np.asarray(r.indices["sigma"]), np.asarray(r.indices["sigma_conf"])
-        ax.errorbar(mu, sg, xerr=mc, yerr=sc, fmt="o", color="C0", ecolor="0.55", elinewidth=1, capsize=3)
-        top = float(np.nanmax(np.r_[mu + mc, sg + sc, 1e-12])) * 1.12
+        top = float(np.nanmax(np.r_[mu + mc, sg + sc, 1e-12])) * 1.15
+        pos = mu[mu > 0]
+        log = pos.size >= 2 and pos.max() / pos.min() > 30
+        floor = float(np.r_[pos, sg[sg > 0]].min()) / 3.0 if log else 0.0
+        x, y = np.maximum(mu, floor), np.maximum(sg, floor)
+        xerr = np.vstack([np.minimum(mc, x - floor * 0.999), mc]) if log else mc
+        yerr = np.vstack([np.minimum(sc, y - floor * 0.999), sc]) if log else sc
+        ax.errorbar(x, y, xerr=xerr, yerr=yerr, fmt="o", color="C0", ecolor="0.55", elinewidth=1, capsize=3)
+        lo = floor if log else 0.0
+        rays = np.geomspace(max(lo, 1e-300), top, 50) if log else np.array([0.0, top])
         for k, style in ((0.1, ":"), (0.5, "--"), (1.0, "-.")):
-            ax.plot([0, top], [0, k * top], style, color="0.6", lw=1)
-            x_end = top if k <= 1.0 else top / k
-            ax.annotate(f"σ/μ* = {k:g}", (x_end * 0.97, k * x_end * 0.97), fontsize=7, color="0.45",
-                        ha="right", va="bottom")
-        for i, name in enumerate(r.names):
-            ax.annotate(name, (mu[i], sg[i]), textcoords="offset points", xytext=(5, 4), fontsize=9)
-        ax.set_xlim(0, top)
-        ax.set_ylim(0, top)
+            ax.plot(rays, k * rays, style, color="0.6", lw=1)
+            ax.annotate(f"σ/μ* = {k:g}", (top / 1.03, k * top / 1.03), fontsize=7, color="0.45", ha="right",
+                        va="top" if k == 1.0 else "bottom")
+        nil = [i for i in range(len(mu)) if mu[i] == 0 and sg[i] == 0]  # no effect at all: listed once
+        order = [i for i in np.argsort(-mu) if i not in nil]
+        for rank, i in enumerate(order):
+            ax.annotate(r.names[i], (x[i], y[i]), textcoords="offset points", fontsize=8,
+                        xytext=(5, 4 if rank % 2 == 0 else -10))
+        if nil:
+            ax.text(0.02, 0.98, "μ* = σ = 0: " + ", ".join(r.names[i] for i in nil), transform=ax.transAxes,
+                    ha="left", va="top", fontsize=7, color="0.35", wrap=True)
+        if log:
+            ax.set_xscale("log")
+            ax.set_yscale("log")
+        ax.set_xlim(lo if log else 0.0, top)
+        ax.set_ylim(lo if log else 0.0, top)
         unit = r.unit if r.response != FAILURE else "probability"
-        ax.set_xlabel(f"μ* ({unit} per parameter range)")
+        scale = f", log scale (values < {floor:.2g} drawn at it)" if log else ""
+        ax.set_xlabel(f"μ* ({unit} per parameter range{scale})")
         ax.set_ylabel(f"σ ({unit} per parameter range)")
-        ax.set_title(f"{r.label} — {r.response}\n{r.used}/{r.planned} trajectories, {r.runs} runs "
+        what = "probability of failure" if r.response == FAILURE else r.response
+        ax.set_title(f"{r.label} — {what}\n{r.used}/{r.planned} trajectories, {r.runs} runs "
                      f"({r.failed} failed); bars: {r.confidence:.0%} CI", fontsize=9)
-        ax.grid(alpha=0.3)
+        ax.grid(alpha=0.3, which="both" if log else "major")
     for ax in axes.ravel()[n:]:
         ax.set_visible(False)
     if title:
