@@ -110,11 +110,12 @@ def main() -> int:
     out.mkdir(parents=True, exist_ok=True)
     scen_dir = ROOT / "scenarios"
 
-    def scenario(name: str, edit=None):
+    def scenario(name: str, edit):
+        """A bundled scenario edited in memory (its level tables: the bundled ones)."""
         data = yaml.safe_load((scen_dir / f"{name}.yaml").read_text())
-        if edit is not None:
-            edit(data)
-        return parse_scenario(data, file=scen_dir / f"{name}.yaml")
+        edit(data)
+        data["levels"] = "paper"
+        return parse_scenario(data)
 
     def quick_global(d):
         d["name"] += "_quick"
@@ -132,8 +133,7 @@ def main() -> int:
             d["sequences"][0]["options"]["duration"] = 3.0
             d["protocols"] = {"oat": d["protocols"]["oat"]}
 
-    glob = scenario("global_demo", quick_global if args.quick else None) if args.quick else load_scenario(
-        scen_dir / "global_demo.yaml")
+    glob = scenario("global_demo", quick_global) if args.quick else load_scenario(scen_dir / "global_demo.yaml")
     duration = float(glob.sequences[0][1]["duration"])
     render = warm(duration)
     warm(3.0 if args.quick else 12.0)

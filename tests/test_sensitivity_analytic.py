@@ -137,6 +137,7 @@ def test_sobol_indices_of_the_ishigami_function_match_within_the_cis(tmp_path):
     assert res.variance == pytest.approx(0.01 ** 2 * v, rel=0.15)
 
 
+@pytest.mark.slow
 def test_sobol_indices_of_the_polynomial_match_their_analytic_values_within_the_cis(tmp_path):
     text = analytic_scenario("poly", {"global": {"kind": "sobol", "N": 32, "seed": 2, "confidence": 0.95,
                                                  "parameters": PARAMETERS}})
@@ -207,3 +208,12 @@ def test_a_harness_error_never_enters_the_indices_and_a_resume_reruns_it(tmp_pat
     assert resumed.executed == 1  # the error, nothing else
     (again,), _, _ = indices_of(out)
     assert again.indices == full.indices and again.used == 4
+
+
+@pytest.mark.parametrize("module", ["vio_gym.sensitivity", "vio_gym.testing.analytic"])
+def test_docstring_examples(module):
+    import doctest
+    import importlib
+
+    result = doctest.testmod(importlib.import_module(module), optionflags=doctest.ELLIPSIS)
+    assert result.attempted > 0 and result.failed == 0

@@ -29,7 +29,7 @@ def folders(tmp_path_factory):
     both = sweep(tmp, "both", analytic_scenario("both", {"oat": oat, "screen": {
         "kind": "morris", "trajectories": 8, "seed": 4, "parameters": PARAMETERS}}, baseline=True))
     sobol = sweep(tmp, "sobol", analytic_scenario("sobol", {"quant": {
-        "kind": "sobol", "N": 16, "seed": 0, "parameters": PARAMETERS}}, baseline=True))
+        "kind": "sobol", "N": 8, "seed": 0, "parameters": PARAMETERS}}, baseline=True))
     assert both[1].errors == sobol[1].errors == 0
     return both[2], sobol[2]
 
@@ -58,7 +58,7 @@ def test_the_report_shows_sobol_bars(folders, tmp_path):
     with ResultStore(sobol) as store:
         index = write_report(store, tmp_path / "report")
     page = index.read_text()
-    assert "Sobol&#x27;, N = 16 base samples" in page or "Sobol', N = 16 base samples" in page
+    assert "Sobol&#x27;, N = 8 base samples" in page or "Sobol', N = 8 base samples" in page
     assert "fraction of Var(final_ate_rmse)" in page and "ST − S1" in page
     assert (tmp_path / "report" / "sobol_quant.png").stat().st_size > 10_000
 

@@ -148,6 +148,8 @@ def test_design_rows_map_to_planned_runs_and_the_summary_keeps_the_design(tmp_pa
          "must be > 0"),
         (("f: {}", "f: {distribution: {name: normal, mean: 1.0}}"), "protocols.screen.parameters.f.distribution.sd",
          "is required"),
+        (("b_a: {}", "b_a: {distribution: log-uniform}"), "protocols.screen.parameters.b_a.distribution.name",
+         "a log-uniform range must be positive"),
         (("hold: {dynamics: 1}", "hold: {}"), "protocols.screen.parameters.occlusion_rate.hold",
          "axis 'dynamics' of table 'occlusion' is no parameter"),
         (("hold: {dynamics: 1}", "hold: {dynamics: 1, style: 2}"),
@@ -239,3 +241,19 @@ def test_the_documented_scenario_block_parses_and_validates():
     assert len(s.expand()) <= 10 * 7
     checked = validate_scenario(s)
     assert checked.stacks >= len(s.expand())
+
+
+def test_occlusion_rate_and_dynamics_share_one_wrapper_and_dynamics_may_be_log_uniform(tmp_path):
+    text = MORRIS.replace("occlusion_rate: {table: occlusion, axis: rate, hold: {dynamics: 1}}",
+                          "occlusion_rate: {table: occlusion, axis: rate}\n"
+                          "      occlusion_dynamics: {table: occlusion, axis: dynamics, distribution: log-uniform}")
+    s = load_scenario(write(tmp_path, text))
+    d = s.protocols[0].design
+    dyn = [row[4] for row in d.X]
+    assert min(dyn) == pytest.approx(0.05) and max(dyn) == pytest.approx(20.0)
+    # the Morris grid in log space: 0.05 * 400^(k/3)
+    assert {round(v, 6) for v in dyn} <= {round(0.05 * 400 ** (k / 3), 6) for k in range(4)}
+    spec = s.expand()[0]
+    (occ,) = [p for p in spec.perturbations if p["name"] == "Occlusion"]
+    point = dict(spec.tags["axes"])
+    assert occ["rate"] == pytest.approx(point["occlusion_rate"] / 100) and occ["dynamics"] == point["occlusion_dynamics"]

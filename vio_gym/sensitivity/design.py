@@ -36,9 +36,10 @@ from vio_gym.sweep.spec import FrozenDict
 #: Protocol kinds that are global designs.
 METHODS = ("morris", "sobol")
 #: Distributions a factor may take over its range (SALib's name in brackets): ``uniform``
-#: (``unif``), ``triangular`` with a ``peak`` (``triang``), ``normal`` with ``mean`` and
-#: ``sd``, truncated to the range (``truncnorm``).
-DISTRIBUTIONS = ("uniform", "triangular", "normal")
+#: (``unif``), ``log-uniform`` over a positive range (``logunif``: the occlusion dynamics
+#: d in [0.05, 20], whose levels are spaced by factors), ``triangular`` with a ``peak``
+#: (``triang``), ``normal`` with ``mean`` and ``sd``, truncated to the range (``truncnorm``).
+DISTRIBUTIONS = ("uniform", "log-uniform", "triangular", "normal")
 
 _DIGITS = 12
 
@@ -177,6 +178,9 @@ def salib_problem(factors: Sequence[Mapping[str, Any]]) -> dict[str, Any]:
         elif dist == "normal":
             bounds.append([lo, hi, shape[0], shape[1]])
             dists.append("truncnorm")
+        elif dist == "log-uniform":
+            bounds.append([lo, hi])
+            dists.append("logunif")
         else:
             bounds.append([lo, hi])
             dists.append("unif")

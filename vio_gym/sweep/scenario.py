@@ -1039,7 +1039,7 @@ def _distribution(c: _Checker, value: Any, low: float, high: float, key: str) ->
     name = entry.get("name")
     if name not in DISTRIBUTIONS:
         raise c.fail(f"{key}.name", f"must be one of {', '.join(DISTRIBUTIONS)}, got {name!r}")
-    needs = {"uniform": (), "triangular": ("peak",), "normal": ("mean", "sd")}[name]
+    needs = {"uniform": (), "log-uniform": (), "triangular": ("peak",), "normal": ("mean", "sd")}[name]
     for extra in set(entry) - {"name", *needs}:
         raise c.fail(f"{key}.{extra}", f"a {name} distribution takes {', '.join(needs) or 'no other key'}")
     shape = []
@@ -1047,6 +1047,8 @@ def _distribution(c: _Checker, value: Any, low: float, high: float, key: str) ->
         if n not in entry:
             raise c.fail(f"{key}.{n}", f"is required for a {name} distribution")
         shape.append(c.number(entry[n], f"{key}.{n}"))
+    if name == "log-uniform" and not low > 0:
+        raise c.fail(f"{key}.name", f"a log-uniform range must be positive, got [{low:g}, {high:g}]")
     if name == "triangular" and not low <= shape[0] < high:
         raise c.fail(f"{key}.peak", f"must lie in the range [{low:g}, {high:g}), got {shape[0]:g}")
     if name == "normal":
