@@ -83,10 +83,9 @@ def morris_figure(results: Sequence[GlobalIndices], path: Path, *, title: str = 
         ax.errorbar(x, y, xerr=xerr, yerr=yerr, fmt="o", color="C0", ecolor="0.55", elinewidth=1, capsize=3)
         lo = floor if log else 0.0
         rays = np.geomspace(max(lo, 1e-300), top, 50) if log else np.array([0.0, top])
-        for k, style in ((0.1, ":"), (0.5, "--"), (1.0, "-.")):
-            ax.plot(rays, k * rays, style, color="0.6", lw=1)
-            ax.annotate(f"σ/μ* = {k:g}", (top / 1.03, k * top / 1.03), fontsize=7, color="0.45", ha="right",
-                        va="top" if k == 1.0 else "bottom")
+        for k, style in ((1.0, "-."), (0.5, "--"), (0.1, ":")):
+            ax.plot(rays, k * rays, style, color="0.6", lw=1, label=f"σ/μ* = {k:g}")
+        ax.legend(fontsize=7, loc="best", framealpha=0.8)
         nil = [i for i in range(len(mu)) if mu[i] == 0 and sg[i] == 0]  # no effect at all: listed once
         order = [i for i in np.argsort(-mu) if i not in nil]
         for rank, i in enumerate(order):
