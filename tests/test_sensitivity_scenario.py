@@ -257,3 +257,27 @@ def test_occlusion_rate_and_dynamics_share_one_wrapper_and_dynamics_may_be_log_u
     (occ,) = [p for p in spec.perturbations if p["name"] == "Occlusion"]
     point = dict(spec.tags["axes"])
     assert occ["rate"] == pytest.approx(point["occlusion_rate"] / 100) and occ["dynamics"] == point["occlusion_dynamics"]
+
+
+def test_points_without_a_result_leave_their_whole_unit_out_and_say_why(tmp_path):
+    """The analysis over a plan's design: a trajectory with a point not run, in error or
+    without a value is left out whole; the rest is analysed (here: a linear response)."""
+    from vio_gym.sensitivity.analysis import analyse
+
+    s = load_scenario(write(tmp_path, MORRIS.replace("trajectories: 4", "trajectories: 6")))
+    summary = scenario_summary(s)
+    design = summary["protocols"][0]["design"]
+    ids = design["runs"][0]["run_ids"]
+    rows = []
+    for i, (rid, x) in enumerate(zip(ids, design["X"])):
+        value = 0.1 * (x[0] + 2.0) / 4.0  # linear in b_a: μ* = 0.1 m per range, others 0
+        status = "error" if i == 7 else "ok"  # trajectory 1 (rows 5-9)
+        if i == 12:  # trajectory 2: no value of the metric
+            value = None
+        rows.append({"run_id": rid, "status": status, "penalised_rmse": value})
+    rows = [r for k, r in enumerate(rows) if k != 17]  # trajectory 3: a point not run yet
+    (res,) = analyse(summary, rows)
+    assert res.planned == 6 and res.used == 3
+    assert dict(res.excluded) == {"error": 1, "no value": 1, "not run": 1}
+    assert res.indices["mu_star"][0] == pytest.approx(0.1) and res.indices["sigma"][0] == pytest.approx(0.0, abs=1e-12)
+    assert res.indices["mu_star"][1:] == pytest.approx((0.0, 0.0, 0.0), abs=1e-12)

@@ -205,7 +205,7 @@ def write_report(store: ResultStore, to: Path | None = None, *, metric: str | No
             cols = ["estimator", maps[0].row_axis, maps[0].col_axis, metric, "runs", "failed"]
             atomic_write(to / f"heatmap_{pname}.csv", _csv_text(cols, cells))
             parts.append(_html_table(cols, cells, f"{metric} per grid cell"))
-        elif kind in ("morris", "sobol"):
+        elif kind in ("morris", "sobol") and proto.get("design"):
             from vio_gym.report.sensitivity import page_section
 
             parts += page_section(summary, proto, rows, to, metric=metric)
