@@ -8,9 +8,10 @@ from __future__ import annotations
 from pathlib import Path
 
 import pytest
+from test_sweep_scenario import error_of, write
 
 from vio_gym.cli import main
-from vio_gym.errors import ScenarioError, VioGymError
+from vio_gym.errors import VioGymError
 from vio_gym.sweep.scenario import load_scenario, scenario_summary
 from vio_gym.sweep.validation import validate_scenario
 
@@ -35,18 +36,6 @@ protocols:
       c_p: {range: [-20, 20]}
       occlusion_rate: {table: occlusion, axis: rate, hold: {dynamics: 1}}
 """
-
-
-def write(tmp_path: Path, text: str, name: str = "g.yaml") -> Path:
-    p = tmp_path / name
-    p.write_text(text)
-    return p
-
-
-def error_of(tmp_path: Path, text: str) -> ScenarioError:
-    with pytest.raises(ScenarioError) as info:
-        load_scenario(write(tmp_path, text))
-    return info.value
 
 
 def test_morris_design_is_r_times_d_plus_one_runs_in_the_tables_units(tmp_path):
@@ -166,7 +155,7 @@ def test_a_bad_global_protocol_names_the_file_and_key(tmp_path, edit, field, mes
     err = error_of(tmp_path, MORRIS.replace(*edit))
     assert err.field == field, err
     assert message in err.message, err
-    assert err.file and err.file.endswith("g.yaml")
+    assert err.file and err.file.endswith("s.yaml")
 
 
 @pytest.mark.parametrize(("n", "hint"), [(6, "try 4 or 8"), (100, "try 64 or 128")])
