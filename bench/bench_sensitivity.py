@@ -164,6 +164,12 @@ def main() -> int:
     from vio_gym.sensitivity.analysis import morris_class
 
     gs, ds = g["summary"], d["summary"]
+    demo_duration = float(demo.sequences[0][1]["duration"])
+    oat_proto = next(p for p in demo.protocols if p.kind == "oat")
+    demo_what = (f"its {len(oat_proto.parameters)} parameters × "
+                 f"{'/'.join(sorted({str(len(p.levels)) for p in oat_proto.parameters}))} levels"
+                 + ("".join(f", {p.kind} `{p.name}`" for p in demo.protocols if p.kind != "oat"))
+                 + (", baseline" if demo.baseline else ""))
     lines = [
         "## Global sensitivity: Morris screening of the MSCKF (`bench/bench_sensitivity.py`)",
         "",
@@ -177,8 +183,8 @@ def main() -> int:
         "",
         f"Response: `{metric}` (m; failed runs with their drift-penalised RMSE), mean {fmt(morris.mean)} m over the "
         f"design. μ*, σ in m per parameter range; ± = 95 % CI half-widths (bootstrap). OAT: the demo sweep's "
-        f"one-at-a-time protocol on `msckf` ({ds.planned} runs of 12 s: its five parameters × five levels, "
-        f"baseline and grid; {minutes(d['wall'])} wall), swing = max − min of `{metric}` over the levels.",
+        f"one-at-a-time protocol on `msckf` ({ds.planned} runs of {demo_duration:g} s: {demo_what}; "
+        f"{minutes(d['wall'])} wall), swing = max − min of `{metric}` over the levels.",
         "",
         "| rank | parameter | range | μ* ± CI (m) | σ ± CI (m) | σ/μ* | reading | OAT swing (m) | OAT rank |",
         "|---|---|---|---|---|---|---|---|---|",
@@ -214,7 +220,18 @@ def main() -> int:
             + ", ".join(f"`{n}` {fmt(fail.indices['mu_star'][fail.names.index(n)], 2)} ± "
                         f"{fmt(fail.indices['mu_star_conf'][fail.names.index(n)], 2)}" for n in order[:5]) + ".",
         ]
-    if sob is not None:
+    if sob is None:
+        sscen = load_scenario(scen_dir / "global_sobol.yaml")
+        n_sobol = len(sscen.expand())
+        per_run = g["wall"] / max(gs.executed, 1)
+        lines += [
+            "",
+            f"`scenarios/global_sobol.yaml` ({n_sobol} runs of "
+            f"{float(sscen.sequences[0][1]['duration']):g} s on `msckf`) was not run here (`--sobol`); at this "
+            f"run's {per_run:.1f} s wall a run with {args.workers} workers it would take about "
+            f"{minutes(n_sobol * per_run)} (an extrapolation, not a measurement).",
+        ]
+    else:
         ss = sob["summary"]
         (sres,) = [r for r in analyse(scenario_summary(sscen), sob["rows"], responses=[metric])]
         lines += [
