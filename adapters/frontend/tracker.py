@@ -7,6 +7,8 @@ from dataclasses import dataclass, field
 import cv2
 import numpy as np
 
+from vio_gym_adapters.frontend.rectification import DerotatedCamera, relative_rotation_deg
+
 from vio_gym.calibration import Calibration, CameraCalibration
 from vio_gym.errors import CalibrationError
 from vio_gym.geometry import inv_T, skew
@@ -36,6 +38,11 @@ class TrackerConfig:
             fundamental matrix is degenerate and RANSAC is skipped.
         stereo_epipolar_threshold: max distance of a right match to the epipolar line of
             the believed stereo extrinsic (px).
+        stereo_derotate_deg: when the believed rotation between the cameras exceeds this
+            (degrees), cam1's image is re-rendered in cam0's orientation and intrinsics
+            before the stereo KLT (:mod:`.rectification`), so a rolled or turned camera
+            matches; below it the raw pair is matched (KLT copes with a few degrees).
+            0 derotates always.
         border: corners closer than this to the border are not detected (px).
     """
 
@@ -54,6 +61,7 @@ class TrackerConfig:
     ransac_confidence: float = 0.99
     min_parallax_for_ransac: float = 1.0
     stereo_epipolar_threshold: float = 2.0
+    stereo_derotate_deg: float = 0.0
     border: int = 8
     opencv_threads: int = 1
 
@@ -123,6 +131,9 @@ class StereoTracker:
         if self.config.detector not in ("fast", "shi-tomasi"):
             raise CalibrationError(f"unknown detector {self.config.detector!r}", field="tracker.detector")
         self._fast = cv2.FastFeatureDetector_create(self.config.fast_threshold, True)
+        self._derotated: DerotatedCamera | None = None
+        if relative_rotation_deg(calibration) > self.config.stereo_derotate_deg:
+            self._derotated = DerotatedCamera.from_calibration(calibration)
         self.reset()
 
     def reset(self) -> None:
@@ -149,7 +160,7 @@ class StereoTracker:
 
     def _track(self, t: float, cam0: np.ndarray, cam1: np.ndarray, R_C0prev_C0: np.ndarray | None) -> FrameFeatures:
         pyr0 = self._pyramid(cam0)
-        pyr1 = self._pyramid(cam1)
+        pyr1 = self._pyramid(cam1 if self._derotated is None else self._derotated.warp(cam1))
         if self._prev_pyr is not None and len(self._tracks.ids):
             self._track_temporal(pyr0, R_C0prev_C0)
         self._detect(cam0)
@@ -303,24 +314,45 @@ class StereoTracker:
         return np.zeros((0, 2), np.float32) if corners is None else corners.reshape(-1, 2)
 
     def _match_stereo(self, pyr0: np.ndarray, pyr1: np.ndarray) -> None:
-        """KLT left -> right, kept only on the believed epipolar line."""
+        """KLT left -> right, kept only on the believed epipolar line.
+
+        ``pyr1`` is cam1's image, or its derotated view (:mod:`.rectification`) on a rig
+        whose cameras are turned against each other; matches found there are mapped back
+        to cam1 pixels before the epipolar test.
+        """
         tr = self._tracks
         n = len(tr.ids)
         if n == 0:
             return
         had = tr.stereo & np.isfinite(tr.uv1).all(axis=1)
-        # seed: last right position where there was one (it holds the disparity), else the
-        # left ray mapped at infinity into cam1 through the believed calibration (S-MSCKF)
         xy0 = self.cam0.undistort_points(tr.uv0)
-        uv_inf, valid = self.cam1.project(np.column_stack([xy0, np.ones(n)]) @ self._R_10.T)
-        guess = np.where(valid[:, None], uv_inf, tr.uv0).astype(np.float32)
-        guess[had] = tr.uv1[had]
-        right, status, _ = cv2.calcOpticalFlowPyrLK(
+        derot = self._derotated
+        # seed: last right position where there was one (it holds the disparity), else the
+        # left ray mapped at infinity into the right view through the believed calibration
+        # (S-MSCKF); in the derotated view that is the left pixel itself
+        if derot is None:
+            uv_inf, valid = self.cam1.project(np.column_stack([xy0, np.ones(n)]) @ self._R_10.T)
+            guess = np.where(valid[:, None], uv_inf, tr.uv0).astype(np.float32)
+            if had.any():
+                guess[had] = tr.uv1[had]
+        else:
+            guess = tr.uv0.copy()
+            if had.any():
+                uv_prev, valid = derot.to_virtual(tr.uv1[had])
+                guess[had] = np.where(valid[:, None], uv_prev, tr.uv0[had]).astype(np.float32)
+        matched, status, _ = cv2.calcOpticalFlowPyrLK(
             pyr0, pyr1, tr.uv0.reshape(-1, 1, 2), guess.reshape(-1, 1, 2).copy(),
             flags=cv2.OPTFLOW_USE_INITIAL_FLOW, **self._klt,
         )
-        right = right.reshape(-1, 2)
-        ok = (status.reshape(-1) == 1) & self._inside(right, self.cam1)
+        matched = matched.reshape(-1, 2)
+        ok = status.reshape(-1) == 1
+        if derot is None:
+            right = matched
+            ok &= self._inside(right, self.cam1)
+        else:
+            ok &= self._inside(matched, derot.virtual)
+            right, inside = derot.to_real(matched)
+            ok &= inside
         xy1 = self.cam1.undistort_points(right)
         x0 = np.column_stack([xy0, np.ones(n)])
         x1 = np.column_stack([xy1, np.ones(n)])

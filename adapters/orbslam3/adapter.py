@@ -32,7 +32,7 @@ from typing import Any
 import numpy as np
 from vio_gym_adapters.orbslam3.process import SlamProcess
 from vio_gym_adapters.orbslam3.segments import WorldJumpSegmenter
-from vio_gym_adapters.orbslam3.settings import OrbSlam3Options, write_settings
+from vio_gym_adapters.orbslam3.settings import OrbSlam3Options, derotated_camera, write_settings
 
 from vio_gym.calibration import Calibration
 from vio_gym.errors import EstimatorError
@@ -156,6 +156,7 @@ class OrbSlam3:
         self._workdir: Path | None = None
         self._calibration: Calibration | None = None
         self._T_C0_B = np.eye(4)
+        self._derotated = None
         self._times: list[float] = []
         self._final: Trajectory | None = None
         self.states: list[str] = []
@@ -184,6 +185,8 @@ class OrbSlam3:
         self.close()
         self._calibration = calibration
         self._T_C0_B = inv_T(calibration.cameras[0].T_B_C)
+        # a turned rig: camera 2's images are re-rendered in camera 1's orientation (settings)
+        self._derotated = derotated_camera(calibration, self.options)
         self.vocabulary_path = resolve_vocabulary(self.vocabulary, **self.vocabulary_options)
         parent = self.workdir_parent
         if parent is not None:
@@ -204,6 +207,8 @@ class OrbSlam3:
         imu = np.array(observation["imu"], dtype=np.float64).reshape(-1, 7)
         left = np.ascontiguousarray(observation["cam0"], dtype=np.uint8)
         right = np.ascontiguousarray(observation["cam1"], dtype=np.uint8)
+        if self._derotated is not None:
+            right = self._derotated.warp(right)
         state, pose_valid, pose_wc, _n, _imu_time, map_changed = self._proc.request("track", t, left, right, imu)
         if map_changed:  # a loop closure, map merge or global BA since the last frame
             self.map_events.append(t_cam)

@@ -14,6 +14,18 @@ never reaches ORB-SLAM3 (:func:`keys_reaching_orbslam3` says which keys it reads
 Frames: ``IMU.T_b_c1`` is camera 1's pose in the IMU frame (= ``cameras[0].T_B_C``),
 ``Stereo.T_c1_c2`` camera 2's pose in camera 1 (= ``Calibration.T_C0_C1``). IMU noise values
 are continuous-time densities, the same units as Kalibr and vio_gym.
+
+Rolled and turned rigs: ORB-SLAM3 rectifies a PinHole pair with OpenCV's ``stereoRectify``,
+which turns each camera by half the relative rotation and then aligns the baseline with
+the image x or y axis, whichever is closer. For a second camera rolled by ~180 deg about
+its optical axis (the Alphasense Core's mounting) the half turn is 90 deg, the baseline
+lands on y, and ORB-SLAM3 searches its row-aligned stereo matches in a vertically
+rectified pair: no stereo at all. So when the believed cameras are turned against each
+other by more than ``OrbSlam3Options.derotate_deg``, camera 2 is described to ORB-SLAM3
+as the *derotated* camera of :mod:`vio_gym_adapters.frontend.rectification` (camera 1's
+orientation, intrinsics and distortion, at camera 2's position) and the adapter hands it
+camera 2's image re-rendered accordingly (:func:`derotated_camera`): ORB-SLAM3 then sees
+a parallel pair, for either camera model.
 """
 
 from __future__ import annotations
@@ -25,6 +37,8 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+
+from vio_gym_adapters.frontend.rectification import DerotatedCamera, relative_rotation_deg
 
 from vio_gym.atomic import atomic_write
 from vio_gym.calibration import Calibration, CameraCalibration
@@ -55,6 +69,9 @@ class OrbSlam3Options:
     # ``loopClosing: 0`` makes it segfault within the first frames, so switching place
     # recognition off is not an option with that build.
     loop_closing: bool = True
+    # Above this believed rotation between the cameras (degrees) camera 2 is derotated
+    # (module note); OpenCV's rectification handles small ones, as on EuRoC's rig.
+    derotate_deg: float = 10.0
 
     @classmethod
     def from_dict(cls, d: Mapping[str, Any] | None) -> OrbSlam3Options:
@@ -94,12 +111,33 @@ def _camera(i: int, cam: CameraCalibration, model: str) -> list[tuple[str, Any]]
     return rows
 
 
+def derotated_camera(calibration: Calibration,
+                     options: OrbSlam3Options | None = None) -> DerotatedCamera | None:
+    """The derotated camera 2 ORB-SLAM3 is given for a turned rig, or None for a near-parallel
+    one (see the module note); its :meth:`~DerotatedCamera.warp` turns camera 2's images."""
+    opt = options or OrbSlam3Options()
+    if not calibration.stereo or relative_rotation_deg(calibration) <= opt.derotate_deg:
+        return None
+    return DerotatedCamera.from_calibration(calibration)
+
+
+def orbslam3_calibration(calibration: Calibration, options: OrbSlam3Options | None = None) -> Calibration:
+    """The calibration ORB-SLAM3 is told: ``calibration``, with camera 2 derotated on a turned rig."""
+    derot = derotated_camera(calibration, options)
+    return calibration if derot is None else calibration.with_camera(1, derot.virtual)
+
+
 def settings_entries(calibration: Calibration, options: OrbSlam3Options | None = None,
                      *, fps: float | None = None) -> list[tuple[str, Any]]:
-    """``(key, value)`` pairs of the settings file, in file order (values: numbers, str, 4x4)."""
+    """``(key, value)`` pairs of the settings file, in file order (values: numbers, str, 4x4).
+
+    ``calibration`` is the believed one; on a turned rig camera 2 is written derotated
+    (:func:`orbslam3_calibration`).
+    """
     opt = options or OrbSlam3Options()
     if not calibration.stereo:
         raise CalibrationError("ORB-SLAM3 stereo-inertial needs two cameras", field="cameras")
+    calibration = orbslam3_calibration(calibration, opt)
     c1, c2 = calibration.cameras[0], calibration.cameras[1]
     if c1.distortion_model != c2.distortion_model:
         raise CalibrationError(
@@ -192,7 +230,11 @@ def read_settings(path: str | PathLike[str]) -> dict[str, Any]:
 
 
 def keys_reaching_orbslam3(calibration: Calibration) -> set[str]:
-    """The keys ORB-SLAM3 1.0 actually uses for this camera model (see the module note)."""
+    """The keys ORB-SLAM3 1.0 actually uses for this camera model (see the module note).
+
+    On a turned rig camera 2's ``Camera2.*`` keys are those of the derotated camera: a
+    belief error of camera 2 reaches ORB-SLAM3 through the warp of its images instead.
+    """
     keys = {k for k, _ in settings_entries(calibration)}
     if CAMERA_TYPES[calibration.cameras[0].distortion_model] == "KannalaBrandt8":
         keys -= {f"Camera2.k{j}" for j in range(1, 5)}
