@@ -6,7 +6,6 @@ from dataclasses import dataclass, field
 
 import cv2
 import numpy as np
-
 from vio_gym_adapters.frontend.rectification import DerotatedCamera, relative_rotation_deg
 
 from vio_gym.calibration import Calibration, CameraCalibration
@@ -36,6 +35,10 @@ class TrackerConfig:
         ransac_confidence: RANSAC confidence.
         min_parallax_for_ransac: below this median rotation-compensated flow (px) the
             fundamental matrix is degenerate and RANSAC is skipped.
+        second_motion_ratio: the tracks consistent with a second epipolar geometry are
+            kept when they are at least this share of all tracks (two rigid motions in
+            view: the scene and something moving with the camera; 0 keeps only the
+            dominant one).
         stereo_epipolar_threshold: max distance of a right match to the epipolar line of
             the believed stereo extrinsic (px).
         stereo_derotate_deg: when the believed rotation between the cameras exceeds this
@@ -60,6 +63,7 @@ class TrackerConfig:
     ransac_threshold: float = 1.0
     ransac_confidence: float = 0.99
     min_parallax_for_ransac: float = 1.0
+    second_motion_ratio: float = 0.2
     stereo_epipolar_threshold: float = 2.0
     stereo_derotate_deg: float = 0.0
     border: int = 8
@@ -215,6 +219,24 @@ class StereoTracker:
         f = 0.5 * (self.cam0.intrinsics[0] + self.cam0.intrinsics[1])
         xa = self.cam0.undistort_points(uv_prev)
         xb = self.cam0.undistort_points(uv_cur)
+        keep = self._epipolar_inliers(xa, xb, R_C0prev_C0, f)
+        # A second motion group as large as ``second_motion_ratio`` of the tracks is kept
+        # too: RANSAC is here to drop mismatched tracks, not to decide which of two rigid
+        # motions is the world. An object that moves with the camera (an occluder, a
+        # vehicle alongside) can outnumber the scene's features; keeping only the larger
+        # group would drop the static scene every time the object wins, and the estimator,
+        # which has the IMU to tell the two apart, would never see it.
+        rest = np.flatnonzero(~keep)
+        if c.second_motion_ratio > 0 and len(rest) >= max(8, c.second_motion_ratio * len(xa)):
+            second = self._epipolar_inliers(xa[rest], xb[rest], R_C0prev_C0, f)
+            if second.sum() >= c.second_motion_ratio * len(xa):
+                keep[rest[second]] = True
+        return keep
+
+    def _epipolar_inliers(self, xa: np.ndarray, xb: np.ndarray, R_C0prev_C0: np.ndarray | None,
+                          f: float) -> np.ndarray:
+        """Inliers of the dominant epipolar geometry of normalised points ``xa -> xb``."""
+        c = self.config
         if R_C0prev_C0 is not None:
             return self._ransac_two_point(xa, xb, np.asarray(R_C0prev_C0), f)
         if np.median(np.linalg.norm(xb - xa, axis=1)) * f < c.min_parallax_for_ransac:

@@ -25,6 +25,8 @@ from scipy.stats import chi2
 from vio_gym_adapters.msckf.state import CLONE_DIM, State
 from vio_gym_adapters.msckf.triangulation import triangulate
 
+from vio_gym.geometry import skew
+
 
 @dataclass(frozen=True)
 class FeatureTrack:
@@ -112,7 +114,7 @@ class FeatureUpdater:
         Jpi[:, 1, 2] = -P_C[:, 1] / Zs**2
         Jpi /= self.sigma[cam][:, None, None]
         JR = Jpi @ R_CB  # d z / d P_B
-        H_theta = JR @ _skew_batch(P_B)
+        H_theta = JR @ skew(P_B)
         H_f = JR @ R_BW
         H_p = -H_f
         n = state.dim
@@ -160,14 +162,6 @@ class FeatureUpdater:
         state.correct(dx)
         _diagnose(report, H, state.P)
         return report
-
-
-def _skew_batch(v: np.ndarray) -> np.ndarray:
-    S = np.zeros(v.shape[:-1] + (3, 3))
-    S[..., 0, 1], S[..., 0, 2] = -v[..., 2], v[..., 1]
-    S[..., 1, 0], S[..., 1, 2] = v[..., 2], -v[..., 0]
-    S[..., 2, 0], S[..., 2, 1] = -v[..., 1], v[..., 0]
-    return S
 
 
 def _diagnose(report: UpdateReport, H: np.ndarray, P_post: np.ndarray) -> None:

@@ -37,7 +37,6 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-
 from vio_gym_adapters.frontend.rectification import DerotatedCamera, relative_rotation_deg
 
 from vio_gym.atomic import atomic_write
