@@ -97,7 +97,7 @@ class InitializerConfig:
     static_gravity_error: float = 0.05
     min_frames: int = 10
     min_points: int = 15
-    min_inlier_ratio: float = 0.25
+    min_inlier_ratio: float = 0.1
     max_gravity_error: float = 0.05
     refine_iterations: int = 3
     ransac_iterations: int = 48
