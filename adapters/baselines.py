@@ -14,11 +14,12 @@ from collections.abc import Callable, Mapping
 from typing import Any
 
 import numpy as np
+from vio_gym_adapters.initialization import gravity_aligned_rotation, static_imu_estimate
 
 from vio_gym.calibration import Calibration
 from vio_gym.errors import EstimatorError
 from vio_gym.estimator import Estimate, Observation, Status
-from vio_gym.geometry import GRAVITY_W, inv_T, make_T, rotation_angle, so3_exp
+from vio_gym.geometry import inv_T, make_T, rotation_angle, so3_exp
 from vio_gym.trajectory import Trajectory
 
 #: Keys of :func:`calibration_deviation` (and of GroundTruthReplay's ``tolerance``).
@@ -293,19 +294,36 @@ class GroundTruthReplay:
 class DeadReckoning:
     """IMU-only odometry: integrates the mean state with :mod:`vio_gym.imu`, no vision.
 
-    Its drift shows what the camera contributes; with a noise-free IMU and a true initial
-    state it follows the truth.
+    Its drift shows what the camera contributes: the honest IMU-only floor. When the rig
+    stands still at the start (``static_start``), the first ``static_window`` seconds are
+    a standstill calibration, as any strapdown system does before it moves: the gyro bias
+    is the mean rate, gravity (the attitude's roll and pitch) the mean specific force,
+    and the accelerometer bias along gravity ``|f| - GRAVITY_MAGNITUDE`` (its horizontal
+    part is indistinguishable from a tilt and is absorbed by the levelled attitude); the
+    estimator reports NOT_INITIALIZED meanwhile and starts at the window's end at rest.
+    Without a standstill it starts at the first frame with the biases given (default
+    zero). ``dead_reckoning_raw`` is the variant that never calibrates.
 
     Args:
-        init: ``"truth"`` — start from the true pose and velocity at the first frame (needs
-            the truth: ``bind_ground_truth`` or ``sequence=``); ``"rest"`` — assume the rig
-            starts at rest, level from the accelerometer, at the origin with zero yaw.
+        init: ``"truth"`` — position, yaw (and, without a standstill, attitude and
+            velocity) from the truth (needs it: ``bind_ground_truth`` or ``sequence=``);
+            whether the start is a standstill is read from the truth (it moves less than
+            ``static_max_motion`` metres and 0.2 degrees over the window). ``"rest"`` —
+            assume the rig starts at rest, at the origin with zero yaw, level from the
+            accelerometer.
         method: integration scheme of :func:`vio_gym.imu.integrate` (``rk4``, ``midpoint``,
             ``euler``).
-        bias_gyro, bias_accel: constant biases (3,) subtracted from the samples.
+        bias_gyro, bias_accel: constant biases (3,) subtracted from the samples (used
+            instead of the standstill's estimates when given).
+        static_start: calibrate on a standstill at the start (above).
+        static_window: seconds of standstill used [s].
+        static_max_motion: the truth's largest displacement over the window for a
+            standstill [m].
         sequence, sequence_options: where to read the truth for ``init="truth"`` when not
             bound by the runner.
     """
+
+    version = "2"
 
     def __init__(
         self,
@@ -314,6 +332,9 @@ class DeadReckoning:
         method: str = "rk4",
         bias_gyro: Any = None,
         bias_accel: Any = None,
+        static_start: bool = True,
+        static_window: float = 1.0,
+        static_max_motion: float = 0.005,
         sequence: str | None = None,
         sequence_options: Mapping[str, Any] | None = None,
     ) -> None:
@@ -323,13 +344,24 @@ class DeadReckoning:
 
         if method not in METHODS:
             raise EstimatorError(f"unknown method {method!r}; expected one of {METHODS}", field="method")
+        if not (math.isfinite(float(static_window)) and float(static_window) > 0):
+            raise EstimatorError(f"must be positive, got {static_window!r}", field="static_window")
         self.init = init
         self.method = method
         self.bias_gyro = None if bias_gyro is None else np.asarray(bias_gyro, dtype=np.float64).reshape(3)
         self.bias_accel = None if bias_accel is None else np.asarray(bias_accel, dtype=np.float64).reshape(3)
+        self.static_start = bool(static_start)
+        self.static_window = float(static_window)
+        self.static_max_motion = float(static_max_motion)
         self._source = _TruthSource(sequence, sequence_options)
         self._state = None
         self._history = np.zeros((0, 7))
+        self._biases: tuple[np.ndarray | None, np.ndarray | None] = (self.bias_gyro, self.bias_accel)
+        self._t0: float | None = None
+        self._calibrating = False
+        self._window: list[np.ndarray] = []
+        #: what the standstill calibration found (None until it ran, or without one)
+        self.standstill: dict[str, Any] | None = None
 
     def bind_ground_truth(self, ground_truth: Trajectory, calibration: Calibration) -> None:
         """Receive the truth (used for ``init="truth"`` only)."""
@@ -340,8 +372,28 @@ class DeadReckoning:
             self._source.get("dead_reckoning")
         self._state = None
         self._history = np.zeros((0, 7))
+        self._biases = (self.bias_gyro, self.bias_accel)
+        self._t0 = None
+        self._calibrating = False
+        self._window = []
+        self.standstill = None
 
-    def _initial_state(self, t: float, imu: np.ndarray):
+    # -- the start -------------------------------------------------------------------
+    def _truth_still(self, t0: float) -> bool:
+        """Does the truth stand still over ``[t0, t0 + static_window]``?"""
+        truth = self._source.get("dead_reckoning")
+        T0, T1 = truth.pose(t0), truth.pose(t0 + self.static_window)
+        if T0 is None or T1 is None:
+            return False
+        tt = truth.traj.t
+        inside = truth.traj.T[(tt >= t0) & (tt <= t0 + self.static_window)]
+        poses = np.concatenate([T0[None], inside, T1[None]])
+        moved = np.max(np.linalg.norm(poses[:, :3, 3] - T0[:3, 3], axis=1))
+        turned = max(math.degrees(float(rotation_angle(T0[:3, :3].T @ T[:3, :3]))) for T in poses)
+        return moved <= self.static_max_motion and turned <= 0.2
+
+    def _start_moving(self, t: float, imu: np.ndarray):
+        """The state at the first frame without a standstill calibration."""
         from vio_gym.imu import ImuState
 
         if self.init == "truth":
@@ -355,13 +407,33 @@ class DeadReckoning:
         a = imu[:, 4:7].mean(axis=0)
         if self.bias_accel is not None:
             a = a - self.bias_accel
-        # R_WB maps the body's measured "up" (specific force at rest) onto -gravity.
-        up_b = a / np.linalg.norm(a)
-        up_w = -GRAVITY_W / np.linalg.norm(GRAVITY_W)
-        axis = np.cross(up_b, up_w)
-        s, c = np.linalg.norm(axis), float(up_b @ up_w)
-        phi = np.zeros(3) if s < 1e-12 else axis / s * math.atan2(s, c)
-        return ImuState(t, so3_exp(phi), np.zeros(3), np.zeros(3))
+        return ImuState(t, gravity_aligned_rotation(-a), np.zeros(3), np.zeros(3))
+
+    def _start_still(self, t: float):
+        """The state at the end of the standstill window, calibrated on it (or None when
+        the IMU was not still after all)."""
+        from vio_gym.imu import ImuState
+
+        rows = np.vstack(self._window) if self._window else np.zeros((0, 7))
+        rows = rows[rows[:, 0] >= self._t0 - 1e-9]
+        # the truth says the rig stands: the IMU may vibrate (rotors); from rest: it must be still
+        accel_std, gyro_std = (2.0, 0.3) if self.init == "truth" else (0.15, 0.02)
+        est = static_imu_estimate(rows, accel_std, gyro_std)
+        if est is None:
+            return None
+        bg = est.bias_gyro if self.bias_gyro is None else self.bias_gyro
+        ba = est.bias_accel_along_gravity if self.bias_accel is None else self.bias_accel
+        R = gravity_aligned_rotation(-(est.gravity_B - ba))
+        p = np.zeros(3)
+        if self.init == "truth":
+            T = self._source.get("dead_reckoning").pose(t)
+            yaw = math.atan2(T[1, 0], T[0, 0]) - math.atan2(R[1, 0], R[0, 0])
+            R = so3_exp([0.0, 0.0, yaw]) @ R
+            p = T[:3, 3].copy()
+        self._biases = (bg, ba)
+        self.standstill = {"t": t, "samples": est.samples, "bias_gyro": bg.tolist(),
+                           "bias_accel": ba.tolist(), "gravity_B": est.gravity_B.tolist()}
+        return ImuState(t, R, p, np.zeros(3))
 
     def step(self, observation: Observation) -> Estimate:
         from vio_gym.imu import integrate
@@ -369,18 +441,39 @@ class DeadReckoning:
         t = float(observation["t"])
         imu = np.asarray(observation["imu"], dtype=np.float64).reshape(-1, 7)
         if self._state is None:
-            self._state = self._initial_state(t, imu)
+            if self._t0 is None:
+                self._t0 = t
+                self._calibrating = self.static_start and (self.init == "rest" or self._truth_still(t))
+            if self._calibrating:
+                self._window.append(imu)
+                if t - self._t0 < self.static_window - 1e-9:
+                    return Estimate.not_initialized()
+                self._state = self._start_still(t)
+                self._calibrating = False
+                if self._state is not None:
+                    self._history = imu[-2:].copy()
+                    return Estimate(self._state.T)
+            self._state = self._start_moving(t, imu)
             self._history = imu[-2:].copy()
             return Estimate.not_initialized() if self._state is None else Estimate(self._state.T)
         rows = np.vstack([self._history, imu]) if imu.shape[0] else self._history
         if rows.shape[0] == 0:
             return Estimate(self._state.T)
-        self._state = integrate(
-            self._state, rows, t_end=t, bias_gyro=self.bias_gyro, bias_accel=self.bias_accel,
-            method=self.method,
-        )
+        bg, ba = self._biases
+        self._state = integrate(self._state, rows, t_end=t, bias_gyro=bg, bias_accel=ba, method=self.method)
         self._history = rows[-2:].copy()
         return Estimate(make_T(self._state.R, self._state.p))
 
     def close(self) -> None:
         pass
+
+
+class RawDeadReckoning(DeadReckoning):
+    """:class:`DeadReckoning` that never calibrates on a standstill (``dead_reckoning_raw``):
+    integrates the samples as they come, minus the biases given (default none)."""
+
+    version = "1"
+
+    def __init__(self, **kwargs: Any) -> None:
+        kwargs.setdefault("static_start", False)
+        super().__init__(**kwargs)

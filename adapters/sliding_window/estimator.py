@@ -152,6 +152,11 @@ class SlidingWindow:
         ``cost`` of that solve and ``tracked_landmarks`` of the latest frame."""
         return dict(self._diag)
 
+    @property
+    def initializer(self) -> Initializer:
+        """The shared initialiser of the current episode (its ``attempts``, ``frames``)."""
+        return self._initializer
+
     def final_trajectory(self) -> Trajectory | None:
         """Keyframe poses after their last window solve (marginalised ones included)."""
         for key, st in zip(self._keys, self._states):
