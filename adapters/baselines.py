@@ -167,6 +167,10 @@ class GroundTruthReplay:
             receiving it through ``bind_ground_truth``.
     """
 
+    #: Behaviour version: bumped whenever a change moves the numbers this estimator
+    #: produces (``bench/sections.py`` records it; the staleness test compares).
+    version = "1"
+
     def __init__(
         self,
         *,
@@ -323,6 +327,7 @@ class DeadReckoning:
             bound by the runner.
     """
 
+    #: Behaviour version (see GroundTruthReplay): 2 = standstill calibration.
     version = "2"
 
     def __init__(
@@ -472,6 +477,7 @@ class RawDeadReckoning(DeadReckoning):
     """:class:`DeadReckoning` that never calibrates on a standstill (``dead_reckoning_raw``):
     integrates the samples as they come, minus the biases given (default none)."""
 
+    #: Behaviour version: the integrator ``dead_reckoning`` was before version 2.
     version = "1"
 
     def __init__(self, **kwargs: Any) -> None:

@@ -94,6 +94,9 @@ class ExternalProcess:
     """
 
     offline = True
+    #: Behaviour version: bumped whenever a change moves the numbers this estimator
+    #: produces (``bench/sections.py`` records it; the staleness test compares).
+    version = "1"
 
     def __init__(self, spec: str | PathLike[str] | Mapping[str, Any], *, timeout: float | None = None,
                  options: Mapping[str, Any] | None = None, vocabulary: str | None = None,

@@ -32,6 +32,10 @@ class Msckf:
         config: a :class:`MsckfConfig`, or keyword overrides of its fields.
     """
 
+    #: Behaviour version: bumped whenever a change moves the numbers this estimator
+    #: produces (``bench/sections.py`` records it; the staleness test compares).
+    version = "2"
+
     def __init__(self, config: MsckfConfig | None = None, **overrides: Any) -> None:
         if config is not None and overrides:
             raise EstimatorError("give either a config or keyword options, not both", field="msckf")

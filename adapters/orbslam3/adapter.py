@@ -118,6 +118,9 @@ class OrbSlam3:
     """
 
     deterministic = False
+    #: Behaviour version: bumped whenever a change moves the numbers this estimator
+    #: produces (``bench/sections.py`` records it; the staleness test compares).
+    version = "2"
 
     def __init__(
         self,

@@ -85,6 +85,10 @@ class SlidingWindow:
             (``SlidingWindow(window_size=8)``), as the estimator registry passes them.
     """
 
+    #: Behaviour version: bumped whenever a change moves the numbers this estimator
+    #: produces (``bench/sections.py`` records it; the staleness test compares).
+    version = "2"
+
     def __init__(self, config: SlidingWindowConfig | None = None, **overrides) -> None:
         config = config or SlidingWindowConfig()
         if overrides:
