@@ -71,8 +71,10 @@ class InitializerConfig:
         min_points: consistent features (seen in >= 3 frames, once in stereo) needed.
         min_inlier_ratio: smallest share of the usable tracks that must be consistent.
         max_gravity_error: max relative error of the unconstrained gravity norm.
-        refine_iterations: Gauss-Newton steps on the reprojection error after the
-            robust linear solution.
+        refine_iterations: Gauss-Newton steps on the reprojection error of the final
+            consensus.
+        candidate_iterations: Gauss-Newton steps on each candidate consensus before they
+            are compared.
         ransac_iterations: hypotheses drawn per moving attempt.
         ransac_sample: tracks per hypothesis.
         hypothesis_gravity_error: hypotheses whose gravity norm is off by more than this
@@ -100,6 +102,7 @@ class InitializerConfig:
     min_inlier_ratio: float = 0.1
     max_gravity_error: float = 0.05
     refine_iterations: int = 3
+    candidate_iterations: int = 2
     ransac_iterations: int = 48
     ransac_sample: int = 4
     hypothesis_gravity_error: float = 0.3
@@ -331,7 +334,8 @@ class Initializer:
         strict = c.inlier_threshold / self._focal
         best = None
         for theta, consensus in self._ransac(_Tracks.build(obs, motion.at(np.zeros(3)))):
-            x = self._refine(obs, motion, np.concatenate([theta, np.zeros(3)]), consensus)
+            x = self._refine(obs, motion, np.concatenate([theta, np.zeros(3)]), consensus,
+                             iterations=c.candidate_iterations)
             if x is None:
                 continue
             inliers = _Tracks.build(obs, motion.at(x[6:])).rms(x[None, :6])[0] < strict
@@ -403,19 +407,22 @@ class Initializer:
             thr = px / self._focal
             best = int(np.argmin((np.minimum(rms, thr) ** 2).sum(axis=1)))
             consensus = rms[best] < thr
-            if consensus.sum() < c.min_points or any(np.array_equal(consensus, o[1]) for o in out):
+            # a consensus (nearly) the same as one found at a finer scale adds nothing
+            if consensus.sum() < c.min_points or any(
+                    np.count_nonzero(consensus != o[1]) <= 0.05 * max(consensus.sum(), 1) for o in out):
                 continue
             refit = tracks.solve(consensus)
             out.append((theta[best] if refit is None else refit, consensus))
         return out
 
     def _refine(self, obs: _Observations, motion: _Motion, x: np.ndarray, mask: np.ndarray,
-                with_model: bool = False):
+                with_model: bool = False, iterations: int | None = None):
         """Gauss-Newton over ``x = (v0, g0, b_g)`` on the normalised reprojection error of the
         tracks in ``mask`` (landmarks eliminated per track). Returns ``x``, or with
         ``with_model`` ``(x, S, g)`` with the reduced normal equations of the last step."""
         S = g = None
-        for _ in range(max(self.config.refine_iterations, 1)):
+        n = self.config.refine_iterations if iterations is None else iterations
+        for _ in range(max(n, 1)):
             step = _gauss_newton(obs, motion, x, mask)
             if step is None:
                 return None
@@ -441,7 +448,9 @@ class _Motion:
         key = tuple(np.round(bg, 15))
         if key not in self._cache:
             start = ImuState(self.tk[0], np.eye(3), np.zeros(3), np.zeros(3))
-            self._cache[key] = integrate_states(start, self.chunk, gravity=np.zeros(3), bias_gyro=bg)
+            # midpoint: the window is short (1 s at the IMU rate) and this runs ~10 times
+            self._cache[key] = integrate_states(start, self.chunk, gravity=np.zeros(3), bias_gyro=bg,
+                                                method="midpoint")
         return self._cache[key]
 
     def at(self, bg: np.ndarray):
