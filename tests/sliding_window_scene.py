@@ -119,9 +119,10 @@ def frame_features(t: float, calib: Calibration, T_W_B: np.ndarray, P_W: np.ndar
         xy0 = _to_belief(xy0, calib.cameras[0], belief.cameras[0])
         xy1 = _to_belief(xy1, calib.cameras[1], belief.cameras[1])
     n = len(ids)
-    return FrameFeatures(
-        t, ids.astype(np.int64), xy0, xy1, np.ones(n, bool), np.zeros((n, 2)), np.zeros((n, 2)), np.ones(n, np.int64)
-    )
+    cam0, cam1 = (belief or calib).cameras[:2]
+    uv0 = xy0 * cam0.intrinsics[:2] + cam0.intrinsics[2:]  # pixels (the rig is undistorted)
+    uv1 = xy1 * cam1.intrinsics[:2] + cam1.intrinsics[2:]
+    return FrameFeatures(t, ids.astype(np.int64), xy0, xy1, np.ones(n, bool), uv0, uv1, np.ones(n, np.int64))
 
 
 def run(estimator, motion: Motion, duration: float, *, rate: float = 20.0, pixel_noise: float = 0.5, seed: int = 0,

@@ -13,11 +13,11 @@ from vio_gym.metrics import ate
 from vio_gym.trajectory import Trajectory
 
 
-def _ate(times, estimates, truth):
+def _ate(times, estimates, truth, align: str = "se3"):
     ok = np.array([e.status == Status.OK for e in estimates])
     est = Trajectory(times[ok], np.array([e.T_W_B for e in estimates])[ok])
     gt = Trajectory(times, truth)
-    return ate(gt, est).trans.rmse, gt.path_length()
+    return ate(gt, est, align=align).trans.rmse, gt.path_length()
 
 
 def test_moving_start_tracks_within_half_a_percent_of_path():
@@ -84,12 +84,17 @@ def test_hessian_diagnostics_of_singular_matrices():
     assert d["info_rank"] == 4 and d["jacobian_cond"] < 100  # scaling removes the 1e3 units
 
 
-def _perturbed_error(belief) -> float:
+def _perturbed_error(belief, align: str = "se3") -> float:
     times, out, truth = scene.run(SlidingWindow(), scene.Motion(), 5.0, belief=belief, imu_noise=True)
-    return _ate(times, out, truth)[0]
+    return _ate(times, out, truth, align)[0]
 
 
 def test_calibration_errors_in_the_belief_increase_the_error():
+    """A 5 % focal error rescales the geometry (seen under any alignment). A 2 deg pitch of
+    R_IC tilts the believed optical axis against gravity: the estimate climbs, which on a
+    short, nearly straight path is close to a rigid rotation that an SE(3) alignment
+    removes; the VIO gauge alignment (position + yaw) keeps roll and pitch and shows it
+    (measured: 7.0 -> 36.6 mm, 5.2x; SE(3): 7.0 -> 9.0 mm)."""
     calib = scene.calibration()
     nominal = _perturbed_error(calib)
     fx, fy, cx, cy = calib.cameras[0].intrinsics
@@ -103,7 +108,7 @@ def test_calibration_errors_in_the_belief_increase_the_error():
         cam = calib.cameras[i]
         rot = rot.with_camera(i, cam.replace(T_B_C=dR @ cam.T_B_C))
     assert _perturbed_error(focal) > 1.5 * nominal
-    assert _perturbed_error(rot) > 1.5 * nominal
+    assert _perturbed_error(rot, "posyaw") > 1.5 * _perturbed_error(calib, "posyaw")
 
 
 def test_corrupt_imu_is_ignored_and_divergence_reports_lost_then_initialises_again():

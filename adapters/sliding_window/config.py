@@ -37,7 +37,16 @@ class SlidingWindowConfig:
         min_depth, max_depth: accepted stereo triangulation depths (m).
 
     Solver:
-        window_solver: LM settings of the window solve at each keyframe.
+        window_solver: LM settings of the window solve at each keyframe;
+            ``max_iterations`` is the solve's whole budget.
+        keyframe_iterations: LM iterations of the window solve on the keyframe's own
+            frame; the rest of the budget runs ``followup_iterations`` per following
+            frame, after the marginalisation (also moved to the next frame), so no frame
+            pays for the whole solve (real time per frame, not only on average). Bootstrap
+            keyframes are solved in full.
+        followup_iterations: see ``keyframe_iterations``.
+        repropagations_per_frame: IMU factors re-integrated per frame at most when the
+            bias estimate moved far from their linearisation (farthest first).
         tracking_iterations: LM iterations of the motion-only solve on other frames.
 
     Initialisation and priors (the gauge prior on the first keyframe):
@@ -79,6 +88,9 @@ class SlidingWindowConfig:
     max_depth: float = 40.0
 
     window_solver: SolverOptions = field(default_factory=lambda: SolverOptions(max_iterations=6))
+    keyframe_iterations: int = 2
+    followup_iterations: int = 2
+    repropagations_per_frame: int = 2
     tracking_iterations: int = 4
 
     initializer: InitializerConfig = field(default_factory=InitializerConfig)

@@ -125,7 +125,7 @@ class SlidingWindow:
         self._imu_factors: list[Preintegration] = []  # factor k links states k and k+1
         self._prior: Prior | None = None
         self._landmarks: dict[int, _Landmark] = {}
-        self._rejected: set[tuple[int, int]] = set()
+        self._rejected: dict[int, set[int]] = {}  # keyframe id -> features left out there
         self._next_key = 0
         self._pre: Preintegration | None = None
         self._current: KeyframeState | None = None
@@ -135,6 +135,8 @@ class SlidingWindow:
         self._gated: set[int] = set()
         self._anchor: KeyframeState | None = None
         self._history: dict[int, tuple[float, np.ndarray]] = {}
+        self._solve_left = 0  # LM iterations left of the window solve under way
+        self._marginalize_due = False
 
     def step(self, observation) -> Estimate:
         if self._calibration is None:
@@ -200,12 +202,19 @@ class SlidingWindow:
         self._last_visual_ok = t
         self._current = state
         if self._is_keyframe(t, feats):
+            self._finish_window()
             self._add_keyframe(state, feats)
-            self._rejected |= {(self._keys[-1], f) for f in self._gated}
-            self._optimize_window()
-            if len(self._states) > self.config.window_size:
-                self._marginalize()
+            self._rejected.setdefault(self._keys[-1], set()).update(self._gated)
+            self._solve_left = self.config.window_solver.max_iterations
+            # bootstrap keyframes (every frame, just after initialisation) are solved in
+            # full: velocity, gravity and biases settle there, and the next frame is a
+            # keyframe again, with no frame in between to finish the solve on
+            bootstrap = t - self._window_start < self.config.bootstrap_duration
+            self._optimize_window(self._solve_left if bootstrap else self.config.keyframe_iterations)
+            self._marginalize_due = len(self._states) > self.config.window_size
             self._current = self._states[-1]
+        else:
+            self._continue_window()
         if not _plausible(self._current, self.config.max_speed):
             return self._diverged()
         self._status = Status.OK
@@ -262,7 +271,7 @@ class SlidingWindow:
 
     def _start_window(self, state: KeyframeState, feats: FrameFeatures) -> None:
         self._keys, self._states, self._features, self._imu_factors = [], [], [], []
-        self._landmarks, self._rejected = {}, set()
+        self._landmarks, self._rejected = {}, {}
         self._window_start = state.t
         self._add_keyframe(state, feats)
         self._current = state
@@ -298,23 +307,32 @@ class SlidingWindow:
         return KeyframeState(self._t_prev, R, p, v, kf.bg.copy(), kf.ba.copy())
 
     # -- tracking ------------------------------------------------------------------------------
-    def _frame_observations(self, feats: FrameFeatures, index: dict[int, int], state: int, key: int):
-        """Observations of known landmarks in one frame (left always, right if matched)."""
-        rows_s, rows_l, rows_c, rows_xy = [], [], [], []
-        for n, fid in enumerate(feats.ids.tolist()):
-            li = index.get(fid)
-            if li is None or (key, fid) in self._rejected:
-                continue
-            rows_l.append(li)
-            rows_c.append(0)
-            rows_xy.append(feats.xy0[n])
-            if feats.stereo[n]:
-                rows_l.append(li)
-                rows_c.append(1)
-                rows_xy.append(feats.xy1[n])
-        m = len(rows_l)
-        rows_s = [state] * m
-        return rows_s, rows_l, rows_c, rows_xy
+    def _frame_observations(self, feats: FrameFeatures, fids: np.ndarray, state: int, key: int,
+                            birth: np.ndarray | None = None):
+        """Observations of known landmarks in one frame (left always, right if matched).
+
+        ``fids``: the landmarks' feature ids, sorted (a landmark's index is its position);
+        ``birth``: their first keyframes, to leave out observations older than a landmark.
+        Observations rejected at keyframe ``key`` stay out. Returns ``(state, landmark,
+        camera, xy)`` arrays, a feature's left row before its right one.
+        """
+        ids = feats.ids
+        if len(fids) == 0 or len(ids) == 0:
+            return (np.zeros(0, np.int64), np.zeros(0, np.int64), np.zeros(0, np.int64), np.zeros((0, 2)))
+        pos = np.minimum(np.searchsorted(fids, ids), len(fids) - 1)
+        found = fids[pos] == ids
+        if birth is not None:
+            found &= birth[pos] <= key
+        rejected = self._rejected.get(key)
+        if rejected:
+            found &= ~np.isin(ids, np.fromiter(rejected, np.int64, len(rejected)))
+        n = np.flatnonzero(found)
+        r = n[feats.stereo[n]]
+        order = np.argsort(np.concatenate([2 * n, 2 * r + 1]), kind="stable")
+        lm = np.concatenate([pos[n], pos[r]])[order]
+        cam = np.concatenate([np.zeros(len(n), np.int64), np.ones(len(r), np.int64)])[order]
+        xy = np.concatenate([feats.xy0[n], feats.xy1[r]])[order]
+        return np.full(len(lm), state, np.int64), lm, cam, xy
 
     def _track(self, predicted: KeyframeState, feats: FrameFeatures) -> tuple[KeyframeState, int]:
         """Motion-only solve of the current frame; returns the state and its inlier count.
@@ -329,12 +347,11 @@ class SlidingWindow:
         c = self.config
         self._gated = set()
         fids = sorted(self._landmarks)
-        index = {f: i for i, f in enumerate(fids)}
         P = np.array([self._landmarks[f].P_W for f in fids]).reshape(-1, 3)
-        s, lm, cam, xy = self._frame_observations(feats, index, 1, -1)
-        if len(set(lm)) < c.min_tracked:
-            return predicted, len(set(lm))
-        obs = Observations(np.array(s), np.array(lm), np.array(cam), np.array(xy))
+        s, lm, cam, xy = self._frame_observations(feats, np.array(fids, np.int64), 1, -1)
+        if len(np.unique(lm)) < c.min_tracked:
+            return predicted, len(np.unique(lm))
+        obs = Observations(s, lm, cam, xy)
         states = [self._states[-1], predicted]
         R, p = np.array([s_.R for s_ in states]), np.array([s_.p for s_ in states])
         r, valid, _, _ = reprojection(R, p, P, obs, self._rig, jacobians=False)
@@ -363,8 +380,10 @@ class SlidingWindow:
         if t - self._last_visual_ok <= self.config.lost_after and self._status == Status.OK:
             if t - self._states[-1].t >= self.config.keyframe_max_interval:
                 # keep the IMU factor short: the coasting state becomes a keyframe
+                self._finish_window()
                 self._add_keyframe(predicted, feats)
-                self._optimize_window()
+                self._solve_left = self.config.window_solver.max_iterations
+                self._optimize_window(self._solve_left)
                 if len(self._states) > self.config.window_size:
                     self._marginalize()
                 self._current = self._states[-1]
@@ -386,6 +405,7 @@ class SlidingWindow:
         self._anchor = anchor.copy() if anchor is not None else None
         self._states, self._keys, self._features, self._imu_factors = [], [], [], []
         self._landmarks, self._prior, self._current = {}, None, None
+        self._solve_left, self._marginalize_due = 0, False
         return Estimate.lost()
 
     # -- keyframes -------------------------------------------------------------------------------
@@ -455,21 +475,18 @@ class SlidingWindow:
         """The window's graph; landmarks seen from a single keyframe are left out (their
         stereo observations say nothing about the states and would only cost time)."""
         fids = sorted(self._landmarks)
-        index = {f: i for i, f in enumerate(fids)}
+        fid_arr = np.array(fids, np.int64)
         birth = np.array([self._landmarks[f].birth_key for f in fids], dtype=np.int64)
-        S, L, C, XY = [], [], [], []
-        for s, (key, feats) in enumerate(zip(self._keys, self._features)):
-            live = {f: index[f] for f in feats.ids.tolist() if f in index and birth[index[f]] <= key}
-            a, b, cc, d = self._frame_observations(feats, live, s, key)
-            S += a
-            L += b
-            C += cc
-            XY += d
+        parts = [self._frame_observations(feats, fid_arr, s, key, birth)
+                 for s, (key, feats) in enumerate(zip(self._keys, self._features))]
         imu = [(k, k + 1, pre) for k, pre in enumerate(self._imu_factors)]
-        if not L:
+        S = np.concatenate([p[0] for p in parts]) if parts else np.zeros(0, np.int64)
+        if not len(S):
             P = np.zeros((0, 3))
             return Graph(list(self._keys), list(self._states), P, Observations.empty(), imu, self._prior, self._rig), []
-        S, L = np.array(S), np.array(L)
+        L = np.concatenate([p[1] for p in parts])
+        C = np.concatenate([p[2] for p in parts])
+        XY = np.concatenate([p[3] for p in parts])
         n_kf = np.zeros(len(fids), np.int64)
         pairs = np.unique(L * len(self._keys) + S)
         np.add.at(n_kf, pairs // len(self._keys), 1)
@@ -477,16 +494,19 @@ class SlidingWindow:
         remap = -np.ones(len(fids), np.int64)
         remap[used] = np.arange(len(used))
         keep = remap[L] >= 0
-        obs = Observations(S[keep], remap[L[keep]], np.array(C)[keep], np.array(XY).reshape(-1, 2)[keep])
+        obs = Observations(S[keep], remap[L[keep]], C[keep], XY[keep])
         fids = [fids[i] for i in used]
         P = np.array([self._landmarks[f].P_W for f in fids]).reshape(-1, 3)
         return Graph(list(self._keys), list(self._states), P, obs, imu, self._prior, self._rig), fids
 
-    def _optimize_window(self) -> None:
+    def _optimize_window(self, iterations: int) -> None:
+        """Up to ``iterations`` LM iterations of the window solve under way (its budget is
+        ``window_solver.max_iterations`` per keyframe). When the solve is done (converged or
+        out of budget) its outliers are rejected and its Hessian's diagnostics recorded."""
         c = self.config
         graph, fids = self._graph()
         opts = SolverOptions(
-            max_iterations=c.window_solver.max_iterations,
+            max_iterations=max(1, min(iterations, self._solve_left)),
             huber=c.huber,
             initial_lambda=c.window_solver.initial_lambda,
             relative_tolerance=c.window_solver.relative_tolerance,
@@ -495,6 +515,13 @@ class SlidingWindow:
         self._states = result.states
         for f, P in zip(fids, result.landmarks):
             self._landmarks[f].P_W = P
+        self._solve_left = 0 if result.converged else max(self._solve_left - result.iterations, 0)
+        if self._solve_left == 0:
+            self._complete_solve(graph, result, fids)
+        else:
+            self._repropagate_if_needed()
+
+    def _complete_solve(self, graph: Graph, result, fids: list[int]) -> None:
         tracked = self._diag.get("tracked_landmarks")
         self._diag = hessian_diagnostics(result.reduced_hessian)
         if tracked is not None:
@@ -502,6 +529,29 @@ class SlidingWindow:
         self._diag.update({"keyframes": len(self._states), "landmarks": len(fids), "cost": result.cost_final})
         self._reject_outliers(graph, result, fids)
         self._repropagate_if_needed()
+
+    def _continue_window(self) -> None:
+        """Work left from the last keyframe, off its frame's critical path: the
+        marginalisation of the oldest keyframe, then ``followup_iterations`` more LM
+        iterations of the window solve (state and landmarks move between frames; the
+        next frame is predicted from the refined last keyframe), and IMU factors whose
+        bias moved are re-integrated a few at a time."""
+        if self._marginalize_due:
+            self._marginalize()
+            self._marginalize_due = False
+        if self._solve_left > 0:
+            self._optimize_window(self.config.followup_iterations)
+        else:
+            self._repropagate_if_needed()
+
+    def _finish_window(self) -> None:
+        """Before a new keyframe: the marginalisation cannot wait (the window would grow);
+        the unfinished solve's iterations are dropped, its work taken over by the new
+        keyframe's solve of the same states."""
+        if self._marginalize_due:
+            self._marginalize()
+            self._marginalize_due = False
+        self._solve_left = 0
 
     def _reject_outliers(self, graph: Graph, result, fids: list[int]) -> None:
         obs = graph.obs
@@ -512,18 +562,25 @@ class SlidingWindow:
         r, valid, _, _ = reprojection(R, p, result.landmarks, obs, self._rig, jacobians=False)
         bad = ~valid | (np.linalg.norm(r, axis=1) > self.config.outlier_gate)
         for s, li in zip(obs.state[bad].tolist(), obs.landmark[bad].tolist()):
-            self._rejected.add((self._keys[s], fids[li]))
+            self._rejected.setdefault(self._keys[s], set()).add(fids[li])
         # landmarks behind a camera or left with a single keyframe's worth of support go
         count = np.bincount(obs.landmark[~bad], minlength=len(fids))
         for li in np.flatnonzero(count == 0).tolist():
             self._landmarks.pop(fids[li], None)
 
     def _repropagate_if_needed(self) -> None:
-        """Re-integrate IMU factors whose bias estimate moved far from their linearisation."""
+        """Re-integrate IMU factors whose bias estimate moved far from their linearisation
+        (2e-3 rad/s, 5e-2 m/s^2), the farthest first, at most ``repropagations_per_frame``
+        of them: the first-order bias correction of the others holds until a later frame."""
+        moved = []
         for k, pre in enumerate(self._imu_factors):
             st = self._states[k]
-            if np.linalg.norm(st.bg - pre.bg) > 2e-3 or np.linalg.norm(st.ba - pre.ba) > 5e-2:
-                pre.repropagate(st.bg, st.ba)
+            dev = max(np.linalg.norm(st.bg - pre.bg) / 2e-3, np.linalg.norm(st.ba - pre.ba) / 5e-2)
+            if dev > 1.0:
+                moved.append((-dev, k))
+        for _, k in sorted(moved)[: self.config.repropagations_per_frame]:
+            st = self._states[k]
+            self._imu_factors[k].repropagate(st.bg, st.ba)
 
     def _marginalize(self) -> None:
         graph, fids = self._graph()
@@ -533,7 +590,7 @@ class SlidingWindow:
         for li in np.flatnonzero(gone).tolist():
             self._landmarks.pop(fids[li], None)
         old = self._keys[0]
-        self._rejected = {x for x in self._rejected if x[0] != old}
+        self._rejected.pop(old, None)
         self._keys.pop(0)
         self._states.pop(0)
         self._features.pop(0)

@@ -88,6 +88,7 @@ class SolveResult:
     iterations: int
     reduced_hessian: np.ndarray  # states' Hessian after eliminating landmarks, free dims
     free_dims: np.ndarray = field(default_factory=lambda: np.zeros(0, np.int64))
+    converged: bool = False  # stopped by the tolerance or the damping cap, not the budget
 
 
 def scatter_sum(index: np.ndarray, values: np.ndarray, n: int) -> np.ndarray:
@@ -241,6 +242,7 @@ def solve(
     lin = linearize(current, options.huber, with_landmarks=optimize_landmarks)
     cost0 = lin.cost
     it = 0
+    converged = False
     while it < options.max_iterations:
         it += 1
         S, gs, Cinv = eliminate_landmarks(lin, lam)
@@ -261,7 +263,9 @@ def solve(
             rhs = -lin.gl - np.einsum("klij,ki->lj", lin.Bd, dpose, optimize=True)
             new_landmarks = current.landmarks + (Cinv @ rhs[:, :, None])[:, :, 0]
         trial = Graph(graph.keys, new_states, new_landmarks, graph.obs, graph.imu, graph.prior, graph.rig)
-        new_cost = total_cost(trial, options.huber)
+        # the trial's linearisation carries its cost; kept as the next one when accepted
+        trial_lin = linearize(trial, options.huber, with_landmarks=optimize_landmarks)
+        new_cost = trial_lin.cost
         # predicted decrease of the (halved) cost from the damped quadratic model
         predicted = -(gs[free] @ dx_free) - 0.5 * dx_free @ (S[np.ix_(free, free)] @ dx_free)
         actual = 0.5 * (lin.cost - new_cost)
@@ -271,13 +275,14 @@ def solve(
             lam *= max(1.0 / 3.0, 1.0 - (2.0 * rho - 1.0) ** 3)
             nu = 2.0
             converged = actual < options.relative_tolerance * 0.5 * lin.cost
-            lin = linearize(current, options.huber, with_landmarks=optimize_landmarks)
+            lin = trial_lin
             if converged:
                 break
         else:
             lam *= nu
             nu *= 2.0
             if lam > 1e8:
+                converged = True
                 break
     S_undamped, _, _ = eliminate_landmarks(lin, 0.0)
     return SolveResult(
@@ -288,4 +293,5 @@ def solve(
         it,
         S_undamped[np.ix_(free, free)],
         free,
+        converged,
     )
