@@ -283,3 +283,48 @@ def test_clone_augmentation_copies_the_pose_covariance():
     s.augment(1)
     s.marginalize(0)
     assert s.P.shape == (21, 21) and [c.frame for c in s.clones] == [1]
+
+
+def _unobservable(R, p, v):
+    """The four directions a VIO cannot observe, in the IMU error state (15, 4): global
+    position (3) and yaw about gravity, for the local attitude error R = R_hat Exp(dtheta)."""
+    g = np.array([0.0, 0.0, 1.0])
+    N = np.zeros((15, 4))
+    N[3:6, :3] = np.eye(3)
+    N[0:3, 3] = R.T @ g
+    N[3:6, 3] = -np.cross(p, g)
+    N[6:9, 3] = -np.cross(v, g)
+    return N
+
+
+def test_first_estimate_propagation_keeps_position_and_yaw_unobservable():
+    """FEJ: the transition maps the unobservable directions at the first estimate onto
+    those at the propagated state exactly (Phi N_k = N_k+1), although an update has moved
+    the estimate since; the plain sampled Jacobian at the updated estimate does not."""
+    sim = Sim(duration=1.0, seed=2)
+    init = sim.true_initial_state()
+    results = {}
+    for fej in (True, False):
+        state = State(t=0.0, R=init.R_W_B.copy(), p=init.p_W_B.copy(), v=init.v_W_B.copy(),
+                      bg=init.bias_gyro.copy(), ba=init.bias_accel.copy(), P=np.eye(15) * 1e-4)
+        # an update after propagation moved the estimate off its first estimate
+        state.R = state.R @ so3_exp([0.01, -0.02, 0.015])
+        state.p = state.p + [0.03, -0.01, 0.02]
+        state.v = state.v + [0.05, 0.02, -0.04]
+        N_k = _unobservable(state.R_fej, state.p_fej, state.v_fej)
+        (R, p, v), Phi, _ = Propagator(sim.calib.imu, fej=fej).frame_transition(
+            state, sim.imu_between(-1.0, 0.1), 0.05)
+        results[fej] = np.abs(Phi @ N_k - _unobservable(R, p, v)).max()
+    assert results[True] < 1e-9, results
+    assert results[False] > 1e-3, results
+
+
+def test_first_estimate_jacobians_keep_the_filter_consistent_over_30_s():
+    """Pose NEES over 30 s of the simulated walk (1 px white noise, believed exactly):
+    with FEJ it averages chi2(6)'s mean and stays inside the 95 % bounds."""
+    sim = Sim(duration=30.0, seed=1, n_landmarks=9000)
+    _, nees, *_ = run_sim(sim, MsckfConfig(pixel_noise=PIXEL_SIGMA, fej=True))
+    lo, hi = chi2.ppf(0.025, 6), chi2.ppf(0.975, 6)
+    inside = np.mean((nees[20:] >= lo) & (nees[20:] <= hi))
+    assert inside >= 0.95, inside
+    assert 4.0 < nees[20:].mean() < 8.0, nees[20:].mean()

@@ -51,6 +51,11 @@ class MsckfConfig:
         zupt_max_flow: median feature motion below which the image counts as still [px].
         zupt_velocity_sigma: [m/s] noise of the zero-velocity measurement.
 
+    Consistency:
+        fej: first-estimate Jacobians in propagation and update (OpenVINS ``do_fej``),
+            so the unobservable yaw and position gain no information and the covariance
+            stays consistent over long runs.
+
     Compute:
         blas_threads: BLAS threads while the filter steps (the matrices are small: more
             threads only add synchronisation; one core is the benchmark's setting).
@@ -77,6 +82,7 @@ class MsckfConfig:
     zupt: bool = True
     zupt_max_flow: float = 0.3
     zupt_velocity_sigma: float = 0.005
+    fej: bool = True
     blas_threads: int = 1
     tracker: TrackerConfig = field(default_factory=TrackerConfig)
     initializer: InitializerConfig = field(default_factory=InitializerConfig)

@@ -34,7 +34,7 @@ class Msckf:
 
     #: Behaviour version: bumped whenever a change moves the numbers this estimator
     #: produces (``bench/sections.py`` records it; the staleness test compares).
-    version = "2"
+    version = "3"
 
     def __init__(self, config: MsckfConfig | None = None, **overrides: Any) -> None:
         if config is not None and overrides:
@@ -55,12 +55,13 @@ class Msckf:
         self._offset = float(calibration.time_offset)
         self.tracker = StereoTracker(calibration, c.tracker)
         self.initializer = Initializer(calibration, c.initializer)
-        self.propagator = Propagator(calibration.imu)
+        self.propagator = Propagator(calibration.imu, fej=c.fej)
         self.updater = FeatureUpdater(
             [inv_T(cam.T_B_C) for cam in cams],
             [c.pixel_noise / cam.intrinsics[0] for cam in cams],
             chi2_multiplier=c.chi2_multiplier, max_reprojection_error=c.max_reprojection_error,
             min_depth=c.min_depth, max_depth=c.max_depth, iterations=c.triangulation_iterations,
+            fej=c.fej,
         )
         self.features = FeatureDatabase()
         self.state: State | None = None

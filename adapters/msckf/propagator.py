@@ -18,6 +18,19 @@ and the discrete noise ``Q = int Phi G Qc G^T Phi^T`` to first order, from the
 continuous-time noise densities of the (believed) :class:`~vio_gym.calibration.ImuCalibration`.
 The products of all intervals between two frames are applied to the whole covariance
 (IMU block and its cross terms with the clones) in one ``filterpy.kalman.predict``.
+
+First-estimate Jacobians (OpenVINS's FEJ, written for this local error): the attitude
+blocks of the frame-to-frame transition are replaced by their closed form in the state
+difference, evaluated at the IMU state's first estimate ``(R_fej, p_fej, v_fej)`` (before
+the last update) and the newly propagated ``(R', p', v')``::
+
+    Phi_tt = R'^T R_fej
+    Phi_vt = -[v' - v_fej - g T]x R_fej
+    Phi_pt = -[p' - p_fej - v_fej T - g T^2/2]x R_fej
+
+With these the yaw and position directions of the error state at the first estimate map
+exactly onto those at the propagated state, so propagation adds no information about
+them (the bias blocks, outside those directions, stay the sampled products).
 """
 
 from __future__ import annotations
@@ -27,7 +40,7 @@ from filterpy.kalman import predict
 from vio_gym_adapters.msckf.state import BA, BG, IMU_DIM, POS, THETA, VEL, State
 
 from vio_gym.calibration import ImuCalibration
-from vio_gym.geometry import right_jacobian_so3, skew, so3_exp
+from vio_gym.geometry import GRAVITY_W, right_jacobian_so3, skew, so3_exp
 from vio_gym.imu import ImuState, integrate_states
 
 
@@ -54,10 +67,12 @@ class Propagator:
     Args:
         imu: believed IMU noise model (continuous-time densities).
         method: integration scheme of the mean (:data:`vio_gym.imu.METHODS`).
+        fej: first-estimate Jacobians (module docstring); False: the sampled products.
     """
 
-    def __init__(self, imu: ImuCalibration, method: str = "rk4") -> None:
+    def __init__(self, imu: ImuCalibration, method: str = "rk4", fej: bool = True) -> None:
         self.method = method
+        self.fej = fej
         self.Qc = np.diag(
             [imu.gyro_noise_density**2] * 3
             + [imu.accel_noise_density**2] * 3
@@ -69,12 +84,7 @@ class Propagator:
         """Move ``state`` (mean and covariance) to ``t_end`` using the IMU ``rows``."""
         if t_end <= state.t + 1e-9:
             return
-        chunk = imu_chunk(rows, state.t, t_end)
-        start = ImuState(state.t, state.R, state.p, state.v)
-        _, Rs, ps, vs = integrate_states(
-            start, chunk, bias_gyro=state.bg, bias_accel=state.ba, method=self.method
-        )
-        Phi, Qd = self.transition(chunk, Rs, state.bg, state.ba)
+        (R, p, v), Phi, Qd = self.frame_transition(state, rows, t_end)
         n = state.dim
         F = np.eye(n)
         F[:IMU_DIM, :IMU_DIM] = Phi
@@ -82,7 +92,25 @@ class Propagator:
         Q[:IMU_DIM, :IMU_DIM] = Qd
         _, state.P = predict(np.zeros(n), state.P, F, Q)
         state.symmetrize()
-        state.R, state.p, state.v, state.t = Rs[-1], ps[-1], vs[-1], float(t_end)
+        state.R, state.p, state.v, state.t = R, p, v, float(t_end)
+        state.set_fej()
+
+    def frame_transition(self, state: State, rows: np.ndarray, t_end: float):
+        """The propagated mean ``(R, p, v)`` at ``t_end``, the IMU error-state transition
+        ``Phi`` (15x15, first-estimate attitude blocks when ``fej``) and noise ``Qd``."""
+        chunk = imu_chunk(rows, state.t, t_end)
+        start = ImuState(state.t, state.R, state.p, state.v)
+        _, Rs, ps, vs = integrate_states(
+            start, chunk, bias_gyro=state.bg, bias_accel=state.ba, method=self.method
+        )
+        Phi, Qd = self.transition(chunk, Rs, state.bg, state.ba)
+        if self.fej:
+            T = float(t_end - state.t)
+            Rf, pf, vf = state.R_fej, state.p_fej, state.v_fej
+            Phi[THETA, THETA] = Rs[-1].T @ Rf
+            Phi[VEL, THETA] = -skew(vs[-1] - vf - GRAVITY_W * T) @ Rf
+            Phi[POS, THETA] = -skew(ps[-1] - pf - vf * T - 0.5 * GRAVITY_W * T * T) @ Rf
+        return (Rs[-1], ps[-1], vs[-1]), Phi, Qd
 
     def transition(
         self, chunk: np.ndarray, Rs: np.ndarray, bg: np.ndarray, ba: np.ndarray

@@ -6,6 +6,13 @@ Error state (OpenVINS order, right/local rotation perturbation ``R = R_hat Exp(d
 
 ``R`` is R_WB (body = IMU to world), ``p`` = p_WB, ``v`` in W. A clone is the body pose at
 a camera time; clone ``i``'s error occupies columns ``15 + 6 i`` .. ``15 + 6 i + 6``.
+
+First-estimate Jacobians (OpenVINS ``do_fej``): the IMU state keeps ``R_fej, p_fej,
+v_fej``, its estimate as propagated to the current time before any update there, and
+each clone keeps the pose it had when it was cloned. The propagator and the feature
+updater linearise at these, so the linearised system keeps the four directions a VIO
+cannot observe (global position, yaw) unobservable: no spurious information enters
+them, and the covariance stays consistent over long runs.
 """
 
 from __future__ import annotations
@@ -23,12 +30,21 @@ THETA, POS, VEL, BG, BA = slice(0, 3), slice(3, 6), slice(6, 9), slice(9, 12), s
 
 @dataclass
 class Clone:
-    """Body pose at camera frame ``frame`` (time ``t``, IMU clock)."""
+    """Body pose at camera frame ``frame`` (time ``t``, IMU clock); ``R_fej, p_fej`` the
+    pose when cloned (its first estimate)."""
 
     frame: int
     t: float
     R: np.ndarray
     p: np.ndarray
+    R_fej: np.ndarray | None = None
+    p_fej: np.ndarray | None = None
+
+    def __post_init__(self) -> None:
+        if self.R_fej is None:
+            self.R_fej = self.R.copy()
+        if self.p_fej is None:
+            self.p_fej = self.p.copy()
 
 
 @dataclass
@@ -43,6 +59,16 @@ class State:
     ba: np.ndarray
     P: np.ndarray
     clones: list[Clone] = field(default_factory=list)
+    R_fej: np.ndarray | None = None
+    p_fej: np.ndarray | None = None
+    v_fej: np.ndarray | None = None
+
+    def __post_init__(self) -> None:
+        self.set_fej()
+
+    def set_fej(self) -> None:
+        """The current IMU estimate becomes the first estimate (after a propagation)."""
+        self.R_fej, self.p_fej, self.v_fej = self.R.copy(), self.p.copy(), self.v.copy()
 
     @property
     def dim(self) -> int:

@@ -6,7 +6,8 @@ normalised coordinates, believed noise ``pixel_noise / fx_k``)::
     P_B = R_i^T (p_f - p_i),   P_C = R_CkB P_B + p_CkB,   z = pi(P_C) + n
     dz/dtheta_i = dpi R_CkB [P_B]x,   dz/dp_i = -dpi R_CkB R_i^T,   dz/dp_f = dpi R_CkB R_i^T
 
-The stacked, whitened residual ``r = H_x dx + H_f dp_f + n`` is multiplied by the left
+The Jacobians are evaluated at each clone's first estimate (FEJ, :mod:`.state`); the
+residual at the current estimate. The stacked, whitened residual ``r = H_x dx + H_f dp_f + n`` is multiplied by the left
 nullspace ``N`` of ``H_f`` (``N^T H_f = 0``), which removes the feature from the problem
 (Mourikis & Roumeliotis 2007). Each feature passes a chi-square test of
 ``r_o^T (H_o P H_o^T + I)^-1 r_o`` against the 95 % quantile of its dimension (times
@@ -58,6 +59,7 @@ class FeatureUpdater:
     Args:
         T_C_B: per camera, the IMU-to-camera transform (inverse of the believed T_B_C).
         sigma: per camera, measurement noise in normalised units (pixel_noise / fx).
+        fej: linearise at the clones' first estimates (:mod:`.state`).
     """
 
     def __init__(
@@ -70,6 +72,7 @@ class FeatureUpdater:
         min_depth: float = 0.2,
         max_depth: float = 60.0,
         iterations: int = 4,
+        fej: bool = True,
     ) -> None:
         self.R_CB = np.array([T[:3, :3] for T in T_C_B])
         self.p_CB = np.array([T[:3, 3] for T in T_C_B])
@@ -77,6 +80,7 @@ class FeatureUpdater:
         self.chi2_multiplier = chi2_multiplier
         self.max_rms = max_reprojection_error * float(np.max(self.sigma))  # px -> normalised
         self.min_depth, self.max_depth, self.iterations = min_depth, max_depth, iterations
+        self.fej = fej
         self._chi2 = chi2.ppf(0.95, np.arange(1, 500))
 
     def update(self, state: State, tracks: list[FeatureTrack]) -> UpdateReport:
@@ -102,11 +106,17 @@ class FeatureUpdater:
         report.n_triangulated = int(tri.valid.sum())
         feat = np.repeat(np.arange(len(tracks)), counts)
         p_f = tri.p_W[feat]
-        P_B = np.einsum("kij,kj->ki", R_BW, p_f - p_WB)
-        P_C = np.einsum("kij,kj->ki", R_CB, P_B) + p_CB
+        P_C = _in_camera(p_f, R_BW, p_WB, R_CB, p_CB)
         Z = P_C[:, 2]
         Zs = np.where(np.abs(Z) < 1e-6, 1e-6, Z)
         r = (z - P_C[:, :2] / Zs[:, None]) / self.sigma[cam][:, None]
+        if self.fej:
+            # Jacobians at the clones' first estimates (the residual stays at the current one)
+            R_BW = np.swapaxes(np.array([c.R_fej for c in state.clones])[ci], 1, 2)
+            p_WB = np.array([c.p_fej for c in state.clones])[ci]
+            P_C = _in_camera(p_f, R_BW, p_WB, R_CB, p_CB)
+            Zs = np.where(np.abs(P_C[:, 2]) < 1e-6, 1e-6, P_C[:, 2])
+        P_B = np.einsum("kij,kj->ki", R_BW, p_f - p_WB)
         Jpi = np.zeros((len(z), 2, 3))
         Jpi[:, 0, 0] = 1.0 / Zs
         Jpi[:, 1, 1] = 1.0 / Zs
@@ -162,6 +172,12 @@ class FeatureUpdater:
         state.correct(dx)
         _diagnose(report, H, state.P)
         return report
+
+
+def _in_camera(p_f, R_BW, p_WB, R_CB, p_CB) -> np.ndarray:
+    """World points (K,3) in the observing cameras of clones ``(R_BW, p_WB)``."""
+    P_B = np.einsum("kij,kj->ki", R_BW, p_f - p_WB)
+    return np.einsum("kij,kj->ki", R_CB, P_B) + p_CB
 
 
 def _diagnose(report: UpdateReport, H: np.ndarray, P_post: np.ndarray) -> None:
