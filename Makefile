@@ -1,6 +1,9 @@
 # The two commands of the README:
 #   make demo   - install into .venv, run the demo sweep on the synthetic tunnel, write the report
 #   make test   - install into .venv (with the test extra) and run the test suite
+# and for maintainers:
+#   make bench  - run every bench/bench_*.py; each rewrites its own section of bench/RESULTS.md
+#                 (an hour or more on two cores: the estimator benches play 60 s episodes)
 VENV ?= .venv
 PY := $(VENV)/bin/python
 OUT ?= results/demo
@@ -23,4 +26,10 @@ test: $(VENV)/.installed
 test-fast: $(VENV)/.installed
 	$(PY) -m pytest -q -n 2 -m "not slow"
 
-.PHONY: install demo test test-fast
+# one at a time: each bench times process CPU time and must not compete with another
+BENCHES := geometry metrics wrappers env synthetic data frontend initialization msckf \
+	sliding_window orbslam3 sweep search
+bench: $(VENV)/.installed
+	@for b in $(BENCHES); do echo "== bench/bench_$$b.py"; $(PY) bench/bench_$$b.py || exit 1; done
+
+.PHONY: install demo test test-fast bench

@@ -14,7 +14,8 @@ then, in the same process and on the same bag:
 Each measurement is the best of ``--repeat`` runs (the machine is shared: the best run
 is the least disturbed). Rates are stereo frames per second.
 
-Usage: /work/venv/bin/python bench/bench_data.py [--frames 200] [--repeat 3]
+Usage: ``python bench/bench_data.py [--frames 200] [--repeat 5] [--dry-run]``; writes the
+``data`` section of ``bench/RESULTS.md``.
 """
 
 from __future__ import annotations
@@ -28,6 +29,9 @@ import time
 from pathlib import Path
 
 import numpy as np
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from sections import bench_arguments, publish, table  # noqa: E402
 
 
 def _clock() -> float:
@@ -139,7 +143,9 @@ def main() -> int:
     ap.add_argument("--frames", type=int, default=200)
     ap.add_argument("--repeat", type=int, default=5)
     ap.add_argument("--wall", action="store_true", help="wall-clock time instead of process CPU time")
+    bench_arguments(ap)
     args = ap.parse_args()
+    load0 = os.getloadavg()[0]
     global WALL
     WALL = args.wall
     from vio_gym.data.export import export_bag
@@ -148,8 +154,6 @@ def main() -> int:
     os.environ["VIO_GYM_CACHE"] = str(work / "cache")
     try:
         seq = make_sequence(args.frames)
-        print(f"load average: {os.getloadavg()[0]:.2f} on {os.cpu_count()} cores; "
-              f"clock: {'wall' if WALL else 'process CPU'}; {args.frames} stereo frames 720x540, best of {args.repeat}")
         print(f"{'bag':<22} {'bare fps':>9} {'source fps':>11} {'ratio':>6} {'stream fps':>11} "
               f"{'ratio':>6} {'cache fps':>10} {'cache/bag':>10}")
         rows = []
@@ -169,9 +173,30 @@ def main() -> int:
             print(f"{label:<22} {bare:>9.0f} {src:>11.0f} {src / bare:>6.2f} {stream:>11.0f} "
                   f"{stream / bare:>6.2f} {cache:>10.0f} {cache / src:>10.1f}")
             shutil.rmtree(path, ignore_errors=True) if path.is_dir() else path.unlink()
-        print(f"load average after: {os.getloadavg()[0]:.2f}")
-        ok = all(r[2] / r[1] >= 0.8 and r[4] / r[2] >= 10 for r in rows)
-        print("targets (source >= 0.8x bare, cache >= 10x bag source):", "met" if ok else "NOT met")
+        missed = [r[0] for r in rows if not (r[2] / r[1] >= 0.8 and r[4] / r[2] >= 10)]
+        ok = not missed
+        table_rows = [[label, f"{bare:,.0f}", f"{src:,.0f}", f"**{src / bare:.2f}**", f"{stream / bare:.2f}",
+                       f"{cache:,.0f}", f"**{cache / src:.0f}x**"] for label, bare, src, stream, cache in rows]
+        body = f"""## Data: bag source and frame cache (`bench/bench_data.py`)
+
+A CERBERUS-like recording ({args.frames} stereo pairs 720x540 mono8 at 20 Hz, IMU at
+200 Hz, topics `/alphasense_driver_ros/{{cam0,cam1,imu}}`) written by rosbags as ROS 1
+plain, ROS 1 lz4, ROS 2 MCAP and ROS 1 with png `CompressedImage`s; in the same process,
+on the same bag (page cache warm), the jobs take turns round by round and each keeps its
+best of {args.repeat}; {"wall clock" if WALL else "process CPU time"}, load average
+{load0:.1f} at the start. **bare** (baseline): `AnyReader` + `deserialize` of every
+camera and IMU message, image buffers reshaped (png: `cv2.imdecode`); **source**:
+`BagSequence(path)` with a cold cache, then every frame read; **stream**:
+`BagSequence(path, cache=False)` + `iter_images()`; **cache**: a second
+`BagSequence(path)` (warm) reading every frame and copying it. Rates are stereo frames
+per second.
+
+{table(["bag", "bare", "source", "source / bare", "stream / bare", "cache", "cache / source"], table_rows)}
+
+Targets: bag source >= 0.8x the bare loop and cache reads >= 10x the bag source:
+**{"met on every bag" if ok else "not met on " + ", ".join(missed)}**.
+"""
+        publish("data", body, args, script=__file__, synthetic=False)
         return 0
     finally:
         shutil.rmtree(work, ignore_errors=True)

@@ -1,6 +1,7 @@
 """Stepping overhead of VioEnv: a full episode vs iterating the same cached frames directly.
 
-Run: ``/work/venv/bin/python bench/bench_env.py [--duration 20] [--repeat 5]``
+Run: ``python bench/bench_env.py [--duration 20] [--repeat 9] [--dry-run]``; writes the
+``env`` section of ``bench/RESULTS.md``.
 
 The frames of a synthetic tunnel are rendered into the frame cache first (once; the cache
 root is ``VIO_GYM_CACHE`` or ``~/.cache/vio_gym``), then each variant plays every frame:
@@ -33,6 +34,9 @@ import sys
 import time
 
 import numpy as np
+
+sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
+from sections import bench_arguments, publish, table  # noqa: E402
 
 from vio_gym.data import open_sequence
 from vio_gym.env import VioEnv
@@ -137,18 +141,16 @@ def _small_copy(seq):
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--duration", type=float, default=20.0, help="seconds of tunnel (20 Hz frames)")
-    ap.add_argument("--repeat", type=int, default=5)
+    ap.add_argument("--repeat", type=int, default=9)
+    bench_arguments(ap)
     args = ap.parse_args()
+    load0 = os.getloadavg()[0]
 
     seq = open_sequence("synthetic/tunnel", duration=args.duration)
-    t = time.perf_counter()
     for i in range(len(seq)):
         seq.images(i)
-    warm = time.perf_counter() - t
     n = len(seq)
     h, w = seq.calibration.cameras[0].height, seq.calibration.cameras[0].width
-    print(f"synthetic/tunnel {args.duration:g} s: {n} frames {w}x{h} stereo, "
-          f"cache filled/checked in {warm:.1f} s; load average {os.getloadavg()[0]:.1f}")
 
     nothing = Estimate.not_initialized().to_action()
     pose = Estimate(np.eye(4)).to_action()
@@ -156,24 +158,23 @@ def main() -> int:
     # frame times and builds the spaces, a per-sequence cost, not a per-step one
     env = VioEnv(seq, init_timeout=math.inf)
     variants = {
-        "views": lambda: iterate_views(seq),
-        "owned": lambda: iterate_owned(seq),
-        "env, do-nothing": lambda: env_episode(env, nothing),
-        "env, constant pose": lambda: env_episode(env, pose),
+        "views (lower bound)": lambda: iterate_views(seq),
+        "owned (baseline)": lambda: iterate_owned(seq),
+        "env, do-nothing agent": lambda: env_episode(env, nothing),
+        "env, constant OK pose": lambda: env_episode(env, pose),
         "run_episode, do-nothing": lambda: runner_episode(env),
     }
     best, whole = _best(variants, args.repeat)
-    base = best["owned"]
-    print(f"\n{'variant':26s} {'us/frame':>9s} {'vs owned':>9s}   (best whole run: ms, vs env)")
+    base = best["owned (baseline)"]
+    rows = []
     for name, v in best.items():
-        rel = f"{100 * (v / base - 1):+8.1f}%" if name != "run_episode, do-nothing" else "      n/a"
-        us = f"{1e6 * v / n:9.1f}" if name != "run_episode, do-nothing" else "      n/a"
-        print(f"{name:26s} {us} {rel}   ({1e3 * whole[name]:7.1f} ms, "
-              f"{100 * (whole[name] / whole['env, do-nothing'] - 1):+.0f}%)")
-    overhead = best["env, do-nothing"] / base - 1
-    print(f"\nenv overhead (do-nothing agent) vs owned frames: {100 * overhead:+.1f}% "
-          f"(target <= 5%): {'met' if overhead <= 0.05 else 'NOT met'}; "
-          f"load average {os.getloadavg()[0]:.1f}")
+        if name == "run_episode, do-nothing":
+            rows.append([name, "-", "-", f"{1e3 * whole[name]:.0f} ms "
+                         f"({100 * (whole[name] / whole['env, do-nothing agent'] - 1):+.0f} % over the bare env)"])
+        else:
+            rows.append([name, f"{1e6 * v / n:.1f}", "-" if name.startswith("owned") else f"{100 * (v / base - 1):+.1f} %",
+                         f"{1e3 * whole[name]:.0f} ms"])
+    overhead = best["env, do-nothing agent"] / base - 1
 
     # The same episode on 32x24 frames isolates the environment's own per-step cost
     # (copies become negligible): env minus owned, in microseconds per step.
@@ -185,11 +186,30 @@ def main() -> int:
         "env, constant pose": lambda: env_episode(small_env, pose),
     }, args.repeat)
     per_step = {k: 1e6 * (v - b_small["owned"]) / n for k, v in b_small.items() if k != "owned"}
-    frame_cost = 1e6 * base / n
-    for k, v in per_step.items():
-        print(f"own cost per step, {k:20s}: {v:6.1f} us = {100 * v / frame_cost:4.1f}% of the "
-              f"{frame_cost:.0f} us it takes to hand over one {w}x{h} stereo frame")
     seq.close()
+    body = f"""## Environment (`bench/bench_env.py`)
+
+A full episode of `VioEnv` on `synthetic/tunnel` ({args.duration:g} s, {n} frames, {w}x{h}
+stereo, 200 Hz IMU, all frames already in the frame cache) against iterating the same
+cached frames directly, in the same process (wall clock, load average {load0:.1f} at the
+start). `views` = `seq.images(i)` + `seq.imu_between` (read-only cache views);
+`owned` = the same plus a copy of both images into arrays the consumer owns, the least
+work that hands an agent its frame (the environment never returns a buffer it keeps):
+**the baseline**; `env, do-nothing` = `reset` + every `step` with an agent answering
+NOT_INITIALIZED (`init_timeout=inf`); `env, constant OK pose` adds action parsing,
+per-step scoring and the failure rule; `run_episode` is the do-nothing agent through the
+episode runner. Each frame is timed on its own and the best time of each frame over
+{args.repeat} interleaved runs is summed; "whole run" is the best whole-episode time.
+
+{table(["variant", "us / frame", "vs owned", "best whole run"], rows)}
+
+Target "a full episode with a do-nothing agent costs <= 5 % more than iterating the same
+cached frames": **{"met" if overhead <= 0.05 else "not met"}** ({100 * overhead:+.1f} %).
+The same episode on 32x24 frames isolates the environment's own cost per step:
+{per_step["env, do-nothing"]:+.1f} us with the do-nothing agent and
+{per_step["env, constant pose"]:+.1f} us with an OK pose.
+"""
+    publish("env", body, args, script=__file__)
     return 0
 
 

@@ -1,6 +1,7 @@
 """Per-step cost of an estimate: ``Estimate(T)`` + ``to_action()`` for one 4x4 pose.
 
-Run: ``/work/venv/bin/python bench/bench_geometry.py [--repeat 7] [--number 2000]``
+Run: ``python bench/bench_geometry.py [--repeat 7] [--number 2000] [--dry-run]``; writes the
+``geometry`` section of ``bench/RESULTS.md``.
 
 Baseline (measured in the same run): the numpy / scipy formulation the fast paths replaced
 -- ``np.allclose`` rigidity test and ``Rotation.from_matrix(...).as_quat()``. Variants are
@@ -11,6 +12,7 @@ preemption on a loaded machine does not decide the comparison.
 from __future__ import annotations
 
 import argparse
+import os
 import sys
 import timeit
 from pathlib import Path
@@ -19,7 +21,9 @@ import numpy as np
 from scipy.spatial.transform import Rotation
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))
+sys.path.insert(0, str(Path(__file__).resolve().parent))
 from _geometry_reference import is_rigid_numpy, quaternion_scipy  # noqa: E402
+from sections import bench_arguments, publish, table  # noqa: E402
 
 from vio_gym.estimator import Estimate  # noqa: E402
 from vio_gym.geometry import is_rigid, make_T, pq_from_T  # noqa: E402
@@ -40,26 +44,35 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--repeat", type=int, default=7)
     ap.add_argument("--number", type=int, default=2000)
+    bench_arguments(ap)
     args = ap.parse_args()
+    load0 = os.getloadavg()[0]
     T = make_T(Rotation.from_rotvec([0.3, -0.2, 0.9]).as_matrix(), [1.0, 2.0, 3.0])
     np.testing.assert_allclose(step_now(T), step_baseline(T), atol=1e-14)
     cases = {
-        "is_rigid: np.allclose (baseline)": lambda: is_rigid_numpy(T, 1e-4),
-        "is_rigid: plain floats": lambda: is_rigid(T, 1e-4),
-        "quaternion: scipy (baseline)": lambda: quaternion_scipy(T),
-        "quaternion: pq_from_T fast path": lambda: pq_from_T(T),
-        "Estimate + to_action: before (baseline)": lambda: step_baseline(T),
-        "Estimate + to_action: now": lambda: step_now(T),
+        "`is_rigid(T, 1e-4)`": (lambda: is_rigid_numpy(T, 1e-4), lambda: is_rigid(T, 1e-4)),
+        "quaternion of `T`": (lambda: quaternion_scipy(T), lambda: pq_from_T(T)),
+        "`Estimate(T)` + `to_action()`": (lambda: step_baseline(T), lambda: step_now(T)),
     }
-    best = {k: float("inf") for k in cases}
+    best = {(k, i): float("inf") for k in cases for i in (0, 1)}
     for _ in range(args.repeat):
-        for name, fn in cases.items():
-            best[name] = min(best[name], timeit.timeit(fn, number=args.number) / args.number * 1e6)
-    names = list(cases)
-    for i in range(0, len(names), 2):
-        base, new = names[i], names[i + 1]
-        print(f"{base:45s} {best[base]:8.2f} us")
-        print(f"{new:45s} {best[new]:8.2f} us   ({best[base] / best[new]:.1f}x faster)")
+        for name, fns in cases.items():
+            for i, fn in enumerate(fns):
+                best[name, i] = min(best[name, i], timeit.timeit(fn, number=args.number) / args.number * 1e6)
+    rows = [[name, f"{best[name, 0]:.1f} us", f"{best[name, 1]:.1f} us", f"{best[name, 0] / best[name, 1]:.0f}x"]
+            for name in cases]
+    body = f"""## Per-step estimate cost (`bench/bench_geometry.py`)
+
+`Estimate(T)` + `to_action()` for one 4x4 pose (what every environment step with an OK
+estimate pays), against the numpy/scipy formulation it replaced, measured in the same run
+(`np.allclose` rigidity test, `Rotation.from_matrix(...).as_quat()`); variants
+interleaved, best of {args.repeat} x {args.number} calls (load average {load0:.1f} at the
+start). The fast paths are plain-float code for a single 4x4 in `vio_gym/geometry.py`;
+`tests/test_core_types.py` compares both with the old formulation.
+
+{table(["", "baseline", "now", "speed-up"], rows)}
+"""
+    publish("geometry", body, args, script=__file__, synthetic=False)
 
 
 if __name__ == "__main__":

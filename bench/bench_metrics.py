@@ -6,7 +6,8 @@ positions, quaternions) and build their own trajectory objects inside the timed 
 a second row starts from TUM files on disk. Each timing is the best of ``--repeat`` runs.
 The numbers of both are compared (they must agree to 1e-9 relative).
 
-Run: /work/venv/bin/python bench/bench_metrics.py [--n 20000] [--repeat 5]
+Run: ``python bench/bench_metrics.py [--n 20000] [--repeat 5] [--dry-run]``; writes the
+``metrics`` section of ``bench/RESULTS.md``.
 """
 
 from __future__ import annotations
@@ -22,7 +23,9 @@ from pathlib import Path
 import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))
+sys.path.insert(0, str(Path(__file__).resolve().parent))
 from _metrics_trajectories import perturbed_estimate, smooth_trajectory  # noqa: E402
+from sections import bench_arguments, publish, table  # noqa: E402
 
 from vio_gym.metrics import ate  # noqa: E402
 from vio_gym.trajectory import Trajectory  # noqa: E402
@@ -75,26 +78,23 @@ def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--n", type=int, default=20000)
     ap.add_argument("--repeat", type=int, default=5)
+    bench_arguments(ap)
     args = ap.parse_args()
 
     import evo
     from evo.tools import file_interface
 
+    load0 = os.getloadavg()[0]
     gt = smooth_trajectory(args.n, rate=200.0, seed=0, jitter=0.1)
     est = perturbed_estimate(gt, 0, time_jitter=0.002)
     arrs = ((np.array(gt.t), gt.positions, gt.quaternions),
             (np.array(est.t), est.positions, est.quaternions))
-    print(f"poses: gt {len(gt)}, est {len(est)}; evo {evo.__version__}; "
-          f"load average {os.getloadavg()[0]:.2f} on {os.cpu_count()} cores")
 
     t_ours, r_ours = best_of(lambda: ours_from_arrays(arrs), args.repeat)
     t_evo, r_evo = best_of(lambda: evo_from_arrays(arrs), max(1, args.repeat // 2))
     for a, b, name in zip(r_ours, r_evo, ("trans rmse", "rot rmse", "pairs")):
         rel = abs(a - b) / max(abs(b), 1e-300)
         assert rel < 1e-9, f"{name}: ours {a!r} evo {b!r}"
-    print(f"arrays -> ATE   vio_gym {t_ours * 1e3:8.1f} ms   evo {t_evo * 1e3:8.1f} ms   "
-          f"x{t_evo / t_ours:6.1f}   (trans rmse {r_ours[0]:.6f} m, rot rmse "
-          f"{r_ours[1]:.6f} deg, {r_ours[2]} pairs, equal to evo to 1e-9)")
 
     from vio_gym.metrics import associate, fit_alignment
     from vio_gym.metrics.ate import rotation_errors_deg
@@ -104,8 +104,6 @@ def main() -> int:
     t_al, al = best_of(lambda: fit_alignment(pe, pr, "se3"), args.repeat)
     Ta = al.apply(est.T[i_e])
     t_rot, _ = best_of(lambda: rotation_errors_deg(Ta[:, :3, :3], gt.T[i_r, :3, :3]), args.repeat)
-    print(f"vio_gym stages: associate {t_as * 1e3:.1f} ms, SE(3) fit {t_al * 1e3:.2f} ms, "
-          f"rotation errors {t_rot * 1e3:.1f} ms")
 
     with tempfile.TemporaryDirectory() as d:
         fg, fe = Path(d) / "gt.txt", Path(d) / "est.txt"
@@ -123,8 +121,29 @@ def main() -> int:
         tf_ours, rf_ours = best_of(ours_files, args.repeat)
         tf_evo, rf_evo = best_of(evo_files, max(1, args.repeat // 2))
         assert abs(rf_ours[0] - rf_evo[0]) <= 1e-9 * rf_evo[0]
-        print(f"files  -> ATE   vio_gym {tf_ours * 1e3:8.1f} ms   evo {tf_evo * 1e3:8.1f} ms   "
-              f"x{tf_evo / tf_ours:6.1f}")
+
+    rows = [["in-memory arrays", f"{t_ours * 1e3:.1f} ms", f"{t_evo * 1e3:,.0f} ms", f"{t_evo / t_ours:.0f}x"],
+            ["TUM files", f"{tf_ours * 1e3:.1f} ms", f"{tf_evo * 1e3:,.0f} ms", f"{tf_evo / tf_ours:.0f}x"]]
+    speedup = min(t_evo / t_ours, tf_evo / tf_ours)
+    body = f"""## Metrics (`bench/bench_metrics.py`)
+
+Association (max_diff 0.01 s) + SE(3) Umeyama alignment + translation and rotation ATE
+(all statistics) on a {len(gt):,}-pose ground truth at 200 Hz against a noisy,
+time-jittered estimate in another world frame ({len(est):,} poses after dropouts),
+vio_gym vs evo {evo.__version__} in the same process; best of {args.repeat} (vio_gym) /
+{max(1, args.repeat // 2)} (evo) runs, wall time (load average {load0:.1f} at the start).
+Both start from the same arrays (stamps, positions, quaternions) and build their own
+trajectory objects inside the timed region; the second row starts from the two TUM files.
+The script asserts that both give the same RMSEs and pair count to 1e-9 relative (here
+{r_ours[0]:.6f} m, {r_ours[1]:.6f} deg, {r_ours[2]:,} pairs).
+
+{table(["input -> ATE (trans + rot)", "vio_gym", "evo", "speed-up"], rows)}
+
+vio_gym stages: association {t_as * 1e3:.1f} ms, SE(3) fit {t_al * 1e3:.2f} ms, rotation
+errors {t_rot * 1e3:.1f} ms; the rest is building the trajectories (quaternion -> matrix).
+Target >= 20x: **{"met" if speedup >= 20 else "not met"}** ({speedup:.0f}x at worst).
+"""
+    publish("metrics", body, args, script=__file__, synthetic=False)
     return 0
 
 

@@ -5,9 +5,9 @@ believed focal length x 1.05 (FocalLengthError). Baselines measured in the same 
 IMU dead reckoning from the true initial state (accuracy floor of "no vision") and the
 nominal ORB-SLAM3 run itself (the error ratio of the focal-length run).
 
-    /work/venv/bin/python bench/bench_orbslam3.py [--duration 60] [--vocabulary PATH]
+    python bench/bench_orbslam3.py [--duration 60] [--vocabulary PATH] [--dry-run]
 
-Prints a JSON record and a Markdown table for bench/RESULTS.md.
+Writes the ``orbslam3`` section of ``bench/RESULTS.md`` (and prints a JSON record).
 """
 
 from __future__ import annotations
@@ -16,7 +16,12 @@ import argparse
 import json
 import os
 import platform
+import sys
 import time
+from pathlib import Path
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from sections import bench_arguments, publish, table  # noqa: E402
 
 
 def episode(estimator_name: str, duration: float, perturbations: list, **config):
@@ -55,7 +60,9 @@ def main() -> int:
     ap.add_argument("--duration", type=float, default=60.0)
     ap.add_argument("--vocabulary", default=None)
     ap.add_argument("--out", default=None, help="write the JSON record here")
+    bench_arguments(ap)
     args = ap.parse_args()
+    load0 = os.getloadavg()[0]
     from vio_gym.vocabulary import resolve_vocabulary
 
     t0 = time.perf_counter()
@@ -80,12 +87,37 @@ def main() -> int:
     if args.out:
         with open(args.out, "w") as fh:
             fh.write(text)
-    print("\n| run | final ATE (m) | % of path | online ATE (m) | coverage | agent fps | episode fps |")
-    print("|---|---|---|---|---|---|---|")
-    for name, r in runs.items():
-        print(f"| {name} | {r['final_ate_m']:.4f} | {r['final_ate_pct_of_path']:.3f} | {r['online_ate_m']:.4f} "
-              f"| {r['coverage']:.3f} | {r['agent_fps'] or float('nan'):.1f} | {r['episode_fps']:.1f} |")
-    print(f"\nfocal x1.05 / nominal final ATE = {record['focal_error_ratio']:.1f}")
+    labels = {"dead_reckoning": "dead reckoning (baseline)", "orbslam3_nominal": "ORB-SLAM3 nominal",
+              "orbslam3_focal_1.05": "ORB-SLAM3, focal x 1.05"}
+    rows = []
+    for key, r in runs.items():
+        events = "-" if "map_events" not in r else (", ".join(f"{t:.2f} s" for t in r["map_events"]) or "none")
+        rows.append([labels[key], f"{1e3 * r['final_ate_m']:.1f} mm", f"{r['final_ate_pct_of_path']:.3f} %",
+                     f"{1e3 * r['online_ate_m']:.1f} mm", f"{r['coverage']:.3f}",
+                     f"{r['agent_fps'] or float('nan'):.1f}", events,
+                     f"failed: {r['failure']}" if r["failed"] else "ok"])
+    nominal_pct = runs["orbslam3_nominal"]["final_ate_pct_of_path"]
+    ratio = record["focal_error_ratio"]
+    path = runs["orbslam3_nominal"]["path_length_m"]
+    body = f"""## ORB-SLAM3 (`bench/bench_orbslam3.py`)
+
+ORB-SLAM3 stereo-inertial (pyorbslam3) through `VioEnv` + `run_episode`, as a sweep runs
+it: its worker process, settings from the believed calibration, vio_gym's own vocabulary
+(`{Path(str(voc)).name}`, resolved in {voc_s:.1f} s). Tunnel preset, seed 0, 720x540 at
+20 Hz, {args.duration:g} s ({path:.2f} m). Baselines in the same run: IMU dead
+reckoning from the true initial state and the nominal ORB-SLAM3 run (the reference of the
+focal-length ratio). Final ATE = SE(3)-aligned RMSE of the trajectory ORB-SLAM3 saves
+after shutdown; online ATE = the live poses after world-jump segmentation; agent fps =
+frames / time in `estimator.step` (worker round trip included, wall clock; load average
+{load0:.1f} at the start). ORB-SLAM3 is not deterministic (its threads race), so
+repeated runs differ.
+
+{table(["run", "final ATE", "% of path", "online ATE", "coverage", "agent fps", "map changes", "outcome"], rows)}
+
+Focal x 1.05 / nominal final ATE = **{ratio:.1f}x** (target > 5x: **{"met" if ratio > 5 else "not met"}**);
+nominal <= 0.1 % of the path: **{"met" if nominal_pct <= 0.1 else "not met"}** ({nominal_pct:.3f} %).
+"""
+    publish("orbslam3", body, args, script=__file__, estimators=["orbslam3", "dead_reckoning"])
     return 0
 
 

@@ -1,45 +1,58 @@
-"""Benchmark of the sliding-window optimiser on the synthetic tunnel: accuracy and speed.
+"""Benchmark of the sliding-window optimiser on the synthetic tunnel: accuracy and time per frame.
 
 Per seed, episodes through ``VioEnv`` + ``run_episode`` of
 
-- ``sliding_window`` at nominal calibration, and with belief errors focal x 1.05 and
-  R_IC 2 deg (``FocalLengthError``, ``ExtrinsicRotationError`` wrappers);
-- with ``--occlusion``, a 30 % textured occlusion at d = 5 for ``sliding_window`` and
-  ``msckf`` (the paper's comparison of the two paradigms);
-- in the same run, the baseline ``dead_reckoning`` (IMU only, started from the true
-  state: what the camera adds).
+- ``sliding_window`` with its defaults (the window solve spread over frames: 2 LM
+  iterations on the keyframe's frame, 2 on each following frame, the marginalisation on
+  the next frame);
+- the same estimator solving each keyframe's window in full on the keyframe's own frame
+  (``keyframe_iterations`` = the whole budget, every IMU re-integration at once): the
+  baseline of the real-time change, measured in the same run;
+- ``dead_reckoning`` (IMU only, from the true state: what the camera adds);
+- with ``--perturbed``, belief errors focal x 1.05 and R_IC 2 deg.
 
 Reported: online ATE RMSE (SE(3)-aligned, m and % of the ground-truth path), final
-(keyframe) trajectory ATE, coverage, and frames per second of ``estimator.step`` in
-process CPU time (``time.process_time``: one core, BLAS runs one thread inside the
-estimator) and in wall time, split into front-end (tracker) and back-end time.
-Frames are rendered into the cache before timing.
+(keyframe) trajectory ATE, coverage, and the time of every ``estimator.step`` in process
+CPU time (``time.process_time``: one core, BLAS runs one thread inside the estimator):
+mean frames per second, 99th percentile and maximum frame time, share of frames above
+50 ms (a 20 Hz camera's budget). Frames are rendered into the cache before timing.
 
-Usage: ``/work/venv/bin/python bench/bench_sliding_window.py --duration 60 --seeds 0 1 2``
+Usage: ``python bench/bench_sliding_window.py --duration 60 --seeds 0 1 2 [--dry-run]``;
+writes the ``sliding_window`` section of ``bench/RESULTS.md``.
 """
 
 from __future__ import annotations
 
 import argparse
 import json
+import os
+import sys
 import time
+from pathlib import Path
 
 import numpy as np
 from vio_gym_adapters.baselines import DeadReckoning
-from vio_gym_adapters.sliding_window import SlidingWindow
+from vio_gym_adapters.sliding_window import SlidingWindow, SlidingWindowConfig
 
-from vio_gym.env import VioEnv
-from vio_gym.run.episode import run_episode
-from vio_gym.wrappers import ExtrinsicRotationError, FocalLengthError, Occlusion
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from sections import bench_arguments, publish, table  # noqa: E402
+
+from vio_gym.env import VioEnv  # noqa: E402
+from vio_gym.run.episode import run_episode  # noqa: E402
+from vio_gym.wrappers import ExtrinsicRotationError, FocalLengthError  # noqa: E402
+
+#: frames at the start excluded from the frame-time statistics: the initialiser's window
+#: (its one moving alignment) and the bootstrap, a one-off start-up cost
+WARMUP_FRAMES = 30
 
 
 class Timed:
-    """Wraps an estimator: CPU and wall time of each step (and of its front-end)."""
+    """Wraps an estimator: process CPU time of every step (and of its front-end)."""
 
     def __init__(self, inner):
         self.inner = inner
-        self.cpu = self.wall = self.frontend_cpu = 0.0
-        self.steps = 0
+        self.step_cpu: list[float] = []
+        self.frontend_cpu = 0.0
 
     def reset(self, calibration, seed=None):
         self.inner.reset(calibration, seed)
@@ -61,11 +74,9 @@ class Timed:
             fn(*a, **k)
 
     def step(self, obs):
-        c, w = time.process_time(), time.perf_counter()
+        c = time.process_time()
         e = self.inner.step(obs)
-        self.cpu += time.process_time() - c
-        self.wall += time.perf_counter() - w
-        self.steps += 1
+        self.step_cpu.append(time.process_time() - c)
         return e
 
     def close(self):
@@ -84,47 +95,42 @@ def episode(env, estimator, seed: int, path: float) -> dict:
     timed = Timed(estimator)
     res = run_episode(env, timed, seed=seed)
     m = res.metrics
-    n = max(timed.steps, 1)
+    ms = 1e3 * np.array(timed.step_cpu)
+    steady = ms[WARMUP_FRAMES:] if len(ms) > WARMUP_FRAMES else ms
     return {
         "ate_rmse_m": m["ate_rmse"],
         "ate_percent_path": 100.0 * m["ate_rmse"] / path,
         "final_ate_rmse_m": m["final_ate_rmse"],
         "coverage": m["coverage"],
-        "penalised_rmse_m": m["penalised_rmse"],
         "failed": bool(m["failed"]),
         "failure_reason": m.get("failure_reason"),
-        "fps_cpu": timed.steps / max(timed.cpu, 1e-9),
-        "fps_wall": timed.steps / max(timed.wall, 1e-9),
-        "frontend_ms_cpu": 1e3 * timed.frontend_cpu / n,
-        "backend_ms_cpu": 1e3 * (timed.cpu - timed.frontend_cpu) / n,
+        "fps_cpu": len(ms) / max(ms.sum() / 1e3, 1e-9),
+        "p99_ms": float(np.percentile(steady, 99)),
+        "max_ms": float(steady.max()),
+        "over_50ms": float(np.mean(steady > 50.0)),
+        "frontend_ms": 1e3 * timed.frontend_cpu / max(len(ms), 1),
         "exception": res.exception,
     }
 
 
-def run(duration: float, seed: int, perturbed: bool, occlusion: bool = False) -> dict:
+def run(duration: float, seed: int, perturbed: bool) -> dict:
     options = {"seed": seed, "duration": duration}
     env = VioEnv("synthetic/tunnel", sequence_options=options)
     seq = env.unwrapped.sequence
     for i in range(len(seq)):  # render into the frame cache first: not part of the timing
         seq.images(i)
     path = seq.ground_truth.path_length()
+    whole = SlidingWindowConfig().window_solver.max_iterations
     out = {"seed": seed, "duration": duration, "path_m": path}
     out["sliding_window"] = episode(env, SlidingWindow(), seed, path)
+    out["whole_solve"] = episode(env, SlidingWindow(keyframe_iterations=whole, repropagations_per_frame=10**6),
+                                 seed, path)
     out["dead_reckoning"] = episode(env, DeadReckoning(init="truth"), seed, path)
     if perturbed:
         focal = FocalLengthError(VioEnv("synthetic/tunnel", sequence_options=options), scale=1.05)
         out["focal_1.05"] = episode(focal, SlidingWindow(), seed, path)
         rot = ExtrinsicRotationError(VioEnv("synthetic/tunnel", sequence_options=options), angle=2.0, axis="seed")
         out["R_IC_2deg"] = episode(rot, SlidingWindow(), seed, path)
-    if occlusion:
-        from vio_gym_adapters.msckf import Msckf
-
-        def occluded():
-            return Occlusion(VioEnv("synthetic/tunnel", sequence_options=options), rate=0.3, dynamics=5.0)
-
-        out["occlusion_30_d5"] = episode(occluded(), SlidingWindow(), seed, path)
-        out["msckf"] = episode(env, Msckf(), seed, path)
-        out["msckf_occlusion_30_d5"] = episode(occluded(), Msckf(), seed, path)
     env.close()
     return out
 
@@ -133,35 +139,68 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--duration", type=float, default=60.0)
     ap.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2])
-    ap.add_argument("--no-perturbed", action="store_true", help="skip the focal / R_IC runs")
-    ap.add_argument("--occlusion", action="store_true",
-                    help="also 30 %% textured occlusion at d = 5, for sliding_window and msckf")
+    ap.add_argument("--perturbed", action="store_true", help="also the focal / R_IC belief errors")
     ap.add_argument("--json", default=None, help="also write the rows to this file")
+    bench_arguments(ap)
     args = ap.parse_args()
+    load0 = os.getloadavg()[0]
     rows = []
     for seed in args.seeds:
-        r = run(args.duration, seed, not args.no_perturbed, args.occlusion)
+        r = run(args.duration, seed, args.perturbed)
         rows.append(r)
-        s, d = r["sliding_window"], r["dead_reckoning"]
-        line = (
-            f"seed {seed}: path {r['path_m']:.1f} m | sliding_window ATE {s['ate_rmse_m']:.4f} m "
-            f"({s['ate_percent_path']:.3f} %), final {s['final_ate_rmse_m']:.4f} m, coverage "
-            f"{s['coverage']:.3f}, {s['fps_cpu']:.1f} fps CPU (front-end {s['frontend_ms_cpu']:.1f} ms + "
-            f"back-end {s['backend_ms_cpu']:.1f} ms) / {s['fps_wall']:.1f} fps wall"
-            f" | dead reckoning ATE {d['ate_rmse_m']:.3f} m"
-        )
-        for key in ("focal_1.05", "R_IC_2deg", "occlusion_30_d5", "msckf", "msckf_occlusion_30_d5"):
-            if key in r:
-                q = r[key]
-                line += (f" | {key} ATE {q['ate_rmse_m']:.4f} m ({q['ate_percent_path']:.3f} %), coverage "
-                         f"{q['coverage']:.2f}, penalised {q['penalised_rmse_m']:.3f} m"
-                         + (f", failed ({q['failure_reason']})" if q["failed"] else ""))
-        print(line, flush=True)
-    ates = np.array([r["sliding_window"]["ate_percent_path"] for r in rows])
-    print(f"mean ATE {ates.mean():.3f} % of path, max {ates.max():.3f} %")
+        s, w = r["sliding_window"], r["whole_solve"]
+        print(f"seed {seed}: ATE {s['ate_rmse_m']:.4f} m ({s['ate_percent_path']:.3f} %), {s['fps_cpu']:.1f} fps, "
+              f"p99 {s['p99_ms']:.1f} ms | whole solve: ATE {w['ate_rmse_m']:.4f} m, {w['fps_cpu']:.1f} fps, "
+              f"p99 {w['p99_ms']:.1f} ms", flush=True)
     if args.json:
         with open(args.json, "w") as fh:
             json.dump(rows, fh, indent=1)
+    labels = {"sliding_window": "sliding_window (defaults)", "whole_solve": "whole solve on the keyframe (baseline)",
+              "dead_reckoning": "dead_reckoning", "focal_1.05": "focal x 1.05 (belief)", "R_IC_2deg": "R_IC 2 deg (belief)"}
+    table_rows = []
+    for r in rows:
+        for key, label in labels.items():
+            if key not in r:
+                continue
+            q = r[key]
+            timing = ["-"] * 4 if key == "dead_reckoning" else [
+                f"{q['fps_cpu']:.1f}", f"{q['p99_ms']:.1f} ms", f"{q['max_ms']:.0f} ms", f"{100 * q['over_50ms']:.1f} %"]
+            table_rows.append([r["seed"], label, f"{q['ate_rmse_m']:.4f} m", f"{q['ate_percent_path']:.3f} %",
+                               f"{q['final_ate_rmse_m']:.4f} m", f"{q['coverage']:.2f}"] + timing
+                              + [("failed: " + str(q["failure_reason"])) if q["failed"] else "ok"])
+    sw = [r["sliding_window"] for r in rows]
+    base = [r["whole_solve"] for r in rows]
+    fps_min = min(q["fps_cpu"] for q in sw)
+    p99_max = max(q["p99_ms"] for q in sw)
+    ate_now = np.mean([q["ate_percent_path"] for q in sw])
+    ate_base = np.mean([q["ate_percent_path"] for q in base])
+    c = SlidingWindowConfig()
+    body = f"""## Sliding-window optimiser (`bench/bench_sliding_window.py`)
+
+Defaults of `SlidingWindowConfig` (window {c.window_size} keyframes, a keyframe every
+{c.keyframe_min_interval:g}-{c.keyframe_max_interval:g} s by parallax {c.keyframe_parallax:g} px / tracked
+landmarks < {c.keyframe_min_tracked}, Huber {c.huber:g} sigma at {c.pixel_sigma:g} px,
+{c.window_solver.max_iterations} LM iterations per window solve ({c.keyframe_iterations} on the keyframe's
+frame, {c.followup_iterations} on each following one), {c.tracking_iterations} per motion-only frame
+solve, IMU-prediction gate {c.prediction_gate:g} sigma), nominal calibration, default synthetic tunnel ({args.duration:g} s), one episode
+per seed through `VioEnv` + `run_episode`; frames rendered into the cache before timing.
+Baselines in the same run: the same estimator solving each keyframe's window in full on
+the keyframe's own frame (the scheduling before the real-time change), and
+`dead_reckoning` from the true state. ATE: online trajectory, SE(3)-aligned; "final" is
+the keyframe trajectory from `final_trajectory()`. Frame times are process CPU time of
+`estimator.step` (one core), p99 / max / share over 50 ms without the first
+{WARMUP_FRAMES} frames (the initialiser's window and bootstrap); load average
+{load0:.1f} at the start.
+
+{table(["seed", "run", "online ATE", "% of path", "final ATE", "coverage", "fps (CPU, mean)", "p99 frame", "max frame", "frames > 50 ms", "outcome"], table_rows, "llrrrrrrrrl")}
+
+- Mean >= 40 frames/s CPU on every seed: **{"met" if fps_min >= 40 else "not met"}** (lowest {fps_min:.1f}).
+- p99 frame time <= 50 ms on every seed: **{"met" if p99_max <= 50 else "not met"}** (highest {p99_max:.1f} ms).
+- ATE not worse than the whole-solve scheduling: mean {ate_now:.3f} % of path against
+  {ate_base:.3f} % (**{"met" if ate_now <= ate_base * 1.05 else "not met"}**, 5 % allowance for the
+  estimator's run-to-run spread).
+"""
+    publish("sliding_window", body, args, script=__file__, estimators=["sliding_window", "dead_reckoning"])
 
 
 if __name__ == "__main__":

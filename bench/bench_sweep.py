@@ -12,7 +12,8 @@ Measured in one process, against a baseline from the same run:
 - the fixed cost per run of isolation: fork from the server vs a fresh interpreter,
   on a run that does almost nothing.
 
-Usage: ``/work/venv/bin/python bench/bench_sweep.py [--runs N] [--duration S] [--estimator E]``
+Usage: ``python bench/bench_sweep.py [--runs N] [--duration S] [--estimator E] [--dry-run]``;
+writes the ``sweep`` section of ``bench/RESULTS.md``.
 """
 
 from __future__ import annotations
@@ -24,6 +25,9 @@ import sys
 import tempfile
 import time
 from pathlib import Path
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from sections import bench_arguments, publish, table  # noqa: E402
 
 
 def bench_scenario(n: int, duration: float, estimator: str):
@@ -92,6 +96,7 @@ def main() -> int:
     ap.add_argument("--duration", type=float, default=4.0)
     ap.add_argument("--estimator", default="msckf")
     ap.add_argument("--rounds", type=int, default=2, help="interleaved repetitions (best is kept)")
+    bench_arguments(ap)
     args = ap.parse_args()
 
     from vio_gym.sweep import RunSpec, execute_run, run_isolated
@@ -153,23 +158,31 @@ def main() -> int:
     dask_over = results["dask x2"][0] / results["process x2"][0] - 1
     iso_over = results["process x1"][0] / results["baseline (in-process loop)"][0] - 1
     (sp, wp), (sd, wd) = steady["process"], steady["dask"]
-    print()
-    print(f"best of {args.rounds} interleaved rounds")
-    print("| configuration | wall (s) | runs/hour |")
-    print("|---|---:|---:|")
-    for k, (w, _) in results.items():
-        print(f"| {k} | {w:.1f} | {rate[k]:.0f} |")
-    print()
-    print(f"scaling efficiency 1 -> 2 workers: {eff:.0%}")
-    print(f"process pool (1 worker) vs in-process loop: {iso_over:+.0%}")
-    print(f"Dask overhead vs process pool (2 workers), whole sweep incl. cluster start: {dask_over:+.0%}")
-    print(f"steady state (executors up and warm), 2 workers: process {wp:.1f} s, dask {wd:.1f} s "
-          f"-> Dask overhead {wd / wp - 1:+.0%}; one-time start: process {sp:.1f} s, dask {sd:.1f} s "
-          "(includes 4 tiny warm-up runs)")
-    print("fixed cost per run (median of 5, a 0.5 s gt_replay run):")
-    for k, v in cost.items():
-        print(f"  {k}: {v:.2f} s")
-    print(f"load average: {load0[0]:.1f} at start, {load1[0]:.1f} at end")
+    rows = [[k, f"{w:.1f}", f"{rate[k]:,.0f}"] for k, (w, _) in results.items()]
+    cost_rows = [[k, f"{v:.2f} s"] for k, v in cost.items()]
+    body = f"""## Sweeps (`bench/bench_sweep.py`)
+
+{n} `{args.estimator}` runs (focal-length beliefs around 1) on a {args.duration:g} s
+synthetic tunnel, frames cached. Baseline: the same runs executed one after another in
+the bench process (`execute_run`: no isolation, no store). Every configuration runs the
+real path: scenario -> runs in child processes (forked from a preloaded server) ->
+atomic records + SQLite index. The configurations are interleaved over {args.rounds}
+rounds and the best wall time of each is kept; load average {load0[0]:.1f} at the start,
+{load1[0]:.1f} at the end.
+
+{table(["configuration", "wall (s)", "runs/hour"], rows)}
+
+- Scaling 1 -> 2 workers: {eff:.0%} efficiency (target >= 80 %: **{"met" if eff >= 0.8 else "not met"}**).
+- Isolation (process pool with 1 worker vs the in-process loop): {iso_over:+.0%}.
+- Dask vs process pool, 2 workers, whole sweep including the cluster start:
+  {dask_over:+.0%} (target <= 10 %: **{"met" if dask_over <= 0.10 else "not met"}**). With
+  both executors up and warm the runs took {wp:.1f} s (pool) vs {wd:.1f} s (Dask),
+  {wd / wp - 1:+.0%}; one-time start {sp:.1f} s (pool) vs {sd:.1f} s (Dask).
+- Fixed cost per run, median of 5 on a 0.5 s ground-truth-replay run:
+
+{table(["isolation", "per run"], cost_rows)}
+"""
+    publish("sweep", body, args, script=__file__, estimators=[args.estimator, "gt_replay"])
     return 0
 
 

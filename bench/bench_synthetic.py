@@ -1,6 +1,7 @@
 """Benchmark of the synthetic tunnel: rendering speed and frame-cache reads.
 
-Run: ``/work/venv/bin/python bench/bench_synthetic.py [--frames 40] [--wall]``
+Run: ``python bench/bench_synthetic.py [--frames 40] [--wall] [--dry-run]``; writes the
+``synthetic`` section of ``bench/RESULTS.md``.
 
 Measured on one core (OpenCV limited to one thread), as process CPU time by default
 (``--wall`` for wall clock), on 720x540 stereo pairs of ``synthetic/tunnel`` (seed 0):
@@ -16,11 +17,16 @@ from __future__ import annotations
 
 import argparse
 import os
+import sys
 import tempfile
 import time
+from pathlib import Path
 
 import cv2
 import numpy as np
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from sections import bench_arguments, publish, table  # noqa: E402
 
 
 def _timer(wall: bool):
@@ -32,7 +38,9 @@ def main() -> int:
     ap.add_argument("--frames", type=int, default=40)
     ap.add_argument("--preset", default="tunnel")
     ap.add_argument("--wall", action="store_true", help="time wall clock instead of CPU time")
+    bench_arguments(ap)
     args = ap.parse_args()
+    load0 = os.getloadavg()[0]
     cv2.setNumThreads(1)
     clock = _timer(args.wall)
     with tempfile.TemporaryDirectory() as cache_dir:
@@ -68,16 +76,29 @@ def main() -> int:
         read = clock() - t
         assert reader._renderers is None
         n = len(idx)
-        print(f"preset {args.preset}, {n} stereo pairs 720x540, clock "
-              f"{'wall' if args.wall else 'process CPU'}, load {os.getloadavg()[0]:.1f}")
-        print(f"renderer setup (rays, atlas): {setup * 1e3:.0f} ms")
-        print(f"render fast : {fast / n * 1e3:7.1f} ms/pair  {n / fast:7.1f} pairs/s")
-        print(f"render exact: {exact / n * 1e3:7.1f} ms/pair  {n / exact:7.1f} pairs/s  "
-              f"(fast is {exact / fast:.1f}x)")
-        print(f"cache read  : {read / n * 1e3:7.3f} ms/pair  {n / read:7.0f} pairs/s  "
-              f"({fast / read:.0f}x faster than rendering)")
         fracs = [r.last_exact_fraction for r in renderers]
-        print(f"pixels recomputed exactly at edges (last frame): {np.mean(fracs) * 100:.1f} %")
+    clock_name = "wall clock" if args.wall else "process CPU time"
+    rows = [[f"{args.preset}, {clock_name}", f"{fast / n * 1e3:.1f} ms/pair = **{n / fast:.1f} pairs/s**",
+             f"{exact / n * 1e3:.1f} ms ({n / exact:.1f}/s)", f"{read / n * 1e3:.3f} ms/pair",
+             f"**{fast / read:.0f}x**"]]
+    body = f"""## Synthetic tunnel (`bench/bench_synthetic.py`)
+
+{n} stereo pairs 720x540 of `synthetic/{args.preset}` (seed 0) spread over the 60 s
+sequence, on one core (`cv2.setNumThreads(1)`), sensor noise on; {clock_name}, load
+average {load0:.1f} at the start. Baselines in the same run: (a) the reference renderer
+that computes every pixel from its own ray (`Renderer.render(..., exact=True)`), (b)
+rendering vs reading the same frames back from the frame cache through a fresh sequence
+object (which builds no renderer), copying each pair.
+
+{table(["preset, clock", "render (production)", "render exact (baseline)", "cache read", "read vs render"], rows)}
+
+Targets: >= 10 stereo pairs/s on one core (aim 20): **{"met" if n / fast >= 10 else "not met"}**;
+cache read >= 10x faster than rendering: **{"met" if fast / read >= 10 else "not met"}**. The
+production path recomputed {np.mean(fracs) * 100:.1f} % of the pixels of the last frame
+exactly (edges, joints, duct silhouette, occlusions, image border). One-time cost per
+process: camera ray grids and the rock atlas, {setup:.1f} s here.
+"""
+    publish("synthetic", body, args, script=__file__)
     return 0
 
 

@@ -8,16 +8,24 @@
    wrapper, each at a paper-like level; the overhead is the extra time per step.
    Each wrapper alone is timed as well.
 
-Run: /work/venv/bin/python bench/bench_wrappers.py [--duration 5] [--repeats 3]
+Run: ``python bench/bench_wrappers.py [--duration 5] [--repeats 7] [--dry-run]``; writes the
+``wrappers`` section of ``bench/RESULTS.md``. Times are process CPU time (``--wall`` for
+wall clock): on a machine shared with other jobs CPU time measures the work, wall time
+the queue.
 """
 
 from __future__ import annotations
 
 import argparse
 import os
+import sys
 import time
+from pathlib import Path
 
 import numpy as np
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from sections import bench_arguments, publish, table  # noqa: E402
 
 #: CPU time of this process (all its threads): on a machine shared with other jobs it
 #: measures the work done, where wall time measures the queue (``--wall`` switches).
@@ -139,22 +147,58 @@ def bench_stack(duration: float, repeats: int) -> tuple[float, list[tuple[str, f
 def main() -> None:
     ap = argparse.ArgumentParser()
     ap.add_argument("--duration", type=float, default=5.0)
-    ap.add_argument("--repeats", type=int, default=3)
+    ap.add_argument("--repeats", type=int, default=7)
     ap.add_argument("--wall", action="store_true", help="time wall clock instead of process CPU")
+    bench_arguments(ap)
     args = ap.parse_args()
     global CLOCK
     if args.wall:
         CLOCK = time.perf_counter
-    print(f"clock: {'wall (perf_counter)' if args.wall else 'process CPU time (process_time)'}")
-    print(f"load average: {os.getloadavg()[0]:.2f} (2 cores)")
-    print("\n1. Occlusion per 720x540 stereo pair (best of repeats, 200 frames each)")
-    for name, ms, ratio in bench_occlusion(args.repeats):
-        print(f"  {name:42s} {ms:7.3f} ms   x{ratio:6.1f} of a pair copy")
+    clock = "wall clock" if args.wall else "process CPU time"
+    load0 = os.getloadavg()[0]
+    occ = bench_occlusion(args.repeats)
     base, rows = bench_stack(args.duration, args.repeats)
-    print(f"\n2. Environment step, synthetic tunnel {args.duration:g} s, 720x540 stereo")
-    print(f"  {'unwrapped VioEnv (baseline)':42s} {base * 1e3:7.3f} ms")
-    for name, ms, overhead in rows:
-        print(f"  {name[:60]:60s} {ms:7.3f} ms   overhead {overhead * 100:+7.1f} % (median of pairs)")
+    copy_ms = occ[0][1]
+    by_style: dict[str, list[str]] = {}
+    for name, ms, _ in occ[1:]:
+        style = name.split()[1]
+        by_style.setdefault(style, []).append(f"{ms:.3f} ms")
+    occ_rows = [[style] + cells for style, cells in by_style.items()]
+    worst_occ = max(ms for _, ms, _ in occ[1:])
+    stack = dict((name, (ms, ov)) for name, ms, ov in rows)
+    all_ms, all_ov = stack["all measurement wrappers stacked"]
+    step_rows = [["nothing (baseline)", f"{base * 1e3:.3f} ms", "-"]]
+    step_rows += [[name, f"{ms:.3f} ms", f"{ov * 100:+.0f} %"] for name, ms, ov in rows]
+    tenth_us, copy_us = base * 1e6 * 0.1, copy_ms * 1e3
+    why = (f"Against this baseline 10 % is {tenth_us:.0f} us per step, "
+           + ("less" if tenth_us < copy_us else "more")
+           + f" than one copy of a stereo pair ({copy_us:.0f} us), which every wrapper that "
+           "changes pixels has to make; the per-pixel stressors (ImageNoise, MotionBlur) "
+           "dominate the stack.")
+    body = f"""## Wrappers (`bench/bench_wrappers.py`)
+
+{clock.capitalize()}, load average {load0:.1f} at the start.
+
+1. Occlusion compositing per 720x540 stereo pair (both cameras; best of {args.repeats} x
+   200 frames), against copying the pair (the least any wrapper that changes pixels must
+   do, since source buffers are never written): the copy took {copy_ms:.3f} ms.
+
+{table(["style", "3.35 %", "30 %", "60 %", "90 %"], occ_rows)}
+
+Target <= 1 ms per stereo frame: **{"met" if worst_occ <= 1.0 else "not met"}** (worst
+{worst_occ:.3f} ms).
+
+2. Stepping `vio_gym/SyntheticTunnel-v0` ({args.duration:g} s, 720x540 stereo, 200 Hz
+   IMU, frames from the warm frame cache, ground-truth actions precomputed), unwrapped vs
+   wrapped, interleaved episode by episode; overhead = median of the {args.repeats} paired
+   ratios:
+
+{table(["wrapped in", "per step", "overhead"], step_rows)}
+
+Target "all measurement wrappers stacked <= 10 % over the unwrapped env": **{"met" if all_ov <= 0.10 else "not met"}**
+({all_ov * 100:+.0f} %). {why}
+"""
+    publish("wrappers", body, args, script=__file__)
 
 
 if __name__ == "__main__":

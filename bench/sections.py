@@ -128,6 +128,30 @@ def render_section(name: str, body: str, prov: dict) -> str:
     )
 
 
+def table(header: list[str], rows: list[list[object]], align: str | None = None) -> str:
+    """A Markdown table; ``align`` one of ``l``/``r`` per column (default: first left, rest right)."""
+    align = align or "l" + "r" * (len(header) - 1)
+    rule = ["---:" if a == "r" else "---" for a in align]
+    lines = ["| " + " | ".join(header) + " |", "|" + "|".join(rule) + "|"]
+    lines += ["| " + " | ".join(str(c) for c in row) + " |" for row in rows]
+    return "\n".join(lines)
+
+
+def bench_arguments(parser) -> None:
+    """The options every bench shares: ``--dry-run`` prints the section without writing it."""
+    parser.add_argument("--dry-run", action="store_true",
+                        help="print the section instead of writing it into bench/RESULTS.md")
+
+
+def publish(name: str, body: str, args, *, script: str, estimators: Iterable[str] = (),
+            synthetic: bool = True) -> None:
+    """Print the section and, unless ``--dry-run``, write it (:func:`write_section`)."""
+    print(body)
+    if not getattr(args, "dry_run", False):
+        out = write_section(name, body, script=script, estimators=estimators, synthetic=synthetic)
+        print(f"\nwrote section {name!r} of {out}")
+
+
 def read_sections(path: str | os.PathLike[str] = RESULTS) -> dict[str, Section]:
     """Every generated section of a results file, by name."""
     text = Path(path).read_text(encoding="utf-8")

@@ -178,10 +178,10 @@ def test_a_hung_worker_is_killed_at_the_timeout(small_vocabulary, tmp_path):
 def test_tunnel_final_ate_within_0_1_percent_and_focal_error_grows_it_fivefold():
     """The issue's acceptance numbers on the tunnel preset at full resolution (30 s, 23 m).
 
-    On the 60 s default the rock atlas no longer repeats (no false loops any more), and
-    bench/bench_orbslam3.py meets 0.1 % there (0.06-0.09 %, frames read from the cache),
-    but this test at 60 s, rendering while ORB-SLAM3 runs, gave 0.11-0.12 % twice: too
-    close to the bound, so the accuracy claim is checked on 30 s (bench/RESULTS.md).
+    On the 60 s default ``bench/bench_orbslam3.py`` (frames read from the cache) measures
+    the same claim (its section of bench/RESULTS.md); a test at 60 s, rendering while
+    ORB-SLAM3 runs, came out just above the bound twice: too close for a test, so the
+    accuracy claim is checked here on 30 s.
     """
     from vio_gym.data import open_sequence
 

@@ -11,6 +11,7 @@
 
 from __future__ import annotations
 
+import gymnasium as gym
 import numpy as np
 import pytest
 from rolled_rig import RolledCam1
@@ -18,6 +19,7 @@ from rolled_rig import RolledCam1
 from vio_gym.env import VioEnv
 from vio_gym.estimator import Status
 from vio_gym.estimators import make_estimator
+from vio_gym.geometry import make_T, so3_exp
 from vio_gym.run.episode import run_episode
 from vio_gym.wrappers import perturb
 
@@ -41,21 +43,44 @@ def test_rolled_cam1_on_real_euroc_tracks_like_the_unrolled_rig(shared_data, nam
     assert rolled["ate_rmse"] <= 1.2 * nominal["ate_rmse"], (rolled["ate_rmse"], nominal["ate_rmse"])
 
 
+class _Nudged(gym.Wrapper):
+    """The same rig to numerical precision: cam1's believed extrinsic turned by ``eps`` rad."""
+
+    def __init__(self, env, eps: float) -> None:
+        super().__init__(env)
+        self.eps = eps
+
+    def reset(self, **kwargs):
+        obs, info = self.env.reset(**kwargs)
+        info = dict(info)
+        cal = info["calibration"]
+        cam = cal.cameras[1]
+        info["calibration"] = cal.with_camera(1, cam.replace(T_B_C=cam.T_B_C @ make_T(so3_exp([self.eps, 0, 0]), np.zeros(3))))
+        return obs, info
+
+
 @pytest.mark.slow
 @pytest.mark.parametrize("name", REFERENCE + ("orbslam3",))
 def test_rolled_cam1_on_20_s_of_tunnel_tracks_like_the_unrolled_rig(name):
+    """20 s of tunnel, cam1 turned 180 deg. The unrolled reference is the mean ATE of three
+    runs that are the same to numerical precision (the believed extrinsic as is and turned
+    by +-1e-9 rad): over 20 s both reference estimators are chaotic at that level (measured:
+    sliding_window 14.2 / 22.1 / 18.5 mm, msckf 15.4 / 20.8 / 18.8 mm; the rolled runs
+    15.8 and 14.1 mm), so one run alone is not a reference. ORB-SLAM3 is not deterministic
+    (threads): its three reference runs differ anyway; its final trajectory is scored."""
     if name == "orbslam3":
         pytest.importorskip("pyorbslam3")
+    key = "final_ate_rmse" if name == "orbslam3" else "ate_rmse"
     options = {"seed": 0, "duration": 20.0}
-    results = {}
-    for rolled in (False, True):
-        env = VioEnv("synthetic/tunnel", sequence_options=options)
-        if rolled:
-            env = RolledCam1(env)
-        res = run_episode(env, make_estimator(name), seed=0)
-        assert not res.failed, (rolled, res.failure)
-        results[rolled] = res.metrics["final_ate_rmse" if name == "orbslam3" else "ate_rmse"]
-    assert results[True] <= 1.2 * results[False], results
+
+    def ate_of(wrap) -> float:
+        res = run_episode(wrap(VioEnv("synthetic/tunnel", sequence_options=options)), make_estimator(name), seed=0)
+        assert not res.failed, res.failure
+        return res.metrics[key]
+
+    reference = [ate_of(lambda e, eps=eps: _Nudged(e, eps)) for eps in (0.0, 1e-9, -1e-9)]
+    rolled = ate_of(RolledCam1)
+    assert rolled <= 1.2 * np.mean(reference), (rolled, reference)
 
 
 def _occluded_tunnel(duration: float):

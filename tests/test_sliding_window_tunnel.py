@@ -48,10 +48,10 @@ def test_tunnel_online_ate_below_half_a_percent_of_path(seed):
 def test_tunnel_focal_error_increases_the_error():
     """focal x 1.05 scales every bearing and the stereo depth: a clear increase even on 8 s.
 
-    R_IC 2 deg is checked at feature level (test_sliding_window_estimator) and at 60 s in
-    bench/RESULTS.md (1.8x): on 8-20 s tunnel runs the accelerometer bias absorbs most of
-    the tilt and the increase (~0.01 m) is within the spread between renderings, so a
-    test of it here would be a coin toss.
+    R_IC 2 deg is checked at feature level (test_sliding_window_estimator, with the VIO
+    gauge alignment) and at 60 s by ``bench/bench_sliding_window.py --perturbed``: on 8-20 s
+    tunnel runs the accelerometer bias absorbs most of the tilt and the increase is within
+    the spread between renderings, so a test of it here would be a coin toss.
     """
     opts = {"seed": 0, "duration": DURATION}
     nominal = _episode(VioEnv("synthetic/tunnel", sequence_options=opts)).metrics["ate_rmse"]

@@ -2,7 +2,7 @@
 
 Each writer takes the calibration the agent is to believe (what belief wrappers hand
 out), writes that system's own files into a folder and returns ``{role: path}``. Key names
-are the ones the systems read (see NOTES.md's dialect table):
+are the ones the systems read (their own configuration parsers):
 
 - ``openvins``: ``kalibr_imucam_chain.yaml`` (``camN.T_imu_cam``, ``intrinsics``,
   ``distortion_model``, ``distortion_coeffs``, ``resolution``), ``kalibr_imu_chain.yaml``

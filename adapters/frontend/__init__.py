@@ -5,11 +5,17 @@ OpenVINS ``ov_core/track`` / S-MSCKF ``image_processor`` line:
 
 1. temporal tracking on the left camera by pyramidal KLT (optionally seeded with the
    rotation predicted from the gyroscope),
-2. outlier rejection by a RANSAC fundamental matrix on the undistorted points,
-3. left-right matching by KLT across the stereo pair, accepted only when the match lies
-   on the epipolar line of the *believed* stereo extrinsic (so a calibration error in the
-   belief rejects matches the way it would on a real rig),
-4. new corners (Shi-Tomasi) spread by a grid, away from existing tracks.
+2. outlier rejection by RANSAC on the temporal epipolar geometry (two-point with the gyro
+   rotation, else a fundamental matrix); the tracks of a second rigid motion as large as
+   a fifth of all tracks are kept too (an object moving with the camera can outnumber
+   the scene: the estimators, which have the IMU, tell the two apart),
+3. left-right matching by KLT across the stereo pair, through cam1's image re-rendered in
+   cam0's orientation and intrinsics (:mod:`.rectification`: any rotation between the
+   cameras, e.g. the Alphasense Core's second camera mounted upside down), accepted only
+   when the match lies on the epipolar line of the *believed* stereo extrinsic (so a
+   calibration error in the belief rejects matches the way it would on a real rig),
+4. new corners (FAST, as OpenVINS, or Shi-Tomasi) spread by a grid, away from existing
+   tracks.
 
 Every coordinate handed out is also undistorted with the believed
 :meth:`~vio_gym.calibration.CameraCalibration.undistort_points`.

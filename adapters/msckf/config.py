@@ -23,11 +23,11 @@ class MsckfConfig:
 
     Measurement model:
         pixel_noise: believed standard deviation of a feature measurement [px]; divided by
-            each camera's focal length from the calibration. KLT errors are ~0.7 px per
-            frame on the synthetic tunnel but correlated along a track (a track drifts),
-            which the white-noise model cannot represent; 3 px keeps the filter consistent
-            there (pose NEES inside its 95 % bounds) and gave the lowest ATE of 1, 2, 3 px
-            (bench/RESULTS.md).
+            each camera's focal length from the calibration. KLT errors on the synthetic
+            tunnel are correlated along a track (a track drifts: ``bench/bench_frontend.py``
+            measures the error by track age), which the white-noise model cannot
+            represent; 3 px is an inflation that gave the lowest ATE of 1, 2, 3 px when it
+            was chosen.
         chi2_multiplier: a feature is rejected when its Mahalanobis distance exceeds this
             times the 95 % chi-square quantile of its dimension (OpenVINS ``chi2_multipler``).
         max_reprojection_error: triangulation is refused above this RMS error [px].

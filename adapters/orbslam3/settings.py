@@ -51,8 +51,8 @@ class OrbSlam3Options:
     """Tracking options written next to the calibration.
 
     ORB-SLAM3's EuRoC values except the extractor's: 2000 features with FAST thresholds
-    12/5 (EuRoC: 1200, 20/7) suit the low-contrast rock of the synthetic tunnel — measured on
-    its 30 s default: final ATE 9.8 mm instead of 35.5 mm (bench/RESULTS.md).
+    12/5 (EuRoC: 1200, 20/7) suit the low-contrast rock of the synthetic tunnel (chosen
+    for a lower final ATE than the EuRoC values on its 30 s default).
     """
 
     n_features: int = 2000
