@@ -7,11 +7,13 @@ window and whose yaw is that of the first body frame (yaw is unobservable).
 
 Two ways, tried in this order:
 
-- **static** (every frame): over the last ``window`` seconds the IMU is still
-  (accelerometer and gyro spread below thresholds, :func:`static_imu_estimate`) and the
-  image is still (median feature motion below ``static_max_flow`` px): gravity is the
-  mean specific force, the gyro bias its mean rate, the velocity zero. (OpenVINS
-  ``StaticInitializer``.)
+- **static** (every frame): the rig stands still over the last ``window`` seconds. The
+  image decides where it can (median feature motion below ``static_max_flow`` px), and
+  then the IMU may vibrate up to ``vibration_*`` (rotors or motors turning, as on the
+  EuRoC MAV at rest); with nothing to look at, the IMU alone must be still to the
+  ``static_*`` spreads (:func:`static_imu_estimate`). Gravity is the mean specific force,
+  the gyro bias the mean rate, the velocity zero. (OpenVINS ``StaticInitializer``, whose
+  disparity test is the decisive one too.)
 - **moving** (stereo): linear visual-inertial alignment with the gyro rotations
   (Kaiser, Martinelli et al. 2017, the closed form behind OpenVINS's dynamic
   initialiser): camera centres are linear in the velocity and gravity of the first body
@@ -22,20 +24,23 @@ Two ways, tried in this order:
 
 The moving alignment is **robust**: a feature on something that moves with the camera
 (an occluder, a person walking alongside) is a track no single ``theta`` explains
-together with the static scene. Hypotheses are solved from random samples of a few
-tracks (RANSAC), those whose free gravity norm is far from ``GRAVITY_MAGNITUDE`` are
-dropped at once, and each remaining one is scored by the reprojection error of every
-track (MSAC). The best hypothesis's consistent tracks (the static scene) are refined by
-Gauss-Newton on the normalised reprojection error; then ``|g|`` is fixed to
-``GRAVITY_MAGNITUDE``. A window whose gravity norm is still off by more than
-``max_gravity_error``, or whose consistent tracks are too few or too small a share, is
-refused. Gyro and accelerometer biases start at zero (the filter estimates them).
+together with the static scene, even when such features are the majority. Hypotheses are
+solved from random samples of a few tracks (RANSAC); those whose free gravity norm is far
+from ``GRAVITY_MAGNITUDE`` are dropped at once, the others scored by the reprojection
+error of every track (MSAC), one candidate consensus per threshold of
+``ransac_thresholds``. Each candidate is refined by Gauss-Newton on the normalised
+reprojection error over ``(v0, g0, b_g)`` (an uncompensated gyro bias rotates every
+bearing; the rotations are re-integrated with the estimate), and the candidate with the
+most tracks consistent at ``inlier_threshold`` wins; then ``|g|`` is fixed to
+``GRAVITY_MAGNITUDE`` and the velocity re-solved. A window whose gravity norm is still off
+by more than ``max_gravity_error``, or whose consistent tracks are too few, is refused.
+The accelerometer bias starts at zero (the estimator refines it).
 
 **Cost while failing**: a moving attempt that fails is followed by an exponential
 back-off in data time (``retry_interval`` doubling up to ``max_retry_interval``), so a run
 that never initialises (an accelerometer bias of 10 m/s^2 makes every window's gravity
 wrong) spends a bounded, small share of its time aligning. The static test is cheap and
-runs on every frame. ``attempts`` and ``frames`` count both.
+runs on every frame. ``attempts`` and ``frames`` count the moving alignments and frames.
 
 All calibration values (``T_B_C``, ``T_C0_C1``, ``time_offset``) come from the
 Calibration given, so belief perturbations reach the initialisation too.
