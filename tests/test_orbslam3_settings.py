@@ -8,6 +8,7 @@ import numpy as np
 import pytest
 from external_helpers import believed, changed_keys, known_calibration
 from vio_gym_adapters.orbslam3.settings import (
+    OrbSlam3Options,
     keys_reaching_orbslam3,
     read_settings,
     settings_text,
@@ -126,3 +127,41 @@ def test_per_camera_rotation_error_reaches_the_stereo_extrinsic():
     changed = _keys_changed_by({"name": "ExtrinsicRotationError", "angle": 1.0, "axis": [0.0, 0.0, 1.0],
                                 "mode": "per_camera", "cameras": [1]})
     assert changed == {"Stereo.T_c1_c2"}
+
+
+def _rectified_baseline_axis(path) -> int:
+    """The image axis (0 = u, 1 = v) along which ORB-SLAM3's own rectification of a PinHole
+    pair (OpenCV stereoRectify on Stereo.T_c1_c2, as its Settings does) puts the baseline."""
+    import cv2
+
+    s = read_settings(path)
+    K = [np.array([[s[f"Camera{i}.fx"], 0, s[f"Camera{i}.cx"]], [0, s[f"Camera{i}.fy"], s[f"Camera{i}.cy"]],
+                   [0, 0, 1.0]]) for i in (1, 2)]
+    D = [np.array([s[f"Camera{i}.k1"], s[f"Camera{i}.k2"], s[f"Camera{i}.p1"], s[f"Camera{i}.p2"]]) for i in (1, 2)]
+    T21 = np.linalg.inv(s["Stereo.T_c1_c2"])
+    size = (int(s["Camera.width"]), int(s["Camera.height"]))
+    *_, P2, _, _, _ = cv2.stereoRectify(K[0], D[0], K[1], D[1], size, T21[:3, :3].copy(),
+                                        T21[:3, 3].reshape(3, 1).copy(), flags=cv2.CALIB_ZERO_DISPARITY, alpha=-1)
+    return int(np.argmax(np.abs(P2[:2, 3])))
+
+
+def test_a_rolled_second_camera_is_written_derotated_so_orbslam3_rectifies_it_horizontally(tmp_path):
+    """cam1 rolled 180 deg (the Alphasense Core's mounting): written as is, ORB-SLAM3's own
+    rectification would make the pair vertical (its stereo search runs along rows). The
+    writer describes camera 2 derotated (camera 1's orientation and intrinsics at camera
+    2's position) and the adapter turns its images to match: a horizontal pair."""
+    from rolled_rig import rolled_calibration
+    from vio_gym_adapters.orbslam3.settings import derotated_camera, orbslam3_calibration
+
+    calib = known_calibration()
+    rolled = rolled_calibration(calib)
+    raw = write_settings(tmp_path / "raw.yaml", rolled, OrbSlam3Options(derotate_deg=360.0))
+    assert _rectified_baseline_axis(raw) == 1  # what ORB-SLAM3 would do with the rolled rig
+    fixed = write_settings(tmp_path / "fixed.yaml", rolled)
+    assert _rectified_baseline_axis(fixed) == 0
+    told = orbslam3_calibration(rolled)
+    np.testing.assert_allclose(told.T_C0_C1[:3, :3], np.eye(3), atol=1e-12)
+    np.testing.assert_allclose(told.T_C0_C1[:3, 3], rolled.T_C0_C1[:3, 3])
+    assert told.cameras[0] == rolled.cameras[0]  # camera 1 and IMU.T_b_c1 untouched
+    assert derotated_camera(calib) is None  # a near-parallel rig is written as it is
+    assert settings_text(calib) == settings_text(calib, OrbSlam3Options(derotate_deg=360.0))
