@@ -6,6 +6,8 @@ import json
 import re
 import shutil
 import subprocess
+import sys
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -47,7 +49,8 @@ def test_eval_prints_what_evo_ape_prints(capsys, files, align, evo_flags):
     code, out, _ = run_cli(capsys, gt_f, est_f, "--align", align)
     assert code == 0
     assert out.count("rmse") == 1
-    evo = shutil.which("evo_ape") or "/work/venv/bin/evo_ape"
+    # the venv's own script when its bin folder is not on PATH (``.venv/bin/python -m pytest``)
+    evo = shutil.which("evo_ape") or str(Path(sys.executable).with_name("evo_ape"))
     ref = subprocess.run([evo, "tum", str(gt_f), str(est_f), *evo_flags], capture_output=True,
                          text=True, check=True).stdout
     theirs = stats_of(ref)
