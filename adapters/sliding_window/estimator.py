@@ -132,6 +132,7 @@ class SlidingWindow:
         self._last_visual_ok = 0.0
         self._status = Status.NOT_INITIALIZED
         self._diag: dict[str, float] = {}
+        self._hessian: np.ndarray | None = None
         self._gated: set[int] = set()
         self._anchor: KeyframeState | None = None
         self._history: dict[int, tuple[float, np.ndarray]] = {}
@@ -155,7 +156,13 @@ class SlidingWindow:
     def diagnostics(self) -> dict[str, float]:
         """Numbers of the latest window solve's Hessian (landmarks eliminated, prior
         included; see :func:`hessian_diagnostics`), plus ``keyframes``, ``landmarks``,
-        ``cost`` of that solve and ``tracked_landmarks`` of the latest frame."""
+        ``cost`` of that solve and ``tracked_landmarks`` of the latest frame.
+
+        The eigen-decompositions run here, on request, once per solve: they describe the
+        estimate, they are not part of making it (``step`` does not pay for them)."""
+        if self._hessian is not None:
+            self._diag.update(hessian_diagnostics(self._hessian))
+            self._hessian = None
         return dict(self._diag)
 
     @property
@@ -523,9 +530,8 @@ class SlidingWindow:
 
     def _complete_solve(self, graph: Graph, result, fids: list[int]) -> None:
         tracked = self._diag.get("tracked_landmarks")
-        self._diag = hessian_diagnostics(result.reduced_hessian)
-        if tracked is not None:
-            self._diag["tracked_landmarks"] = tracked
+        self._diag = {} if tracked is None else {"tracked_landmarks": tracked}
+        self._hessian = result.reduced_hessian  # its numbers on request (diagnostics())
         self._diag.update({"keyframes": len(self._states), "landmarks": len(fids), "cost": result.cost_final})
         self._reject_outliers(graph, result, fids)
         self._repropagate_if_needed()
