@@ -15,8 +15,13 @@ from typing import Any
 class VioGymError(Exception):
     """Base of all user-facing errors.
 
+    Every error pickles with its message, file, field and line (so it crosses process
+    boundaries: ``AsyncVectorEnv`` workers, process pools, Dask and Ray), and
+    ``type(err)(err)`` -- how ``AsyncVectorEnv`` re-raises a worker's error -- is an
+    equal copy.
+
     Args:
-        message: what is wrong, in one sentence.
+        message: what is wrong, in one sentence (or a :class:`VioGymError` to copy).
         file: the file that holds the bad input, if any.
         field: the key, column, topic or argument that is wrong, if any.
         line: 1-based line number in ``file``, if known.
@@ -24,16 +29,21 @@ class VioGymError(Exception):
 
     def __init__(
         self,
-        message: str,
+        message: str | BaseException,
         *,
         file: str | PathLike[str] | None = None,
         field: str | None = None,
         line: int | None = None,
     ) -> None:
-        self.message = message
+        if isinstance(message, VioGymError):
+            file = message.file if file is None else file
+            field = message.field if field is None else field
+            line = message.line if line is None else line
+            message = message.message
+        self.message = str(message)
         self.file = None if file is None else str(file)
-        self.field = field
-        self.line = line
+        self.field = None if field is None else str(field)
+        self.line = None if line is None else int(line)
         super().__init__(str(self))
 
     def __str__(self) -> str:
@@ -50,6 +60,21 @@ class VioGymError(Exception):
 
 def _rebuild(cls, message, file, field, line):
     return cls(message, file=file, field=field, line=line)
+
+
+class DataWarning(UserWarning):
+    """Something in real input was accepted but is worth one line (repeated stamps, rows
+    without a file, a format assumption). The command line prints it as
+    ``vio-gym: warning: FILE: FIELD: message``."""
+
+
+def warn_data(message: str, *, file: str | PathLike[str] | None = None, field: str | None = None,
+              line: int | None = None, stacklevel: int = 2) -> None:
+    """Issue a :class:`DataWarning` whose text names the file and field like an error does."""
+    import warnings
+
+    text = str(VioGymError(message, file=file, field=field, line=line))
+    warnings.warn(DataWarning(text), stacklevel=stacklevel + 1)
 
 
 class CalibrationError(VioGymError):
@@ -111,6 +136,8 @@ def check_number(
         v = float(value)
     except (TypeError, ValueError):
         raise error(f"expected a number, got {value!r}", field=field) from None
+    except OverflowError:  # an integer beyond the float range
+        raise error(f"must be finite, got {value!r}", field=field) from None
     if not math.isfinite(v):
         raise error(f"must be finite, got {v}", field=field)
     if low is not None and (v < low or (low_open and v == low)):

@@ -7,7 +7,7 @@ from typing import Any
 
 import numpy as np
 
-from vio_gym.env.failure import Failure, FailureRule
+from vio_gym.env.failure import Failure, FailureRule, SilentDivergence
 from vio_gym.estimator import Status
 from vio_gym.geometry import T_from_pq
 from vio_gym.trajectory import Trajectory
@@ -36,6 +36,10 @@ class EpisodeRecord:
         end: ``"failure"``, ``"data_end"``, ``"max_steps"`` or ``"open"`` (not ended).
         rule: the failure rule applied.
         init_time: time of the first valid pose, or None.
+        dropped: sequence indices of the frames stepped past unanswered (dropped frames:
+            the agent never saw them, so nothing else is recorded for them).
+        silent_divergence: the first frame at which an OK estimate's error passed the
+            rule's fraction of the distance travelled (:class:`SilentDivergence`), or None.
     """
 
     sequence_id: str
@@ -52,6 +56,8 @@ class EpisodeRecord:
     end: str = "open"
     rule: FailureRule = field(default_factory=FailureRule)
     init_time: float | None = None
+    dropped: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=np.int64))
+    silent_divergence: SilentDivergence | None = None
 
     def __len__(self) -> int:
         return int(self.t.shape[0])
@@ -107,13 +113,16 @@ class EpisodeRecord:
             "end": self.end,
             "rule": self.rule.to_dict(),
             "init_time": self.init_time,
+            "dropped": self.dropped.tolist(),
+            "silent_divergence": None if self.silent_divergence is None else self.silent_divergence.to_dict(),
         }
 
     def __eq__(self, other: object) -> bool:
         # Wall times differ between identical runs; they are not part of the outcome.
         if not isinstance(other, EpisodeRecord):
             return NotImplemented
-        arrays = ("frame_index", "t", "status", "pose", "error_translation", "error_rotation", "reward")
+        arrays = ("frame_index", "t", "status", "pose", "error_translation", "error_rotation", "reward",
+                  "dropped")
         return (
             self.sequence_id == other.sequence_id
             and all(
@@ -126,10 +135,13 @@ class EpisodeRecord:
             and self.end == other.end
             and self.rule == other.rule
             and self.init_time == other.init_time
+            and self.silent_divergence == other.silent_divergence
         )
 
     __hash__ = object.__hash__
 
     def __repr__(self) -> str:
         how = f"failed ({self.failure.reason} at {self.failure.time:.3f} s)" if self.failure else self.end
+        if self.silent_divergence is not None:
+            how += f", silently diverged at {self.silent_divergence.time:.3f} s"
         return f"EpisodeRecord({self.sequence_id!r}, frames={len(self)}, {how})"

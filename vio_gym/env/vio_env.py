@@ -44,6 +44,10 @@ class VioEnv(gymnasium.Env):
     own world frame, and its status (OK, NOT_INITIALIZED, LOST). An optional key
     ``"diagnostics"`` (a dict) is stored in the episode record. A malformed action
     (wrong shape, non-finite pose, bad status) raises :class:`~vio_gym.errors.ActionError`.
+    :func:`frame_dropped` (``{"frame_dropped": True}``) is the step of a frame the agent
+    never saw (:class:`~vio_gym.wrappers.FrameDrop`): the environment moves on to the next
+    frame and records nothing for this one -- no pose, no error, no reward, no status for
+    the failure rule; its index is in the record's ``dropped``.
 
     Reward (alignment-free): with ``E_k`` the estimate and ``G_k = T_W_G(t_k) T_B_G^-1``
     the true body pose of frame k, the step error is the relative-pose error of the motion
@@ -51,6 +55,7 @@ class VioEnv(gymnasium.Env):
     ``reward = -||trans(D_k)||`` (m) when frames k-1 and k both have OK estimates and truth;
     ``reward = -penalty_rate * (t_k - t_{k-1})`` when either estimate is not OK (the
     drift charged by the paper's penalised RMSE); 0 for the first frame or without truth.
+    Here k-1 is the frame answered before k: dropped frames in between are skipped over.
     The rotation part of ``D_k`` (degrees) is in the episode record (``error_rotation``).
 
     Termination: ``terminated`` when the run fails by the :class:`FailureRule`
@@ -62,8 +67,11 @@ class VioEnv(gymnasium.Env):
         sequence: a :class:`~vio_gym.data.Sequence`, or an id for
             :func:`vio_gym.data.open_sequence` (``"synthetic/tunnel"``, ``"bag:PATH"``).
         sequence_options: keyword options for ``open_sequence`` (e.g. ``duration``).
-        lost_timeout, init_timeout, divergence: the failure rule (see
-            :class:`~vio_gym.env.failure.FailureRule` for defaults and meaning).
+        lost_timeout, init_timeout, divergence, silent_divergence,
+        silent_divergence_min_error, silent_divergence_fails: the failure rule (see
+            :class:`~vio_gym.env.failure.FailureRule` for defaults and meaning; a silent
+            divergence -- an OK estimate whose error passes a fraction of the distance
+            travelled -- is always recorded, and fails the run only on request).
         max_steps: truncate after this many steps (None: the whole sequence).
         render_mode: None or ``"rgb_array"`` (stereo pair beside a top-down view of the
             estimated and true paths).
@@ -87,6 +95,9 @@ class VioEnv(gymnasium.Env):
         lost_timeout: float = FailureRule.lost_timeout,
         init_timeout: float = FailureRule.init_timeout,
         divergence: float = FailureRule.divergence,
+        silent_divergence: float = FailureRule.silent_divergence,
+        silent_divergence_min_error: float = FailureRule.silent_divergence_min_error,
+        silent_divergence_fails: bool = FailureRule.silent_divergence_fails,
         max_steps: int | None = None,
         render_mode: str | None = None,
         penalty_rate: float = DEFAULT_PENALTY_RATE,
@@ -98,7 +109,8 @@ class VioEnv(gymnasium.Env):
             )
         if max_steps is not None and (int(max_steps) != max_steps or max_steps < 1):
             raise VioGymError(f"must be a positive integer, got {max_steps!r}", field="max_steps")
-        self.rule = FailureRule(lost_timeout, init_timeout, divergence)
+        self.rule = FailureRule(lost_timeout, init_timeout, divergence, silent_divergence,
+                                silent_divergence_min_error, silent_divergence_fails)
         self.max_steps = None if max_steps is None else int(max_steps)
         self.render_mode = render_mode
         self.penalty_rate = float(penalty_rate)
@@ -186,6 +198,8 @@ class VioEnv(gymnasium.Env):
         answered = time.perf_counter()
         if self._done:
             raise VioGymError("the episode has ended; call reset() first", field="step")
+        if type(action) is dict and action.get(DROPPED) is True:
+            return self._drop()
         status, pose, T = _parse_action(action)
         diagnostics = action.get("diagnostics") if isinstance(action, dict) else None
         k = self._k
@@ -197,25 +211,27 @@ class VioEnv(gymnasium.Env):
         truth = self._truth
         has = truth.has_list
         prev = self._prev_T
-        if k == 0:
+        j = self._last_k  # the frame answered before this one (dropped frames skipped)
+        if j < 0:
             reward = 0.0
         elif valid and prev is not None:
-            if has[k] and has[k - 1]:
-                # D = (G_{k-1}^-1 G_k)^-1 (E_{k-1}^-1 E_k), written out for 4x4 rigid poses
+            if has[k] and has[j]:
+                # D = (G_j^-1 G_k)^-1 (E_j^-1 E_k), written out for 4x4 rigid poses
                 R0t = prev[:3, :3].T
                 dR = R0t @ T[:3, :3]
                 dp = R0t @ (T[:3, 3] - prev[:3, 3])
-                Rgt = truth.delta_Rt[k]
-                e = Rgt @ (dp - truth.delta_t[k])
+                Rgt, tgt = truth.delta(j, k)
+                e = Rgt @ (dp - tgt)
                 err_t = math.sqrt(float(e @ e))
                 err_R = Rgt @ dR
                 reward = -err_t
             else:
                 reward = 0.0
         else:
-            reward = -self.penalty_rate * (t - times[k - 1])
+            reward = -self.penalty_rate * (t - times[j])
         failure = self._monitor.update(
-            t, k, valid, None if T is None else T[:3, 3], truth.path_list[k] if has[k] else None
+            t, k, valid, None if T is None else T[:3, 3], truth.path_list[k] if has[k] else None,
+            T, truth.G[k] if has[k] else None,
         )
         self._rows.append((
             k, t, int(status), _NAN7 if pose is None else pose, err_t, err_R, reward,
@@ -223,8 +239,29 @@ class VioEnv(gymnasium.Env):
             self._view_position(k, valid, T),
         ))
         self._prev_T = T if valid else None
+        self._last_k = k
         self._steps += 1
+        info: dict[str, Any] = {
+            "frame_index": k,
+            "t": t,
+            "status": int(status),
+            "error_translation": None if math.isnan(err_t) else err_t,
+        }
+        return self._advance(k, t, failure, float(reward), info)
 
+    def _drop(self) -> tuple[dict[str, np.ndarray], float, bool, bool, dict[str, Any]]:
+        """Step past frame k unanswered: nothing is recorded for it but its index."""
+        k = self._k
+        self._dropped.append(k)
+        self._steps += 1
+        info: dict[str, Any] = {"frame_index": k, "t": self._times_list[k], "status": None,
+                                "error_translation": None, "dropped": True}
+        return self._advance(k, self._times_list[k], None, 0.0, info)
+
+    def _advance(
+        self, k: int, t: float, failure: Failure | None, reward: float, info: dict[str, Any]
+    ) -> tuple[dict[str, np.ndarray], float, bool, bool, dict[str, Any]]:
+        """End the episode (failure, data end, ``max_steps``) or move to frame k + 1."""
         terminated = truncated = False
         if failure is None and (k == self._n - 1 or (self.max_steps and self._steps >= self.max_steps)):
             failure = self._monitor.at_end(t, k)
@@ -235,12 +272,6 @@ class VioEnv(gymnasium.Env):
             terminated = True
             self._failure = failure
             self._end = "failure"
-        info: dict[str, Any] = {
-            "frame_index": k,
-            "t": t,
-            "status": int(status),
-            "error_translation": None if math.isnan(err_t) else err_t,
-        }
         if terminated or truncated:
             self._done = True
             obs = self._observation(k, terminal=True)
@@ -251,7 +282,7 @@ class VioEnv(gymnasium.Env):
             obs = self._observation(k + 1)
             info["frame_index"] = k + 1
         self._returned_at = time.perf_counter()
-        return obs, float(reward), terminated, truncated, info
+        return obs, reward, terminated, truncated, info
 
     @property
     def ended(self) -> bool:
@@ -295,19 +326,48 @@ class VioEnv(gymnasium.Env):
         return self._make_record()
 
     def render(self) -> np.ndarray | None:
+        """The frame last observed beside the top-down paths (see :meth:`render_frame`).
+
+        Perturbation wrappers draw the observation *they* returned instead (what the agent
+        saw), with their occluders outlined."""
+        return self.render_frame()
+
+    def render_frame(
+        self,
+        cam0: np.ndarray | None = None,
+        cam1: np.ndarray | None = None,
+        outlines: tuple | list = (),
+    ) -> np.ndarray | None:
+        """An ``rgb_array`` frame: ``(H, W0 + W1 + H, 3)`` uint8.
+
+        Args:
+            cam0, cam1: the images to show for the frame last observed (default: the
+                sequence's, which is what the agent sees without perturbations).
+            outlines: :class:`~vio_gym.env.render.Outline` s to draw on them.
+
+        The top-down panel holds the true and estimated paths and a timeline of the
+        frames (answered, dropped, to come); see :mod:`vio_gym.env.render`.
+        """
         if self.render_mode is None:
             gymnasium.logger.warn("render() called without a render_mode; pass render_mode='rgb_array'")
             return None
-        from vio_gym.env.render import TopDownRenderer
+        from vio_gym.env.render import DROPPED as DROPPED_CODE
+        from vio_gym.env.render import FUTURE, TopDownRenderer
 
         if self._renderer is None:
             self._renderer = TopDownRenderer(self._truth.xy())
-        cam0, cam1 = self._sequence.images(self._k)
+        if cam0 is None or cam1 is None:
+            cam0, cam1 = self._sequence.images(self._k)
         status = self._rows[-1][2] if self._rows else int(Status.NOT_INITIALIZED)
         view = np.array([r[9] for r in self._rows], dtype=np.float64).reshape(-1, 2)
+        timeline = np.full(self._n, FUTURE, dtype=np.int64)
+        if self._rows:
+            timeline[[r[0] for r in self._rows]] = [r[2] for r in self._rows]
+        if self._dropped:
+            timeline[self._dropped] = DROPPED_CODE
         return self._renderer.draw(
             cam0, cam1, view, self._k, float(self._times[self._k]),
-            Status(status), self._failure,
+            Status(status), self._failure, outlines=outlines, timeline=timeline,
         )
 
     def close(self) -> None:
@@ -321,6 +381,8 @@ class VioEnv(gymnasium.Env):
         self._k = 0
         self._steps = 0
         self._prev_T: np.ndarray | None = None
+        self._last_k = -1  # the frame last answered (-1: none yet)
+        self._dropped: list[int] = []  # frames stepped past unanswered
         self._monitor = FailureMonitor(self.rule, float(self._times[0]))
         self._failure: Failure | None = None
         self._end = "open"
@@ -374,7 +436,23 @@ class VioEnv(gymnasium.Env):
             end=self._end,
             rule=self.rule,
             init_time=self._monitor.init_time,
+            dropped=np.array(self._dropped, dtype=np.int64),
+            silent_divergence=self._monitor.silent,
         )
+
+
+#: The action key of a frame the agent never saw (see :func:`frame_dropped`).
+DROPPED = "frame_dropped"
+
+
+def frame_dropped() -> dict[str, bool]:
+    """The action that steps past a frame the agent never saw: nothing is recorded for it.
+
+    :class:`~vio_gym.wrappers.FrameDrop` sends it down the stack, so every wrapper inside
+    still sees (and perturbs) the dropped frame's data, and the environment keeps no
+    answer for it: a perfect estimator scores zero error at any drop rate.
+    """
+    return {DROPPED: True}
 
 
 _NAN7 = np.full(7, np.nan)
@@ -454,6 +532,14 @@ class _TruthAtFrames:
             a.setflags(write=False)
         self.has_list: list[bool] = self.has.tolist()
         self.path_list: list[float] = self.path.tolist()
+
+    def delta(self, j: int, k: int) -> tuple[np.ndarray, np.ndarray]:
+        """``(R^T, t)`` of the true motion ``G_j^-1 G_k`` (both frames with truth)."""
+        if j == k - 1:
+            return self.delta_Rt[k], self.delta_t[k]
+        Rj = self.G[j, :3, :3]
+        R = Rj.T @ self.G[k, :3, :3]
+        return R.T, Rj.T @ (self.G[k, :3, 3] - self.G[j, :3, 3])
 
     def xy(self) -> np.ndarray:
         return self.G[self.has][:, :2, 3]

@@ -38,11 +38,18 @@ class EpisodeResult:
         final: the estimator's re-optimised trajectory, or None if it gives none.
         exception: the formatted traceback if the estimator raised, else None.
         metrics: ``ate_rmse`` (online, SE(3)-aligned, m), ``ate_rot_rmse`` (deg),
-            ``coverage``, ``penalised_rmse`` (m), ``final_ate_rmse`` (the final trajectory's
+            ``ate_pct_path`` (``ate_rmse`` as a percentage of ``path_length``, the true
+            path length (m) the ATE was measured over), ``coverage``, ``penalised_rmse``
+            (m), ``final_ate_rmse`` and ``final_ate_pct_path`` (the final trajectory's
             ATE, or the online one when there is none), ``failed``, ``failure_time``,
-            ``failure_reason``, ``frames``, ``frames_ok``, ``mission_start``,
-            ``mission_end``, ``agent_time_mean``/``_max``/``_total`` (s) and
-            ``realtime_factor`` (mission duration / agent time).
+            ``failure_reason``, ``silent_divergence`` (True if an OK estimate's error
+            passed the failure rule's fraction of the distance travelled) and
+            ``silent_divergence_time`` (s, or None), ``frames`` (answered),
+            ``frames_ok``, ``frames_dropped``, ``mission_start``, ``mission_end``,
+            ``agent_time_mean``/``_max``/``_total`` (s), ``realtime_factor``
+            (mission duration / agent time), and how the ground truth was paired:
+            ``gt_association`` (``nearest`` or ``interpolate``), ``gt_interpolated``,
+            ``gt_max_gap`` / ``gt_max_diff`` (s, the bound used).
         notes: why a metric is NaN (no pose tracked, degenerate alignment, ...).
         wall_time: seconds the whole episode took.
     """
@@ -114,6 +121,7 @@ def run_episode(
     seed: int | None = None,
     options: dict[str, Any] | None = None,
     ate_options: dict[str, Any] | None = None,
+    ground_truth: Any = None,
 ) -> EpisodeResult:
     """Play one episode of ``env`` with ``estimator`` and score it.
 
@@ -130,8 +138,13 @@ def run_episode(
         estimator: the agent.
         seed: seeds ``env.reset`` and ``estimator.reset``.
         options: ``env.reset`` options.
-        ate_options: extra keyword options for :func:`vio_gym.metrics.ate` (e.g.
-            ``{"interpolate": True}`` when the truth is sparser than the frames).
+        ate_options: extra keyword options for :func:`vio_gym.metrics.ate` (they win
+            over the ``ground_truth`` choice).
+        ground_truth: how ATE, coverage and the drift penalty pair the ground truth:
+            a :class:`~vio_gym.metrics.GroundTruthAssociation`, a mode (``auto``,
+            ``nearest``, ``interpolate``) or a mapping of its fields; None is ``auto``:
+            nearest stamp where the ground truth has a sample at every frame, else
+            interpolated (never across a gap longer than ``max_gap``).
 
     An estimator that cannot answer frame by frame (an external process that reads a whole
     recording) defines ``play(env, seed=, options=) -> EpisodeResult``; it is called
@@ -207,7 +220,11 @@ def run_episode(
     record = base.record
     if len(agent_time) == len(record):
         record = record.with_agent_time(np.array(agent_time))
-    metrics, notes, summary = score(base, record, final, ate_options=ate_options, max_steps=_wrapper_steps(env))
+    metrics, notes, summary = score(base, record, final, ate_options=ate_options, max_steps=_wrapper_steps(env),
+                                    ground_truth=ground_truth)
+    why = getattr(estimator, "final_note", None)  # an estimator may say why it has no final trajectory
+    if final is None and exception is None and isinstance(why, str) and why:
+        notes.append(f"final: no trajectory ({why})")
     return EpisodeResult(
         sequence=seq.describe(),
         estimator=type(estimator).__name__,
@@ -235,9 +252,17 @@ def score(
     *,
     ate_options: dict[str, Any] | None = None,
     max_steps: int | None = None,
+    ground_truth: Any = None,
 ) -> tuple[dict[str, Any], list[str], dict[str, Any] | None]:
     """Metrics of an episode record (see :class:`EpisodeResult`); (metrics, notes, diag summary)."""
-    from vio_gym.metrics import ate, coverage_ratio, penalised_rmse, summarize_diagnostics
+    from vio_gym.metrics import (
+        GroundTruthAssociation,
+        ate,
+        coverage_ratio,
+        path_percent,
+        penalised_rmse,
+        summarize_diagnostics,
+    )
 
     seq = base.sequence
     times = base.frame_times
@@ -246,7 +271,8 @@ def score(
     t_start, t_end = float(mission[0]), float(mission[-1])
     gt = seq.ground_truth
     T_B_G = seq.calibration.T_B_G
-    kw = {"align": "se3", "T_B_G": T_B_G, **dict(ate_options or {})}
+    assoc = GroundTruthAssociation.from_any(ground_truth)
+    kw = {"align": "se3", "T_B_G": T_B_G, **assoc.ate_options(gt.t, mission), **dict(ate_options or {})}
     failure = record.failure
     tf = None if failure is None else failure.time
     online = record.online_trajectory()
@@ -257,27 +283,38 @@ def score(
         "failure_reason": None if failure is None else failure.reason,
         "frames": len(record),
         "frames_ok": int(np.count_nonzero(record.valid)),
+        "frames_dropped": int(record.dropped.size),
         "mission_start": t_start,
         "mission_end": t_end,
+        "gt_association": "interpolate" if kw.get("interpolate") else "nearest",
+        "gt_interpolated": bool(kw.get("interpolate")),
+        "gt_max_gap": float(kw.get("max_gap", assoc.max_gap)),
+        "gt_max_diff": float(kw.get("max_diff", assoc.max_diff)),
     }
+    silent = record.silent_divergence
+    m["silent_divergence"] = silent is not None
+    m["silent_divergence_time"] = None if silent is None else silent.time
 
-    def ate_of(tr: Trajectory, label: str) -> tuple[float, float]:
+    def ate_of(tr: Trajectory, label: str) -> tuple[float, float, float, float]:
+        """(translation RMSE, rotation RMSE, % of path, path length)."""
         if len(tr) == 0:
             notes.append(f"{label}: no valid pose")
-            return math.nan, math.nan
+            return math.nan, math.nan, math.nan, math.nan
         try:
             r = ate(gt, tr, **kw)
         except TrajectoryError as exc:
             notes.append(f"{label}: {exc}")
-            return math.nan, math.nan
-        return float(r.trans.rmse), float(r.rot.rmse)
+            return math.nan, math.nan, math.nan, math.nan
+        pct, length = path_percent(r, gt)
+        return float(r.trans.rmse), float(r.rot.rmse), pct, length
 
-    m["ate_rmse"], m["ate_rot_rmse"] = ate_of(online, "online ATE")
+    m["ate_rmse"], m["ate_rot_rmse"], m["ate_pct_path"], m["path_length"] = ate_of(online, "online ATE")
     if final is not None:
-        m["final_ate_rmse"], m["final_ate_rot_rmse"] = ate_of(final, "final ATE")
+        m["final_ate_rmse"], m["final_ate_rot_rmse"], m["final_ate_pct_path"], _ = ate_of(final, "final ATE")
         m["final_source"] = "estimator"
     else:
         m["final_ate_rmse"], m["final_ate_rot_rmse"] = m["ate_rmse"], m["ate_rot_rmse"]
+        m["final_ate_pct_path"] = m["ate_pct_path"]
         m["final_source"] = "online"
     # A run that fails without ever giving a valid pose tracked nothing: its coverage
     # is 0, not the distance up to the moment the rule gave up on it.
@@ -288,7 +325,8 @@ def score(
         notes.append(f"coverage: {exc}")
         m["coverage"] = math.nan
     try:
-        m["penalised_rmse"] = float(penalised_rmse(gt, online, tf, t_end=t_end, times=mission, **kw))
+        m["penalised_rmse"] = float(penalised_rmse(gt, online, tf, t_start=t_start, t_end=t_end,
+                                                   times=mission, **kw))
     except TrajectoryError as exc:
         notes.append(f"penalised RMSE: {exc}")
         m["penalised_rmse"] = math.nan

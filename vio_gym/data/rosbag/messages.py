@@ -28,6 +28,7 @@ POSE_TYPES = (
     "tf/msg/tfMessage",
 )
 IMAGE_TYPES = (IMAGE, COMPRESSED)
+TF_TYPES = ("tf2_msgs/msg/TFMessage", "tf/msg/tfMessage")
 
 _MONO8 = {"mono8", "8uc1"}
 _MONO16 = {"mono16", "16uc1"}
@@ -40,9 +41,15 @@ def to_ns(t: float) -> int:
     return int(round(float(t) * 1e9))
 
 
+def stamp_ns(stamp: Any) -> int:
+    """A ``builtin_interfaces/Time`` as integer nanoseconds (exact)."""
+    return int(stamp.sec) * 1_000_000_000 + int(stamp.nanosec)
+
+
 def stamp_seconds(stamp: Any) -> float:
-    """A ``builtin_interfaces/Time`` as float64 seconds (through int nanoseconds)."""
-    return (int(stamp.sec) * 1_000_000_000 + int(stamp.nanosec)) / 1e9
+    """A ``builtin_interfaces/Time`` as float64 seconds: ``ns / 1e9``, the conversion every
+    nanosecond source uses (so a stamp read from a bag and from a CSV is the same float)."""
+    return stamp_ns(stamp) / 1e9
 
 
 def _to_gray8(img: np.ndarray, *, color: str, mono16_shift: int) -> np.ndarray:
@@ -120,23 +127,24 @@ def imu_row(msg: Any) -> tuple[float, float, float, float, float, float, float]:
     return (stamp_seconds(msg.header.stamp), w.x, w.y, w.z, a.x, a.y, a.z)
 
 
-def pose_of(msg: Any, msgtype: str, *, frames: tuple[str, str] | None = None) -> list[tuple[float, tuple, tuple]]:
-    """Poses ``(t, (x, y, z), (qx, qy, qz, qw))`` in a pose-like message.
+def pose_of(msg: Any, msgtype: str, *, frames: tuple[str | None, str | None] | None = None
+            ) -> list[tuple[int, tuple, tuple]]:
+    """Poses ``(t_ns, (x, y, z), (qx, qy, qz, qw))`` in a pose-like message (``header.stamp``).
 
-    A TF message may hold several transforms: ``frames = (parent, child)`` picks one;
-    without it every transform is returned.
+    A TF message may hold several transforms: ``frames = (parent, child)`` picks one
+    (either may be None: any); without it every transform is returned.
     """
-    if msgtype in ("tf2_msgs/msg/TFMessage", "tf/msg/tfMessage"):
+    if msgtype in TF_TYPES:
         out = []
         for tr in msg.transforms:
             if frames is not None and (
-                tr.header.frame_id.lstrip("/") != frames[0].lstrip("/")
-                or tr.child_frame_id.lstrip("/") != frames[1].lstrip("/")
+                (frames[0] is not None and tr.header.frame_id.lstrip("/") != frames[0].lstrip("/"))
+                or (frames[1] is not None and tr.child_frame_id.lstrip("/") != frames[1].lstrip("/"))
             ):
                 continue
             out.extend(pose_of(tr, "geometry_msgs/msg/TransformStamped"))
         return out
-    t = stamp_seconds(msg.header.stamp)
+    t = stamp_ns(msg.header.stamp)
     if msgtype == "geometry_msgs/msg/TransformStamped":
         p, q = msg.transform.translation, msg.transform.rotation
     elif msgtype == "geometry_msgs/msg/PoseStamped":
@@ -223,3 +231,13 @@ class MessageFactory:
                 orientation=self._Quat(x=float(q_xyzw[0]), y=float(q_xyzw[1]), z=float(q_xyzw[2]), w=float(q_xyzw[3])),
             ),
         )
+
+    def point_cloud(self, points: np.ndarray, t_ns: int, frame_id: str) -> Any:
+        """A ``sensor_msgs/PointCloud2`` of (N, 3) points: fields x, y, z as float32."""
+        types = self.typestore.types
+        field = types["sensor_msgs/msg/PointField"]
+        pts = np.ascontiguousarray(points, dtype="<f4").reshape(-1, 3)
+        fields = [field(name=n, offset=4 * k, datatype=7, count=1) for k, n in enumerate("xyz")]  # 7: FLOAT32
+        return types["sensor_msgs/msg/PointCloud2"](
+            header=self.header(t_ns, frame_id), height=1, width=len(pts), fields=fields, is_bigendian=False,
+            point_step=12, row_step=12 * len(pts), data=pts.view(np.uint8).reshape(-1), is_dense=True)
