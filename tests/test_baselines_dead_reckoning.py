@@ -21,6 +21,7 @@ def _position_errors(env, res) -> np.ndarray:
     return np.linalg.norm(on.T[:, :3, 3] - truth[:, :3, 3], axis=1)
 
 
+@pytest.mark.filterwarnings("ignore:.*rows name an image that is not in data")  # the corpus quirk (test_data_euroc_real)
 def test_real_euroc_standstill_calibration_keeps_dead_reckoning_within_half_a_metre(shared_data):
     """EuRoC V1_01's first 4.75 s: the MAV stands with rotors turning. Uncorrected, its
     gyro bias (~0.08 rad/s about z) and accelerometer bias make the IMU drift 13 m; with

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import numpy as np
+import pytest
 from test_msckf_filter import Sim
 from vio_gym_adapters.frontend import FrameFeatures
 from vio_gym_adapters.initialization import Initializer, InitializerConfig
@@ -179,6 +180,7 @@ def test_a_vibrating_rig_at_rest_is_found_static_by_the_image():
     assert n == len(imu)
 
 
+@pytest.mark.filterwarnings("ignore:.*rows name an image that is not in data")  # the corpus quirk (test_data_euroc_real)
 def test_real_euroc_start_initialises_static_with_its_gyro_bias(shared_data):
     """EuRoC V1_01: the MAV stands on the ground with its rotors turning (accelerometer
     spread ~1 m/s^2, more than a still IMU): the image decides, at 1.0 s, and the gyro

@@ -61,6 +61,7 @@ def test_derotated_view_of_a_rolled_camera_is_the_unrolled_image():
     np.testing.assert_allclose(again, uv, atol=1e-6)
 
 
+@pytest.mark.filterwarnings("ignore:.*rows name an image that is not in data")  # the corpus quirk (test_data_euroc_real)
 def test_rolled_cam1_on_real_euroc_gives_the_matches_of_the_unrolled_pair(shared_data):
     """EuRoC V1_01 with cam1's images turned 180 deg and its calibration transformed: the
     same features get stereo matches, at the turned pixels (within 0.05 px)."""

@@ -30,6 +30,7 @@ def _euroc(shared_data) -> str:
     return f"euroc:{shared_data / 'euroc_v1_01_micro'}"
 
 
+@pytest.mark.filterwarnings("ignore:.*rows name an image that is not in data")  # the corpus quirk (test_data_euroc_real)
 @pytest.mark.parametrize("name", REFERENCE)
 def test_rolled_cam1_on_real_euroc_tracks_like_the_unrolled_rig(shared_data, name):
     results = {}
