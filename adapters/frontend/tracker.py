@@ -45,7 +45,9 @@ class TrackerConfig:
             (degrees), cam1's image is re-rendered in cam0's orientation and intrinsics
             before the stereo KLT (:mod:`.rectification`), so a rolled or turned camera
             matches; below it the raw pair is matched (KLT copes with a few degrees).
-            0 derotates always.
+            The default 0 derotates always: the match is then the same computation
+            whatever the rig's rotation (a rolled rig gives the unrolled rig's matches),
+            for one remap per frame; ``inf`` never derotates.
         border: corners closer than this to the border are not detected (px).
     """
 
