@@ -150,7 +150,8 @@ def test_cli_run_msckf_prints_the_perturbed_result(tmp_path, capsys):
     assert f"{m['ate_rmse']:.4f} m ({m['ate_pct_path']:.2f} % of path) online" in text
     assert saved["perturbations"] == [{"name": "Occlusion", "rate": 0.3, "dynamics": 5.0, "style": "textured",
                                        "depth": 2.0, "footprint": "auto", "speed": 4.0}]
-    # the textured occluder poisons msckf: far worse than its clean 5 s (a few cm)
-    assert m["ate_rmse"] > 0.3
+    # the textured occluder from frame 0: msckf's robust initialiser and front end keep
+    # the static scene (issue 19; it used to be poisoned to decimetres here)
+    assert not m["failed"] and m["ate_rmse"] < 0.05
     if m["silent_divergence"]:
         assert "SILENTLY" in text
