@@ -99,7 +99,9 @@ def provenance(script: str, estimators: Iterable[str] = (), synthetic: bool = Tr
     return {
         "script": script_rel,
         "commit": _git("rev-parse", "--short=10", "HEAD") or "unknown",
-        "dirty": bool(_git("status", "--porcelain", "--untracked-files=no")),
+        # the results file itself is rewritten bench after bench: not a change of the code
+        "dirty": bool(_git("status", "--porcelain", "--untracked-files=no", "--", ".",
+                           ":(exclude)bench/RESULTS.md")),
         "date": _dt.datetime.now(_dt.timezone.utc).strftime("%Y-%m-%d %H:%M UTC"),
         "load": [round(x, 2) for x in os.getloadavg()],
         "cpus": os.cpu_count(),
