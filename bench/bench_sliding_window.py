@@ -15,7 +15,11 @@ Reported: online ATE RMSE (SE(3)-aligned, m and % of the ground-truth path), fin
 (keyframe) trajectory ATE, coverage, and the time of every ``estimator.step`` in process
 CPU time (``time.process_time``: one core, BLAS runs one thread inside the estimator):
 mean frames per second, 99th percentile and maximum frame time, share of frames above
-50 ms (a 20 Hz camera's budget). Frames are rendered into the cache before timing.
+50 ms (a 20 Hz camera's budget). The estimator is deterministic, so each episode is
+played ``--repeat`` times (the estimates checked identical, bit for bit) and each frame's
+time is its least over the repeats: on a machine shared with other jobs that is the least
+disturbed measure of the frame's own work (as ``bench_env.py`` does). Frames are rendered
+into the cache before timing.
 
 Usage: ``python bench/bench_sliding_window.py --duration 60 --seeds 0 1 2 [--dry-run]``;
 writes the ``sliding_window`` section of ``bench/RESULTS.md``.
@@ -91,11 +95,22 @@ class Timed:
         return None if fn is None else fn()
 
 
-def episode(env, estimator, seed: int, path: float) -> dict:
-    timed = Timed(estimator)
-    res = run_episode(env, timed, seed=seed)
+def episode(env, make, seed: int, path: float, repeat: int = 1) -> dict:
+    """``repeat`` plays of the same episode; accuracy of the first, frame times the least
+    of each frame over the plays (the plays must agree bit for bit)."""
+    times, first = None, None
+    for _ in range(repeat):
+        timed = Timed(make())
+        res = run_episode(env, timed, seed=seed)
+        step = np.array(timed.step_cpu)
+        if first is None:
+            first, times, frontend = res, step, timed.frontend_cpu
+        else:
+            assert np.array_equal(res.record.pose, first.record.pose, equal_nan=True), "not deterministic"
+            times = np.minimum(times, step)
+    res = first
     m = res.metrics
-    ms = 1e3 * np.array(timed.step_cpu)
+    ms = 1e3 * times
     steady = ms[WARMUP_FRAMES:] if len(ms) > WARMUP_FRAMES else ms
     return {
         "ate_rmse_m": m["ate_rmse"],
@@ -108,12 +123,12 @@ def episode(env, estimator, seed: int, path: float) -> dict:
         "p99_ms": float(np.percentile(steady, 99)),
         "max_ms": float(steady.max()),
         "over_50ms": float(np.mean(steady > 50.0)),
-        "frontend_ms": 1e3 * timed.frontend_cpu / max(len(ms), 1),
+        "frontend_ms": 1e3 * frontend / max(len(ms), 1),
         "exception": res.exception,
     }
 
 
-def run(duration: float, seed: int, perturbed: bool) -> dict:
+def run(duration: float, seed: int, perturbed: bool, repeat: int = 3) -> dict:
     options = {"seed": seed, "duration": duration}
     env = VioEnv("synthetic/tunnel", sequence_options=options)
     seq = env.unwrapped.sequence
@@ -122,15 +137,15 @@ def run(duration: float, seed: int, perturbed: bool) -> dict:
     path = seq.ground_truth.path_length()
     whole = SlidingWindowConfig().window_solver.max_iterations
     out = {"seed": seed, "duration": duration, "path_m": path}
-    out["sliding_window"] = episode(env, SlidingWindow(), seed, path)
-    out["whole_solve"] = episode(env, SlidingWindow(keyframe_iterations=whole, repropagations_per_frame=10**6),
-                                 seed, path)
-    out["dead_reckoning"] = episode(env, DeadReckoning(init="truth"), seed, path)
+    out["sliding_window"] = episode(env, SlidingWindow, seed, path, repeat)
+    out["whole_solve"] = episode(
+        env, lambda: SlidingWindow(keyframe_iterations=whole, repropagations_per_frame=10**6), seed, path, repeat)
+    out["dead_reckoning"] = episode(env, lambda: DeadReckoning(init="truth"), seed, path)
     if perturbed:
         focal = FocalLengthError(VioEnv("synthetic/tunnel", sequence_options=options), scale=1.05)
-        out["focal_1.05"] = episode(focal, SlidingWindow(), seed, path)
+        out["focal_1.05"] = episode(focal, SlidingWindow, seed, path)
         rot = ExtrinsicRotationError(VioEnv("synthetic/tunnel", sequence_options=options), angle=2.0, axis="seed")
-        out["R_IC_2deg"] = episode(rot, SlidingWindow(), seed, path)
+        out["R_IC_2deg"] = episode(rot, SlidingWindow, seed, path)
     env.close()
     return out
 
@@ -140,13 +155,14 @@ def main() -> None:
     ap.add_argument("--duration", type=float, default=60.0)
     ap.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2])
     ap.add_argument("--perturbed", action="store_true", help="also the focal / R_IC belief errors")
+    ap.add_argument("--repeat", type=int, default=3, help="plays per episode (each frame's least time)")
     ap.add_argument("--json", default=None, help="also write the rows to this file")
     bench_arguments(ap)
     args = ap.parse_args()
     load0 = os.getloadavg()[0]
     rows = []
     for seed in args.seeds:
-        r = run(args.duration, seed, args.perturbed)
+        r = run(args.duration, seed, args.perturbed, args.repeat)
         rows.append(r)
         s, w = r["sliding_window"], r["whole_solve"]
         print(f"seed {seed}: ATE {s['ate_rmse_m']:.4f} m ({s['ate_percent_path']:.3f} %), {s['fps_cpu']:.1f} fps, "
@@ -188,8 +204,9 @@ Baselines in the same run: the same estimator solving each keyframe's window in 
 the keyframe's own frame (the scheduling before the real-time change), and
 `dead_reckoning` from the true state. ATE: online trajectory, SE(3)-aligned; "final" is
 the keyframe trajectory from `final_trajectory()`. Frame times are process CPU time of
-`estimator.step` (one core), p99 / max / share over 50 ms without the first
-{WARMUP_FRAMES} frames (the initialiser's window and bootstrap); load average
+`estimator.step` (one core), each frame's least over {args.repeat} identical plays of
+the episode (the estimates agree bit for bit), p99 / max / share over 50 ms without the
+first {WARMUP_FRAMES} frames (the initialiser's window and bootstrap); load average
 {load0:.1f} at the start.
 
 {table(["seed", "run", "online ATE", "% of path", "final ATE", "coverage", "fps (CPU, mean)", "p99 frame", "max frame", "frames > 50 ms", "outcome"], table_rows, "llrrrrrrrrl")}
