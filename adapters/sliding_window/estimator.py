@@ -136,6 +136,8 @@ class SlidingWindow:
         self._gated: set[int] = set()
         self._anchor: KeyframeState | None = None
         self._history: dict[int, tuple[float, np.ndarray]] = {}
+        self._structure = 0  # bumped when keyframes, landmarks or rejections change (graph cache)
+        self._graph_cache: tuple | None = None
         self._solve_left = 0  # LM iterations left of the window solve under way
         self._marginalize_due = False
 
@@ -212,6 +214,7 @@ class SlidingWindow:
             self._finish_window()
             self._add_keyframe(state, feats)
             self._rejected.setdefault(self._keys[-1], set()).update(self._gated)
+            self._structure += 1
             self._solve_left = self.config.window_solver.max_iterations
             # bootstrap keyframes (every frame, just after initialisation) are solved in
             # full: velocity, gravity and biases settle there, and the next frame is a
@@ -277,6 +280,7 @@ class SlidingWindow:
         return Prior.from_information([self._next_key], [state], H, np.zeros(STATE_DIM), eps=0.0)
 
     def _start_window(self, state: KeyframeState, feats: FrameFeatures) -> None:
+        self._structure += 1
         self._keys, self._states, self._features, self._imu_factors = [], [], [], []
         self._landmarks, self._rejected = {}, {}
         self._window_start = state.t
@@ -413,6 +417,7 @@ class SlidingWindow:
         self._states, self._keys, self._features, self._imu_factors = [], [], [], []
         self._landmarks, self._prior, self._current = {}, None, None
         self._solve_left, self._marginalize_due = 0, False
+        self._structure += 1
         return Estimate.lost()
 
     # -- keyframes -------------------------------------------------------------------------------
@@ -437,6 +442,7 @@ class SlidingWindow:
         return bool(parallax > c.keyframe_parallax)
 
     def _add_keyframe(self, state: KeyframeState, feats: FrameFeatures) -> None:
+        self._structure += 1
         key = self._next_key
         self._next_key += 1
         if self._states:
@@ -480,13 +486,26 @@ class SlidingWindow:
     # -- window optimisation -------------------------------------------------------------------
     def _graph(self) -> tuple[Graph, list[int]]:
         """The window's graph; landmarks seen from a single keyframe are left out (their
-        stereo observations say nothing about the states and would only cost time)."""
+        stereo observations say nothing about the states and would only cost time).
+
+        Its structure (observations, landmark ids) is kept while no keyframe, landmark or
+        rejection changes, as between the iterations of one solve spread over frames;
+        states and landmark positions are always the current ones."""
+        imu = [(k, k + 1, pre) for k, pre in enumerate(self._imu_factors)]
+        if self._graph_cache is not None and self._graph_cache[0] == self._structure:
+            _, obs, fids = self._graph_cache
+            P = np.array([self._landmarks[f].P_W for f in fids]).reshape(-1, 3)
+            return Graph(list(self._keys), list(self._states), P, obs, imu, self._prior, self._rig), list(fids)
+        graph, fids = self._build_graph(imu)
+        self._graph_cache = (self._structure, graph.obs, tuple(fids))
+        return graph, fids
+
+    def _build_graph(self, imu) -> tuple[Graph, list[int]]:
         fids = sorted(self._landmarks)
         fid_arr = np.array(fids, np.int64)
         birth = np.array([self._landmarks[f].birth_key for f in fids], dtype=np.int64)
         parts = [self._frame_observations(feats, fid_arr, s, key, birth)
                  for s, (key, feats) in enumerate(zip(self._keys, self._features))]
-        imu = [(k, k + 1, pre) for k, pre in enumerate(self._imu_factors)]
         S = np.concatenate([p[0] for p in parts]) if parts else np.zeros(0, np.int64)
         if not len(S):
             P = np.zeros((0, 3))
@@ -560,6 +579,7 @@ class SlidingWindow:
         self._solve_left = 0
 
     def _reject_outliers(self, graph: Graph, result, fids: list[int]) -> None:
+        self._structure += 1
         obs = graph.obs
         if not len(obs):
             return
@@ -589,6 +609,7 @@ class SlidingWindow:
             self._imu_factors[k].repropagate(st.bg, st.ba)
 
     def _marginalize(self) -> None:
+        self._structure += 1
         graph, fids = self._graph()
         prior, gone = marginalize_oldest(graph, self.config.huber)
         self._history[self._keys[0]] = (self._states[0].t, self._states[0].T_W_B)
@@ -601,6 +622,7 @@ class SlidingWindow:
         self._states.pop(0)
         self._features.pop(0)
         self._imu_factors.pop(0)
+        self._structure += 1  # the graph above was built (and cached) before these changes
 
 
 def _plausible(state: KeyframeState, max_speed: float) -> bool:
