@@ -1,6 +1,6 @@
 """Stepping overhead of VioEnv: a full episode vs iterating the same cached frames directly.
 
-Run: ``python bench/bench_env.py [--duration 20] [--repeat 9] [--dry-run]``; writes the
+Run: ``.venv/bin/python bench/bench_env.py [--duration 20] [--repeat 9] [--dry-run]``; writes the
 ``env`` section of ``bench/RESULTS.md``.
 
 The frames of a synthetic tunnel are rendered into the frame cache first (once; the cache

@@ -15,7 +15,7 @@ On ``--frames`` frames of ``synthetic/tunnel`` (seed 0, frames from the cache):
 3. stereo matching error: each right match against the true projection of the left
    feature's ray-cast point (features on depth edges left out).
 
-Usage: ``python bench/bench_frontend.py [--frames 300] [--dry-run]``; writes the
+Usage: ``.venv/bin/python bench/bench_frontend.py [--frames 300] [--dry-run]``; writes the
 ``frontend`` section of ``bench/RESULTS.md``.
 """
 

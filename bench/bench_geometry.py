@@ -1,6 +1,6 @@
 """Per-step cost of an estimate: ``Estimate(T)`` + ``to_action()`` for one 4x4 pose.
 
-Run: ``python bench/bench_geometry.py [--repeat 7] [--number 2000] [--dry-run]``; writes the
+Run: ``.venv/bin/python bench/bench_geometry.py [--repeat 7] [--number 2000] [--dry-run]``; writes the
 ``geometry`` section of ``bench/RESULTS.md``.
 
 Baseline (measured in the same run): the numpy / scipy formulation the fast paths replaced

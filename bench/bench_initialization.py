@@ -13,7 +13,7 @@ For ``msckf`` and ``sliding_window`` on the default synthetic tunnel (seed 0,
 - a 30 % textured occluder at d = 5 present from frame 0 (``Occlusion``): when the
   estimator initialises, its ATE, coverage and outcome against the nominal run.
 
-Usage: ``python bench/bench_initialization.py [--duration 20] [--dry-run]``; writes the
+Usage: ``.venv/bin/python bench/bench_initialization.py [--duration 20] [--dry-run]``; writes the
 ``initialization`` section of ``bench/RESULTS.md``.
 """
 

@@ -14,7 +14,7 @@ after aligning position and yaw at the initialisation frame) against its two-sid
 chi-square bounds. With ``--compare-fej`` (default) the same episodes run once more
 without first-estimate Jacobians, for the consistency comparison.
 
-Usage: ``python bench/bench_msckf.py --duration 60 --seeds 0 1 2 [--dry-run]``; writes the
+Usage: ``.venv/bin/python bench/bench_msckf.py --duration 60 --seeds 0 1 2 [--dry-run]``; writes the
 ``msckf`` section of ``bench/RESULTS.md``.
 """
 

@@ -5,7 +5,7 @@ believed focal length x 1.05 (FocalLengthError). Baselines measured in the same 
 IMU dead reckoning from the true initial state (accuracy floor of "no vision") and the
 nominal ORB-SLAM3 run itself (the error ratio of the focal-length run).
 
-    python bench/bench_orbslam3.py [--duration 60] [--vocabulary PATH] [--dry-run]
+    .venv/bin/python bench/bench_orbslam3.py [--duration 60] [--vocabulary PATH] [--dry-run]
 
 Writes the ``orbslam3`` section of ``bench/RESULTS.md`` (and prints a JSON record).
 """

@@ -11,7 +11,7 @@ each with a budget of ``--budget`` runs (the one-at-a-time runs at each bound in
 and the focal-length cliff (a run tracks while it does not fail and its ATE <= 0.3 m,
 bracket width 0.005).
 
-Usage: ``python bench/bench_search.py [--budget 40] [--dry-run]``; writes the ``search``
+Usage: ``.venv/bin/python bench/bench_search.py [--budget 40] [--dry-run]``; writes the ``search``
 section of ``bench/RESULTS.md``.
 """
 

@@ -21,7 +21,7 @@ time is its least over the repeats: on a machine shared with other jobs that is 
 disturbed measure of the frame's own work (as ``bench_env.py`` does). Frames are rendered
 into the cache before timing.
 
-Usage: ``python bench/bench_sliding_window.py --duration 60 --seeds 0 1 2 [--dry-run]``;
+Usage: ``.venv/bin/python bench/bench_sliding_window.py --duration 60 --seeds 0 1 2 [--dry-run]``;
 writes the ``sliding_window`` section of ``bench/RESULTS.md``.
 """
 
@@ -51,12 +51,22 @@ WARMUP_FRAMES = 30
 
 
 class Timed:
-    """Wraps an estimator: process CPU time of every step (and of its front-end)."""
+    """Wraps an estimator: process CPU and wall time of every step (and CPU of its front-end)."""
 
     def __init__(self, inner):
         self.inner = inner
         self.step_cpu: list[float] = []
+        self.wall = 0.0
         self.frontend_cpu = 0.0
+
+    @property
+    def cpu(self) -> float:
+        """Process CPU time of all steps so far (s)."""
+        return float(sum(self.step_cpu))
+
+    @property
+    def steps(self) -> int:
+        return len(self.step_cpu)
 
     def reset(self, calibration, seed=None):
         self.inner.reset(calibration, seed)
@@ -78,9 +88,10 @@ class Timed:
             fn(*a, **k)
 
     def step(self, obs):
-        c = time.process_time()
+        c, w = time.process_time(), time.perf_counter()
         e = self.inner.step(obs)
         self.step_cpu.append(time.process_time() - c)
+        self.wall += time.perf_counter() - w
         return e
 
     def close(self):

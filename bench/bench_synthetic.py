@@ -1,6 +1,6 @@
 """Benchmark of the synthetic tunnel: rendering speed and frame-cache reads.
 
-Run: ``python bench/bench_synthetic.py [--frames 40] [--wall] [--dry-run]``; writes the
+Run: ``.venv/bin/python bench/bench_synthetic.py [--frames 40] [--wall] [--dry-run]``; writes the
 ``synthetic`` section of ``bench/RESULTS.md``.
 
 Measured on one core (OpenCV limited to one thread), as process CPU time by default

@@ -12,7 +12,7 @@
    0.2 m/s^2 on 10 s), where every example is a real run.
 
 CPU time of this process (``time.process_time``): the machine is shared, so wall time
-measures the queue. Run: ``python bench/bench_testing.py [--examples 20] [--msckf-examples 10]``
+measures the queue. Run: ``.venv/bin/python bench/bench_testing.py [--examples 20] [--msckf-examples 10]``
 """
 
 from __future__ import annotations

@@ -8,7 +8,7 @@
    wrapper, each at a paper-like level; the overhead is the extra time per step.
    Each wrapper alone is timed as well.
 
-Run: ``python bench/bench_wrappers.py [--duration 5] [--repeats 7] [--dry-run]``; writes the
+Run: ``.venv/bin/python bench/bench_wrappers.py [--duration 5] [--repeats 7] [--dry-run]``; writes the
 ``wrappers`` section of ``bench/RESULTS.md``. Times are process CPU time (``--wall`` for
 wall clock): on a machine shared with other jobs CPU time measures the work, wall time
 the queue.

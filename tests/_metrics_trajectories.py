@@ -134,17 +134,11 @@ def write_ros1_bag(path, tr):
 
 
 def evo_command(tool: str = "evo_ape") -> str:
-    """An evo tool of this environment (beside the interpreter when PATH lacks it)."""
-    import shutil
-    import sys
-    from pathlib import Path
+    """An evo tool of the test extra, beside the interpreter when PATH lacks it (a missing
+    one fails: it is part of the install)."""
+    from _tools import installed_tool
 
-    import pytest
-
-    found = shutil.which(tool) or str(Path(sys.executable).with_name(tool))
-    if not Path(found).exists():
-        pytest.skip(f"{tool} is not installed")
-    return found
+    return installed_tool(tool)
 
 
 def run_evo(tool: str, *args, home) -> str:

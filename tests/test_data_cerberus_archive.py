@@ -48,7 +48,8 @@ def archive(tmp_path_factory):
 
 
 def test_the_archive_is_laid_out_as_published(archive):
-    assert sorted(p.name for p in archive.iterdir()) == ["anymal_1", "anymal_2"]
+    # beside the robots only vio-gym's hidden marker (what `synth --force` may replace)
+    assert sorted(p.name for p in archive.iterdir()) == [".vio_gym_output", "anymal_1", "anymal_2"]
     robot = archive / "anymal_1"
     assert sorted(p.name for p in robot.glob("alphasense_*.bag")) == ["alphasense_anymal_1_0.bag",
                                                                      "alphasense_anymal_1_1.bag"]

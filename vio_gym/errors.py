@@ -105,6 +105,10 @@ class EstimatorError(VioGymError):
     """An estimator is unknown, unavailable, misconfigured or broke its contract."""
 
 
+class BuildError(VioGymError):
+    """Building a system from source failed: a missing package or tool, a bad source, a compile error."""
+
+
 class ActionError(VioGymError):
     """An action handed to the environment is wrong-shaped or non-finite."""
 
@@ -146,3 +150,21 @@ def check_number(
     if high is not None and v > high:
         raise error(f"must be <= {high:g}, got {v:g}", field=field)
     return v
+
+
+def find_non_finite(value: Any, key: str = "") -> tuple[str, float] | None:
+    """``(key, value)`` of the first NaN or infinity inside a JSON-like ``value`` (its
+    key path, ``a.b[2]``), or None when every number is finite."""
+    if isinstance(value, float) and not math.isfinite(value):
+        return key, value
+    if isinstance(value, dict) or hasattr(value, "items"):
+        for k, v in value.items():
+            found = find_non_finite(v, f"{key}.{k}" if key else str(k))
+            if found:
+                return found
+    elif isinstance(value, (list, tuple)):
+        for i, v in enumerate(value):
+            found = find_non_finite(v, f"{key}[{i}]")
+            if found:
+                return found
+    return None

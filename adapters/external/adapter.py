@@ -36,7 +36,14 @@ from typing import Any
 
 import numpy as np
 from vio_gym_adapters.external.dialects import write_dialect
-from vio_gym_adapters.external.spec import ExternalSpec, fill, load_spec, placeholders_used
+from vio_gym_adapters.external.spec import (
+    ExternalSpec,
+    fill,
+    is_shipped_spec,
+    load_spec,
+    placeholders_used,
+)
+from vio_gym_adapters.native.process import log_tail
 
 from vio_gym.calibration import Calibration
 from vio_gym.errors import EstimatorError
@@ -70,14 +77,6 @@ def read_trajectory(path: str | PathLike[str], fmt: str) -> Trajectory:
     keep = np.r_[np.diff(t) > 0, True]  # repeated stamps: keep the last
     q = a[keep, 4:8]
     return Trajectory(t[keep], T_from_pq(a[keep, 1:4], q / np.linalg.norm(q, axis=1, keepdims=True)))
-
-
-def _tail(path: Path, n: int = 8) -> str:
-    try:
-        lines = [ln.rstrip() for ln in path.read_text(errors="replace").splitlines() if ln.strip()]
-    except OSError:
-        return ""
-    return " | ".join(lines[-n:])
 
 
 class ExternalProcess:
@@ -119,6 +118,17 @@ class ExternalProcess:
         self._times: list[float] = []
         self._final: Trajectory | None = None
         self.run_info: dict[str, Any] = {}
+
+    @staticmethod
+    def untrusted_code(config: Mapping[str, Any]) -> str | None:
+        """The command a config would run that is not one of the shipped specs, or None
+        (see :mod:`vio_gym.trust`): an inline spec or a spec file names its own command."""
+        spec = config.get("spec")
+        if spec is None or (isinstance(spec, str) and is_shipped_spec(spec)):
+            return None
+        if isinstance(spec, Mapping):
+            return f"an inline external spec runs its command {list(spec.get('command') or [])!r}"
+        return f"external spec {str(spec)!r} is not shipped with vio_gym: it runs the command it names"
 
     @classmethod
     def available_for(cls, spec: str | PathLike[str] | Mapping[str, Any]) -> tuple[bool, str]:
@@ -227,7 +237,10 @@ class ExternalProcess:
         if code != 0:
             how = f"killed by signal {-code}" if code < 0 else f"exited with code {code}"
             raise EstimatorError(f"{spec.name} {how}" + self._log_note(log), field="command")
-        pattern = fill(spec.trajectory.path, values, file=spec.file, field="trajectory.path")
+        # the filled-in paths are literal (a folder may be called "run[a]"); only the
+        # spec's own pattern characters are a glob
+        pattern = fill(spec.trajectory.path, {k: glob.escape(v) for k, v in values.items()},
+                       file=spec.file, field="trajectory.path")
         found = sorted(glob.glob(pattern))
         if not found:
             raise EstimatorError(f"{spec.name} wrote no trajectory at {pattern}" + self._log_note(log),
@@ -251,7 +264,7 @@ class ExternalProcess:
 
     @staticmethod
     def _log_note(log: Path) -> str:
-        tail = _tail(log)
+        tail = log_tail(log, 8)
         return f"; its output ended: {tail}" if tail else ""
 
     @property
@@ -364,7 +377,8 @@ def _shipped(cls_name: str, name: str, doc: str) -> type[ExternalProcess]:
         "__module__": __name__})
 
 
-OpenVins = _shipped("OpenVins", "openvins", "OpenVINS (ROS 1 serial node on an exported bag), spec specs/openvins.yaml.")
+OpenVinsRos = _shipped("OpenVinsRos", "openvins", "OpenVINS's ROS 1 serial node on an exported bag (estimator ``openvins_ros``), "
+                       "spec specs/openvins.yaml.")
 SchurVins = _shipped("SchurVins", "schurvins", "SchurVINS (ROS 1, bag played), spec specs/schurvins.yaml.")
 AirSlam = _shipped("AirSlam", "airslam", "AirSLAM (ROS 1 launch on an EuRoC folder), spec specs/airslam.yaml.")
 OrbSlam3Upstream = _shipped("OrbSlam3Upstream", "orbslam3_upstream",

@@ -1,11 +1,11 @@
 """ORB-SLAM3 (stereo-inertial, through ``pyorbslam3``) as a vio_gym estimator.
 
-Each episode runs ORB-SLAM3 in its own worker process (:mod:`.process`): a settings file
+Each episode runs ORB-SLAM3 in its own worker process (:mod:`vio_gym_adapters.native`): a settings file
 written from the believed calibration (:mod:`.settings`), a DBoW2 vocabulary
 (:mod:`vio_gym.vocabulary`: the official ``ORBvoc.txt`` if given, else vio_gym's own,
 built and cached on first use), then one request per frame with the IMU samples in
 ``(t_prev, t]``. If ORB-SLAM3 exits, crashes or hangs, ``step`` raises
-:class:`~.process.OrbSlam3Died` and the runner records a failed episode with the reason.
+:class:`~vio_gym_adapters.native.WorkerDied` and the runner records a failed episode with the reason.
 
 Outputs: online poses are ORB-SLAM3's live camera poses turned into body poses with the
 believed ``T_B_C0`` and made continuous across its world-frame redefinitions
@@ -22,15 +22,13 @@ from __future__ import annotations
 
 import importlib.util
 import os
-import shutil
-import tempfile
 from collections.abc import Mapping, Sequence
 from os import PathLike
 from pathlib import Path
 from typing import Any
 
 import numpy as np
-from vio_gym_adapters.orbslam3.process import SlamProcess
+from vio_gym_adapters.native import NativeProcess, WorkerEpisodes
 from vio_gym_adapters.orbslam3.segments import WorldJumpSegmenter
 from vio_gym_adapters.orbslam3.settings import OrbSlam3Options, derotated_camera, write_settings
 
@@ -95,7 +93,7 @@ def read_euroc_trajectory(path: str | PathLike[str], frame_times: np.ndarray | N
     return Trajectory(t[keep], T)
 
 
-class OrbSlam3:
+class OrbSlam3(WorkerEpisodes):
     """ORB-SLAM3 stereo-inertial through pyorbslam3, in a worker process.
 
     Not deterministic (``deterministic = False``): ORB-SLAM3's mapping threads race with
@@ -155,7 +153,7 @@ class OrbSlam3:
         self.keep_workdir = bool(keep_workdir)
         self.segmenter = WorldJumpSegmenter(translation=float(jump_translation),
                                             rotation_deg=float(jump_rotation_deg))
-        self._proc: SlamProcess | None = None
+        self._proc: NativeProcess | None = None
         self._workdir: Path | None = None
         self._calibration: Calibration | None = None
         self._T_C0_B = np.eye(4)
@@ -191,17 +189,14 @@ class OrbSlam3:
         # a turned rig: camera 2's images are re-rendered in camera 1's orientation (settings)
         self._derotated = derotated_camera(calibration, self.options)
         self.vocabulary_path = resolve_vocabulary(self.vocabulary, **self.vocabulary_options)
-        parent = self.workdir_parent
-        if parent is not None:
-            parent.mkdir(parents=True, exist_ok=True)
-        self._workdir = Path(tempfile.mkdtemp(prefix="vio_gym_orbslam3_", dir=parent))
+        self._new_workdir("orbslam3")
         settings = write_settings(self._workdir / "settings.yaml", calibration, self.options,
                                   fps=None, drop=self.settings_drop, extra=self.settings_extra)
         self.segmenter.reset()
         self._times, self.states, self._final, self.map_events = [], [], None, []
         self._tracked = False
         self.final_note: str | None = None
-        self._proc = SlamProcess(self._workdir, timeout=self.timeout, open_timeout=self.open_timeout)
+        self._start_worker("orbslam3", "ORB-SLAM3", self.timeout)
         self._proc.request("open", str(self.vocabulary_path), str(settings), timeout=self.open_timeout)
 
     def step(self, observation: Observation) -> Estimate:
@@ -260,16 +255,3 @@ class OrbSlam3:
     def segments(self) -> list[dict[str, Any]]:
         """The live-pose segments of the last episode (start, end, cause, frames)."""
         return [s.to_dict() for s in self.segmenter.segments]
-
-    @property
-    def workdir(self) -> Path | None:
-        return self._workdir
-
-    def close(self) -> None:
-        """Stop the worker (idempotent) and remove the work folder unless kept."""
-        if self._proc is not None:
-            self._proc.close()
-            self._proc = None
-        if self._workdir is not None and not self.keep_workdir:
-            shutil.rmtree(self._workdir, ignore_errors=True)
-            self._workdir = None
