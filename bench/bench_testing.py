@@ -12,7 +12,7 @@
    0.2 m/s^2 on 10 s), where every example is a real run.
 
 CPU time of this process (``time.process_time``): the machine is shared, so wall time
-measures the queue. Run: ``.venv/bin/python bench/bench_testing.py [--examples 20] [--msckf-examples 10]``
+measures the queue. Run: ``.venv/bin/python bench/bench_testing.py [--examples 20] [--msckf-examples 10] [--dry-run]``
 """
 
 from __future__ import annotations
@@ -21,7 +21,7 @@ import argparse
 import os
 import time
 
-from sections import write_section
+from sections import bench_arguments, publish
 
 CLOCK = time.process_time
 SCRIPTED = "vio_gym.testing.scripted:ScriptedReplay"
@@ -107,7 +107,7 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--examples", type=int, default=30, help="hypothesis examples, scripted property")
     ap.add_argument("--msckf-examples", type=int, default=10, help="hypothesis examples, msckf property")
-    ap.add_argument("--no-write", action="store_true", help="print, do not write bench/RESULTS.md")
+    bench_arguments(ap)
     args = ap.parse_args()
     load0 = os.getloadavg()
 
@@ -153,9 +153,7 @@ def main() -> None:
         f"{msckf['episodes']} | {msckf['cache_hits']} | {msckf['cpu']:.1f} | {describe(msckf['found'])} |",
     ]
     text = "\n".join(lines) + "\n"
-    print(text)
-    if not args.no_write:
-        write_section("testing", text, script=__file__, estimators=["gt_replay", "msckf", "sliding_window"])
+    publish("testing", text, args, script=__file__, estimators=["gt_replay", "msckf", "sliding_window"])
 
 
 if __name__ == "__main__":
