@@ -20,8 +20,10 @@ Everything through ``VioEnv`` + ``run_episode``, as a sweep runs it, seed 0:
    beside ``msckf`` with the same bound.
 
     .venv/bin/python bench/bench_openvins.py [--duration 60] [--occlusion-duration 30] [--workers 2]
+        [--cold-build TARBALL] [--dry-run]
 
-Writes the ``openvins`` section of bench/RESULTS.md and prints the JSON record.
+Writes the ``openvins`` section of bench/RESULTS.md (``--dry-run``: prints it) and prints
+the JSON record. The build is timed only with ``--cold-build`` (a cold build is ~10 CPU-min).
 """
 
 from __future__ import annotations
@@ -39,7 +41,7 @@ from pathlib import Path
 
 import numpy as np
 from bench_sliding_window import Timed  # CPU and wall time of estimator.step
-from sections import ROOT, write_section
+from sections import bench_arguments, publish
 
 OCCLUSION_RATES = (10, 30, 60)
 OCCLUSION_DYNAMICS = (1, 5)
@@ -198,6 +200,8 @@ def markdown(record: dict) -> str:
                   f"{b['source']}: library + bridge {b['cold']['wall_s'] / 60:.1f} min wall, "
                   f"{b['cold']['cpu_s'] / 60:.1f} CPU-min (load {b['cold']['load_1min']:.1f} at the end), "
                   f"library {fmt(b['library_mb'], 1)} MB; the second call {b['cached']['wall_s']:.1f} s wall."]
+    else:
+        lines += ["", "The build was not timed in this run (`--cold-build TARBALL` times one into an empty cache)."]
     lines += ["", f"Load average at the end: {record['load_end']}."]
     return "\n".join(lines) + "\n"
 
@@ -209,9 +213,9 @@ def main() -> int:
     ap.add_argument("--search-duration", type=float, default=10.0)
     ap.add_argument("--search-max-rmse", type=float, default=0.1)
     ap.add_argument("--workers", type=int, default=2)
-    ap.add_argument("--no-write", action="store_true", help="print only")
     ap.add_argument("--cold-build", default=None, metavar="TARBALL",
                     help="also time `vio-gym build openvins` from this source into an empty cache")
+    bench_arguments(ap)
     args = ap.parse_args()
 
     n, d = args.duration, args.occlusion_duration
@@ -241,11 +245,7 @@ def main() -> int:
     record = {"duration_s": n, "occlusion_duration_s": d, "runs": runs, "search": found, "cold_build": build,
               "wall_s": time.perf_counter() - t0, "load_end": [round(x, 2) for x in os.getloadavg()]}
     print(json.dumps(record, indent=1, default=str))
-    if args.no_write:
-        print(markdown(record))
-    else:
-        write_section("openvins", markdown(record), script=__file__, estimators=["openvins", "msckf", "orbslam3"])
-        print(f"wrote the openvins section of {ROOT / 'bench' / 'RESULTS.md'}")
+    publish("openvins", markdown(record), args, script=__file__, estimators=["openvins", "msckf", "orbslam3"])
     return 0
 
 
