@@ -16,7 +16,7 @@ of ``/proc/<pid>/stat``), against one unperturbed 10 s ``msckf`` run measured in
 process as the baseline (``time.process_time``). The machine is shared: wall times
 measure the queue too, so the load average is recorded with them.
 
-Run: ``python bench/bench_sensitivity.py [--out DIR] [--workers 2] [--sobol]``;
+Run: ``python bench/bench_sensitivity.py [--out DIR] [--workers 2] [--sobol] [--dry-run]``;
 ``--quick`` shrinks everything to check the script (and writes no section).
 """
 
@@ -28,7 +28,7 @@ import os
 import time
 from pathlib import Path
 
-from sections import ROOT, write_section
+from sections import ROOT, bench_arguments, publish
 
 
 def forkserver_children_cpu() -> float:
@@ -96,7 +96,9 @@ def main() -> int:
     ap.add_argument("--workers", type=int, default=2)
     ap.add_argument("--sobol", action="store_true", help="also run scenarios/global_sobol.yaml")
     ap.add_argument("--quick", action="store_true", help="tiny sizes to check the script; writes no section")
+    bench_arguments(ap)
     args = ap.parse_args()
+    args.dry_run = args.dry_run or args.quick
 
     import tempfile
 
@@ -252,11 +254,7 @@ def main() -> int:
                              f"{fmt(ix['ST_conf'][i], 2)} | {fmt(ix['ST'][i] - ix['S1'][i], 2)} |")
         else:
             lines.append(f"| – | {sres.note} | | |")
-    body = "\n".join(lines)
-    print(body)
-    if not args.quick:
-        write_section("sensitivity", body, script=__file__, estimators=["msckf"])
-        print("wrote section 'sensitivity' of bench/RESULTS.md")
+    publish("sensitivity", "\n".join(lines), args, script=__file__, estimators=["msckf"])
     print(f"results folders: {out}")
     return 0
 
