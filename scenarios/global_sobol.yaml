@@ -5,8 +5,10 @@
 # in every interaction); ST - S1 is its interactions' share.
 #   vio-gym sweep scenarios/global_sobol.yaml --out results/global_sobol
 #   vio-gym sensitivity results/global_sobol
-# N = 32 base samples x (4 + 2) = 192 runs of 10 s of the synthetic tunnel: under an
-# hour on two cores (see bench/RESULTS.md, section sensitivity). Double N for CIs about
+# N = 32 base samples x (4 + 2) = 192 runs of 10 s of the synthetic tunnel: sized for
+# under an hour on two cores, extrapolated from the wall time a run of global_demo took
+# (bench/RESULTS.md, section sensitivity; `bench/bench_sensitivity.py --sobol` measures
+# it). Double N for CIs about
 # 1/sqrt(2) as wide; the runs of N = 32 are kept (the Sobol' sequence is a prefix).
 name: global_sobol
 description: >
