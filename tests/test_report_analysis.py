@@ -101,8 +101,13 @@ def test_threshold_table_formats_brackets_for_the_page_and_csv():
     assert t["threshold_high"] is None and t["bracket_high"] == "none up to 1.2"
 
 
-def test_gallery_prefers_the_worst_run_that_tracked_something():
-    rows = [row("msckf", 2.0, 0, 0.7, status="failed") | {"frames_ok": 0},
-            row("msckf", 0.8, 0, 0.05) | {"frames_ok": 300},
-            row("msckf", 0.0, 0, 0.01) | {"frames_ok": 300}]
-    assert analysis.worst_runs(rows, "oat", "penalised_rmse")[("msckf", "R_IC")]["level"] == 0.8
+def test_gallery_worst_run_is_a_failed_run_before_any_that_tracked():
+    # the outside review's case: b_a level 0.8 was shown as worst while 2.0 had failed
+    rows = [row("msckf", 2.0, 0, 0.7, status="failed", parameter="b_a") | {"frames_ok": 0},
+            row("msckf", 0.8, 0, 0.95, parameter="b_a") | {"frames_ok": 300},
+            row("msckf", 0.0, 0, 0.01, parameter="b_a") | {"frames_ok": 300}]
+    assert analysis.worst_runs(rows, "oat", "penalised_rmse")[("msckf", "b_a")]["level"] == 2.0
+    # a crash with no value at all is the worst of the failed runs; harness errors never appear
+    rows += [row("msckf", 1.2, 0, None, status="failed", parameter="b_a") | {"reason": "crashed: killed by SIGSEGV"},
+             row("msckf", 1.6, 0, 99.0, status="error", parameter="b_a")]
+    assert analysis.worst_runs(rows, "oat", "penalised_rmse")[("msckf", "b_a")]["level"] == 1.2

@@ -13,18 +13,62 @@ import numpy as np
 
 #: The paper's 3x3 sensitivity grid, row by row (Fig. "sensitivity grid").
 PAPER_GRID = ("b_a", "b_g", "R_IC", "sigma_a", "sigma_g", "t_IC", "f", "c_p", "k1")
-#: Axis labels of the paper's parameters.
+#: Titles of the paper's parameters (plain text: figures never parse mathtext).
 PAPER_LABELS = {
-    "b_a": r"accelerometer bias $b_a$",
-    "b_g": r"gyroscope bias $b_g$",
-    "R_IC": r"extrinsic rotation $R_{IC}$",
-    "sigma_a": r"accelerometer noise $\sigma_a$",
-    "sigma_g": r"gyroscope noise $\sigma_g$",
-    "t_IC": r"extrinsic translation $t_{IC}$",
-    "f": r"focal length $f$",
-    "c_p": r"principal point $c_p$",
-    "k1": r"radial distortion $k_1$",
+    "b_a": "accelerometer bias b_a",
+    "b_g": "gyroscope bias b_g",
+    "R_IC": "extrinsic rotation R_IC",
+    "sigma_a": "accelerometer noise σ_a",
+    "sigma_g": "gyroscope noise σ_g",
+    "t_IC": "extrinsic translation t_IC",
+    "f": "focal length f",
+    "c_p": "principal point c_p",
+    "k1": "radial distortion k1",
 }
+
+#: Failure modes of a run, as the card counts them (see :func:`failure_mode`).
+FAILURE_MODES = ("lost", "silent divergence", "never initialised", "divergence", "crash", "other")
+_REASON_MODES = {
+    "lost": "lost", "init_timeout": "never initialised", "not_initialized": "never initialised",
+    "divergence": "divergence", "silent_divergence": "silent divergence",
+    "estimator_error": "crash", "crashed": "crash",
+}
+
+
+def failure_mode(row: dict[str, Any]) -> str | None:
+    """What went wrong in a run: one of :data:`FAILURE_MODES`, or None.
+
+    A failed run's mode is read off its reason (``lost: ...``, ``init_timeout: ...``,
+    ``crashed: killed by SIGSEGV``, ...); an ``ok`` run that silently diverged (reported
+    OK while its error passed the failure rule's bound) is ``silent divergence``; other
+    ``ok`` runs and harness ``error`` runs have none.
+    """
+    status = row.get("status")
+    if status == "ok":
+        return "silent divergence" if row.get("silent_divergence") is True else None
+    if status != "failed":
+        return None
+    head = str(row.get("reason") or "").split(":", 1)[0].strip()
+    return _REASON_MODES.get(head, "other")
+
+
+def tracked_nothing(row: dict[str, Any]) -> bool:
+    """True for a failed run that never gave a valid pose (never initialised, or a
+    crash before the first pose): it has nothing measured to show."""
+    if row.get("status") != "failed":
+        return False
+    ok = row.get("frames_ok")
+    return not (_is_number(ok) and ok > 0)
+
+
+def outcome(row: dict[str, Any]) -> str:
+    """``ok``, ``failed`` (tracked, then failed or crashed) or ``never initialised``
+    (failed without a single valid pose, by the init timeout or otherwise)."""
+    if row.get("status") != "failed":
+        return "ok"
+    if failure_mode(row) == "never initialised" or (tracked_nothing(row) and failure_mode(row) != "crash"):
+        return "never initialised"
+    return "failed"
 
 
 def metric_value(row: dict[str, Any], metric: str) -> float:
@@ -42,7 +86,14 @@ def _is_number(v: Any) -> bool:
 
 @dataclass
 class Curve:
-    """One estimator's RMSE over one parameter's levels (mean and std over seeds)."""
+    """One estimator's metric over one parameter's levels (mean and std over seeds).
+
+    ``values[i]`` are the metric of every run at ``levels[i]`` and ``outcomes[i]`` their
+    :func:`outcome`; ``mean``/``std`` are over the runs that have a value and, unless the
+    metric is ``penalised_rmse`` (which is defined for failed runs: the drift penalty
+    covers what they did not track), that did not fail. ``n_failed`` counts the failed
+    runs (``n_never`` those of them that never initialised).
+    """
 
     label: str
     parameter: str
@@ -53,6 +104,13 @@ class Curve:
     n_failed: list[int]
     values: list[list[float]] = field(default_factory=list)
     failed_values: list[list[float]] = field(default_factory=list)
+    outcomes: list[list[str]] = field(default_factory=list)
+    n_never: list[int] = field(default_factory=list)
+    run_ids: list[list[str]] = field(default_factory=list)
+
+
+#: Metrics defined for failed runs too (the value of a failed run is a measurement).
+FAILURE_AWARE_METRICS = ("penalised_rmse",)
 
 
 def _nanstats(vals: Sequence[float]) -> tuple[float, float]:
@@ -91,13 +149,18 @@ def curves(rows: Sequence[dict], protocol: str, metric: str, parameters: dict[st
         for lv in levels:
             rs = by_level[lv]
             vals = [metric_value(r, metric) for r in rs]
-            m, s = _nanstats(vals)
+            kinds = [outcome(r) for r in rs]
+            counted = [v for v, k in zip(vals, kinds) if k == "ok" or metric in FAILURE_AWARE_METRICS]
+            m, s = _nanstats(counted)
             c.mean.append(m)
             c.std.append(s)
             c.n.append(len(rs))
             c.n_failed.append(sum(r["status"] == "failed" for r in rs))
+            c.n_never.append(sum(k == "never initialised" for k in kinds))
             c.values.append(vals)
             c.failed_values.append([v for v, r in zip(vals, rs) if r["status"] == "failed"])
+            c.outcomes.append(kinds)
+            c.run_ids.append([str(r.get("run_id")) for r in rs])
         out[par].append(c)
     for par in out:
         out[par].sort(key=lambda c: c.label)
@@ -235,6 +298,7 @@ class Heatmap:
     mean: np.ndarray  # (rows, cols), NaN where no run
     failed: np.ndarray  # (rows, cols) number of failed runs
     n: np.ndarray  # (rows, cols) number of runs
+    never: np.ndarray | None = None  # (rows, cols) failed runs that never initialised
 
 
 def heatmaps(rows: Sequence[dict], protocol: str, metric: str, axes: Sequence[tuple[str, Sequence[Any]]]) -> list[Heatmap]:
@@ -251,33 +315,42 @@ def heatmaps(rows: Sequence[dict], protocol: str, metric: str, axes: Sequence[tu
     for label, rs in sorted(by_label.items()):
         vals: dict[tuple[int, int], list[float]] = defaultdict(list)
         fails: dict[tuple[int, int], int] = defaultdict(int)
+        nevers: dict[tuple[int, int], int] = defaultdict(int)
         for r in rs:
             a = r["axes"]
             if a.get(ra) not in rl or a.get(ca) not in cl:
                 continue
             ij = (rl.index(a[ra]), cl.index(a[ca]))
-            vals[ij].append(metric_value(r, metric))
+            kind = outcome(r)
+            if kind == "ok" or metric in FAILURE_AWARE_METRICS:
+                vals[ij].append(metric_value(r, metric))
+            else:
+                vals[ij].append(math.nan)
             fails[ij] += r["status"] == "failed"
+            nevers[ij] += kind == "never initialised"
         mean = np.full((len(rl), len(cl)), np.nan)
         failed = np.zeros((len(rl), len(cl)), dtype=int)
+        never = np.zeros((len(rl), len(cl)), dtype=int)
         n = np.zeros((len(rl), len(cl)), dtype=int)
         for ij, v in vals.items():
             mean[ij] = _nanstats(v)[0]
             failed[ij] = fails[ij]
+            never[ij] = nevers[ij]
             n[ij] = len(v)
-        out.append(Heatmap(label, ra, ca, rl, cl, mean, failed, n))
+        out.append(Heatmap(label, ra, ca, rl, cl, mean, failed, n, never))
     return out
 
 
 def worst_runs(rows: Sequence[dict], protocol: str, metric: str) -> dict[tuple[str, str], dict]:
-    """The run with the largest metric per (label, parameter) of a protocol, among the
-    runs that tracked at least one frame (a run with no pose has nothing to draw)."""
+    """The worst run per (label, parameter) of a protocol: a failed run before any run
+    that did not fail, and among those of the same kind the largest metric (a run with
+    no value, such as a crash, counts as the largest). Harness errors are not runs of
+    the estimator and never appear."""
     out: dict[tuple[str, str], dict] = {}
 
     def rank(r: dict) -> tuple[bool, float]:
         v = metric_value(r, metric)
-        tracked = not (_is_number(r.get("frames_ok")) and r["frames_ok"] == 0)
-        return tracked, v if math.isfinite(v) else -math.inf
+        return r.get("status") == "failed", v if math.isfinite(v) else math.inf
 
     for r in rows:
         if r.get("protocol") != protocol or r.get("status") == "error" or r.get("parameter") is None:

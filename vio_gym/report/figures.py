@@ -1,34 +1,62 @@
-"""The paper's figures, drawn with matplotlib's Agg backend into PNG files.
+"""The paper's figures, drawn with matplotlib's Agg backend into PNG files, so that a
+reader cannot be misled by them:
 
-- :func:`sensitivity_grid`: RMSE vs level, one line per estimator, mean +- std over
-  seeds shaded, failed runs marked (the paper's 3x3 grid b_a, b_g, R_IC / sigma_a,
-  sigma_g, t_IC / f, c_p, k1);
-- :func:`heatmap_figure`: occlusion x dynamics RMSE heatmaps, one per estimator;
-- :func:`gallery`: the worst run of each parameter, xy plane plus a distance-z inset.
+- :func:`sensitivity_figure` / :func:`sensitivity_grid`: the metric vs level, one line
+  per estimator, mean +- std over seeds shaded (the paper's 3x3 grid b_a, b_g, R_IC /
+  sigma_a, sigma_g, t_IC / f, c_p, k1). Axes carry the quantity and its unit, the
+  nominal level is a dotted line, and every failed run is a marker in a failure strip
+  at the top of its panel, at its level -- never a value on the curve. A run that never
+  initialised has its own marker. A level whose mean includes a failed run (the
+  drift-penalised RMSE is defined for them) is drawn hollow.
+- :func:`heatmap_figure`: occlusion x dynamics heatmaps, one panel per estimator, on a
+  shared log colour scale, every cell's number printed with its failures.
+- :func:`gallery`: the worst run of each parameter (failed runs first), xy plane and a
+  distance-z inset, the failure point marked.
+
+All text is drawn with mathtext parsing off (``text.parse_math``): a ``$`` in a name
+from a scenario is a character, never TeX.
 """
 
 from __future__ import annotations
 
 import math
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
 import matplotlib
 
 matplotlib.use("Agg")
+import matplotlib.colors as mcolors  # noqa: E402
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
+from matplotlib.figure import Figure  # noqa: E402
+from matplotlib.ticker import FuncFormatter, NullFormatter  # noqa: E402
 
 from vio_gym.atomic import atomic_write  # noqa: E402
-from vio_gym.report.analysis import PAPER_GRID, PAPER_LABELS, Curve, Heatmap  # noqa: E402
+from vio_gym.report.analysis import (  # noqa: E402
+    FAILURE_AWARE_METRICS,
+    PAPER_GRID,
+    PAPER_LABELS,
+    Curve,
+    Heatmap,
+    failure_mode,
+    outcome,
+)
+from vio_gym.report.labels import LevelAxis, format_number, metric_label  # noqa: E402
 
 _COLORS = plt.rcParams["axes.prop_cycle"].by_key()["color"]
+#: Every figure is built and saved under these settings (no TeX from data).
+_RC = {"text.parse_math": False, "axes.formatter.use_mathtext": False}
+#: Markers of the failure strip.
+FAILED_MARKER = "x"
+NEVER_MARKER = "s"
 
 
-def _save(fig, path: Path) -> Path:
+def _save(fig: Figure, path: Path) -> Path:
     def write(fh):
-        fig.savefig(fh, format="png", dpi=110, bbox_inches="tight")
+        with plt.rc_context(_RC):
+            fig.savefig(fh, format="png", dpi=110, bbox_inches="tight")
 
     atomic_write(path, write)
     plt.close(fig)
@@ -52,88 +80,259 @@ def _x_of(levels: Sequence[Any]) -> tuple[np.ndarray, list[str] | None]:
     return np.arange(len(levels), dtype=float), [str(v) for v in levels]
 
 
+def _plain(v: float, _pos: Any = None) -> str:
+    """Tick labels of log axes as plain numbers (0.01, 0.1, 1, 10)."""
+    return f"{v:g}"
+
+
+def _axis_of(par: str, axes: Mapping[str, LevelAxis] | None, info: Mapping[str, Any]) -> LevelAxis:
+    if axes and par in axes:
+        return axes[par]
+    return LevelAxis(key=par, name=info.get("label") or PAPER_LABELS.get(par, par), unit=str(info.get("unit") or ""))
+
+
+def _use_log(values: Sequence[float]) -> bool:
+    v = np.asarray([x for x in values if math.isfinite(x) and x > 0], dtype=float)
+    return v.size >= 2 and float(v.max()) > 10.0 * float(v.min())
+
+
+def sensitivity_figure(
+    curves: dict[str, list[Curve]],
+    *,
+    metric: str,
+    parameters: Mapping[str, Mapping[str, Any]] | None = None,
+    axes: Mapping[str, LevelAxis] | None = None,
+    nominals: Mapping[str, float | None] | None = None,
+    title: str = "",
+    layout: Sequence[str | None] | None = None,
+) -> Figure:
+    """The metric vs level per parameter (one panel each), one line per estimator label.
+
+    Args:
+        curves: ``{parameter: [Curve, ...]}`` (:func:`vio_gym.report.analysis.curves`).
+        metric: the metric plotted (its human label and unit go on the y axes).
+        parameters: the scenario's parameter entries (``label``, ``unit``), a fallback
+            for parameters without an entry in ``axes``.
+        axes: how to read each parameter's levels (:func:`vio_gym.report.labels.level_axis`).
+        nominals: the nominal level of each parameter (a dotted line).
+        layout: panel order (default: the paper's 3x3 grid when its parameters are here).
+
+    Artists carry ``gid`` s a test can find: ``nominal`` (the line), ``failed`` and
+    ``never-initialised`` (the strip's markers, x = level), ``mean`` (the lines).
+    """
+    parameters = parameters or {}
+    nominals = nominals or {}
+    panels = list(layout) if layout is not None else _grid_layout(list(curves))
+    ncols = 3
+    nrows = max(1, math.ceil(len(panels) / ncols))
+    labels = sorted({c.label for cs in curves.values() for c in cs})
+    with plt.rc_context(_RC):
+        fig, grid = plt.subplots(nrows, ncols, figsize=(4.4 * ncols, 3.5 * nrows), squeeze=False)
+        for k, ax in enumerate(grid.flat):
+            if k >= len(panels):
+                ax.set_visible(False)
+                continue
+            par = panels[k]
+            lax = _axis_of(par, axes, parameters.get(par, {}))
+            ax.set_title(lax.title, fontsize=10)
+            if par not in curves:
+                ax.text(0.5, 0.5, "not in this sweep", ha="center", va="center", transform=ax.transAxes,
+                        color="0.5")
+                ax.set_xticks([])
+                ax.set_yticks([])
+                continue
+            _sensitivity_panel(ax, curves[par], labels, lax, nominals.get(par), metric)
+        handles = [plt.Line2D([], [], color=color_of(lb, labels), marker="o", ms=4, label=lb) for lb in labels]
+        handles += [
+            plt.Line2D([], [], color="0.3", marker="o", mfc="white", ls="", label="mean includes failed runs"),
+            plt.Line2D([], [], color="0.2", marker=FAILED_MARKER, ls="", label="failed run (n/seeds)"),
+            plt.Line2D([], [], color="0.2", marker=NEVER_MARKER, mfc="none", ls="", label="never initialised"),
+            plt.Line2D([], [], color="0.35", ls=":", label="nominal level"),
+        ]
+        fig.legend(handles=handles, loc="lower center", ncol=min(len(handles), 4), fontsize=8, frameon=False,
+                   bbox_to_anchor=(0.5, -0.005))
+        how = ("failed runs enter the mean with their drift penalty"
+               if metric in FAILURE_AWARE_METRICS else "failed runs are left out of the mean")
+        head = f"{title}\n" if title else ""
+        fig.suptitle(f"{head}{metric_label(metric)}: mean ± std over seeds; {how}", fontsize=10)
+        fig.tight_layout(rect=(0, 0.06 if nrows > 1 else 0.12, 1, 1))
+    return fig
+
+
+def _sensitivity_panel(ax, cs: Sequence[Curve], labels: Sequence[str], lax: LevelAxis,
+                       nominal: float | None, metric: str) -> None:
+    finite: list[float] = []
+    for c in cs:
+        for m, s in zip(c.mean, c.std):
+            if math.isfinite(m):
+                finite += [m, m + s] if math.isfinite(s) else [m]
+    log = _use_log(finite)
+    xs_all: list[float] = []
+    ticks: list[str] | None = None
+    for c in cs:
+        col = color_of(c.label, labels)
+        x, ticks = _x_of(c.levels)
+        xs_all.extend(x.tolist())
+        mean = np.asarray(c.mean, dtype=float)
+        std = np.nan_to_num(np.asarray(c.std, dtype=float))
+        ax.plot(x, mean, "-", color=col, lw=1.5, label=c.label, gid="mean")
+        lo = mean - std
+        if log:
+            lo = np.where(lo > 0, lo, mean)
+        ax.fill_between(x, lo, mean + std, color=col, alpha=0.18, lw=0)
+        clean = np.asarray([nf == 0 for nf in c.n_failed])
+        ok = np.isfinite(mean)
+        ax.plot(x[ok & clean], mean[ok & clean], "o", color=col, ms=4, ls="")
+        ax.plot(x[ok & ~clean], mean[ok & ~clean], "o", color=col, mfc="white", ms=5, ls="", gid="mean-with-failures")
+    ax.set_yscale("log" if log else "linear")
+    if log:
+        ax.yaxis.set_major_formatter(FuncFormatter(_plain))
+        ax.yaxis.set_minor_formatter(NullFormatter())
+    vals = [v for v in finite if math.isfinite(v) and (v > 0 or not log)]
+    top = max(vals) if vals else 1.0
+    bottom = min(vals) if vals else 0.0
+    # room above the data for the failure strip (one row per estimator)
+    rows = len(cs)
+    frac = 0.72 - 0.05 * max(rows - 1, 0)
+    if log:
+        lo = bottom / 1.5
+        ax.set_ylim(lo, lo * (top / lo) ** (1.0 / frac))
+    else:
+        lo = min(0.0, bottom)
+        ax.set_ylim(lo, lo + (top - lo) / frac if top > lo else 1.0)
+    strip = ax.get_xaxis_transform()
+    for k, c in enumerate(cs):
+        col = color_of(c.label, labels)
+        x, _ = _x_of(c.levels)
+        y = 0.95 - 0.075 * k
+        fx = [xi for xi, nf, nn in zip(x, c.n_failed, c.n_never) if nf - nn > 0]
+        nx = [xi for xi, nn in zip(x, c.n_never) if nn > 0]
+        if fx:
+            ax.scatter(fx, [y] * len(fx), marker=FAILED_MARKER, color=col, s=34, linewidths=1.5, transform=strip,
+                       zorder=5, gid="failed", clip_on=False)
+        if nx:
+            ax.scatter(nx, [y] * len(nx), marker=NEVER_MARKER, facecolors="none", edgecolors=col, s=30,
+                       linewidths=1.3, transform=strip, zorder=5, gid="never-initialised", clip_on=False)
+        for xi, nf, n in zip(x, c.n_failed, c.n):
+            if nf and n > 1:
+                ax.annotate(f"{nf}/{n}", (xi, y), xycoords=strip, xytext=(5, 0), textcoords="offset points",
+                            ha="left", va="center", fontsize=6, color=col)
+    if nominal is not None and ticks is None:
+        ax.axvline(float(nominal), ls=":", color="0.35", lw=1.0, gid="nominal", zorder=1)
+        ax.text(float(nominal), 0.01, " nominal", transform=strip, rotation=90, ha="left", va="bottom",
+                fontsize=6, color="0.35")
+    if ticks is not None:
+        ax.set_xticks(range(len(ticks)), ticks, rotation=45, fontsize=7)
+    else:
+        levels = sorted(set(xs_all))
+        names = [format_number(v) for v in levels]
+        xlabel = lax.label
+        if lax.kind == "log10" and lax.base is not None:
+            # the level x over the quantity it gives, so a reader needs no arithmetic
+            names = [f"{n}\n{lax.physical(v)[0]:.2g}" for n, v in zip(names, levels)]
+            xlabel = f"{lax.title}: level x (top), |{lax.symbol or lax.name}| = {format_number(lax.base)}·10^x " \
+                     f"[{lax.base_unit}] (below)"
+        ax.set_xticks(levels, names, rotation=45 if len(levels) > 6 else 0)
+    ax.set_xlabel(xlabel if ticks is None else lax.label, fontsize=8)
+    ax.set_ylabel(metric_label(metric) + (" (log)" if log else ""), fontsize=8)
+    ax.tick_params(labelsize=7)
+    ax.grid(alpha=0.3)
+
+
 def sensitivity_grid(
     curves: dict[str, list[Curve]],
     path: Path,
     *,
     metric: str,
-    parameters: dict[str, dict] | None = None,
+    parameters: Mapping[str, Mapping[str, Any]] | None = None,
+    axes: Mapping[str, LevelAxis] | None = None,
+    nominals: Mapping[str, float | None] | None = None,
     title: str = "",
-    layout: Sequence[str] | None = None,
+    layout: Sequence[str | None] | None = None,
 ) -> Path:
-    """RMSE vs level per parameter (one panel each), one line per estimator label."""
-    parameters = parameters or {}
-    panels = list(layout) if layout is not None else _grid_layout(list(curves))
-    ncols = 3
-    nrows = max(1, math.ceil(len(panels) / ncols))
-    fig, axes = plt.subplots(nrows, ncols, figsize=(4.2 * ncols, 3.2 * nrows), squeeze=False)
-    labels = sorted({c.label for cs in curves.values() for c in cs})
-    for k, ax in enumerate(axes.flat):
-        if k >= len(panels):
-            ax.set_visible(False)
-            continue
-        par = panels[k]
-        info = parameters.get(par, {})
-        ax.set_title(info.get("label") or PAPER_LABELS.get(par, par), fontsize=10)
-        if par not in curves:
-            ax.text(0.5, 0.5, "not in this sweep", ha="center", va="center", transform=ax.transAxes, color="0.5")
-            ax.set_xticks([])
-            ax.set_yticks([])
-            continue
-        for c in curves[par]:
-            col = color_of(c.label, labels)
-            x, ticks = _x_of(c.levels)
-            mean = np.asarray(c.mean, dtype=float)
-            std = np.nan_to_num(np.asarray(c.std, dtype=float))
-            ax.plot(x, mean, "-o", color=col, ms=3, lw=1.5, label=c.label)
-            ax.fill_between(x, mean - std, mean + std, color=col, alpha=0.2, lw=0)
-            fx = [xi for xi, fv in zip(x, c.failed_values) for _ in fv]
-            fy = [v if math.isfinite(v) else np.nanmax(mean) for fv in c.failed_values for v in fv]
-            if fx:
-                ax.scatter(fx, fy, marker="x", color="red", s=30, zorder=5, linewidths=1.2)
-            if ticks is not None:
-                ax.set_xticks(x, ticks, rotation=45, fontsize=7)
-        unit = info.get("unit")
-        ax.set_xlabel(f"level [{unit}]" if unit else "level", fontsize=8)
-        ax.set_ylabel(f"{metric} [m]", fontsize=8)
-        ax.tick_params(labelsize=7)
-        ax.grid(alpha=0.3)
-    handles = [plt.Line2D([], [], color=color_of(lb, labels), marker="o", ms=3, label=lb) for lb in labels]
-    handles.append(plt.Line2D([], [], color="red", marker="x", ls="", label="failed run"))
-    fig.legend(handles=handles, loc="lower center", ncol=min(len(handles), 6), fontsize=8, frameon=False,
-               bbox_to_anchor=(0.5, -0.02))
-    if title:
-        fig.suptitle(title, fontsize=11)
-    fig.tight_layout(rect=(0, 0.04, 1, 1))
-    return _save(fig, path)
+    """:func:`sensitivity_figure`, written to ``path`` (PNG)."""
+    return _save(sensitivity_figure(curves, metric=metric, parameters=parameters, axes=axes, nominals=nominals,
+                                    title=title, layout=layout), path)
 
 
-def heatmap_figure(maps: Sequence[Heatmap], path: Path, *, metric: str, title: str = "") -> Path:
-    """One RMSE heatmap per estimator (rows: first axis, columns: second axis)."""
+def heatmap_figure_of(
+    maps: Sequence[Heatmap],
+    *,
+    metric: str,
+    axes: Mapping[str, LevelAxis] | None = None,
+    title: str = "",
+) -> Figure:
+    """One panel per estimator (rows: the first axis, columns: the second) on one shared
+    log colour scale; each cell prints its mean and its failed runs (``✗ k/n failed``;
+    ``k/n never initialised``), grey where no run has a value. Cell texts carry the gid
+    ``cell``; the image's norm is a :class:`matplotlib.colors.LogNorm`."""
+    axes = axes or {}
     n = max(1, len(maps))
-    fig, axes = plt.subplots(n, 1, figsize=(7.0, 3.4 * n), squeeze=False)
-    finite = [m.mean[np.isfinite(m.mean)] for m in maps]
-    vmax = max((float(f.max()) for f in finite if f.size), default=1.0)
-    for ax, hm in zip(axes.flat, maps):
-        im = ax.imshow(hm.mean, origin="lower", aspect="auto", cmap="viridis", vmin=0.0, vmax=vmax)
-        ax.set_xticks(range(len(hm.col_levels)), [str(v) for v in hm.col_levels], fontsize=7)
-        ax.set_yticks(range(len(hm.row_levels)), [str(v) for v in hm.row_levels], fontsize=7)
-        ax.set_xlabel(hm.col_axis, fontsize=8)
-        ax.set_ylabel(hm.row_axis, fontsize=8)
-        ax.set_title(hm.label, fontsize=10)
-        for (i, j), v in np.ndenumerate(hm.mean):
-            if hm.n[i, j] == 0:
-                continue
-            txt = "nan" if not math.isfinite(v) else f"{v:.2f}"
-            if hm.failed[i, j]:
-                txt += f"\n{hm.failed[i, j]}/{hm.n[i, j]} fail"
-            ax.text(j, i, txt, ha="center", va="center", fontsize=6,
-                    color="w" if not math.isfinite(v) or v < 0.6 * vmax else "k")
-        fig.colorbar(im, ax=ax, label=f"{metric} [m]")
-    if title:
-        fig.suptitle(title, fontsize=11)
-    fig.tight_layout()
-    return _save(fig, path)
+    finite = [float(v) for m in maps for v in m.mean.ravel() if math.isfinite(v) and v > 0]
+    vmin = min(finite, default=0.01)
+    vmax = max(finite, default=1.0)
+    if not vmax > vmin:
+        vmin, vmax = vmin / 2.0, vmax * 2.0
+    norm = mcolors.LogNorm(vmin=vmin, vmax=vmax)
+    cmap = plt.get_cmap("viridis").with_extremes(bad="0.82")
+    with plt.rc_context(_RC):
+        width = 4.8 if not maps else max(3.6, 0.95 * len(maps[0].col_levels) + 1.6)
+        height = 3.6 if not maps else max(3.0, 0.62 * len(maps[0].row_levels) + 1.6)
+        fig, grid = plt.subplots(1, n, figsize=(width * n + 1.0, height + 0.6), squeeze=False,
+                                 layout="constrained")
+        im = None
+        for ax, hm in zip(grid.flat, maps):
+            ra = axes.get(hm.row_axis) or LevelAxis(hm.row_axis, hm.row_axis)
+            ca = axes.get(hm.col_axis) or LevelAxis(hm.col_axis, hm.col_axis)
+            data = np.where(np.isfinite(hm.mean) & (hm.mean > 0), hm.mean, np.nan)
+            im = ax.imshow(np.ma.masked_invalid(data), origin="lower", aspect="auto", cmap=cmap, norm=norm)
+            ax.set_xticks(range(len(hm.col_levels)), [ca.value_text(v) for v in hm.col_levels], fontsize=7)
+            ax.set_yticks(range(len(hm.row_levels)), [ra.value_text(v) for v in hm.row_levels], fontsize=7)
+            ax.set_xlabel(ca.label, fontsize=8)
+            ax.set_ylabel(ra.label, fontsize=8)
+            ax.set_title(hm.label, fontsize=10)
+            never = hm.never if hm.never is not None else np.zeros_like(hm.failed)
+            for (i, j), v in np.ndenumerate(hm.mean):
+                if hm.n[i, j] == 0:
+                    ax.text(j, i, "no run", ha="center", va="center", fontsize=6, color="0.3", gid="cell")
+                    continue
+                lines = [f"{float(v):.3g} m" if math.isfinite(v) else "no value"]
+                nf, nn = int(hm.failed[i, j]) - int(never[i, j]), int(never[i, j])
+                if nf:
+                    lines.append(f"✗ {nf}/{hm.n[i, j]} failed")
+                if nn:
+                    lines.append(f"{nn}/{hm.n[i, j]} never init.")
+                ax.text(j, i, "\n".join(lines), ha="center", va="center", fontsize=6.5, gid="cell",
+                        color=_text_color(cmap, norm, v), fontweight="bold" if nf or nn else "normal")
+                if nf or nn:
+                    ax.add_patch(plt.Rectangle((j - 0.5, i - 0.5), 1, 1, fill=False, ec="red", lw=1.4,
+                                               gid="failed-cell"))
+        if im is not None:
+            cb = fig.colorbar(im, ax=list(grid.flat), fraction=0.04, pad=0.02)
+            cb.set_label(metric_label(metric) + " (log scale)", fontsize=8)
+            if vmax / vmin < 10.0:  # less than a decade: no power of ten to label
+                cb.set_ticks(np.geomspace(vmin, vmax, 4))
+            cb.ax.yaxis.set_major_formatter(FuncFormatter(lambda v, _p: f"{v:.3g}"))
+            cb.ax.yaxis.set_minor_formatter(NullFormatter())
+            cb.ax.tick_params(labelsize=7)
+        head = f"{title}\n" if title else ""
+        how = ("failed runs enter the mean with their drift penalty" if metric in FAILURE_AWARE_METRICS
+               else "failed runs are left out of the mean")
+        fig.suptitle(f"{head}mean over seeds per cell; red frame: a cell with failed runs; {how}", fontsize=9)
+    return fig
+
+
+def heatmap_figure(maps: Sequence[Heatmap], path: Path, *, metric: str,
+                   axes: Mapping[str, LevelAxis] | None = None, title: str = "") -> Path:
+    """:func:`heatmap_figure_of`, written to ``path`` (PNG)."""
+    return _save(heatmap_figure_of(maps, metric=metric, axes=axes, title=title), path)
+
+
+def _text_color(cmap, norm, v: float) -> str:
+    if not math.isfinite(v) or v <= 0:
+        return "k"
+    r, g, b, _ = cmap(norm(v))
+    return "k" if 0.299 * r + 0.587 * g + 0.114 * b > 0.5 else "w"
 
 
 def _aligned(est: np.ndarray, gt: np.ndarray) -> np.ndarray:
@@ -146,68 +345,109 @@ def _aligned(est: np.ndarray, gt: np.ndarray) -> np.ndarray:
     return (s * (np.asarray(R) @ est.T)).T + np.asarray(t).reshape(1, 3)
 
 
+def gallery_figure(
+    panels: Sequence[tuple[str, Any, dict]],
+    *,
+    metric: str,
+    title: str = "",
+    parameters: Mapping[str, Mapping[str, Any]] | None = None,
+    axes: Mapping[str, LevelAxis] | None = None,
+) -> Figure:
+    """Trajectory gallery: for each (parameter, record, row) the xy plane of ground
+    truth and the SE(3)-aligned estimate, with a distance-z inset; a failed run's title
+    says so and its failure point is marked (gid ``failure-point``); a run without a
+    pose says why there is nothing to draw."""
+    parameters = parameters or {}
+    by_par = {p: (rec, row) for p, rec, row in panels}
+    order = _grid_layout(list(by_par))
+    ncols = 3
+    nrows = max(1, math.ceil(len(order) / ncols))
+    with plt.rc_context(_RC):
+        fig, grid = plt.subplots(nrows, ncols, figsize=(4.4 * ncols, 4.0 * nrows), squeeze=False)
+        for k, ax in enumerate(grid.flat):
+            if k >= len(order):
+                ax.set_visible(False)
+                continue
+            par = order[k]
+            lax = _axis_of(par, axes, parameters.get(par, {}))
+            if par not in by_par:
+                ax.set_title(lax.title, fontsize=9)
+                ax.text(0.5, 0.5, "not in this sweep", ha="center", va="center", transform=ax.transAxes,
+                        color="0.5")
+                ax.set_xticks([])
+                ax.set_yticks([])
+                continue
+            rec, row = by_par[par]
+            _gallery_panel(ax, lax, rec, row, metric)
+        handles = [plt.Line2D([], [], color="k", label="ground truth"),
+                   plt.Line2D([], [], color="tab:red", label="estimate (SE(3)-aligned)"),
+                   plt.Line2D([], [], color="red", marker="X", ls="", ms=7, label="failure point")]
+        fig.legend(handles=handles, loc="lower center", ncol=3, fontsize=8, frameon=False,
+                   bbox_to_anchor=(0.5, -0.01))
+        if title:
+            fig.suptitle(title, fontsize=11)
+        fig.tight_layout(rect=(0, 0.03, 1, 1))
+    return fig
+
+
+def _gallery_panel(ax, lax: LevelAxis, rec: Any, row: dict, metric: str) -> None:
+    v = row.get(metric, row.get("ate_rmse"))
+    vtxt = f"{metric_label(metric).split(' [')[0]} {v:.3g} m" if isinstance(v, (int, float)) and v is not None \
+        and math.isfinite(v) else "no value"
+    kind = outcome(row)
+    if row.get("status") == "failed":
+        when = row.get("failure_time")
+        if kind == "never initialised":
+            state = "FAILED: never initialised" + (f" (no valid pose in {when:.2f} s)"
+                                                   if isinstance(when, (int, float)) else "")
+        else:
+            at = f" at {when:.2f} s" if isinstance(when, (int, float)) else ""
+            state = f"FAILED ({failure_mode(row)}{at})"
+    else:
+        state = "tracked to the end" + (" (silent divergence)" if row.get("silent_divergence") is True else "")
+    ax.set_title(f"{lax.title}: {lax.value_text(row.get('level'))}, seed {row.get('seed')}\n{state}; {vtxt}",
+                 fontsize=8, color="#b00" if row.get("status") == "failed" else "k")
+    est, gt = rec.trajectory, rec.ground_truth
+    if est is None or gt is None or len(gt.t) < 2:
+        why = "never initialised" if kind == "never initialised" else "no pose to draw"
+        reason = str(row.get("reason") or "")
+        ax.text(0.5, 0.5, f"{why}: no pose to draw\n{reason[:60]}", ha="center", va="center",
+                transform=ax.transAxes, color="#b00", fontsize=8, wrap=True, gid="no-pose")
+        ax.set_xticks([])
+        ax.set_yticks([])
+        return
+    # ground truth is stored at the estimate's times (those inside its span)
+    common, i_est, i_gt = np.intersect1d(np.round(est.t, 6), np.round(gt.t, 6), return_indices=True)
+    gp = gt.T[i_gt, :3, 3]
+    ep = _aligned(est.T[i_est, :3, 3], gp)
+    ax.plot(gp[:, 0], gp[:, 1], "k-", lw=1.2, label="ground truth")
+    ax.plot(ep[:, 0], ep[:, 1], "-", color="tab:red", lw=1.0, label="estimate")
+    tf = row.get("failure_time")
+    if row.get("status") == "failed" and isinstance(tf, (int, float)) and len(common):
+        i = int(np.clip(np.searchsorted(common, tf, side="right") - 1, 0, len(common) - 1))
+        ax.plot([ep[i, 0]], [ep[i, 1]], marker="X", color="red", ms=9, ls="", gid="failure-point", zorder=6)
+    ax.set_aspect("equal", adjustable="datalim")
+    ax.set_xlabel("x [m]", fontsize=7)
+    ax.set_ylabel("y [m]", fontsize=7)
+    ax.tick_params(labelsize=6)
+    ax.grid(alpha=0.3)
+    ins = ax.inset_axes((0.58, 0.05, 0.4, 0.3))
+    dist = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(gp, axis=0), axis=1))])
+    ins.plot(dist, gp[:, 2], "k-", lw=0.8)
+    ins.plot(dist, ep[:, 2], "-", color="tab:red", lw=0.7)
+    ins.set_xlabel("distance [m]", fontsize=5, labelpad=1)
+    ins.set_ylabel("z [m]", fontsize=5, labelpad=1)
+    ins.tick_params(labelsize=5, pad=1)
+
+
 def gallery(
     panels: Sequence[tuple[str, Any, dict]],
     path: Path,
     *,
     metric: str,
     title: str = "",
-    parameters: dict[str, dict] | None = None,
+    parameters: Mapping[str, Mapping[str, Any]] | None = None,
+    axes: Mapping[str, LevelAxis] | None = None,
 ) -> Path:
-    """Trajectory gallery: for each (parameter, record, row) the xy plane of ground
-    truth and the SE(3)-aligned estimate, with a distance-z inset."""
-    parameters = parameters or {}
-    by_par = {p: (rec, row) for p, rec, row in panels}
-    order = _grid_layout(list(by_par))
-    ncols = 3
-    nrows = max(1, math.ceil(len(order) / ncols))
-    fig, axes = plt.subplots(nrows, ncols, figsize=(4.2 * ncols, 3.8 * nrows), squeeze=False)
-    for k, ax in enumerate(axes.flat):
-        if k >= len(order):
-            ax.set_visible(False)
-            continue
-        par = order[k]
-        info = parameters.get(par, {})
-        name = info.get("label") or PAPER_LABELS.get(par, par)
-        if par not in by_par:
-            ax.set_title(name, fontsize=9)
-            ax.text(0.5, 0.5, "not in this sweep", ha="center", va="center", transform=ax.transAxes, color="0.5")
-            ax.set_xticks([])
-            ax.set_yticks([])
-            continue
-        rec, row = by_par[par]
-        v = row.get(metric, row.get("ate_rmse"))
-        vtxt = f"{v:.3f} m" if isinstance(v, (int, float)) and v is not None else "n/a"
-        ax.set_title(f"{name}: level {row.get('level')} seed {row.get('seed')}\n"
-                     f"{metric} {vtxt}, {row.get('status')}", fontsize=8)
-        est, gt = rec.trajectory, rec.ground_truth
-        if est is None or gt is None or len(gt.t) < 2:
-            ax.text(0.5, 0.5, "no pose tracked", ha="center", va="center", transform=ax.transAxes, color="0.5")
-            ax.set_xticks([])
-            ax.set_yticks([])
-            continue
-        # ground truth is stored at the estimate's times (those inside its span)
-        common, i_est, i_gt = np.intersect1d(np.round(est.t, 6), np.round(gt.t, 6), return_indices=True)
-        gp = gt.T[i_gt, :3, 3]
-        ep = _aligned(est.T[i_est, :3, 3], gp)
-        ax.plot(gp[:, 0], gp[:, 1], "k-", lw=1.2, label="ground truth")
-        ax.plot(ep[:, 0], ep[:, 1], "-", color="tab:red", lw=1.0, label="estimate")
-        ax.set_aspect("equal", adjustable="datalim")
-        ax.set_xlabel("x [m]", fontsize=7)
-        ax.set_ylabel("y [m]", fontsize=7)
-        ax.tick_params(labelsize=6)
-        ax.grid(alpha=0.3)
-        ins = ax.inset_axes((0.58, 0.05, 0.4, 0.3))
-        dist = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(gp, axis=0), axis=1))])
-        ins.plot(dist, gp[:, 2], "k-", lw=0.8)
-        ins.plot(dist, ep[:, 2], "-", color="tab:red", lw=0.7)
-        ins.set_xlabel("distance [m]", fontsize=5, labelpad=1)
-        ins.set_ylabel("z [m]", fontsize=5, labelpad=1)
-        ins.tick_params(labelsize=5, pad=1)
-    handles = [plt.Line2D([], [], color="k", label="ground truth"),
-               plt.Line2D([], [], color="tab:red", label="estimate (SE(3)-aligned)")]
-    fig.legend(handles=handles, loc="lower center", ncol=2, fontsize=8, frameon=False, bbox_to_anchor=(0.5, -0.01))
-    if title:
-        fig.suptitle(title, fontsize=11)
-    fig.tight_layout(rect=(0, 0.03, 1, 1))
-    return _save(fig, path)
+    """:func:`gallery_figure`, written to ``path`` (PNG)."""
+    return _save(gallery_figure(panels, metric=metric, title=title, parameters=parameters, axes=axes), path)

@@ -14,6 +14,7 @@ import platform
 import sys
 import time
 import traceback
+from dataclasses import replace
 from functools import lru_cache
 from typing import Any
 
@@ -125,7 +126,14 @@ def execute_run(spec: RunSpec) -> RunRecord:
                     obj.close()
                 except Exception:  # noqa: BLE001, S110 - closing must not hide the result
                     pass
-    return record_from_episode(spec, result, pert_spec, started, truth)
+    record = record_from_episode(spec, result, pert_spec, started, truth)
+    return replace(record, versions={**record.versions, "estimator": estimator_version(estimator)})
+
+
+def estimator_version(estimator: Any) -> str:
+    """The ``version`` class attribute of an estimator (``"unversioned"`` if it has none),
+    recorded with each run so a card or a comparison names the estimator's version."""
+    return str(getattr(type(estimator), "version", "unversioned"))
 
 
 def body_truth(sequence: Any) -> Any:
