@@ -164,3 +164,8 @@ def find_non_finite(value: Any, key: str = "") -> tuple[str, float] | None:
             if found:
                 return found
     return None
+
+
+class ComparisonError(VioGymError):
+    """Two results folders cannot be compared (different scenarios, failure rules or
+    metrics, nothing to pair); the command line exits 2 and says why."""

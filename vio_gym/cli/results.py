@@ -15,16 +15,28 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--all", action="store_true",
                         help="include runs no longer in the scenario's last plan")
     parser.add_argument("--status", choices=("ok", "failed", "error"), help="only runs with this status")
+    parser.add_argument("--columns", default=None, metavar="A,B,...|all",
+                        help="columns to print (default: a narrow set -- run_id, status, label, protocol, "
+                             "point (parameter=level or grid axes), seed, penalised RMSE, ATE %% of path, "
+                             "coverage, reason); 'all' prints every column; CSV and Parquet hold every column")
 
 
 def run(args: argparse.Namespace) -> int:
-    from vio_gym.report.table import format_table, results_table, write_csv, write_parquet
+    from vio_gym.report.table import (
+        format_narrow,
+        format_table,
+        results_table,
+        select_columns,
+        write_csv,
+        write_parquet,
+    )
     from vio_gym.sweep.store import ResultStore
 
     with ResultStore(args.out) as store:
         columns, rows = results_table(store, planned_only=not args.all)
     if args.status:
         rows = [r for r in rows if r["status"] == args.status]
+    shown = select_columns(columns, rows, args.columns)  # a bad --columns fails before anything is written
     if args.csv:
         write_csv(args.csv, columns, rows)
     if args.parquet:
@@ -34,7 +46,7 @@ def run(args: argparse.Namespace) -> int:
         import sys
 
         try:
-            print(format_table(columns, rows))
+            print(format_table(shown, rows) if args.columns == "all" else format_narrow(shown, rows))
             sys.stdout.flush()
         except BrokenPipeError:  # `vio-gym results OUT | head`
             os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())

@@ -105,6 +105,7 @@ class LevelAxis:
         base: log10 only: the quantity at x = 0 (None: the sequence's calibrated value).
         base_unit: log10 only: the unit of ``base``.
         perturbation: ``Name.argument`` the level drives (empty if unknown).
+        scale: level = argument value × ``scale`` (100 for a rate written in %).
     """
 
     key: str
@@ -115,6 +116,11 @@ class LevelAxis:
     base: float | None = None
     base_unit: str = ""
     perturbation: str = ""
+    scale: float = 1.0
+
+    def level_of(self, value: float) -> float:
+        """The level (in the scenario's unit) of a value of the driven argument."""
+        return float(f"{float(value) * self.scale:.12g}")
 
     @property
     def title(self) -> str:
@@ -245,9 +251,12 @@ def level_axis(
             elif q.kind == "log10" and _is_number(entry.get("nominal")):
                 base = float(entry["nominal"])
             return LevelAxis(key=key, name=info.get("label") or q.name, symbol=q.symbol, unit=unit,
-                             kind=q.kind, base=base, base_unit=q.base_unit, perturbation=f"{name}.{arg}")
+                             kind=q.kind, base=base, base_unit=q.base_unit, perturbation=f"{name}.{arg}",
+                             scale=divisor)
     unit = str(info.get("unit") or "")
-    return LevelAxis(key=key, name=info.get("label") or key, unit=unit)
+    driven = "" if found is None else f"{found[0]}.{found[1]}"
+    return LevelAxis(key=key, name=info.get("label") or key, unit=unit, perturbation=driven,
+                     scale=1.0 if found is None else found[3])
 
 
 def plan_axes(plan: Mapping[str, Any]) -> dict[str, dict[str, LevelAxis]]:

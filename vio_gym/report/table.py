@@ -38,6 +38,74 @@ def _cell(value: Any) -> str:
     return str(value)
 
 
+#: Columns ``vio-gym results`` prints by default (``point`` is parameter=level or the
+#: grid axes; ``sequence`` joins them when a sweep has more than one).
+NARROW_COLUMNS = ("run_id", "status", "label", "protocol", "point", "seed", "penalised_rmse", "ate_pct_path",
+                  "coverage", "reason")
+_SHORT_NAMES = {"penalised_rmse": "pen_rmse[m]", "ate_pct_path": "ate[%path]", "ate_rmse": "ate[m]",
+                "coverage": "cov"}
+
+
+def point_of(row: dict[str, Any]) -> str:
+    """Where a run sits in its protocol: ``b_a=0.8``, ``rate=30,dynamics=1`` or empty."""
+    if isinstance(row.get("axes"), dict):
+        return ",".join(f"{k}={_cell(v)}" for k, v in row["axes"].items())
+    if row.get("parameter") is not None:
+        level = row.get("level")
+        return str(row["parameter"]) + ("" if level is None else f"={_cell(level)}")
+    return ""
+
+
+def select_columns(columns: Sequence[str], rows: Sequence[dict[str, Any]], spec: str | None) -> list[str]:
+    """The columns to print: ``None`` the narrow default, ``all`` every column, or a
+    comma-separated list (``point`` may be among them); an unknown name raises
+    VioGymError naming ``--columns`` with the closest known one."""
+    if spec is None:
+        out = list(NARROW_COLUMNS)
+        if len({r.get("sequence") for r in rows}) > 1:
+            out.insert(3, "sequence")
+        return [c for c in out if c in columns or c == "point"]
+    if spec.strip() == "all":
+        return list(columns)
+    known = list(columns) + ["point"]
+    out = []
+    for name in (c.strip() for c in spec.split(",")):
+        if not name:
+            continue
+        if name not in known:
+            import difflib
+
+            close = difflib.get_close_matches(name, known, n=1, cutoff=0.5)
+            hint = f" (did you mean {close[0]!r}?)" if close else ""
+            raise VioGymError(f"unknown column {name!r}{hint}; known: {', '.join(known)}", field="--columns")
+        out.append(name)
+    if not out:
+        raise VioGymError("names no column; give a comma-separated list or 'all'", field="--columns")
+    return out
+
+
+def format_narrow(columns: Sequence[str], rows: Sequence[dict[str, Any]], *, reason_width: int = 30) -> str:
+    """The results as a narrow text table: short headers, numbers to 4 significant
+    digits, the reason cut to ``reason_width`` characters (``…`` marks a cut)."""
+    if not rows:
+        return "(no finished runs)"
+    heads = [_SHORT_NAMES.get(c, c) for c in columns]
+    cells = []
+    for r in rows:
+        line = []
+        for c in columns:
+            v = point_of(r) if c == "point" else r.get(c)
+            text = f"{v:.4g}" if isinstance(v, float) and math.isfinite(v) else _cell(v)
+            if c == "reason" and len(text) > reason_width:
+                text = text[: reason_width - 1] + "…"
+            line.append(text)
+        cells.append(line)
+    widths = [max(len(h), *(len(row[i]) for row in cells)) for i, h in enumerate(heads)]
+    lines = ["  ".join(h.ljust(w) for h, w in zip(heads, widths))]
+    lines += ["  ".join(v.ljust(w) for v, w in zip(row, widths)) for row in cells]
+    return "\n".join(line.rstrip() for line in lines)
+
+
 def format_table(columns: Sequence[str], rows: Sequence[dict[str, Any]], *, max_width: int = 40) -> str:
     """A plain-text table (runs in rows), cells cut at ``max_width`` characters."""
     if not rows:

@@ -1,0 +1,620 @@
+"""From a results folder to robustness cards: judge every run by the card's criterion,
+read the tolerated interval of each parameter off its levels (sharpened by ``search
+threshold`` runs stored in the same folder), the occlusion envelope off the grid, count
+the failure modes, and write the deployment statements those numbers support.
+
+Harness errors (status ``error``) are no result of the estimator: they are counted and
+left out of everything else.
+"""
+
+from __future__ import annotations
+
+import math
+import re
+import statistics
+from collections import Counter, defaultdict
+from collections.abc import Iterable, Mapping, Sequence
+from dataclasses import replace
+from pathlib import Path
+from typing import Any
+
+from vio_gym.card.model import (
+    Card,
+    Criterion,
+    Envelope,
+    EnvelopeRow,
+    LevelSummary,
+    ParameterCard,
+    RunVerdict,
+    Side,
+    Stat,
+    Statement,
+)
+from vio_gym.errors import VioGymError
+from vio_gym.report.analysis import failure_mode, guess_nominal, level_order, metric_value
+from vio_gym.report.labels import LevelAxis, format_number, plan_axes
+from vio_gym.sweep.store import ResultStore
+
+#: The folders of a results folder that are not search stores.
+_OWN_FOLDERS = {"runs", "report", "cards", "corrupt"}
+
+
+def _is_number(v: Any) -> bool:
+    return isinstance(v, (int, float)) and not isinstance(v, bool)
+
+
+class _Nominal:
+    """The unperturbed run's penalised RMSE per (sequence, seed), with fallbacks."""
+
+    def __init__(self, rows: Sequence[dict]) -> None:
+        self.by_seed: dict[tuple[str, int], float] = {}
+        for r in rows:
+            if r.get("protocol") == "baseline" and r.get("status") != "error":
+                v = metric_value(r, "penalised_rmse")
+                if math.isfinite(v):
+                    self.by_seed[(r["sequence"], int(r["seed"]))] = v
+        vals = list(self.by_seed.values())
+        self.median = statistics.median(vals) if vals else math.nan
+
+    def bound(self, sequence: str, seed: int, criterion: Criterion, fallback: float = math.nan) -> float:
+        base = self.by_seed.get((sequence, int(seed)))
+        if base is None:
+            base = self.median if math.isfinite(self.median) else fallback
+        if not math.isfinite(base):
+            return math.nan
+        return max(criterion.factor * base, criterion.floor)
+
+
+def judge(row: Mapping[str, Any], bound: float, *, source: str = "sweep") -> RunVerdict:
+    """``row`` (a results-table row) against the criterion's RMSE ``bound`` (m)."""
+    value = metric_value(dict(row), "penalised_rmse")
+    why = ""
+    if row.get("status") == "failed":
+        mode = failure_mode(dict(row)) or "failed"
+        when = row.get("failure_time")
+        why = mode + (f" at {when:.2f} s" if _is_number(when) else "")
+    elif row.get("silent_divergence") is True:
+        why = "silent divergence"
+    elif not math.isfinite(value):
+        why = "no penalised RMSE"
+    elif math.isfinite(bound) and value > bound:
+        why = f"penalised RMSE {value:.3g} m > bound {bound:.3g} m"
+    axes = tuple(sorted(row["axes"].items())) if isinstance(row.get("axes"), dict) else ()
+    return RunVerdict(str(row.get("run_id")), row.get("level"), int(row.get("seed", 0)), str(row.get("sequence")),
+                      not why, why, value, bound, source, axes)
+
+
+# -- search threshold runs stored beside the sweep -------------------------------------
+def search_stores(root: Path, extra: Iterable[str | Path] = ()) -> list[Path]:
+    """Results folders inside ``root`` (``vio-gym search threshold --out ROOT/search``)
+    and the ``extra`` ones given."""
+    found = []
+    try:
+        entries = sorted(root.iterdir())
+    except OSError:
+        entries = []
+    for d in entries:
+        if d.name not in _OWN_FOLDERS and d.is_dir() and not d.is_symlink() and (d / "store.json").is_file():
+            found.append(d)
+    for e in extra:
+        p = Path(e)
+        if not (p / "store.json").is_file():
+            raise VioGymError("is not a vio-gym results folder (no store.json)", file=p, field="--search")
+        found.append(p)
+    return found
+
+
+def _search_docs(stores: Sequence[Path]) -> list[dict]:
+    """Records of the ``search threshold`` runs of these folders (no trajectories)."""
+    docs = []
+    for folder in stores:
+        with ResultStore(folder) as st:
+            rows = st.rows(planned_only=False)
+            for r in rows:
+                if str(r.get("protocol") or "").startswith("search-threshold") and r.get("status") != "error":
+                    rec = st.load(r["run_id"], trajectories=False)
+                    docs.append({"row": r, "spec": rec.spec.to_dict(), "recorded": list(rec.perturbation_spec)})
+    return docs
+
+
+def _same_rule(a: Mapping | None, b: Mapping | None) -> bool:
+    from vio_gym.env.failure import FailureRule
+
+    try:
+        return FailureRule.from_dict(dict(a or {})) == FailureRule.from_dict(dict(b or {}))
+    except VioGymError:
+        return False
+
+
+def _same_gt(a: Mapping | None, b: Mapping | None) -> bool:
+    from vio_gym.metrics.association import GroundTruthAssociation
+
+    try:
+        return GroundTruthAssociation.from_any(dict(a or {}) or None).to_dict() == \
+            GroundTruthAssociation.from_any(dict(b or {}) or None).to_dict()
+    except VioGymError:
+        return False
+
+
+def _without(entry: Mapping[str, Any], arg: str) -> dict[str, Any]:
+    return {k: v for k, v in entry.items() if k != arg}
+
+
+# -- the card --------------------------------------------------------------------------
+class _Context:
+    """What building the cards of one results folder needs, read once."""
+
+    def __init__(self, store: ResultStore, searches: Sequence[Path]) -> None:
+        self.store = store
+        self.plan = store.plan()
+        self.summary = self.plan.get("scenario", {}) or {}
+        self.specs = {r["run_id"]: r["spec"] for r in self.plan.get("runs", [])}
+        self.axes = plan_axes(self.plan)
+        self.rows = store.rows()
+        self.search_docs = _search_docs(searches)
+        self._records: dict[str, Any] = {}
+
+    def record(self, run_id: str) -> Any:
+        if run_id not in self._records:
+            self._records[run_id] = self.store.load(run_id, trajectories=False)
+        return self._records[run_id]
+
+
+def build_cards(
+    store: ResultStore,
+    *,
+    estimator: str | None = None,
+    sequence: str | None = None,
+    pooled: bool = False,
+    criterion: Criterion | None = None,
+    searches: Iterable[str | Path] = (),
+) -> list[Card]:
+    """The robustness cards of a results folder.
+
+    Args:
+        store: the results folder of a sweep.
+        estimator: only this estimator (its label in the scenario, or its registered name).
+        sequence: only this sequence id.
+        pooled: one card per estimator over all its sequences (a level fails if it fails
+            on any sequence) instead of one per estimator and sequence.
+        criterion: when a run is tolerated (default :class:`Criterion`: tracks and
+            penalised RMSE <= 2 x the unperturbed run's).
+        searches: further results folders holding ``search threshold`` runs (those inside
+            the folder are found on their own).
+
+    Raises:
+        VioGymError: no finished runs, or ``estimator``/``sequence`` matches none.
+    """
+    criterion = criterion or Criterion()
+    if not criterion.factor >= 1.0 or not math.isfinite(criterion.factor):
+        raise VioGymError(f"must be a finite number >= 1, got {criterion.factor!r}", field="--factor")
+    if not criterion.floor >= 0.0 or not math.isfinite(criterion.floor):
+        raise VioGymError(f"must be a finite number >= 0, got {criterion.floor!r}", field="--floor")
+    ctx = _Context(store, search_stores(store.root, searches))
+    if not ctx.rows:
+        raise VioGymError("no finished runs to make a card of; run 'vio-gym sweep' first", file=store.root)
+    labels = sorted({r["label"] for r in ctx.rows})
+    if estimator is not None:
+        labels = [lb for lb in labels if estimator in (lb, *(r["estimator"] for r in ctx.rows if r["label"] == lb))]
+        if not labels:
+            known = ", ".join(sorted({r["label"] for r in ctx.rows}))
+            raise VioGymError(f"no estimator {estimator!r} in this folder (estimators: {known})", field="--estimator")
+    cards = []
+    for label in labels:
+        mine = [r for r in ctx.rows if r["label"] == label]
+        seqs = sorted({r["sequence"] for r in mine})
+        if sequence is not None:
+            if sequence not in seqs:
+                raise VioGymError(f"estimator {label!r} has no runs on {sequence!r} (sequences: {', '.join(seqs)})",
+                                  field="--sequence")
+            seqs = [sequence]
+        groups = [seqs] if pooled else [[s] for s in seqs]
+        for group in groups:
+            rows = [r for r in mine if r["sequence"] in group]
+            cards.append(_card(ctx, label, tuple(group), pooled and len(seqs) > 1, rows, criterion))
+    return cards
+
+
+def _card(ctx: _Context, label: str, sequences: tuple[str, ...], pooled: bool, rows: list[dict],
+          criterion: Criterion) -> Card:
+    errors = sum(r["status"] == "error" for r in rows)
+    rows = [r for r in rows if r["status"] != "error"]
+    spec0 = ctx.specs.get(rows[0]["run_id"]) if rows else None
+    est_name = rows[0]["estimator"] if rows else label
+    config = dict((spec0 or {}).get("estimator_config") or {})
+    nominal = _Nominal(rows)
+    base_rows = [r for r in rows if r.get("protocol") == "baseline"]
+    stats = _nominal_stats(base_rows)
+    params: list[ParameterCard] = []
+    envelopes: list[Envelope] = []
+    for proto in ctx.summary.get("protocols", []):
+        pname, kind = proto["name"], proto["kind"]
+        if kind == "oat":
+            for par in proto.get("parameters", []):
+                sel = [r for r in rows if r.get("protocol") == pname and r.get("parameter") == par["name"]]
+                if sel:
+                    params.append(_parameter(ctx, pname, par, sel, nominal, criterion, est_name, config,
+                                             sequences))
+        elif kind == "grid" and len(proto.get("axes", [])) == 2:
+            sel = [r for r in rows if r.get("protocol") == pname and isinstance(r.get("axes"), dict)]
+            if sel:
+                envelopes.append(_envelope(ctx, pname, proto, sel, nominal, criterion))
+    modes: dict[str, list[str]] = defaultdict(list)
+    for r in rows:
+        m = failure_mode(r)
+        if m is not None:
+            modes[m].append(_where(r))
+    failure_modes = tuple((m, len(w), tuple(sorted(set(w))[:6])) for m, w in sorted(modes.items(),
+                                                                                   key=lambda kv: -len(kv[1])))
+    statements = _statements(stats, base_rows, params, envelopes, nominal, criterion)
+    return Card(
+        label=label, estimator=est_name, config=config, sequences=sequences, pooled=pooled, criterion=criterion,
+        nominal=stats, nominal_outcomes=tuple(f"seed {r['seed']}: {r['status']}" for r in base_rows),
+        parameters=tuple(params), envelopes=tuple(envelopes), failure_modes=failure_modes, harness_errors=errors,
+        statements=tuple(statements), reproduce=_reproduce(ctx, label, sequences, rows, criterion, params),
+    )
+
+
+def _where(r: dict) -> str:
+    if r.get("protocol") == "baseline":
+        return "unperturbed"
+    if isinstance(r.get("axes"), dict):
+        return f"{r['protocol']} " + ",".join(f"{k}={format_number(v)}" for k, v in r["axes"].items())
+    return f"{r.get('parameter')}={format_number(r.get('level'))}"
+
+
+def _nominal_stats(base_rows: Sequence[dict]) -> tuple[Stat, ...]:
+    out = []
+    for m in ("ate_rmse", "ate_pct_path", "penalised_rmse", "coverage"):
+        vals = [float(r[m]) for r in base_rows if _is_number(r.get(m)) and math.isfinite(r[m])]
+        if vals:
+            out.append(Stat(m, statistics.median(vals), min(vals), max(vals), len(vals)))
+    return tuple(out)
+
+
+def _kind(axis: LevelAxis, entry: Mapping[str, Any] | None) -> str:
+    from vio_gym.wrappers.base import BELIEF
+    from vio_gym.wrappers.spec import PERTURBATIONS
+
+    name = axis.perturbation.split(".", 1)[0]
+    if name not in PERTURBATIONS:
+        return "other"
+    target = (entry or {}).get("target") or PERTURBATIONS[name].target
+    return "calibration" if target == BELIEF else "measurement"
+
+
+def _parameter(ctx: _Context, protocol: str, par: Mapping[str, Any], rows: list[dict], nominal: _Nominal,
+               criterion: Criterion, est_name: str, config: Mapping[str, Any],
+               sequences: tuple[str, ...]) -> ParameterCard:
+    from vio_gym.metrics import failure_threshold
+
+    name = par["name"]
+    axis = ctx.axes.get(protocol, {}).get(name) or LevelAxis(name, name)
+    declared = par.get("levels") or [r.get("level") for r in rows]
+    nom = guess_nominal(declared, par.get("nominal"))
+    nominal_rows = {(r["sequence"], r["seed"]): metric_value(r, "penalised_rmse") for r in rows
+                    if nom is not None and r.get("level") == nom}
+    verdicts = [judge(r, nominal.bound(r["sequence"], r["seed"], criterion,
+                                       nominal_rows.get((r["sequence"], r["seed"]), math.nan))) for r in rows]
+    by_level: dict[Any, list[RunVerdict]] = defaultdict(list)
+    for v in verdicts:
+        by_level[v.level].append(v)
+    levels = level_order(by_level, declared)
+    summaries = tuple(_level_summary(lv, by_level[lv]) for lv in levels)
+    entry = _driven_entry(ctx, rows, axis)
+    numeric = nom is not None and all(_is_number(v.level) for v in verdicts)
+    if not numeric:
+        empty = Side("below", None, None, None, note="levels are not numbers")
+        return ParameterCard(protocol, name, axis, None, False, empty, Side("above", None, None, None),
+                             summaries, _kind(axis, entry))
+    th = failure_threshold([float(v.level) for v in verdicts], [not v.passed for v in verdicts], float(nom))
+    below = _side("below", th.lower_bracket, verdicts, float(nom))
+    above = _side("above", th.upper_bracket, verdicts, float(nom))
+    found = _search_side_verdicts(ctx, rows, axis, entry, nominal, criterion, est_name, config, sequences,
+                                  nominal_rows)
+    if found:
+        below = _sharpen(below, found, float(nom))
+        above = _sharpen(above, found, float(nom))
+    return ParameterCard(protocol, name, axis, float(nom), th.nominal_failed, below, above, summaries,
+                         _kind(axis, entry))
+
+
+def _level_summary(level: Any, vs: Sequence[RunVerdict]) -> LevelSummary:
+    reasons = Counter(re.sub(r" at [0-9.]+ s$", "", v.why) for v in vs if not v.passed)
+    vals = [v.value for v in vs if math.isfinite(v.value)]
+    return LevelSummary(
+        level=level, runs=len(vs), passed=sum(v.passed for v in vs),
+        reasons=tuple(f"{why} ({n})" if n > 1 else why for why, n in reasons.items()),
+        median_rmse=statistics.median(vals) if vals else math.nan,
+        seeds=tuple(sorted({v.seed for v in vs})), run_ids=tuple(v.run_id for v in vs),
+    )
+
+
+def _side(side: str, bracket: Sequence[Any], verdicts: Sequence[RunVerdict], nom: float) -> Side:
+    tolerated, failing = bracket[0], bracket[1]
+    outward = [float(v.level) for v in verdicts if (float(v.level) < nom if side == "below" else float(v.level) > nom)]
+    swept = (min(outward) if side == "below" else max(outward)) if outward else None
+    if swept is None:
+        tolerated = None if failing is not None else tolerated
+    reach = failing if failing is not None else swept
+    inside = [v for v in verdicts if reach is not None and _between(float(v.level), nom, reach)]
+    ends = [v.run_id for v in verdicts if float(v.level) in {x for x in (tolerated, failing) if x is not None}]
+    return Side(side, tolerated, failing, swept, "oat levels", tuple(sorted({v.seed for v in inside})), tuple(ends))
+
+
+def _between(x: float, a: float, b: float) -> bool:
+    return min(a, b) - 1e-12 <= x <= max(a, b) + 1e-12
+
+
+def _driven_entry(ctx: _Context, rows: Sequence[dict], axis: LevelAxis) -> dict[str, Any] | None:
+    """The recorded entry (every argument, defaults added) of the perturbation the
+    parameter's level drives, from one of its runs."""
+    if not axis.perturbation:
+        return None
+    name = axis.perturbation.split(".", 1)[0]
+    for r in rows:
+        rec = ctx.record(r["run_id"])
+        for e in rec.perturbation_spec:
+            if isinstance(e, Mapping) and e.get("name") == name:
+                return dict(e)
+    return None
+
+
+def _search_side_verdicts(ctx: _Context, rows: Sequence[dict], axis: LevelAxis, entry: Mapping[str, Any] | None,
+                          nominal: _Nominal, criterion: Criterion, est_name: str, config: Mapping[str, Any],
+                          sequences: tuple[str, ...], nominal_rows: Mapping) -> list[RunVerdict]:
+    """Verdicts of the ``search threshold`` runs that searched this very parameter: same
+    estimator and config, sequence and options, failure rule and ground-truth pairing,
+    one perturbation of the same kind with every other argument equal."""
+    if entry is None or not ctx.search_docs:
+        return []
+    arg = axis.perturbation.split(".", 1)[1]
+    spec0 = ctx.specs.get(rows[0]["run_id"], {})
+    fixed = _without(entry, arg)
+    out = []
+    for d in ctx.search_docs:
+        spec, recorded = d["spec"], d["recorded"]
+        if spec["estimator"] != est_name or dict(spec.get("estimator_config") or {}) != dict(config):
+            continue
+        if spec["sequence"] not in sequences:
+            continue
+        mine = next((ctx.specs[r["run_id"]] for r in rows if r["sequence"] == spec["sequence"]
+                     and r["run_id"] in ctx.specs), spec0)
+        if dict(spec.get("sequence_options") or {}) != dict(mine.get("sequence_options") or {}):
+            continue
+        if not _same_rule(spec.get("failure_rule"), mine.get("failure_rule")):
+            continue
+        if not _same_gt(spec.get("ground_truth"), mine.get("ground_truth")):
+            continue
+        if len(recorded) != 1 or not isinstance(recorded[0], Mapping) or _without(recorded[0], arg) != fixed:
+            continue
+        value = recorded[0].get(arg)
+        if not _is_number(value):
+            continue
+        row = dict(d["row"])
+        row["level"] = axis.level_of(value)
+        bound = nominal.bound(row["sequence"], row["seed"], criterion,
+                              nominal_rows.get((row["sequence"], row["seed"]), math.nan))
+        out.append(judge(row, bound, source="search"))
+    return out
+
+
+def _sharpen(side: Side, search: Sequence[RunVerdict], nom: float) -> Side:
+    """``side`` with its bracket narrowed by the search runs on that side: the farther
+    passing end and the nearer failing end of the two. A search that failed where the
+    OAT levels passed, or passed where they failed (other seeds, other directions), is
+    not used and the card says so."""
+    from vio_gym.metrics import failure_threshold
+
+    mine = [v for v in search if (float(v.level) <= nom if side.side == "below" else float(v.level) >= nom)]
+    if not any(float(v.level) != nom for v in mine):
+        return side
+    th = failure_threshold([float(v.level) for v in mine], [not v.passed for v in mine], nom)
+    tol, fail = th.lower_bracket if side.side == "below" else th.upper_bracket
+    if fail is None or tol is None:
+        return side
+
+    def d(x: float) -> float:
+        return abs(x - nom)
+
+    if side.tolerated is not None and d(fail) <= d(side.tolerated) + 1e-12:
+        return replace(side, note=f"a threshold search failed at {format_number(fail)} where the OAT levels "
+                                  f"passed (up to {format_number(side.tolerated)}): not used")
+    if side.failing is not None and d(tol) >= d(side.failing) - 1e-12:
+        return replace(side, note=f"a threshold search passed at {format_number(tol)} where the OAT levels "
+                                  f"failed (from {format_number(side.failing)}): not used")
+    new_tol = tol if side.tolerated is None or d(tol) > d(side.tolerated) else side.tolerated
+    new_fail = fail if side.failing is None or d(fail) < d(side.failing) else side.failing
+    if side.width is not None and abs(new_fail - new_tol) >= side.width - 1e-12:
+        return side
+    from_search = (new_tol == tol, new_fail == fail)
+    source = "search threshold" if all(from_search) else "OAT levels and search threshold"
+    used = [v for v in mine if _between(float(v.level), nom, new_fail)]
+    ends = tuple(v.run_id for v in mine if float(v.level) in (tol, fail))
+    seeds = {v.seed for v in used} | (set() if all(from_search) else set(side.seeds))
+    return Side(side.side, float(new_tol), float(new_fail), side.swept_to, source, tuple(sorted(seeds)),
+                ends if all(from_search) else ends + side.run_ids,
+                f"bisection over {len({float(v.level) for v in mine})} levels; the OAT bracket was "
+                f"[{format_number(side.tolerated)}, {format_number(side.failing)}]")
+
+
+def _envelope(ctx: _Context, protocol: str, proto: Mapping[str, Any], rows: list[dict], nominal: _Nominal,
+              criterion: Criterion) -> Envelope:
+    (a1, l1), (a2, l2) = proto["axes"]
+    axes = ctx.axes.get(protocol, {})
+    ax1 = axes.get(a1) or LevelAxis(a1, a1)
+    ax2 = axes.get(a2) or LevelAxis(a2, a2)
+    # walk along the occlusion rate when the grid has one, else along the first axis
+    if ax2.perturbation == "Occlusion.rate" and ax1.perturbation != "Occlusion.rate":
+        (a1, l1, ax1), (a2, l2, ax2) = (a2, l2, ax2), (a1, l1, ax1)
+    verdicts = [judge(r, nominal.bound(r["sequence"], r["seed"], criterion)) for r in rows]
+    cells: dict[tuple[Any, Any], list[RunVerdict]] = defaultdict(list)
+    for r, v in zip(rows, verdicts):
+        cells[(r["axes"].get(a1), r["axes"].get(a2))].append(v)
+    out = []
+    for across in l2:
+        along = [p for p in sorted(l1, key=float) if cells.get((p, across))]
+        if not along:
+            continue
+        ok = [all(v.passed for v in cells[(p, across)]) for p in along]
+        first_bad = next((i for i, good in enumerate(ok) if not good), None)
+        tracks = along[first_bad - 1] if first_bad else (None if first_bad == 0 else along[-1])
+        failing = None if first_bad is None else along[first_bad]
+        non_mono = first_bad is not None and any(ok[first_bad + 1:])
+        runs = [v for p in along for v in cells[(p, across)]]
+        ends = tuple(v.run_id for p in (tracks, failing) if p is not None for v in cells[(p, across)])
+        out.append(EnvelopeRow(across, tracks, failing, along[-1], tuple(sorted({v.seed for v in runs})), ends,
+                               non_mono))
+    return Envelope(protocol, ax1, ax2, tuple(out))
+
+
+# -- statements --------------------------------------------------------------------------
+def _text(axis: LevelAxis, level: float | None) -> str:
+    """A level for a statement, in the quantity's own terms (m/s², %, °)."""
+    if level is None:
+        return "–"
+    phys = axis.physical(level)
+    if phys is not None:
+        v, unit = phys
+        if unit == "%":
+            return f"{v:+.1f} %"
+        return f"{format_number(v)} {unit}"
+    if axis.kind == "log10":
+        return f"×{format_number(10.0 ** float(level))} the calibrated value"
+    return axis.value_text(level)
+
+
+def _subject(axis: LevelAxis) -> str:
+    """``camera-IMU rotation (Δθ_RIC)`` of ``camera-IMU rotation error Δθ_RIC``."""
+    name = axis.name[: -len(" error")] if axis.name.endswith(" error") else axis.name
+    return f"{name} ({axis.symbol})" if axis.symbol else name
+
+
+def _statements(stats: Sequence[Stat], base_rows: Sequence[dict], params: Sequence[ParameterCard],
+                envelopes: Sequence[Envelope], nominal: _Nominal, criterion: Criterion) -> list[Statement]:
+    out: list[Statement] = []
+    by = {s.metric: s for s in stats}
+    if base_rows:
+        failed = [r for r in base_rows if r["status"] != "ok"]
+        if failed:
+            out.append(Statement(f"Fails without any perturbation on {len(failed)} of {len(base_rows)} seeds: "
+                                 "no tolerance below can be trusted.", "nominal",
+                                 tuple(r["run_id"] for r in failed)))
+        elif "ate_pct_path" in by:
+            s = by["ate_pct_path"]
+            out.append(Statement(
+                f"Unperturbed: ATE {format_number(s.median)} % of the path (median of {s.n} seed"
+                f"{'s' if s.n > 1 else ''}{'' if s.n == 1 else f', {format_number(s.low)}–{format_number(s.high)} %'}"
+                f"), coverage {format_number(by['coverage'].median) if 'coverage' in by else '–'}.",
+                "nominal", tuple(r["run_id"] for r in base_rows)))
+    for p in params:
+        out.append(_parameter_statement(p))
+    for env in envelopes:
+        out.append(_envelope_statement(env))
+    return out
+
+
+def _parameter_statement(p: ParameterCard) -> Statement:
+    ax = p.axis
+    runs = p.below.run_ids + p.above.run_ids
+    what = _subject(ax)
+    if p.nominal_failed:
+        return Statement(f"{what}: fails already at the nominal level {ax.value_text(p.nominal)}.", p.anchor, runs)
+    lo, hi = p.below, p.above
+    if not lo.reached and not hi.reached:
+        span = " to ".join(_text(ax, s.swept_to) for s in (lo, hi) if s.swept_to is not None)
+        return Statement(f"{what}: no failure within the swept range ({span}); the tolerance is at least that wide.",
+                         p.anchor, runs)
+    sharpened = "; bracket sharpened by a threshold search" if any(
+        "search" in s.source for s in (lo, hi) if s.reached) else ""
+    if ax.kind == "log10" and p.kind == "measurement":
+        # a bias or noise added to the data: below nominal is less of it, the harmless side
+        parts = []
+        if hi.reached:
+            parts.append(f"Keep {what} at or below {_text(ax, hi.tolerated)} (fails from {_text(ax, hi.failing)})")
+        if lo.reached:
+            parts.append(("at or above " if hi.reached else f"Keep {what} at or above ")
+                         + f"{_text(ax, lo.tolerated)} (fails from {_text(ax, lo.failing)})")
+        text = "; ".join(parts)
+        if not lo.reached and lo.swept_to is not None:
+            text += f"; no failure down to {_text(ax, lo.swept_to)}"
+        return Statement(text + sharpened + ".", p.anchor, runs)
+
+    def within(s: Side) -> str:
+        if s.reached:
+            if s.tolerated is None or s.tolerated == p.nominal:
+                return f"better than {_text(ax, s.failing)}"
+            return _text(ax, s.tolerated)
+        return "(not swept)" if s.swept_to is None else f"(no failure to {_text(ax, s.swept_to)})"
+
+    fails = " / ".join(_text(ax, s.failing) if s.reached else "–" for s in (lo, hi))
+    verb = "Calibrate" if p.kind == "calibration" else "Keep"
+    if all(s.reached and (s.tolerated is None or s.tolerated == p.nominal) for s in (lo, hi)):
+        text = (f"{verb} {what} more precisely than {_text(ax, lo.failing)} / {_text(ax, hi.failing)}: the nearest "
+                "swept level on each side already fails (none was swept in between)")
+    else:
+        text = f"{verb} {what} to within {within(lo)} / {within(hi)} (fails at {fails})"
+    return Statement(text + sharpened + ".", p.anchor, runs)
+
+
+def _envelope_statement(env: Envelope) -> Statement:
+    along, across = env.along, env.across
+    runs = tuple(r for row in env.rows for r in row.run_ids)
+    if not env.rows:
+        return Statement(f"{along.title}: no runs.", env.anchor, ())
+    failing = [row for row in env.rows if row.first_failing is not None]
+    if not failing:
+        top = max((row.swept_to for row in env.rows), key=float)
+        sym = across.symbol.split(" =")[0] if across.symbol else across.name
+        return Statement(f"{along.title}: tracks at every swept {sym} up to "
+                         f"{along.value_text(top)} (no failure in the grid).", env.anchor, runs)
+    parts = []
+    for row in env.rows:
+        d = across.value_text(row.value)
+        if row.first_failing is None:
+            parts.append(f"{d}: up to {along.value_text(row.tracks_up_to)} (no failure)")
+        elif row.tracks_up_to is None:
+            parts.append(f"{d}: fails already at {along.value_text(row.first_failing)}")
+        else:
+            parts.append(f"{d}: up to {along.value_text(row.tracks_up_to)} (fails at "
+                         f"{along.value_text(row.first_failing)})")
+    worst = min(failing, key=lambda r: float(r.first_failing))
+    keep = ("below " + along.value_text(worst.first_failing)) if worst.tracks_up_to is None else \
+        f"at or below {along.value_text(worst.tracks_up_to)}"
+    sym = across.symbol.split(" =")[0] if across.symbol else across.name
+    return Statement(f"Keep {along.title} {keep} at every swept {sym}; per {sym}: " + "; ".join(parts) + ".",
+                     env.anchor, runs)
+
+
+def _reproduce(ctx: _Context, label: str, sequences: tuple[str, ...], rows: Sequence[dict], criterion: Criterion,
+               params: Sequence[ParameterCard]) -> dict[str, Any]:
+    versions: dict[str, set[str]] = defaultdict(set)
+    for r in rows:
+        for k, v in (ctx.record(r["run_id"]).versions or {}).items():
+            if k != "host":
+                versions[k].add(str(v))
+    spec = ctx.specs.get(rows[0]["run_id"], {}) if rows else {}
+    seeds = sorted({int(r["seed"]) for r in rows})
+    scenario_file = ctx.store.root / "scenario.yaml"
+    searched = sorted({p.parameter for p in params for s in (p.below, p.above) if s.source == "search threshold"})
+    cmd_card = f"vio-gym card {ctx.store.root} --estimator {label}" + (
+        f" --sequence {sequences[0]}" if len(sequences) == 1 else " --pooled") + (
+        f" --factor {criterion.factor:g}" if criterion.factor != 2.0 else "") + (
+        f" --floor {criterion.floor:g}" if criterion.floor != 0.001 else "")
+    return {
+        "scenario": ctx.summary.get("name"),
+        "scenario_file": str(scenario_file) if scenario_file.is_file() else None,
+        "results": str(ctx.store.root),
+        "estimator": {"name": spec.get("estimator"), "config": spec.get("estimator_config") or {}, "label": label},
+        "sequences": [{"id": s, "options": next((ctx.specs[r["run_id"]].get("sequence_options") or {}
+                                                 for r in rows if r["sequence"] == s and r["run_id"] in ctx.specs), {})}
+                      for s in sequences],
+        "failure_rule": spec.get("failure_rule") or {},
+        "ground_truth": spec.get("ground_truth") or {},
+        "seeds": seeds,
+        "runs": len(rows),
+        "versions": {k: sorted(v) for k, v in sorted(versions.items())},
+        "searched": searched,
+        "commands": [f"vio-gym sweep {scenario_file if scenario_file.is_file() else 'SCENARIO.yaml'} "
+                     f"--out {ctx.store.root}", cmd_card],
+    }

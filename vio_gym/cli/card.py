@@ -1,0 +1,44 @@
+"""``vio-gym card RESULTS``: robustness cards (Markdown, HTML, JSON) of a sweep."""
+
+from __future__ import annotations
+
+import argparse
+
+COMMAND = "card"
+HELP = "write a robustness card per estimator and sequence of a sweep (Markdown, HTML, JSON)"
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("results", help="results folder written by 'vio-gym sweep'")
+    parser.add_argument("--estimator", default=None, help="only this estimator (its label or its name)")
+    parser.add_argument("--sequence", default=None, help="only this sequence id")
+    parser.add_argument("--pooled", action="store_true",
+                        help="one card per estimator over all its sequences (a level fails if it fails on any)")
+    parser.add_argument("--out", default=None, help="cards folder (default: RESULTS/cards)")
+    parser.add_argument("--factor", type=float, default=2.0,
+                        help="a run is tolerated when it tracks and its penalised RMSE is at most FACTOR x the "
+                             "unperturbed run's of the same seed (default 2)")
+    parser.add_argument("--floor", type=float, default=0.001,
+                        help="the smallest RMSE bound, in metres (default 0.001)")
+    parser.add_argument("--search", action="append", default=[], metavar="DIR",
+                        help="a results folder of 'vio-gym search threshold' runs to sharpen the brackets "
+                             "(repeatable; folders inside RESULTS are found on their own)")
+
+
+def run(args: argparse.Namespace) -> int:
+    from pathlib import Path
+
+    from vio_gym.card import Criterion, build_cards, write_cards
+    from vio_gym.sweep.store import ResultStore
+
+    with ResultStore(args.results) as store:
+        cards = build_cards(store, estimator=args.estimator, sequence=args.sequence, pooled=args.pooled,
+                            criterion=Criterion(factor=args.factor, floor=args.floor), searches=args.search)
+        out = Path(args.out) if args.out else store.root / "cards"
+        written = write_cards(cards, out, report=store.root / "report" / "index.html")
+    for card, path in zip(cards, written):
+        print(f"card: {path} ({len(card.statements)} statements)")
+        for s in card.statements:
+            print(f"  - {s.text}")
+    print(f"index: {out / 'index.html'}")
+    return 0
