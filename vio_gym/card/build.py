@@ -43,7 +43,7 @@ def _is_number(v: Any) -> bool:
     return isinstance(v, (int, float)) and not isinstance(v, bool)
 
 
-class _Nominal:
+class NominalRmse:
     """The unperturbed run's penalised RMSE per (sequence, seed), with fallbacks."""
 
     def __init__(self, rows: Sequence[dict]) -> None:
@@ -222,7 +222,7 @@ def _card(ctx: _Context, label: str, sequences: tuple[str, ...], pooled: bool, r
     spec0 = ctx.specs.get(rows[0]["run_id"]) if rows else None
     est_name = rows[0]["estimator"] if rows else label
     config = dict((spec0 or {}).get("estimator_config") or {})
-    nominal = _Nominal(rows)
+    nominal = NominalRmse(rows)
     base_rows = [r for r in rows if r.get("protocol") == "baseline"]
     stats = _nominal_stats(base_rows)
     params: list[ParameterCard] = []
@@ -283,7 +283,7 @@ def _kind(axis: LevelAxis, entry: Mapping[str, Any] | None) -> str:
     return "calibration" if target == BELIEF else "measurement"
 
 
-def _parameter(ctx: _Context, protocol: str, par: Mapping[str, Any], rows: list[dict], nominal: _Nominal,
+def _parameter(ctx: _Context, protocol: str, par: Mapping[str, Any], rows: list[dict], nominal: NominalRmse,
                criterion: Criterion, est_name: str, config: Mapping[str, Any],
                sequences: tuple[str, ...]) -> ParameterCard:
     from vio_gym.metrics import failure_threshold
@@ -361,7 +361,7 @@ def _driven_entry(ctx: _Context, rows: Sequence[dict], axis: LevelAxis) -> dict[
 
 
 def _search_side_verdicts(ctx: _Context, rows: Sequence[dict], axis: LevelAxis, entry: Mapping[str, Any] | None,
-                          nominal: _Nominal, criterion: Criterion, est_name: str, config: Mapping[str, Any],
+                          nominal: NominalRmse, criterion: Criterion, est_name: str, config: Mapping[str, Any],
                           sequences: tuple[str, ...], nominal_rows: Mapping) -> list[RunVerdict]:
     """Verdicts of the ``search threshold`` runs that searched this very parameter: same
     estimator and config, sequence and options, failure rule and ground-truth pairing,
@@ -438,7 +438,7 @@ def _sharpen(side: Side, search: Sequence[RunVerdict], nom: float) -> Side:
                 f"[{format_number(side.tolerated)}, {format_number(side.failing)}]")
 
 
-def _envelope(ctx: _Context, protocol: str, proto: Mapping[str, Any], rows: list[dict], nominal: _Nominal,
+def _envelope(ctx: _Context, protocol: str, proto: Mapping[str, Any], rows: list[dict], nominal: NominalRmse,
               criterion: Criterion) -> Envelope:
     (a1, l1), (a2, l2) = proto["axes"]
     axes = ctx.axes.get(protocol, {})
@@ -491,7 +491,7 @@ def _subject(axis: LevelAxis) -> str:
 
 
 def _statements(stats: Sequence[Stat], base_rows: Sequence[dict], params: Sequence[ParameterCard],
-                envelopes: Sequence[Envelope], nominal: _Nominal, criterion: Criterion) -> list[Statement]:
+                envelopes: Sequence[Envelope], nominal: NominalRmse, criterion: Criterion) -> list[Statement]:
     out: list[Statement] = []
     by = {s.metric: s for s in stats}
     if base_rows:

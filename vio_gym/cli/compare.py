@@ -1,0 +1,56 @@
+"""``vio-gym compare BASE NEW``: did NEW make the estimator less robust or less accurate?
+
+Exit code 0: no regression beyond the tolerance; 1: a regression (a parameter or the
+pooled test is worse); 2: the folders cannot be compared, or bad input (one line says why).
+"""
+
+from __future__ import annotations
+
+import argparse
+
+COMMAND = "compare"
+HELP = "compare two results folders run by run: verdict better/same/worse, exit 1 on a regression"
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("base", help="results folder of the reference (e.g. main's estimator)")
+    parser.add_argument("new", help="results folder of the candidate (e.g. this commit's)")
+    parser.add_argument("--label", default=None, help="the estimator label to compare in both folders")
+    parser.add_argument("--base-label", default=None, help="the estimator label in BASE")
+    parser.add_argument("--new-label", default=None, help="the estimator label in NEW")
+    parser.add_argument("--metric", default=None,
+                        help="error metric of the accuracy test: penalised_rmse (default: BASE's scenario metric), "
+                             "ate_rmse, final_ate_rmse")
+    parser.add_argument("--alpha", type=float, default=0.05, help="level of the paired tests (default 0.05)")
+    parser.add_argument("--tolerance", type=float, default=0.10,
+                        help="relative change of the median error ratio that counts (default 0.10 = 10 %%)")
+    parser.add_argument("--factor", type=float, default=2.0,
+                        help="a run is tolerated when it tracks and its penalised RMSE is at most FACTOR x its "
+                             "folder's unperturbed run (default 2, as the card)")
+    parser.add_argument("--floor", type=float, default=0.001, help="smallest RMSE that counts, metres (default 0.001)")
+    parser.add_argument("--json", default=None, metavar="FILE", help="also write the comparison as JSON")
+    parser.add_argument("--junit", default=None, metavar="FILE", help="also write JUnit XML (a case per parameter)")
+    parser.add_argument("--markdown", default=None, metavar="FILE", help="also write the Markdown summary")
+
+
+def run(args: argparse.Namespace) -> int:
+    import sys
+
+    from vio_gym.atomic import atomic_write
+    from vio_gym.card import Criterion
+    from vio_gym.compare import compare, to_json_text, to_junit, to_markdown
+
+    base_label = args.base_label or args.label
+    new_label = args.new_label or args.label
+    report = compare(args.base, args.new, base_label=base_label, new_label=new_label, metric=args.metric,
+                     alpha=args.alpha, tolerance=args.tolerance, floor=args.floor,
+                     criterion=Criterion(factor=args.factor, floor=args.floor))
+    text = to_markdown(report)
+    sys.stdout.write(text)
+    if args.markdown:
+        atomic_write(args.markdown, text)
+    if args.json:
+        atomic_write(args.json, to_json_text(report))
+    if args.junit:
+        atomic_write(args.junit, to_junit(report))
+    return report.exit_code

@@ -1,0 +1,87 @@
+"""The paired tests of a comparison: Wilcoxon signed-rank on log ratios, a bootstrap
+interval on the median ratio, a sign test on new failures against fixed ones, Holm's
+correction over a family of tests."""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import numpy as np
+
+
+@dataclass(frozen=True)
+class RatioTest:
+    """Paired log ratios ln(new / base) of an error metric.
+
+    Attributes:
+        n: pairs with a value on both sides.
+        median_ratio: exp(median of the log ratios) (1: no change; > 1: NEW's error larger).
+        ci: the bootstrap percentile interval of the median ratio at ``1 - alpha``
+            (None with fewer than 3 pairs).
+        p: two-sided Wilcoxon signed-rank p-value of the log ratios (1 when every pair is
+            equal; zero differences are dropped, as Wilcoxon's own convention).
+        min_p: the smallest p-value the test can reach with these pairs (two-sided exact:
+            2 / 2^n'), so a reader sees when too few pairs can never be significant.
+    """
+
+    n: int
+    median_ratio: float
+    ci: tuple[float, float] | None
+    p: float
+    min_p: float
+
+
+def ratio_test(base: Sequence[float], new: Sequence[float], *, floor: float, alpha: float,
+               seed: int = 0) -> RatioTest:
+    """The :class:`RatioTest` of paired values (m); values below ``floor`` count as
+    ``floor`` (two runs both under 1 mm are equally good). The bootstrap is seeded:
+    the same inputs give the same interval."""
+    from scipy import stats
+
+    b = np.maximum(np.asarray(base, dtype=float), floor)
+    n_ = np.maximum(np.asarray(new, dtype=float), floor)
+    ok = np.isfinite(b) & np.isfinite(n_)
+    r = np.log(n_[ok] / b[ok])
+    if r.size == 0:
+        return RatioTest(0, math.nan, None, 1.0, 1.0)
+    median = float(math.exp(np.median(r)))
+    nonzero = r[np.abs(r) > 1e-12]
+    if nonzero.size == 0:
+        p = 1.0
+    else:
+        p = float(stats.wilcoxon(nonzero, alternative="two-sided").pvalue)
+    min_p = min(1.0, 2.0 / 2.0 ** r.size)
+    ci = None
+    if r.size >= 3 and np.ptp(r) > 0:
+        res = stats.bootstrap((r,), np.median, confidence_level=1.0 - alpha, n_resamples=1999,
+                              method="percentile", rng=np.random.default_rng(seed))
+        ci = (float(math.exp(res.confidence_interval.low)), float(math.exp(res.confidence_interval.high)))
+    elif r.size >= 3:
+        ci = (median, median)
+    return RatioTest(int(r.size), median, ci, p, min_p)
+
+
+def sign_test(worse: int, better: int) -> tuple[float, float]:
+    """One-sided exact sign-test p-values (worse, better) of ``worse`` pairs that fail
+    only in NEW against ``better`` pairs that fail only in BASE (ties left out)."""
+    from scipy import stats
+
+    n = worse + better
+    if n == 0:
+        return 1.0, 1.0
+    return (float(stats.binomtest(worse, n, 0.5, alternative="greater").pvalue),
+            float(stats.binomtest(better, n, 0.5, alternative="greater").pvalue))
+
+
+def holm(pvalues: Sequence[float]) -> list[float]:
+    """Holm's step-down adjusted p-values (family-wise error at the same alpha)."""
+    m = len(pvalues)
+    order = sorted(range(m), key=lambda i: pvalues[i])
+    out = [1.0] * m
+    running = 0.0
+    for rank, i in enumerate(order):
+        running = max(running, min(1.0, (m - rank) * float(pvalues[i])))
+        out[i] = running
+    return out
