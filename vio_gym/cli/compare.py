@@ -21,7 +21,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--metric", default=None,
                         help="error metric of the accuracy test: penalised_rmse (default: BASE's scenario metric), "
                              "ate_rmse, final_ate_rmse")
-    parser.add_argument("--alpha", type=float, default=0.05, help="level of the paired tests (default 0.05)")
+    parser.add_argument("--alpha", type=float, default=0.01,
+                        help="family-wise level of the tests, Holm over the parameters (default 0.01)")
     parser.add_argument("--tolerance", type=float, default=0.10,
                         help="relative change of the median error ratio that counts (default 0.10 = 10 %%)")
     parser.add_argument("--factor", type=float, default=2.0,

@@ -2,9 +2,13 @@
 
 Runs of BASE and NEW are paired on everything but the estimator: the sequence and its
 options, the perturbation stack, the protocol tags (parameter and level, grid axes) and,
-when both folders ran the same seeds at a point, the seed. When the seeds differ (a
-sweep against itself with other seeds), the runs at a point are paired through their
-median over seeds. Harness errors are never paired; they are counted.
+when both folders ran the same seeds (the gate's usual case: one scenario, two commits),
+the seed. When the seeds differ (a sweep against itself with other seeds), a run of one
+seed is no partner of a run of another: every point of a seed shares that seed's noise
+and perturbation directions, so the seed is the unit -- per seed, the median log error
+and the fraction of failed runs over the common points, BASE's seeds against NEW's by
+Mann-Whitney U (3 seeds against 3 can never reach p < 0.1; the summary says so). Harness
+errors are never paired; they are counted.
 
 Every run is judged by the robustness card's criterion (:class:`vio_gym.card.Criterion`,
 each folder against its own unperturbed runs). Per parameter (one ``oat`` parameter, a
@@ -17,8 +21,10 @@ grid protocol, the unperturbed runs) and over all of them:
   (fixed ones), tested by an exact sign test; the tolerated intervals of both folders
   (threshold shifts) are shown beside it.
 
-A parameter is ``worse`` when either test rejects at ``alpha`` after Holm's correction
-over the parameters and, for accuracy, the median ratio exceeds ``1 + tolerance``;
+(With other seeds: Mann-Whitney U on the per-seed summaries instead of both.)
+
+A parameter is ``worse`` when either test rejects at ``alpha`` (default 0.01) after
+Holm's correction over the parameters and the pooled test and, for accuracy, the median ratio exceeds ``1 + tolerance``;
 ``better`` symmetrically (ratio below ``1 / (1 + tolerance)``); ``same`` otherwise.
 The comparison is ``worse`` when a parameter or the pooled test is worse.
 """
@@ -239,7 +245,7 @@ def compare(
     base_label: str | None = None,
     new_label: str | None = None,
     metric: str | None = None,
-    alpha: float = 0.05,
+    alpha: float = 0.01,
     tolerance: float = 0.10,
     criterion: Criterion | None = None,
     floor: float = 0.001,
@@ -251,7 +257,7 @@ def compare(
         base_label, new_label: which estimator of each to compare (default: the same
             labels in both, or the only one of each).
         metric: the error metric of the accuracy test (default: BASE's scenario metric).
-        alpha: the level of the tests (family-wise, Holm over the parameters).
+        alpha: the family-wise level of the tests (Holm over the parameters and the pooled test).
         tolerance: the relative change of the median ratio that counts (0.10: 10 %).
         criterion: when a run is tolerated (the card's; default factor 2, floor 1 mm).
         floor: values below this (m) count as this in the ratios.
@@ -324,36 +330,52 @@ def _compare_labels(b: _Folder, n: _Folder, bl: str, nl: str, metric: str, alpha
         raise ComparisonError(
             f"not comparable: no run of NEW ({nl}) is at a point BASE ({bl}) ran -- different sequences, sequence "
             "options or perturbation stacks", file=n.path)
-    same_seeds = all({r["seed"] for r in at_b[k]} == {r["seed"] for r in at_n[k]} for k in common)
+    # the seeds each folder ran (harness errors included: a run lost to the harness leaves
+    # its partner unpaired, it does not turn the comparison into one of other seeds)
+    seeds_b = {r["seed"] for r in b.rows if r["label"] == bl}
+    seeds_n = {r["seed"] for r in n.rows if r["label"] == nl}
+    same_seeds = seeds_b == seeds_n
     pairs_for_rules = [(at_b[k][0], at_n[k][0]) for k in common]
     _check_same_rules(pairs_for_rules, b, n)
     cells: list[CellDiff] = []
+    paired_b: set[str] = set()
+    paired_n: set[str] = set()
     for k in common:
         rb_all, rn_all = at_b[k], at_n[k]
         group = _group_of(rb_all[0])
         if same_seeds:
             by_seed = {r["seed"]: r for r in rn_all}
             for rb in sorted(rb_all, key=lambda r: r["seed"]):
-                rn = by_seed[rb["seed"]]
-                cells.append(_cell(group, _point_text(rb, b.axes), [rb], [rn], vb, vn, metric))
+                rn = by_seed.get(rb["seed"])
+                if rn is not None:
+                    cells.append(_cell(group, _point_text(rb, b.axes), [rb], [rn], vb, vn, metric))
+                    paired_b.add(rb["run_id"])
+                    paired_n.add(rn["run_id"])
         else:
             cells.append(_cell(group, _point_text(rb_all[0], b.axes), rb_all, rn_all, vb, vn, metric))
+            paired_b.update(r["run_id"] for r in rb_all)
+            paired_n.update(r["run_id"] for r in rn_all)
     by_group: dict[str, list[CellDiff]] = defaultdict(list)
     for c in cells:
         by_group[c.group].append(c)
-    raw = {g: _tests(cs, floor, alpha) for g, cs in by_group.items()}
+    if same_seeds:
+        raw = {g: _tests(cs, floor, alpha) for g, cs in by_group.items()}
+    else:
+        raw = {g: _seed_tests(g, common, at_b, at_n, vb, vn, metric, floor, alpha) for g in by_group}
     groups_sorted = sorted(by_group, key=lambda g: (g != "baseline", g))
-    p_acc = holm([raw[g][0].p for g in groups_sorted])
-    p_w = holm([raw[g][1] for g in groups_sorted])
-    p_bt = holm([raw[g][2] for g in groups_sorted])
+    acc_all, pw_all, pb_all = _tests(cells, floor, alpha) if same_seeds else \
+        _seed_tests(None, common, at_b, at_n, vb, vn, metric, floor, alpha)
+    # one family: every parameter and the pooled test, Holm-adjusted together
+    p_acc = holm([raw[g][0].p for g in groups_sorted] + [acc_all.p])
+    p_w = holm([raw[g][1] for g in groups_sorted] + [pw_all])
+    p_bt = holm([raw[g][2] for g in groups_sorted] + [pb_all])
     results = []
-    for g, pa, pw, pbt in zip(groups_sorted, p_acc, p_w, p_bt):
+    for i, g in enumerate(groups_sorted):
         grid = b.axes.get(g, {}) if "/" not in g else {}
-        results.append(_result(g, by_group[g], raw[g][0], pa, pw, pbt, alpha, tolerance,
+        results.append(_result(g, by_group[g], raw[g][0], p_acc[i], p_w[i], p_bt[i], alpha, tolerance,
                                _shifts(g, rows_b, rows_n, vb, vn, b), _axis_of(g, b),
                                " × ".join(a.title for a in grid.values())))
-    acc, pw, pbt = _tests(cells, floor, alpha)
-    overall = _result("overall", cells, acc, acc.p, pw, pbt, alpha, tolerance, ())
+    overall = _result("overall", cells, acc_all, p_acc[-1], p_w[-1], p_bt[-1], alpha, tolerance, ())
     if overall.verdict != "worse" and any(r.verdict == "worse" for r in results):
         worst = [r.title for r in results if r.verdict == "worse"]
         overall = _replace_verdict(overall, "worse", f"worse on {', '.join(worst)}")
@@ -361,11 +383,9 @@ def _compare_labels(b: _Folder, n: _Folder, bl: str, nl: str, metric: str, alpha
             not any(r.verdict == "worse" for r in results):
         better = [r.title for r in results if r.verdict == "better"]
         overall = _replace_verdict(overall, "better", f"better on {', '.join(better)}")
-    paired_b = {r["run_id"] for k in common for r in at_b[k]}
-    paired_n = {r["run_id"] for k in common for r in at_n[k]}
     return Comparison(
         base=str(b.path), new=str(n.path), base_label=bl, new_label=nl, metric=metric, alpha=alpha,
-        tolerance=tolerance, pairing="seed" if same_seeds else "point (median over seeds)",
+        tolerance=tolerance, pairing="seed" if same_seeds else "other seeds (the seed is the unit)",
         groups=tuple(results), overall=overall, cells=tuple(cells),
         unpaired_base=len(rows_b) - len(paired_b), unpaired_new=len(rows_n) - len(paired_n),
         errors_base=err_b, errors_new=err_n,
@@ -403,6 +423,35 @@ def _tests(cells: Sequence[CellDiff], floor: float, alpha: float) -> tuple[Ratio
     return acc, pw, pb
 
 
+def _seed_tests(group: str | None, common: Sequence[str], at_b: Mapping[str, list[dict]],
+                at_n: Mapping[str, list[dict]], vb: Mapping[str, RunVerdict], vn: Mapping[str, RunVerdict],
+                metric: str, floor: float, alpha: float) -> tuple[RatioTest, float, float]:
+    """The tests when the folders ran other seeds: per seed, the median log error and the
+    fraction of failed runs over the group's common points; BASE's seeds against NEW's."""
+    from vio_gym.compare.statistics import rank_test_one_sided, seed_test
+
+    def per_seed(at: Mapping[str, list[dict]], v: Mapping[str, RunVerdict]) -> tuple[list[float], list[float]]:
+        logs: dict[int, list[float]] = defaultdict(list)
+        fails: dict[int, list[bool]] = defaultdict(list)
+        for k in common:
+            for r in at[k]:
+                if group is not None and _group_of(r) != group:
+                    continue
+                val = metric_value(r, metric)
+                if math.isfinite(val):
+                    logs[r["seed"]].append(math.log(max(val, floor)))
+                fails[r["seed"]].append(not v[r["run_id"]].passed)
+        seeds = sorted(fails)
+        return ([statistics.median(logs[s]) if logs[s] else math.nan for s in seeds],
+                [sum(fails[s]) / len(fails[s]) for s in seeds])
+
+    lb, fb = per_seed(at_b, vb)
+    ln, fn = per_seed(at_n, vn)
+    acc = seed_test(lb, ln, alpha=alpha)
+    pw, pbt = rank_test_one_sided(fb, fn)
+    return acc, pw, pbt
+
+
 def _result(group: str, cells: Sequence[CellDiff], acc: RatioTest, p_acc: float, p_worse: float,
             p_better: float, alpha: float, tolerance: float, shifts: Sequence[Shift],
             axis: LevelAxis | None = None, grid_title: str = "") -> GroupResult:
@@ -411,14 +460,15 @@ def _result(group: str, cells: Sequence[CellDiff], acc: RatioTest, p_acc: float,
     fixed = tuple(f"{c.point} (seeds {','.join(map(str, c.seeds_base))}): was {c.base_why}" for c in cells
                   if c.new_ok and not c.base_ok)
     reasons_w, reasons_b = [], []
+    rob = "sign test" if acc.test.startswith("Wilcoxon") else "Mann-Whitney U on per-seed failure fractions"
     if p_worse < alpha:
-        reasons_w.append(f"{len(new_fail)} new failures against {len(fixed)} fixed (sign test p = {p_worse:.3g})")
+        reasons_w.append(f"{len(new_fail)} new failures against {len(fixed)} fixed ({rob} p = {p_worse:.3g})")
     if p_acc < alpha and acc.median_ratio > 1.0 + tolerance:
-        reasons_w.append(f"error × {acc.median_ratio:.3g} (median ratio, Wilcoxon p = {p_acc:.3g})")
+        reasons_w.append(f"error × {acc.median_ratio:.3g} ({acc.test} p = {p_acc:.3g})")
     if p_better < alpha:
-        reasons_b.append(f"{len(fixed)} fixed failures against {len(new_fail)} new (sign test p = {p_better:.3g})")
+        reasons_b.append(f"{len(fixed)} fixed failures against {len(new_fail)} new ({rob} p = {p_better:.3g})")
     if p_acc < alpha and acc.median_ratio < 1.0 / (1.0 + tolerance):
-        reasons_b.append(f"error × {acc.median_ratio:.3g} (median ratio, Wilcoxon p = {p_acc:.3g})")
+        reasons_b.append(f"error × {acc.median_ratio:.3g} ({acc.test} p = {p_acc:.3g})")
     if reasons_w:
         verdict, why = "worse", "; ".join(reasons_w)
     elif reasons_b:
@@ -428,7 +478,8 @@ def _result(group: str, cells: Sequence[CellDiff], acc: RatioTest, p_acc: float,
     else:
         verdict = "same"
         bits = [f"error × {format_number(acc.median_ratio)} (p = {p_acc:.3g}"
-                + (f", the smallest p {acc.n} pairs can give is {acc.min_p:.3g}" if acc.min_p >= alpha else "") + ")"]
+                + (f", the smallest p {acc.n} {'pairs' if acc.test.startswith('Wilcoxon') else 'seeds'} can give "
+                   f"is {acc.min_p:.3g}" if acc.min_p >= alpha else "") + ")"]
         if new_fail or fixed:
             bits.append(f"{len(new_fail)} new failures, {len(fixed)} fixed (p = {p_worse:.3g})")
         head = "no significant change" if p_acc >= alpha else f"within the {tolerance * 100:g} % tolerance"

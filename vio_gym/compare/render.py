@@ -47,7 +47,7 @@ def to_markdown(report: ComparisonReport) -> str:
         out.append(f"## vio-gym compare: {c.new_label} ({c.new}) against {c.base_label} ({c.base}): "
                    f"**{_MARK[c.verdict]}**")
         out.append("")
-        out.append(f"Metric `{c.metric}`; paired by {c.pairing}; α = {c.alpha:g} (Holm over parameters), "
+        out.append(f"Metric `{c.metric}`; paired by {c.pairing}; α = {c.alpha:g} (family-wise, Holm over the parameters and the pooled test), "
                    f"tolerance {c.tolerance * 100:g} % on the median ratio; a run is tolerated when it "
                    f"{st.get('criterion', '')}.")
         extra = []

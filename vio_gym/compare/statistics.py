@@ -23,7 +23,8 @@ class RatioTest:
         p: two-sided Wilcoxon signed-rank p-value of the log ratios (1 when every pair is
             equal; zero differences are dropped, as Wilcoxon's own convention).
         min_p: the smallest p-value the test can reach with these pairs (two-sided exact:
-            2 / 2^n'), so a reader sees when too few pairs can never be significant.
+            2 / 2^n), so a reader sees when too few pairs can never be significant.
+        test: which test gave ``p`` (``Wilcoxon signed-rank``, ``Mann-Whitney U``).
     """
 
     n: int
@@ -31,6 +32,7 @@ class RatioTest:
     ci: tuple[float, float] | None
     p: float
     min_p: float
+    test: str = "Wilcoxon signed-rank"
 
 
 def ratio_test(base: Sequence[float], new: Sequence[float], *, floor: float, alpha: float,
@@ -61,6 +63,43 @@ def ratio_test(base: Sequence[float], new: Sequence[float], *, floor: float, alp
     elif r.size >= 3:
         ci = (median, median)
     return RatioTest(int(r.size), median, ci, p, min_p)
+
+
+def seed_test(base: Sequence[float], new: Sequence[float], *, alpha: float, seed: int = 0) -> RatioTest:
+    """Unpaired comparison of per-seed summaries (each the median log error of a seed's
+    runs): Mann-Whitney U, two-sided and exact for small samples. The ratio is
+    exp(median NEW - median BASE); its interval a bootstrap of that difference. Used
+    when the two folders ran other seeds: the seed, not the point, is then the unit
+    (every point of one seed shares that seed's noise)."""
+    from scipy import stats
+
+    a = np.asarray([x for x in base if math.isfinite(x)], dtype=float)
+    b = np.asarray([x for x in new if math.isfinite(x)], dtype=float)
+    if a.size == 0 or b.size == 0:
+        return RatioTest(0, math.nan, None, 1.0, 1.0, "Mann-Whitney U")
+    ratio = float(math.exp(np.median(b) - np.median(a)))
+    same = np.ptp(np.concatenate([a, b])) == 0
+    p = 1.0 if same else float(stats.mannwhitneyu(b, a, alternative="two-sided", method="auto").pvalue)
+    min_p = min(1.0, 2.0 / math.comb(a.size + b.size, a.size))
+    ci = None
+    if a.size >= 2 and b.size >= 2 and not same:
+        res = stats.bootstrap((a, b), lambda x, y, axis=-1: np.median(y, axis=axis) - np.median(x, axis=axis),
+                              confidence_level=1.0 - alpha, n_resamples=1999, method="percentile",
+                              rng=np.random.default_rng(seed))
+        ci = (float(math.exp(res.confidence_interval.low)), float(math.exp(res.confidence_interval.high)))
+    return RatioTest(int(a.size + b.size), ratio, ci, p, min_p, "Mann-Whitney U")
+
+
+def rank_test_one_sided(base: Sequence[float], new: Sequence[float]) -> tuple[float, float]:
+    """One-sided Mann-Whitney p-values (NEW larger, NEW smaller) of per-seed failure
+    fractions; 1 when nothing differs."""
+    from scipy import stats
+
+    a, b = np.asarray(base, dtype=float), np.asarray(new, dtype=float)
+    if a.size == 0 or b.size == 0 or np.ptp(np.concatenate([a, b])) == 0:
+        return 1.0, 1.0
+    return (float(stats.mannwhitneyu(b, a, alternative="greater").pvalue),
+            float(stats.mannwhitneyu(b, a, alternative="less").pvalue))
 
 
 def sign_test(worse: int, better: int) -> tuple[float, float]:
