@@ -1,5 +1,6 @@
 # The two commands of the README:
 #   make demo   - install into .venv, run the demo sweep on the synthetic tunnel, write the report
+#                 and the robustness cards (OUT/report/index.html, OUT/cards/index.html)
 #   make test   - install into .venv (with the test extra) and run the test suite
 VENV ?= .venv
 PY := $(VENV)/bin/python
@@ -16,6 +17,7 @@ install: $(VENV)/.installed
 demo: $(VENV)/.installed
 	$(VENV)/bin/vio-gym sweep scenarios/demo.yaml --out $(OUT)
 	$(VENV)/bin/vio-gym report $(OUT)
+	$(VENV)/bin/vio-gym card $(OUT)
 
 test: $(VENV)/.installed
 	$(PY) -m pytest -q -n 2

@@ -157,7 +157,7 @@ def test_bad_scenario_exits_2_and_leaves_the_results_folder_untouched(tmp_path, 
 
 
 def test_shipped_scenarios_validate():
-    for name in ("smoke", "demo", "paper_oat", "paper_occlusion"):
+    for name in ("smoke", "demo", "paper_oat", "paper_occlusion", "gate"):
         path = ROOT / "scenarios" / f"{name}.yaml"
         s = load_scenario(path, check_estimators=False)
         assert s.expand(), name

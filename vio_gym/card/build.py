@@ -486,7 +486,9 @@ def _text(axis: LevelAxis, level: float | None) -> str:
 
 def _subject(axis: LevelAxis) -> str:
     """``camera-IMU rotation (Δθ_RIC)`` of ``camera-IMU rotation error Δθ_RIC``."""
-    name = axis.name[: -len(" error")] if axis.name.endswith(" error") else axis.name
+    name = axis.name
+    for suffix in (" error", " offset"):
+        name = name[: -len(suffix)] if name.endswith(suffix) else name
     return f"{name} ({axis.symbol})" if axis.symbol else name
 
 
@@ -552,8 +554,14 @@ def _parameter_statement(p: ParameterCard) -> Statement:
     if all(s.reached and (s.tolerated is None or s.tolerated == p.nominal) for s in (lo, hi)):
         text = (f"{verb} {what} more precisely than {_text(ax, lo.failing)} / {_text(ax, hi.failing)}: the nearest "
                 "swept level on each side already fails (none was swept in between)")
-    else:
+    elif lo.reached and hi.reached:
         text = f"{verb} {what} to within {within(lo)} / {within(hi)} (fails at {fails})"
+    else:
+        done, free = (lo, hi) if lo.reached else (hi, lo)
+        where = "below" if done is lo else "above"
+        rest = ("not swept" if free.swept_to is None else f"no failure up to {_text(ax, free.swept_to)}")
+        text = (f"{verb} {what} to within {within(done)} {where} nominal (fails at {_text(ax, done.failing)}); "
+                f"{'above' if where == 'below' else 'below'}: {rest}")
     return Statement(text + sharpened + ".", p.anchor, runs)
 
 

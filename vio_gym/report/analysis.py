@@ -107,6 +107,7 @@ class Curve:
     outcomes: list[list[str]] = field(default_factory=list)
     n_never: list[int] = field(default_factory=list)
     run_ids: list[list[str]] = field(default_factory=list)
+    n_silent: list[int] = field(default_factory=list)
 
 
 #: Metrics defined for failed runs too (the value of a failed run is a measurement).
@@ -157,6 +158,7 @@ def curves(rows: Sequence[dict], protocol: str, metric: str, parameters: dict[st
             c.n.append(len(rs))
             c.n_failed.append(sum(r["status"] == "failed" for r in rs))
             c.n_never.append(sum(k == "never initialised" for k in kinds))
+            c.n_silent.append(sum(r.get("status") == "ok" and r.get("silent_divergence") is True for r in rs))
             c.values.append(vals)
             c.failed_values.append([v for v, r in zip(vals, rs) if r["status"] == "failed"])
             c.outcomes.append(kinds)
@@ -299,6 +301,7 @@ class Heatmap:
     failed: np.ndarray  # (rows, cols) number of failed runs
     n: np.ndarray  # (rows, cols) number of runs
     never: np.ndarray | None = None  # (rows, cols) failed runs that never initialised
+    silent: np.ndarray | None = None  # (rows, cols) ok runs that silently diverged
 
 
 def heatmaps(rows: Sequence[dict], protocol: str, metric: str, axes: Sequence[tuple[str, Sequence[Any]]]) -> list[Heatmap]:
@@ -316,6 +319,7 @@ def heatmaps(rows: Sequence[dict], protocol: str, metric: str, axes: Sequence[tu
         vals: dict[tuple[int, int], list[float]] = defaultdict(list)
         fails: dict[tuple[int, int], int] = defaultdict(int)
         nevers: dict[tuple[int, int], int] = defaultdict(int)
+        silents: dict[tuple[int, int], int] = defaultdict(int)
         for r in rs:
             a = r["axes"]
             if a.get(ra) not in rl or a.get(ca) not in cl:
@@ -328,16 +332,19 @@ def heatmaps(rows: Sequence[dict], protocol: str, metric: str, axes: Sequence[tu
                 vals[ij].append(math.nan)
             fails[ij] += r["status"] == "failed"
             nevers[ij] += kind == "never initialised"
+            silents[ij] += r["status"] == "ok" and r.get("silent_divergence") is True
         mean = np.full((len(rl), len(cl)), np.nan)
         failed = np.zeros((len(rl), len(cl)), dtype=int)
         never = np.zeros((len(rl), len(cl)), dtype=int)
+        silent = np.zeros((len(rl), len(cl)), dtype=int)
         n = np.zeros((len(rl), len(cl)), dtype=int)
         for ij, v in vals.items():
             mean[ij] = _nanstats(v)[0]
             failed[ij] = fails[ij]
             never[ij] = nevers[ij]
+            silent[ij] = silents[ij]
             n[ij] = len(v)
-        out.append(Heatmap(label, ra, ca, rl, cl, mean, failed, n, never))
+        out.append(Heatmap(label, ra, ca, rl, cl, mean, failed, n, never, silent))
     return out
 
 

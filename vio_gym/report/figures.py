@@ -51,6 +51,7 @@ _RC = {"text.parse_math": False, "axes.formatter.use_mathtext": False}
 #: Markers of the failure strip.
 FAILED_MARKER = "x"
 NEVER_MARKER = "s"
+SILENT_MARKER = "v"
 
 
 def _save(fig: Figure, path: Path) -> Path:
@@ -147,9 +148,11 @@ def sensitivity_figure(
             plt.Line2D([], [], color="0.3", marker="o", mfc="white", ls="", label="mean includes failed runs"),
             plt.Line2D([], [], color="0.2", marker=FAILED_MARKER, ls="", label="failed run (n/seeds)"),
             plt.Line2D([], [], color="0.2", marker=NEVER_MARKER, mfc="none", ls="", label="never initialised"),
+            plt.Line2D([], [], color="0.2", marker=SILENT_MARKER, mfc="none", ls="",
+                       label="reported OK, silently diverged"),
             plt.Line2D([], [], color="0.35", ls=":", label="nominal level"),
         ]
-        fig.legend(handles=handles, loc="lower center", ncol=min(len(handles), 4), fontsize=8, frameon=False,
+        fig.legend(handles=handles, loc="lower center", ncol=min(len(handles), 5), fontsize=8, frameon=False,
                    bbox_to_anchor=(0.5, -0.005))
         how = ("failed runs enter the mean with their drift penalty"
                if metric in FAILURE_AWARE_METRICS else "failed runs are left out of the mean")
@@ -213,6 +216,10 @@ def _sensitivity_panel(ax, cs: Sequence[Curve], labels: Sequence[str], lax: Leve
         if nx:
             ax.scatter(nx, [y] * len(nx), marker=NEVER_MARKER, facecolors="none", edgecolors=col, s=30,
                        linewidths=1.3, transform=strip, zorder=5, gid="never-initialised", clip_on=False)
+        sx = [xi for xi, ns in zip(x, c.n_silent or [0] * len(x)) if ns > 0]
+        if sx:
+            ax.scatter(sx, [y] * len(sx), marker=SILENT_MARKER, facecolors="none", edgecolors=col, s=30,
+                       linewidths=1.3, transform=strip, zorder=5, gid="silent-divergence", clip_on=False)
         for xi, nf, n in zip(x, c.n_failed, c.n):
             if nf and n > 1:
                 ax.annotate(f"{nf}/{n}", (xi, y), xycoords=strip, xytext=(5, 0), textcoords="offset points",
@@ -292,6 +299,7 @@ def heatmap_figure_of(
             ax.set_ylabel(ra.label, fontsize=8)
             ax.set_title(hm.label, fontsize=10)
             never = hm.never if hm.never is not None else np.zeros_like(hm.failed)
+            silent = hm.silent if hm.silent is not None else np.zeros_like(hm.failed)
             for (i, j), v in np.ndenumerate(hm.mean):
                 if hm.n[i, j] == 0:
                     ax.text(j, i, "no run", ha="center", va="center", fontsize=6, color="0.3", gid="cell")
@@ -302,11 +310,17 @@ def heatmap_figure_of(
                     lines.append(f"✗ {nf}/{hm.n[i, j]} failed")
                 if nn:
                     lines.append(f"{nn}/{hm.n[i, j]} never init.")
+                ns = int(silent[i, j])
+                if ns:
+                    lines.append(f"⚠ {ns}/{hm.n[i, j]} silent div.")
                 ax.text(j, i, "\n".join(lines), ha="center", va="center", fontsize=6.5, gid="cell",
-                        color=_text_color(cmap, norm, v), fontweight="bold" if nf or nn else "normal")
+                        color=_text_color(cmap, norm, v), fontweight="bold" if nf or nn or ns else "normal")
                 if nf or nn:
                     ax.add_patch(plt.Rectangle((j - 0.5, i - 0.5), 1, 1, fill=False, ec="red", lw=1.4,
                                                gid="failed-cell"))
+                elif ns:
+                    ax.add_patch(plt.Rectangle((j - 0.5, i - 0.5), 1, 1, fill=False, ec="orange", lw=1.4, ls="--",
+                                               gid="silent-cell"))
         if im is not None:
             cb = fig.colorbar(im, ax=list(grid.flat), fraction=0.04, pad=0.02)
             cb.set_label(metric_label(metric) + " (log scale)", fontsize=8)
@@ -318,7 +332,8 @@ def heatmap_figure_of(
         head = f"{title}\n" if title else ""
         how = ("failed runs enter the mean with their drift penalty" if metric in FAILURE_AWARE_METRICS
                else "failed runs are left out of the mean")
-        fig.suptitle(f"{head}mean over seeds per cell; red frame: a cell with failed runs; {how}", fontsize=9)
+        fig.suptitle(f"{head}mean over seeds per cell; red frame: failed runs; dashed orange: runs that reported "
+                     f"OK while silently diverging; {how}", fontsize=9)
     return fig
 
 
