@@ -1,0 +1,125 @@
+"""The regression gate on a real estimator: ``scenarios/gate.yaml`` for ``msckf`` and for
+``msckf`` with a weakened front-end (``max_features: 25`` instead of 150), then
+``vio-gym compare`` both ways and against itself, and the robustness card of each.
+
+Records the verdict table of the comparison (what a CI log shows), the exit codes, and
+the CPU time of ``compare`` and ``card`` against reading the two folders' results tables
+(the floor of any analysis of them), all in this process (``time.process_time``); the
+sweeps' CPU is that of their run processes (``RUSAGE_CHILDREN``).
+
+Run: ``python bench/bench_gate.py [--out results/bench-gate] [--workers 2]`` (about 8
+CPU-minutes for the two sweeps of 39 runs; a second run resumes them).
+"""
+
+from __future__ import annotations
+
+import argparse
+import io
+import os
+import resource
+import time
+from pathlib import Path
+
+from sections import ROOT, write_section
+
+CLOCK = time.process_time
+WEAK = {"max_features": 25}
+
+
+def children_cpu() -> float:
+    r = resource.getrusage(resource.RUSAGE_CHILDREN)
+    return r.ru_utime + r.ru_stime
+
+
+def sweep(config: dict, out: Path, workers: int) -> tuple[int, int, float]:
+    import yaml
+
+    from vio_gym.sweep.runner import run_sweep
+    from vio_gym.sweep.scenario import parse_scenario
+
+    data = yaml.safe_load((ROOT / "scenarios" / "gate.yaml").read_text())
+    data["levels"] = str(ROOT / "scenarios" / "levels" / "paper.yaml")
+    data["estimators"] = [{"name": "msckf", "label": "msckf", "config": config}]
+    before = children_cpu()
+    summary = run_sweep(parse_scenario(data), out, workers=workers, progress=False, stream=io.StringIO())
+    return summary.planned, summary.executed, children_cpu() - before
+
+
+def timed(fn, repeats: int = 3) -> tuple[object, float]:
+    best, out = float("inf"), None
+    for _ in range(repeats):
+        t0 = CLOCK()
+        out = fn()
+        best = min(best, CLOCK() - t0)
+    return out, best
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__)
+    ap.add_argument("--out", default=str(ROOT / "results" / "bench-gate"))
+    ap.add_argument("--workers", type=int, default=2)
+    args = ap.parse_args()
+    out = Path(args.out)
+    base, weak = out / "msckf", out / "msckf-weak"
+    planned, n_base, cpu_base = sweep({}, base, args.workers)
+    _, n_weak, cpu_weak = sweep(WEAK, weak, args.workers)
+
+    from vio_gym.card import build_cards
+    from vio_gym.compare import compare, to_markdown
+    from vio_gym.sweep import ResultStore
+
+    def read_both():
+        for folder in (base, weak):
+            with ResultStore(folder) as st:
+                st.rows()
+
+    _, t_read = timed(read_both)
+    report, t_cmp = timed(lambda: compare(base, weak))
+    back = compare(weak, base)
+    itself = compare(base, base)
+
+    def cards():
+        with ResultStore(base) as st:
+            return build_cards(st)
+
+    card_list, t_card = timed(cards)
+    with ResultStore(weak) as st:
+        weak_cards = build_cards(st)
+    load = "/".join(f"{x:.1f}" for x in os.getloadavg())
+    verdicts = "\n".join(line for line in to_markdown(report).splitlines() if line.startswith("|"))
+    body = [
+        "## Regression gate (`bench/bench_gate.py`)",
+        "",
+        f"`scenarios/gate.yaml` ({planned} runs: msckf on 8 s of the synthetic tunnel, seeds 0-2) for `msckf` and for "
+        f"`msckf` with `max_features: 25`. Sweeps run now: {n_base} + {n_weak} runs, "
+        f"{cpu_base + cpu_weak:.0f} CPU-s in their run processes (load {load}).",
+        "",
+        f"`vio-gym compare msckf msckf-weak`: **{report.verdict}**, exit code {report.exit_code}; the other way "
+        f"round: **{back.verdict}** (exit {back.exit_code}); a folder against itself: **{itself.verdict}** "
+        f"(exit {itself.exit_code}).",
+        "",
+        verdicts,
+        "",
+        "Deployment statements of the two cards:",
+        "",
+    ]
+    for c in (*card_list, *weak_cards):
+        src = "msckf" if c in card_list else "msckf, max_features 25"
+        for s in c.statements:
+            body.append(f"- *{src}*: {s.text}")
+    body += [
+        "",
+        "| step (this process, CPU) | time [ms] | × reading both results tables |",
+        "|---|---|---|",
+        f"| read both results tables (`ResultStore.rows`) | {t_read * 1000:.0f} | 1 |",
+        f"| `compare` (pairing, tests, bootstrap) | {t_cmp * 1000:.0f} | {t_cmp / t_read:.1f} |",
+        f"| `build_cards` of one folder (records read for versions) | {t_card * 1000:.0f} | {t_card / t_read:.1f} |",
+        "",
+        f"Best of 3, load average {load}.",
+    ]
+    write_section("gate", "\n".join(body), script=__file__, estimators=["msckf"])
+    print("\n".join(body))
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,126 @@
+"""Cards and comparisons in the fast loop: a few real scripted runs (in this process,
+written to real result stores), judged, carded and compared.
+
+The long checks (the paper's levels, threshold searches, 20 seed reshuffles) are in
+``test_card_scripted.py`` and ``test_compare.py`` (slow)."""
+
+from __future__ import annotations
+
+import json
+import math
+import xml.etree.ElementTree as ET
+from dataclasses import replace
+
+import pytest
+
+from vio_gym.card import build_cards, judge, to_json, write_cards
+from vio_gym.cli import main
+from vio_gym.compare import compare, to_junit
+from vio_gym.sweep import ResultStore, execute_run
+from vio_gym.sweep.scenario import parse_scenario, scenario_summary
+
+SCRIPTED = "vio_gym.testing.scripted:ScriptedReplay"
+
+
+def scenario(config, seeds=(0, 1)):
+    return parse_scenario({
+        "name": "tiny",
+        "sequences": [{"id": "synthetic/tunnel", "options": {"duration": 2.0, "imu_noise": False, "imu_bias": False}}],
+        "estimators": [{"name": SCRIPTED, "label": "scripted", "config": config}],
+        "seeds": list(seeds), "failure_rule": {"lost_timeout": 1.0}, "levels": "paper",
+        "protocols": {
+            "oat": {"kind": "oat", "parameters": {"R_IC": {"levels": [-0.8, 0.0, 0.4, 0.8]}}},
+            "occ": {"kind": "grid", "table": "occlusion", "axes": {"rate": [10, 50], "dynamics": [1]}},
+        },
+    }, allow_import=True)
+
+
+def store_of(path, sc, edit=None):
+    specs = sc.expand()
+    with ResultStore(path, create=True) as st:
+        st.begin(sc.name, None, scenario_summary(sc), specs)
+        for spec in specs:
+            rec = execute_run(spec)
+            st.write(edit(rec) if edit else rec)
+    return path
+
+
+BASE = {"max_rotation_deg": 0.7, "position_noise": 0.01}
+
+
+@pytest.fixture(scope="module")
+def folders(tmp_path_factory):
+    tmp = tmp_path_factory.mktemp("tiny")
+
+    def harness_error_at_the_unperturbed_seed_1(rec):
+        if rec.spec.tags.get("protocol") == "baseline" and rec.spec.seed == 1:
+            return replace(rec, status="error", reason="killed: by SIGKILL from outside the run", metrics={},
+                           trajectory=None, ground_truth=None)
+        return rec
+
+    base = store_of(tmp / "base", scenario(BASE), harness_error_at_the_unperturbed_seed_1)
+    tight = store_of(tmp / "tight", scenario(dict(BASE, max_rotation_deg=0.3)))
+    noisy = store_of(tmp / "noisy", scenario(dict(BASE, position_noise=0.03)))
+    return base, tight, noisy
+
+
+def test_card_of_a_few_runs(folders, tmp_path):
+    base = folders[0]
+    with ResultStore(base) as st:
+        (card,) = build_cards(st)
+    assert card.harness_errors == 1  # counted, and out of everything else
+    assert [s.n for s in card.nominal] == [1, 1, 1, 1]  # the errored unperturbed run is not a nominal
+    (r,) = card.parameters
+    assert (r.below.tolerated, r.below.failing, r.above.tolerated, r.above.failing) == (0.0, -0.8, 0.4, 0.8)
+    assert r.kind == "calibration" and r.axis.unit == "°"
+    (env,) = card.envelopes
+    assert env.along.label == "occlusion rate p [%]"
+    assert [(row.value, row.tracks_up_to, row.first_failing) for row in env.rows] == [(1, 50, None)]
+    assert dict((m, n) for m, n, _ in card.failure_modes) == {"lost": 4}  # +-0.8 deg x 2 seeds
+    texts = [s.text for s in card.statements]
+    assert "to within better than -0.8° below" not in texts[1]
+    assert texts[1] == ("Calibrate camera-IMU rotation (Δθ_RIC) to within better than -0.8° / +0.4° "
+                        "(fails at -0.8° / +0.8°).")
+    doc = to_json(card)
+    json.dumps(doc, allow_nan=False)  # strict JSON: no NaN
+    written = write_cards([card], tmp_path / "cards")
+    assert written[0].name == "scripted--synthetic_tunnel.md"
+    assert (tmp_path / "cards" / "index.html").read_text().count("<li>") >= len(texts)
+
+
+def test_judge_holds_each_run_to_its_bound():
+    ok = {"run_id": "a", "status": "ok", "penalised_rmse": 0.03, "seed": 0, "sequence": "s"}
+    assert judge(ok, 0.04).passed and not judge(ok, 0.02).passed
+    assert judge(ok, 0.02).why == "penalised RMSE 0.03 m > bound 0.02 m"
+    assert judge({**ok, "silent_divergence": True}, 1.0).why == "silent divergence"
+    lost = {**ok, "status": "failed", "reason": "lost: no valid pose since t=0.5 s", "failure_time": 1.5}
+    assert judge(lost, 1.0).why == "lost at 1.50 s"
+    crash = {**ok, "status": "failed", "reason": "crashed: killed by SIGSEGV", "penalised_rmse": None}
+    assert judge(crash, 1.0).why == "crash" and math.isnan(judge(crash, 1.0).value)
+
+
+def test_compare_of_a_few_runs(folders, tmp_path, capsys):
+    base, tight, noisy = folders
+    report = compare(base, tight)
+    (c,) = report.comparisons
+    assert c.pairing == "seed" and c.errors_base == 1 and c.unpaired_new == 1
+    (r,) = [g for g in c.groups if g.group == "oat/R_IC"]
+    assert len(r.new_failures) == 2 and not r.fixed  # +0.4 deg, seeds 0 and 1
+    assert {(s.side, s.moved) for s in r.shifts} == {("below", "none"), ("above", "inward")}
+    # two discordant pairs cannot make a sign test reject: reported, not gated
+    assert r.verdict == "same" and "2 new failures, 0 fixed" in r.why and report.exit_code == 0
+    root = ET.fromstring(to_junit(report).split("?>", 1)[1])
+    assert root.tag == "testsuites" and len(list(root.iter("testcase"))) == len(c.groups) + 1
+    assert main(["compare", str(base), str(noisy), "--json", str(tmp_path / "c.json"),
+                 "--junit", str(tmp_path / "c.xml")]) == 1  # three times the error at every point
+    out = capsys.readouterr().out
+    assert "**Verdict: WORSE** (exit code 1: regression beyond tolerance)" in out
+    doc = json.loads((tmp_path / "c.json").read_text())
+    assert doc["format"] == "vio_gym-compare/1" and doc["exit_code"] == 1
+    assert doc["comparisons"][0]["overall"]["accuracy"]["median_ratio"] > 2.5
+    failed = [case.get("name") for case in ET.parse(tmp_path / "c.xml").iter("testcase")
+              if case.find("failure") is not None]
+    assert "overall" in failed
+    assert main(["compare", str(base), str(base)]) == 0
+    assert main(["compare", str(base), str(tight), "--alpha", "2"]) == 2
+    assert "--alpha" in capsys.readouterr().err
