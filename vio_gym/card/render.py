@@ -10,7 +10,7 @@ import dataclasses
 import html
 import json
 import math
-from collections.abc import Sequence
+from collections.abc import Callable, Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
@@ -19,29 +19,37 @@ from vio_gym.card.model import FORMAT, Card, ParameterCard, Side
 from vio_gym.report.labels import LevelAxis, format_number, metric_label
 
 
-def _json_value(v: Any) -> Any:
+def json_values(v: Any, extras: Mapping[type, Callable[[Any], dict[str, Any]]] | None = None) -> Any:
+    """``v`` as JSON values: dataclasses as objects of their fields (plus ``extras[type](v)``,
+    e.g. properties), a :class:`LevelAxis` with its label, tuples as lists, non-finite
+    floats as null."""
+    extras = extras or {}
     if isinstance(v, float) and not math.isfinite(v):
         return None
     if isinstance(v, LevelAxis):
         return {**dataclasses.asdict(v), "label": v.label}
     if dataclasses.is_dataclass(v) and not isinstance(v, type):
-        out = {f.name: _json_value(getattr(v, f.name)) for f in dataclasses.fields(v)}
-        if isinstance(v, Side):
-            out["reached"] = v.reached
-            out["width"] = _json_value(v.width)
-        if isinstance(v, ParameterCard):
-            out["anchor"] = v.anchor
+        out = {f.name: json_values(getattr(v, f.name), extras) for f in dataclasses.fields(v)}
+        more = extras.get(type(v))
+        if more is not None:
+            out.update({k: json_values(x, extras) for k, x in more(v).items()})
         return out
     if isinstance(v, (list, tuple)):
-        return [_json_value(x) for x in v]
+        return [json_values(x, extras) for x in v]
     if isinstance(v, dict):
-        return {str(k): _json_value(x) for k, x in v.items()}
+        return {str(k): json_values(x, extras) for k, x in v.items()}
     return v
+
+
+_CARD_EXTRAS: dict[type, Callable[[Any], dict[str, Any]]] = {
+    Side: lambda s: {"reached": s.reached, "width": s.width},
+    ParameterCard: lambda p: {"anchor": p.anchor},
+}
 
 
 def to_json(card: Card) -> dict[str, Any]:
     """The card as JSON values (``format``: ``vio_gym-card/1``)."""
-    doc = _json_value(card)
+    doc = json_values(card, _CARD_EXTRAS)
     doc["format"] = FORMAT
     doc["name"] = card.name
     doc["criterion"]["text"] = card.criterion.describe()
@@ -94,6 +102,9 @@ def _rows(card: Card) -> dict[str, list[list[str]]]:
                                                                    if row.non_monotone else ""),
                 _seeds(row.seeds), env.anchor])
     t["modes"] = [[m, str(n), ", ".join(w) + (" …" if n > len(w) else "")] for m, n, w in card.failure_modes]
+    for p in card.parameters:
+        t[p.anchor] = [[_level(p.axis, lv.level), str(lv.runs), str(lv.passed), "; ".join(lv.reasons) or "–",
+                        format_number(lv.median_rmse), _seeds(lv.seeds)] for lv in p.levels]
     return t
 
 
@@ -152,9 +163,7 @@ def to_markdown(card: Card) -> str:
     for p in card.parameters:
         out += [f'<a id="{p.anchor}"></a>', f"### {p.axis.title} (protocol `{p.protocol}`, parameter "
                 f"`{p.parameter}`)", "", f"Levels: {p.axis.label}; nominal {_level(p.axis, p.nominal)}.", ""]
-        rows = [[_level(p.axis, lv.level), str(lv.runs), str(lv.passed), "; ".join(lv.reasons) or "–",
-                 format_number(lv.median_rmse), _seeds(lv.seeds)] for lv in p.levels]
-        out.append(_md_table(_LEVEL_HEAD, rows))
+        out.append(_md_table(_LEVEL_HEAD, t[p.anchor]))
         for s in (p.below, p.above):
             if s.note:
                 out.append(f"\n{s.side}: {s.note} (seeds {_seeds(s.seeds)}).")
@@ -228,9 +237,7 @@ def to_html(card: Card, *, report: str | None = None) -> str:
         parts.append(f"<h3 id='{e(p.anchor)}'>{e(p.axis.title)} <small>(protocol {e(p.protocol)}, parameter "
                      f"{e(p.parameter)})</small></h3>")
         parts.append(f"<p>Levels: {e(p.axis.label)}; nominal {e(_level(p.axis, p.nominal))}.</p>")
-        rows = [[_level(p.axis, lv.level), str(lv.runs), str(lv.passed), "; ".join(lv.reasons) or "–",
-                 format_number(lv.median_rmse), _seeds(lv.seeds)] for lv in p.levels]
-        parts.append(_html_table(_LEVEL_HEAD, rows))
+        parts.append(_html_table(_LEVEL_HEAD, t[p.anchor]))
         for s in (p.below, p.above):
             if s.note:
                 parts.append(f"<p>{e(s.side)}: {e(s.note)} (seeds {e(_seeds(s.seeds))}).</p>")

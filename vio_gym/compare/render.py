@@ -3,13 +3,13 @@
 
 from __future__ import annotations
 
-import dataclasses
 import json
 import math
 import xml.etree.ElementTree as ET
 from typing import Any
 
-from vio_gym.compare.comparison import Comparison, ComparisonReport, GroupResult, Shift
+from vio_gym.card.render import json_values
+from vio_gym.compare.comparison import CellDiff, Comparison, ComparisonReport, GroupResult, Shift
 from vio_gym.report.labels import LevelAxis, format_number
 
 FORMAT = "vio_gym-compare/1"
@@ -93,19 +93,7 @@ def to_markdown(report: ComparisonReport) -> str:
 
 
 def _jsonable(v: Any) -> Any:
-    if isinstance(v, float) and not math.isfinite(v):
-        return None
-    if isinstance(v, LevelAxis):
-        return v.label
-    if isinstance(v, Shift):
-        return {**{f.name: _jsonable(getattr(v, f.name)) for f in dataclasses.fields(v)}, "moved": v.moved}
-    if dataclasses.is_dataclass(v) and not isinstance(v, type):
-        return {f.name: _jsonable(getattr(v, f.name)) for f in dataclasses.fields(v)}
-    if isinstance(v, (list, tuple)):
-        return [_jsonable(x) for x in v]
-    if isinstance(v, dict):
-        return {str(k): _jsonable(x) for k, x in v.items()}
-    return v
+    return json_values(v, {Shift: lambda s: {"moved": s.moved}, CellDiff: lambda c: {"ratio": c.ratio}})
 
 
 def to_json(report: ComparisonReport) -> dict[str, Any]:
@@ -114,8 +102,6 @@ def to_json(report: ComparisonReport) -> dict[str, Any]:
     for c in report.comparisons:
         d = _jsonable(c)
         d["verdict"] = c.verdict
-        for cell, src in zip(d["cells"], c.cells):
-            cell["ratio"] = _jsonable(src.ratio)
         comps.append(d)
     return {"format": FORMAT, "verdict": report.verdict, "exit_code": report.exit_code,
             "settings": _jsonable(dict(report.settings)), "comparisons": comps}

@@ -92,6 +92,28 @@ def _axis_of(par: str, axes: Mapping[str, LevelAxis] | None, info: Mapping[str, 
     return LevelAxis(key=par, name=info.get("label") or PAPER_LABELS.get(par, par), unit=str(info.get("unit") or ""))
 
 
+def _panels(fig_height: float, order: Sequence[str | None], present: Any, titles: Any) -> tuple[Figure, list]:
+    """A 3-column grid of panels in ``order``: ``[(ax, name)]`` for the names ``present``
+    holds; the others are titled and say "not in this sweep"; spare axes are hidden."""
+    ncols = 3
+    nrows = max(1, math.ceil(len(order) / ncols))
+    fig, grid = plt.subplots(nrows, ncols, figsize=(4.4 * ncols, fig_height * nrows), squeeze=False)
+    out = []
+    for k, ax in enumerate(grid.flat):
+        if k >= len(order):
+            ax.set_visible(False)
+            continue
+        name = order[k]
+        if name not in present:
+            ax.set_title(titles(name), fontsize=9)
+            ax.text(0.5, 0.5, "not in this sweep", ha="center", va="center", transform=ax.transAxes, color="0.5")
+            ax.set_xticks([])
+            ax.set_yticks([])
+            continue
+        out.append((ax, name))
+    return fig, out
+
+
 def _use_log(values: Sequence[float]) -> bool:
     v = np.asarray([x for x in values if math.isfinite(x) and x > 0], dtype=float)
     return v.size >= 2 and float(v.max()) > 10.0 * float(v.min())
@@ -124,24 +146,12 @@ def sensitivity_figure(
     parameters = parameters or {}
     nominals = nominals or {}
     panels = list(layout) if layout is not None else _grid_layout(list(curves))
-    ncols = 3
-    nrows = max(1, math.ceil(len(panels) / ncols))
     labels = sorted({c.label for cs in curves.values() for c in cs})
     with plt.rc_context(_RC):
-        fig, grid = plt.subplots(nrows, ncols, figsize=(4.4 * ncols, 3.5 * nrows), squeeze=False)
-        for k, ax in enumerate(grid.flat):
-            if k >= len(panels):
-                ax.set_visible(False)
-                continue
-            par = panels[k]
+        fig, shown = _panels(3.5, panels, curves, lambda p: _axis_of(p, axes, parameters.get(p, {})).title)
+        for ax, par in shown:
             lax = _axis_of(par, axes, parameters.get(par, {}))
             ax.set_title(lax.title, fontsize=10)
-            if par not in curves:
-                ax.text(0.5, 0.5, "not in this sweep", ha="center", va="center", transform=ax.transAxes,
-                        color="0.5")
-                ax.set_xticks([])
-                ax.set_yticks([])
-                continue
             _sensitivity_panel(ax, curves[par], labels, lax, nominals.get(par), metric)
         handles = [plt.Line2D([], [], color=color_of(lb, labels), marker="o", ms=4, label=lb) for lb in labels]
         handles += [
@@ -158,7 +168,7 @@ def sensitivity_figure(
                if metric in FAILURE_AWARE_METRICS else "failed runs are left out of the mean")
         head = f"{title}\n" if title else ""
         fig.suptitle(f"{head}{metric_label(metric)}: mean ± std over seeds; {how}", fontsize=10)
-        fig.tight_layout(rect=(0, 0.06 if nrows > 1 else 0.12, 1, 1))
+        fig.tight_layout(rect=(0, 0.06 if len(panels) > 3 else 0.12, 1, 1))
     return fig
 
 
@@ -375,25 +385,11 @@ def gallery_figure(
     parameters = parameters or {}
     by_par = {p: (rec, row) for p, rec, row in panels}
     order = _grid_layout(list(by_par))
-    ncols = 3
-    nrows = max(1, math.ceil(len(order) / ncols))
     with plt.rc_context(_RC):
-        fig, grid = plt.subplots(nrows, ncols, figsize=(4.4 * ncols, 4.0 * nrows), squeeze=False)
-        for k, ax in enumerate(grid.flat):
-            if k >= len(order):
-                ax.set_visible(False)
-                continue
-            par = order[k]
-            lax = _axis_of(par, axes, parameters.get(par, {}))
-            if par not in by_par:
-                ax.set_title(lax.title, fontsize=9)
-                ax.text(0.5, 0.5, "not in this sweep", ha="center", va="center", transform=ax.transAxes,
-                        color="0.5")
-                ax.set_xticks([])
-                ax.set_yticks([])
-                continue
+        fig, shown = _panels(4.0, order, by_par, lambda p: _axis_of(p, axes, parameters.get(p, {})).title)
+        for ax, par in shown:
             rec, row = by_par[par]
-            _gallery_panel(ax, lax, rec, row, metric)
+            _gallery_panel(ax, _axis_of(par, axes, parameters.get(par, {})), rec, row, metric)
         handles = [plt.Line2D([], [], color="k", label="ground truth"),
                    plt.Line2D([], [], color="tab:red", label="estimate (SE(3)-aligned)"),
                    plt.Line2D([], [], color="red", marker="X", ls="", ms=7, label="failure point")]
