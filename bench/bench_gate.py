@@ -1,6 +1,7 @@
 """The regression gate on a real estimator: ``scenarios/gate.yaml`` for ``msckf`` and for
-``msckf`` with a weakened front-end (``max_features: 25`` instead of 150), then
-``vio-gym compare`` both ways and against itself, and the robustness card of each.
+``msckf`` with fewer features (``max_features`` 25 and 15 instead of 150), then
+``vio-gym compare`` of each against it (and the other way, and against itself), and the
+robustness cards.
 
 Records the verdict table of the comparison (what a CI log shows), the exit codes, and
 the CPU time of ``compare`` and ``card`` against reading the two folders' results tables
@@ -23,7 +24,7 @@ from pathlib import Path
 from sections import ROOT, write_section
 
 CLOCK = time.process_time
-WEAK = {"max_features": 25}
+WEAK = {"max25": {"max_features": 25}, "max15": {"max_features": 15}}
 
 
 def children_cpu() -> float:
@@ -60,53 +61,59 @@ def main() -> None:
     ap.add_argument("--workers", type=int, default=2)
     args = ap.parse_args()
     out = Path(args.out)
-    base, weak = out / "msckf", out / "msckf-weak"
-    planned, n_base, cpu_base = sweep({}, base, args.workers)
-    _, n_weak, cpu_weak = sweep(WEAK, weak, args.workers)
+    base = out / "msckf"
+    planned, n_base, cpu = sweep({}, base, args.workers)
+    weak = {}
+    for name, cfg in WEAK.items():
+        weak[name] = out / f"msckf-{name}"
+        _, n, c = sweep(cfg, weak[name], args.workers)
+        n_base, cpu = n_base + n, cpu + c
 
     from vio_gym.card import build_cards
     from vio_gym.compare import compare, to_markdown
     from vio_gym.sweep import ResultStore
 
     def read_both():
-        for folder in (base, weak):
+        for folder in (base, weak["max15"]):
             with ResultStore(folder) as st:
                 st.rows()
 
     _, t_read = timed(read_both)
-    report, t_cmp = timed(lambda: compare(base, weak))
-    back = compare(weak, base)
-    itself = compare(base, base)
+    _, t_cmp = timed(lambda: compare(base, weak["max15"]))
 
     def cards():
         with ResultStore(base) as st:
             return build_cards(st)
 
-    card_list, t_card = timed(cards)
-    with ResultStore(weak) as st:
-        weak_cards = build_cards(st)
+    _, t_card = timed(cards)
     load = "/".join(f"{x:.1f}" for x in os.getloadavg())
-    verdicts = "\n".join(line for line in to_markdown(report).splitlines() if line.startswith("|"))
     body = [
         "## Regression gate (`bench/bench_gate.py`)",
         "",
-        f"`scenarios/gate.yaml` ({planned} runs: msckf on 8 s of the synthetic tunnel, seeds 0-2) for `msckf` and for "
-        f"`msckf` with `max_features: 25`. Sweeps run now: {n_base} + {n_weak} runs, "
-        f"{cpu_base + cpu_weak:.0f} CPU-s in their run processes (load {load}).",
-        "",
-        f"`vio-gym compare msckf msckf-weak`: **{report.verdict}**, exit code {report.exit_code}; the other way "
-        f"round: **{back.verdict}** (exit {back.exit_code}); a folder against itself: **{itself.verdict}** "
-        f"(exit {itself.exit_code}).",
-        "",
-        verdicts,
-        "",
-        "Deployment statements of the two cards:",
+        f"`scenarios/gate.yaml` ({planned} runs: msckf on 8 s of the synthetic tunnel, seeds 0-2) for `msckf` and "
+        f"for `msckf` with `max_features` 25 and 15 (default 150). Sweeps run now: {n_base} runs, {cpu:.0f} CPU-s "
+        f"in their run processes (load {load}).",
         "",
     ]
-    for c in (*card_list, *weak_cards):
-        src = "msckf" if c in card_list else "msckf, max_features 25"
-        for s in c.statements:
-            body.append(f"- *{src}*: {s.text}")
+    for name, folder in weak.items():
+        cfg = WEAK[name]
+        report = compare(base, folder)
+        back = compare(folder, base)
+        body += [f"### `msckf` → `msckf` with `max_features: {cfg['max_features']}`", "",
+                 f"`vio-gym compare`: **{report.verdict}**, exit code {report.exit_code}; the other way round: "
+                 f"**{back.verdict}** (exit {back.exit_code}).", ""]
+        body += [line for line in to_markdown(report).splitlines() if line.startswith("|")]
+        body.append("")
+        with ResultStore(folder) as st:
+            for c in build_cards(st):
+                body += [f"- card statement: {s.text}" for s in c.statements[1:]]
+        body.append("")
+    itself = compare(base, base)
+    body += [f"A folder against itself: **{itself.verdict}** (exit {itself.exit_code}).", "",
+             "Card of `msckf` itself:", ""]
+    with ResultStore(base) as st:
+        for c in build_cards(st):
+            body += [f"- {s.text}" for s in c.statements]
     body += [
         "",
         "| step (this process, CPU) | time [ms] | × reading both results tables |",

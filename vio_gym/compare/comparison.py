@@ -345,12 +345,18 @@ def _compare_labels(b: _Folder, n: _Folder, bl: str, nl: str, metric: str, alpha
         group = _group_of(rb_all[0])
         if same_seeds:
             by_seed = {r["seed"]: r for r in rn_all}
-            for rb in sorted(rb_all, key=lambda r: r["seed"]):
-                rn = by_seed.get(rb["seed"])
-                if rn is not None:
-                    cells.append(_cell(group, _point_text(rb, b.axes), [rb], [rn], vb, vn, metric))
-                    paired_b.add(rb["run_id"])
-                    paired_n.add(rn["run_id"])
+            pairs = [(rb, by_seed[rb["seed"]]) for rb in sorted(rb_all, key=lambda r: r["seed"])
+                     if rb["seed"] in by_seed]
+            paired_b.update(rb["run_id"] for rb, _ in pairs)
+            paired_n.update(rn["run_id"] for _, rn in pairs)
+            if len(pairs) > 1 and _seed_free(pairs, vb, vn, metric):
+                # the seed changed nothing at this point on either side (an unperturbed run of
+                # a deterministic estimator, a perturbation without direction): one pair, not n
+                cells.append(_cell(group, _point_text(pairs[0][0], b.axes), [p[0] for p in pairs],
+                                   [p[1] for p in pairs], vb, vn, metric))
+                continue
+            for rb, rn in pairs:
+                cells.append(_cell(group, _point_text(rb, b.axes), [rb], [rn], vb, vn, metric))
         else:
             cells.append(_cell(group, _point_text(rb_all[0], b.axes), rb_all, rn_all, vb, vn, metric))
             paired_b.update(r["run_id"] for r in rb_all)
@@ -390,6 +396,19 @@ def _compare_labels(b: _Folder, n: _Folder, bl: str, nl: str, metric: str, alpha
         unpaired_base=len(rows_b) - len(paired_b), unpaired_new=len(rows_n) - len(paired_n),
         errors_base=err_b, errors_new=err_n,
     )
+
+
+def _seed_free(pairs: Sequence[tuple[dict, dict]], vb: Mapping[str, RunVerdict], vn: Mapping[str, RunVerdict],
+               metric: str) -> bool:
+    """True if every seed gave the same value and outcome, in BASE and in NEW."""
+    for side, v in ((0, vb), (1, vn)):
+        runs = [p[side] for p in pairs]
+        vals = {metric_value(r, metric) for r in runs}
+        if len(vals) != 1 or len({v[r["run_id"]].passed for r in runs}) != 1:
+            return False
+        if any(math.isnan(x) for x in vals):
+            return False
+    return True
 
 
 def _replace_verdict(r: GroupResult, verdict: str, why: str) -> GroupResult:

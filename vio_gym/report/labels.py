@@ -192,7 +192,8 @@ def format_number(v: Any) -> str:
     return "nan" if math.isnan(v) else _num(float(v))
 
 
-def _driven(level_entries: Sequence[tuple[Any, Sequence[Mapping[str, Any]]]]) -> tuple[str, str, Mapping, float] | None:
+def _driven(level_entries: Sequence[tuple[Any, Sequence[Mapping[str, Any]]]],
+            key: str = "") -> tuple[str, str, Mapping, float] | None:
     """(perturbation, argument, an entry, divisor) of the argument every run's level
     drives as ``value = level / divisor``; None if there is none."""
     numeric = [(float(lv), st) for lv, st in level_entries if _is_number(lv)]
@@ -217,10 +218,15 @@ def _driven(level_entries: Sequence[tuple[Any, Sequence[Mapping[str, Any]]]]) ->
                 del candidates[key]
                 continue
             candidates[key].append(lv / val)
-    for (i, name, arg), ratios in candidates.items():
-        if ratios and all(math.isclose(r, ratios[0], rel_tol=1e-9) for r in ratios):
-            return name, arg, first_stack[i], ratios[0]
-    return None
+    found = [(i, name, arg, ratios[0]) for (i, name, arg), ratios in candidates.items()
+             if ratios and all(math.isclose(r, ratios[0], rel_tol=1e-9) for r in ratios)]
+    if not found:
+        return None
+    # with few levels several arguments may look proportional: prefer the one named like
+    # the parameter (an axis ``rate`` drives ``Occlusion.rate``), then a unit divisor (1, 100)
+    found.sort(key=lambda c: (c[2] != key, not any(math.isclose(c[3], d) for d in (1.0, 100.0))))
+    i, name, arg, ratio = found[0]
+    return name, arg, first_stack[i], ratio
 
 
 def level_axis(
@@ -231,7 +237,7 @@ def level_axis(
     """Describe parameter (or grid axis) ``key`` from ``(level, perturbation stack)`` of
     the runs that swept it; ``info`` is the scenario's entry (``label``, ``unit``)."""
     info = dict(info or {})
-    found = _driven(list(level_entries))
+    found = _driven(list(level_entries), key)
     if found is not None:
         name, arg, entry, divisor = found
         q = _quantity(name, arg, entry)
