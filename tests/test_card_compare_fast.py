@@ -124,3 +124,22 @@ def test_compare_of_a_few_runs(folders, tmp_path, capsys):
     assert main(["compare", str(base), str(base)]) == 0
     assert main(["compare", str(base), str(tight), "--alpha", "2"]) == 2
     assert "--alpha" in capsys.readouterr().err
+
+
+def test_one_sequence_id_with_two_option_sets_gives_two_cards(tmp_path):
+    sc = parse_scenario({
+        "name": "two", "sequences": [{"id": "synthetic/tunnel", "options": {"duration": d, "imu_noise": False,
+                                                                            "imu_bias": False}} for d in (2.0, 1.5)],
+        "estimators": [{"name": SCRIPTED, "label": "scripted", "config": BASE}], "seeds": [0], "levels": "paper",
+        "protocols": {"oat": {"kind": "oat", "parameters": {"R_IC": {"levels": [0.0, 0.8]}}}},
+    }, allow_import=True)
+    store_of(tmp_path / "r", sc)
+    with ResultStore(tmp_path / "r") as st:
+        cards = build_cards(st)
+        pooled = build_cards(st, pooled=True)
+    assert sorted(c.sequences[0] for c in cards) == [
+        "synthetic/tunnel (duration=1.5, imu_bias=False, imu_noise=False)",
+        "synthetic/tunnel (duration=2.0, imu_bias=False, imu_noise=False)"]
+    assert all(c.reproduce["sequences"][0]["id"] == "synthetic/tunnel" for c in cards)
+    (p,) = pooled
+    assert p.pooled and len(p.sequences) == 2 and p.parameters[0].above.failing == 0.8

@@ -141,6 +141,29 @@ def _without(entry: Mapping[str, Any], arg: str) -> dict[str, Any]:
 
 
 # -- the card --------------------------------------------------------------------------
+def _distinct_sequences(rows: list[dict], specs: Mapping[str, Mapping[str, Any]]) -> list[dict]:
+    """The rows with ``sequence`` naming the options too where one sequence id was run
+    with several option sets (``synthetic/tunnel (duration=8.0)``), so a card never
+    mixes two sequences that share an id."""
+    import json
+
+    options: dict[str, set[str]] = defaultdict(set)
+    for r in rows:
+        spec = specs.get(r["run_id"])
+        if spec is not None:
+            options[r["sequence"]].add(json.dumps(spec.get("sequence_options") or {}, sort_keys=True))
+    if all(len(v) <= 1 for v in options.values()):
+        return rows
+    out = []
+    for r in rows:
+        spec = specs.get(r["run_id"])
+        if spec is not None and len(options[r["sequence"]]) > 1:
+            opts = ", ".join(f"{k}={v}" for k, v in sorted((spec.get("sequence_options") or {}).items()))
+            r = {**r, "sequence": f"{r['sequence']} ({opts})"}
+        out.append(r)
+    return out
+
+
 class _Context:
     """What building the cards of one results folder needs, read once."""
 
@@ -150,7 +173,7 @@ class _Context:
         self.summary = self.plan.get("scenario", {}) or {}
         self.specs = {r["run_id"]: r["spec"] for r in self.plan.get("runs", [])}
         self.axes = plan_axes(self.plan)
-        self.rows = store.rows()
+        self.rows = _distinct_sequences(store.rows(), self.specs)
         self.search_docs = _search_docs(searches)
         self._records: dict[str, Any] = {}
 
@@ -369,17 +392,16 @@ def _search_side_verdicts(ctx: _Context, rows: Sequence[dict], axis: LevelAxis, 
     if entry is None or not ctx.search_docs:
         return []
     arg = axis.perturbation.split(".", 1)[1]
-    spec0 = ctx.specs.get(rows[0]["run_id"], {})
     fixed = _without(entry, arg)
     out = []
     for d in ctx.search_docs:
         spec, recorded = d["spec"], d["recorded"]
         if spec["estimator"] != est_name or dict(spec.get("estimator_config") or {}) != dict(config):
             continue
-        if spec["sequence"] not in sequences:
+        mine = next((ctx.specs[r["run_id"]] for r in rows if r["run_id"] in ctx.specs
+                     and ctx.specs[r["run_id"]]["sequence"] == spec["sequence"]), None)
+        if mine is None:
             continue
-        mine = next((ctx.specs[r["run_id"]] for r in rows if r["sequence"] == spec["sequence"]
-                     and r["run_id"] in ctx.specs), spec0)
         if dict(spec.get("sequence_options") or {}) != dict(mine.get("sequence_options") or {}):
             continue
         if not _same_rule(spec.get("failure_rule"), mine.get("failure_rule")):
@@ -614,9 +636,10 @@ def _reproduce(ctx: _Context, label: str, sequences: tuple[str, ...], rows: Sequ
         "scenario_file": str(scenario_file) if scenario_file.is_file() else None,
         "results": str(ctx.store.root),
         "estimator": {"name": spec.get("estimator"), "config": spec.get("estimator_config") or {}, "label": label},
-        "sequences": [{"id": s, "options": next((ctx.specs[r["run_id"]].get("sequence_options") or {}
-                                                 for r in rows if r["sequence"] == s and r["run_id"] in ctx.specs), {})}
-                      for s in sequences],
+        "sequences": [{"id": sp.get("sequence", s), "options": sp.get("sequence_options") or {}}
+                      for s in sequences
+                      for sp in [next((ctx.specs[r["run_id"]] for r in rows
+                                       if r["sequence"] == s and r["run_id"] in ctx.specs), {})]],
         "failure_rule": spec.get("failure_rule") or {},
         "ground_truth": spec.get("ground_truth") or {},
         "seeds": seeds,
