@@ -15,8 +15,8 @@ from pathlib import Path
 
 import pytest
 import yaml
-
 from _browser import Browser, chromium_path, serve
+
 from vio_gym.cli import main
 from vio_gym.sweep import ResultStore, execute_run
 from vio_gym.sweep.scenario import parse_scenario, scenario_summary
@@ -95,3 +95,33 @@ def test_the_check_catches_a_page_that_overflows(tmp_path):
         page = b.check()
     assert page["scrollWidth"] > 1280 and page["overflowing"]
     assert [i["ok"] for i in page["images"]] == [False]
+
+
+def test_card_statements_match_the_figures(demo_like):
+    """Every level a card counts as failed by the failure rule is a failure marker at that
+    level in the report's sensitivity figure, and every marker is a level the card counts."""
+    import json
+
+    from vio_gym.report import analysis
+    from vio_gym.report.figures import sensitivity_figure
+
+    with ResultStore(demo_like) as st:
+        rows = st.rows()
+    curves = analysis.curves(rows, "oat", "penalised_rmse")
+    for path in sorted((demo_like / "cards").glob("*.json")):
+        card = json.loads(path.read_text())
+        for p in card["parameters"]:
+            (c,) = [c for c in curves[p["parameter"]] if c.label == card["label"]]
+            fig = sensitivity_figure({p["parameter"]: [c]}, metric="penalised_rmse", layout=[p["parameter"]])
+            ax = fig.axes[0]
+            marked = {float(x) for coll in ax.collections if coll.get_gid() in ("failed", "never-initialised")
+                      for x, _ in coll.get_offsets()}
+            by_rule = {float(lv["level"]) for lv in p["levels"]
+                       if any(r.startswith(("lost", "never initialised", "crash", "divergence"))
+                              for r in lv["reasons"])}
+            assert marked == by_rule, (card["label"], p["parameter"], marked, by_rule)
+            # the first failing level each side is one the card found not tolerated
+            for side in ("below", "above"):
+                if p[side]["reached"]:
+                    (lv,) = [lv for lv in p["levels"] if lv["level"] == p[side]["failing"]]
+                    assert lv["passed"] < lv["runs"]

@@ -13,7 +13,12 @@ import numpy as np
 import pytest
 
 from vio_gym.report import analysis
-from vio_gym.report.figures import heatmap_figure, heatmap_figure_of, sensitivity_figure, sensitivity_grid
+from vio_gym.report.figures import (
+    heatmap_figure,
+    heatmap_figure_of,
+    sensitivity_figure,
+    sensitivity_grid,
+)
 from vio_gym.report.labels import level_axis
 
 
