@@ -95,6 +95,10 @@ def test_judge_holds_each_run_to_its_bound():
     assert judge({**ok, "silent_divergence": True}, 1.0).why == "silent divergence"
     lost = {**ok, "status": "failed", "reason": "lost: no valid pose since t=0.5 s", "failure_time": 1.5}
     assert judge(lost, 1.0).why == "lost at 1.50 s"
+    # the time an init timeout fired is no event (on EuRoC it is a Unix time): not printed
+    never = {**ok, "status": "failed", "reason": "init_timeout: no valid pose within 3 s of the start",
+             "failure_time": 1403715276.26}
+    assert judge(never, 1.0).why == "never initialised"
     crash = {**ok, "status": "failed", "reason": "crashed: killed by SIGSEGV", "penalised_rmse": None}
     assert judge(crash, 1.0).why == "crash" and math.isnan(judge(crash, 1.0).value)
 

@@ -71,8 +71,9 @@ def judge(row: Mapping[str, Any], bound: float, *, source: str = "sweep") -> Run
     why = ""
     if row.get("status") == "failed":
         mode = failure_mode(dict(row)) or "failed"
-        when = row.get("failure_time")
-        why = mode + (f" at {when:.2f} s" if _is_number(when) else "")
+        when = row.get("failure_time")  # on the sequence's clock (EuRoC: Unix time)
+        # never initialised: the time is only when the init timeout fired, not an event
+        why = mode + (f" at {when:.2f} s" if _is_number(when) and mode != "never initialised" else "")
     elif row.get("silent_divergence") is True:
         why = "silent divergence"
     elif not math.isfinite(value):

@@ -409,8 +409,7 @@ def _gallery_panel(ax, lax: LevelAxis, rec: Any, row: dict, metric: str) -> None
     if row.get("status") == "failed":
         when = row.get("failure_time")
         if kind == "never initialised":
-            state = "FAILED: never initialised" + (f" (no valid pose in {when:.2f} s)"
-                                                   if isinstance(when, (int, float)) else "")
+            state = "FAILED: never initialised"  # the reason below says within how long
         else:
             at = f" at {when:.2f} s" if isinstance(when, (int, float)) else ""
             state = f"FAILED ({failure_mode(row)}{at})"
