@@ -6,6 +6,7 @@ from dataclasses import dataclass, field
 
 import cv2
 import numpy as np
+from vio_gym_adapters.frontend.rectification import DerotatedCamera, relative_rotation_deg
 
 from vio_gym.calibration import Calibration, CameraCalibration
 from vio_gym.errors import CalibrationError
@@ -34,8 +35,19 @@ class TrackerConfig:
         ransac_confidence: RANSAC confidence.
         min_parallax_for_ransac: below this median rotation-compensated flow (px) the
             fundamental matrix is degenerate and RANSAC is skipped.
+        second_motion_ratio: the tracks consistent with a second epipolar geometry are
+            kept when they are at least this share of all tracks (two rigid motions in
+            view: the scene and something moving with the camera; 0 keeps only the
+            dominant one).
         stereo_epipolar_threshold: max distance of a right match to the epipolar line of
             the believed stereo extrinsic (px).
+        stereo_derotate_deg: when the believed rotation between the cameras exceeds this
+            (degrees), cam1's image is re-rendered in cam0's orientation and intrinsics
+            before the stereo KLT (:mod:`.rectification`), so a rolled or turned camera
+            matches; below it the raw pair is matched (KLT copes with a few degrees).
+            The default 0 derotates always: the match is then the same computation
+            whatever the rig's rotation (a rolled rig gives the unrolled rig's matches),
+            for one remap per frame; ``inf`` never derotates.
         border: corners closer than this to the border are not detected (px).
     """
 
@@ -53,7 +65,9 @@ class TrackerConfig:
     ransac_threshold: float = 1.0
     ransac_confidence: float = 0.99
     min_parallax_for_ransac: float = 1.0
+    second_motion_ratio: float = 0.2
     stereo_epipolar_threshold: float = 2.0
+    stereo_derotate_deg: float = 0.0
     border: int = 8
     opencv_threads: int = 1
 
@@ -123,6 +137,9 @@ class StereoTracker:
         if self.config.detector not in ("fast", "shi-tomasi"):
             raise CalibrationError(f"unknown detector {self.config.detector!r}", field="tracker.detector")
         self._fast = cv2.FastFeatureDetector_create(self.config.fast_threshold, True)
+        self._derotated: DerotatedCamera | None = None
+        if relative_rotation_deg(calibration) > self.config.stereo_derotate_deg:
+            self._derotated = DerotatedCamera.from_calibration(calibration)
         self.reset()
 
     def reset(self) -> None:
@@ -149,7 +166,7 @@ class StereoTracker:
 
     def _track(self, t: float, cam0: np.ndarray, cam1: np.ndarray, R_C0prev_C0: np.ndarray | None) -> FrameFeatures:
         pyr0 = self._pyramid(cam0)
-        pyr1 = self._pyramid(cam1)
+        pyr1 = self._pyramid(cam1 if self._derotated is None else self._derotated.warp(cam1))
         if self._prev_pyr is not None and len(self._tracks.ids):
             self._track_temporal(pyr0, R_C0prev_C0)
         self._detect(cam0)
@@ -204,6 +221,24 @@ class StereoTracker:
         f = 0.5 * (self.cam0.intrinsics[0] + self.cam0.intrinsics[1])
         xa = self.cam0.undistort_points(uv_prev)
         xb = self.cam0.undistort_points(uv_cur)
+        keep = self._epipolar_inliers(xa, xb, R_C0prev_C0, f)
+        # A second motion group as large as ``second_motion_ratio`` of the tracks is kept
+        # too: RANSAC is here to drop mismatched tracks, not to decide which of two rigid
+        # motions is the world. An object that moves with the camera (an occluder, a
+        # vehicle alongside) can outnumber the scene's features; keeping only the larger
+        # group would drop the static scene every time the object wins, and the estimator,
+        # which has the IMU to tell the two apart, would never see it.
+        rest = np.flatnonzero(~keep)
+        if c.second_motion_ratio > 0 and len(rest) >= max(8, c.second_motion_ratio * len(xa)):
+            second = self._epipolar_inliers(xa[rest], xb[rest], R_C0prev_C0, f)
+            if second.sum() >= c.second_motion_ratio * len(xa):
+                keep[rest[second]] = True
+        return keep
+
+    def _epipolar_inliers(self, xa: np.ndarray, xb: np.ndarray, R_C0prev_C0: np.ndarray | None,
+                          f: float) -> np.ndarray:
+        """Inliers of the dominant epipolar geometry of normalised points ``xa -> xb``."""
+        c = self.config
         if R_C0prev_C0 is not None:
             return self._ransac_two_point(xa, xb, np.asarray(R_C0prev_C0), f)
         if np.median(np.linalg.norm(xb - xa, axis=1)) * f < c.min_parallax_for_ransac:
@@ -303,24 +338,45 @@ class StereoTracker:
         return np.zeros((0, 2), np.float32) if corners is None else corners.reshape(-1, 2)
 
     def _match_stereo(self, pyr0: np.ndarray, pyr1: np.ndarray) -> None:
-        """KLT left -> right, kept only on the believed epipolar line."""
+        """KLT left -> right, kept only on the believed epipolar line.
+
+        ``pyr1`` is cam1's image, or its derotated view (:mod:`.rectification`) on a rig
+        whose cameras are turned against each other; matches found there are mapped back
+        to cam1 pixels before the epipolar test.
+        """
         tr = self._tracks
         n = len(tr.ids)
         if n == 0:
             return
         had = tr.stereo & np.isfinite(tr.uv1).all(axis=1)
-        # seed: last right position where there was one (it holds the disparity), else the
-        # left ray mapped at infinity into cam1 through the believed calibration (S-MSCKF)
         xy0 = self.cam0.undistort_points(tr.uv0)
-        uv_inf, valid = self.cam1.project(np.column_stack([xy0, np.ones(n)]) @ self._R_10.T)
-        guess = np.where(valid[:, None], uv_inf, tr.uv0).astype(np.float32)
-        guess[had] = tr.uv1[had]
-        right, status, _ = cv2.calcOpticalFlowPyrLK(
+        derot = self._derotated
+        # seed: last right position where there was one (it holds the disparity), else the
+        # left ray mapped at infinity into the right view through the believed calibration
+        # (S-MSCKF); in the derotated view that is the left pixel itself
+        if derot is None:
+            uv_inf, valid = self.cam1.project(np.column_stack([xy0, np.ones(n)]) @ self._R_10.T)
+            guess = np.where(valid[:, None], uv_inf, tr.uv0).astype(np.float32)
+            if had.any():
+                guess[had] = tr.uv1[had]
+        else:
+            guess = tr.uv0.copy()
+            if had.any():
+                uv_prev, valid = derot.to_virtual(tr.uv1[had])
+                guess[had] = np.where(valid[:, None], uv_prev, tr.uv0[had]).astype(np.float32)
+        matched, status, _ = cv2.calcOpticalFlowPyrLK(
             pyr0, pyr1, tr.uv0.reshape(-1, 1, 2), guess.reshape(-1, 1, 2).copy(),
             flags=cv2.OPTFLOW_USE_INITIAL_FLOW, **self._klt,
         )
-        right = right.reshape(-1, 2)
-        ok = (status.reshape(-1) == 1) & self._inside(right, self.cam1)
+        matched = matched.reshape(-1, 2)
+        ok = status.reshape(-1) == 1
+        if derot is None:
+            right = matched
+            ok &= self._inside(right, self.cam1)
+        else:
+            ok &= self._inside(matched, derot.virtual)
+            right, inside = derot.to_real(matched)
+            ok &= inside
         xy1 = self.cam1.undistort_points(right)
         x0 = np.column_stack([xy0, np.ones(n)])
         x1 = np.column_stack([xy1, np.ones(n)])
