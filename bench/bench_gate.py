@@ -8,8 +8,9 @@ the CPU time of ``compare`` and ``card`` against reading the two folders' result
 (the floor of any analysis of them), all in this process (``time.process_time``); the
 sweeps' CPU is that of their run processes (``RUSAGE_CHILDREN``).
 
-Run: ``python bench/bench_gate.py [--out results/bench-gate] [--workers 2]`` (about 8
-CPU-minutes for the two sweeps of 39 runs; a second run resumes them).
+Run: ``python bench/bench_gate.py [--out results/bench-gate] [--workers 2] [--dry-run]``
+(three sweeps of 39 runs; a second run resumes them, so delete ``--out`` after an
+estimator changed: run ids do not name the estimator's version).
 """
 
 from __future__ import annotations
@@ -21,7 +22,7 @@ import resource
 import time
 from pathlib import Path
 
-from sections import ROOT, write_section
+from sections import ROOT, bench_arguments, publish
 
 CLOCK = time.process_time
 WEAK = {"max25": {"max_features": 25}, "max15": {"max_features": 15}}
@@ -59,6 +60,7 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__)
     ap.add_argument("--out", default=str(ROOT / "results" / "bench-gate"))
     ap.add_argument("--workers", type=int, default=2)
+    bench_arguments(ap)
     args = ap.parse_args()
     out = Path(args.out)
     base = out / "msckf"
@@ -124,8 +126,7 @@ def main() -> None:
         "",
         f"Best of 3, load average {load}.",
     ]
-    write_section("gate", "\n".join(body), script=__file__, estimators=["msckf"])
-    print("\n".join(body))
+    publish("gate", "\n".join(body), args, script=__file__, estimators=["msckf"])
 
 
 if __name__ == "__main__":
