@@ -2,7 +2,7 @@
 # the MSCKF filter on 8 s of the synthetic tunnel, three seeds, the parameters a visual-
 # inertial filter is most sensitive to at the levels where the demo sweep saw it change
 # (focal length, principal point, extrinsic rotation, accelerometer bias) and one
-# occlusion cell: 39 runs, about 4 CPU-minutes (2 minutes on two cores) once the frames are cached.
+# occlusion cell: 39 runs (CPU time measured by bench/bench_gate.py, in bench/RESULTS.md).
 #   vio-gym sweep gate --out results/gate-main        # once, on main (keep it as a CI artifact)
 #   vio-gym sweep gate --out results/gate-new         # on the commit
 #   vio-gym compare results/gate-main results/gate-new --junit gate.xml
