@@ -6,7 +6,7 @@ robustness cards.
 Records the verdict table of the comparison (what a CI log shows), the exit codes, and
 the CPU time of ``compare`` and ``card`` against reading the two folders' results tables
 (the floor of any analysis of them), all in this process (``time.process_time``); the
-sweeps' CPU is that of their run processes (``RUSAGE_CHILDREN``).
+sweeps' CPU is that of their run processes (reaped by us or by the fork server).
 
 Run: ``python bench/bench_gate.py [--out results/bench-gate] [--workers 2] [--dry-run]``
 (three sweeps of 39 runs; a second run resumes them, so delete ``--out`` after an
@@ -29,8 +29,22 @@ WEAK = {"max25": {"max_features": 25}, "max15": {"max_features": 15}}
 
 
 def children_cpu() -> float:
+    """CPU s of this process's finished children and of the multiprocessing fork server's
+    (the process executor's workers are the fork server's children, not ours: it reaps
+    them, so their CPU time is in its ``cutime``/``cstime``, never in our RUSAGE_CHILDREN)."""
     r = resource.getrusage(resource.RUSAGE_CHILDREN)
-    return r.ru_utime + r.ru_stime
+    total = r.ru_utime + r.ru_stime
+    from multiprocessing import forkserver
+
+    pid = getattr(forkserver._forkserver, "_forkserver_pid", None)
+    if pid:
+        try:
+            fields = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
+        except OSError:
+            return total
+        # fields after the name: state is [0], utime stime cutime cstime are [11:15]
+        total += sum(int(x) for x in fields[11:15]) / os.sysconf("SC_CLK_TCK")
+    return total
 
 
 def sweep(config: dict, out: Path, workers: int) -> tuple[int, int, float]:

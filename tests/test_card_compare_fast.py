@@ -78,9 +78,8 @@ def test_card_of_a_few_runs(folders, tmp_path):
     assert [(row.value, row.tracks_up_to, row.first_failing) for row in env.rows] == [(1, 50, None)]
     assert dict((m, n) for m, n, _ in card.failure_modes) == {"lost": 4}  # +-0.8 deg x 2 seeds
     texts = [s.text for s in card.statements]
-    assert "to within better than -0.8° below" not in texts[1]
-    assert texts[1] == ("Calibrate camera-IMU rotation (Δθ_RIC) to within better than -0.8° / +0.4° "
-                        "(fails at -0.8° / +0.8°).")
+    assert texts[1] == ("Calibrate camera-IMU rotation (Δθ_RIC) to within +0.4° above nominal (fails at +0.8°); "
+                        "below: the nearest swept level, -0.8°, already fails.")
     doc = to_json(card)
     json.dumps(doc, allow_nan=False)  # strict JSON: no NaN
     written = write_cards([card], tmp_path / "cards")

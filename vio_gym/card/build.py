@@ -565,26 +565,30 @@ def _parameter_statement(p: ParameterCard) -> Statement:
             text += f"; no failure down to {_text(ax, lo.swept_to)}"
         return Statement(text + sharpened + ".", p.anchor, runs)
 
-    def within(s: Side) -> str:
-        if s.reached:
-            if s.tolerated is None or s.tolerated == p.nominal:
-                return f"better than {_text(ax, s.failing)}"
-            return _text(ax, s.tolerated)
-        return "(not swept)" if s.swept_to is None else f"(no failure to {_text(ax, s.swept_to)})"
+    def adjacent(s: Side) -> bool:
+        """The side's nearest swept level already fails (no tolerated level on it)."""
+        return s.reached and (s.tolerated is None or s.tolerated == p.nominal)
 
     fails = " / ".join(_text(ax, s.failing) if s.reached else "–" for s in (lo, hi))
     verb = "Calibrate" if p.kind == "calibration" else "Keep"
-    if all(s.reached and (s.tolerated is None or s.tolerated == p.nominal) for s in (lo, hi)):
+    if adjacent(lo) and adjacent(hi):
         text = (f"{verb} {what} more precisely than {_text(ax, lo.failing)} / {_text(ax, hi.failing)}: the nearest "
                 "swept level on each side already fails (none was swept in between)")
+    elif lo.reached and hi.reached and not (adjacent(lo) or adjacent(hi)):
+        text = f"{verb} {what} to within {_text(ax, lo.tolerated)} / {_text(ax, hi.tolerated)} (fails at {fails})"
     elif lo.reached and hi.reached:
-        text = f"{verb} {what} to within {within(lo)} / {within(hi)} (fails at {fails})"
+        good, bad = (hi, lo) if adjacent(lo) else (lo, hi)
+        gw, bw = ("above", "below") if good is hi else ("below", "above")
+        text = (f"{verb} {what} to within {_text(ax, good.tolerated)} {gw} nominal (fails at "
+                f"{_text(ax, good.failing)}); {bw}: the nearest swept level, {_text(ax, bad.failing)}, already fails")
     else:
         done, free = (lo, hi) if lo.reached else (hi, lo)
         where = "below" if done is lo else "above"
         rest = ("not swept" if free.swept_to is None else f"no failure up to {_text(ax, free.swept_to)}")
-        text = (f"{verb} {what} to within {within(done)} {where} nominal (fails at {_text(ax, done.failing)}); "
-                f"{'above' if where == 'below' else 'below'}: {rest}")
+        head = (f"more precisely than {_text(ax, done.failing)} {where} nominal: the nearest swept level already "
+                "fails" if adjacent(done) else
+                f"to within {_text(ax, done.tolerated)} {where} nominal (fails at {_text(ax, done.failing)})")
+        text = f"{verb} {what} {head}; {'above' if where == 'below' else 'below'}: {rest}"
     return Statement(text + sharpened + ".", p.anchor, runs)
 
 
