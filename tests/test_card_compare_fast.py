@@ -146,3 +146,32 @@ def test_one_sequence_id_with_two_option_sets_gives_two_cards(tmp_path):
     assert all(c.reproduce["sequences"][0]["id"] == "synthetic/tunnel" for c in cards)
     (p,) = pooled
     assert p.pooled and len(p.sequences) == 2 and p.parameters[0].above.failing == 0.8
+
+
+def test_envelope_says_why_a_tracking_run_is_not_tolerated(tmp_path):
+    """A run that tracks to the end with ten times its nominal error is not tolerated: the
+    envelope says so (never "fails" without the reason a reader can check on the heatmap)."""
+    sc = parse_scenario({
+        "name": "env", "sequences": [{"id": "synthetic/tunnel", "options": {"duration": 2.0, "imu_noise": False,
+                                                                              "imu_bias": False}}],
+        "estimators": [{"name": SCRIPTED, "label": "scripted", "config": BASE}], "seeds": [0],
+        "failure_rule": {"lost_timeout": 1.0}, "levels": "paper",
+        "protocols": {"occ": {"kind": "grid", "table": "occlusion", "axes": {"rate": [10, 50], "dynamics": [1]}}},
+    }, allow_import=True)
+
+    def ten_times_worse_at_50(rec):
+        if rec.spec.tags.get("axes", {}).get("rate") == 50:
+            m = dict(rec.metrics)
+            m["penalised_rmse"] = 10 * m["penalised_rmse"]
+            return replace(rec, metrics=m)
+        return rec
+
+    with ResultStore(store_of(tmp_path / "env", sc, ten_times_worse_at_50)) as st:
+        (card,) = build_cards(st)
+    (env,) = card.envelopes
+    (row,) = env.rows
+    assert (row.tracks_up_to, row.first_failing) == (10, 50)
+    (why,) = row.why
+    assert why.startswith("penalised RMSE ") and "> bound" in why
+    md = (write_cards([card], tmp_path / "cards")[0]).read_text()
+    assert "| tolerated up to | first not tolerated | why not |" in md and why in md

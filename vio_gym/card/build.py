@@ -486,8 +486,9 @@ def _envelope(ctx: _Context, protocol: str, proto: Mapping[str, Any], rows: list
         non_mono = first_bad is not None and any(ok[first_bad + 1:])
         runs = [v for p in along for v in cells[(p, across)]]
         ends = tuple(v.run_id for p in (tracks, failing) if p is not None for v in cells[(p, across)])
+        why = () if failing is None else tuple(dict.fromkeys(v.why for v in cells[(failing, across)] if not v.passed))
         out.append(EnvelopeRow(across, tracks, failing, along[-1], tuple(sorted({v.seed for v in runs})), ends,
-                               non_mono))
+                               non_mono, why))
     return Envelope(protocol, ax1, ax2, tuple(out))
 
 

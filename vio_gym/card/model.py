@@ -137,7 +137,10 @@ class ParameterCard:
 @dataclass(frozen=True)
 class EnvelopeRow:
     """For one value of the second grid axis (the dynamic factor d): the largest first-axis
-    value (occlusion rate p) that still tracks, walking up from the smallest."""
+    value (occlusion rate p) still tolerated by the card's criterion (it tracks, and its
+    penalised RMSE is within the bound), walking up from the smallest; ``why`` says why the
+    runs at ``first_failing`` were not (``lost at 3.20 s``, ``penalised RMSE 0.0265 m >
+    bound 0.0132 m``: a run that tracked with too large an error)."""
 
     value: Any
     tracks_up_to: Any
@@ -146,6 +149,7 @@ class EnvelopeRow:
     seeds: tuple[int, ...]
     run_ids: tuple[str, ...]
     non_monotone: bool = False
+    why: tuple[str, ...] = ()
 
 
 @dataclass(frozen=True)

@@ -100,7 +100,7 @@ def _rows(card: Card) -> dict[str, list[list[str]]]:
                 (f"not reached (to {env.along.value_text(row.swept_to)})" if row.first_failing is None
                  else env.along.value_text(row.first_failing)) + (" (non-monotone: a larger level tracks again)"
                                                                    if row.non_monotone else ""),
-                _seeds(row.seeds), env.anchor])
+                "; ".join(row.why) or "–", _seeds(row.seeds), env.anchor])
     t["modes"] = [[m, str(n), ", ".join(w) + (" …" if n > len(w) else "")] for m, n, w in card.failure_modes]
     for p in card.parameters:
         t[p.anchor] = [[_level(p.axis, lv.level), str(lv.runs), str(lv.passed), "; ".join(lv.reasons) or "–",
@@ -111,7 +111,7 @@ def _rows(card: Card) -> dict[str, list[list[str]]]:
 _INTERVAL_HEAD = ["parameter", "fails at (below)", "tolerated down to", "nominal", "tolerated up to",
                   "fails at (above)", "read from", "seeds"]
 _NOMINAL_HEAD = ["metric (unperturbed)", "median", "spread (min – max)", "seeds"]
-_ENVELOPE_HEAD = ["across", "tracks up to", "first failing", "seeds"]
+_ENVELOPE_HEAD = ["across", "tolerated up to", "first not tolerated", "why not", "seeds"]
 _MODES_HEAD = ["failure mode", "runs", "where"]
 _LEVEL_HEAD = ["level", "runs", "tolerated", "why not", "median penalised RMSE [m]", "seeds"]
 
@@ -151,8 +151,8 @@ def to_markdown(card: Card) -> str:
     for env in card.envelopes:
         out += ["", f'<a id="{env.anchor}"></a>', f"## Envelope: {env.along.title} × {env.across.title} "
                 f"(protocol `{env.protocol}`)", "",
-                f"For each {env.across.label}: the largest {env.along.label} that still tracks, walking up "
-                "from the smallest.", ""]
+                f"For each {env.across.label}: the largest {env.along.label} still tolerated (the criterion "
+                "above: tracking, and penalised RMSE within the bound), walking up from the smallest.", ""]
         out.append(_md_table(_ENVELOPE_HEAD, [r[:-1] for r in t["envelope"] if r[-1] == env.anchor]))
     out += ["", "## Failure modes seen", ""]
     out.append(_md_table(_MODES_HEAD, t["modes"]) if t["modes"] else "None: every run tracked.")
@@ -225,8 +225,9 @@ def to_html(card: Card, *, report: str | None = None) -> str:
                  else "<p>No one-at-a-time parameter in this sweep.</p>")
     for env in card.envelopes:
         parts.append(f"<h2 id='{e(env.anchor)}'>Envelope: {e(env.along.title)} × {e(env.across.title)}</h2>")
-        parts.append(f"<p>For each {e(env.across.label)}: the largest {e(env.along.label)} that still tracks, "
-                     "walking up from the smallest.</p>")
+        parts.append(f"<p>For each {e(env.across.label)}: the largest {e(env.along.label)} still tolerated (the "
+                     "criterion above: tracking, and penalised RMSE within the bound), walking up from the "
+                     "smallest.</p>")
         parts.append(_html_table(_ENVELOPE_HEAD, [r[:-1] for r in t["envelope"] if r[-1] == env.anchor]))
     parts.append("<h2>Failure modes seen</h2>")
     parts.append(_html_table(_MODES_HEAD, t["modes"]) if t["modes"] else "<p>None: every run tracked.</p>")
