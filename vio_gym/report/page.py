@@ -8,6 +8,8 @@ Files written into the report folder (default ``OUT/report``)::
     gallery_<protocol>_<label>.png       worst run per parameter of an estimator (failures first)
     thresholds_<protocol>.csv            failure thresholds, brackets, coverage, relative RMSE
     heatmap_<protocol>.csv               mean metric per grid cell and estimator
+    morris_<protocol>.png, sobol_<protocol>.png, global_<protocol>.csv
+                                         a global design's indices (vio_gym.report.sensitivity)
     results.csv                          the whole results table
 
 The page is readable at 1280 px: every table sits in its own horizontally scrolling
@@ -278,6 +280,10 @@ def write_report(store: ResultStore, to: Path | None = None, *, metric: str | No
             heads["never_initialised"] = "never initialised"
             parts.append(_html_table(cols, cells, f"{metric_label(metric)} per grid cell (mean over seeds)",
                                      headers=heads))
+        elif kind in ("morris", "sobol") and proto.get("design"):
+            from vio_gym.report.sensitivity import page_section
+
+            parts += page_section(summary, proto, rows, to, metric=metric)
         elif kind == "list":
             sel = [r for r in rows if r.get("protocol") == pname]
             cols = ["label", "parameter", "seed", "status", metric, "coverage", "reason"]
