@@ -84,7 +84,7 @@ def test_a_near_occluder_covers_camera1_beyond_camera0s_border():
 
 @pytest.mark.parametrize("d", PAPER_DYNAMICS)
 def test_displacement_per_frame_is_speed_times_d(d):
-    env = Occlusion(tiny_env(), rate=0.1, dynamics=d, speed=4.0)
+    env = Occlusion(tiny_env(), rate=0.1, dynamics=d, speed=4.0, style="textured")
     env.reset(seed=0)
     content = np.array([env.state(k)[0] for k in range(401)])
     steps = np.diff(content)
@@ -99,7 +99,7 @@ def test_displacement_per_frame_is_speed_times_d(d):
 def test_displacement_grows_with_d():
     means = []
     for d in PAPER_DYNAMICS:
-        env = Occlusion(tiny_env(), rate=0.1, dynamics=d)
+        env = Occlusion(tiny_env(), rate=0.1, dynamics=d, style="textured")
         env.reset(seed=0)
         means.append(np.mean(np.abs(np.diff([env.state(k)[0] for k in range(200)]))))
     assert all(a < b for a, b in zip(means, means[1:]))
@@ -107,7 +107,8 @@ def test_displacement_grows_with_d():
 
 def test_rendered_content_moves_by_the_state_displacement():
     # a static outline (large rate: clipped, no sway) with content scrolling by speed * d
-    env = Occlusion(tiny_env(frames=4, width=W, height=H, constant=0), rate=0.9, dynamics=2.0, speed=3.0)
+    env = Occlusion(tiny_env(frames=4, width=W, height=H, constant=0), rate=0.9, dynamics=2.0, speed=3.0,
+                    style="textured")
     frames, _ = rollout(env, seed=0, steps=2)
     a, b = frames[0]["cam0"].astype(int), frames[1]["cam0"].astype(int)
     shift = env.state(1)[0] - env.state(0)[0]
@@ -147,12 +148,13 @@ def test_zero_rate_is_bit_identical(seed, steps):
         assert all(np.array_equal(o[k], b[k]) for k in b)
 
 
+@pytest.mark.parametrize("style", ["matched", "textured", "noise"])
 @given(seed=st.integers(0, 2**31 - 1))
-@settings(max_examples=10)
-def test_same_seed_same_occluder_bit_for_bit(seed):
+@settings(max_examples=10, deadline=None)
+def test_same_seed_same_occluder_bit_for_bit(style, seed):
     def images(s):
-        env = Occlusion(tiny_env(width=160, height=120), rate=0.3, dynamics=2.0)
-        return [o["cam0"] for o in rollout(env, seed=s, steps=5)[0]]
+        env = Occlusion(tiny_env(width=160, height=120), rate=0.3, dynamics=2.0, style=style)
+        return [o[c] for o in rollout(env, seed=s, steps=5)[0] for c in ("cam0", "cam1")]
 
     assert all(np.array_equal(a, b) for a, b in zip(images(seed), images(seed)))
     assert not all(np.array_equal(a, b) for a, b in zip(images(seed), images(seed + 1)))
@@ -173,7 +175,25 @@ def test_source_images_are_never_written():
 
 
 @pytest.mark.parametrize("kwargs", [{"rate": 1.5}, {"rate": -0.1}, {"dynamics": -1.0},
-                                    {"style": "blurry"}, {"depth": 0.0}, {"footprint": "cat"}])
+                                    {"style": "blurry"}, {"depth": 0.0, "style": "textured"},
+                                    {"footprint": "cat"}])
 def test_invalid_levels_are_errors(kwargs):
     with pytest.raises(PerturbationError):
         Occlusion(tiny_env(), **kwargs)
+
+
+@pytest.mark.parametrize(("kwargs", "field"), [
+    ({"style": "rendered", "depth": 2.0}, "depth"),  # an actor stands where its rate puts it
+    ({"style": "matched", "footprint": "box"}, "footprint"),  # a box is a cut-out
+])
+def test_arguments_that_do_not_apply_to_an_actor_are_errors(kwargs, field):
+    with pytest.raises(PerturbationError) as err:
+        Occlusion(tiny_env(), rate=0.3, **kwargs)
+    assert err.value.field == field
+
+
+def test_a_rendered_occluder_needs_geometry():
+    env = Occlusion(tiny_env(), rate=0.3, style="rendered")
+    with pytest.raises(PerturbationError, match="needs a sequence with geometry") as err:
+        env.reset(seed=0)
+    assert err.value.field == "[0] Occlusion.style"

@@ -1,29 +1,45 @@
-"""Dynamic occlusion: a person- or machine-shaped occluder in front of both cameras.
+"""Dynamic occlusion: a person or a machine in front of both cameras, as in a mine.
 
-The occluder is centred in the image and covers the fraction ``rate`` of it (exact to a
-few pixels, always within 0.5 % of the image area, measured in camera 0; a shape larger
-than the image is clipped by the image border, as a person next to the lens would be).
-It stands at ``depth`` metres in front of camera 0, so camera 1 sees it shifted by the
-stereo disparity of that depth (computed from the true calibration): stereo matching on
-it triangulates a real object, not an artefact.
+The occluder is centred in front of camera 0 and covers the fraction ``rate`` (``p``) of
+the image; it changes with the dynamic factor ``d = F_mask / F_dataset``. Styles:
 
-Dynamics follow the paper, ``d = F_mask / F_dataset``: the occluder updates ``d`` times
-per camera frame. At frame ``k`` (0 at reset) it has made ``m_k = floor(d k)`` updates;
-with ``d < 1`` it changes only every ``1/d`` frames (quasi-static), with ``d > 1`` it
-makes several updates per frame and so moves further between frames. Each update
-scrolls its content by ``speed`` pixels along +u (the mean displacement of its features
-is ``speed * d`` pixels per frame) and sways its outline along u by up to 4 % of the
-image width (less when the outline would touch the border, none when it is clipped).
+- ``rendered`` (on sequences with geometry: the synthetic tunnel): a 3-D person (1.75 m,
+  an articulated body with a walking gait) or a machine (a loader 2.5 m wide) stands in
+  the drift at the distance that makes it cover ``p``, follows the robot, and is drawn by
+  the scene's own renderer: lit by the headlamp with the same fall-off, vignetting and
+  sensor noise, textured with materials of the rock's own albedo statistics, hiding only
+  what lies behind it (depth-tested per pixel, in both cameras).
+  ``hivis``: the same with retro-reflective strips (a high-visibility vest; reflective
+  tape on the machine), which the headlamp lights up.
+- ``matched`` (any sequence; the default where there is no geometry): the same actor,
+  its silhouette and motion, ray-cast into both cameras of the true calibration at the
+  depth its size implies (so camera 1 sees it at the right disparity), its grey levels
+  mapped per frame to the mean and contrast of the image region it covers, with that
+  region's sensor noise.
+- ``textured``, ``black``, ``noise``: the flat cut-out of the paper's centred masks -- a
+  silhouette covering ``p`` exactly (to the pixel; clipped by the image border when larger
+  than the image), at ``depth`` metres (2 m) in front of camera 0, shifted in camera 1 by
+  the stereo disparity of that depth. ``textured`` carries blocky, corner-rich content
+  scrolling by ``speed`` pixels per update, ``black`` starves, ``noise`` flickers.
+- ``auto`` (default): ``rendered`` where the sequence has geometry, else ``matched``.
 
-Styles: ``textured`` (default) carries blocky, corner-rich content that moves unlike the
-scene (it poisons a tracker, as people do); ``black`` starves (no features); ``noise``
-shows fresh random grey levels at every update (flicker without coherent motion).
+Footprints: ``person``, ``machine``, ``auto`` (a person below 25 %, a machine from 25 %);
+``box`` for the cut-out only.
+
+Dynamics. The occluder makes ``m_k = floor(d k)`` updates by camera frame ``k``: below
+d = 1 it holds each state for ``1/d`` frames (quasi-static), above it makes several
+updates per frame. For the actor styles an update is one dataset frame of its own
+motion (:mod:`vio_gym.wrappers.occluder_actor`: its gait at the robot's mean pace and a
+lateral wander, both run d times as fast; it keeps its distance). For the cut-out an
+update scrolls its content by ``speed`` pixels along +u (a mean displacement of
+``speed * d`` pixels per frame) and sways its outline by up to 4 % of the image width.
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass
 from functools import lru_cache
+from typing import Any
 
 import cv2
 import gymnasium as gym
@@ -32,10 +48,14 @@ import numpy as np
 from vio_gym.errors import PerturbationError
 from vio_gym.wrappers.base import PerturbationWrapper, check_choice, check_number
 
-STYLES = ("textured", "black", "noise")
+CUTOUT_STYLES = ("textured", "black", "noise")
+ACTOR_STYLES = ("rendered", "hivis", "matched")
+STYLES = ("auto", *ACTOR_STYLES, *CUTOUT_STYLES)
 FOOTPRINTS = ("auto", "person", "machine", "box")
-#: Tolerance on the covered fraction of the image (the issue's 0.5 % of the image area).
+#: Tolerance on the covered fraction of the image by the cut-out (0.5 % of the image area).
 AREA_TOLERANCE = 0.005
+#: Depth (m) of the cut-out when none is given.
+CUTOUT_DEPTH = 2.0
 _SWAY_FRACTION = 0.04
 _SWAY_PERIOD = 80  # mask updates per sway cycle
 
@@ -172,18 +192,22 @@ def _exact_area(canvas: np.ndarray, window: tuple[slice, slice], target: int) ->
 class Occlusion(PerturbationWrapper):
     """Cover ``rate`` of both images with a centred, moving occluder (measurement).
 
-    See the module docstring for the footprint, stereo disparity and dynamics model.
+    See the module docstring for the styles, footprints and dynamics, and
+    :mod:`vio_gym.wrappers.occluder_actor` for where the rendered and matched actors
+    stand and how they move.
 
     Args:
         env: environment whose observations hold ``cam0``/``cam1`` uint8 images.
         rate: covered fraction of the image, within [0, 1] (the paper: 0.0335 ... 0.9).
         dynamics: ``d = F_mask / F_dataset``, updates per frame, within [0, 100]
             (the paper: 0.05 ... 20); 0 is a static occluder.
-        style: ``"textured"`` (default), ``"black"`` or ``"noise"``.
-        depth: metres in front of camera 0 (sets the stereo disparity), > 0.
-        footprint: ``"person"``, ``"machine"``, ``"box"`` or ``"auto"`` (a person below
-            25 % coverage, a machine from 25 %).
-        speed: pixels the content scrolls per update, within [0, 200].
+        style: ``"auto"`` (default), ``"rendered"``, ``"hivis"``, ``"matched"``, or a
+            cut-out: ``"textured"``, ``"black"``, ``"noise"``.
+        depth: metres in front of camera 0 of a cut-out (default 2 m); the actor styles
+            stand at the distance their rate implies, so they take no depth.
+        footprint: ``"person"``, ``"machine"``, ``"auto"`` (a person below 25 % coverage,
+            a machine from 25 %) or, for a cut-out, ``"box"``.
+        speed: pixels a cut-out's content scrolls per update, within [0, 200].
 
     Example:
         >>> from vio_gym.wrappers.testing import tiny_env
@@ -198,17 +222,24 @@ class Occlusion(PerturbationWrapper):
         env: gym.Env,
         rate: float = 0.0,
         dynamics: float = 1.0,
-        style: str = "textured",
-        depth: float = 2.0,
+        style: str = "auto",
+        depth: float | None = None,
         footprint: str = "auto",
         speed: float = 4.0,
     ) -> None:
         rate = check_number(rate, "rate", low=0.0, high=1.0)
         dynamics = check_number(dynamics, "dynamics", low=0.0, high=100.0)
         check_choice(style, "style", STYLES)
-        depth = check_number(depth, "depth", low=0.0, high=1e4, low_open=True)
+        depth = check_number(depth, "depth", low=0.0, high=1e4, low_open=True, optional=True)
         check_choice(footprint, "footprint", FOOTPRINTS)
         speed = check_number(speed, "speed", low=0.0, high=200.0)
+        if depth is not None and style not in CUTOUT_STYLES:
+            raise PerturbationError(
+                f"style {style!r} stands where its rate puts it; depth applies to the cut-out "
+                f"styles {list(CUTOUT_STYLES)} only", field="depth")
+        if footprint == "box" and style not in CUTOUT_STYLES:
+            raise PerturbationError(f"footprint 'box' is a cut-out; style {style!r} draws a person "
+                                    "or a machine", field="footprint")
         super().__init__(
             env, rate=rate, dynamics=dynamics, style=style, depth=depth,
             footprint=footprint, speed=speed,
@@ -216,17 +247,77 @@ class Occlusion(PerturbationWrapper):
         self.rate = rate
         self.dynamics = dynamics
         self.style = style
-        self.depth = depth
+        self.depth = CUTOUT_DEPTH if depth is None else depth
         self.footprint = footprint if footprint != "auto" else ("person" if rate < 0.25 else "machine")
         self.speed = speed
+        #: the style drawn (``auto`` resolved at reset)
+        self.drawn = style if style != "auto" else None
         self.shape: Silhouette | None = None
         self.disparity = (0, 0)
         self._texture: np.ndarray | None = None
+        self.actor = None
+        self.motion = None
+        #: the actor's distance ahead of camera 0 (m) and the fraction it covers there
+        self.distance: float | None = None
+        self.coverage_reference: float | None = None
+        #: per camera, (ActorHits, uint8 values) of the observation last returned
+        self.layers: list | None = None
 
     # -- episode setup --------------------------------------------------------------
     def _start(self, obs, info) -> None:
         if self.rate == 0.0:
             return
+        seq = self.env.unwrapped.sequence
+        geometry = callable(getattr(seq, "render_actor", None))
+        self.drawn = self.style if self.style != "auto" else ("rendered" if geometry else "matched")
+        if self.drawn in CUTOUT_STYLES:
+            self._start_cutout(obs)
+            return
+        if self.drawn in ("rendered", "hivis") and not geometry:
+            raise PerturbationError(
+                f"style {self.drawn!r} renders the occluder into the scene, which needs a sequence "
+                f"with geometry (the synthetic tunnel); {seq.id!r} has none: use style 'matched'",
+                field="Occlusion.style")
+        self._start_actor(seq)
+
+    def _start_actor(self, seq) -> None:
+        from vio_gym.data.synthetic.actors import material_atlas
+        from vio_gym.wrappers.occluder_actor import (
+            MIN_PACE,
+            WALKING_PACE,
+            WANDER_AMPLITUDE,
+            ActorMotion,
+            camera_in_follow_frame,
+            make_actor,
+            solve_distance,
+        )
+
+        cal = self.true_calibration
+        cam0 = cal.cameras[0]
+        times = np.asarray(seq.frame_times, dtype=np.float64)
+        dts = np.diff(times)
+        frame_rate = 1.0 / float(np.median(dts)) if dts.size else 20.0
+        gt = seq.ground_truth
+        span = float(gt.t[-1] - gt.t[0]) if len(gt) > 1 else 0.0
+        pace = gt.path_length() / span if span > 0 else 0.0
+        pace = pace if pace >= MIN_PACE else WALKING_PACE
+        rng = self.rng
+        self.actor = make_actor(self.footprint, vest=self.drawn == "hivis")
+        self.motion = ActorMotion(self.dynamics, frame_rate, pace, WANDER_AMPLITUDE[self.footprint],
+                                  float(rng.uniform(0.0, 2.0 * np.pi)))
+        material_seed = int(rng.integers(0, 2**31 - 1))
+        self._t_max = float(times[-1])
+        if self.drawn == "matched":
+            self._layout = ("upright", self.actor.height, self.actor.back)
+            self.materials = material_atlas(material_seed, 0.45, 0.1)
+        else:
+            self._layout = ("floor", camera_in_follow_frame(seq.pose, cam0.T_B_C, 0.0, self._t_max),
+                            self.actor.back)
+            self.materials = material_atlas(material_seed, *seq.rock_statistics())
+        self.distance, self.coverage_reference = solve_distance(self.actor, self.rate, cam0, self._layout)
+        self._layers_at: int | None = None
+
+    def _start_cutout(self, obs) -> None:
         height, width = obs["cam0"].shape
         self.disparity = self._stereo_shift(width, height)
         sway_max = int(_SWAY_FRACTION * width)
@@ -260,9 +351,9 @@ class Occlusion(PerturbationWrapper):
         """Content of height bh and width period + bw (wrapped, so any window is a view)."""
         rng = self.rng
         period = self._period
-        if self.style == "black":
+        if self.drawn == "black":
             return np.zeros((bh, bw), np.uint8)
-        if self.style == "noise":
+        if self.drawn == "noise":
             tex = rng.integers(0, 256, size=(bh, period), dtype=np.uint8)
         else:
             # blocks of several sizes: strong corners a FAST/ORB detector locks onto
@@ -275,25 +366,50 @@ class Occlusion(PerturbationWrapper):
 
     # -- motion ---------------------------------------------------------------------
     def updates(self, frame: int) -> int:
-        """Mask updates made by frame ``frame``: ``floor(d * frame)``."""
+        """Occluder updates made by frame ``frame``: ``floor(d * frame)``."""
         return int(np.floor(self.dynamics * frame + 1e-9))
 
     def state(self, frame: int) -> tuple[int, int]:
-        """``(content_offset, outline_offset)`` in pixels along +u at frame ``frame``."""
+        """Cut-out: ``(content_offset, outline_offset)`` in pixels along +u at frame ``frame``."""
         m = self.updates(frame)
         sway = int(round(getattr(self, "sway_amplitude", 0) * np.sin(2.0 * np.pi * m / _SWAY_PERIOD)))
         return int(round(self.speed * m)), sway
 
+    def actor_pose(self, frame: int) -> tuple[np.ndarray, Any]:
+        """Actor styles: ``(T, primitives)`` at frame ``frame`` -- the actor frame's pose and
+        its :class:`~vio_gym.data.synthetic.actors.Primitives`, both in the world
+        (``rendered``, ``hivis``) or in camera 0's frame (``matched``)."""
+        from vio_gym.geometry import make_T
+        from vio_gym.wrappers.occluder_actor import camera_from_actor, follow_frame
+
+        if self.actor is None:
+            raise PerturbationError("no actor: call reset() with a rate above 0 and an actor style",
+                                    field="Occlusion.style")
+        m = self.motion
+        wander = make_T(np.eye(3), np.array([0.0, m.lateral(frame), 0.0]))
+        if self.drawn == "matched":
+            T = camera_from_actor(self._layout, self.distance) @ wander
+        else:
+            seq = self.env.unwrapped.sequence
+            t = float(seq.frame_times[frame])
+            T = follow_frame(seq.pose, self.true_calibration.cameras[0].T_B_C, t,
+                             self.distance + self.actor.back, self._t_max) @ wander
+        return T, self.actor.pose(m.tau(frame), m.distance(frame)).transformed(T)
+
     # -- rendering ------------------------------------------------------------------
     def _observe(self, obs):
-        if self.rate == 0.0 or self.shape.area == 0:
+        if self.rate == 0.0:
+            return obs
+        if self.drawn not in CUTOUT_STYLES:
+            return self._observe_actor(obs)
+        if self.shape.area == 0:
             return obs
         k = self.frame_index
         content, sway = self.state(k)
         bh, bw = self.shape.mask.shape
-        if self.style == "black":
+        if self.drawn == "black":
             patch = None
-        elif self.style == "noise":
+        elif self.drawn == "noise":
             m = self.updates(k)
             # a fresh window of the noise bank at every update, reproducible per update
             start = int(np.random.default_rng([self.episode_seed, self._salt, m]).integers(0, self._period))
@@ -306,6 +422,59 @@ class Occlusion(PerturbationWrapper):
             out[cam] = self._paste(obs[cam], patch, x0, y0)
         return out
 
+    def _observe_actor(self, obs):
+        k = self.frame_index
+        self.layers = self._actor_layers(obs, k)
+        out = dict(obs)
+        for cam, (hits, values) in zip(("cam0", "cam1"), self.layers):
+            img = obs[cam].copy()
+            img.ravel()[hits.index] = values
+            out[cam] = img
+        return out
+
+    def _actor_layers(self, obs, k: int) -> list:
+        """Per camera ``(hits, values)`` of the actor at frame ``k``."""
+        _, prims = self.actor_pose(k)
+        if self.drawn != "matched":
+            return self.env.unwrapped.sequence.render_actor(k, prims, self.materials,
+                                                            (self.episode_seed, self._salt, k))
+        from vio_gym.data.synthetic.actors import cast_actor
+        from vio_gym.wrappers.occluder_actor import camera_view, matched_shading, matched_values
+
+        cams = self.true_calibration.cameras[:2]
+        T_B_C0 = cams[0].T_B_C
+        hits, shades = [], []
+        for cam in cams:
+            view = camera_view(cam)
+            h = cast_actor(prims.transformed(np.linalg.solve(cam.T_B_C, T_B_C0)), view)
+            hits.append(h)
+            shades.append(matched_shading(h, view, self.materials))
+        if hits[0].index.size == 0:
+            return [(h, np.zeros(h.index.size, np.uint8)) for h in hits]
+        rngs = [np.random.default_rng([self.episode_seed, self._salt, k, c]) for c in range(len(cams))]
+        values = matched_values(shades, obs["cam0"], hits[0].index, rngs)
+        return list(zip(hits, values))
+
+    def occluder_mask(self, camera: int = 0) -> np.ndarray:
+        """(H, W) bool: where the occluder was drawn in camera ``camera`` in the observation
+        last returned (actor styles)."""
+        hits, _ = self.layers[camera]
+        img = self.env.unwrapped.sequence.calibration.cameras[camera]
+        mask = np.zeros(img.height * img.width, bool)
+        mask[hits.index] = True
+        return mask.reshape(img.height, img.width)
+
+    def occluder_depth(self, camera: int = 0) -> np.ndarray:
+        """(H, W) float32 z-depth (m, along the optical axis) of the occluder where drawn in
+        camera ``camera`` in the observation last returned, inf elsewhere (actor styles)."""
+        from vio_gym.wrappers.occluder_actor import camera_view
+
+        hits, _ = self.layers[camera]
+        cam = self.true_calibration.cameras[camera]
+        z = np.full(cam.height * cam.width, np.inf, np.float32)
+        z[hits.index] = hits.t * camera_view(cam).rays.reshape(3, -1)[2, hits.index]
+        return z.reshape(cam.height, cam.width)
+
     def _corners(self, sway: int) -> tuple[tuple[int, int], tuple[int, int]]:
         """Top-left image pixel of the outline's box in camera 0 and camera 1."""
         du, dv = self.disparity
@@ -316,7 +485,20 @@ class Occlusion(PerturbationWrapper):
         """The occluder's outline in both images of the observation last returned."""
         from vio_gym.env.render import Outline
 
-        if self.rate == 0.0 or self.shape is None or self.shape.area == 0:
+        if self.rate == 0.0:
+            return []
+        if self.drawn not in CUTOUT_STYLES:
+            if not self.layers:
+                return []
+            out = []
+            for i in range(len(self.layers)):
+                mask = self.occluder_mask(i)
+                ys, xs = np.nonzero(mask)
+                if ys.size:
+                    y0, x0 = int(ys.min()), int(xs.min())
+                    out.append(Outline(i, mask[y0:ys.max() + 1, x0:xs.max() + 1], x0, y0))
+            return out
+        if self.shape is None or self.shape.area == 0:
             return []
         _, sway = self.state(self.frame_index)
         return [Outline(i, self.shape.mask, x, y) for i, (x, y) in enumerate(self._corners(sway))]

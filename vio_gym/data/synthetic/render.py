@@ -27,6 +27,16 @@ import cv2
 import numpy as np
 
 from vio_gym.calibration import CameraCalibration
+from vio_gym.data.synthetic.actors import (
+    RETRO,
+    RETRO_GAIN,
+    ActorHits,
+    Materials,
+    Primitives,
+    View,
+    cast_actor,
+    coarse_camera,
+)
 from vio_gym.data.synthetic.presets import SynthParams
 from vio_gym.data.synthetic.texture import ATLAS_PERIOD, ATLAS_WIDTH, LEVELS, TEXEL, band_heights
 from vio_gym.data.synthetic.tunnel import CAP, DUCT, FLOOR, Tunnel
@@ -102,7 +112,6 @@ class Renderer:
 
     def _attributes(self, T_W_B: np.ndarray, o: np.ndarray, d: np.ndarray):
         """Per ray: texture x (unwrapped), texture y, level of detail, irradiance, t, seg, kind."""
-        p = self.params
         tun = self.tunnel
         dx, dy, dz = d[0], d[1], d[2]
         hits = tun.cast(o, dx, dy, dz)
@@ -133,11 +142,28 @@ class Renderer:
         tex_x *= _F32(1.0 / TEXEL)
         tex_y *= _F32(1.0 / TEXEL)
         tex_y += _F32(8.0)
-        # headlamp irradiance
         nx, ny, nz = tun.normals(hits)
+        irr = self._irradiance(T_W_B, o, dx, dy, dz, t, nx, ny, nz)
+        lod = self._lod(dx, dy, dz, t, nx, ny, nz)
+        return tex_x, tex_y, lod, irr, t, hits.seg, hits.kind
+
+    def _lamp(self, T_W_B: np.ndarray, o: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """The headlamp's position relative to the camera centre ``o`` and its beam axis,
+        in the world frame (float32)."""
         R = T_W_B[:3, :3]
-        lamp = (R @ self.lamp_B + T_W_B[:3, 3] - o).astype(_F32)  # relative to the camera
-        axis = (R @ self.lamp_axis_B).astype(_F32)
+        lamp = (R @ self.lamp_B + T_W_B[:3, 3] - o).astype(_F32)
+        return lamp, (R @ self.lamp_axis_B).astype(_F32)
+
+    def _irradiance(self, T_W_B: np.ndarray, o: np.ndarray, dx, dy, dz, t, nx, ny, nz, *,
+                    retro: bool = False) -> np.ndarray:
+        """Headlamp irradiance at the hits ``t`` (m) along world rays ``d`` from the camera
+        centre ``o`` on surfaces of normal ``n`` (all float32):
+        ``power * beam(angle) * (0.7 cos(incidence) + 0.3) / (r^2 + r0^2) + ambient``.
+
+        ``retro``: the light a retro-reflector returns toward the lamp (and the camera
+        beside it), which does not fall off with the angle of incidence."""
+        p = self.params
+        lamp, axis = self._lamp(T_W_B, o)
         lx = t * dx - lamp[0]
         ly = t * dy - lamp[1]
         lz = t * dz - lamp[2]
@@ -147,6 +173,8 @@ class Renderer:
         np.maximum(cos_inc, 0.0, out=cos_inc)
         cos_beam = (lx * axis[0] + ly * axis[1] + lz * axis[2]) * inv_r
         beam = np.exp((cos_beam - 1.0) * self._beam_k)
+        if retro:
+            cos_inc = np.ones_like(cos_inc)
         # Lambertian term plus a view-independent share standing in for light scattered
         # by dust and inter-reflections, so grazing walls are not black
         cos_inc *= _F32(1.0 - _SCATTER)
@@ -154,15 +182,67 @@ class Renderer:
         irr = beam * cos_inc
         irr *= _F32(p.light_power * _LAMP_SCALE) / (r2 + _F32(_R0_SQ))
         irr += _F32(p.ambient)
-        # level of detail from the pixel footprint on the surface
-        cos_view = -(nx * dx + ny * dy + nz * dz)
-        np.maximum(cos_view, 0.05, out=cos_view)
-        footprint = t / np.sqrt(cos_view)
-        footprint *= _F32(1.0 / (self.focal * TEXEL))
-        lod = np.log2(np.maximum(footprint, 1e-6))
-        np.maximum(lod, 0.0, out=lod)
-        np.minimum(lod, _F32(LEVELS - 1.001), out=lod)
-        return tex_x, tex_y, lod, irr, t, hits.seg, hits.kind
+        return irr
+
+    def _lod(self, dx, dy, dz, t, nx, ny, nz) -> np.ndarray:
+        return level_of_detail(dx, dy, dz, t, nx, ny, nz, self.focal)
+
+    # -- actors ------------------------------------------------------------------------
+    def actor_view(self) -> View:
+        """This camera's rays at full and half resolution, for :func:`cast_actor`."""
+        H, W = self.cam.height, self.cam.width
+        return View(self.cam, self.rays.reshape(3, H, W), self.rays_c.reshape(3, self.Hc, self.Wc),
+                    coarse_camera(self.cam))
+
+    def actor_hits(self, T_W_B: np.ndarray, prims_W: Primitives) -> ActorHits:
+        """The pixels where an actor (primitives in the world) is in front of the drift,
+        seen from body pose ``T_W_B`` (:func:`cast_actor`, depth-tested against the drift:
+        leaving the camera's own segment is a lower bound of where the rock is, and rays
+        that could meet rock before the actor are ray-cast through the whole drift), with
+        its headlamp irradiance and texture level of detail in ``extra``."""
+        T_C_W = np.linalg.inv(T_W_B @ self.cam.T_B_C)
+        o, R = self._camera(T_W_B)
+        retro_ids = np.array(sorted(RETRO))
+
+        def farther(d_C: np.ndarray, t: np.ndarray) -> np.ndarray:
+            d = R @ d_C
+            front = t < self.tunnel.cast(o, d[0], d[1], d[2], max_steps=1).t
+            unsure = np.flatnonzero(~front)
+            if unsure.size:
+                du = np.ascontiguousarray(d[:, unsure])
+                front[unsure] = t[unsure] < self.tunnel.cast(o, du[0], du[1], du[2]).t
+            return front
+
+        def lighting(d_C, t, n_C, material):
+            d = R @ d_C
+            n = R @ n_C
+            dx, dy, dz, nx, ny, nz = d[0], d[1], d[2], n[0], n[1], n[2]
+            irr = self._irradiance(T_W_B, o, dx, dy, dz, t, nx, ny, nz)
+            retro = np.flatnonzero(np.isin(material, retro_ids))
+            if retro.size:
+                back = self._irradiance(T_W_B, o, dx[retro], dy[retro], dz[retro], t[retro],
+                                        nx[retro], ny[retro], nz[retro], retro=True)
+                irr[retro] = back * _F32(RETRO_GAIN)
+            return irr, self._lod(dx, dy, dz, t, nx, ny, nz)
+
+        return cast_actor(prims_W.transformed(T_C_W), self.actor_view(), farther, lighting, 2)
+
+    def render_actor(self, T_W_B: np.ndarray, prims_W: Primitives, materials: Materials,
+                     rng: np.random.Generator | None) -> tuple[ActorHits, np.ndarray]:
+        """An actor in the drift as this camera sees it from body pose ``T_W_B``: its
+        visible pixels (:meth:`actor_hits`) and their uint8 values, lit by the headlamp
+        with the scene's fall-off, vignetting and sensor (``rng`` draws the sensor noise;
+        None: noise-free). Retro-reflective materials return ``RETRO_GAIN`` times the
+        lamp's light regardless of incidence."""
+        hits = self.actor_hits(T_W_B, prims_W)
+        if hits.index.size == 0:
+            return hits, np.zeros(0, np.uint8)
+        irr, lod = hits.extra
+        x, y = materials.texel_coords(hits.material, hits.tu, hits.tv)
+        signal = sample_albedo(materials.mips, x, y, lod)
+        signal *= irr
+        signal *= self.vignette.ravel()[hits.index]
+        return hits, self._expose(signal, rng)
 
     # -- image -------------------------------------------------------------------------
     def render(self, T_W_B: np.ndarray, rng: np.random.Generator | None, *,
@@ -212,6 +292,11 @@ class Renderer:
         albedo = self._sample(tex_x, tex_y, lod)
         signal = albedo * irr
         signal *= self.vignette.ravel()
+        return self._expose(signal, rng).reshape(H, W)
+
+    def _expose(self, signal: np.ndarray, rng: np.random.Generator | None) -> np.ndarray:
+        """The sensor: shot and read noise (``rng``; None: noise-free), gain, gamma 0.5 and
+        8-bit quantisation of a float32 signal (1 = full well); uint8 of the same shape."""
         p = self.params
         if rng is not None:
             sigma = np.maximum(signal, 0.0)
@@ -226,27 +311,47 @@ class Renderer:
         np.sqrt(signal, out=signal)
         signal *= _F32(255.0)
         signal += _F32(0.5)
-        return signal.astype(np.uint8).reshape(H, W)
+        return signal.astype(np.uint8)
 
     def _sample(self, x: np.ndarray, y: np.ndarray, lod: np.ndarray) -> np.ndarray:
         """Trilinear albedo in [0, 1] at texel coordinates (x, y) and level of detail ``lod``."""
-        out = np.empty(x.shape, dtype=_F32)
-        level = lod.astype(np.uint8)
-        for L in range(LEVELS - 1):
-            sel = np.flatnonzero(level == L)
-            if sel.size == 0:
-                continue
-            xs, ys = x[sel], y[sel]
-            sa = _F32(1.0 / (1 << L))
-            a = _remap(self.mips[L], xs * sa, ys * sa)
-            sa *= _F32(0.5)
-            b = _remap(self.mips[L + 1], xs * sa, ys * sa)
-            b -= a
-            b *= lod[sel] - _F32(L)
-            a += b
-            out[sel] = a
-        out *= _F32(1.0 / 255.0)
-        return out
+        return sample_albedo(self.mips, x, y, lod)
+
+
+def level_of_detail(dx, dy, dz, t, nx, ny, nz, focal: float) -> np.ndarray:
+    """Mip level of detail (float32) of texture seen along unit rays ``d`` at distance ``t``
+    (m) on surfaces of normal ``n``: log2 of the pixel footprint in texels, for a camera of
+    ``focal`` pixels."""
+    cos_view = -(nx * dx + ny * dy + nz * dz)
+    np.maximum(cos_view, 0.05, out=cos_view)
+    footprint = t / np.sqrt(cos_view)
+    footprint *= _F32(1.0 / (focal * TEXEL))
+    lod = np.log2(np.maximum(footprint, 1e-6))
+    np.maximum(lod, 0.0, out=lod)
+    np.minimum(lod, _F32(LEVELS - 1.001), out=lod)
+    return lod
+
+
+def sample_albedo(mips: list[np.ndarray], x: np.ndarray, y: np.ndarray, lod: np.ndarray) -> np.ndarray:
+    """Trilinear albedo in [0, 1] (float32) of a mip pyramid at texel coordinates (x, y) of
+    level 0 and level of detail ``lod`` (both wrap around the texture)."""
+    out = np.empty(x.shape, dtype=_F32)
+    level = lod.astype(np.uint8)
+    for L in range(LEVELS - 1):
+        sel = np.flatnonzero(level == L)
+        if sel.size == 0:
+            continue
+        xs, ys = x[sel], y[sel]
+        sa = _F32(1.0 / (1 << L))
+        a = _remap(mips[L], xs * sa, ys * sa)
+        sa *= _F32(0.5)
+        b = _remap(mips[L + 1], xs * sa, ys * sa)
+        b -= a
+        b *= lod[sel] - _F32(L)
+        a += b
+        out[sel] = a
+    out *= _F32(1.0 / 255.0)
+    return out
 
 
 _BANK_SIZE = 1 << 22

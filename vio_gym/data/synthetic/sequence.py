@@ -338,6 +338,34 @@ class SyntheticSequence(Sequence):
         T_W_B = self.motion.pose(np.array([self._frame_times[i]]))[0]
         return self._get_renderers()[cam].depth(T_W_B)
 
+    # -- actors: occluders rendered into the scene --------------------------------------
+    def rock_statistics(self) -> tuple[float, float]:
+        """Mean and standard deviation of the rock's albedo (walls and roof, in [0, 1]):
+        the statistics an actor's materials are scaled to."""
+        from vio_gym.data.synthetic.actors import reference_statistics
+        from vio_gym.data.synthetic.texture import atlas_pyramid, band_heights
+
+        return reference_statistics(atlas_pyramid(self.params, self.seed), band_heights(self.params)[0])
+
+    def render_actor(self, index: int, prims_W, materials, noise_key: Any) -> list:
+        """An actor standing in the drift at frame ``index``, as each camera sees it.
+
+        ``prims_W``: its :class:`~vio_gym.data.synthetic.actors.Primitives` in the world;
+        ``materials``: its :class:`~vio_gym.data.synthetic.actors.Materials`; ``noise_key``:
+        a sequence of integers seeding the sensor noise on its pixels (with the camera
+        index appended; unused when the sequence has no image noise). Returns per camera
+        ``(hits, values)``: the :class:`~vio_gym.data.synthetic.actors.ActorHits` where the
+        actor is nearer than the drift and their uint8 values, lit and exposed as the scene
+        is (:meth:`Renderer.render_actor`).
+        """
+        i = self._check_index(index)
+        T_W_B = self.motion.pose(np.array([self._frame_times[i]]))[0]
+        out = []
+        for c, r in enumerate(self._get_renderers()):
+            rng = np.random.default_rng([*noise_key, c]) if self.image_noise else None
+            out.append(r.render_actor(T_W_B, prims_W, materials, rng))
+        return out
+
     def __getstate__(self) -> dict[str, Any]:
         # renderers and memory maps are rebuilt on demand in the receiving process
         state = self.__dict__.copy()
