@@ -271,16 +271,23 @@ def matched_values(shades: list[np.ndarray], covered: np.ndarray, index0: np.nda
     measured there, drawn from ``rngs`` (one per camera). The region's fine-scale
     contrast includes its noise, so the actor's texture takes the rest."""
     h, w = covered.shape
-    mask = np.zeros(h * w, bool)
-    mask[index0] = True
-    mask = mask.reshape(h, w)
-    region = covered.ravel()[index0].astype(np.float64)
+    rows, cols = index0 // w, index0 % w
+    # work on the occluder's bounding box (plus the blur's reach)
+    y0, y1 = max(int(rows.min()) - 8, 0), min(int(rows.max()) + 9, h)
+    x0, x1 = max(int(cols.min()) - 8, 0), min(int(cols.max()) + 9, w)
+    bw = x1 - x0
+    local = (rows - y0) * bw + (cols - x0)
+    crop = np.ascontiguousarray(covered[y0:y1, x0:x1])
+    mask = np.zeros(crop.size, bool)
+    mask[local] = True
+    mask = mask.reshape(crop.shape)
+    region = crop.ravel()[local].astype(np.float64)
     mu_s = float(region.mean())
-    sigma = _noise_sigma(covered, index0)
-    texture = math.sqrt(max(local_contrast(covered, mask) ** 2 - sigma**2, 0.0))
-    actor = np.zeros(h * w, np.float32)
-    actor[index0] = shades[0]
-    own = local_contrast(actor.reshape(h, w), mask)
+    sigma = _noise_sigma(crop, local)
+    texture = math.sqrt(max(local_contrast(crop, mask) ** 2 - sigma**2, 0.0))
+    actor = np.zeros(crop.size, np.float32)
+    actor[local] = shades[0]
+    own = local_contrast(actor.reshape(crop.shape), mask)
     gain = texture / own if own > 1e-9 else 0.0
     mu_o = float(shades[0].mean())
     out = []

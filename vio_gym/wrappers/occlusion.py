@@ -424,7 +424,7 @@ class Occlusion(PerturbationWrapper):
 
     def _observe_actor(self, obs):
         k = self.frame_index
-        self.layers = self._actor_layers(obs, k)
+        self.layers = self.layers_at(k, obs)
         out = dict(obs)
         for cam, (hits, values) in zip(("cam0", "cam1"), self.layers):
             img = obs[cam].copy()
@@ -432,8 +432,10 @@ class Occlusion(PerturbationWrapper):
             out[cam] = img
         return out
 
-    def _actor_layers(self, obs, k: int) -> list:
-        """Per camera ``(hits, values)`` of the actor at frame ``k``."""
+    def layers_at(self, k: int, obs: dict[str, Any] | None = None) -> list:
+        """Per camera ``(hits, values)`` of the actor at frame ``k`` (actor styles): its
+        :class:`~vio_gym.data.synthetic.actors.ActorHits` and uint8 grey levels. The
+        ``matched`` style needs ``obs``, the observation it covers."""
         _, prims = self.actor_pose(k)
         if self.drawn != "matched":
             return self.env.unwrapped.sequence.render_actor(k, prims, self.materials,

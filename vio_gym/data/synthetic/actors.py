@@ -20,9 +20,9 @@ walking speed (so a walker whose hips move at that speed over the floor has its 
 foot still on the ground), and the swing foot returns forward on a raised arc; hip and
 knee angles follow by two-link inverse kinematics. ``distance`` (metres walked, a
 function of ``tau`` supplied by the caller) drives the gait phase: one stride is
-:data:`STRIDE` metres, the duty factor :data:`DUTY`. The pelvis rises where the legs
-are straightest (the lower foot is kept on the floor), the arms swing opposite to the
-legs. The machine's wheels turn by ``distance / wheel radius`` and its body rocks
+:data:`STRIDE` metres, the duty factor :data:`DUTY`. The pelvis is 3.5 cm lower in
+double support than in single support; where a foot is out of the leg's reach its heel
+rises; the arms swing opposite to the legs. The machine's wheels turn by ``distance / wheel radius`` and its body rocks
 slightly on its tyres.
 
 Materials. :func:`material_atlas` generates the surface albedo of every material from
@@ -46,12 +46,13 @@ from vio_gym.data.synthetic.texture import TEXEL, _fractal, _low, _noise, _voron
 #: Primitive kinds.
 ELLIPSOID, CAPSULE, BOX, CYLINDER = 0, 1, 2, 3
 #: Materials (rows of the material atlas).
-FABRIC, HELMET, BOOT, HAIR, VEST, STRIP, PAINT, TYRE, GLASS, STEEL = range(10)
-MATERIAL_NAMES = ("fabric", "helmet", "boot", "hair", "vest", "strip", "paint", "tyre", "glass", "steel")
+FABRIC, HELMET, BOOT, HAIR, VEST, STRIP, PAINT, TYRE, GLASS, STEEL, GRILLE = range(11)
+MATERIAL_NAMES = ("fabric", "helmet", "boot", "hair", "vest", "strip", "paint", "tyre", "glass", "steel",
+                  "grille")
 #: Materials lit as retro-reflectors (their albedo multiplies a light returned to the lamp).
 RETRO = frozenset({STRIP})
 #: Gait: metres per stride (two steps) and the share of a stride a foot is on the floor.
-STRIDE = 1.5
+STRIDE = 1.3
 DUTY = 0.6
 #: Texels of one material band of the atlas (along x: around a shape; along y: along it).
 BAND_W, BAND_H, BAND_MARGIN = 2048, 640, 64
@@ -215,21 +216,24 @@ class Person:
         phase = distance / STRIDE
         ankle_h, shank, thigh = 0.039 * H, 0.246 * H, 0.245 * H
         hip_half = 0.052 * H
-        # the pelvis height that keeps the lower foot on the floor (legs never overstretch)
-        feet = [self.foot_path(phase + off) for off in (0.0, 0.5)]
-        reach_max = shank + thigh - 0.012 * H
-        pelvis_z = min(np.sqrt(max(reach_max**2 - x * x, 0.0)) + ankle_h + lift for x, lift in feet)
+        # the pelvis: 0.52 H up, 3.5 cm lower in double support (both feet on the floor)
+        pelvis_z = 0.52 * H - 0.0175 * (1.0 + np.cos(4.0 * np.pi * (phase - 0.5 * (1.0 - DUTY) / 2.0)))
         sway = 0.012 * H * np.sin(2.0 * np.pi * phase)
         pelvis = np.array([0.0, sway, pelvis_z])
         lean = 0.04  # forward lean of the trunk (rad)
         trunk = _rot_y(lean)
-        for side, (fx, lift) in zip((1.0, -1.0), feet):
+        leg = thigh + shank - 1e-3
+        for side, off in ((1.0, 0.0), (-1.0, 0.5)):
+            fx, lift = self.foot_path(phase + off)
             hip = pelvis + np.array([0.0, side * hip_half, 0.0])
-            ankle = np.array([fx, hip[1], ankle_h + lift])
+            drop = hip[2] - ankle_h - lift
+            if fx * fx + drop * drop > leg * leg:  # out of reach: the heel rises
+                drop = np.sqrt(max(leg * leg - fx * fx, 0.0))
+            ankle = np.array([fx, hip[1], hip[2] - drop])
             knee = _two_link(hip, ankle, thigh, shank)
             b.capsule(hip, knee, 0.043 * H, FABRIC)
             b.capsule(knee, ankle, 0.032 * H, FABRIC)
-            toe_pitch = -0.35 * lift / 0.11
+            toe_pitch = -0.35 * (ankle[2] - ankle_h) / 0.11
             b.box(ankle + _rot_y(toe_pitch) @ np.array([0.05, 0.0, -0.5 * ankle_h]),
                   np.array([0.075 * H, 0.03 * H, 0.5 * ankle_h]), BOOT, R=_rot_y(toe_pitch))
         b.ellipsoid(pelvis + np.array([0.0, 0.0, 0.02 * H]), np.array([0.06 * H, 0.1 * H, 0.065 * H]), FABRIC)
@@ -240,7 +244,7 @@ class Person:
             for dz in (-0.06 * H, 0.02 * H):
                 b.ellipsoid(chest + trunk @ np.array([0.0, 0.0, dz]),
                             np.array([0.077 * H, 0.117 * H, 0.012 * H]), STRIP, R=trunk)
-        shoulder_z = 0.818 * H - 0.0 + (pelvis_z - 0.53 * H)
+        shoulder_z = 0.818 * H + (pelvis_z - 0.52 * H)
         neck = np.array([lean * 0.3 * H, sway, shoulder_z])
         head = neck + np.array([0.01 * H, 0.0, 0.1 * H])
         b.capsule(neck - np.array([0.0, 0.0, 0.02 * H]), head - np.array([0.0, 0.0, 0.03 * H]), 0.03 * H, HAIR)
@@ -295,7 +299,7 @@ class Machine:
 
         body((0.0, 0.0, 1.05), (1.5, 0.9, 0.6), PAINT)  # frame and engine bay, 0.45-1.65 m
         body((-1.52, 0.0, 0.65), (0.05, 0.85, 0.35), STEEL)  # rear counterweight, down to 0.3 m
-        body((-1.515, 0.0, 1.2), (0.02, 0.55, 0.16), STEEL)  # radiator grille
+        body((-1.515, 0.0, 1.2), (0.02, 0.55, 0.16), GRILLE)  # radiator grille
         body((-0.55, 0.55, 2.05), (0.5, 0.42, 0.4), PAINT)  # cab, to 2.45 m
         body((-1.06, 0.55, 2.08), (0.012, 0.32, 0.25), GLASS)  # cab rear window
         body((0.9, 0.0, 1.73), (0.55, 0.6, 0.08), STEEL)  # boom beam over the front
@@ -454,7 +458,7 @@ def _band(rng: np.random.Generator, material: int) -> np.ndarray:
             v += f32(2.2) * tread - f32(1.0)
     elif material == STRIP:
         v = f32(0.15) * _fractal(rng, shape, (40, 8))
-    elif material in (PAINT, STEEL):
+    elif material in (PAINT, STEEL, GRILLE):
         # painted steel plate: panel seams, bolt heads, scratches, mud over the lower part
         v = f32(0.5) * _fractal(rng, shape, (160, 40, 10, 3))
         seam = (np.abs((cols / f32(220.0)) % f32(1.0) - 0.5) > 0.494) | (np.abs((rows / f32(150.0)) % f32(1.0) - 0.5) > 0.49)
@@ -463,8 +467,8 @@ def _band(rng: np.random.Generator, material: int) -> np.ndarray:
         v += f32(2.0) * bolt
         mud, crack = _voronoi(rng, shape, n_points=int(BAND_H * BAND_W / (45.0**2)), scale=4)
         v += f32(0.8) * np.clip(_low(rng, shape, 300), 0.0, None) * (mud - crack)
-        if material == STEEL:  # a grille / chequer plate: a repetitive pattern
-            v += f32(1.6) * ((cols % f32(24.0)) < 8) - f32(0.5)
+        if material == GRILLE:  # radiator slats: a repetitive pattern
+            v += f32(1.6) * ((rows % f32(24.0)) < 8) - f32(0.5)
     else:  # GLASS: dark, smooth, dusty
         v = f32(0.3) * _fractal(rng, shape, (200, 50))
     v -= v.mean()
@@ -475,9 +479,9 @@ def _band(rng: np.random.Generator, material: int) -> np.ndarray:
 #: Mean albedo of each material in reference standard deviations from the reference mean,
 #: and its contrast (standard deviation) relative to the reference's.
 _MEAN_OFFSET = {FABRIC: 0.0, HELMET: 2.0, BOOT: -2.0, HAIR: -1.5, VEST: 3.0, STRIP: 4.0,
-                PAINT: 1.0, TYRE: -2.4, GLASS: -2.0, STEEL: -0.5}
+                PAINT: 1.0, TYRE: -2.4, GLASS: -2.0, STEEL: -0.5, GRILLE: -1.0}
 _CONTRAST = {FABRIC: 1.0, HELMET: 0.6, BOOT: 0.7, HAIR: 0.8, VEST: 0.8, STRIP: 0.2,
-             PAINT: 1.0, TYRE: 0.7, GLASS: 0.4, STEEL: 1.0}
+             PAINT: 1.0, TYRE: 0.7, GLASS: 0.4, STEEL: 1.0, GRILLE: 1.0}
 
 
 @functools.lru_cache(maxsize=8)
@@ -598,15 +602,32 @@ def _r_max(rays: np.ndarray) -> float:
     return 1.5 * float(np.max(np.linalg.norm(corner[:2] / corner[2], axis=0)))
 
 
-def _dense(prims: Primitives, rays: np.ndarray, cam) -> tuple[np.ndarray, np.ndarray]:
-    """Nearest hit distance (H, W) (inf: none) and primitive (H, W) (-1: none) of every ray."""
+def _boxes(prims: Primitives, cam, rays: np.ndarray) -> list:
+    """:func:`_pixel_box` of every primitive."""
+    r_max = _r_max(rays)
+    return [_pixel_box(prims, i, cam, r_max) for i in range(len(prims))]
+
+
+def _halved(boxes: list, H: int, W: int) -> list:
+    """Full-resolution pixel boxes on the half-resolution grid (one sample wider)."""
+    out = []
+    for box in boxes:
+        if box is None:
+            out.append(None)
+            continue
+        y0, y1, x0, x1 = box
+        out.append((max(y0 // 2 - 1, 0), min((y1 + 1) // 2 + 1, H), max(x0 // 2 - 1, 0), min((x1 + 1) // 2 + 1, W)))
+    return out
+
+
+def _dense(prims: Primitives, rays: np.ndarray, boxes: list) -> tuple[np.ndarray, np.ndarray]:
+    """Nearest hit distance (H, W) (inf: none) and primitive (H, W) (-1: none) of every ray
+    (primitive ``i`` is tested on the rays of ``boxes[i]`` only)."""
     H, W = rays.shape[1:]
     t_best = np.full((H, W), np.inf, dtype=_F32)
     who = np.full((H, W), -1, dtype=np.int16)
-    r_max = _r_max(rays)
     origin = np.zeros(3)
-    for i in range(len(prims)):
-        box = _pixel_box(prims, i, cam, r_max)
+    for i, box in enumerate(boxes):
         if box is None:
             continue
         y0, y1, x0, x1 = box
@@ -619,17 +640,15 @@ def _dense(prims: Primitives, rays: np.ndarray, cam) -> tuple[np.ndarray, np.nda
     return t_best, who
 
 
-def _sparse(prims: Primitives, rays: np.ndarray, pixels: np.ndarray, cam) -> tuple[np.ndarray, np.ndarray]:
+def _sparse(prims: Primitives, rays: np.ndarray, pixels: np.ndarray, boxes: list) -> tuple[np.ndarray, np.ndarray]:
     """Nearest hit distance and primitive of the rays of the flat ``pixels`` only."""
     H, W = rays.shape[1:]
     flat = rays.reshape(3, -1)
     rows, cols = pixels // W, pixels % W
     t_best = np.full(pixels.size, np.inf, dtype=_F32)
     who = np.full(pixels.size, -1, dtype=np.int16)
-    r_max = _r_max(rays)
     origin = np.zeros(3)
-    for i in range(len(prims)):
-        box = _pixel_box(prims, i, cam, r_max)
+    for i, box in enumerate(boxes):
         if box is None:
             continue
         y0, y1, x0, x1 = box
@@ -655,8 +674,9 @@ def _surfaces(prims: Primitives, d: np.ndarray, t: np.ndarray, who: np.ndarray):
     return normal, tu, tv, prims.material[who]
 
 
-#: Bounding-box area (full-resolution pixels) below which an actor is cast exactly per pixel.
-_EXACT_AREA = 40_000
+#: Bounding-box area (full-resolution pixels) below which an actor is cast exactly per pixel
+#: (below it the exact cast is the cheaper one).
+_EXACT_AREA = 150_000
 #: Margin by which the scene must lie beyond the actor at a half-resolution sample for its
 #: neighbourhood to count as in front without an exact per-pixel test.
 _DEPTH_MARGIN = 1.1
@@ -673,28 +693,23 @@ def cast_actor(prims_C: Primitives, view: View, farther=None, attributes=None,
     of it; ``attributes(d, t, normal, material)``: optionally, ``n_attributes`` smooth
     per-pixel float32 values (lighting, level of detail) returned in ``extra``.
 
-    With a half-resolution grid in ``view`` and an actor larger than ~40,000 pixels, the
-    actor is cast on the half-resolution grid and its distance, normal, texture
+    With a half-resolution grid in ``view`` and an actor whose parts span more than 150,000
+    pixels, the actor is cast on the half-resolution grid and its distance, normal, texture
     coordinates and attributes interpolated bilinearly, as the scene's are; every
     full-resolution pixel next to a silhouette, a boundary between two parts, a crease, a
     texture seam, or a sample where the scene is not beyond 1.1 times the actor's
     distance is cast exactly from its own ray (and depth-tested exactly).
     """
-    cam, rays = view.cam, view.rays
-    r_max = _r_max(rays)
-    area = 0
-    for i in range(len(prims_C)):
-        box = _pixel_box(prims_C, i, cam, r_max)
-        if box is not None:
-            area += (box[1] - box[0]) * (box[3] - box[2])
+    boxes = _boxes(prims_C, view.cam, view.rays)
+    area = sum((b[1] - b[0]) * (b[3] - b[2]) for b in boxes if b is not None)
     if area == 0:
         return ActorHits.empty(n_attributes)
     if view.coarse is None or area < _EXACT_AREA:
-        t, who = _dense(prims_C, rays, cam)
+        t, who = _dense(prims_C, view.rays, boxes)
         index = np.flatnonzero(who.ravel() >= 0)
-        return _exact(prims_C, rays, index, t.ravel()[index], who.ravel()[index], farther, attributes,
+        return _exact(prims_C, view.rays, index, t.ravel()[index], who.ravel()[index], farther, attributes,
                       n_attributes)
-    return _coarse_to_fine(prims_C, view, farther, attributes, n_attributes)
+    return _coarse_to_fine(prims_C, view, boxes, farther, attributes, n_attributes)
 
 
 def _exact(prims, rays, index, t, who, farther, attributes, n_attributes) -> ActorHits:
@@ -709,11 +724,11 @@ def _exact(prims, rays, index, t, who, farther, attributes, n_attributes) -> Act
     return ActorHits(index, t, normal, tu, tv, material, extra)
 
 
-def _coarse_to_fine(prims, view: View, farther, attributes, n_attributes) -> ActorHits:
+def _coarse_to_fine(prims, view: View, boxes: list, farther, attributes, n_attributes) -> ActorHits:
     rays, coarse = view.rays, view.coarse
     H, W = rays.shape[1:]
     Hc, Wc = coarse.shape[1:]
-    tc, wc = _dense(prims, coarse, view.cam_coarse)
+    tc, wc = _dense(prims, coarse, _halved(boxes, Hc, Wc))
     hit = wc >= 0
     ci = np.flatnonzero(hit.ravel())
     dc = coarse.reshape(3, -1)[:, ci]
@@ -758,7 +773,7 @@ def _coarse_to_fine(prims, view: View, farther, attributes, n_attributes) -> Act
     inner = ActorHits(smooth, up[0], normal, up[4], up[5], prims.material[who_s], tuple(up[6:]))
     # edges: exact, from each pixel's own ray
     edge = np.flatnonzero(bad_full.ravel())
-    te, we = _sparse(prims, rays, edge, view.cam)
+    te, we = _sparse(prims, rays, edge, boxes)
     keep = np.flatnonzero(we >= 0)
     outer = _exact(prims, rays, edge[keep], te[keep], we[keep], farther, attributes, n_attributes)
     order = np.argsort(np.concatenate([inner.index, outer.index]), kind="stable")
