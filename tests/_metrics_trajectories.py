@@ -131,3 +131,24 @@ def write_ros1_bag(path, tr):
                                                                     w=qi[3]))))
             w.write(c_tf, rec, ts.serialize_ros1(ty["tf2_msgs/msg/TFMessage"](transforms=tfs),
                                                  c_tf.msgtype))
+
+
+def evo_command(tool: str = "evo_ape") -> str:
+    """An evo tool of the test extra, beside the interpreter when PATH lacks it (a missing
+    one fails: it is part of the install)."""
+    from _tools import installed_tool
+
+    return installed_tool(tool)
+
+
+def run_evo(tool: str, *args, home) -> str:
+    """``TOOL ARGS`` (``evo_ape``, ``evo_rpe``) in a subprocess whose home is ``home`` (evo
+    writes its settings file there on first use, never into the user's home); its stdout
+    without evo's own "Initialized new settings" line."""
+    import os
+    import subprocess
+
+    env = dict(os.environ, HOME=str(home), MPLBACKEND="Agg")
+    out = subprocess.run([evo_command(tool), *map(str, args)], capture_output=True, text=True,
+                         check=True, env=env).stdout
+    return "\n".join(ln for ln in out.splitlines() if "Initialized new" not in ln) + "\n"

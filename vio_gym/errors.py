@@ -62,6 +62,21 @@ def _rebuild(cls, message, file, field, line):
     return cls(message, file=file, field=field, line=line)
 
 
+class DataWarning(UserWarning):
+    """Something in real input was accepted but is worth one line (repeated stamps, rows
+    without a file, a format assumption). The command line prints it as
+    ``vio-gym: warning: FILE: FIELD: message``."""
+
+
+def warn_data(message: str, *, file: str | PathLike[str] | None = None, field: str | None = None,
+              line: int | None = None, stacklevel: int = 2) -> None:
+    """Issue a :class:`DataWarning` whose text names the file and field like an error does."""
+    import warnings
+
+    text = str(VioGymError(message, file=file, field=field, line=line))
+    warnings.warn(DataWarning(text), stacklevel=stacklevel + 1)
+
+
 class CalibrationError(VioGymError):
     """A calibration value or calibration file is invalid."""
 
@@ -131,3 +146,21 @@ def check_number(
     if high is not None and v > high:
         raise error(f"must be <= {high:g}, got {v:g}", field=field)
     return v
+
+
+def find_non_finite(value: Any, key: str = "") -> tuple[str, float] | None:
+    """``(key, value)`` of the first NaN or infinity inside a JSON-like ``value`` (its
+    key path, ``a.b[2]``), or None when every number is finite."""
+    if isinstance(value, float) and not math.isfinite(value):
+        return key, value
+    if isinstance(value, dict) or hasattr(value, "items"):
+        for k, v in value.items():
+            found = find_non_finite(v, f"{key}.{k}" if key else str(k))
+            if found:
+                return found
+    elif isinstance(value, (list, tuple)):
+        for i, v in enumerate(value):
+            found = find_non_finite(v, f"{key}[{i}]")
+            if found:
+                return found
+    return None

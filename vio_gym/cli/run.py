@@ -44,6 +44,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="count a silent divergence as a failure of the run")
     parser.add_argument("--video", default=None, metavar="OUT.mp4",
                         help="record the episode (what the agent saw, beside the paths) as MP4")
+    add_gt_arguments(parser)
+    parser.add_argument("--allow-import", action="store_true",
+                        help="allow a config that runs code a file names (an external spec that is not shipped)")
     parser.add_argument("--save", default=None, metavar="DIR",
                         help="write result.json and the online/final trajectories (TUM) into DIR")
 
@@ -65,13 +68,18 @@ def run(args: argparse.Namespace) -> int:
     from pathlib import Path
 
     from vio_gym.env.factory import make_env
-    from vio_gym.errors import VioGymError
+    from vio_gym.errors import VioGymError, check_number
     from vio_gym.estimators import make_estimator
     from vio_gym.run import run_episode
     from vio_gym.yaml_input import parse_key_values
 
-    if args.duration is not None and not args.duration > 0:
-        raise VioGymError(f"must be > 0, got {args.duration}", field="--duration")
+    if args.seed < 0:
+        raise VioGymError(f"must be >= 0 (a NumPy seed), got {args.seed}", field="--seed")
+    check_number(args.duration, "--duration", low=0.0, low_open=True, optional=True)
+    check_number(args.lost_timeout, "--lost-timeout", low=0.0, low_open=True, optional=True)
+    check_number(args.init_timeout, "--init-timeout", low=0.0, low_open=True, optional=True)
+    check_number(args.silent_divergence, "--silent-divergence", low=0.0, low_open=True, optional=True)
+    assoc = gt_association_of(args)
     if args.save:
         Path(args.save).mkdir(parents=True, exist_ok=True)  # an unusable folder fails before the run
     if args.video:
@@ -90,7 +98,11 @@ def run(args: argparse.Namespace) -> int:
     if args.video:
         env_kwargs["render_mode"] = "rgb_array"
     spec = None if args.perturb is None else spec_argument(args.perturb)
-    estimator = make_estimator(args.estimator, **parse_key_values(args.config, field="--config"))
+    config = parse_key_values(args.config, field="--config")
+    from vio_gym.trust import check_trusted
+
+    check_trusted(args.estimator, config, allow_import=args.allow_import, field="--config")
+    estimator = make_estimator(args.estimator, **config)
     env = make_env(args.env, sequence_options=parse_key_values(args.option, field="--option"),
                    duration=args.duration, **env_kwargs)
     finish_video = None
@@ -109,7 +121,7 @@ def run(args: argparse.Namespace) -> int:
             from vio_gym.env.video import record_episode_video
 
             env, finish_video = record_episode_video(env, args.video)
-        result = run_episode(env, estimator, seed=args.seed)
+        result = run_episode(env, estimator, seed=args.seed, ground_truth=assoc)
     finally:
         env.close()
         if finish_video is not None:
@@ -142,6 +154,9 @@ def run(args: argparse.Namespace) -> int:
     print(f"ATE        {mm(m['ate_rmse'])}{pct(m['ate_pct_path'])} online, "
           f"{mm(m['final_ate_rmse'])}{pct(m['final_ate_pct_path'])} final ({m['final_source']})")
     print(f"path       {m['path_length']:.2f} m measured" if math.isfinite(m["path_length"]) else "path       n/a")
+    how = (f"interpolated at the estimate's stamps (gaps up to {m['gt_max_gap']:g} s)" if m["gt_interpolated"]
+           else f"nearest stamp within {m['gt_max_diff']:g} s")
+    print(f"truth      {how}")
     print(f"coverage   {m['coverage']:.3f}")
     print(f"penalised  {mm(m['penalised_rmse'])}")
     rt = m["realtime_factor"]
@@ -180,3 +195,35 @@ def perturbation_lines(env: Any) -> list[str]:
                                          for k, v in e.items() if k != "name")
         for i, e in enumerate(_spec_of(env))
     ]
+
+
+def add_gt_arguments(parser: argparse.ArgumentParser) -> None:
+    """``--gt-association``, ``--gt-max-gap``, ``--gt-max-diff`` (shared by run and search)."""
+    parser.add_argument("--gt-association", choices=("auto", "nearest", "interpolate"), default="auto",
+                        help="pairing of ground truth and estimate: auto (default) interpolates ground "
+                        "truth that has no sample at every frame (CERBERUS: LiDAR times), nearest "
+                        "pairs by stamp within --gt-max-diff, interpolate always interpolates")
+    parser.add_argument("--gt-max-gap", type=float, default=None, metavar="S",
+                        help="interpolation never bridges ground-truth gaps longer than this (default 1 s)")
+    parser.add_argument("--gt-max-diff", type=float, default=None, metavar="S",
+                        help="largest stamp difference of a nearest-stamp pair (default 0.01 s)")
+
+
+_GT_OPTIONS = {"mode": "--gt-association", "max_gap": "--gt-max-gap", "max_diff": "--gt-max-diff"}
+
+
+def gt_association_of(args: argparse.Namespace):
+    """The :class:`~vio_gym.metrics.GroundTruthAssociation` of the ``--gt-*`` options; a bad
+    value raises :class:`~vio_gym.errors.VioGymError` naming the option."""
+    from vio_gym.errors import VioGymError
+    from vio_gym.metrics import GroundTruthAssociation
+
+    fields = {"mode": args.gt_association}
+    for key in ("max_gap", "max_diff"):
+        if getattr(args, f"gt_{key}") is not None:
+            fields[key] = getattr(args, f"gt_{key}")
+    try:
+        return GroundTruthAssociation(**fields)
+    except VioGymError as exc:
+        key = (exc.field or "").rsplit(".", 1)[-1]
+        raise VioGymError(exc.message, field=_GT_OPTIONS.get(key, exc.field)) from None

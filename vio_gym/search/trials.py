@@ -30,6 +30,23 @@ SCALE_ARGUMENTS = {("FocalLengthError", "scale"), ("DistortionError", "scale"), 
                    ("Photometric", "gamma")}
 
 
+#: Error metrics (m, deg) of a run that a criterion may bound and a search may maximise.
+ERROR_METRICS = ("ate_rmse", "final_ate_rmse", "penalised_rmse", "ate_rot_rmse", "final_ate_rot_rmse")
+#: Of those, the position errors in metres (what ``max_rmse`` bounds).
+POSITION_METRICS = ("ate_rmse", "final_ate_rmse", "penalised_rmse")
+
+
+def check_metric(name: Any, field: str, allowed: tuple[str, ...] = ERROR_METRICS) -> str:
+    """``name`` if it is one of ``allowed``, else VioGymError naming ``field`` (and the closest)."""
+    if name not in allowed:
+        import difflib
+
+        close = difflib.get_close_matches(str(name), allowed, n=1, cutoff=0.5)
+        hint = f" (did you mean {close[0]!r}?)" if close else ""
+        raise VioGymError(f"unknown metric {name!r}{hint}; choose {', '.join(allowed)}", field=field)
+    return str(name)
+
+
 def identity_of(name: str, argument: str) -> float:
     """The value of ``name.argument`` that leaves the data and belief unchanged."""
     return 1.0 if (name, argument) in SCALE_ARGUMENTS else 0.0
@@ -58,6 +75,13 @@ class Criterion:
     min_coverage: float | None = 1.0
     metric: str = "ate_rmse"
     allow_failure: bool = False
+
+    def __post_init__(self) -> None:
+        from vio_gym.errors import check_number
+
+        check_metric(self.metric, "metric", POSITION_METRICS)
+        check_number(self.max_rmse, "max_rmse", optional=True)
+        check_number(self.min_coverage, "min_coverage", low=0.0, high=1.0, optional=True)
 
     def violations(self, trial: Trial) -> tuple[str, ...]:
         """What in ``trial`` breaks the criterion (empty: it tracks)."""
@@ -217,6 +241,8 @@ class Evaluator:
             needs a named estimator and environment.
         tags: extra tags of stored runs (``protocol`` defaults to ``"search"``).
         cache: a :class:`RunCache` to share, True (a private one, default) or False.
+        ground_truth: how scores pair the ground truth (a mode or
+            :class:`~vio_gym.metrics.GroundTruthAssociation` fields); None: ``auto``.
     """
 
     def __init__(
@@ -232,7 +258,11 @@ class Evaluator:
         store: Any = None,
         tags: Mapping[str, Any] | None = None,
         cache: RunCache | bool = True,
+        ground_truth: Any = None,
     ) -> None:
+        from vio_gym.metrics.association import GroundTruthAssociation
+
+        self.ground_truth = {} if ground_truth is None else GroundTruthAssociation.from_any(ground_truth).to_dict()
         self.estimator = estimator
         self.env = env
         self.estimator_config = dict(estimator_config or {})
@@ -261,11 +291,12 @@ class Evaluator:
             self._sequence, self._sequence_options = seq, opts
             self._failure_rule = {**rule, **self.failure_rule}
             self._key: tuple = ("spec", estimator, canonical([self.estimator_config]), seq, canonical([opts]),
-                                canonical([self._failure_rule]))
+                                canonical([self._failure_rule]), canonical([self.ground_truth]))
         else:
             # objects are keyed by identity (the cache keeps them alive)
             self._key = ("objects", id(estimator), id(env), canonical([self.estimator_config]),
-                         canonical([self.sequence_options]), canonical([self.failure_rule]))
+                         canonical([self.sequence_options]), canonical([self.failure_rule]),
+                         canonical([self.ground_truth]))
             if self.cache is not None:
                 self.cache.keep(estimator, env)
 
@@ -325,6 +356,7 @@ class Evaluator:
             sequence=self._sequence, sequence_options=self._sequence_options, estimator=self.estimator,
             estimator_config=self.estimator_config, perturbations=tuple(dict(p) for p in perturbations),
             seed=seed, failure_rule=self._failure_rule, tags={**self.tags, **tags},
+            ground_truth=self.ground_truth,
         )
 
     def _run_spec(self, stack: tuple[dict, ...], seed: int, tags: Mapping[str, Any]) -> Trial:
@@ -355,7 +387,7 @@ class Evaluator:
         estimator = _make_estimator(self.estimator, self.estimator_config)
         try:
             wrapped = perturb(env, list(stack)) if stack else env
-            result = run_episode(wrapped, estimator, seed=seed)
+            result = run_episode(wrapped, estimator, seed=seed, ground_truth=self.ground_truth or None)
         finally:
             if made_env:
                 env.close()
