@@ -140,7 +140,7 @@ def test_cli_bad_perturbation_or_video_is_one_line_and_exit_2(tmp_path, capsys, 
 
 def test_cli_run_msckf_prints_the_perturbed_result(tmp_path, capsys):
     spec = tmp_path / "spec.yaml"
-    spec.write_text("perturbations:\n  - {name: Occlusion, rate: 30 %, dynamics: 5}\n")
+    spec.write_text("perturbations:\n  - {name: Occlusion, rate: 30 %, dynamics: 5, style: textured, depth: 2}\n")
     assert main(["run", "msckf", "synthetic/tunnel", "--duration", "5", "--perturb", str(spec),
                  "--save", str(tmp_path / "out")]) == 0
     text = capsys.readouterr().out

@@ -26,30 +26,9 @@ def tunnel(**kwargs) -> Occlusion:
 
 def occluded(env: Occlusion, k: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Camera 0 at frame ``k``: (occluded image, occluder mask, clean image)."""
-    seq = env.unwrapped.sequence
-    cam0, cam1 = seq.images(k)
-    hits, values = env.layers_at(k, {"cam0": cam0, "cam1": cam1})[0]
-    img = np.array(cam0)
-    img.ravel()[hits.index] = values
-    mask = np.zeros(img.size, bool)
-    mask[hits.index] = True
-    return img, mask.reshape(img.shape), np.asarray(cam0)
-
-
-def cutout(env: Occlusion, k: int) -> tuple[np.ndarray, np.ndarray]:
-    """The cut-out style at frame ``k``: (image, mask)."""
-    seq = env.unwrapped.sequence
-    clean = np.asarray(seq.images(k)[0])
-    _, sway = env.state(k)
-    img = env._paste(clean, env._texture[:, (-env.state(k)[0]) % env._period:][:, :env.shape.mask.shape[1]],
-                     env.shape.x0 + sway, env.shape.y0)
-    mask = np.zeros_like(clean, bool)
-    h, w = env.shape.mask.shape
-    x0, y0 = env.shape.x0 + sway, env.shape.y0
-    ys, xs = np.nonzero(env.shape.mask)
-    ok = (ys + y0 >= 0) & (ys + y0 < clean.shape[0]) & (xs + x0 >= 0) & (xs + x0 < clean.shape[1])
-    mask[ys[ok] + y0, xs[ok] + x0] = True
-    return img, mask
+    cam0, cam1 = env.unwrapped.sequence.images(k)
+    out = env.draw(k, {"cam0": np.asarray(cam0), "cam1": np.asarray(cam1)})
+    return out["cam0"], env.occluder_mask(0), np.asarray(cam0)
 
 
 def test_the_detector_is_orb_slam3s_as_vio_gym_configures_it():
@@ -91,7 +70,7 @@ def test_the_cut_out_takes_more_than_its_share_of_corners(rate):
     actor.reset(seed=0)
     cut, ren = [], []
     for k in FRAMES[:2]:
-        img, mask = cutout(env, k)
+        img, mask, _ = occluded(env, k)
         cut.append(corner_share(img, mask)[0] / mask.mean())
         img, mask, _ = occluded(actor, k)
         ren.append(corner_share(img, mask)[0] / mask.mean())

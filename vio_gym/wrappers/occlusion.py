@@ -262,9 +262,11 @@ class Occlusion(PerturbationWrapper):
         self.coverage_reference: float | None = None
         #: per camera, (ActorHits, uint8 values) of the observation last returned
         self.layers: list | None = None
+        self._drawn_at: int | None = None
 
     # -- episode setup --------------------------------------------------------------
     def _start(self, obs, info) -> None:
+        self._drawn_at = None
         if self.rate == 0.0:
             return
         seq = self.env.unwrapped.sequence
@@ -398,19 +400,31 @@ class Occlusion(PerturbationWrapper):
 
     # -- rendering ------------------------------------------------------------------
     def _observe(self, obs):
+        return self.draw(self.frame_index, obs)
+
+    def draw(self, frame: int, obs: dict[str, Any]) -> dict[str, Any]:
+        """``obs`` (the images of camera frame ``frame``) with the occluder of that frame
+        drawn in both cameras; :meth:`occluder_mask` then tells where. Source arrays are
+        never written; at rate 0 ``obs`` is returned as it is."""
         if self.rate == 0.0:
             return obs
+        self._drawn_at = frame
         if self.drawn not in CUTOUT_STYLES:
-            return self._observe_actor(obs)
+            self.layers = self.layers_at(frame, obs)
+            out = dict(obs)
+            for cam, (hits, values) in zip(("cam0", "cam1"), self.layers):
+                img = obs[cam].copy()
+                img.ravel()[hits.index] = values
+                out[cam] = img
+            return out
         if self.shape.area == 0:
             return obs
-        k = self.frame_index
-        content, sway = self.state(k)
+        content, sway = self.state(frame)
         bh, bw = self.shape.mask.shape
         if self.drawn == "black":
             patch = None
         elif self.drawn == "noise":
-            m = self.updates(k)
+            m = self.updates(frame)
             # a fresh window of the noise bank at every update, reproducible per update
             start = int(np.random.default_rng([self.episode_seed, self._salt, m]).integers(0, self._period))
             patch = self._texture[:, start:start + bw]
@@ -420,16 +434,6 @@ class Occlusion(PerturbationWrapper):
         out = dict(obs)
         for cam, (x0, y0) in zip(("cam0", "cam1"), self._corners(sway)):
             out[cam] = self._paste(obs[cam], patch, x0, y0)
-        return out
-
-    def _observe_actor(self, obs):
-        k = self.frame_index
-        self.layers = self.layers_at(k, obs)
-        out = dict(obs)
-        for cam, (hits, values) in zip(("cam0", "cam1"), self.layers):
-            img = obs[cam].copy()
-            img.ravel()[hits.index] = values
-            out[cam] = img
         return out
 
     def layers_at(self, k: int, obs: dict[str, Any] | None = None) -> list:
@@ -459,12 +463,23 @@ class Occlusion(PerturbationWrapper):
 
     def occluder_mask(self, camera: int = 0) -> np.ndarray:
         """(H, W) bool: where the occluder was drawn in camera ``camera`` in the observation
-        last returned (actor styles)."""
-        hits, _ = self.layers[camera]
-        img = self.env.unwrapped.sequence.calibration.cameras[camera]
-        mask = np.zeros(img.height * img.width, bool)
-        mask[hits.index] = True
-        return mask.reshape(img.height, img.width)
+        last returned (or last :meth:`draw` n)."""
+        cam = self.true_calibration.cameras[camera]
+        mask = np.zeros(cam.height * cam.width, bool)
+        if self.rate == 0.0 or getattr(self, "_drawn_at", None) is None:
+            return mask.reshape(cam.height, cam.width)
+        if self.drawn not in CUTOUT_STYLES:
+            mask[self.layers[camera][0].index] = True
+            return mask.reshape(cam.height, cam.width)
+        mask = mask.reshape(cam.height, cam.width)
+        if self.shape.area == 0:
+            return mask
+        x0, y0 = self._corners(self.state(self._drawn_at)[1])[camera]
+        ys, xs = np.nonzero(self.shape.mask)
+        ys, xs = ys + y0, xs + x0
+        ok = (ys >= 0) & (ys < cam.height) & (xs >= 0) & (xs < cam.width)
+        mask[ys[ok], xs[ok]] = True
+        return mask
 
     def occluder_depth(self, camera: int = 0) -> np.ndarray:
         """(H, W) float32 z-depth (m, along the optical axis) of the occluder where drawn in
