@@ -1,0 +1,412 @@
+"""The occluder: how it compares with the scene, what it costs, and the paper's occlusion
+grid measured with real systems beside the paper's envelopes.
+
+Three parts, each writing its own section of ``bench/RESULTS.md``:
+
+``realism``  (section ``occlusion-realism``)
+    On the synthetic tunnel (20 s, seed 0) at p in {3.35, 10, 30, 60, 90} %, for the cut-out
+    (``textured``, the paper's masks), the ``rendered`` actor and the frame-``matched`` one:
+    the share of FAST corners (ORB-SLAM3's detection stage, vio_gym's thresholds 12 / 5)
+    on the occluder over its area share p, averaged over frames 0, 40, 80, 120; the
+    occluder's mean grey level and relative contrast (std / mean) over those of the scene
+    at its depth (+-20 %) in the clean frame, and its saturated share. On the real EuRoC
+    frames (``../shared/data``, when present) the matched style at 10 / 30 / 60 %. CPU per
+    stereo frame of drawing the occluder, against stepping the unwrapped environment
+    (the baseline, measured in the same run).
+``mechanism``  (section ``occlusion-mechanism``)
+    For each estimator and a few cells, one run with per-frame instrumentation: where the
+    features go. FAST corners on the occluder (share of all); the shared stereo front end
+    (``adapters/frontend``, what ``msckf`` and ``sliding_window`` track): share of its tracks
+    on the occluder; ``msckf``'s chi-square outlier ratio (features rejected / used +
+    rejected); ``sliding_window``'s inlier landmarks per frame; ORB-SLAM3's tracked inlier
+    map points per frame and their share on the occluder (when its adapter reports them).
+``grid RESULTS``  (section ``occlusion-grid``)
+    The sweep of ``scenarios/occlusion_tunnel.yaml`` (``vio-gym sweep ... --out RESULTS``),
+    read from its result store: per estimator, final ATE and penalised RMSE per cell, the
+    envelopes (largest error, first failing rate per d), beside the paper's reported ones.
+
+    python bench/bench_occlusion.py realism
+    python bench/bench_occlusion.py mechanism [--estimators orbslam3 msckf sliding_window openvins]
+    python bench/bench_occlusion.py grid results/occlusion_tunnel
+
+CPU time of this process (``time.process_time``); the machine is shared, so wall time
+measures the queue.
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+import os
+import time
+from pathlib import Path
+
+import numpy as np
+from sections import ROOT, write_section
+
+CLOCK = time.process_time
+RATES = (0.0335, 0.1, 0.3, 0.6, 0.9)
+FRAMES = (0, 40, 80, 120)
+SHARED = ROOT.parent / "shared" / "data"
+#: The paper's reported envelopes (Sec. V-C, Fig. "occlusion x dynamics", CERBERUS).
+PAPER = {
+    "openvins": "diverges from 30 % occlusion: ATE RMSE peaks at 5.54 m",
+    "orbslam3": "0.04-0.15 m even at 90 % occlusion and d = 20",
+    "airslam": "stable at 30 %; 2.80 m at >= 80 % and d = 20",
+}
+
+
+def tunnel_env(**occlusion):
+    from vio_gym.env import VioEnv
+    from vio_gym.wrappers import Occlusion
+
+    return Occlusion(VioEnv("synthetic/tunnel", sequence_options={"duration": 20.0}), **occlusion)
+
+
+def frame_of(env, k: int) -> tuple[dict, dict]:
+    """(clean images, occluded images) of frame ``k``; the mask is ``env.occluder_mask``."""
+    cam0, cam1 = env.unwrapped.sequence.images(k)
+    clean = {"cam0": np.asarray(cam0), "cam1": np.asarray(cam1)}
+    return clean, env.draw(k, clean)
+
+
+def _fmt(x: float, nd: int = 2) -> str:
+    return "n/a" if x is None or not math.isfinite(x) else f"{x:.{nd}f}"
+
+
+# -- realism ----------------------------------------------------------------------------------
+def realism_row(style: str, rate: float) -> dict:
+    from vio_gym.wrappers.occluder_actor import camera_view
+    from vio_gym.wrappers.realism import ORB_SLAM3_FAST, appearance, corner_share
+
+    env = tunnel_env(rate=rate, dynamics=1.0, style=style)
+    t0 = CLOCK()
+    env.reset(seed=0)
+    setup = CLOCK() - t0
+    seq = env.unwrapped.sequence
+    shares, bright, contrast, sat, covered, cost = [], [], [], [], [], []
+    for k in FRAMES:
+        clean, out = frame_of(env, k)
+        t0 = CLOCK()
+        env.draw(k, clean)
+        cost.append(CLOCK() - t0)
+        mask = env.occluder_mask(0)
+        share, _ = corner_share(out["cam0"], mask, **ORB_SLAM3_FAST)
+        shares.append(share / mask.mean())
+        covered.append(mask.mean())
+        occ = appearance(out["cam0"], mask)
+        sat.append(occ.saturated)
+        if style != "textured":
+            hits = env.layers[0][0]
+            z = float(np.median(hits.t * camera_view(seq.calibration.cameras[0]).rays.reshape(3, -1)[2, hits.index]))
+        else:
+            z = env.depth
+        band = (np.abs(seq.depth(k, 0) - z) < 0.2 * z) & ~mask
+        if band.mean() > 0.01:
+            scene = appearance(clean["cam0"], band)
+            bright.append(occ.mean / scene.mean)
+            contrast.append((occ.std / occ.mean) / (scene.std / scene.mean))
+    return {
+        "style": style, "rate": rate, "share_over_p": float(np.mean(shares)),
+        "share_range": (float(np.min(shares)), float(np.max(shares))), "covered": float(np.mean(covered)),
+        "brightness": float(np.mean(bright)) if bright else math.nan,
+        "contrast": float(np.mean(contrast)) if contrast else math.nan,
+        "saturated": float(np.mean(sat)), "distance": env.distance if style != "textured" else env.depth,
+        "draw_ms": 1000.0 * float(np.median(cost)), "setup_s": setup,
+    }
+
+
+def baseline_step_ms(steps: int = 60) -> float:
+    """CPU per step of the unwrapped environment answered with true poses (frames cached)."""
+    from vio_gym.env import VioEnv
+    from vio_gym.wrappers.testing import truth_action
+
+    env = VioEnv("synthetic/tunnel", sequence_options={"duration": 20.0})
+    actions = [truth_action(env, t) for t in env.frame_times[:steps]]
+    env.reset(seed=0)
+    for a in actions[:-1]:  # warm the frame cache
+        env.step(a)
+    best = math.inf
+    for _ in range(3):
+        env.reset(seed=0)
+        t0 = CLOCK()
+        for a in actions[:-1]:
+            env.step(a)
+        best = min(best, (CLOCK() - t0) / (len(actions) - 1))
+    return 1000.0 * best
+
+
+def euroc_rows() -> list[dict]:
+    from vio_gym.env import VioEnv
+    from vio_gym.wrappers import Occlusion
+    from vio_gym.wrappers.occluder_actor import local_contrast
+    from vio_gym.wrappers.realism import appearance, corner_share
+
+    root = SHARED / "euroc_v1_01_micro"
+    if not root.is_dir():
+        return []
+    rows = []
+    for rate in (0.1, 0.3, 0.6):
+        env = Occlusion(VioEnv(f"euroc:{root}"), rate=rate, dynamics=1.0)
+        env.reset(seed=0)
+        seq = env.unwrapped.sequence
+        shares, dm, dc = [], [], []
+        for k in (0, 30, 60, 90):
+            cam0, cam1 = seq.images(k)
+            clean = {"cam0": np.asarray(cam0), "cam1": np.asarray(cam1)}
+            out = env.draw(k, clean)
+            mask = env.occluder_mask(0)
+            shares.append(corner_share(out["cam0"], mask)[0] / mask.mean())
+            dm.append(appearance(out["cam0"], mask).mean - appearance(clean["cam0"], mask).mean)
+            dc.append(local_contrast(out["cam0"], mask) / local_contrast(clean["cam0"], mask))
+        rows.append({"rate": rate, "share_over_p": float(np.mean(shares)), "mean_diff": float(np.mean(dm)),
+                     "contrast_ratio": float(np.mean(dc)), "distance": env.distance, "drawn": env.drawn})
+    return rows
+
+
+def realism(args) -> str:
+    base = baseline_step_ms()
+    rows = [realism_row(style, rate) for style in ("textured", "rendered", "matched") for rate in RATES]
+    eu = euroc_rows()
+    load = os.getloadavg()
+    lines = [
+        "## Occluder realism (`bench/bench_occlusion.py realism`)", "",
+        "Synthetic tunnel, 20 s, seed 0, d = 1; frames 0, 40, 80, 120. *Corner share* = share of",
+        "the FAST corners of ORB-SLAM3's detection stage (pyramid of 8 levels x 1.2, cells of 30 px,",
+        "thresholds 12 / 5 as vio_gym configures it; before its quadtree keeps a subset) that lie on",
+        "the occluder, over its area share p: 1 is as feature-rich as the scene it hides. *Brightness*",
+        "and *relative contrast* (std / mean) are the occluder's over those of the scene at its depth",
+        "(+-20 %) in the clean frame (walls and floor at the image's edges; n/a where the scene has",
+        "no surface at that depth). *Draw* = CPU to draw the occluder into one stereo pair (median).",
+        "",
+        "| style | p | covered | distance | corner share / p (range) | brightness | rel. contrast | saturated | draw |",
+        "|---|---:|---:|---:|---:|---:|---:|---:|---:|",
+    ]
+    for r in rows:
+        lines.append(
+            f"| {r['style']} | {100 * r['rate']:g} % | {100 * r['covered']:.1f} % | {r['distance']:.2f} m | "
+            f"**{r['share_over_p']:.2f}** ({r['share_range'][0]:.2f}-{r['share_range'][1]:.2f}) | "
+            f"{_fmt(r['brightness'])} | {_fmt(r['contrast'])} | {100 * r['saturated']:.1f} % | "
+            f"{r['draw_ms']:.1f} ms |")
+    lines += ["", f"Baseline, measured in the same run: one step of the unwrapped environment (frames "
+              f"cached, true poses as answers) {base:.2f} ms of CPU; drawing the rendered occluder costs "
+              + ", ".join(f"{r['draw_ms'] / base:.0f}x" for r in rows if r["style"] == "rendered")
+              + f" that at p = {', '.join(f'{100 * x:g}' for x in RATES)} %. Load average at the end "
+              f"{load[0]:.1f} / {load[1]:.1f} / {load[2]:.1f} on {os.cpu_count()} cores.", ""]
+    cut = {r["rate"]: r["share_over_p"] for r in rows if r["style"] == "textured"}
+    ren = {r["rate"]: r["share_over_p"] for r in rows if r["style"] == "rendered"}
+    lines += [
+        f"The cut-out takes {cut[0.1]:.1f}x / {cut[0.3]:.1f}x / {cut[0.6]:.1f}x its area share of the corners at "
+        f"10 / 30 / 60 % (bright random blocks at 2 m in a dim drift); the rendered actor "
+        f"{ren[0.1]:.2f}x / {ren[0.3]:.2f}x / {ren[0.6]:.2f}x. The rendered actor is brighter than the walls "
+        "and floor at its depth because it faces the headlamp on its beam axis while they are seen "
+        "40-50 deg off-axis at grazing incidence and vignetted (same lamp, fall-off and sensor); its "
+        "relative contrast is the scene's within the factor shown. Its materials are drawn with the "
+        "rock's albedo statistics. At 90 % the loader's back is 0.3 m from the lens, in the lamp's hot "
+        "spot, and saturates.", ""]
+    if eu:
+        lines += ["Matched style on the real EuRoC frames (`../shared/data/euroc_v1_01_micro`, frames 0, 30, 60, "
+                  "90):", "",
+                  "| p | distance | corner share / p | mean - covered mean | fine contrast / covered |",
+                  "|---:|---:|---:|---:|---:|"]
+        for r in eu:
+            lines.append(f"| {100 * r['rate']:g} % | {r['distance']:.2f} m | **{r['share_over_p']:.2f}** | "
+                         f"{r['mean_diff']:+.2f} | {r['contrast_ratio']:.3f} |")
+        lines += ["", "At 10 % the person covers V1_01's nearly textureless white wall and window: its outline "
+                  "and limbs carry most of its corners.", ""]
+    return "\n".join(lines)
+
+
+# -- mechanism ----------------------------------------------------------------------------
+def mechanism_run(estimator: str, rate: float, dynamics: float, config: dict) -> dict:
+    """One instrumented episode: per frame, where the features go."""
+    from vio_gym_adapters.frontend import StereoTracker, TrackerConfig
+
+    from vio_gym.env import VioEnv
+    from vio_gym.estimator import diagnostics_of
+    from vio_gym.estimators import make_estimator
+    from vio_gym.wrappers import Occlusion
+    from vio_gym.wrappers.realism import corner_share
+
+    base = VioEnv("synthetic/tunnel", sequence_options={"duration": 20.0})
+    env = Occlusion(base, rate=rate, dynamics=dynamics, style="rendered") if rate > 0 else base
+    est = make_estimator(estimator, **config)
+    obs, info = env.reset(seed=0)
+    est.reset(info["calibration"], seed=0)
+    tracker = StereoTracker(info["calibration"], TrackerConfig())
+    cal = info["calibration"]
+    stats = {"fast": [], "tracks": [], "used": 0.0, "rejected": 0.0, "landmarks": [], "orb_points": [],
+             "orb_share": []}
+    t0 = CLOCK()
+    while True:
+        est_out = est.step(obs)
+        mask = env.occluder_mask(0) if rate > 0 else np.zeros(obs["cam0"].shape, bool)
+        k = env.unwrapped.frame_index
+        if k % 5 == 0 and rate > 0:
+            stats["fast"].append(corner_share(obs["cam0"], mask)[0])
+        feats = tracker.track(float(obs["t"]), obs["cam0"], obs["cam1"])
+        if len(feats) and rate > 0:
+            uv = np.rint(feats.uv0).astype(int)
+            h, w = mask.shape
+            ok = (uv[:, 0] >= 0) & (uv[:, 0] < w) & (uv[:, 1] >= 0) & (uv[:, 1] < h)
+            stats["tracks"].append(float(mask[uv[ok, 1], uv[ok, 0]].mean()) if ok.any() else 0.0)
+        diag = diagnostics_of(est) or {}
+        for key, name in (("features_used", "used"), ("features_rejected", "rejected")):
+            v = diag.get(key)
+            if v is not None and math.isfinite(v):
+                stats[name] += float(v)
+        if diag.get("tracked_landmarks") is not None:
+            stats["landmarks"].append(float(diag["tracked_landmarks"]))
+        points = getattr(est, "tracked_map_points", None)
+        if callable(points):
+            P_W, T_C_W = points()
+            if P_W is not None and len(P_W) and T_C_W is not None:
+                stats["orb_points"].append(len(P_W))
+                if rate > 0:
+                    P_C = P_W @ T_C_W[:3, :3].T + T_C_W[:3, 3]
+                    uv, valid = cal.cameras[0].project(P_C)
+                    uv = np.rint(uv[valid]).astype(int)
+                    stats["orb_share"].append(float(mask[uv[:, 1], uv[:, 0]].mean()) if len(uv) else 0.0)
+        obs, _, term, trunc, info = env.step(est_out.to_action())
+        if term or trunc:
+            break
+    cpu = CLOCK() - t0
+    est.close()
+    env.close()
+    out = {"estimator": estimator, "rate": rate, "dynamics": dynamics, "cpu_s": cpu,
+           "fast_share": float(np.mean(stats["fast"])) if stats["fast"] else 0.0,
+           "track_share": float(np.mean(stats["tracks"])) if stats["tracks"] else 0.0}
+    if stats["used"] + stats["rejected"] > 0:
+        out["outlier_ratio"] = stats["rejected"] / (stats["used"] + stats["rejected"])
+    if stats["landmarks"]:
+        out["landmarks"] = float(np.mean(stats["landmarks"]))
+    if stats["orb_points"]:
+        out["orb_points"] = float(np.mean(stats["orb_points"]))
+        out["orb_share"] = float(np.mean(stats["orb_share"])) if stats["orb_share"] else 0.0
+    return out
+
+
+def mechanism(args) -> str:
+    cells = [tuple(float(x) for x in c.split(":")) for c in args.cells]
+    rows = []
+    for name in args.estimators:
+        config = {}
+        if name == "orbslam3":
+            from vio_gym.vocabulary import resolve_vocabulary
+
+            config = {"vocabulary": str(resolve_vocabulary(None))}
+        for rate, d in [(0.0, 1.0), *[(r / 100.0, d) for r, d in cells]]:
+            rows.append(mechanism_run(name, rate, d, config))
+            print(rows[-1], flush=True)
+    load = os.getloadavg()
+    lines = ["## Where the features go under occlusion (`bench/bench_occlusion.py mechanism`)", "",
+             "One instrumented run per estimator and cell (synthetic tunnel, 20 s, seed 0, rendered occluder). "
+             "*FAST on occ.*: share of the detected corners (ORB-SLAM3's detection stage) on the occluder, every "
+             "5th frame; *front-end tracks on occ.*: share of the tracks of the shared stereo front end "
+             "(`adapters/frontend`, KLT + RANSAC: what `msckf` and `sliding_window` consume) on the occluder; "
+             "*outlier ratio*: `msckf`'s features rejected by its chi-square gate over features offered to "
+             "updates; *inlier landmarks*: `sliding_window`'s landmarks passing its gate per frame; "
+             "*map points (on occ.)*: ORB-SLAM3's tracked inlier map points per frame and the share of them "
+             "that project onto the occluder.", "",
+             "| estimator | p, d | FAST on occ. | front-end tracks on occ. | outlier ratio | inlier landmarks | map points (on occ.) |",
+             "|---|---|---:|---:|---:|---:|---:|"]
+    for r in rows:
+        cell = "nominal" if r["rate"] == 0 else f"{100 * r['rate']:g} %, {r['dynamics']:g}"
+        occ = "—" if r["rate"] == 0 else f"{100 * r['fast_share']:.1f} %"
+        trk = "—" if r["rate"] == 0 else f"{100 * r['track_share']:.1f} %"
+        orb = "—"
+        if "orb_points" in r:
+            orb = f"{r['orb_points']:.0f}" + ("" if r["rate"] == 0 else f" ({100 * r['orb_share']:.1f} %)")
+        lines.append(f"| {r['estimator']} | {cell} | {occ} | {trk} | "
+                     f"{_fmt(100 * r['outlier_ratio'], 1) + ' %' if 'outlier_ratio' in r else '—'} | "
+                     f"{_fmt(r['landmarks'], 0) if 'landmarks' in r else '—'} | {orb} |")
+    lines += ["", f"Load average at the end {load[0]:.1f} / {load[1]:.1f} / {load[2]:.1f} on {os.cpu_count()} cores.", ""]
+    return "\n".join(lines)
+
+
+# -- grid ---------------------------------------------------------------------------------
+def grid(args) -> str:
+    from vio_gym.sweep.store import ResultStore
+
+    store = ResultStore(Path(args.results))
+    rows = store.rows()
+    cells = [r for r in rows if r.get("protocol") == "occlusion" and isinstance(r.get("axes"), dict)]
+    base = {r["estimator"]: r for r in rows if r.get("protocol") in ("baseline", None) and not r.get("axes")}
+    estimators = [e for e in args.estimators if any(r["estimator"] == e for r in cells)]
+    rates = sorted({r["axes"]["rate"] for r in cells})
+    dyn = sorted({r["axes"]["dynamics"] for r in cells})
+    errors = sum(r["status"] == "error" for r in cells)
+    lines = ["## Occlusion x dynamics with real systems (`bench/bench_occlusion.py grid`)", "",
+             f"`vio-gym sweep scenarios/occlusion_tunnel.yaml --out {args.results}`: the rendered occluder "
+             "(a walking person below 25 %, a loader from 25 %; `vio_gym/wrappers/occlusion.py`) on 20 s "
+             "of the synthetic tunnel, seed 0, one run per cell. Cells: *final ATE* (m, SE(3)-aligned, "
+             "the estimator's final trajectory: ORB-SLAM3's saved one, the filters' own poses) / "
+             "*penalised RMSE* (m, online poses with the 0.025 m/s drift penalty after a failure, over the "
+             "whole mission); **F** = failed by the rule (lost > 1 s, never initialised within 10 s, "
+             f"diverged), *err* = harness error ({errors} in this store).", ""]
+    for est in estimators:
+        b = base.get(est)
+        lines.append(f"### {est}" + (f" (unoccluded: final ATE {_fmt(b.get('final_ate_rmse'), 3)} m, "
+                                     f"penalised {_fmt(b.get('penalised_rmse'), 3)} m)" if b else ""))
+        lines += ["", "| p \\ d | " + " | ".join(f"{d:g}" for d in dyn) + " |",
+                  "|---|" + "---:|" * len(dyn)]
+        worst, first_fail = 0.0, {}
+        for p in rates:
+            cols = []
+            for d in dyn:
+                r = next((r for r in cells if r["estimator"] == est and r["axes"] == {"rate": p, "dynamics": d}),
+                         None)
+                if r is None:
+                    cols.append("—")
+                    continue
+                if r["status"] == "error":
+                    cols.append("err")
+                    continue
+                fa, pen = r.get("final_ate_rmse"), r.get("penalised_rmse")
+                tag = " **F**" if r["status"] == "failed" else ""
+                cols.append(f"{_fmt(fa, 3)} / {_fmt(pen, 3)}{tag}")
+                if fa is not None and math.isfinite(fa):
+                    worst = max(worst, fa)
+                bad = r["status"] == "failed" or (pen is not None and math.isfinite(pen) and pen > 1.0)
+                if bad and d not in first_fail:
+                    first_fail[d] = p
+            lines.append(f"| {p:g} % | " + " | ".join(cols) + " |")
+        env = ", ".join(f"d = {d:g}: {first_fail[d]:g} %" for d in dyn if d in first_fail) or "none"
+        paper = PAPER.get(est, PAPER.get("openvins") if est in ("msckf", "sliding_window") else "")
+        lines += ["", f"Envelope: largest final ATE {worst:.3f} m; first rate with a failure or penalised RMSE "
+                  f"> 1 m, per d: {env}. The paper's (CERBERUS): "
+                  + (f"{paper}." if est in PAPER else f"filter-based OpenVINS {PAPER['openvins']}; "
+                     f"ORB-SLAM3 {PAPER['orbslam3']}."), ""]
+    load = os.getloadavg()
+    lines += [f"Table written from the store on a machine at load {load[0]:.1f} on {os.cpu_count()} cores "
+              "(the runs' own timing is in their records).", ""]
+    return "\n".join(lines)
+
+
+def main() -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    sub = ap.add_subparsers(dest="part", required=True)
+    sub.add_parser("realism")
+    m = sub.add_parser("mechanism")
+    m.add_argument("--estimators", nargs="+", default=["orbslam3", "msckf", "sliding_window"])
+    m.add_argument("--cells", nargs="+", default=["30:5", "60:5", "90:20"], help="p%%:d")
+    g = sub.add_parser("grid")
+    g.add_argument("results")
+    g.add_argument("--estimators", nargs="+", default=["orbslam3", "openvins", "msckf", "sliding_window"])
+    args = ap.parse_args()
+    if args.part == "realism":
+        write_section("occlusion-realism", realism(args), script=__file__, estimators=[])
+    elif args.part == "mechanism":
+        write_section("occlusion-mechanism", mechanism(args), script=__file__, estimators=args.estimators)
+    else:
+        from vio_gym.sweep.store import ResultStore
+
+        present = sorted({r["estimator"] for r in ResultStore(Path(args.results)).rows()})
+        write_section("occlusion-grid", grid(args), script=__file__,
+                      estimators=[e for e in args.estimators if e in present])
+    print((ROOT / "bench" / "RESULTS.md").relative_to(ROOT))
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
