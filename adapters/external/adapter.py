@@ -43,6 +43,7 @@ from vio_gym_adapters.external.spec import (
     load_spec,
     placeholders_used,
 )
+from vio_gym_adapters.native.process import log_tail
 
 from vio_gym.calibration import Calibration
 from vio_gym.errors import EstimatorError
@@ -76,14 +77,6 @@ def read_trajectory(path: str | PathLike[str], fmt: str) -> Trajectory:
     keep = np.r_[np.diff(t) > 0, True]  # repeated stamps: keep the last
     q = a[keep, 4:8]
     return Trajectory(t[keep], T_from_pq(a[keep, 1:4], q / np.linalg.norm(q, axis=1, keepdims=True)))
-
-
-def _tail(path: Path, n: int = 8) -> str:
-    try:
-        lines = [ln.rstrip() for ln in path.read_text(errors="replace").splitlines() if ln.strip()]
-    except OSError:
-        return ""
-    return " | ".join(lines[-n:])
 
 
 class ExternalProcess:
@@ -268,7 +261,7 @@ class ExternalProcess:
 
     @staticmethod
     def _log_note(log: Path) -> str:
-        tail = _tail(log)
+        tail = log_tail(log, 8)
         return f"; its output ended: {tail}" if tail else ""
 
     @property
@@ -381,7 +374,8 @@ def _shipped(cls_name: str, name: str, doc: str) -> type[ExternalProcess]:
         "__module__": __name__})
 
 
-OpenVins = _shipped("OpenVins", "openvins", "OpenVINS (ROS 1 serial node on an exported bag), spec specs/openvins.yaml.")
+OpenVinsRos = _shipped("OpenVinsRos", "openvins", "OpenVINS's ROS 1 serial node on an exported bag (estimator ``openvins_ros``), "
+                       "spec specs/openvins.yaml.")
 SchurVins = _shipped("SchurVins", "schurvins", "SchurVINS (ROS 1, bag played), spec specs/schurvins.yaml.")
 AirSlam = _shipped("AirSlam", "airslam", "AirSLAM (ROS 1 launch on an EuRoC folder), spec specs/airslam.yaml.")
 OrbSlam3Upstream = _shipped("OrbSlam3Upstream", "orbslam3_upstream",
