@@ -12,19 +12,22 @@
 #   python bench/bench_occlusion.py grid results/occlusion_tunnel   # the bench/RESULTS.md table
 #
 # 21 runs per estimator (20 cells + the unperturbed baseline). ORB-SLAM3 runs at 5-15
-# frames/s here and the occluder costs 20-250 ms of CPU per stereo frame (more at high
+# frames/s here and the occluder costs 20-300 ms of CPU per stereo frame (more at high
 # p), so the grid takes hours of CPU on this machine: interrupt it at any time, the same
-# command resumes where it stopped. Add `openvins` to the estimators once it is built
-# (`vio-gym build openvins --source ../shared/third_party/open_vins-6948812.tar.gz`).
+# command resumes where it stopped. `openvins` needs its build first
+# (`vio-gym build openvins --source ../shared/third_party/open_vins-6948812.tar.gz`);
+# without it, drop it from the list and the rest runs.
 name: occlusion_tunnel
 description: >
   Occlusion rate x dynamic factor (5 x 4) of the rendered person / machine occluder on 20 s
-  of the synthetic tunnel, for ORB-SLAM3, the MSCKF filter and the sliding-window optimiser.
+  of the synthetic tunnel, for ORB-SLAM3, OpenVINS, the MSCKF filter and the sliding-window
+  optimiser.
 sequences:
   - id: synthetic/tunnel
     options: {duration: 20.0}
 estimators:
   - orbslam3
+  - openvins
   - msckf
   - sliding_window
 seeds: [0]

@@ -144,6 +144,33 @@ def test_orbslam3_answers_through_vioenv_with_a_final_trajectory(small_vocabular
     assert est.workdir is None
 
 
+def test_tracked_map_points_are_its_inliers_in_front_of_the_camera(small_vocabulary):
+    # what the occlusion bench counts on the occluder: the frame's tracked map points,
+    # in ORB-SLAM3's world, with that frame's pose
+    from vio_gym_adapters.orbslam3 import OrbSlam3
+
+    from vio_gym.env import VioEnv
+    from vio_gym.wrappers.testing import truth_action
+
+    env = VioEnv("synthetic/tunnel", sequence_options=SMALL)
+    est = OrbSlam3(vocabulary=small_vocabulary)
+    obs, info = env.reset(seed=0)
+    est.reset(info["calibration"], 0)
+    seen = []
+    for _ in range(15):
+        est.step(obs)
+        P_W, T_C_W = est.tracked_map_points()
+        if T_C_W is not None and len(P_W):
+            P_C = P_W @ T_C_W[:3, :3].T + T_C_W[:3, 3]
+            _, inside = info["calibration"].cameras[0].project(P_C)
+            seen.append((len(P_W), inside.mean()))
+        obs, *_ = env.step(truth_action(env, float(obs["t"])))
+    est.close()
+    assert len(seen) > 5
+    assert np.median([n for n, _ in seen]) > 50
+    assert min(f for _, f in seen) > 0.95  # they project into the image that tracked them
+
+
 def test_orbslam3_passes_check_estimator(small_vocabulary):
     from vio_gym_adapters.orbslam3 import OrbSlam3
 

@@ -202,6 +202,7 @@ class OrbSlam3(WorkerEpisodes):
         left = np.ascontiguousarray(observation["cam0"], dtype=np.uint8)
         right = np.ascontiguousarray(observation["cam1"], dtype=np.uint8)
         state, pose_valid, pose_wc, _n, _imu_time, map_changed = self._proc.request("track", t, left, right, imu)
+        self._last_T_W_C = np.asarray(pose_wc, dtype=np.float64) if pose_valid and pose_wc is not None else None
         if map_changed:  # a loop closure, map merge or global BA since the last frame
             self.map_events.append(t_cam)
         name = STATE_NAMES.get(state, str(state))
@@ -222,6 +223,17 @@ class OrbSlam3(WorkerEpisodes):
         T_out = T_out.copy()
         T_out[:3, :3] = u @ vt
         return Estimate(T_out, Status.OK)
+
+    def tracked_map_points(self) -> tuple[np.ndarray | None, np.ndarray | None]:
+        """The map points ORB-SLAM3 tracked in the last frame -- its inliers, in its own
+        world frame (N, 3) -- and that frame's camera-0 pose ``T_C_W`` (None when it had
+        no pose), to see where its features are (e.g. on an occluder). One extra request
+        to the worker; not used by :meth:`step`."""
+        if self._proc is None:
+            raise EstimatorError("tracked_map_points() before reset()", field="reset")
+        points = self._proc.request("map_points")
+        T_W_C = getattr(self, "_last_T_W_C", None)
+        return points, (None if T_W_C is None else np.linalg.inv(T_W_C))
 
     def final_trajectory(self) -> Trajectory | None:
         """ORB-SLAM3's saved trajectory after shutdown (body poses), or None if it has none.

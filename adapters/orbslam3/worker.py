@@ -2,7 +2,8 @@
 
 Owns one ``pyorbslam3.Slam``. ORB-SLAM3 calls ``exit()`` on a bad settings file and may
 crash: that kills only the worker. Requests: ``("open", vocab, settings)``,
-``("track", t, left, right, imu)``, ``("finish", trajectory_path)``, ``("quit",)``.
+``("track", t, left, right, imu)``, ``("map_points",)``, ``("finish", trajectory_path)``,
+``("quit",)``.
 """
 
 from __future__ import annotations
@@ -29,6 +30,11 @@ class OrbSlam3Worker:
         pose = np.asarray(r.pose_wc, dtype=np.float64) if r.pose_valid else None
         return (int(r.state), bool(r.pose_valid), pose, int(r.num_tracked_points),
                 float(self.slam.time_from_imu_init()), bool(self.slam.map_changed()))
+
+    def map_points(self) -> np.ndarray:
+        """World positions (N, 3) of the map points the last frame tracked: its inliers
+        (ORB-SLAM3 clears the frame's outliers before it reports them)."""
+        return np.asarray(self.slam.tracked_map_points(), dtype=np.float64).reshape(-1, 3)
 
     def finish(self, path: str) -> str:
         self.slam.shutdown()
