@@ -218,7 +218,7 @@ def realism(args) -> str:
 
 
 # -- mechanism ----------------------------------------------------------------------------
-def mechanism_run(estimator: str, rate: float, dynamics: float, config: dict) -> dict:
+def mechanism_run(estimator: str, rate: float, dynamics: float, config: dict, duration: float = 20.0) -> dict:
     """One instrumented episode: per frame, where the features go."""
     from vio_gym_adapters.frontend import StereoTracker, TrackerConfig
 
@@ -228,7 +228,7 @@ def mechanism_run(estimator: str, rate: float, dynamics: float, config: dict) ->
     from vio_gym.wrappers import Occlusion
     from vio_gym.wrappers.realism import corner_share
 
-    base = VioEnv("synthetic/tunnel", sequence_options={"duration": 20.0})
+    base = VioEnv("synthetic/tunnel", sequence_options={"duration": duration})
     env = Occlusion(base, rate=rate, dynamics=dynamics, style="rendered") if rate > 0 else base
     est = make_estimator(estimator, **config)
     obs, info = env.reset(seed=0)
@@ -236,7 +236,7 @@ def mechanism_run(estimator: str, rate: float, dynamics: float, config: dict) ->
     tracker = StereoTracker(info["calibration"], TrackerConfig())
     cal = info["calibration"]
     stats = {"fast": [], "tracks": [], "used": 0.0, "rejected": 0.0, "landmarks": [], "orb_points": [],
-             "orb_share": []}
+             "orb_share": [], "ov_msckf": [], "ov_slam": []}
     t0 = CLOCK()
     while True:
         est_out = est.step(obs)
@@ -257,6 +257,9 @@ def mechanism_run(estimator: str, rate: float, dynamics: float, config: dict) ->
                 stats[name] += float(v)
         if diag.get("tracked_landmarks") is not None:
             stats["landmarks"].append(float(diag["tracked_landmarks"]))
+        for key, name in (("num_msckf", "ov_msckf"), ("num_slam", "ov_slam")):  # OpenVINS's state
+            if diag.get(key) is not None and est_out.status == 0:
+                stats[name].append(float(diag[key]))
         points = getattr(est, "tracked_map_points", None)
         if callable(points):
             P_W, T_C_W = points()
@@ -280,6 +283,8 @@ def mechanism_run(estimator: str, rate: float, dynamics: float, config: dict) ->
         out["outlier_ratio"] = stats["rejected"] / (stats["used"] + stats["rejected"])
     if stats["landmarks"]:
         out["landmarks"] = float(np.mean(stats["landmarks"]))
+    if stats["ov_msckf"]:
+        out["ov_features"] = float(np.mean(stats["ov_msckf"])) + float(np.mean(stats["ov_slam"]))
     if stats["orb_points"]:
         out["orb_points"] = float(np.mean(stats["orb_points"]))
         out["orb_share"] = float(np.mean(stats["orb_share"])) if stats["orb_share"] else 0.0
@@ -307,9 +312,11 @@ def mechanism(args) -> str:
              "*outlier ratio*: `msckf`'s features rejected by its chi-square gate over features offered to "
              "updates; *inlier landmarks*: `sliding_window`'s landmarks passing its gate per frame; "
              "*map points (on occ.)*: ORB-SLAM3's tracked inlier map points per frame and the share of them "
-             "that project onto the occluder.", "",
-             "| estimator | p, d | FAST on occ. | front-end tracks on occ. | outlier ratio | inlier landmarks | map points (on occ.) |",
-             "|---|---|---:|---:|---:|---:|---:|"]
+             "that project onto the occluder; *OpenVINS features*: MSCKF + SLAM features in its last update "
+             "per tracked frame.", "",
+             "| estimator | p, d | FAST on occ. | front-end tracks on occ. | outlier ratio | inlier landmarks | "
+             "map points (on occ.) | OpenVINS features |",
+             "|---|---|---:|---:|---:|---:|---:|---:|"]
     for r in rows:
         cell = "nominal" if r["rate"] == 0 else f"{100 * r['rate']:g} %, {r['dynamics']:g}"
         occ = "—" if r["rate"] == 0 else f"{100 * r['fast_share']:.1f} %"
@@ -319,7 +326,8 @@ def mechanism(args) -> str:
             orb = f"{r['orb_points']:.0f}" + ("" if r["rate"] == 0 else f" ({100 * r['orb_share']:.1f} %)")
         lines.append(f"| {r['estimator']} | {cell} | {occ} | {trk} | "
                      f"{_fmt(100 * r['outlier_ratio'], 1) + ' %' if 'outlier_ratio' in r else '—'} | "
-                     f"{_fmt(r['landmarks'], 0) if 'landmarks' in r else '—'} | {orb} |")
+                     f"{_fmt(r['landmarks'], 0) if 'landmarks' in r else '—'} | {orb} | "
+                     f"{_fmt(r['ov_features'], 0) if 'ov_features' in r else '—'} |")
     lines += ["", f"Load average at the end {load[0]:.1f} / {load[1]:.1f} / {load[2]:.1f} on {os.cpu_count()} cores.", ""]
     return "\n".join(lines)
 
@@ -388,7 +396,7 @@ def main() -> int:
     sub = ap.add_subparsers(dest="part", required=True)
     sub.add_parser("realism")
     m = sub.add_parser("mechanism")
-    m.add_argument("--estimators", nargs="+", default=["orbslam3", "msckf", "sliding_window"])
+    m.add_argument("--estimators", nargs="+", default=["orbslam3", "openvins", "msckf", "sliding_window"])
     m.add_argument("--cells", nargs="+", default=["30:5", "60:5", "90:20"], help="p%%:d")
     g = sub.add_parser("grid")
     g.add_argument("results")

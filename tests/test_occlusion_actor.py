@@ -334,3 +334,20 @@ def test_hivis_strips_are_lit_up_by_the_headlamp():
     assert strip.sum() > 100
     assert vals[strip].mean() > 250  # retro-reflective tape saturates under a coaxial lamp
     assert vals[strip].mean() > values["rendered"][1].mean() + 60
+
+
+def test_the_occlusion_tunnel_scenario_is_the_grid_of_the_issue():
+    from pathlib import Path
+
+    from vio_gym.sweep.scenario import load_scenario
+
+    root = Path(__file__).resolve().parents[1]
+    s = load_scenario(root / "scenarios" / "occlusion_tunnel.yaml", check_estimators=False)
+    runs = [sp for sp in s.expand() if sp.tags.get("protocol") == "occlusion"]
+    assert {sp.estimator for sp in runs} == {"orbslam3", "openvins", "msckf", "sliding_window"}
+    assert len(runs) == 4 * 5 * 4
+    assert sorted({sp.tags["axes"]["rate"] for sp in runs}) == [3.35, 10, 30, 60, 90]
+    assert sorted({sp.tags["axes"]["dynamics"] for sp in runs}) == [0.1, 1, 5, 20]
+    first = dict(runs[0].perturbations[0])
+    assert first == {"name": "Occlusion", "rate": 0.0335, "dynamics": 0.1, "style": "rendered"}
+    assert dict(runs[0].sequence_options) == {"duration": 20.0} and runs[0].seed == 0

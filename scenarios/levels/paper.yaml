@@ -76,6 +76,9 @@ tables:
     levels:
       scale: [0.5, 0.58, 0.66, 0.76, 0.87, 1.0, 1.15, 1.32, 1.51, 1.74, 2.0]
 
+  # style textured: the flat cut-out of the paper's centred masks (exact coverage). The
+  # rendered person / machine (style rendered, or auto) is in scenarios/occlusion_tunnel.yaml
+  # and docs/occlusion.md.
   occlusion:
     perturbation: Occlusion
     fixed: {style: textured}
