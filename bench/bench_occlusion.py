@@ -218,7 +218,8 @@ def realism(args) -> str:
 
 
 # -- mechanism ----------------------------------------------------------------------------
-def mechanism_run(estimator: str, rate: float, dynamics: float, config: dict, duration: float = 20.0) -> dict:
+def mechanism_run(estimator: str, rate: float, dynamics: float, config: dict, duration: float = 20.0,
+                  style: str = "rendered") -> dict:
     """One instrumented episode: per frame, where the features go."""
     from vio_gym_adapters.frontend import StereoTracker, TrackerConfig
 
@@ -229,7 +230,7 @@ def mechanism_run(estimator: str, rate: float, dynamics: float, config: dict, du
     from vio_gym.wrappers.realism import corner_share
 
     base = VioEnv("synthetic/tunnel", sequence_options={"duration": duration})
-    env = Occlusion(base, rate=rate, dynamics=dynamics, style="rendered") if rate > 0 else base
+    env = Occlusion(base, rate=rate, dynamics=dynamics, style=style) if rate > 0 else base
     est = make_estimator(estimator, **config)
     obs, info = env.reset(seed=0)
     est.reset(info["calibration"], seed=0)
@@ -276,7 +277,7 @@ def mechanism_run(estimator: str, rate: float, dynamics: float, config: dict, du
     cpu = CLOCK() - t0
     est.close()
     env.close()
-    out = {"estimator": estimator, "rate": rate, "dynamics": dynamics, "cpu_s": cpu,
+    out = {"estimator": estimator, "rate": rate, "dynamics": dynamics, "style": style, "cpu_s": cpu,
            "fast_share": float(np.mean(stats["fast"])) if stats["fast"] else 0.0,
            "track_share": float(np.mean(stats["tracks"])) if stats["tracks"] else 0.0}
     if stats["used"] + stats["rejected"] > 0:
@@ -292,7 +293,10 @@ def mechanism_run(estimator: str, rate: float, dynamics: float, config: dict, du
 
 
 def mechanism(args) -> str:
-    cells = [tuple(float(x) for x in c.split(":")) for c in args.cells]
+    cells = []
+    for c in args.cells:
+        parts = c.split(":")
+        cells.append((float(parts[0]) / 100.0, float(parts[1]), parts[2] if len(parts) > 2 else "rendered"))
     rows = []
     for name in args.estimators:
         config = {}
@@ -300,12 +304,13 @@ def mechanism(args) -> str:
             from vio_gym.vocabulary import resolve_vocabulary
 
             config = {"vocabulary": str(resolve_vocabulary(None))}
-        for rate, d in [(0.0, 1.0), *[(r / 100.0, d) for r, d in cells]]:
-            rows.append(mechanism_run(name, rate, d, config))
+        for rate, d, style in [(0.0, 1.0, "rendered"), *cells]:
+            rows.append(mechanism_run(name, rate, d, config, style=style))
             print(rows[-1], flush=True)
     load = os.getloadavg()
     lines = ["## Where the features go under occlusion (`bench/bench_occlusion.py mechanism`)", "",
-             "One instrumented run per estimator and cell (synthetic tunnel, 20 s, seed 0, rendered occluder). "
+             "One instrumented run per estimator and cell (synthetic tunnel, 20 s, seed 0, the rendered "
+             "occluder unless the cell names the cut-out). "
              "*FAST on occ.*: share of the detected corners (ORB-SLAM3's detection stage) on the occluder, every "
              "5th frame; *front-end tracks on occ.*: share of the tracks of the shared stereo front end "
              "(`adapters/frontend`, KLT + RANSAC: what `msckf` and `sliding_window` consume) on the occluder; "
@@ -319,6 +324,8 @@ def mechanism(args) -> str:
              "|---|---|---:|---:|---:|---:|---:|---:|"]
     for r in rows:
         cell = "nominal" if r["rate"] == 0 else f"{100 * r['rate']:g} %, {r['dynamics']:g}"
+        if r["rate"] and r["style"] != "rendered":
+            cell += f" ({r['style']} cut-out)"
         occ = "—" if r["rate"] == 0 else f"{100 * r['fast_share']:.1f} %"
         trk = "—" if r["rate"] == 0 else f"{100 * r['track_share']:.1f} %"
         orb = "—"
@@ -385,6 +392,28 @@ def grid(args) -> str:
                   f"> 1 m, per d: {env}. The paper's (CERBERUS): "
                   + (f"{paper}." if est in PAPER else f"filter-based OpenVINS {PAPER['openvins']}; "
                      f"ORB-SLAM3 {PAPER['orbslam3']}."), ""]
+    cut = [r for r in rows if r.get("protocol") == "cutout" and isinstance(r.get("axes"), dict)]
+    if cut:
+        lines += ["### The same cells with the cut-out (`style: textured`)", "",
+                  "Final ATE / penalised RMSE (m) with the rendered actor and with the paper-style cut-out "
+                  "(corner-rich blocks at 2 m, its content scrolling 4 px per update).", "",
+                  "| estimator | p, d | rendered | cut-out |", "|---|---|---:|---:|"]
+        for est in estimators:
+            for r in sorted((r for r in cut if r["estimator"] == est),
+                            key=lambda r: (r["axes"]["rate"], r["axes"]["dynamics"])):
+                a = r["axes"]
+                ren = next((x for x in cells if x["estimator"] == est and x["axes"] == a), None)
+
+                def cell(x):
+                    if x is None:
+                        return "—"
+                    if x["status"] == "error":
+                        return "err"
+                    tag = " **F**" if x["status"] == "failed" else ""
+                    return f"{_fmt(x.get('final_ate_rmse'), 3)} / {_fmt(x.get('penalised_rmse'), 3)}{tag}"
+
+                lines.append(f"| {est} | {a['rate']:g} %, {a['dynamics']:g} | {cell(ren)} | {cell(r)} |")
+        lines.append("")
     load = os.getloadavg()
     lines += [f"Table written from the store on a machine at load {load[0]:.1f} on {os.cpu_count()} cores "
               "(the runs' own timing is in their records).", ""]
@@ -397,7 +426,8 @@ def main() -> int:
     sub.add_parser("realism")
     m = sub.add_parser("mechanism")
     m.add_argument("--estimators", nargs="+", default=["orbslam3", "openvins", "msckf", "sliding_window"])
-    m.add_argument("--cells", nargs="+", default=["30:5", "60:5", "90:20"], help="p%%:d")
+    m.add_argument("--cells", nargs="+", default=["30:5", "60:5", "90:20", "30:5:textured"],
+                   help="p%%:d[:style] (style: rendered by default)")
     g = sub.add_parser("grid")
     g.add_argument("results")
     g.add_argument("--estimators", nargs="+", default=["orbslam3", "openvins", "msckf", "sliding_window"])

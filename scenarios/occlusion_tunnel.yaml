@@ -11,7 +11,8 @@
 #   vio-gym report results/occlusion_tunnel
 #   python bench/bench_occlusion.py grid results/occlusion_tunnel   # the bench/RESULTS.md table
 #
-# 21 runs per estimator (20 cells + the unperturbed baseline). ORB-SLAM3 runs at 5-15
+# 25 runs per estimator (20 cells, the unperturbed baseline, and four cells again with the
+# cut-out). ORB-SLAM3 runs at 5-15
 # frames/s here and the occluder costs 20-300 ms of CPU per stereo frame (more at high
 # p), so the grid takes hours of CPU on this machine: interrupt it at any time, the same
 # command resumes where it stopped. `openvins` needs its build first
@@ -44,3 +45,11 @@ protocols:
       rate: [3.35, 10, 30, 60, 90]
       dynamics: [0.1, 1, 5, 20]
     perturbation: {name: Occlusion, rate: "$rate/100", dynamics: $dynamics, style: rendered}
+  cutout:
+    # four of the cells again with the flat cut-out of the paper's masks (style textured:
+    # corner-rich blocks at 2 m), to see what the occluder itself does to the numbers
+    kind: grid
+    axes:
+      rate: [30, 90]
+      dynamics: [5, 20]
+    perturbation: {name: Occlusion, rate: "$rate/100", dynamics: $dynamics, style: textured}
