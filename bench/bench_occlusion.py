@@ -25,9 +25,15 @@ Three parts, each writing its own section of ``bench/RESULTS.md``:
     read from its result store: per estimator, final ATE and penalised RMSE per cell, the
     envelopes (largest error, first failing rate per d), beside the paper's reported ones.
 
+    python bench/bench_occlusion.py          # all three (make bench): realism, grid --run, mechanism
     python bench/bench_occlusion.py realism
     python bench/bench_occlusion.py mechanism [--estimators orbslam3 msckf sliding_window openvins]
-    python bench/bench_occlusion.py grid results/occlusion_tunnel
+    python bench/bench_occlusion.py grid [results/occlusion_tunnel] [--run] [--estimators ...]
+
+``grid --run`` runs (or resumes) the sweep itself, for the listed estimators that are
+available (``openvins`` once built: ``vio-gym build openvins --source ...``); adding or
+dropping a system is the ``--estimators`` list. Runs already in the store are not run
+again: after an estimator's ``version`` changes, delete its runs from the store first.
 
 CPU time of this process (``time.process_time``); the machine is shared, so wall time
 measures the queue.
@@ -359,8 +365,19 @@ def grid(args) -> str:
              "*penalised RMSE* (m, online poses with the 0.025 m/s drift penalty after a failure, over the "
              "whole mission); **F** = failed by the rule (lost > 1 s, never initialised within 10 s, "
              f"diverged), *err* = harness error ({errors} in this store).", ""]
+    absent = [e for e in args.estimators if e not in estimators]
+    why = dict(u.split(" ", 1) for u in getattr(args, "unavailable", []))
+    if absent:
+        lines += ["Not in this store: " + "; ".join(f"`{e}`" + (f" {why[e]}" if e in why else " (not run)")
+                                               for e in absent) + ".", ""]
+    if getattr(args, "note", None):
+        lines += [args.note, ""]
+    n_cells = len(rates) * len(dyn)
     for est in estimators:
         b = base.get(est)
+        done = sum(r["estimator"] == est for r in cells)
+        if done < n_cells:
+            lines += [f"`{est}`: {done} of {n_cells} cells measured (the sweep was stopped; it resumes).", ""]
         lines.append(f"### {est}" + (f" (unoccluded: final ATE {_fmt(b.get('final_ate_rmse'), 3)} m, "
                                      f"penalised {_fmt(b.get('penalised_rmse'), 3)} m)" if b else ""))
         lines += ["", "| p \\ d | " + " | ".join(f"{d:g}" for d in dyn) + " |",
@@ -420,28 +437,77 @@ def grid(args) -> str:
     return "\n".join(lines)
 
 
+SCENARIO = ROOT / "scenarios" / "occlusion_tunnel.yaml"
+SYSTEMS = ["orbslam3", "openvins", "msckf", "sliding_window"]
+
+
+def run_grid(results: Path, estimators: list[str], workers: int) -> list[str]:
+    """Run (or resume) the sweep of ``scenarios/occlusion_tunnel.yaml`` for the available ones
+    of ``estimators``; returns the requested estimators that are not available, with why."""
+    import dataclasses
+
+    from vio_gym.estimators import estimator_status
+    from vio_gym.sweep.runner import run_sweep
+    from vio_gym.sweep.scenario import load_scenario
+
+    status = estimator_status()
+    missing = [f"{e} ({status.get(e, (False, 'not registered'))[1]})" for e in estimators
+               if not status.get(e, (False, ""))[0]]
+    scenario = load_scenario(SCENARIO, check_estimators=False)
+    keep = tuple(x for x in scenario.estimators if x[0] in estimators and status.get(x[0], (False, ""))[0])
+    if keep:
+        run_sweep(dataclasses.replace(scenario, estimators=keep), results, workers=workers)
+    # the store's plan is the whole scenario again (a sweep of a subset records the subset's):
+    # its table and `vio-gym report` show every system of the grid that has runs in it
+    from vio_gym.sweep.scenario import scenario_summary
+    from vio_gym.sweep.store import ResultStore
+
+    with ResultStore(results, create=True) as store, store.lock():
+        store.begin(scenario.name, SCENARIO.read_text(encoding="utf-8"), scenario_summary(scenario),
+                    scenario.expand())
+    return missing
+
+
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    sub = ap.add_subparsers(dest="part", required=True)
+    sub = ap.add_subparsers(dest="part")
     sub.add_parser("realism")
     m = sub.add_parser("mechanism")
-    m.add_argument("--estimators", nargs="+", default=["orbslam3", "openvins", "msckf", "sliding_window"])
+    m.add_argument("--estimators", nargs="+", default=SYSTEMS)
     m.add_argument("--cells", nargs="+", default=["30:5", "60:5", "90:20", "30:5:textured"],
                    help="p%%:d[:style] (style: rendered by default)")
     g = sub.add_parser("grid")
-    g.add_argument("results")
-    g.add_argument("--estimators", nargs="+", default=["orbslam3", "openvins", "msckf", "sliding_window"])
+    g.add_argument("results", nargs="?", default="results/occlusion_tunnel")
+    g.add_argument("--estimators", nargs="+", default=SYSTEMS)
+    g.add_argument("--run", action="store_true",
+                   help="run (resume) the sweep of scenarios/occlusion_tunnel.yaml into RESULTS first")
+    g.add_argument("--workers", type=int, default=2)
+    g.add_argument("--note", help="a sentence for the section (why a system is missing, what ran alongside)")
     args = ap.parse_args()
-    if args.part == "realism":
-        write_section("occlusion-realism", realism(args), script=__file__, estimators=[])
-    elif args.part == "mechanism":
-        write_section("occlusion-mechanism", mechanism(args), script=__file__, estimators=args.estimators)
-    else:
-        from vio_gym.sweep.store import ResultStore
+    parts = [args.part] if args.part else ["realism", "grid", "mechanism"]  # make bench: everything
+    if args.part is None:  # the defaults of each part
+        args = argparse.Namespace(estimators=SYSTEMS, cells=["30:5", "60:5", "90:20", "30:5:textured"],
+                                  results="results/occlusion_tunnel", run=True, workers=2, note=None)
+    for part in parts:
+        if part == "realism":
+            write_section("occlusion-realism", realism(args), script=__file__, estimators=[])
+        elif part == "mechanism":
+            from vio_gym.estimators import estimator_status
 
-        present = sorted({r["estimator"] for r in ResultStore(Path(args.results)).rows()})
-        write_section("occlusion-grid", grid(args), script=__file__,
-                      estimators=[e for e in args.estimators if e in present])
+            status = estimator_status()
+            args.estimators = [e for e in args.estimators if status.get(e, (False, ""))[0]]
+            write_section("occlusion-mechanism", mechanism(args), script=__file__, estimators=args.estimators)
+        else:
+            from vio_gym.sweep.store import ResultStore
+
+            results = Path(args.results)
+            if not results.is_absolute():
+                results = ROOT / results
+            args.unavailable = run_grid(results, args.estimators, args.workers) if args.run else []
+            args.results = str(results.relative_to(ROOT)) if results.is_relative_to(ROOT) else str(results)
+            present = sorted({r["estimator"] for r in ResultStore(results).rows()})
+            write_section("occlusion-grid", grid(args), script=__file__,
+                          estimators=[e for e in args.estimators if e in present])
     print((ROOT / "bench" / "RESULTS.md").relative_to(ROOT))
     return 0
 
