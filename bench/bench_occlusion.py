@@ -298,6 +298,30 @@ def mechanism_run(estimator: str, rate: float, dynamics: float, config: dict, du
     return out
 
 
+MECHANISM_CACHE = ROOT / "results" / "occlusion_mechanism"
+
+
+def _cached(args, estimator: str, rate: float, d: float, style: str, config: dict) -> dict:
+    """A mechanism row from ``results/occlusion_mechanism`` when it was measured under the
+    current versions (synthetic generator, atlas, the estimator's ``version``), else measured
+    (:func:`mechanism_run`) and stored there: the part can be run estimator by estimator (``--fresh`` ignores the cache)."""
+    import json
+
+    from sections import current_versions
+
+    from vio_gym.atomic import atomic_write
+
+    path = MECHANISM_CACHE / f"{estimator}_{100 * rate:g}_{d:g}_{style}.json"
+    versions = current_versions([estimator])
+    if path.is_file() and not getattr(args, "fresh", False):
+        doc = json.loads(path.read_text(encoding="utf-8"))
+        if doc.get("versions") == versions:
+            return doc["row"]
+    row = mechanism_run(estimator, rate, d, config, style=style)
+    atomic_write(path, json.dumps({"versions": versions, "row": row}, indent=1, sort_keys=True))
+    return row
+
+
 def mechanism(args) -> str:
     cells = []
     for c in args.cells:
@@ -311,7 +335,7 @@ def mechanism(args) -> str:
 
             config = {"vocabulary": str(resolve_vocabulary(None))}
         for rate, d, style in [(0.0, 1.0, "rendered"), *cells]:
-            rows.append(mechanism_run(name, rate, d, config, style=style))
+            rows.append(_cached(args, name, rate, d, style, config))
             print(rows[-1], flush=True)
     load = os.getloadavg()
     lines = ["## Where the features go under occlusion (`bench/bench_occlusion.py mechanism`)", "",
@@ -439,6 +463,9 @@ def grid(args) -> str:
 
 SCENARIO = ROOT / "scenarios" / "occlusion_tunnel.yaml"
 SYSTEMS = ["orbslam3", "openvins", "msckf", "sliding_window"]
+#: p %: d [: style] of the instrumented runs (besides the unoccluded one): where OpenVINS and
+#: the filters fail on the grid, the paper's hardest cell, and the cut-out at 60 % beside the actor
+MECHANISM_CELLS = ["60:5", "90:20", "60:5:textured"]
 
 
 def run_grid(results: Path, estimators: list[str], workers: int) -> list[str]:
@@ -474,8 +501,8 @@ def main() -> int:
     sub.add_parser("realism")
     m = sub.add_parser("mechanism")
     m.add_argument("--estimators", nargs="+", default=SYSTEMS)
-    m.add_argument("--cells", nargs="+", default=["30:5", "60:5", "90:20", "30:5:textured"],
-                   help="p%%:d[:style] (style: rendered by default)")
+    m.add_argument("--cells", nargs="+", default=MECHANISM_CELLS, help="p%%:d[:style] (style: rendered by default)")
+    m.add_argument("--fresh", action="store_true", help="measure again the rows cached in results/occlusion_mechanism")
     g = sub.add_parser("grid")
     g.add_argument("results", nargs="?", default="results/occlusion_tunnel")
     g.add_argument("--estimators", nargs="+", default=SYSTEMS)
@@ -486,7 +513,7 @@ def main() -> int:
     args = ap.parse_args()
     parts = [args.part] if args.part else ["realism", "grid", "mechanism"]  # make bench: everything
     if args.part is None:  # the defaults of each part
-        args = argparse.Namespace(estimators=SYSTEMS, cells=["30:5", "60:5", "90:20", "30:5:textured"],
+        args = argparse.Namespace(estimators=SYSTEMS, cells=MECHANISM_CELLS, fresh=False,
                                   results="results/occlusion_tunnel", run=True, workers=2, note=None)
     for part in parts:
         if part == "realism":
