@@ -365,8 +365,45 @@ def mechanism(args) -> str:
                      f"{_fmt(100 * r['outlier_ratio'], 1) + ' %' if 'outlier_ratio' in r else '—'} | "
                      f"{_fmt(r['landmarks'], 0) if 'landmarks' in r else '—'} | {orb} | "
                      f"{_fmt(r['ov_features'], 0) if 'ov_features' in r else '—'} |")
-    lines += ["", f"Load average at the end {load[0]:.1f} / {load[1]:.1f} / {load[2]:.1f} on {os.cpu_count()} cores.", ""]
+    lines += ["", *mechanism_reading(rows),
+              f"Load average at the end {load[0]:.1f} / {load[1]:.1f} / {load[2]:.1f} on {os.cpu_count()} cores.", ""]
     return "\n".join(lines)
+
+
+def mechanism_reading(rows: list[dict]) -> list[str]:
+    """Sentences read off the rows: how feature-rich the occluder is for the detector and the
+    front end, and what each system lets through of it."""
+    out = []
+    occ = [r for r in rows if r["rate"] > 0]
+    seen = set()
+    for r in occ:
+        key = (r["rate"], r["dynamics"], r["style"])
+        if key in seen:
+            continue
+        seen.add(key)
+        tag = "" if r["style"] == "rendered" else f" ({r['style']} cut-out)"
+        out.append(f"- {100 * r['rate']:g} %, d = {r['dynamics']:g}{tag}: {100 * r['fast_share']:.1f} % of the "
+                   f"corners ({r['fast_share'] / r['rate']:.2f} p) and {100 * r['track_share']:.1f} % of the "
+                   f"front end's tracks ({r['track_share'] / r['rate']:.2f} p) lie on the occluder.")
+    nominal = {r["estimator"]: r for r in rows if r["rate"] == 0}
+    for r in occ:
+        n = nominal.get(r["estimator"], {})
+        tag = "" if r["style"] == "rendered" else f" ({r['style']} cut-out)"
+        cell = f"{100 * r['rate']:g} %, d = {r['dynamics']:g}{tag}"
+        if "orb_share" in r:
+            out.append(f"- `{r['estimator']}` at {cell}: {100 * r['orb_share']:.1f} % of its tracked inlier map "
+                       f"points project onto the occluder (against {100 * r['fast_share']:.1f} % of the corners), "
+                       f"{r['orb_points']:.0f} per frame (unoccluded {_fmt(n.get('orb_points'), 0)}).")
+        if "outlier_ratio" in r:
+            out.append(f"- `{r['estimator']}` at {cell}: chi-square outlier ratio {100 * r['outlier_ratio']:.1f} % "
+                       f"(unoccluded {_fmt(100 * n['outlier_ratio'], 1) if 'outlier_ratio' in n else 'n/a'} %).")
+        if "landmarks" in r:
+            out.append(f"- `{r['estimator']}` at {cell}: {r['landmarks']:.0f} inlier landmarks per frame "
+                       f"(unoccluded {_fmt(n.get('landmarks'), 0)}).")
+        if "ov_features" in r:
+            out.append(f"- `{r['estimator']}` at {cell}: {r['ov_features']:.0f} features per update while tracking "
+                       f"(unoccluded {_fmt(n.get('ov_features'), 0)}).")
+    return ["Read off the rows:", "", *out, ""] if out else []
 
 
 # -- grid ---------------------------------------------------------------------------------
