@@ -505,9 +505,10 @@ SYSTEMS = ["orbslam3", "openvins", "msckf", "sliding_window"]
 MECHANISM_CELLS = ["60:5", "90:20", "60:5:textured"]
 
 
-def run_grid(results: Path, estimators: list[str], workers: int) -> list[str]:
-    """Run (or resume) the sweep of ``scenarios/occlusion_tunnel.yaml`` for the available ones
-    of ``estimators``; returns the requested estimators that are not available, with why."""
+def run_grid(results: Path, estimators: list[str], workers: int, run: bool = True) -> list[str]:
+    """Run (or resume, with ``run``) the sweep of ``scenarios/occlusion_tunnel.yaml`` for the
+    available ones of ``estimators``; returns the requested estimators that are not
+    available, with why."""
     import dataclasses
 
     from vio_gym.estimators import estimator_status
@@ -519,13 +520,15 @@ def run_grid(results: Path, estimators: list[str], workers: int) -> list[str]:
                if not status.get(e, (False, ""))[0]]
     scenario = load_scenario(SCENARIO, check_estimators=False)
     keep = tuple(x for x in scenario.estimators if x[0] in estimators and status.get(x[0], (False, ""))[0])
-    if keep:
+    if keep and run:
         run_sweep(dataclasses.replace(scenario, estimators=keep), results, workers=workers)
     # the store's plan is the whole scenario again (a sweep of a subset records the subset's):
     # its table and `vio-gym report` show every system of the grid that has runs in it
     from vio_gym.sweep.scenario import scenario_summary
     from vio_gym.sweep.store import ResultStore
 
+    if not results.is_dir():
+        return missing
     with ResultStore(results, create=True) as store, store.lock():
         store.begin(scenario.name, SCENARIO.read_text(encoding="utf-8"), scenario_summary(scenario),
                     scenario.expand())
@@ -567,7 +570,7 @@ def main() -> int:
             results = Path(args.results)
             if not results.is_absolute():
                 results = ROOT / results
-            args.unavailable = run_grid(results, args.estimators, args.workers) if args.run else []
+            args.unavailable = run_grid(results, args.estimators, args.workers, run=args.run)
             args.results = str(results.relative_to(ROOT)) if results.is_relative_to(ROOT) else str(results)
             present = sorted({r["estimator"] for r in ResultStore(results).rows()})
             write_section("occlusion-grid", grid(args), script=__file__,
