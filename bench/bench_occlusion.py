@@ -499,6 +499,24 @@ def grid(args) -> str:
 
 
 SCENARIO = ROOT / "scenarios" / "occlusion_tunnel.yaml"
+HEATMAP = ROOT / "bench" / "occlusion_heatmap.png"
+
+
+def heatmap(results: Path) -> str:
+    """Write the store's ``vio-gym report`` (into RESULTS/report) and keep its occlusion
+    heatmap beside bench/RESULTS.md; returns the markdown that shows it."""
+    from vio_gym.atomic import atomic_write
+    from vio_gym.report.page import write_report
+    from vio_gym.sweep.store import ResultStore
+
+    with ResultStore(results) as store:
+        page = write_report(store)
+    png = Path(page).parent / "heatmap_occlusion.png"
+    if not png.is_file():
+        return ""
+    atomic_write(HEATMAP, png.read_bytes())
+    return (f"The occlusion heatmap of `vio-gym report` on this store (penalised RMSE, the scenario's "
+            f"metric; written to `{HEATMAP.relative_to(ROOT)}`):\n\n![occlusion heatmap]({HEATMAP.name})\n")
 SYSTEMS = ["orbslam3", "openvins", "msckf", "sliding_window"]
 #: p %: d [: style] of the instrumented runs (besides the unoccluded one): where OpenVINS and
 #: the filters fail on the grid, the paper's hardest cell, and the cut-out at 60 % beside the actor
@@ -573,7 +591,8 @@ def main() -> int:
             args.unavailable = run_grid(results, args.estimators, args.workers, run=args.run)
             args.results = str(results.relative_to(ROOT)) if results.is_relative_to(ROOT) else str(results)
             present = sorted({r["estimator"] for r in ResultStore(results).rows()})
-            write_section("occlusion-grid", grid(args), script=__file__,
+            text = grid(args) + heatmap(results)
+            write_section("occlusion-grid", text, script=__file__,
                           estimators=[e for e in args.estimators if e in present])
     print((ROOT / "bench" / "RESULTS.md").relative_to(ROOT))
     return 0
