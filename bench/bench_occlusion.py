@@ -466,7 +466,17 @@ def grid(args) -> str:
             lines.append(f"| {p:g} % | " + " | ".join(cols) + " |")
         env = ", ".join(f"d = {d:g}: {first_fail[d]:g} %" for d in dyn if d in first_fail) or "none"
         paper = PAPER.get(est, PAPER.get("openvins") if est in ("msckf", "sliding_window") else "")
-        lines += ["", f"Envelope: largest final ATE {worst:.3f} m; first rate with a failure or penalised RMSE "
+        mine = [r for r in cells if r["estimator"] == est]
+        failed = sum(r["status"] == "failed" for r in mine)
+        held = [r["final_ate_rmse"] for r in mine if r["status"] == "ok"
+                and r.get("final_ate_rmse") is not None and math.isfinite(r["final_ate_rmse"])]
+        hard = next((r for r in mine if r["axes"] == {"rate": max(rates), "dynamics": max(dyn)}), None)
+        hard_txt = "not measured" if hard is None else (
+            f"{_fmt(hard.get('final_ate_rmse'), 3)} m" + (" (failed: " + str(hard.get("reason") or "").split(":")[0] + ")"
+                                                           if hard["status"] != "ok" else ""))
+        lines += ["", f"Envelope: {failed} of {len(mine)} cells failed; largest final ATE {worst:.3f} m "
+                  f"({_fmt(max(held, default=math.nan), 3)} m over the cells that did not fail); at {max(rates):g} %, d = {max(dyn):g}: "
+                  f"{hard_txt}; first rate with a failure or penalised RMSE "
                   f"> 1 m, per d: {env}. The paper's (CERBERUS): "
                   + (f"{paper}." if est in PAPER else f"filter-based OpenVINS {PAPER['openvins']}; "
                      f"ORB-SLAM3 {PAPER['orbslam3']}."), ""]
