@@ -407,6 +407,14 @@ def mechanism_reading(rows: list[dict]) -> list[str]:
 
 
 # -- grid ---------------------------------------------------------------------------------
+def _failed(r: dict) -> str:
+    """`` **F** (t N %)`` for a failed run: the share of frames it answered with a tracked pose."""
+    if r["status"] != "failed":
+        return ""
+    ok, n = r.get("frames_ok"), r.get("frames")
+    return " **F**" + (f" (t {100 * ok / n:.0f} %)" if ok is not None and n else "")
+
+
 def grid(args) -> str:
     from vio_gym.sweep.store import ResultStore
 
@@ -425,7 +433,8 @@ def grid(args) -> str:
              "the estimator's final trajectory: ORB-SLAM3's saved one, the filters' own poses) / "
              "*penalised RMSE* (m, online poses with the 0.025 m/s drift penalty after a failure, over the "
              "whole mission); **F** = failed by the rule (lost > 1 s, never initialised within 10 s, "
-             f"diverged), *err* = harness error ({errors} in this store).", ""]
+             f"diverged, or the estimator itself crashed: a failed cell with no number), *t* = share of the frames "
+             f"answered with a tracked pose, *err* = harness error ({errors} in this store).", ""]
     absent = [e for e in args.estimators if e not in estimators]
     why = dict(u.split(" ", 1) for u in getattr(args, "unavailable", []))
     if absent:
@@ -456,7 +465,7 @@ def grid(args) -> str:
                     cols.append("err")
                     continue
                 fa, pen = r.get("final_ate_rmse"), r.get("penalised_rmse")
-                tag = " **F**" if r["status"] == "failed" else ""
+                tag = _failed(r)
                 cols.append(f"{_fmt(fa, 3)} / {_fmt(pen, 3)}{tag}")
                 if fa is not None and math.isfinite(fa):
                     worst = max(worst, fa)
@@ -497,7 +506,7 @@ def grid(args) -> str:
                         return "—"
                     if x["status"] == "error":
                         return "err"
-                    tag = " **F**" if x["status"] == "failed" else ""
+                    tag = _failed(x)
                     return f"{_fmt(x.get('final_ate_rmse'), 3)} / {_fmt(x.get('penalised_rmse'), 3)}{tag}"
 
                 lines.append(f"| {est} | {a['rate']:g} %, {a['dynamics']:g} | {cell(ren)} | {cell(r)} |")
