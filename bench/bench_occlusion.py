@@ -481,7 +481,8 @@ def grid(args) -> str:
                 and r.get("final_ate_rmse") is not None and math.isfinite(r["final_ate_rmse"])]
         hard = next((r for r in mine if r["axes"] == {"rate": max(rates), "dynamics": max(dyn)}), None)
         hard_txt = "not measured" if hard is None else (
-            f"{_fmt(hard.get('final_ate_rmse'), 3)} m" + (" (failed: " + str(hard.get("reason") or "").split(":")[0] + ")"
+            (f"{_fmt(hard.get('final_ate_rmse'), 3)} m" if hard.get("final_ate_rmse") is not None
+             else "no final trajectory") + (" (failed: " + str(hard.get("reason") or "").split(":")[0] + ")"
                                                            if hard["status"] != "ok" else ""))
         lines += ["", f"Envelope: {failed} of {len(mine)} cells failed; largest final ATE {worst:.3f} m "
                   f"({_fmt(max(held, default=math.nan), 3)} m over the cells that did not fail); at {max(rates):g} %, d = {max(dyn):g}: "
