@@ -21,7 +21,7 @@ time is its least over the repeats: on a machine shared with other jobs that is 
 disturbed measure of the frame's own work (as ``bench_env.py`` does). Frames are rendered
 into the cache before timing.
 
-Usage: ``.venv/bin/python bench/bench_sliding_window.py --duration 60 --seeds 0 1 2 [--dry-run]``;
+Usage: ``.venv/bin/python bench/bench_sliding_window.py --duration 60 --seeds 0 1 2 [--workers 3] [--dry-run]``;
 writes the ``sliding_window`` section of ``bench/RESULTS.md``.
 """
 
@@ -32,6 +32,8 @@ import json
 import os
 import sys
 import time
+from concurrent.futures import ProcessPoolExecutor
+from multiprocessing import get_context
 from pathlib import Path
 
 import numpy as np
@@ -168,12 +170,19 @@ def main() -> None:
     ap.add_argument("--perturbed", action="store_true", help="also the focal / R_IC belief errors")
     ap.add_argument("--repeat", type=int, default=3, help="plays per episode (each frame's least time)")
     ap.add_argument("--json", default=None, help="also write the rows to this file")
+    ap.add_argument("--workers", type=int, default=1,
+                    help="seeds played in this many processes at once (each times its own process CPU)")
     bench_arguments(ap)
     args = ap.parse_args()
     load0 = os.getloadavg()[0]
+    jobs = [(args.duration, seed, args.perturbed, args.repeat) for seed in args.seeds]
+    if args.workers > 1:
+        with ProcessPoolExecutor(max_workers=args.workers, mp_context=get_context("spawn")) as ex:
+            results = list(ex.map(run, *zip(*jobs)))
+    else:
+        results = (run(*job) for job in jobs)
     rows = []
-    for seed in args.seeds:
-        r = run(args.duration, seed, args.perturbed, args.repeat)
+    for seed, r in zip(args.seeds, results):
         rows.append(r)
         s, w = r["sliding_window"], r["whole_solve"]
         print(f"seed {seed}: ATE {s['ate_rmse_m']:.4f} m ({s['ate_percent_path']:.3f} %), {s['fps_cpu']:.1f} fps, "
@@ -218,7 +227,7 @@ the keyframe trajectory from `final_trajectory()`. Frame times are process CPU t
 `estimator.step` (one core), each frame's least over {args.repeat} identical plays of
 the episode (the estimates agree bit for bit), p99 / max / share over 50 ms without the
 first {WARMUP_FRAMES} frames (the initialiser's window and bootstrap); load average
-{load0:.1f} at the start.
+{load0:.1f} at the start{f'; the seeds played in {args.workers} processes at once' if args.workers > 1 else ''}.
 
 {table(["seed", "run", "online ATE", "% of path", "final ATE", "coverage", "fps (CPU, mean)", "p99 frame", "max frame", "frames > 50 ms", "outcome"], table_rows, "llrrrrrrrrl")}
 
