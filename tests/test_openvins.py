@@ -148,7 +148,8 @@ def test_a_folder_that_is_not_openvins_is_refused_naming_it(tmp_path):
 def test_a_tarball_and_its_unpacked_tree_have_one_content_hash(tmp_path):
     tarball = _need_tarball()
     with tarfile.open(tarball) as tar:
-        tar.extractall(tmp_path, filter="data")
+        # extraction filters came with Python 3.11.4 (Debian 12's 3.11.2 has none)
+        tar.extractall(tmp_path, **({"filter": "data"} if hasattr(tarfile, "data_filter") else {}))
     tree = next(p.parent.parent for p in tmp_path.rglob("ov_msckf/CMakeLists.txt"))
     (tree / "ov_msckf" / "build").mkdir()  # a build folder inside a checkout is not source
     (tree / "ov_msckf" / "build" / "junk.o").write_bytes(b"\0")

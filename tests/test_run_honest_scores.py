@@ -165,8 +165,10 @@ def test_msckf_under_textured_occlusion_diverges_silently():
     from vio_gym.env.factory import make_env
     from vio_gym.wrappers import perturb
 
-    env = perturb(make_env("synthetic/tunnel", duration=20.0),
-                  [{"name": "Occlusion", "rate": "30 %", "dynamics": 5, "style": "textured"}])
+    # msckf v3 (robust initialiser, FEJ) holds 30 % at d = 5; at 60 % and d = 10 it drifts
+    # off (11.5 m on 12 s) while it keeps saying OK, and the failure rule never fires
+    env = perturb(make_env("synthetic/tunnel", duration=12.0),
+                  [{"name": "Occlusion", "rate": "60 %", "dynamics": 10, "style": "textured"}])
     result = run_episode(env, make_estimator("msckf"), seed=0)
     env.close()
     m = result.metrics
@@ -177,6 +179,7 @@ def test_msckf_under_textured_occlusion_diverges_silently():
     assert ok_at.tolist() == [int(Status.OK)]  # it said OK while this far off
     assert m["ate_pct_path"] == pytest.approx(100.0 * m["ate_rmse"] / m["path_length"], rel=1e-12)
     assert m["ate_pct_path"] > 10.0
+    assert not m["failed"]  # silent: only the divergence check tells
 
 
 def test_silent_divergence_reaches_the_sweep_table_and_the_report(tmp_path, monkeypatch):

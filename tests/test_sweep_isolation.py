@@ -64,6 +64,13 @@ class Raiser(_Quiet):
         raise RuntimeError("estimator exploded on purpose")
 
 
+class EnvReporter(_Quiet):
+    """Fails its first frame naming ``$VIO_GYM_TEST_MARK`` as its run process sees it."""
+
+    def step(self, observation) -> Estimate:
+        raise RuntimeError(f"mark={os.environ.get('VIO_GYM_TEST_MARK', 'unset')}")
+
+
 class KilledOnce(GroundTruthReplay):
     """Tracks perfectly, except that the first run of a sweep (the one that creates the
     file ``marker``) writes its pid there and waits to be killed."""
@@ -138,6 +145,21 @@ def test_segfault_and_exception_are_recorded_failures_and_the_sweep_finishes(tmp
         assert r["status"] == "failed" and "crashed: killed by SIGSEGV" in r["reason"]
     for r in by_label["Raiser"]:
         assert r["status"] == "failed" and "estimator exploded on purpose" in r["reason"]
+
+
+def test_a_forked_run_sees_the_sweeps_environment_of_now_not_the_fork_servers(tmp_path, tests_on_path,
+                                                                             monkeypatch):
+    # the fork server outlives a sweep: a variable set after it started (a cache folder,
+    # the OpenVINS build to use) must still reach the next sweep's runs
+    s = scenario(["test_sweep_isolation:EnvReporter"], baseline=False)
+    monkeypatch.delenv("VIO_GYM_TEST_MARK", raising=False)
+    run_sweep(s, tmp_path / "first", workers=1, progress=False)  # starts the server if not yet up
+    (first,) = rows_by_label(tmp_path / "first")["EnvReporter"]
+    assert first["status"] == "failed" and "mark=unset" in first["reason"], first["reason"]
+    monkeypatch.setenv("VIO_GYM_TEST_MARK", "set after the server started")
+    run_sweep(s, tmp_path / "second", workers=1, progress=False)
+    (row,) = rows_by_label(tmp_path / "second")["EnvReporter"]
+    assert row["status"] == "failed" and "mark=set after the server started" in row["reason"], row["reason"]
 
 
 def test_harness_timeout_is_an_error_rerun_by_a_plain_resume_and_the_sweep_exits_1(tmp_path, tests_on_path):

@@ -92,8 +92,12 @@ class _ForkedRun:
 
     def __init__(self, spec_path: Path, out_path: Path, err_path: Path) -> None:
         ctx = self.context()
+        # the fork server's environment is the one it started with; the run gets the
+        # sweep's environment of now, as a fresh interpreter would (e.g. VIO_GYM_CACHE or
+        # VIO_GYM_OPENVINS set after an earlier sweep in the same process)
+        env = {**_SINGLE_THREAD, **os.environ}
         self._proc = ctx.Process(
-            target=_forked_main, args=(str(spec_path), str(out_path), str(err_path), os.getpid()),
+            target=_forked_main, args=(str(spec_path), str(out_path), str(err_path), os.getpid(), env),
             daemon=False,
         )
         self._proc.start()
@@ -279,8 +283,12 @@ def _watch_driver(driver_pid: int, period: float = 0.5) -> None:
             os.killpg(0, signal.SIGKILL)
 
 
-def _forked_main(spec_path: str, out_path: str, err_path: str, driver_pid: int) -> None:
+def _forked_main(spec_path: str, out_path: str, err_path: str, driver_pid: int,
+                 env: dict[str, str] | None = None) -> None:
     os.setsid()  # its own process group: killed as a whole
+    if env is not None:  # the sweep's environment, not the fork server's
+        os.environ.clear()
+        os.environ.update(env)
     os.environ["VIO_GYM_PARENT_PID"] = str(os.getppid())
     _die_with_parent()
     if not _alive(driver_pid):
