@@ -221,3 +221,58 @@ def test_tunnel_final_ate_within_0_1_percent_and_focal_error_grows_it_fivefold()
     focal = execute_run(RunSpec(sequence="synthetic/tunnel", sequence_options=options, estimator="orbslam3",
                                 seed=0, perturbations=({"name": "FocalLengthError", "scale": 1.05},)))
     assert focal.metrics["final_ate_rmse"] > 5 * nominal.metrics["final_ate_rmse"]
+
+
+def _what_orbslam3_is_given(env, est, frames: int) -> tuple[str, list[tuple]]:
+    """The settings file and every ``track`` request (time, left, right, IMU) the adapter
+    sends its ORB-SLAM3 worker over ``frames`` frames (the real worker answers them)."""
+    from vio_gym.wrappers.testing import truth_action
+
+    obs, info = env.reset(seed=0)
+    est.reset(info["calibration"], 0)
+    settings = (est.workdir / "settings.yaml").read_text()
+    sent = []
+    request = est._proc.request
+
+    def recording(verb, *args, **kw):
+        if verb == "track":
+            t, left, right, imu = args
+            sent.append((t, np.array(left, copy=True), np.array(right, copy=True), np.array(imu, copy=True)))
+        return request(verb, *args, **kw)
+
+    est._proc.request = recording
+    for _ in range(frames):
+        est.step(obs)
+        obs, *_ = env.step(truth_action(env, float(obs["t"])))
+    est.close()
+    return settings, sent
+
+
+def test_a_rolled_cam1_reaches_orbslam3_exactly_as_the_unrolled_rig(small_vocabulary):
+    """cam1 turned 180 deg (image and calibration, the Alphasense Core's mounting): the
+    adapter derotates camera 2, so ORB-SLAM3 is given the same settings file, byte for byte,
+    and the same images, bit for bit, as on the unrolled rig (the tunnel's two cameras share
+    intrinsics). Whatever differs between the two runs' ATE is ORB-SLAM3's own run-to-run
+    spread (its threads), not the rig: ``bench/bench_rolled.py`` measures both spreads."""
+    import sys
+    from pathlib import Path
+
+    from vio_gym_adapters.orbslam3 import OrbSlam3
+
+    from vio_gym.env import VioEnv
+
+    sys.path.insert(0, str(Path(__file__).parent))
+    from rolled_rig import RolledCam1
+
+    plain = _what_orbslam3_is_given(VioEnv("synthetic/tunnel", sequence_options=SMALL),
+                                    OrbSlam3(vocabulary=small_vocabulary), 12)
+    rolled_env = RolledCam1(VioEnv("synthetic/tunnel", sequence_options=SMALL))
+    rolled = _what_orbslam3_is_given(rolled_env, OrbSlam3(vocabulary=small_vocabulary), 12)
+    obs, _ = rolled_env.reset(seed=0)
+    first_plain = plain[1][0][2]
+    assert not np.array_equal(obs["cam1"], first_plain)  # the wrapper did turn the image
+    assert rolled[0] == plain[0]
+    assert len(rolled[1]) == len(plain[1]) == 12
+    for (t0, l0, r0, i0), (t1, l1, r1, i1) in zip(plain[1], rolled[1]):
+        assert t0 == t1
+        assert np.array_equal(l0, l1) and np.array_equal(r0, r1) and np.array_equal(i0, i1)
