@@ -8,6 +8,9 @@ Per seed, episodes through ``VioEnv`` + ``run_episode`` of
 - the same estimator solving each keyframe's window in full on the keyframe's own frame
   (``keyframe_iterations`` = the whole budget, every IMU re-integration at once): the
   baseline of the real-time change, measured in the same run;
+- the settings of the estimator's version 2 (front end: 200 features, 21 px KLT window;
+  4 motion-only and 2 + 2 window LM iterations per frame): the baseline of the speed-up
+  of version 3 (cheaper front end, one iteration per frame), measured in the same run;
 - ``dead_reckoning`` (IMU only, from the true state: what the camera adds);
 - with ``--perturbed``, belief errors focal x 1.05 and R_IC 2 deg.
 
@@ -38,6 +41,7 @@ from pathlib import Path
 
 import numpy as np
 from vio_gym_adapters.baselines import DeadReckoning
+from vio_gym_adapters.frontend import TrackerConfig
 from vio_gym_adapters.sliding_window import SlidingWindow, SlidingWindowConfig
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
@@ -50,6 +54,10 @@ from vio_gym.wrappers import ExtrinsicRotationError, FocalLengthError  # noqa: E
 #: frames at the start excluded from the frame-time statistics: the initialiser's window
 #: (its one moving alignment) and the bootstrap, a one-off start-up cost
 WARMUP_FRAMES = 30
+
+#: the defaults of sliding_window version 2 that version 3 changed (the speed-up's baseline)
+VERSION_2 = {"tracker": TrackerConfig(max_features=200, klt_window=21), "tracking_iterations": 4,
+             "keyframe_iterations": 2, "followup_iterations": 2}
 
 
 class Timed:
@@ -153,6 +161,7 @@ def run(duration: float, seed: int, perturbed: bool, repeat: int = 3) -> dict:
     out["sliding_window"] = episode(env, SlidingWindow, seed, path, repeat)
     out["whole_solve"] = episode(
         env, lambda: SlidingWindow(keyframe_iterations=whole, repropagations_per_frame=10**6), seed, path, repeat)
+    out["version_2"] = episode(env, lambda: SlidingWindow(**VERSION_2), seed, path, repeat)
     out["dead_reckoning"] = episode(env, lambda: DeadReckoning(init="truth"), seed, path)
     if perturbed:
         focal = FocalLengthError(VioEnv("synthetic/tunnel", sequence_options=options), scale=1.05)
@@ -192,6 +201,7 @@ def main() -> None:
         with open(args.json, "w") as fh:
             json.dump(rows, fh, indent=1)
     labels = {"sliding_window": "sliding_window (defaults)", "whole_solve": "whole solve on the keyframe (baseline)",
+              "version_2": "version 2 settings (baseline)",
               "dead_reckoning": "dead_reckoning", "focal_1.05": "focal x 1.05 (belief)", "R_IC_2deg": "R_IC 2 deg (belief)"}
     table_rows = []
     for r in rows:
@@ -210,10 +220,13 @@ def main() -> None:
     p99_max = max(q["p99_ms"] for q in sw)
     ate_now = np.mean([q["ate_percent_path"] for q in sw])
     ate_base = np.mean([q["ate_percent_path"] for q in base])
+    v2 = [r["version_2"] for r in rows]
+    ate_v2 = np.mean([q["ate_percent_path"] for q in v2])
+    speed = np.mean([q["fps_cpu"] for q in sw]) / np.mean([q["fps_cpu"] for q in v2])
     c = SlidingWindowConfig()
     body = f"""## Sliding-window optimiser (`bench/bench_sliding_window.py`)
 
-Defaults of `SlidingWindowConfig` (window {c.window_size} keyframes, a keyframe every
+Defaults of `SlidingWindowConfig` (front end {c.tracker.max_features} features, {c.tracker.klt_window} px KLT window; window {c.window_size} keyframes, a keyframe every
 {c.keyframe_min_interval:g}-{c.keyframe_max_interval:g} s by parallax {c.keyframe_parallax:g} px / tracked
 landmarks < {c.keyframe_min_tracked}, Huber {c.huber:g} sigma at {c.pixel_sigma:g} px,
 {c.window_solver.max_iterations} LM iterations per window solve ({c.keyframe_iterations} on the keyframe's
@@ -221,8 +234,9 @@ frame, {c.followup_iterations} on each following one), {c.tracking_iterations} p
 solve, IMU-prediction gate {c.prediction_gate:g} sigma), nominal calibration, default synthetic tunnel ({args.duration:g} s), one episode
 per seed through `VioEnv` + `run_episode`; frames rendered into the cache before timing.
 Baselines in the same run: the same estimator solving each keyframe's window in full on
-the keyframe's own frame (the scheduling before the real-time change), and
-`dead_reckoning` from the true state. ATE: online trajectory, SE(3)-aligned; "final" is
+the keyframe's own frame (the scheduling before the real-time change), the settings of
+version 2 (200 features, 21 px KLT window, 4 motion-only and 2 + 2 window iterations per
+frame: the baseline of version 3's speed-up) and `dead_reckoning` from the true state. ATE: online trajectory, SE(3)-aligned; "final" is
 the keyframe trajectory from `final_trajectory()`. Frame times are process CPU time of
 `estimator.step` (one core), each frame's least over {args.repeat} identical plays of
 the episode (the estimates agree bit for bit), p99 / max / share over 50 ms without the
@@ -236,6 +250,8 @@ first {WARMUP_FRAMES} frames (the initialiser's window and bootstrap); load aver
 - ATE not worse than the whole-solve scheduling: mean {ate_now:.3f} % of path against
   {ate_base:.3f} % (**{"met" if ate_now <= ate_base * 1.05 else "not met"}**, 5 % allowance for the
   estimator's run-to-run spread).
+- Against the version 2 settings in the same run: mean fps x {speed:.2f}, mean ATE
+  {ate_now:.3f} % of path against {ate_v2:.3f} % (**{"not worse" if ate_now <= ate_v2 * 1.05 else "worse"}**).
 """
     publish("sliding_window", body, args, script=__file__, estimators=["sliding_window", "dead_reckoning"])
 

@@ -134,3 +134,21 @@ def test_corrupt_imu_is_ignored_and_divergence_reports_lost_then_initialises_aga
     assert at[1.5] == Status.LOST
     assert at[1.55] == Status.LOST  # until initialised again
     assert statuses[-1][1] == Status.OK
+
+
+def test_nested_settings_from_a_scenario_change_only_the_keys_they_name():
+    from vio_gym.errors import EstimatorError
+    from vio_gym.estimators import make_estimator
+
+    est = make_estimator("sliding_window", tracker={"max_features": 100}, window_solver={"max_iterations": 4})
+    defaults = SlidingWindowConfig()
+    assert est.config.tracker.max_features == 100
+    assert est.config.tracker.klt_window == defaults.tracker.klt_window  # its own default kept
+    assert est.config.window_solver.max_iterations == 4
+    assert est.config.window_solver.huber == defaults.window_solver.huber
+    try:
+        make_estimator("sliding_window", tracker={"bogus": 1})
+    except EstimatorError as exc:
+        assert "bogus" in str(exc)
+    else:
+        raise AssertionError("an unknown tracker key was accepted")

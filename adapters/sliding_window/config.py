@@ -71,7 +71,10 @@ class SlidingWindowConfig:
 
     single_thread: run linear algebra on one BLAS thread (the window's matrices are
         small; threaded BLAS is 10-40x slower on them on a loaded machine).
-    tracker: front-end settings (:class:`~vio_gym_adapters.frontend.TrackerConfig`).
+    tracker: front-end settings (:class:`~vio_gym_adapters.frontend.TrackerConfig`);
+        150 features and a 15 px KLT window here (the shared default is 200 and 21 px):
+        the window's own solves carry its accuracy, and the front end was half of its
+        time per frame (``bench/RESULTS.md``, section ``sliding_window``).
     """
 
     window_size: int = 10
@@ -88,10 +91,10 @@ class SlidingWindowConfig:
     max_depth: float = 40.0
 
     window_solver: SolverOptions = field(default_factory=lambda: SolverOptions(max_iterations=6))
-    keyframe_iterations: int = 2
-    followup_iterations: int = 2
+    keyframe_iterations: int = 1
+    followup_iterations: int = 1
     repropagations_per_frame: int = 2
-    tracking_iterations: int = 4
+    tracking_iterations: int = 2
 
     initializer: InitializerConfig = field(default_factory=InitializerConfig)
     bootstrap_duration: float = 0.3
@@ -108,4 +111,4 @@ class SlidingWindowConfig:
     max_speed: float = 30.0
 
     single_thread: bool = True
-    tracker: TrackerConfig = field(default_factory=TrackerConfig)
+    tracker: TrackerConfig = field(default_factory=lambda: TrackerConfig(max_features=150, klt_window=15))

@@ -87,12 +87,17 @@ class SlidingWindow:
 
     #: Behaviour version: bumped whenever a change moves the numbers this estimator
     #: produces (``bench/sections.py`` records it; the staleness test compares).
-    version = "2"
+    version = "3"
 
     def __init__(self, config: SlidingWindowConfig | None = None, **overrides) -> None:
         config = config or SlidingWindowConfig()
         if overrides:
             try:
+                # nested settings given as mappings (a scenario's YAML) change only the
+                # keys they name, on top of this estimator's own defaults
+                for name in ("tracker", "initializer", "window_solver"):
+                    if isinstance(overrides.get(name), dict):
+                        overrides[name] = dataclasses.replace(getattr(config, name), **overrides[name])
                 config = dataclasses.replace(config, **overrides)
             except TypeError as exc:
                 raise EstimatorError(f"unknown sliding_window setting: {exc}", field="config") from None
@@ -140,6 +145,8 @@ class SlidingWindow:
         self._graph_cache: tuple | None = None
         self._solve_left = 0  # LM iterations left of the window solve under way
         self._marginalize_due = False
+        self._imu_version = 0  # bumped when a window IMU factor is re-integrated
+        self._carry: tuple | None = None  # the last window solve's linearisation, and its key
 
     def step(self, observation) -> Estimate:
         if self._calibration is None:
@@ -537,15 +544,27 @@ class SlidingWindow:
             initial_lambda=c.window_solver.initial_lambda,
             relative_tolerance=c.window_solver.relative_tolerance,
         )
-        result = solve(graph, opts)
+        result = solve(graph, opts, linearization=self._carried_linearization())
         self._states = result.states
         for f, P in zip(fids, result.landmarks):
             self._landmarks[f].P_W = P
+        self._carry = (self._structure, self._imu_version, list(self._states), result.linearization)
         self._solve_left = 0 if result.converged else max(self._solve_left - result.iterations, 0)
         if self._solve_left == 0:
             self._complete_solve(graph, result, fids)
         else:
             self._repropagate_if_needed()
+
+    def _carried_linearization(self):
+        """The previous window solve's final linearisation, if the window is still exactly
+        what it linearised (same structure, IMU factors and state objects): a solve spread
+        over frames then does not linearise its start again on each frame."""
+        if self._carry is None:
+            return None
+        structure, imu_version, states, lin = self._carry
+        same = (structure == self._structure and imu_version == self._imu_version
+                and len(states) == len(self._states) and all(a is b for a, b in zip(states, self._states)))
+        return lin if same else None
 
     def _complete_solve(self, graph: Graph, result, fids: list[int]) -> None:
         tracked = self._diag.get("tracked_landmarks")
@@ -607,6 +626,7 @@ class SlidingWindow:
         for _, k in sorted(moved)[: self.config.repropagations_per_frame]:
             st = self._states[k]
             self._imu_factors[k].repropagate(st.bg, st.ba)
+            self._imu_version += 1
 
     def _marginalize(self) -> None:
         self._structure += 1

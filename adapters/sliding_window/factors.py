@@ -12,7 +12,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from vio_gym.calibration import Calibration
-from vio_gym.geometry import skew, so3_exp, so3_log
+from vio_gym.geometry import so3_exp, so3_log
 
 from .preintegration import STATE_DIM
 
@@ -156,32 +156,47 @@ def reprojection(
         (point behind the camera) have zero residual and Jacobians.
     """
     k, lm, c = obs.state, obs.landmark, obs.cam
-    Rk = R[k]
-    RkT = np.transpose(Rk, (0, 2, 1))
-    P_B = (RkT @ (P_W[lm] - p[k])[:, :, None])[:, :, 0]
-    R_CB = rig.R_CB[c]
-    P_C = (R_CB @ P_B[:, :, None])[:, :, 0] + rig.t_CB[c]
+    M = len(k)
+    if M == 0:
+        z0 = np.zeros((0, 2))
+        return (z0, np.zeros(0, bool), None, None) if not jacobians else (z0, np.zeros(0, bool), np.zeros((0, 2, 6)), np.zeros((0, 2, 3)))
+    # per (keyframe, camera) world-to-camera transforms (2K small products), then one
+    # gather: every per-observation quantity below is component arithmetic on (M, 3)
+    # arrays, not batched 3x3 matrix products (several times faster in numpy)
+    n_cam = rig.R_CB.shape[0]
+    RT = np.transpose(R, (0, 2, 1))  # R_B_W per keyframe
+    R_CW = np.einsum("cij,kjl->kcil", rig.R_CB, RT).reshape(-1, 3, 3)
+    t_CW = (np.einsum("cij,kj->kci", rig.R_CB, -np.einsum("kij,kj->ki", RT, p)) + rig.t_CB[None]).reshape(-1, 3)
+    sc = k * n_cam + c
+    Rg = R_CW[sc]  # (M, 3, 3)
+    P = P_W[lm]
+    P_C = np.einsum("mij,mj->mi", Rg, P) + t_CW[sc]
     z = P_C[:, 2]
     valid = z > min_depth
     zs = np.where(valid, z, 1.0)
-    proj = P_C[:, :2] / zs[:, None]
+    inv_z = 1.0 / zs
+    proj = P_C[:, :2] * inv_z[:, None]
     s = rig.sqrt_info[c]
     r = (proj - obs.xy) * s
     r[~valid] = 0.0
     if not jacobians:
         return r, valid, None, None
-    inv_z = 1.0 / zs
-    Jproj = np.zeros((len(k), 2, 3))
-    Jproj[:, 0, 0] = inv_z
-    Jproj[:, 1, 1] = inv_z
-    Jproj[:, 0, 2] = -proj[:, 0] * inv_z
-    Jproj[:, 1, 2] = -proj[:, 1] * inv_z
-    Jproj *= s[:, :, None]
-    Jproj[~valid] = 0.0
-    A = Jproj @ R_CB  # d r / d P_B
-    J_lm = A @ RkT
-    J_pose = np.empty((len(k), 2, 6))
-    J_pose[:, :, 0:3] = A @ skew(P_B)
+    # d r / d P_C = s * [[1/z, 0, -x/z], [0, 1/z, -y/z]] (x, y = projection), zero if invalid
+    a0 = np.where(valid, s[:, 0] * inv_z, 0.0)[:, None]
+    a1 = np.where(valid, s[:, 1] * inv_z, 0.0)[:, None]
+    J_lm = np.empty((M, 2, 3))
+    J_lm[:, 0] = a0 * (Rg[:, 0] - proj[:, 0:1] * Rg[:, 2])  # d r / d P_W = (d r / d P_C) R_CW
+    J_lm[:, 1] = a1 * (Rg[:, 1] - proj[:, 1:2] * Rg[:, 2])
+    Rcb = rig.R_CB[c]
+    A0 = a0 * (Rcb[:, 0] - proj[:, 0:1] * Rcb[:, 2])  # d r / d P_B rows
+    A1 = a1 * (Rcb[:, 1] - proj[:, 1:2] * Rcb[:, 2])
+    P_B = np.einsum("mji,mj->mi", R[k], P - p[k])
+    J_pose = np.empty((M, 2, 6))
+    # rotation (right perturbation): d r / d theta = (d r / d P_B) skew(P_B), row a -> a x P_B
+    for row, a in ((0, A0), (1, A1)):
+        J_pose[:, row, 0] = a[:, 1] * P_B[:, 2] - a[:, 2] * P_B[:, 1]
+        J_pose[:, row, 1] = a[:, 2] * P_B[:, 0] - a[:, 0] * P_B[:, 2]
+        J_pose[:, row, 2] = a[:, 0] * P_B[:, 1] - a[:, 1] * P_B[:, 0]
     J_pose[:, :, 3:6] = -J_lm
     return r, valid, J_pose, J_lm
 

@@ -41,6 +41,25 @@ from vio_gym.geometry import (
 )
 from vio_gym.geometry import right_jacobian_inv_so3 as right_jacobian_so3_inv
 
+
+def _exp_and_right_jacobian(phi: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """``exp([phi]x)`` and the right Jacobian ``J_r(phi)`` of rotation vectors (m, 3), the
+    formulas of :func:`vio_gym.geometry.so3_exp` / ``right_jacobian_so3`` evaluated for
+    all at once (the same series below their small-angle thresholds)."""
+    theta = np.sqrt(np.einsum("ij,ij->i", phi, phi))
+    K = skew(phi) if len(phi) != 1 else skew(phi[0])[None]
+    KK = K @ K
+    eye = np.eye(3)[None]
+    t = np.where(theta < 1e-8, 1.0, theta)
+    a = np.where(theta < 1e-8, 1.0, np.sin(t) / t)[:, None, None]
+    b = np.where(theta < 1e-8, 0.5, (1.0 - np.cos(t)) / t**2)[:, None, None]
+    R = eye + a * K + b * KK
+    tj = np.where(theta < 1e-7, 1.0, theta)
+    bj = np.where(theta < 1e-7, 0.5, (1.0 - np.cos(tj)) / tj**2)[:, None, None]
+    cj = np.where(theta < 1e-7, 1.0 / 6.0, (tj - np.sin(tj)) / tj**3)[:, None, None]
+    return R, eye - bj * K + cj * KK
+
+
 #: Slices of the 15-dim state error ``[dtheta, dp, dv, dbg, dba]``.
 THETA, POS, VEL, BG, BA = slice(0, 3), slice(3, 6), slice(6, 9), slice(9, 12), slice(12, 15)
 STATE_DIM = 15
@@ -122,40 +141,44 @@ class Preintegration:
         self._information = None
         ng2 = self.noise.gyro_noise**2
         na2 = self.noise.accel_noise**2
-        for h, w, a in zip(dt, gyro, accel):
-            if h <= 0.0:
-                continue
-            w_c = w - self.bg
-            a_c = a - self.ba
-            dR_k = so3_exp(w_c * h)
-            Jr = right_jacobian_so3(w_c * h)
+        use = dt > 0.0
+        if not np.any(use):
+            return
+        dt, gyro, accel = dt[use], gyro[use], accel[use]
+        w_c = gyro - self.bg
+        a_c = accel - self.ba
+        # every sample's rotation terms at once (the recursion below needs them in turn)
+        dR_all, Jr_all = _exp_and_right_jacobian(w_c * dt[:, None])
+        half_all, Jr_half_all = _exp_and_right_jacobian(0.5 * w_c * dt[:, None])
+        A = np.eye(9)
+        Bg = np.zeros((9, 3))
+        Ba = np.zeros((9, 3))
+        for h, a, dR_k, Jr, half_R, Jr_half in zip(dt.tolist(), a_c, dR_all, Jr_all, half_all, Jr_half_all):
             # Specific force rotated with the mid-interval attitude: second-order accurate
             # (the plain Forster step is first order and biases dv by w*a*dt/2 per step).
-            half_R = so3_exp(0.5 * w_c * h)
             R_mid = self.dR @ half_R
-            Ra = R_mid @ skew(a_c)
-            J_Rmid_bg = half_R.T @ self.J_R_bg - right_jacobian_so3(0.5 * w_c * h) * (0.5 * h)
+            Ra = R_mid @ skew(a)
+            J_Rmid_bg = half_R.T @ self.J_R_bg - Jr_half * (0.5 * h)
             # Bias Jacobians (position first: it uses the old velocity and rotation terms).
             self.J_p_ba += self.J_v_ba * h - 0.5 * R_mid * h * h
-            self.J_p_bg += self.J_v_bg * h - 0.5 * Ra @ J_Rmid_bg * h * h
+            RaJ = Ra @ J_Rmid_bg
+            self.J_p_bg += self.J_v_bg * h - 0.5 * RaJ * h * h
             self.J_v_ba -= R_mid * h
-            self.J_v_bg -= Ra @ J_Rmid_bg * h
+            self.J_v_bg -= RaJ * h
             self.J_R_bg = dR_k.T @ self.J_R_bg - Jr * h
             # Covariance of [dphi, dv, dp].
-            A = np.eye(9)
             A[0:3, 0:3] = dR_k.T
             A[3:6, 0:3] = -Ra * h
             A[6:9, 0:3] = -0.5 * Ra * h * h
             A[6:9, 3:6] = np.eye(3) * h
-            Bg = np.zeros((9, 3))
             Bg[0:3] = Jr * h
-            Ba = np.zeros((9, 3))
             Ba[3:6] = R_mid * h
             Ba[6:9] = 0.5 * R_mid * h * h
             self.cov = A @ self.cov @ A.T + (ng2 / h) * Bg @ Bg.T + (na2 / h) * Ba @ Ba.T
             # Mean increments.
-            self.dp = self.dp + self.dv * h + 0.5 * R_mid @ a_c * h * h
-            self.dv = self.dv + R_mid @ a_c * h
+            Rm_a = R_mid @ a
+            self.dp = self.dp + self.dv * h + 0.5 * Rm_a * h * h
+            self.dv = self.dv + Rm_a * h
             self.dR = self.dR @ dR_k
             self.dt += h
 
@@ -163,14 +186,15 @@ class Preintegration:
         """Integrate the stored measurements again about new bias estimates."""
         segments = self._segments
         self.__init__(bg, ba, self.noise)
-        for seg in segments:
-            self.integrate(*seg)
+        if segments:  # one batch: the same recursion, sample by sample
+            self.integrate(*(np.concatenate(parts) for parts in zip(*segments)))
 
     def merged(self, other: Preintegration) -> Preintegration:
         """A new preintegration i->k from this one (i->j) and ``other`` (j->k), re-integrated."""
         out = Preintegration(self.bg, self.ba, self.noise)
-        for seg in self._segments + other._segments:
-            out.integrate(*seg)
+        segments = self._segments + other._segments
+        if segments:
+            out.integrate(*(np.concatenate(parts) for parts in zip(*segments)))
         return out
 
     # -- bias-corrected increments ------------------------------------------------------

@@ -18,6 +18,7 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 
 import numpy as np
+from scipy.sparse import csc_matrix
 
 from .factors import KeyframeState, Observations, Prior, StereoRig, huber_weights, reprojection
 from .preintegration import STATE_DIM, Preintegration
@@ -79,25 +80,33 @@ class Linearization:
 
 @dataclass
 class SolveResult:
-    """What a solve returns: the new estimate and the Hessian it stopped at."""
+    """What a solve returns: the new estimate and the linearisation it stopped at."""
 
     states: list[KeyframeState]
     landmarks: np.ndarray
     cost_initial: float
     cost_final: float
     iterations: int
-    reduced_hessian: np.ndarray  # states' Hessian after eliminating landmarks, free dims
+    linearization: Linearization  # of the returned estimate (pass it to the next solve)
     free_dims: np.ndarray = field(default_factory=lambda: np.zeros(0, np.int64))
     converged: bool = False  # stopped by the tolerance or the damping cap, not the budget
 
+    @property
+    def reduced_hessian(self) -> np.ndarray:
+        """The states' Hessian after eliminating landmarks (undamped), free dims only;
+        computed on request (diagnostics), not by the solve."""
+        S, _, _ = eliminate_landmarks(self.linearization, 0.0)
+        return S[np.ix_(self.free_dims, self.free_dims)]
+
 
 def scatter_sum(index: np.ndarray, values: np.ndarray, n: int) -> np.ndarray:
-    """``out[i] = sum of values[m] with index[m] == i`` (faster than ``np.add.at``)."""
-    flat = values.reshape(len(index), -1)
-    out = np.empty((n, flat.shape[1]))
-    for c in range(flat.shape[1]):
-        out[:, c] = np.bincount(index, weights=flat[:, c], minlength=n)
-    return out.reshape((n,) + values.shape[1:])
+    """``out[i] = sum of values[m] with index[m] == i``: one sparse product with the
+    (n, M) indicator matrix (CSC, one entry per column, built without sorting) instead of
+    a bincount per column."""
+    m = len(index)
+    flat = values.reshape(m, -1)
+    indicator = csc_matrix((np.ones(m), np.asarray(index, np.int64), np.arange(m + 1)), shape=(n, m))
+    return np.asarray(indicator @ flat).reshape((n,) + values.shape[1:])
 
 
 def _poses(states: list[KeyframeState]) -> tuple[np.ndarray, np.ndarray]:
@@ -149,23 +158,37 @@ def linearize(
         w, rho = huber_weights(np.linalg.norm(r, axis=1), huber)
         w = np.where(valid, w, 0.0)
         cost += float(rho[valid].sum())
-        sw = np.sqrt(w)[:, None, None]
-        Jx = Jx * sw
-        Jl = Jl * sw
-        rw = r * sw[:, :, 0]
+        # the two rows of each whitened, weighted 2-row Jacobian: every product below is
+        # a sum of two outer products (elementwise on (M, 6/3) arrays), scattered once
+        sw = np.sqrt(w)
+        J0, J1 = Jx[:, 0] * sw[:, None], Jx[:, 1] * sw[:, None]
+        r0, r1 = (r[:, 0] * sw)[:, None], (r[:, 1] * sw)[:, None]
         k, lm = obs.state, obs.landmark
-        JxT = Jx.transpose(0, 2, 1)
-        Hpp = scatter_sum(k, JxT @ Jx, K)
-        gp = scatter_sum(k, (JxT @ rw[:, :, None])[:, :, 0], K)
+        # per state J^T J and J^T r of its rows: one small BLAS product per state on its
+        # contiguous rows (observations come grouped by state), a scatter otherwise
+        Jw = np.stack([J0, J1], axis=1).reshape(-1, 6)
+        rw = np.concatenate([r0, r1], axis=1).reshape(-1)
+        bounds = np.searchsorted(k, np.arange(K + 1)) if np.all(k[1:] >= k[:-1]) else None
         for s in range(K):
             sl = slice(STATE_DIM * s, STATE_DIM * s + 6)
-            A[sl, sl] += Hpp[s]
-            g[sl] += gp[s]
+            if bounds is not None:
+                rows = slice(2 * bounds[s], 2 * bounds[s + 1])
+            else:
+                rows = np.repeat(k == s, 2)
+            Js = Jw[rows]
+            A[sl, sl] += Js.T @ Js
+            g[sl] += Js.T @ rw[rows]
         if with_landmarks:
-            JlT = Jl.transpose(0, 2, 1)
-            lin.Bd = scatter_sum(k * L + lm, JxT @ Jl, K * L).reshape(K, L, 6, 3)
-            lin.C = scatter_sum(lm, JlT @ Jl, L)
-            lin.gl = scatter_sum(lm, (JlT @ rw[:, :, None])[:, :, 0], L)
+            L0, L1 = Jl[:, 0] * sw[:, None], Jl[:, 1] * sw[:, None]
+            B = J0[:, :, None] * L0[:, None, :] + J1[:, :, None] * L1[:, None, :]
+            lin.Bd = scatter_sum(k * L + lm, B, K * L).reshape(K, L, 6, 3)
+            per_lm = np.concatenate([
+                (L0[:, :, None] * L0[:, None, :] + L1[:, :, None] * L1[:, None, :]).reshape(-1, 9),
+                L0 * r0 + L1 * r1,
+            ], axis=1)
+            sums = scatter_sum(lm, per_lm, L)
+            lin.C = sums[:, :9].reshape(L, 3, 3)
+            lin.gl = sums[:, 9:]
     for f, (i, j, pre) in enumerate(graph.imu):
         if imu_mask is not None and not imu_mask[f]:
             continue
@@ -230,8 +253,14 @@ def solve(
     *,
     fixed: tuple[int, ...] = (),
     optimize_landmarks: bool = True,
+    linearization: Linearization | None = None,
 ) -> SolveResult:
-    """Minimise the graph's robust cost by LM; returns the new estimate (graph unchanged)."""
+    """Minimise the graph's robust cost by LM; returns the new estimate (graph unchanged).
+
+    ``linearization``: the graph's linearisation at its current estimate if the caller
+    has it (``SolveResult.linearization`` of a solve of the same graph that nothing has
+    changed since): a solve continued over several frames then linearises once per
+    iteration, not once more at each start."""
     K = len(graph.states)
     free_states = [s for s in range(K) if s not in fixed]
     free = np.concatenate([np.arange(STATE_DIM * s, STATE_DIM * (s + 1)) for s in free_states])
@@ -239,7 +268,8 @@ def solve(
     states, landmarks = list(graph.states), graph.landmarks.copy()
     current = Graph(graph.keys, states, landmarks, graph.obs, graph.imu, graph.prior, graph.rig)
     lam, nu = options.initial_lambda, 2.0
-    lin = linearize(current, options.huber, with_landmarks=optimize_landmarks)
+    lin = linearization if linearization is not None else linearize(
+        current, options.huber, with_landmarks=optimize_landmarks)
     cost0 = lin.cost
     it = 0
     converged = False
@@ -284,14 +314,4 @@ def solve(
             if lam > 1e8:
                 converged = True
                 break
-    S_undamped, _, _ = eliminate_landmarks(lin, 0.0)
-    return SolveResult(
-        current.states,
-        current.landmarks,
-        cost0,
-        lin.cost,
-        it,
-        S_undamped[np.ix_(free, free)],
-        free,
-        converged,
-    )
+    return SolveResult(current.states, current.landmarks, cost0, lin.cost, it, lin, free, converged)
