@@ -20,6 +20,9 @@ class MsckfConfig:
         max_clones: camera clones kept in the sliding window (OpenVINS ``max_clones`` 11).
         min_track_length: clones a feature must be seen in before it updates the filter.
         max_features: features the front-end keeps (see :class:`TrackerConfig`).
+        illumination_sigma: the front end tracks on images divided by their local mean,
+            a Gaussian of this many pixels (:mod:`.illumination`): a headlamp's light
+            moves with the camera and biases KLT along the flow; 0 tracks the raw images.
 
     Measurement model:
         pixel_noise: believed standard deviation of a feature measurement [px]; divided by
@@ -64,6 +67,7 @@ class MsckfConfig:
     max_clones: int = 11
     min_track_length: int = 3
     max_features: int = 150
+    illumination_sigma: float = 20.0
     pixel_noise: float = 3.0
     chi2_multiplier: float = 1.0
     max_reprojection_error: float = 3.0
@@ -94,6 +98,8 @@ class MsckfConfig:
             raise EstimatorError(
                 f"must be in [2, max_clones], got {self.min_track_length}", field="msckf.min_track_length"
             )
+        if not self.illumination_sigma >= 0:
+            raise EstimatorError(f"must be >= 0, got {self.illumination_sigma}", field="msckf.illumination_sigma")
         for name in ("pixel_noise", "chi2_multiplier", "max_reprojection_error", "zupt_velocity_sigma"):
             if not getattr(self, name) > 0:
                 raise EstimatorError(f"must be positive, got {getattr(self, name)}", field=f"msckf.{name}")

@@ -1,0 +1,38 @@
+"""Illumination flattening of the images the MSCKF's front end tracks on.
+
+A headlamp moves with the camera: a static surface point changes brightness as the rig
+approaches it, and the lamp's smooth fall-off (beam, inverse square, vignetting) slides
+across the scene with the camera. Brightness-constancy KLT reads part of that moving
+gradient as motion: on the synthetic tunnel the tracks lagged the true image flow by about
+1 % (``bench/bench_msckf.py`` documents the measurement), a bias common to all features,
+so the filter under-estimated the distance travelled (0.4 % over 30 s) and its position
+NEES grew without bound. Dividing each image by its local mean removes the slowly varying
+light and keeps the texture: the lag fell to < 0.2 % and the scale error to 0.1 %.
+
+The local mean is a Gaussian of ``sigma`` pixels, computed on an image reduced by area
+averaging (a factor of about ``sigma / 2.5``) and enlarged again bilinearly, so the cost
+does not grow with ``sigma`` (~1.5 ms per 720x540 image on one core).
+"""
+
+from __future__ import annotations
+
+import cv2
+import numpy as np
+
+#: grey level of a pixel as bright as its neighbourhood after flattening
+MID_GREY = 96.0
+#: added to the local mean [grey levels] so that near-black regions are not amplified to noise
+DARK_FLOOR = 2.0
+
+
+def flatten_illumination(image: np.ndarray, sigma: float) -> np.ndarray:
+    """``image`` (uint8, H x W) divided by its local mean (Gaussian of ``sigma`` px),
+    scaled so that a pixel equal to its neighbourhood maps to :data:`MID_GREY`; uint8."""
+    img = np.ascontiguousarray(image, dtype=np.uint8)
+    h, w = img.shape[:2]
+    factor = max(1, int(sigma / 2.5))
+    small = cv2.resize(img, (max(1, w // factor), max(1, h // factor)), interpolation=cv2.INTER_AREA)
+    mean = cv2.GaussianBlur(small.astype(np.float32), (0, 0), sigma / factor)
+    mean = cv2.resize(mean, (w, h), interpolation=cv2.INTER_LINEAR)
+    mean += DARK_FLOOR
+    return cv2.divide(img.astype(np.float32), mean, scale=MID_GREY, dtype=cv2.CV_8U)
