@@ -1,13 +1,15 @@
 """Illumination flattening of the images the MSCKF's front end tracks on.
 
 A headlamp moves with the camera: a static surface point changes brightness as the rig
-approaches it, and the lamp's smooth fall-off (beam, inverse square, vignetting) slides
-across the scene with the camera. Brightness-constancy KLT reads part of that moving
-gradient as motion: on the synthetic tunnel the tracks lagged the true image flow by about
-1 % (``bench/bench_msckf.py`` documents the measurement), a bias common to all features,
-so the filter under-estimated the distance travelled (0.4 % over 30 s) and its position
-NEES grew without bound. Dividing each image by its local mean removes the slowly varying
-light and keeps the texture: the lag fell to < 0.2 % and the scale error to 0.1 %.
+approaches it, and the lamp's smooth fall-off (beam, inverse square, vignetting) stays in
+the image while the scene slides under it. Brightness-constancy KLT reads part of that
+gradient as motion. Measured on the synthetic tunnel (seed 0, 30 s, each track against
+the true projection of the ray-cast point where it was detected): the tracks' displacement
+fell short of the true image flow by 0.8-1.2 % at ages 5-11 frames, a bias common to all
+features that no white pixel noise represents; the MSCKF's estimated path came out 0.4 %
+short (Sim(3) scale) and its position NEES grew without bound. On images divided by their
+local mean the shortfall was < 0.2 %, the scale error 0.04 %, ATE 0.131 -> 0.060 % of the
+path and mean pose NEES 29 -> 6.
 
 The local mean is a Gaussian of ``sigma`` pixels, computed on an image halved by area
 averaging down to about ``sigma / 2.5`` and enlarged again bilinearly, so the cost does
