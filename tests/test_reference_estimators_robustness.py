@@ -81,10 +81,12 @@ def test_rolled_cam1_on_20_s_of_tunnel_tracks_like_the_unrolled_rig(name):
 
     reference = [ate_of(lambda e, eps=eps: _Nudged(e, eps)) for eps in (0.0, 1e-9, -1e-9)]
     rolled = ate_of(RolledCam1)
-    # ORB-SLAM3 on the rolled rig (camera 2 derotated in its settings) is not yet within
-    # 1.2x: measured rolled 13.0 and 8.6 mm against unrolled 6.9 / 8.1 / 6.1 and 5.6 / 8.6 /
-    # 5.4 mm (its own run-to-run spread is +-25 %); issue 19 stays open on it. The bound
-    # here still catches a rig it cannot use (no stereo matches: failed, or metres off).
+    # ORB-SLAM3 is given exactly the unrolled rig's input on the rolled rig (settings byte
+    # for byte, images bit for bit: test_orbslam3_adapter.py), so its rolled run is one
+    # more draw of its unrolled run-to-run spread, which alone spans 1.3-1.9x between
+    # single runs (bench/RESULTS.md, section `rolled`, compares the means of repeated
+    # runs). A single-run bound at 1.2x would test that spread; 2.5x still catches a rig
+    # it cannot use (no stereo matches: failed, or metres off).
     bound = 2.5 if name == "orbslam3" else 1.2
     assert rolled <= bound * np.mean(reference), (rolled, reference)
 
