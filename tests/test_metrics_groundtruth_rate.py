@@ -156,9 +156,18 @@ def test_cli_options_are_checked_before_anything_runs(tmp_path, capsys):
 SLOW_OPTIONS = {"duration": 15.0}
 
 
-def _ratio(a: float, b: float) -> float:
-    assert np.isfinite(a) and np.isfinite(b) and b > 0.005
-    return a / b
+#: what scoring against 10 Hz truth may add to an ATE: the RMS of linear interpolation of the
+#: gait between 10 Hz samples (test_linear_interpolation_of_lidar_rate_truth_on_the_gait_is_
+#: millimetric: 1.4 mm measured, < 2 mm asserted). |RMSE(a) - RMSE(b)| <= RMS(a - b), so the
+#: two ATEs agree to this much; a wrong association (nearest sample, 25-75 ms off at ~0.75 m/s)
+#: is centimetres off. A relative bound would depend on the estimator's own error (msckf v4's
+#: 15 s ATE is small enough that the 1.4 mm floor is ~3 % of it).
+GT_FLOOR = 0.002
+
+
+def _agree(lidar: float, aligned: float) -> bool:
+    assert np.isfinite(lidar) and np.isfinite(aligned) and aligned > 0.001
+    return abs(lidar - aligned) <= GT_FLOOR
 
 
 @pytest.mark.slow
@@ -175,7 +184,7 @@ def test_vio_gym_run_scores_lidar_timed_ground_truth_like_aligned(tmp_path, caps
     assert "interpolated" in out
     assert got["lidar"]["gt_interpolated"] and not got["aligned"]["gt_interpolated"]
     for key in ("ate_rmse", "penalised_rmse"):
-        assert _ratio(got["lidar"][key], got["aligned"][key]) == pytest.approx(1.0, abs=0.01), key
+        assert _agree(got["lidar"][key], got["aligned"][key]), (key, got["lidar"][key], got["aligned"][key])
 
 
 @pytest.mark.slow
@@ -193,7 +202,8 @@ def test_a_sweep_scores_lidar_timed_ground_truth_like_aligned(tmp_path):
         recs = {("gt_rate" in r.spec.sequence_options): r for r in store.records()}
     assert {r.status for r in recs.values()} == {"ok"}
     assert recs[True].metrics["gt_interpolated"] == 1.0 and recs[False].metrics["gt_interpolated"] == 0.0
-    assert _ratio(recs[True].metrics["ate_rmse"], recs[False].metrics["ate_rmse"]) == pytest.approx(1.0, abs=0.01)
+    lidar, aligned = recs[True].metrics["ate_rmse"], recs[False].metrics["ate_rmse"]
+    assert _agree(lidar, aligned), (lidar, aligned)
 
 
 @pytest.mark.slow
@@ -212,7 +222,7 @@ def test_a_search_scores_lidar_timed_ground_truth_like_aligned(tmp_path, capsys)
         with ResultStore(out) as store:
             (rec,) = store.records()
         ate_of[name] = rec.metrics["ate_rmse"]
-    assert _ratio(ate_of["lidar"], ate_of["aligned"]) == pytest.approx(1.0, abs=0.01)
+    assert _agree(ate_of["lidar"], ate_of["aligned"]), ate_of
 
 
 def test_linear_interpolation_of_lidar_rate_truth_on_the_gait_is_millimetric():
