@@ -65,10 +65,10 @@ class _Nudged(gym.Wrapper):
 def test_rolled_cam1_on_20_s_of_tunnel_tracks_like_the_unrolled_rig(name):
     """20 s of tunnel, cam1 turned 180 deg. The unrolled reference is the mean ATE of three
     runs that are the same to numerical precision (the believed extrinsic as is and turned
-    by +-1e-9 rad): over 20 s both reference estimators are chaotic at that level (measured:
-    sliding_window 14.2 / 22.1 / 18.5 mm, msckf 15.4 / 20.8 / 18.8 mm; the rolled runs
-    15.8 and 14.1 mm), so one run alone is not a reference. ORB-SLAM3 is not deterministic
-    (threads): its three reference runs differ anyway; its final trajectory is scored."""
+    by +-1e-9 rad): over 20 s both reference estimators are chaotic at that level (the
+    spread of the three is in bench/RESULTS.md, section `rolled`), so one run alone is not a
+    reference. ORB-SLAM3 is not deterministic (threads): its three reference runs differ
+    anyway; its final trajectory is scored."""
     if name == "orbslam3":
         pytest.importorskip("pyorbslam3")
     key = "final_ate_rmse" if name == "orbslam3" else "ate_rmse"

@@ -158,8 +158,8 @@ def linearize(
         w, rho = huber_weights(np.linalg.norm(r, axis=1), huber)
         w = np.where(valid, w, 0.0)
         cost += float(rho[valid].sum())
-        # the two rows of each whitened, weighted 2-row Jacobian: every product below is
-        # a sum of two outer products (elementwise on (M, 6/3) arrays), scattered once
+        # the two rows of each whitened, weighted 2-row Jacobian, kept apart: the landmark
+        # blocks below are sums of two outer products (elementwise on (M, 6/3) arrays)
         sw = np.sqrt(w)
         J0, J1 = Jx[:, 0] * sw[:, None], Jx[:, 1] * sw[:, None]
         r0, r1 = (r[:, 0] * sw)[:, None], (r[:, 1] * sw)[:, None]
