@@ -31,41 +31,16 @@ import numpy as np
 HERE = Path(__file__).resolve().parent
 sys.path.insert(0, str(HERE))
 sys.path.insert(0, str(HERE.parent / "tests"))
-from rolled_rig import RolledCam1, rolled_calibration, turn_image  # noqa: E402
+from rolled_rig import NudgedCam1, RolledCam1, rolled_calibration, turn_image  # noqa: E402
 from sections import bench_arguments, publish, table  # noqa: E402
 
 from vio_gym.env import VioEnv  # noqa: E402
 from vio_gym.estimators import make_estimator  # noqa: E402
-from vio_gym.geometry import make_T, so3_exp  # noqa: E402
 from vio_gym.run.episode import run_episode  # noqa: E402
 
 TUNNEL = {"seed": 0, "duration": 20.0}
 EUROC = HERE.parent.parent / "shared" / "data" / "euroc_v1_01_micro"
 REFERENCE = ("msckf", "sliding_window")
-
-
-class Nudged:
-    """Gymnasium wrapper factory: cam1's believed extrinsic turned by ``eps`` rad."""
-
-    def __init__(self, eps: float) -> None:
-        self.eps = eps
-
-    def __call__(self, env):
-        import gymnasium as gym
-
-        eps = self.eps
-
-        class _Nudged(gym.Wrapper):
-            def reset(self, **kwargs):
-                obs, info = self.env.reset(**kwargs)
-                info = dict(info)
-                cal = info["calibration"]
-                cam = cal.cameras[1]
-                turn = make_T(so3_exp([eps, 0, 0]), np.zeros(3))
-                info["calibration"] = cal.with_camera(1, cam.replace(T_B_C=cam.T_B_C @ turn))
-                return obs, info
-
-        return _Nudged(env)
 
 
 def run(source: str, options: dict | None, wrap, name: str, **config) -> dict:
@@ -79,8 +54,8 @@ def run(source: str, options: dict | None, wrap, name: str, **config) -> dict:
             "frames": m["frames"], "failed": bool(res.failed), "cpu": time.process_time() - c}
 
 
-def orbslam3_inputs_identical() -> tuple[bool, bool, str]:
-    """(settings text equal, camera 2's derotated image equal bit for bit, a note)."""
+def orbslam3_inputs_identical() -> tuple[bool, bool]:
+    """(settings text equal, camera 2's derotated image equal bit for bit)."""
     from vio_gym_adapters.orbslam3.settings import (
         derotated_camera,
         orbslam3_calibration,
@@ -95,7 +70,7 @@ def orbslam3_inputs_identical() -> tuple[bool, bool, str]:
     derot = derotated_camera(rolled)
     same_image = derot is not None and np.array_equal(derot.warp(turn_image(obs["cam1"])), obs["cam1"])
     env.close()
-    return same_settings, same_image, f"{np.degrees(np.pi):.0f} deg between the believed cameras"
+    return same_settings, same_image
 
 
 def fmt_mm(x: float | None) -> str:
@@ -118,7 +93,7 @@ def main() -> int:
 
     rows, verdicts = [], []
     for name in [n for n in args.estimators if n in REFERENCE]:
-        ref = [run("synthetic/tunnel", TUNNEL, Nudged(eps), name) for eps in (0.0, 1e-9, -1e-9)]
+        ref = [run("synthetic/tunnel", TUNNEL, lambda e, eps=eps: NudgedCam1(e, eps), name) for eps in (0.0, 1e-9, -1e-9)]
         rol = run("synthetic/tunnel", TUNNEL, RolledCam1, name)
         mean = float(np.mean([r["ate"] for r in ref]))
         ratio = rol["ate"] / mean
@@ -139,7 +114,7 @@ def main() -> int:
         from vio_gym.vocabulary import resolve_vocabulary
 
         voc = str(resolve_vocabulary(None))
-        same_settings, same_image, _ = orbslam3_inputs_identical()
+        same_settings, same_image = orbslam3_inputs_identical()
         plain = [run("synthetic/tunnel", TUNNEL, None, "orbslam3", vocabulary=voc) for _ in range(args.orbslam3_runs)]
         rolled = [run("synthetic/tunnel", TUNNEL, RolledCam1, "orbslam3", vocabulary=voc)
                   for _ in range(args.orbslam3_runs)]

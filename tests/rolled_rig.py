@@ -14,7 +14,7 @@ import gymnasium as gym
 import numpy as np
 
 from vio_gym.calibration import Calibration, CameraCalibration
-from vio_gym.geometry import make_T
+from vio_gym.geometry import make_T, so3_exp
 
 ROLL_180 = make_T(np.diag([-1.0, -1.0, 1.0]), np.zeros(3))
 
@@ -57,3 +57,21 @@ class RolledCam1(gym.Wrapper):
         obs = dict(obs)
         obs["cam1"] = turn_image(obs["cam1"])
         return obs
+
+
+class NudgedCam1(gym.Wrapper):
+    """The same rig to numerical precision: cam1's believed extrinsic turned by ``eps`` rad
+    about its x axis (a reference run that differs from the plain one only by rounding)."""
+
+    def __init__(self, env, eps: float) -> None:
+        super().__init__(env)
+        self.eps = eps
+
+    def reset(self, **kwargs):
+        obs, info = self.env.reset(**kwargs)
+        info = dict(info)
+        cal = info["calibration"]
+        cam = cal.cameras[1]
+        turn = make_T(so3_exp([self.eps, 0.0, 0.0]), np.zeros(3))
+        info["calibration"] = cal.with_camera(1, cam.replace(T_B_C=cam.T_B_C @ turn))
+        return obs, info

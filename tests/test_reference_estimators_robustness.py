@@ -11,15 +11,13 @@
 
 from __future__ import annotations
 
-import gymnasium as gym
 import numpy as np
 import pytest
-from rolled_rig import RolledCam1
+from rolled_rig import NudgedCam1, RolledCam1
 
 from vio_gym.env import VioEnv
 from vio_gym.estimator import Status
 from vio_gym.estimators import make_estimator
-from vio_gym.geometry import make_T, so3_exp
 from vio_gym.run.episode import run_episode
 from vio_gym.wrappers import perturb
 
@@ -44,22 +42,6 @@ def test_rolled_cam1_on_real_euroc_tracks_like_the_unrolled_rig(shared_data, nam
     assert rolled["ate_rmse"] <= 1.2 * nominal["ate_rmse"], (rolled["ate_rmse"], nominal["ate_rmse"])
 
 
-class _Nudged(gym.Wrapper):
-    """The same rig to numerical precision: cam1's believed extrinsic turned by ``eps`` rad."""
-
-    def __init__(self, env, eps: float) -> None:
-        super().__init__(env)
-        self.eps = eps
-
-    def reset(self, **kwargs):
-        obs, info = self.env.reset(**kwargs)
-        info = dict(info)
-        cal = info["calibration"]
-        cam = cal.cameras[1]
-        info["calibration"] = cal.with_camera(1, cam.replace(T_B_C=cam.T_B_C @ make_T(so3_exp([self.eps, 0, 0]), np.zeros(3))))
-        return obs, info
-
-
 @pytest.mark.slow
 @pytest.mark.parametrize("name", REFERENCE + ("orbslam3",))
 def test_rolled_cam1_on_20_s_of_tunnel_tracks_like_the_unrolled_rig(name):
@@ -79,7 +61,7 @@ def test_rolled_cam1_on_20_s_of_tunnel_tracks_like_the_unrolled_rig(name):
         assert not res.failed, res.failure
         return res.metrics[key]
 
-    reference = [ate_of(lambda e, eps=eps: _Nudged(e, eps)) for eps in (0.0, 1e-9, -1e-9)]
+    reference = [ate_of(lambda e, eps=eps: NudgedCam1(e, eps)) for eps in (0.0, 1e-9, -1e-9)]
     rolled = ate_of(RolledCam1)
     # ORB-SLAM3 is given exactly the unrolled rig's input on the rolled rig (settings byte
     # for byte, images bit for bit: test_orbslam3_adapter.py), so its rolled run is one

@@ -47,7 +47,7 @@ def _exp_and_right_jacobian(phi: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     formulas of :func:`vio_gym.geometry.so3_exp` / ``right_jacobian_so3`` evaluated for
     all at once (the same series below their small-angle thresholds)."""
     theta = np.sqrt(np.einsum("ij,ij->i", phi, phi))
-    K = skew(phi) if len(phi) != 1 else skew(phi[0])[None]
+    K = skew(phi)
     KK = K @ K
     eye = np.eye(3)[None]
     t = np.where(theta < 1e-8, 1.0, theta)
