@@ -1,4 +1,4 @@
-"""Illumination flattening of the MSCKF's tracking images (adapters/msckf/illumination.py).
+"""Illumination flattening of the MSCKF's tracking images (adapters/frontend/illumination.py).
 
 A lamp that moves with the camera lights the scene with a gradient fixed in the image;
 brightness-constancy KLT then reads part of the gradient as motion. Dividing by the local
@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import cv2
 import numpy as np
-from vio_gym_adapters.msckf.illumination import flatten_illumination
+from vio_gym_adapters.frontend.illumination import flatten_illumination
 
 
 def _texture(shift: float, size=(240, 320), seed=0) -> np.ndarray:

@@ -6,6 +6,7 @@ from dataclasses import dataclass, field
 
 import cv2
 import numpy as np
+from vio_gym_adapters.frontend.illumination import flatten_illumination
 from vio_gym_adapters.frontend.rectification import DerotatedCamera, relative_rotation_deg
 
 from vio_gym.calibration import Calibration, CameraCalibration
@@ -49,6 +50,10 @@ class TrackerConfig:
             whatever the rig's rotation (a rolled rig gives the unrolled rig's matches),
             for one remap per frame; ``inf`` never derotates.
         border: corners closer than this to the border are not detected (px).
+        illumination_sigma: when > 0, both images are divided by their local mean (a
+            Gaussian of this many pixels, :mod:`.illumination`) before anything else: a
+            light that moves with the camera (a headlamp) biases KLT along the flow; 0
+            (the default) tracks the raw images.
     """
 
     max_features: int = 200
@@ -70,6 +75,7 @@ class TrackerConfig:
     stereo_derotate_deg: float = 0.0
     border: int = 8
     opencv_threads: int = 1
+    illumination_sigma: float = 0.0
 
 
 @dataclass(frozen=True, eq=False)
@@ -165,6 +171,9 @@ class StereoTracker:
             cv2.setNumThreads(threads)
 
     def _track(self, t: float, cam0: np.ndarray, cam1: np.ndarray, R_C0prev_C0: np.ndarray | None) -> FrameFeatures:
+        sigma = self.config.illumination_sigma
+        if sigma > 0:
+            cam0, cam1 = flatten_illumination(cam0, sigma), flatten_illumination(cam1, sigma)
         pyr0 = self._pyramid(cam0)
         pyr1 = self._pyramid(cam1 if self._derotated is None else self._derotated.warp(cam1))
         if self._prev_pyr is not None and len(self._tracks.ids):

@@ -21,8 +21,9 @@ class MsckfConfig:
         min_track_length: clones a feature must be seen in before it updates the filter.
         max_features: features the front-end keeps (see :class:`TrackerConfig`).
         illumination_sigma: the front end tracks on images divided by their local mean,
-            a Gaussian of this many pixels (:mod:`.illumination`): a headlamp's light
-            moves with the camera and biases KLT along the flow; 0 tracks the raw images.
+            a Gaussian of this many pixels (``TrackerConfig.illumination_sigma``,
+            :mod:`vio_gym_adapters.frontend.illumination`): a headlamp's light moves with
+            the camera and biases KLT along the flow; 0 tracks the raw images.
 
     Measurement model:
         pixel_noise: believed standard deviation of a feature measurement [px]; divided by
@@ -103,8 +104,9 @@ class MsckfConfig:
         for name in ("pixel_noise", "chi2_multiplier", "max_reprojection_error", "zupt_velocity_sigma"):
             if not getattr(self, name) > 0:
                 raise EstimatorError(f"must be positive, got {getattr(self, name)}", field=f"msckf.{name}")
-        if self.tracker.max_features != self.max_features:
-            object.__setattr__(self, "tracker", dataclasses.replace(self.tracker, max_features=self.max_features))
+        if (self.tracker.max_features, self.tracker.illumination_sigma) != (self.max_features, self.illumination_sigma):
+            object.__setattr__(self, "tracker", dataclasses.replace(
+                self.tracker, max_features=self.max_features, illumination_sigma=self.illumination_sigma))
 
     @classmethod
     def from_kwargs(cls, **kw: Any) -> MsckfConfig:

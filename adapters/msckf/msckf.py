@@ -10,7 +10,6 @@ from vio_gym_adapters.frontend import FrameFeatures, StereoTracker
 from vio_gym_adapters.initialization import Initializer, InitialState
 from vio_gym_adapters.msckf.config import MsckfConfig
 from vio_gym_adapters.msckf.features import FeatureDatabase
-from vio_gym_adapters.msckf.illumination import flatten_illumination
 from vio_gym_adapters.msckf.propagator import Propagator
 from vio_gym_adapters.msckf.state import BA, BG, IMU_DIM, POS, THETA, VEL, State
 from vio_gym_adapters.msckf.updater import FeatureUpdater, UpdateReport
@@ -150,7 +149,7 @@ class Msckf:
         self.propagator.propagate(self.state, self._imu, t)
 
     def track(self, observation: dict) -> FrameFeatures:
-        """Front-end on the illumination-flattened images (:mod:`.illumination`), with the
+        """Front-end (on illumination-flattened images, ``illumination_sigma``) with the
         gyro rotation since the last clone as KLT prior."""
         R_prior = None
         s = self.state
@@ -158,11 +157,8 @@ class Msckf:
             R_B = s.clones[-1].R.T @ s.R  # current body in previous body
             R_BC = self._T_B_C0[:3, :3]
             R_prior = R_BC.T @ R_B @ R_BC
-        cam0, cam1 = observation["cam0"], observation["cam1"]
-        sigma = self.config.illumination_sigma
-        if sigma > 0:
-            cam0, cam1 = flatten_illumination(cam0, sigma), flatten_illumination(cam1, sigma)
-        return self.tracker.track(float(np.asarray(observation["t"])), cam0, cam1, R_prior)
+        return self.tracker.track(float(np.asarray(observation["t"])), observation["cam0"],
+                                  observation["cam1"], R_prior)
 
     def augment(self) -> None:
         """Clone the current IMU pose into the window."""

@@ -1,4 +1,4 @@
-"""Illumination flattening of the images the MSCKF's front end tracks on.
+"""Illumination flattening of the images the stereo front end tracks on (``TrackerConfig.illumination_sigma``).
 
 A headlamp moves with the camera: a static surface point changes brightness as the rig
 approaches it, and the lamp's smooth fall-off (beam, inverse square, vignetting) stays in
