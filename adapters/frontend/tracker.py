@@ -109,10 +109,13 @@ class _Tracks:
     uv1: np.ndarray = field(default_factory=lambda: np.zeros((0, 2), np.float32))
     stereo: np.ndarray = field(default_factory=lambda: np.zeros(0, bool))
     age: np.ndarray = field(default_factory=lambda: np.zeros(0, np.int64))
+    #: left pixel at the track's last stereo match (its right pixel is ``uv1``): on frames
+    #: tracked without stereo the next match is seeded by the left flow since then
+    uv0_matched: np.ndarray = field(default_factory=lambda: np.zeros((0, 2), np.float32))
 
     def keep(self, mask: np.ndarray) -> None:
         self.ids, self.uv0, self.uv1 = self.ids[mask], self.uv0[mask], self.uv1[mask]
-        self.stereo, self.age = self.stereo[mask], self.age[mask]
+        self.stereo, self.age, self.uv0_matched = self.stereo[mask], self.age[mask], self.uv0_matched[mask]
 
 
 class StereoTracker:
@@ -153,6 +156,8 @@ class StereoTracker:
         self._tracks = _Tracks()
         self._prev_pyr: np.ndarray | None = None
         self._next_id = 0
+        self._pending: tuple[float, np.ndarray] | None = None  # (t, cam1) of a frame without stereo yet
+        self._stereo_stale = False  # a frame since the last stereo match was tracked without one
 
     # -- the pipeline -------------------------------------------------------------------
     def track(
@@ -161,27 +166,64 @@ class StereoTracker:
         cam0: np.ndarray,
         cam1: np.ndarray,
         R_C0prev_C0: np.ndarray | None = None,
+        stereo: bool = True,
     ) -> FrameFeatures:
-        """Process one stereo pair; returns the features visible in it."""
+        """Process one stereo pair; returns the features visible in it.
+
+        With ``stereo=False`` only the left camera is tracked (temporal KLT, RANSAC, new
+        corners): the features come back without right matches (``stereo`` all False),
+        and :meth:`match_stereo` can still match this frame into cam1 later (an estimator
+        that needs the right camera only on its keyframes decides after its motion-only
+        solve). The next stereo match seeds each track with its last disparity.
+        """
         threads = cv2.getNumThreads()
         cv2.setNumThreads(self.config.opencv_threads)
         try:
-            return self._track(t, cam0, cam1, R_C0prev_C0)
+            return self._track(t, cam0, cam1, R_C0prev_C0, stereo)
         finally:
             cv2.setNumThreads(threads)
 
-    def _track(self, t: float, cam0: np.ndarray, cam1: np.ndarray, R_C0prev_C0: np.ndarray | None) -> FrameFeatures:
+    def match_stereo(self) -> FrameFeatures:
+        """The stereo match of the frame last given to ``track(..., stereo=False)``; its
+        features, now with right matches (ids, left pixels and ages as ``track`` gave)."""
+        if self._pending is None:
+            raise RuntimeError("match_stereo() needs a frame tracked with stereo=False, not matched yet")
+        t, cam1 = self._pending
+        self._pending = None
+        threads = cv2.getNumThreads()
+        cv2.setNumThreads(self.config.opencv_threads)
+        try:
+            self._match_stereo(self._prev_pyr, self._right_view(cam1))
+            self._stereo_stale = False
+            return self._features(t)
+        finally:
+            cv2.setNumThreads(threads)
+
+    def _track(self, t: float, cam0: np.ndarray, cam1: np.ndarray, R_C0prev_C0: np.ndarray | None,
+               stereo: bool = True) -> FrameFeatures:
         sigma = self.config.illumination_sigma
         if sigma > 0:
-            cam0, cam1 = flatten_illumination(cam0, sigma), flatten_illumination(cam1, sigma)
+            cam0 = flatten_illumination(cam0, sigma)
         pyr0 = self._pyramid(cam0)
-        pyr1 = self._pyramid(cam1 if self._derotated is None else self._derotated.warp(cam1))
         if self._prev_pyr is not None and len(self._tracks.ids):
             self._track_temporal(pyr0, R_C0prev_C0)
         self._detect(cam0)
-        self._match_stereo(pyr0, pyr1)
         self._prev_pyr = pyr0
+        if not stereo:
+            self._pending = (t, cam1)
+            self._stereo_stale = True
+            return self._features(t, with_right=False)
+        self._pending = None
+        self._match_stereo(pyr0, self._right_view(cam1))
+        self._stereo_stale = False
         return self._features(t)
+
+    def _right_view(self, cam1: np.ndarray) -> np.ndarray:
+        """cam1's image as the stereo KLT reads it (flattened, derotated as configured)."""
+        sigma = self.config.illumination_sigma
+        if sigma > 0:
+            cam1 = flatten_illumination(cam1, sigma)
+        return self._pyramid(cam1 if self._derotated is None else self._derotated.warp(cam1))
 
     @staticmethod
     def _pyramid(img: np.ndarray) -> np.ndarray:
@@ -329,6 +371,7 @@ class StereoTracker:
         tr.uv1 = np.concatenate([tr.uv1, np.full((n, 2), np.nan, np.float32)])
         tr.stereo = np.concatenate([tr.stereo, np.zeros(n, bool)])
         tr.age = np.concatenate([tr.age, np.ones(n, np.int64)])
+        tr.uv0_matched = np.concatenate([tr.uv0_matched, np.full((n, 2), np.nan, np.float32)])
 
     def _corners(self, img: np.ndarray, mask: np.ndarray) -> np.ndarray:
         """Candidate corners (K,2), strongest first: FAST (as OpenVINS) or Shi-Tomasi."""
@@ -363,16 +406,19 @@ class StereoTracker:
         # seed: last right position where there was one (it holds the disparity), else the
         # left ray mapped at infinity into the right view through the believed calibration
         # (S-MSCKF); in the derotated view that is the left pixel itself
+        # (after frames tracked without stereo, the last right position moved on by the
+        # left flow since that match)
+        flow = (tr.uv0[had] - tr.uv0_matched[had]) if self._stereo_stale else 0.0
         if derot is None:
             uv_inf, valid = self.cam1.project(np.column_stack([xy0, np.ones(n)]) @ self._R_10.T)
             guess = np.where(valid[:, None], uv_inf, tr.uv0).astype(np.float32)
             if had.any():
-                guess[had] = tr.uv1[had]
+                guess[had] = tr.uv1[had] + flow
         else:
             guess = tr.uv0.copy()
             if had.any():
                 uv_prev, valid = derot.to_virtual(tr.uv1[had])
-                guess[had] = np.where(valid[:, None], uv_prev, tr.uv0[had]).astype(np.float32)
+                guess[had] = np.where(valid[:, None], uv_prev + flow, tr.uv0[had]).astype(np.float32)
         matched, status, _ = cv2.calcOpticalFlowPyrLK(
             pyr0, pyr1, tr.uv0.reshape(-1, 1, 2), guess.reshape(-1, 1, 2).copy(),
             flags=cv2.OPTFLOW_USE_INITIAL_FLOW, **self._klt,
@@ -399,15 +445,21 @@ class StereoTracker:
         ok &= depth > 0.05
         tr.uv1 = np.where(ok[:, None], right, np.nan).astype(np.float32)
         tr.stereo = ok
+        tr.uv0_matched = tr.uv0.copy()
 
-    def _features(self, t: float) -> FrameFeatures:
+    def _features(self, t: float, with_right: bool = True) -> FrameFeatures:
         tr = self._tracks
         if len(tr.ids) == 0:
             return FrameFeatures.empty(t)
         uv0 = tr.uv0.astype(np.float64)
-        uv1 = tr.uv1.astype(np.float64)
         xy0 = self.cam0.undistort_points(uv0)
         xy1 = np.full_like(xy0, np.nan)
+        if not with_right:
+            return FrameFeatures(
+                t=float(t), ids=tr.ids.copy(), xy0=xy0, xy1=xy1, stereo=np.zeros(len(tr.ids), bool),
+                uv0=uv0, uv1=np.full_like(uv0, np.nan), age=tr.age.copy(),
+            )
+        uv1 = tr.uv1.astype(np.float64)
         if tr.stereo.any():
             xy1[tr.stereo] = self.cam1.undistort_points(uv1[tr.stereo])
         return FrameFeatures(

@@ -69,6 +69,11 @@ class SlidingWindowConfig:
         max_speed: a non-finite state or one faster than this (m/s) is divergence:
             LOST, and the estimator initialises again.
 
+    stereo_on_keyframes: once initialised, match a frame's features into cam1 only when
+        it becomes a keyframe (the tracker's ``stereo=False`` / ``match_stereo``): the
+        motion-only solve of other frames uses the left camera and the IMU, and the
+        keyframes, which carry the window, keep both cameras. ``False`` matches every
+        frame (version 3).
     single_thread: run linear algebra on one BLAS thread (the window's matrices are
         small; threaded BLAS is 10-40x slower on them on a loaded machine).
     tracker: front-end settings (:class:`~vio_gym_adapters.frontend.TrackerConfig`);
@@ -110,5 +115,6 @@ class SlidingWindowConfig:
     lost_after: float = 0.5
     max_speed: float = 30.0
 
+    stereo_on_keyframes: bool = True
     single_thread: bool = True
     tracker: TrackerConfig = field(default_factory=lambda: TrackerConfig(max_features=150, klt_window=15))

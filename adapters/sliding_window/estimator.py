@@ -147,6 +147,7 @@ class SlidingWindow:
         self._marginalize_due = False
         self._imu_version = 0  # bumped when a window IMU factor is re-integrated
         self._carry: tuple | None = None  # the last window solve's linearisation, and its key
+        self._stereo_pending = False  # this frame's features still lack their cam1 matches
 
     def step(self, observation) -> Estimate:
         if self._calibration is None:
@@ -156,8 +157,16 @@ class SlidingWindow:
             imu = np.asarray(observation["imu"], dtype=np.float64).reshape(-1, 7)
             R_prev_cur = self._gyro_rotation(imu, t)
             R_C = None if R_prev_cur is None else self._R_C0_B @ R_prev_cur @ self._R_C0_B.T
-            feats = self._tracker.track(t, observation["cam0"], observation["cam1"], R_C0prev_C0=R_C)
-            return self._process(t, imu, feats)
+            # once initialised, cam1 is matched only when the frame turns out a keyframe
+            # (after its motion-only solve, on the left camera): no other frame uses it
+            defer = self.config.stereo_on_keyframes and self._initialized
+            feats = self._tracker.track(t, observation["cam0"], observation["cam1"], R_C0prev_C0=R_C,
+                                        stereo=not defer)
+            self._stereo_pending = defer
+            try:
+                return self._process(t, imu, feats)
+            finally:
+                self._stereo_pending = False
 
     def close(self) -> None:
         self._calibration = None
@@ -218,6 +227,7 @@ class SlidingWindow:
         self._last_visual_ok = t
         self._current = state
         if self._is_keyframe(t, feats):
+            feats = self._with_stereo(feats)
             self._finish_window()
             self._add_keyframe(state, feats)
             self._rejected.setdefault(self._keys[-1], set()).update(self._gated)
@@ -236,6 +246,13 @@ class SlidingWindow:
             return self._diverged()
         self._status = Status.OK
         return Estimate(self._current.T_W_B, Status.OK)
+
+    def _with_stereo(self, feats: FrameFeatures) -> FrameFeatures:
+        """The frame's features with their cam1 matches (made now if ``step`` deferred them)."""
+        if not self._stereo_pending:
+            return feats
+        self._stereo_pending = False
+        return self._tracker.match_stereo()
 
     def _diverged(self) -> Estimate:
         """A non-finite or implausible state: LOST, and a fresh start (new world frame)."""
@@ -398,6 +415,7 @@ class SlidingWindow:
         if t - self._last_visual_ok <= self.config.lost_after and self._status == Status.OK:
             if t - self._states[-1].t >= self.config.keyframe_max_interval:
                 # keep the IMU factor short: the coasting state becomes a keyframe
+                feats = self._with_stereo(feats)
                 self._finish_window()
                 self._add_keyframe(predicted, feats)
                 self._solve_left = self.config.window_solver.max_iterations
