@@ -184,3 +184,66 @@ def test_merged_equals_direct_integration():
     assert ab.dt == pytest.approx(direct.dt)
     assert np.allclose(ab.dp, direct.dp, atol=1e-9)
     assert np.allclose(ab.cov, direct.cov, atol=1e-12)
+
+
+def _sequential(pre: Preintegration, dt: np.ndarray, gyro: np.ndarray, accel: np.ndarray) -> dict:
+    """The recursion sample by sample (the textbook form the batched ``integrate`` rewrites
+    as running sums): mid-interval attitude for the specific force."""
+    dR, dv, dp, cov = pre.dR.copy(), pre.dv.copy(), pre.dp.copy(), pre.cov.copy()
+    J_R_bg, J_v_bg, J_v_ba = pre.J_R_bg.copy(), pre.J_v_bg.copy(), pre.J_v_ba.copy()
+    J_p_bg, J_p_ba = pre.J_p_bg.copy(), pre.J_p_ba.copy()
+    ng2, na2 = pre.noise.gyro_noise**2, pre.noise.accel_noise**2
+    for h, w, f in zip(dt, gyro - pre.bg, accel - pre.ba):
+        dR_k, Jr = so3_exp(w * h), right_jacobian_so3(w * h)
+        half, Jr_half = so3_exp(0.5 * w * h), right_jacobian_so3(0.5 * w * h)
+        R_mid = dR @ half
+        Ra = R_mid @ skew(f)
+        J_mid = half.T @ J_R_bg - Jr_half * (0.5 * h)
+        J_p_ba = J_p_ba + J_v_ba * h - 0.5 * R_mid * h * h
+        J_p_bg = J_p_bg + J_v_bg * h - 0.5 * Ra @ J_mid * h * h
+        J_v_ba = J_v_ba - R_mid * h
+        J_v_bg = J_v_bg - Ra @ J_mid * h
+        J_R_bg = dR_k.T @ J_R_bg - Jr * h
+        A = np.eye(9)
+        A[0:3, 0:3], A[3:6, 0:3], A[6:9, 0:3], A[6:9, 3:6] = dR_k.T, -Ra * h, -0.5 * Ra * h * h, np.eye(3) * h
+        Bg, Ba = np.zeros((9, 3)), np.zeros((9, 3))
+        Bg[0:3], Ba[3:6], Ba[6:9] = Jr * h, R_mid * h, 0.5 * R_mid * h * h
+        cov = A @ cov @ A.T + (ng2 / h) * Bg @ Bg.T + (na2 / h) * Ba @ Ba.T
+        dp = dp + dv * h + 0.5 * R_mid @ f * h * h
+        dv = dv + R_mid @ f * h
+        dR = dR @ dR_k
+    return {"dR": dR, "dv": dv, "dp": dp, "cov": cov, "J_R_bg": J_R_bg, "J_v_bg": J_v_bg,
+            "J_v_ba": J_v_ba, "J_p_bg": J_p_bg, "J_p_ba": J_p_ba}
+
+
+def test_batched_integration_equals_the_sequential_recursion():
+    # integrated in three pieces (as frame by frame), about nonzero biases
+    imu = _imu(0.0, 0.5, rate=200.0)
+    bg, ba = np.array([0.01, -0.02, 0.005]), np.array([0.1, 0.05, -0.2])
+    dt, gyro, accel = imu_segment(imu, 0.0, 0.5)
+    pre = Preintegration(bg, ba, NOISE)
+    ref = Preintegration(bg, ba, NOISE)
+    for part in (slice(0, 7), slice(7, 8), slice(8, None)):
+        expected = _sequential(pre, dt[part], gyro[part], accel[part])
+        pre.integrate(dt[part], gyro[part], accel[part])
+        for name, value in expected.items():
+            np.testing.assert_allclose(getattr(pre, name), value, rtol=1e-12, atol=1e-15, err_msg=name)
+    ref.integrate(dt, gyro, accel)
+    np.testing.assert_allclose(ref.cov, pre.cov, rtol=1e-12, atol=1e-20)
+    assert ref.dt == pytest.approx(pre.dt, abs=1e-15)
+
+
+def test_batched_factor_residuals_equal_one_by_one():
+    from vio_gym_adapters.sliding_window.preintegration import batch_residuals_and_jacobians
+
+    imu = _imu(0.0, 1.0, rate=200.0)
+    bg = np.array([0.002, -0.001, 0.003])
+    pres = [_preintegrate(imu, t, t + 0.25, bg=bg) for t in (0.0, 0.25, 0.5)]
+    xi = [_state(t, bg=bg + 1e-3, ba=[0.01, 0.0, -0.02]) for t in (0.0, 0.25, 0.5)]
+    xj = [_state(t + 0.25, bg=bg, ba=ZERO3) for t in (0.0, 0.25, 0.5)]
+    r, Ji, Jj = batch_residuals_and_jacobians(pres, xi, xj)
+    for f, pre in enumerate(pres):
+        r1, Ji1, Jj1 = pre.residual_and_jacobians(xi[f], xj[f])
+        np.testing.assert_allclose(r[f], r1, rtol=1e-10, atol=1e-13)
+        np.testing.assert_allclose(Ji[f], Ji1, rtol=1e-10, atol=1e-13)
+        np.testing.assert_allclose(Jj[f], Jj1, rtol=1e-10, atol=1e-13)

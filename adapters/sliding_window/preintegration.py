@@ -60,6 +60,11 @@ def _exp_and_right_jacobian(phi: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     return R, eye - bj * K + cj * KK
 
 
+def _prefix(x0: np.ndarray, increments: np.ndarray) -> np.ndarray:
+    """``x0`` followed by its running sums with ``increments`` (m, ...): (m + 1, ...)."""
+    return np.concatenate([x0[None], x0 + np.cumsum(increments, axis=0)])
+
+
 #: Slices of the 15-dim state error ``[dtheta, dp, dv, dbg, dba]``.
 THETA, POS, VEL, BG, BA = slice(0, 3), slice(3, 6), slice(6, 9), slice(9, 12), slice(12, 15)
 STATE_DIM = 15
@@ -145,42 +150,58 @@ class Preintegration:
         if not np.any(use):
             return
         dt, gyro, accel = dt[use], gyro[use], accel[use]
+        h = dt[:, None, None]
         w_c = gyro - self.bg
         a_c = accel - self.ba
-        # every sample's rotation terms at once (the recursion below needs them in turn)
         dR_all, Jr_all = _exp_and_right_jacobian(w_c * dt[:, None])
         half_all, Jr_half_all = _exp_and_right_jacobian(0.5 * w_c * dt[:, None])
-        A = np.eye(9)
-        Bg = np.zeros((9, 3))
-        Ba = np.zeros((9, 3))
-        for h, a, dR_k, Jr, half_R, Jr_half in zip(dt.tolist(), a_c, dR_all, Jr_all, half_all, Jr_half_all):
-            # Specific force rotated with the mid-interval attitude: second-order accurate
-            # (the plain Forster step is first order and biases dv by w*a*dt/2 per step).
-            R_mid = self.dR @ half_R
-            Ra = R_mid @ skew(a)
-            J_Rmid_bg = half_R.T @ self.J_R_bg - Jr_half * (0.5 * h)
-            # Bias Jacobians (position first: it uses the old velocity and rotation terms).
-            self.J_p_ba += self.J_v_ba * h - 0.5 * R_mid * h * h
-            RaJ = Ra @ J_Rmid_bg
-            self.J_p_bg += self.J_v_bg * h - 0.5 * RaJ * h * h
-            self.J_v_ba -= R_mid * h
-            self.J_v_bg -= RaJ * h
-            self.J_R_bg = dR_k.T @ self.J_R_bg - Jr * h
-            # Covariance of [dphi, dv, dp].
-            A[0:3, 0:3] = dR_k.T
-            A[3:6, 0:3] = -Ra * h
-            A[6:9, 0:3] = -0.5 * Ra * h * h
-            A[6:9, 3:6] = np.eye(3) * h
-            Bg[0:3] = Jr * h
-            Ba[3:6] = R_mid * h
-            Ba[6:9] = 0.5 * R_mid * h * h
-            self.cov = A @ self.cov @ A.T + (ng2 / h) * Bg @ Bg.T + (na2 / h) * Ba @ Ba.T
-            # Mean increments.
-            Rm_a = R_mid @ a
-            self.dp = self.dp + self.dv * h + 0.5 * Rm_a * h * h
-            self.dv = self.dv + Rm_a * h
-            self.dR = self.dR @ dR_k
-            self.dt += h
+        # The recursion of Forster et al. with the specific force rotated by the
+        # mid-interval attitude (second-order accurate; the plain step biases dv by
+        # w*a*dt/2 per step), written for all samples at once: only the attitude product
+        # and the covariance are sequential, every other increment and bias Jacobian is a
+        # cumulative sum (the attitude Jacobian after rotating it into the start frame:
+        # D_k J_k = D_0 J_0 - sum_{i<k} D_{i+1} Jr_i h_i, with D_k the attitude before k).
+        m = len(dt)
+        D = np.empty((m + 1, 3, 3))
+        D[0] = self.dR
+        for k in range(m):
+            D[k + 1] = D[k] @ dR_all[k]
+        R_mid = D[:-1] @ half_all
+        DJ = _prefix(self.dR @ self.J_R_bg, -(D[1:] @ Jr_all) * h)
+        J_R = D.transpose(0, 2, 1) @ DJ  # J_R_bg before each sample, and after the last
+        J_Rmid_bg = half_all.transpose(0, 2, 1) @ J_R[:-1] - Jr_half_all * (0.5 * h)
+        Ra = R_mid @ skew(a_c)
+        RaJ = Ra @ J_Rmid_bg
+        J_v_ba = _prefix(self.J_v_ba, -R_mid * h)
+        J_v_bg = _prefix(self.J_v_bg, -RaJ * h)
+        self.J_p_ba = _prefix(self.J_p_ba, J_v_ba[:-1] * h - 0.5 * R_mid * h * h)[-1]
+        self.J_p_bg = _prefix(self.J_p_bg, J_v_bg[:-1] * h - 0.5 * RaJ * h * h)[-1]
+        self.J_v_ba, self.J_v_bg, self.J_R_bg = J_v_ba[-1], J_v_bg[-1], J_R[-1]
+        # covariance of [dphi, dv, dp]: x_{k+1} = A_k x_k + Bg_k n_g + Ba_k n_a
+        A = np.zeros((m, 9, 9))
+        A[:, 0:3, 0:3] = dR_all.transpose(0, 2, 1)
+        A[:, 3:6, 0:3] = -Ra * h
+        A[:, 6:9, 0:3] = -0.5 * Ra * h * h
+        A[:, 3:6, 3:6] = np.eye(3)
+        A[:, 6:9, 6:9] = np.eye(3)
+        A[:, 6:9, 3:6] = np.eye(3) * h
+        Ba = np.concatenate([R_mid * h, 0.5 * R_mid * h * h], axis=1)  # rows 3:9
+        Q = np.zeros((m, 9, 9))
+        Q[:, 0:3, 0:3] = ng2 * h * (Jr_all @ Jr_all.transpose(0, 2, 1))
+        Q[:, 3:9, 3:9] = (na2 / h) * (Ba @ Ba.transpose(0, 2, 1))
+        AT = A.transpose(0, 2, 1)
+        cov = self.cov
+        for k in range(m):
+            cov = A[k] @ cov @ AT[k] + Q[k]
+        self.cov = cov
+        # mean increments
+        Rm_a = (R_mid @ a_c[:, :, None])[:, :, 0]
+        hv = dt[:, None]
+        dv = _prefix(self.dv, Rm_a * hv)
+        self.dp = _prefix(self.dp, dv[:-1] * hv + 0.5 * Rm_a * hv * hv)[-1]
+        self.dv = dv[-1]
+        self.dR = D[-1]
+        self.dt += float(dt.sum())
 
     def repropagate(self, bg: np.ndarray, ba: np.ndarray) -> None:
         """Integrate the stored measurements again about new bias estimates."""
@@ -280,3 +301,81 @@ class Preintegration:
         Ji[BA, BA] = -np.eye(3)
         Jj[BA, BA] = np.eye(3)
         return r, Ji, Jj
+
+
+def _right_jacobian_inv_batch(phi: np.ndarray) -> np.ndarray:
+    """:func:`~vio_gym.geometry.right_jacobian_inv_so3` of rotation vectors (F, 3)."""
+    theta = np.sqrt(np.einsum("ij,ij->i", phi, phi))
+    K = skew(phi)
+    t = np.where(theta < 1e-7, 1.0, theta)
+    coef = np.where(theta < 1e-7, 1.0 / 12.0, 1.0 / t**2 - 0.5 / (t * np.tan(0.5 * t)))
+    return np.eye(3)[None] + 0.5 * K + coef[:, None, None] * (K @ K)
+
+
+def _log_batch(R: np.ndarray) -> np.ndarray:
+    """:func:`~vio_gym.geometry.so3_log` of rotation matrices (F, 3, 3), its formulas
+    (the antisymmetric part near identity, scipy near pi) for all at once."""
+    c = np.clip(0.5 * (np.einsum("fii->f", R) - 1.0), -1.0, 1.0)
+    w = np.stack([R[:, 2, 1] - R[:, 1, 2], R[:, 0, 2] - R[:, 2, 0], R[:, 1, 0] - R[:, 0, 1]], axis=1)
+    theta = np.arccos(c)
+    scale = np.where(c > 1.0 - 1e-10, 0.5, 0.5 * theta / np.sin(np.where(c > 1.0 - 1e-10, 1.0, theta)))
+    out = scale[:, None] * w
+    far = theta > np.pi - 1e-3
+    if np.any(far):
+        out[far] = np.array([so3_log(Rf) for Rf in R[far]])
+    return out
+
+
+def batch_residuals_and_jacobians(factors: list[Preintegration], xi: list, xj: list,
+                                  jacobians: bool = True):
+    """:meth:`Preintegration.residual_and_jacobians` of F factors at once.
+
+    ``xi``, ``xj``: the F state tuples ``(R, p, v, bg, ba)`` at each factor's ends.
+    Returns residuals (F, 15) and, with ``jacobians``, Jacobians (F, 15, 15) each.
+    """
+    F = len(factors)
+    R_i, p_i, v_i, bg_i, ba_i = (np.array(a) for a in zip(*xi))
+    R_j, p_j, v_j, bg_j, ba_j = (np.array(a) for a in zip(*xj))
+    T = np.array([f.dt for f in factors])[:, None]
+    g = GRAVITY_W
+    J_R_bg = np.array([f.J_R_bg for f in factors])
+    J_v_bg, J_v_ba = np.array([f.J_v_bg for f in factors]), np.array([f.J_v_ba for f in factors])
+    J_p_bg, J_p_ba = np.array([f.J_p_bg for f in factors]), np.array([f.J_p_ba for f in factors])
+    dbg = (bg_i - np.array([f.bg for f in factors]))[:, :, None]
+    dba = (ba_i - np.array([f.ba for f in factors]))[:, :, None]
+    phi = (J_R_bg @ dbg)[:, :, 0]
+    Exp_phi, Jr_phi = _exp_and_right_jacobian(phi)
+    dR_corr = np.array([f.dR for f in factors]) @ Exp_phi
+    dv = np.array([f.dv for f in factors]) + (J_v_bg @ dbg + J_v_ba @ dba)[:, :, 0]
+    dp = np.array([f.dp for f in factors]) + (J_p_bg @ dbg + J_p_ba @ dba)[:, :, 0]
+    RiT = R_i.transpose(0, 2, 1)
+    vel_term = (RiT @ (v_j - v_i - g * T)[:, :, None])[:, :, 0]
+    pos_term = (RiT @ (p_j - p_i - v_i * T - 0.5 * g * T * T)[:, :, None])[:, :, 0]
+    E = dR_corr.transpose(0, 2, 1) @ RiT @ R_j
+    r_R = _log_batch(E)
+    r = np.concatenate([r_R, pos_term - dp, vel_term - dv, bg_j - bg_i, ba_j - ba_i], axis=1)
+    if not jacobians:
+        return r, None, None
+    Jri = _right_jacobian_inv_batch(r_R)
+    eye = np.eye(3)[None]
+    Ji = np.zeros((F, 15, 15))
+    Jj = np.zeros((F, 15, 15))
+    Ji[:, THETA, THETA] = -Jri @ R_j.transpose(0, 2, 1) @ R_i
+    Jj[:, THETA, THETA] = Jri
+    Ji[:, THETA, BG] = -Jri @ E.transpose(0, 2, 1) @ Jr_phi @ J_R_bg
+    Ji[:, POS, THETA] = skew(pos_term)
+    Ji[:, POS, POS] = -RiT
+    Jj[:, POS, POS] = RiT
+    Ji[:, POS, VEL] = -RiT * T[:, :, None]
+    Ji[:, POS, BG] = -J_p_bg
+    Ji[:, POS, BA] = -J_p_ba
+    Ji[:, VEL, THETA] = skew(vel_term)
+    Ji[:, VEL, VEL] = -RiT
+    Jj[:, VEL, VEL] = RiT
+    Ji[:, VEL, BG] = -J_v_bg
+    Ji[:, VEL, BA] = -J_v_ba
+    Ji[:, BG, BG] = -eye
+    Jj[:, BG, BG] = eye
+    Ji[:, BA, BA] = -eye
+    Jj[:, BA, BA] = eye
+    return r, Ji, Jj

@@ -21,7 +21,7 @@ import numpy as np
 from scipy.sparse import csc_matrix
 
 from .factors import KeyframeState, Observations, Prior, StereoRig, huber_weights, reprojection
-from .preintegration import STATE_DIM, Preintegration
+from .preintegration import STATE_DIM, Preintegration, batch_residuals_and_jacobians
 
 
 @dataclass
@@ -189,17 +189,9 @@ def linearize(
             sums = scatter_sum(lm, per_lm, L)
             lin.C = sums[:, :9].reshape(L, 3, 3)
             lin.gl = sums[:, 9:]
-    for f, (i, j, pre) in enumerate(graph.imu):
-        if imu_mask is not None and not imu_mask[f]:
-            continue
-        r, Ji, Jj = pre.residual_and_jacobians(graph.states[i].as_tuple(), graph.states[j].as_tuple())
-        W = pre.information()
-        cost += float(r @ W @ r)
-        J = np.concatenate([Ji, Jj], axis=1)
-        idx = np.r_[STATE_DIM * i : STATE_DIM * (i + 1), STATE_DIM * j : STATE_DIM * (j + 1)]
-        JW = J.T @ W
-        A[np.ix_(idx, idx)] += JW @ J
-        g[idx] += JW @ r
+    factors = [fac for f, fac in enumerate(graph.imu) if imu_mask is None or imu_mask[f]]
+    if factors:
+        cost += _add_imu_factors(A, g, graph.states, factors)
     if use_prior and graph.prior is not None:
         pidx = graph.prior_indices()
         rp = graph.prior.residual([graph.states[i] for i in pidx])
@@ -210,6 +202,40 @@ def linearize(
         g[idx] += Jp.T @ rp
     lin.cost = cost
     return lin
+
+
+def _add_imu_factors(A: np.ndarray, g: np.ndarray, states: list[KeyframeState],
+                     factors: list[tuple[int, int, Preintegration]]) -> float:
+    """Adds the IMU factors' Gauss-Newton terms to ``A``, ``g``; returns their cost. All
+    factors are linearised at once; each state appears at most once per end (a chain)."""
+    ii = np.array([i for i, _, _ in factors])
+    jj = np.array([j for _, j, _ in factors])
+    pres = [pre for _, _, pre in factors]
+    r, Ji, Jj = batch_residuals_and_jacobians(
+        pres, [states[i].as_tuple() for i in ii], [states[j].as_tuple() for j in jj])
+    W = np.array([pre.information() for pre in pres])
+    Wr = (W @ r[:, :, None])[:, :, 0]
+    J = np.concatenate([Ji, Jj], axis=2)  # (F, 15, 30)
+    JW = J.transpose(0, 2, 1) @ W
+    H = JW @ J
+    b = (JW @ r[:, :, None])[:, :, 0]
+    K = len(states)
+    A4 = A.reshape(K, STATE_DIM, K, STATE_DIM)
+    g2 = g.reshape(K, STATE_DIM)
+    d = STATE_DIM
+    if len(set(ii.tolist())) == len(ii) and len(set(jj.tolist())) == len(jj):
+        A4[ii, :, ii, :] += H[:, :d, :d]
+        A4[ii, :, jj, :] += H[:, :d, d:]
+        A4[jj, :, ii, :] += H[:, d:, :d]
+        A4[jj, :, jj, :] += H[:, d:, d:]
+        g2[ii] += b[:, :d]
+        g2[jj] += b[:, d:]
+    else:
+        for f, (i, j) in enumerate(zip(ii, jj)):
+            idx = np.r_[d * i : d * (i + 1), d * j : d * (j + 1)]
+            A[np.ix_(idx, idx)] += H[f]
+            g[idx] += b[f]
+    return float(np.einsum("fi,fi->", r, Wr))
 
 
 def _pose_index(K: int) -> np.ndarray:
