@@ -335,9 +335,14 @@ class StereoTracker:
         mask = np.zeros((cam.height, cam.width), np.uint8)
         b = c.border
         mask[b : cam.height - b, b : cam.width - b] = 255
-        for u, v in tr.uv0:
-            occupancy[min(int(v / ch), c.grid_rows - 1), min(int(u / cw), c.grid_cols - 1)] += 1
-            cv2.circle(mask, (int(round(u)), int(round(v))), c.min_distance, 0, -1)
+        if len(tr.ids):
+            # cells as the float32 pixels give them (the loop below draws the same way)
+            rows = np.minimum((tr.uv0[:, 1] / ch).astype(np.int64), c.grid_rows - 1)
+            cols = np.minimum((tr.uv0[:, 0] / cw).astype(np.int64), c.grid_cols - 1)
+            np.add.at(occupancy, (rows, cols), 1)
+            centres = np.rint(tr.uv0).astype(np.int64).tolist()  # round half to even, as round()
+            for u, v in centres:
+                cv2.circle(mask, (u, v), c.min_distance, 0, -1)
         pts = self._corners(img0, mask)  # strongest first
         if len(pts) == 0:
             return
@@ -351,15 +356,18 @@ class StereoTracker:
         rank[order] = np.arange(len(pts)) - first
         room = cap - occupancy.reshape(-1)[cell]
         pts = pts[rank < 2 * room]
-        new: list[np.ndarray] = []
-        for uv in pts:
-            rr = min(int(uv[1] / ch), c.grid_rows - 1)
-            qq = min(int(uv[0] / cw), c.grid_cols - 1)
-            if occupancy[rr, qq] >= cap or mask[int(uv[1]), int(uv[0])] == 0:
+        new: list[int] = []
+        rows = np.minimum((pts[:, 1] / ch).astype(np.int64), c.grid_rows - 1).tolist()
+        cols = np.minimum((pts[:, 0] / cw).astype(np.int64), c.grid_cols - 1).tolist()
+        pix = pts.astype(np.int64).tolist()
+        centres = np.rint(pts).astype(np.int64).tolist()
+        occ = occupancy.tolist()
+        for i, (rr, qq) in enumerate(zip(rows, cols)):
+            if occ[rr][qq] >= cap or mask[pix[i][1], pix[i][0]] == 0:
                 continue
-            occupancy[rr, qq] += 1
-            new.append(uv)
-            cv2.circle(mask, (int(round(uv[0])), int(round(uv[1]))), c.min_distance, 0, -1)
+            occ[rr][qq] += 1
+            new.append(i)
+            cv2.circle(mask, tuple(centres[i]), c.min_distance, 0, -1)
             if len(new) >= need:
                 break
         if not new:
@@ -367,7 +375,7 @@ class StereoTracker:
         n = len(new)
         tr.ids = np.concatenate([tr.ids, np.arange(self._next_id, self._next_id + n, dtype=np.int64)])
         self._next_id += n
-        tr.uv0 = np.concatenate([tr.uv0, np.array(new, np.float32)])
+        tr.uv0 = np.concatenate([tr.uv0, pts[new].astype(np.float32)])
         tr.uv1 = np.concatenate([tr.uv1, np.full((n, 2), np.nan, np.float32)])
         tr.stereo = np.concatenate([tr.stereo, np.zeros(n, bool)])
         tr.age = np.concatenate([tr.age, np.ones(n, np.int64)])
