@@ -8,9 +8,9 @@ Per seed, episodes through ``VioEnv`` + ``run_episode`` of
 - the same estimator solving each keyframe's window in full on the keyframe's own frame
   (``keyframe_iterations`` = the whole budget, every IMU re-integration at once): the
   baseline of the real-time change, measured in the same run;
-- the settings of the estimator's version 2 (front end: 200 features, 21 px KLT window;
-  4 motion-only and 2 + 2 window LM iterations per frame): the baseline of the speed-up
-  of version 3 (cheaper front end, one iteration per frame), measured in the same run;
+- the settings of the estimator's version 3 (every frame matched into cam1, not only
+  the keyframes): the baseline of version 4's speed-up, measured in the same run (both on
+  the current code, so the preintegration and solver speed-ups of version 4 are in both);
 - ``dead_reckoning`` (IMU only, from the true state: what the camera adds);
 - with ``--perturbed``, belief errors focal x 1.05 and R_IC 2 deg.
 
@@ -41,7 +41,6 @@ from pathlib import Path
 
 import numpy as np
 from vio_gym_adapters.baselines import DeadReckoning
-from vio_gym_adapters.frontend import TrackerConfig
 from vio_gym_adapters.sliding_window import SlidingWindow, SlidingWindowConfig
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
@@ -55,9 +54,8 @@ from vio_gym.wrappers import ExtrinsicRotationError, FocalLengthError  # noqa: E
 #: (its one moving alignment) and the bootstrap, a one-off start-up cost
 WARMUP_FRAMES = 30
 
-#: the defaults of sliding_window version 2 that version 3 changed (the speed-up's baseline)
-VERSION_2 = {"tracker": TrackerConfig(max_features=200, klt_window=21), "tracking_iterations": 4,
-             "keyframe_iterations": 2, "followup_iterations": 2}
+#: the defaults of sliding_window version 3 that version 4 changed (the speed-up's baseline)
+VERSION_3 = {"stereo_on_keyframes": False}
 
 
 class Timed:
@@ -161,7 +159,7 @@ def run(duration: float, seed: int, perturbed: bool, repeat: int = 3) -> dict:
     out["sliding_window"] = episode(env, SlidingWindow, seed, path, repeat)
     out["whole_solve"] = episode(
         env, lambda: SlidingWindow(keyframe_iterations=whole, repropagations_per_frame=10**6), seed, path, repeat)
-    out["version_2"] = episode(env, lambda: SlidingWindow(**VERSION_2), seed, path, repeat)
+    out["version_3"] = episode(env, lambda: SlidingWindow(**VERSION_3), seed, path, repeat)
     out["dead_reckoning"] = episode(env, lambda: DeadReckoning(init="truth"), seed, path)
     if perturbed:
         focal = FocalLengthError(VioEnv("synthetic/tunnel", sequence_options=options), scale=1.05)
@@ -201,7 +199,7 @@ def main() -> None:
         with open(args.json, "w") as fh:
             json.dump(rows, fh, indent=1)
     labels = {"sliding_window": "sliding_window (defaults)", "whole_solve": "whole solve on the keyframe (baseline)",
-              "version_2": "version 2 settings (baseline)",
+              "version_3": "version 3 settings (baseline)",
               "dead_reckoning": "dead_reckoning", "focal_1.05": "focal x 1.05 (belief)", "R_IC_2deg": "R_IC 2 deg (belief)"}
     table_rows = []
     for r in rows:
@@ -220,9 +218,9 @@ def main() -> None:
     p99_max = max(q["p99_ms"] for q in sw)
     ate_now = np.mean([q["ate_percent_path"] for q in sw])
     ate_base = np.mean([q["ate_percent_path"] for q in base])
-    v2 = [r["version_2"] for r in rows]
-    ate_v2 = np.mean([q["ate_percent_path"] for q in v2])
-    speed = np.mean([q["fps_cpu"] for q in sw]) / np.mean([q["fps_cpu"] for q in v2])
+    v3 = [r["version_3"] for r in rows]
+    ate_v3 = np.mean([q["ate_percent_path"] for q in v3])
+    speed = np.mean([q["fps_cpu"] for q in sw]) / np.mean([q["fps_cpu"] for q in v3])
     c = SlidingWindowConfig()
     body = f"""## Sliding-window optimiser (`bench/bench_sliding_window.py`)
 
@@ -235,8 +233,8 @@ solve, IMU-prediction gate {c.prediction_gate:g} sigma), nominal calibration, de
 per seed through `VioEnv` + `run_episode`; frames rendered into the cache before timing.
 Baselines in the same run: the same estimator solving each keyframe's window in full on
 the keyframe's own frame (the scheduling before the real-time change), the settings of
-version 2 (200 features, 21 px KLT window, 4 motion-only and 2 + 2 window iterations per
-frame: the baseline of version 3's speed-up) and `dead_reckoning` from the true state. ATE: online trajectory, SE(3)-aligned; "final" is
+version 3 (every frame matched into cam1: the baseline of version 4's speed-up, which
+matches only keyframes) and `dead_reckoning` from the true state. ATE: online trajectory, SE(3)-aligned; "final" is
 the keyframe trajectory from `final_trajectory()`. Frame times are process CPU time of
 `estimator.step` (one core), each frame's least over {args.repeat} identical plays of
 the episode (the estimates agree bit for bit), p99 / max / share over 50 ms without the
@@ -250,8 +248,8 @@ first {WARMUP_FRAMES} frames (the initialiser's window and bootstrap); load aver
 - ATE not worse than the whole-solve scheduling: mean {ate_now:.3f} % of path against
   {ate_base:.3f} % (**{"met" if ate_now <= ate_base * 1.05 else "not met"}**, 5 % allowance for the
   estimator's run-to-run spread).
-- Against the version 2 settings in the same run: mean fps x {speed:.2f}, mean ATE
-  {ate_now:.3f} % of path against {ate_v2:.3f} % (**{"not worse" if ate_now <= ate_v2 * 1.05 else "worse"}**).
+- Against the version 3 settings in the same run: mean fps x {speed:.2f}, mean ATE
+  {ate_now:.3f} % of path against {ate_v3:.3f} % (**{"not worse" if ate_now <= ate_v3 * 1.05 else "worse"}**).
 """
     publish("sliding_window", body, args, script=__file__, estimators=["sliding_window", "dead_reckoning"])
 

@@ -209,3 +209,14 @@ def test_distorted_camera_gives_undistorted_coordinates():
     xy0, xy1 = right.xy0[right.stereo], right.xy1[right.stereo]
     depth = (_plane_point(xy0, T) - T[:3, 3]) @ T[:3, :3][:, 2]
     np.testing.assert_allclose(np.median(np.abs(xy0[:, 0] - xy1[:, 0] - BASELINE / depth)) * F, 0.0, atol=0.3)
+
+
+def test_ransac_pairs_are_numpys_choice_bit_for_bit():
+    # the two-point RANSAC draws its pairs at once; they must stay the ones the per-pair
+    # Generator.choice calls gave (the estimators' results depend on them)
+    from vio_gym_adapters.frontend.tracker import ransac_pairs
+
+    for n in list(range(2, 400)) + [997, 4096, 10000, 10001, 50000]:
+        rng = np.random.default_rng(n)
+        expected = np.array([rng.choice(n, 2, replace=False) for _ in range(64)])
+        np.testing.assert_array_equal(ransac_pairs(n, 64), expected, err_msg=f"n={n}")

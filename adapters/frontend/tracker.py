@@ -14,6 +14,31 @@ from vio_gym.errors import CalibrationError
 from vio_gym.geometry import inv_T, skew
 
 
+def ransac_pairs(n: int, iters: int) -> np.ndarray:
+    """``iters`` pairs of distinct indices below ``n``: exactly what ``iters`` calls of
+    ``np.random.default_rng(n).choice(n, 2, replace=False)`` return, drawn at once.
+
+    NumPy's ``choice`` takes Floyd's algorithm for two of ``n <= 10000`` (one bounded
+    draw on ``[0, n-2]``, one on ``[0, n-1]`` that becomes ``n-1`` on a repeat) and then
+    shuffles the pair (one draw on ``[0, 1]``), each draw one 32-bit word mapped by
+    Lemire's multiply-shift. The same words come from one ``integers`` call; in the rare
+    case that Lemire's method would reject a word (or outside that range of ``n``) the
+    draws are made one by one as before. A test holds the two equal.
+    """
+    rng = np.random.default_rng(n)
+    if 3 <= n <= 10000:
+        u = rng.integers(0, 2**32, size=(iters, 3), dtype=np.uint32).astype(np.uint64)
+        span = np.array([n - 1, n, 2], np.uint64)
+        m = u * span
+        if not np.any((m & np.uint64(0xFFFFFFFF)) < (np.uint64(2**32) - span) % span):
+            v = (m >> np.uint64(32)).astype(np.int64)
+            a, b = v[:, 0], np.where(v[:, 1] == v[:, 0], n - 1, v[:, 1])
+            swap = v[:, 2] == 0
+            return np.stack([np.where(swap, b, a), np.where(swap, a, b)], axis=1)
+        rng = np.random.default_rng(n)
+    return np.array([rng.choice(n, 2, replace=False) for _ in range(iters)])
+
+
 @dataclass(frozen=True)
 class TrackerConfig:
     """Front-end settings (pixels unless stated).
@@ -310,9 +335,7 @@ class StereoTracker:
         parallax = np.linalg.norm(b_prev[:, :2] / b_prev[:, 2:] - b_cur[:, :2] / b_cur[:, 2:3], axis=1)
         if np.median(parallax) * f < c.min_parallax_for_ransac:
             return np.ones(n, bool)
-        rng = np.random.default_rng(n)  # deterministic per call
-        iters = 64
-        pairs = np.array([rng.choice(n, 2, replace=False) for _ in range(iters)])
+        pairs = ransac_pairs(n, 64)  # deterministic per call
         t = np.cross(m[pairs[:, 0]], m[pairs[:, 1]])
         t /= np.maximum(np.linalg.norm(t, axis=1, keepdims=True), 1e-18)
         # distance (px) of x_prev to the epipolar line t x (R x_cur), per hypothesis
