@@ -87,7 +87,7 @@ class SlidingWindow:
 
     #: Behaviour version: bumped whenever a change moves the numbers this estimator
     #: produces (``bench/sections.py`` records it; the staleness test compares).
-    version = "3"
+    version = "4"
 
     def __init__(self, config: SlidingWindowConfig | None = None, **overrides) -> None:
         config = config or SlidingWindowConfig()
