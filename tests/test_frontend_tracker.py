@@ -220,3 +220,32 @@ def test_ransac_pairs_are_numpys_choice_bit_for_bit():
         rng = np.random.default_rng(n)
         expected = np.array([rng.choice(n, 2, replace=False) for _ in range(64)])
         np.testing.assert_array_equal(ransac_pairs(n, 64), expected, err_msg=f"n={n}")
+
+
+def test_stereo_on_demand_matches_like_every_frame_after_skipped_frames(tracked):
+    # an estimator that needs cam1 only on keyframes tracks other frames left only
+    # (stereo=False) and asks for the match later: the left tracks are those of the
+    # every-frame tracker, and the deferred match, seeded by the left flow since the last
+    # one, finds the same right pixels on the plane
+    calib, every = tracked
+    tracker = StereoTracker(calib, TrackerConfig(max_features=150))
+    tex = _texture()
+    out = []
+    for k in range(len(every)):
+        T_W_C0 = _pose(k)
+        img0 = _render(tex, calib.cameras[0], T_W_C0)
+        img1 = _render(tex, calib.cameras[1], T_W_C0 @ calib.T_C0_C1)
+        stereo_now = k in (0, 5, len(every) - 1)
+        f = tracker.track(0.05 * k, img0, img1, stereo=False)
+        assert not f.stereo.any() and np.isnan(f.uv1).all() and np.isnan(f.xy1).all()
+        out.append(tracker.match_stereo() if stereo_now else f)
+        if stereo_now:
+            with pytest.raises(RuntimeError):
+                tracker.match_stereo()  # once per frame, and only after stereo=False
+    for a, b in zip(every, out):  # the left camera's tracks do not depend on the right's
+        np.testing.assert_array_equal(a.ids, b.ids)
+        np.testing.assert_array_equal(a.uv0, b.uv0)
+    a, b = every[-1], out[-1]
+    assert b.stereo.mean() > 0.8 and b.stereo.sum() >= a.stereo.sum() - 2
+    both = a.stereo & b.stereo
+    assert np.max(np.abs(a.uv1[both] - b.uv1[both])) < 0.1

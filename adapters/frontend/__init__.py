@@ -33,6 +33,9 @@ API (stable; the optimiser consumes it too)::
     feats.uv0, feats.uv1   # raw (distorted) pixels; uv1 NaN where no match
     feats.age      # (N,) frames the feature has been tracked (1 = new this frame)
 
+    feats = tracker.track(t, cam0, cam1, stereo=False)      # left camera only ...
+    feats = tracker.match_stereo()                           # ... cam1 later, on demand
+
 ``R_C0prev_C0`` (optional) is the rotation of the current left camera in the previous
 left camera frame (from integrated gyro); it seeds KLT so fast turns keep their tracks.
 Ids are unique over the life of a tracker (and restart from 0 after :meth:`reset`).
