@@ -381,8 +381,9 @@ class SlidingWindow:
         """
         c = self.config
         self._gated = set()
-        fids = sorted(self._landmarks)
-        P = np.array([self._landmarks[f].P_W for f in fids]).reshape(-1, 3)
+        landmarks = self._landmarks
+        fids = sorted(f for f in feats.ids.tolist() if f in landmarks)  # the ones seen here
+        P = np.array([landmarks[f].P_W for f in fids]).reshape(-1, 3)
         s, lm, cam, xy = self._frame_observations(feats, np.array(fids, np.int64), 1, -1)
         if len(np.unique(lm)) < c.min_tracked:
             return predicted, len(np.unique(lm))

@@ -206,8 +206,19 @@ def linearize(
 
 def _add_imu_factors(A: np.ndarray, g: np.ndarray, states: list[KeyframeState],
                      factors: list[tuple[int, int, Preintegration]]) -> float:
-    """Adds the IMU factors' Gauss-Newton terms to ``A``, ``g``; returns their cost. All
-    factors are linearised at once; each state appears at most once per end (a chain)."""
+    """Adds the IMU factors' Gauss-Newton terms to ``A``, ``g``; returns their cost. A
+    window's factors are linearised at once (one factor, as in the motion-only solve, is
+    cheaper on its own: the batch costs about the same for 1 or 10)."""
+    if len(factors) == 1:
+        (i, j, pre), = factors
+        r, Ji, Jj = pre.residual_and_jacobians(states[i].as_tuple(), states[j].as_tuple())
+        W = pre.information()
+        J = np.concatenate([Ji, Jj], axis=1)
+        idx = np.r_[STATE_DIM * i : STATE_DIM * (i + 1), STATE_DIM * j : STATE_DIM * (j + 1)]
+        JW = J.T @ W
+        A[np.ix_(idx, idx)] += JW @ J
+        g[idx] += JW @ r
+        return float(r @ W @ r)
     ii = np.array([i for i, _, _ in factors])
     jj = np.array([j for _, j, _ in factors])
     pres = [pre for _, _, pre in factors]
