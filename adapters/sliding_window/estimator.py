@@ -648,8 +648,7 @@ class SlidingWindow:
             self._imu_version += 1
 
     def _marginalize(self) -> None:
-        self._structure += 1
-        graph, fids = self._graph()
+        graph, fids = self._graph()  # the window's graph as its last solve had it (cached)
         prior, gone = marginalize_oldest(graph, self.config.huber)
         self._history[self._keys[0]] = (self._states[0].t, self._states[0].T_W_B)
         self._prior = prior
