@@ -398,7 +398,7 @@ class SlidingWindow:
             return predicted, len(set(obs.landmark.tolist()))
         graph = Graph([self._keys[-1], -1], states, P, obs, [(0, 1, self._pre)], None, self._rig)
         opts = SolverOptions(max_iterations=c.tracking_iterations, huber=c.huber)
-        result = solve(graph, opts, fixed=(0,), optimize_landmarks=False)
+        result = solve(graph, opts, fixed=(0,), optimize_landmarks=False, linearize_result=False)
         state = result.states[1]
         R, p = np.array([s_.R for s_ in result.states]), np.array([s_.p for s_ in result.states])
         r, valid, _, _ = reprojection(R, p, P, obs, self._rig, jacobians=False)

@@ -87,7 +87,7 @@ class SolveResult:
     cost_initial: float
     cost_final: float
     iterations: int
-    linearization: Linearization  # of the returned estimate (pass it to the next solve)
+    linearization: Linearization | None  # of the returned estimate (pass it to the next solve)
     free_dims: np.ndarray = field(default_factory=lambda: np.zeros(0, np.int64))
     converged: bool = False  # stopped by the tolerance or the damping cap, not the budget
 
@@ -291,13 +291,19 @@ def solve(
     fixed: tuple[int, ...] = (),
     optimize_landmarks: bool = True,
     linearization: Linearization | None = None,
+    linearize_result: bool = True,
 ) -> SolveResult:
     """Minimise the graph's robust cost by LM; returns the new estimate (graph unchanged).
 
     ``linearization``: the graph's linearisation at its current estimate if the caller
     has it (``SolveResult.linearization`` of a solve of the same graph that nothing has
     changed since): a solve continued over several frames then linearises once per
-    iteration, not once more at each start."""
+    iteration, not once more at each start.
+
+    ``linearize_result=False``: the last iteration's trial step is scored by its cost
+    alone (the same number), not linearised: for a caller that does not continue from
+    the result (the motion-only solve); ``SolveResult.linearization`` is then None when
+    that last step was taken."""
     K = len(graph.states)
     free_states = [s for s in range(K) if s not in fixed]
     free = np.concatenate([np.arange(STATE_DIM * s, STATE_DIM * (s + 1)) for s in free_states])
@@ -307,7 +313,7 @@ def solve(
     lam, nu = options.initial_lambda, 2.0
     lin = linearization if linearization is not None else linearize(
         current, options.huber, with_landmarks=optimize_landmarks)
-    cost0 = lin.cost
+    cost0 = cost_now = lin.cost
     it = 0
     converged = False
     while it < options.max_iterations:
@@ -331,8 +337,11 @@ def solve(
             new_landmarks = current.landmarks + (Cinv @ rhs[:, :, None])[:, :, 0]
         trial = Graph(graph.keys, new_states, new_landmarks, graph.obs, graph.imu, graph.prior, graph.rig)
         # the trial's linearisation carries its cost; kept as the next one when accepted
-        trial_lin = linearize(trial, options.huber, with_landmarks=optimize_landmarks)
-        new_cost = trial_lin.cost
+        if linearize_result or it < options.max_iterations:
+            trial_lin = linearize(trial, options.huber, with_landmarks=optimize_landmarks)
+        else:
+            trial_lin = None
+        new_cost = trial_lin.cost if trial_lin is not None else total_cost(trial, options.huber)
         # predicted decrease of the (halved) cost from the damped quadratic model
         predicted = -(gs[free] @ dx_free) - 0.5 * dx_free @ (S[np.ix_(free, free)] @ dx_free)
         actual = 0.5 * (lin.cost - new_cost)
@@ -343,6 +352,7 @@ def solve(
             nu = 2.0
             converged = actual < options.relative_tolerance * 0.5 * lin.cost
             lin = trial_lin
+            cost_now = new_cost
             if converged:
                 break
         else:
@@ -351,4 +361,4 @@ def solve(
             if lam > 1e8:
                 converged = True
                 break
-    return SolveResult(current.states, current.landmarks, cost0, lin.cost, it, lin, free, converged)
+    return SolveResult(current.states, current.landmarks, cost0, cost_now, it, lin, free, converged)
