@@ -244,5 +244,13 @@ class Prior:
         return cls(list(keys), [x.copy() for x in x_lin], J, r0)
 
     @property
+    def information(self) -> np.ndarray:
+        """``J^T J`` (constant: the Jacobian stays at the linearisation point), computed once."""
+        info = self.__dict__.get("_information")
+        if info is None:
+            info = self.__dict__["_information"] = self.J.T @ self.J
+        return info
+
+    @property
     def dim(self) -> int:
         return STATE_DIM * len(self.keys)

@@ -197,9 +197,8 @@ def linearize(
         rp = graph.prior.residual([graph.states[i] for i in pidx])
         cost += float(rp @ rp)
         idx = np.concatenate([np.arange(STATE_DIM * i, STATE_DIM * (i + 1)) for i in pidx])
-        Jp = graph.prior.J
-        A[np.ix_(idx, idx)] += Jp.T @ Jp
-        g[idx] += Jp.T @ rp
+        A[np.ix_(idx, idx)] += graph.prior.information
+        g[idx] += graph.prior.J.T @ rp
     lin.cost = cost
     return lin
 
