@@ -21,8 +21,11 @@ mean frames per second, 99th percentile and maximum frame time, share of frames 
 50 ms (a 20 Hz camera's budget). The estimator is deterministic, so each episode is
 played ``--repeat`` times (the estimates checked identical, bit for bit) and each frame's
 time is its least over the repeats: on a machine shared with other jobs that is the least
-disturbed measure of the frame's own work (as ``bench_env.py`` does). Frames are rendered
-into the cache before timing.
+disturbed measure of the frame's own work (as ``bench_env.py`` does). The plays of the
+configurations are interleaved (A B C A B C ...), so a slow spell of the machine, which on
+this host lasts minutes, falls on all of them; a fixed reference workload timed before each
+round shows how much the machine's speed moved. Frames are rendered into the cache before
+timing.
 
 Usage: ``.venv/bin/python bench/bench_sliding_window.py --duration 60 --seeds 0 1 2 [--workers 3] [--dry-run]``;
 writes the ``sliding_window`` section of ``bench/RESULTS.md``.
@@ -114,20 +117,20 @@ class Timed:
         return None if fn is None else fn()
 
 
-def episode(env, make, seed: int, path: float, repeat: int = 1) -> dict:
-    """``repeat`` plays of the same episode; accuracy of the first, frame times the least
-    of each frame over the plays (the plays must agree bit for bit)."""
-    times, first = None, None
-    for _ in range(repeat):
-        timed = Timed(make())
-        res = run_episode(env, timed, seed=seed)
-        step = np.array(timed.step_cpu)
-        if first is None:
-            first, times, frontend = res, step, timed.frontend_cpu
-        else:
-            assert np.array_equal(res.record.pose, first.record.pose, equal_nan=True), "not deterministic"
-            times = np.minimum(times, step)
-    res = first
+def play(env, make, seed: int):
+    """One play of the episode: its result, the CPU time of every step and of the front end."""
+    timed = Timed(make())
+    res = run_episode(env, timed, seed=seed)
+    return res, np.array(timed.step_cpu), timed.frontend_cpu
+
+
+def summarize(plays: list, path: float) -> dict:
+    """Accuracy of the first play, frame times the least of each frame over the plays (the
+    plays must agree bit for bit)."""
+    res, times, frontend = plays[0]
+    for other, step, _ in plays[1:]:
+        assert np.array_equal(other.record.pose, res.record.pose, equal_nan=True), "not deterministic"
+        times = np.minimum(times, step)
     m = res.metrics
     ms = 1e3 * times
     steady = ms[WARMUP_FRAMES:] if len(ms) > WARMUP_FRAMES else ms
@@ -147,6 +150,29 @@ def episode(env, make, seed: int, path: float, repeat: int = 1) -> dict:
     }
 
 
+def reference_ms(seq) -> float:
+    """CPU time of a fixed piece of work (KLT of 150 corners between two frames of the
+    sequence, a 150 x 150 solve), least of 5: how fast the shared machine is right now."""
+    import cv2
+
+    k = min(100, len(seq) - 2)
+    a, b = seq.images(k)[0], seq.images(k + 1)[0]
+    pts = cv2.goodFeaturesToTrack(a, 150, 0.01, 15).astype(np.float32)
+    M = np.random.default_rng(0).normal(size=(150, 150)) + 150 * np.eye(150)
+    best = np.inf
+    threads = cv2.getNumThreads()
+    cv2.setNumThreads(1)
+    try:
+        for _ in range(5):
+            c = time.process_time()
+            cv2.calcOpticalFlowPyrLK(a, b, pts, None, winSize=(15, 15), maxLevel=3)
+            np.linalg.solve(M, np.ones(150))
+            best = min(best, time.process_time() - c)
+    finally:
+        cv2.setNumThreads(threads)
+    return 1e3 * best
+
+
 def run(duration: float, seed: int, perturbed: bool, repeat: int = 3) -> dict:
     options = {"seed": seed, "duration": duration}
     env = VioEnv("synthetic/tunnel", sequence_options=options)
@@ -155,17 +181,29 @@ def run(duration: float, seed: int, perturbed: bool, repeat: int = 3) -> dict:
         seq.images(i)
     path = seq.ground_truth.path_length()
     whole = SlidingWindowConfig().window_solver.max_iterations
-    out = {"seed": seed, "duration": duration, "path_m": path}
-    out["sliding_window"] = episode(env, SlidingWindow, seed, path, repeat)
-    out["whole_solve"] = episode(
-        env, lambda: SlidingWindow(keyframe_iterations=whole, repropagations_per_frame=10**6), seed, path, repeat)
-    out["version_3"] = episode(env, lambda: SlidingWindow(**VERSION_3), seed, path, repeat)
-    out["dead_reckoning"] = episode(env, lambda: DeadReckoning(init="truth"), seed, path)
+    out = {"seed": seed, "duration": duration, "path_m": path, "reference_ms": []}
+    makers = {
+        "sliding_window": SlidingWindow,
+        "whole_solve": lambda: SlidingWindow(keyframe_iterations=whole, repropagations_per_frame=10**6),
+        "version_3": lambda: SlidingWindow(**VERSION_3),
+    }
+    plays: dict[str, list] = {k: [] for k in makers}
+    # the plays of the configurations interleaved (A B C A B C ...), so a slow spell of
+    # the shared machine falls on all of them and each frame's least time is taken over
+    # plays minutes apart
+    for _ in range(repeat):
+        out["reference_ms"].append(reference_ms(seq))
+        for key, make in makers.items():
+            plays[key].append(play(env, make, seed))
+    out["reference_ms"].append(reference_ms(seq))
+    for key in makers:
+        out[key] = summarize(plays[key], path)
+    out["dead_reckoning"] = summarize([play(env, lambda: DeadReckoning(init="truth"), seed)], path)
     if perturbed:
         focal = FocalLengthError(VioEnv("synthetic/tunnel", sequence_options=options), scale=1.05)
-        out["focal_1.05"] = episode(focal, SlidingWindow, seed, path)
+        out["focal_1.05"] = summarize([play(focal, SlidingWindow, seed)], path)
         rot = ExtrinsicRotationError(VioEnv("synthetic/tunnel", sequence_options=options), angle=2.0, axis="seed")
-        out["R_IC_2deg"] = episode(rot, SlidingWindow, seed, path)
+        out["R_IC_2deg"] = summarize([play(rot, SlidingWindow, seed)], path)
     env.close()
     return out
 
@@ -222,6 +260,8 @@ def main() -> None:
     ate_v3 = np.mean([q["ate_percent_path"] for q in v3])
     speed = np.mean([q["fps_cpu"] for q in sw]) / np.mean([q["fps_cpu"] for q in v3])
     c = SlidingWindowConfig()
+    refs = [x for r in rows for x in r["reference_ms"]]
+    ref_lo, ref_hi = min(refs), max(refs)
     body = f"""## Sliding-window optimiser (`bench/bench_sliding_window.py`)
 
 Defaults of `SlidingWindowConfig` (front end {c.tracker.max_features} features, {c.tracker.klt_window} px KLT window; window {c.window_size} keyframes, a keyframe every
@@ -238,8 +278,12 @@ matches only keyframes) and `dead_reckoning` from the true state. ATE: online tr
 the keyframe trajectory from `final_trajectory()`. Frame times are process CPU time of
 `estimator.step` (one core), each frame's least over {args.repeat} identical plays of
 the episode (the estimates agree bit for bit), p99 / max / share over 50 ms without the
-first {WARMUP_FRAMES} frames (the initialiser's window and bootstrap); load average
-{load0:.1f} at the start{f'; the seeds played in {args.workers} processes at once' if args.workers > 1 else ''}.
+first {WARMUP_FRAMES} frames (the initialiser's window and bootstrap); the plays of the
+three configurations interleaved, so a slow spell of the shared machine falls on all of
+them. Load average {load0:.1f} at the start{f'; the seeds played in {args.workers} processes at once' if args.workers > 1 else ''}.
+A fixed reference workload (KLT of 150 corners between two frames and a 150 x 150 solve,
+CPU time, least of 5) measured before each round of plays took {ref_lo:.2f}-{ref_hi:.2f} ms
+over the run: how much the machine's speed moved while it ran.
 
 {table(["seed", "run", "online ATE", "% of path", "final ATE", "coverage", "fps (CPU, mean)", "p99 frame", "max frame", "frames > 50 ms", "outcome"], table_rows, "llrrrrrrrrl")}
 
