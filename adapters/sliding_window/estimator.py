@@ -179,7 +179,10 @@ class SlidingWindow:
         The eigen-decompositions run here, on request, once per solve: they describe the
         estimate, they are not part of making it (``step`` does not pay for them)."""
         if self._hessian is not None:
-            self._diag.update(hessian_diagnostics(self._hessian))
+            # on one BLAS thread too: a threaded eigen-decomposition leaves BLAS threads
+            # spinning on the other core into the next frame (they cost more than it)
+            with self._one_thread():
+                self._diag.update(hessian_diagnostics(self._hessian))
             self._hessian = None
         return dict(self._diag)
 
