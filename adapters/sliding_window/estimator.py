@@ -3,11 +3,13 @@
 Per frame (see :meth:`SlidingWindow.process`):
 
 1. **preintegrate** the IMU samples since the last keyframe (:mod:`.preintegration`);
-2. **track** features with the shared stereo KLT front-end and estimate the frame's
-   state by a motion-only solve (IMU factor from the last keyframe + reprojections of
-   the window's landmarks, held fixed);
+2. **track** features with the shared KLT front-end on the left camera and estimate the
+   frame's state by a motion-only solve (IMU factor from the last keyframe +
+   reprojections of the window's landmarks, held fixed);
 3. **select keyframe** by time, parallax and the number of tracked landmarks;
-4. at a keyframe, **triangulate** new landmarks from stereo, **optimise** the window
+4. at a keyframe, match its features into cam1 (``stereo_on_keyframes``; before
+   initialisation every frame is matched), **triangulate** new landmarks from stereo,
+   **optimise** the window
    (all keyframe states and landmarks, Levenberg-Marquardt with a Schur complement,
    :mod:`.solver`), reject outliers;
 5. **marginalise** the oldest keyframe into a prior when the window is full
