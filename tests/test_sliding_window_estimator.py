@@ -152,3 +152,19 @@ def test_nested_settings_from_a_scenario_change_only_the_keys_they_name():
         assert "bogus" in str(exc)
     else:
         raise AssertionError("an unknown tracker key was accepted")
+
+
+def test_an_imu_believed_far_too_precise_does_not_lose_the_left_only_tracking():
+    # believed accelerometer noise 100x too small (the demo's OAT level sigma_a = -2): a
+    # motion-only solve on the left camera alone stayed at the IMU's wrong prediction and
+    # lost tracking at 8.9 s; with too few left inliers the frame is matched into cam1 and
+    # solved again with both cameras, and the run holds
+    from vio_gym.env import VioEnv
+    from vio_gym.run.episode import run_episode
+    from vio_gym.wrappers import ImuNoise
+
+    env = ImuNoise(VioEnv("synthetic/tunnel", sequence_options={"duration": 12.0, "seed": 0}),
+                   sensor="accel", x=-2.0, target="belief")
+    res = run_episode(env, SlidingWindow(), seed=0)
+    assert not res.metrics["failed"], res.metrics["failure_reason"]
+    assert res.metrics["coverage"] > 0.95

@@ -72,8 +72,11 @@ class SlidingWindowConfig:
     stereo_on_keyframes: once initialised, match a frame's features into cam1 only when
         it becomes a keyframe (the tracker's ``stereo=False`` / ``match_stereo``): the
         motion-only solve of other frames uses the left camera and the IMU, and the
-        keyframes, which carry the window, keep both cameras. ``False`` matches every
-        frame (version 3).
+        keyframes, which carry the window, keep both cameras. A frame whose left-only
+        solve keeps fewer than ``keyframe_min_tracked`` inliers is matched and solved
+        again with both cameras (an IMU believed far too precise otherwise holds the
+        left-only solve at its wrong prediction). ``False`` matches every frame
+        (version 3).
     single_thread: run linear algebra on one BLAS thread (the window's matrices are
         small; threaded BLAS is 10-40x slower on them on a loaded machine).
     tracker: front-end settings (:class:`~vio_gym_adapters.frontend.TrackerConfig`);

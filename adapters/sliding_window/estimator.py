@@ -89,7 +89,7 @@ class SlidingWindow:
 
     #: Behaviour version: bumped whenever a change moves the numbers this estimator
     #: produces (``bench/sections.py`` records it; the staleness test compares).
-    version = "4"
+    version = "5"
 
     def __init__(self, config: SlidingWindowConfig | None = None, **overrides) -> None:
         config = config or SlidingWindowConfig()
@@ -227,6 +227,11 @@ class SlidingWindow:
         if not _plausible(predicted, self.config.max_speed):
             return self._diverged()
         state, inliers = self._track(predicted, feats)
+        if self._stereo_pending and inliers < self.config.keyframe_min_tracked:
+            # the left camera alone holds too few inliers (an IMU believed too precise
+            # keeps the solve near a wrong prediction): match cam1 now and solve again
+            feats = self._with_stereo(feats)
+            state, inliers = self._track(predicted, feats)
         if inliers < self.config.min_tracked:
             return self._visual_failure(t, predicted, feats)
         self._last_visual_ok = t
