@@ -83,7 +83,7 @@ class TrajectoryLayout:
 # -- text files ------------------------------------------------------------------------
 def _lines(path: Path) -> list[str]:
     try:
-        text = path.read_text(encoding="utf-8")
+        text = path.read_text(encoding="utf-8-sig")  # a byte-order mark is not part of line 1
     except FileNotFoundError:
         raise TrajectoryError("file not found", file=path) from None
     except (UnicodeDecodeError, IsADirectoryError, PermissionError) as exc:
@@ -188,10 +188,17 @@ def _named_columns(header: str, delimiter: str | None, ncols: int) -> tuple[tupl
 
 
 def _time_unit(path: Path, t_text: list[str], header_unit: str | None, forced: str | None,
-               notes: list[str]) -> str:
+               notes: list[str], t_lines: list[int] | None = None) -> str:
     if forced is not None:
         if forced not in TIME_UNITS:
             raise TrajectoryError(f"time unit must be s or ns, got {forced!r}", field="time_unit")
+        if forced == "ns":
+            frac = next((k for k, s in enumerate(t_text) if not _INT.match(s) and _is_number(s)), None)
+            if frac is not None:  # nanoseconds have no fraction: 1.5 ns is a file in seconds
+                raise TrajectoryError(
+                    f"time unit ns asked for, but stamp {t_text[frac]!r} has a fraction "
+                    "(nanosecond stamps are integers): give time unit s or leave it to detection",
+                    file=path, line=t_lines[frac] if t_lines else None, field="time_unit")
         return forced
     integers = all(_INT.match(s) for s in t_text)
     if not integers:
@@ -206,8 +213,14 @@ def _time_unit(path: Path, t_text: list[str], header_unit: str | None, forced: s
     except ValueError:
         return "s"  # the number check below names the line
     steps = np.abs(np.diff(v))
-    if np.max(np.abs(v)) > _NS_MAGNITUDE or (steps.size and np.median(steps) >= _NS_STEP):
+    if np.max(np.abs(v)) > _NS_MAGNITUDE:
+        return "ns"  # certain: 1e14 s is 3 million years
+    if steps.size and np.median(steps) >= _NS_STEP:
+        notes.append(f"integer stamps without a unit, median step {np.median(steps):g}: read as "
+                     "nanoseconds (time_unit=/--time-unit s to say otherwise)")
         return "ns"
+    notes.append("integer stamps without a unit: read as seconds (time_unit=/--time-unit ns "
+                 "to say otherwise)")
     return "s"
 
 
@@ -244,12 +257,13 @@ def _layout(text: _Text, format: str, time_unit: str | None) -> TrajectoryLayout
             f"cannot tell the format from {ncols} columns (TUM has 8 't x y z qx qy qz qw', "
             "KITTI 12, EuRoC CSV 't,x,y,z,qw,qx,qy,qz' and more)", file=path, line=first_line)
     t_col = named[0][0] if named else 0
-    t_text = []
-    for _, line in text.data:
+    t_text, t_lines = [], []
+    for lineno, line in text.data:
         parts = _split(line, delim)
         if len(parts) > t_col:
             t_text.append(parts[t_col])
-    unit = _time_unit(path, t_text, named[1] if named else None, time_unit, notes)
+            t_lines.append(lineno)
+    unit = _time_unit(path, t_text, named[1] if named else None, time_unit, notes, t_lines)
     if named is not None:
         cols = named[0]
         fmt = "tum" if cols == TUM_COLUMNS else "euroc" if cols == EUROC_COLUMNS else "csv"
@@ -312,10 +326,12 @@ def _parse(text: _Text, layout: TrajectoryLayout) -> tuple[np.ndarray, np.ndarra
     linenos = np.empty(len(text.data), dtype=np.int64)
     for k, (lineno, s) in enumerate(text.data):
         parts = _split(s, delim)
-        bad = len(parts) < need if delim else len(parts) != n0
-        if bad:
-            want = f"at least {need}" if delim else f"{n0}"
-            raise TrajectoryError(f"expected {want} columns, got {len(parts)}", file=path, line=lineno)
+        if delim is None and len(parts) != n0:
+            raise TrajectoryError(f"expected {n0} columns, got {len(parts)}", file=path, line=lineno)
+        if len(parts) < need:  # too few for the layout (a forced --format on another file)
+            what = ("KITTI needs 12 numbers a line (3x4 [R | p], row-major)" if kitti
+                    else f"expected at least {need} columns for format {layout.format}")
+            raise TrajectoryError(f"{what}, got {len(parts)}", file=path, line=lineno)
         rows.append([parts[c] for c in cols])
         linenos[k] = lineno
     try:
@@ -381,8 +397,39 @@ def _read_text(path: Path, layout: TrajectoryLayout, text: _Text, *,
 
 
 # -- bags --------------------------------------------------------------------------------
-def _is_bag_path(p: Path) -> bool:
-    return (p.is_file() and p.suffix in (".bag", ".mcap", ".db3")) or (p.is_dir() and (p / "metadata.yaml").exists())
+#: First bytes of the bag files rosbags reads: ROS 1, MCAP, SQLite (ROS 2 .db3).
+BAG_MAGICS = (b"#ROSBAG V2.0", b"\x89MCAP", b"SQLite format 3\x00")
+_BAG_SUFFIXES = (".bag", ".mcap", ".db3")
+
+
+def _magic(p: Path) -> bytes:
+    try:
+        with open(p, "rb") as fh:
+            return fh.read(16)
+    except OSError:
+        return b""
+
+
+def _is_bag_path(p: Path, *, warn: bool = False) -> bool:
+    """A bag by its content (the first bytes), whatever its name; a ROS 2 folder.
+
+    A text file named ``.bag`` is not a bag (with ``warn``, one warning says it is read as
+    text); a binary file named so without a bag header is a :class:`BagError`."""
+    if p.is_dir():
+        return (p / "metadata.yaml").exists()
+    if not p.is_file():
+        return False
+    head = _magic(p)
+    if any(head.startswith(m) for m in BAG_MAGICS):
+        return True
+    if p.suffix.lower() in _BAG_SUFFIXES and head:
+        if b"\x00" in head:  # binary but no bag magic: a damaged or foreign file
+            raise BagError(f"not a ROS bag (the file does not start with a bag header: {head[:12]!r})",
+                           file=p)
+        if warn:
+            warn_data(f"named {p.suffix} but holds no bag header: read as a text trajectory file",
+                      file=p, stacklevel=4)
+    return False
 
 
 def split_bag_spec(spec: str) -> tuple[Path, str, str | None] | None:
@@ -517,7 +564,7 @@ def read_trajectory(spec: str | PathLike[str], format: str = "auto", *,
     if parts is not None:
         return read_bag_topic(*parts, unique=unique)
     p = Path(s)
-    if _is_bag_path(p):
+    if _is_bag_path(p, warn=True):
         return read_bag_topic(p, unique=unique)
     if format == "bag":
         raise TrajectoryError("expected BAG:TOPIC with an existing bag", file=spec)

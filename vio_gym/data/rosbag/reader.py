@@ -54,13 +54,33 @@ def _ros2_alias(path: Path) -> tuple[Path, Any]:
     """A name without the ``.bag`` suffix for a ROS 2 bag folder that has it (CERBERUS's
     ``gt_ros2.bag``): rosbags tells ROS 1 from ROS 2 by that suffix. Returns the alias (a
     symbolic link in a private temporary folder) and its remover."""
+    return _alias(path, path.name[: -len(".bag")] or "bag")
+
+
+def _alias(path: Path, name: str) -> tuple[Path, Any]:
     import shutil
     import tempfile
 
-    tmp = Path(tempfile.mkdtemp(prefix="vio_gym_ros2_"))
-    alias = tmp / (path.name[: -len(".bag")] or "bag")
-    alias.symlink_to(path.resolve(), target_is_directory=True)
+    tmp = Path(tempfile.mkdtemp(prefix="vio_gym_bag_"))
+    alias = tmp / name
+    alias.symlink_to(path.resolve(), target_is_directory=path.is_dir())
     return alias, lambda: shutil.rmtree(tmp, ignore_errors=True)
+
+
+#: The suffix rosbags needs for a file, by its first bytes.
+_MAGIC_SUFFIX = ((b"#ROSBAG V2.0", ".bag"), (b"\x89MCAP", ".mcap"))
+
+
+def file_kind(path: Path) -> str | None:
+    """``.bag`` (ROS 1) or ``.mcap`` for a file that starts like one, whatever its name."""
+    if not path.is_file():
+        return None
+    try:
+        with open(path, "rb") as fh:
+            head = fh.read(16)
+    except OSError:
+        return None
+    return next((suffix for magic, suffix in _MAGIC_SUFFIX if head.startswith(magic)), None)
 
 
 def open_reader(paths: list[Path]) -> Any:
@@ -70,8 +90,10 @@ def open_reader(paths: list[Path]) -> Any:
     from rosbags.highlevel import AnyReader
     from rosbags.typesys import Stores, get_typestore
 
-    # a ROS 2 bag is a folder (even one named ``gt_ros2.bag``), an .mcap or a .db3 file
-    is2 = any(p.is_dir() or p.suffix in (".mcap", ".db3") for p in paths)
+    # a ROS 2 bag is a folder (even one named ``gt_ros2.bag``), an .mcap or a .db3 file;
+    # a file is told by its first bytes, as rosbags needs the suffix to match them
+    kinds = [file_kind(p) for p in paths]
+    is2 = any(p.is_dir() or (k or p.suffix) in (".mcap", ".db3") for p, k in zip(paths, kinds))
     store = get_typestore(Stores.ROS2_HUMBLE if is2 else Stores.ROS1_NOETIC)
     where = describe_paths(paths)
     open_paths, removers = list(paths), []
@@ -79,12 +101,17 @@ def open_reader(paths: list[Path]) -> Any:
         if p.is_dir() and p.suffix == ".bag" and (p / "metadata.yaml").is_file():
             open_paths[k], remove = _ros2_alias(p)
             removers.append(remove)
+        elif kinds[k] is not None and p.suffix != kinds[k]:  # a bag named otherwise
+            open_paths[k], remove = _alias(p, p.stem + kinds[k])
+            removers.append(remove)
     try:
         reader = AnyReader(open_paths, default_typestore=store)
         for remove in removers:
             weakref.finalize(reader, remove)
         reader.open()
     except Exception as exc:  # rosbags raises several unrelated types for broken files
+        for remove in removers:
+            remove()
         why = _why(exc)
         if is2 and len(paths) == 1 and paths[0].is_dir():
             files = sorted(p.name for p in paths[0].iterdir() if p.suffix in (".mcap", ".db3"))
