@@ -9,12 +9,14 @@ Layout of DIR (all times in seconds on the sequence clock)::
     groundtruth.txt       TUM: t x y z qx qy qz qw, poses T_W_G at 200 Hz
     calibration.yaml      vio_gym calibration (Calibration.to_yaml), the true one
     sequence.yaml         id, preset, seed, duration, options and parameters
-    .vio_gym_output       marker: vio-gym wrote this folder (what --force may replace)
+    .vio_gym_output       manifest: every file above with its SHA-256 (what --force may delete)
 
 The folder is written under a temporary name and renamed into place when complete, so
 DIR either does not exist or holds the whole sequence. An existing DIR is refused;
-``--force`` replaces it only if vio-gym wrote it (its marker), and never the current
-folder, a parent of it or the home folder (:mod:`vio_gym.output_folder`).
+``--force`` replaces it only if it holds nothing but the files vio-gym wrote, unchanged
+(the manifest's hashes: a file the user added or edited stops it, and stays), and never
+the current folder, a parent of it or the home folder (:mod:`vio_gym.output_folder`). A
+missing parent folder of DIR is created only inside the current folder.
 
 ``--layout cerberus`` writes instead a CERBERUS-faithful archive (one folder per robot:
 split ROS 1 sensor bags with four Alphasense camera topics, the vendor calibration with a
@@ -66,7 +68,12 @@ def run(args: argparse.Namespace) -> int:
 
     from vio_gym.data.synthetic import open_sequence, sequence_names
     from vio_gym.errors import SequenceError, check_number
-    from vio_gym.output_folder import check_replaceable, write_marker
+    from vio_gym.output_folder import (
+        check_parent,
+        check_replaceable,
+        replace_folder,
+        write_manifest,
+    )
     from vio_gym.yaml_input import parse_key_values
 
     if args.preset not in sequence_names():
@@ -78,6 +85,7 @@ def run(args: argparse.Namespace) -> int:
         raise SequenceError(f"must be >= 0, got {args.seed}", field="--seed")
     out = Path(args.out)
     replace = check_replaceable(out, force=args.force, error=SequenceError)
+    check_parent(out, option="--out", error=SequenceError)
     if args.layout == "cerberus":
         return _cerberus(args, out, replace)
     if args.duration is None:
@@ -114,10 +122,11 @@ def run(args: argparse.Namespace) -> int:
         desc = seq.describe()
         desc["params"] = seq.params.to_dict()
         (tmp / "sequence.yaml").write_text(yaml.safe_dump(desc, sort_keys=False), encoding="utf-8")
-        write_marker(tmp, "synth")
-        if replace and check_replaceable(out, force=True, error=SequenceError):
-            shutil.rmtree(out)
-        tmp.rename(out)
+        write_manifest(tmp, "synth")
+        if replace:
+            replace_folder(tmp, out, error=SequenceError)
+        else:
+            tmp.rename(out)
     except BaseException:
         shutil.rmtree(tmp, ignore_errors=True)
         raise
@@ -134,7 +143,7 @@ def _cerberus(args: argparse.Namespace, out, replace: bool) -> int:
 
     from vio_gym.data.cerberus_archive import ArchiveSpec, print_progress, write_cerberus_archive
     from vio_gym.errors import SequenceError
-    from vio_gym.output_folder import write_marker
+    from vio_gym.output_folder import replace_folder, write_manifest
     from vio_gym.yaml_input import parse_key_values
 
     params = parse_key_values(args.param, field="--param", error=SequenceError)
@@ -150,13 +159,19 @@ def _cerberus(args: argparse.Namespace, out, replace: bool) -> int:
     progress = None if args.quiet else print_progress
     if replace:  # --force on a folder vio-gym wrote: the archive is written beside, then swapped in
         tmp = out.with_name(f".{out.name}.replaced")
-        write_cerberus_archive(tmp, spec, progress=progress)
-        write_marker(tmp, "synth")
-        shutil.rmtree(out)
-        tmp.rename(out)
+        if tmp.exists() or tmp.is_symlink():
+            raise SequenceError("is in the way of the replacement archive (a folder left by an interrupted "
+                                "--force?); remove it yourself", file=tmp)
+        try:
+            write_cerberus_archive(tmp, spec, progress=progress)
+            write_manifest(tmp, "synth")
+        except BaseException:
+            shutil.rmtree(tmp, ignore_errors=True)
+            raise
+        replace_folder(tmp, out, error=SequenceError)
     else:
         write_cerberus_archive(out, spec, progress=progress)
-        write_marker(out, "synth")
+        write_manifest(out, "synth")
     if not args.quiet:
         print(file=sys.stderr)
         print(f"wrote a CERBERUS-layout archive ({args.robots} robots, {spec.duration:g} s each) to {out}")
