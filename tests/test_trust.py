@@ -57,11 +57,11 @@ def test_an_external_spec_that_is_not_shipped_needs_permission(tmp_path):
     entry = {"name": "external", "label": "mine", "config": {"spec": str(spec)}}
     data = {"name": "ext", "sequences": ["synthetic/tunnel"], "estimators": [entry],
             "protocols": {"none": {"kind": "list", "runs": [{"label": "plain", "perturbations": []}]}}}
-    with pytest.raises(EstimatorError, match="is not shipped with vio_gym") as err:
+    with pytest.raises(EstimatorError, match="an external spec whose command is run, which is not vio_gym's own") as err:
         parse_scenario(data, check_estimators=False)
     assert err.value.field == "estimators[0].config"
     inline = {**entry, "config": {"spec": {"name": "x", "command": ["id"], "trajectory": {"path": "x"}}}}
-    with pytest.raises(EstimatorError, match="inline external spec runs its command"):
+    with pytest.raises(EstimatorError, match="is an inline spec: it runs the command it names"):
         parse_scenario({**data, "estimators": [inline]}, check_estimators=False)
     assert parse_scenario(data, check_estimators=False, allow_import=True).estimators[0][0] == "external"
     shipped = {**entry, "config": {"spec": "openvins"}}
@@ -74,5 +74,5 @@ def test_search_and_run_refuse_import_paths_without_permission(tmp_path, monkeyp
                  "--out", "res"]) == 2
     assert "--allow-import" in capsys.readouterr().err
     assert main(["run", "external", "synthetic/tunnel", "--duration", "0.5", "-c", "spec=./mine.yaml"]) == 2
-    assert "is not shipped" in capsys.readouterr().err
+    assert "an external spec whose command is run" in capsys.readouterr().err
     assert not (tmp_path / "res").exists()

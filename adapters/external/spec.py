@@ -32,6 +32,7 @@ folder for results), ``{vocabulary}`` (the ORB vocabulary, resolved only when us
 
 from __future__ import annotations
 
+import os
 import re
 from collections.abc import Mapping
 from dataclasses import dataclass, field
@@ -201,3 +202,14 @@ def fill(template: str, values: Mapping[str, str], *, file: Any = None, field: s
 def placeholders_used(spec: ExternalSpec) -> set[str]:
     texts = list(spec.command) + [spec.cwd, spec.trajectory.path] + list(spec.env.values())
     return {m.group(1) for t in texts for m in _FIELD.finditer(t)}
+
+
+def is_shipped_spec_value(spec: Any) -> bool:
+    """True if a config's ``spec`` value is one shipped with vio_gym: a shipped spec's name,
+    or the path of a file in :data:`SPEC_DIR` (see :mod:`vio_gym.trust`)."""
+    if isinstance(spec, str) and is_shipped_spec(spec):
+        return True
+    if not isinstance(spec, (str, PathLike)) or not str(spec):
+        return False
+    real = Path(os.path.realpath(Path(spec).expanduser()))
+    return real.parent == Path(os.path.realpath(SPEC_DIR)) and real.is_file()

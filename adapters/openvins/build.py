@@ -442,3 +442,27 @@ def current_build() -> tuple[OpenVinsBuild | None, str]:
     if built.bridge_hash != bridge_source_hash():
         return None, f"the bridge source changed since it was built: run `{BUILD_COMMAND}`"
     return built, ""
+
+
+def is_own_build(manifest: str | PathLike[str]) -> bool:
+    """True if ``manifest`` is a build vio_gym made: the manifest, its bridge, its library
+    and its source all lie in vio_gym's OpenVINS cache, and the bridge is an extension
+    module (see :mod:`vio_gym.trust`: another manifest names code to load)."""
+    import importlib.machinery
+
+    if not isinstance(manifest, (str, PathLike)) or not str(manifest):
+        return False
+    root = Path(os.path.realpath(openvins_cache_dir()))
+
+    def inside(p: str | PathLike[str]) -> bool:
+        real = Path(os.path.realpath(Path(p).expanduser()))
+        return root in real.parents
+
+    if not inside(manifest):
+        return False
+    try:
+        built = OpenVinsBuild.from_file(Path(manifest).expanduser())
+    except BuildError:
+        return False
+    return (all(inside(p) for p in (built.bridge, built.library, built.source))
+            and str(built.bridge).endswith(tuple(importlib.machinery.EXTENSION_SUFFIXES)))
