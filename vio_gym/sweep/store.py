@@ -16,12 +16,19 @@ Layout of a results folder::
 
 Every file is written atomically, trajectories before the record that names them, so
 a process killed at any moment leaves either no record or a whole one. The record
-files are the truth; the SQLite index is derived from them. :meth:`repair` checks what
-it trusts before a sweep: a record whose files are missing or damaged (size, hash) is
-re-queued, an unreadable record is moved to ``corrupt/`` (the run is re-queued), the
-index is rebuilt from the records when it lacks them or cannot be read, and only files
-vio_gym writes (by their names) are ever deleted; a symbolic link anywhere under
-``runs/`` is refused, never followed. One writer at a time: :meth:`ResultStore.lock`
+files are the truth; the SQLite index is derived from them. A record carries the SHA-256
+of its own content (``record_sha256``: metrics, status, spec, the files it names), and
+every field readers use is checked (:func:`validate_record`); the files it names must be
+plain files of its run folder (no ``..``, no absolute path, no symbolic link).
+:meth:`repair` checks what it trusts before a sweep: a record whose files are missing or
+damaged (size, hash), or that cannot be read or trusted (malformed, edited, naming a
+file outside its folder), is moved to ``corrupt/`` with its files (the run is
+re-queued), the index is rebuilt from the records where it lacks them, disagrees with
+them or cannot be read, and only files vio_gym writes (by their names) are ever deleted;
+a symbolic link anywhere under ``runs/`` is refused, never followed. Readers
+(``results``, ``report``, ``card``, ``compare``) index the records that check out in
+memory and leave any other out with one warning; :meth:`verify` checks everything and
+changes nothing (``vio-gym repair OUT --verify``). One writer at a time: :meth:`ResultStore.lock`
 takes an exclusive lock on ``OUT/.lock``.
 """
 
@@ -32,6 +39,7 @@ import errno
 import fcntl
 import hashlib
 import json
+import math
 import os
 import re
 import secrets
@@ -43,7 +51,7 @@ from pathlib import Path
 from typing import Any
 
 from vio_gym.atomic import atomic_write
-from vio_gym.errors import StoreError, TrajectoryError
+from vio_gym.errors import StoreError, TrajectoryError, warn_data
 from vio_gym.sweep.spec import STATUSES, RunRecord, RunSpec
 from vio_gym.trajectory import Trajectory
 
@@ -65,6 +73,9 @@ BASE_COLUMNS = (
     "failure_time",
     "duration",
 )
+
+#: Columns of the index after ``run_id``, in order.
+_INDEX_COLUMNS = BASE_COLUMNS[1:-2] + ("failure_time", "duration", "finished", "metrics", "record")
 
 _SCHEMA = """
 CREATE TABLE IF NOT EXISTS runs (
@@ -113,6 +124,146 @@ def file_digest(data: bytes) -> dict[str, Any]:
     return {"bytes": len(data), "sha256": hashlib.sha256(data).hexdigest()}
 
 
+#: Field of a record holding the SHA-256 of the rest of it (see :func:`record_digest`).
+RECORD_DIGEST = "record_sha256"
+#: Keys of ``files`` a record may name (one file each, in its own run folder).
+FILE_KEYS = ("trajectory", "ground_truth")
+#: Metrics reports, cards and comparisons read as numbers: a record must hold a finite
+#: number or null there.
+NUMERIC_METRICS = frozenset({
+    "ate_rmse", "ate_rot_rmse", "ate_pct_path", "final_ate_rmse", "final_ate_rot_rmse",
+    "final_ate_pct_path", "penalised_rmse", "coverage", "path_length", "frames", "frames_ok",
+    "frames_dropped", "failure_time", "silent_divergence_time", "mission_start", "mission_end",
+})
+#: Metrics read as flags: a boolean or null.
+FLAG_METRICS = frozenset({"failed", "silent_divergence", "gt_interpolated"})
+_INT64 = (-(2**63), 2**63 - 1)
+
+
+def record_digest(doc: dict[str, Any]) -> str:
+    """SHA-256 of a record without its :data:`RECORD_DIGEST` field, over the canonical
+    JSON the store writes (sorted keys): any edit of a metric, status, spec or file entry
+    changes it. It detects edits and accidents, not a forger (who can recompute it)."""
+    body = {k: v for k, v in doc.items() if k != RECORD_DIGEST}
+    return hashlib.sha256(_json(body).encode("utf-8")).hexdigest()
+
+
+def _is_number(v: Any) -> bool:
+    return isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v)
+
+
+def _check_json(value: Any, field: str, path: Path, depth: int = 0) -> None:
+    """``value`` is JSON the index can store: no NaN or infinity, not absurdly nested."""
+    if depth > 32:
+        raise StoreError("record is nested too deeply", file=path, field=field)
+    if isinstance(value, float) and not math.isfinite(value):
+        raise StoreError(f"holds {value} (a record stores a non-finite number as null)", file=path, field=field)
+    if isinstance(value, dict):
+        for k, v in value.items():
+            _check_json(v, f"{field}.{k}", path, depth + 1)
+    elif isinstance(value, list):
+        for i, v in enumerate(value):
+            _check_json(v, f"{field}[{i}]", path, depth + 1)
+
+
+def _check_name(run_dir: Path, key: Any, name: Any, path: Path) -> Path:
+    """The file ``name`` of a record's ``files.<key>``: a plain file name of a file that
+    resolves inside the run folder (no ``..``, no absolute path, no symbolic link)."""
+    field = f"files.{key}"
+    if key not in FILE_KEYS:
+        raise StoreError(f"unknown file key {key!r} (expected {' or '.join(FILE_KEYS)})", file=path, field=field)
+    if not isinstance(name, str) or not name or name in (".", "..") or "/" in name or "\\" in name \
+            or "\0" in name or os.path.isabs(name):
+        raise StoreError(f"names {name!r}, not a file of its run folder (no folders, '..' or absolute paths)",
+                         file=path, field=field)
+    target = run_dir / name
+    if target.is_symlink():
+        raise StoreError(f"names {name!r}, a symbolic link (to {os.readlink(target)}); a record's files are "
+                         "plain files of its run folder", file=path, field=field)
+    if target.exists() and target.resolve().parent != run_dir.resolve():
+        raise StoreError(f"names {name!r}, which resolves outside its run folder", file=path, field=field)
+    return target
+
+
+def validate_record(doc: Any, path: Path) -> dict[str, Any]:
+    """``doc`` (a parsed ``record.json`` at ``path``) if every field the store, reports,
+    cards and comparisons read has its type, its files are named safely and its
+    :data:`RECORD_DIGEST` (when it has one: older records do not) matches; else
+    StoreError naming the file and the field."""
+    if not isinstance(doc, dict):
+        raise StoreError(f"record is a JSON {type(doc).__name__}, not an object", file=path)
+    for key in ("run_id", "spec", "status"):
+        if key not in doc:
+            raise StoreError(f"record lacks {key}", file=path, field=key)
+    want = doc.get(RECORD_DIGEST)
+    if want is not None and want != record_digest(doc):
+        raise StoreError("record does not match its own SHA-256: it was edited after the run wrote it",
+                         file=path, field=RECORD_DIGEST)
+    rid = doc["run_id"]
+    if not isinstance(rid, str) or not _RUN_ID.fullmatch(rid):
+        raise StoreError(f"is {rid!r}, not a run id (16 hex digits)", file=path, field="run_id")
+    if rid != path.parent.name:
+        raise StoreError(f"record is of run {rid!r}, not of its folder", file=path, field="run_id")
+    if doc["status"] not in STATUSES:
+        raise StoreError(f"record has no valid status ({doc['status']!r})", file=path, field="status")
+    spec = doc["spec"]
+    if not isinstance(spec, dict):
+        raise StoreError("is not an object", file=path, field="spec")
+    for key in ("sequence", "estimator"):
+        if not isinstance(spec.get(key), str):
+            raise StoreError(f"is {spec.get(key)!r}, not a string", file=path, field=f"spec.{key}")
+    seed = spec.get("seed", 0)
+    if not isinstance(seed, int) or isinstance(seed, bool) or not _INT64[0] <= seed <= _INT64[1]:
+        raise StoreError(f"is {seed!r}, not an integer of 64 bits", file=path, field="spec.seed")
+    tags = spec.get("tags", {})
+    if not isinstance(tags, dict):
+        raise StoreError("is not an object", file=path, field="spec.tags")
+    for key in ("label", "protocol", "parameter"):
+        if tags.get(key) is not None and not isinstance(tags[key], str):
+            raise StoreError(f"is {tags[key]!r}, not a string", file=path, field=f"spec.tags.{key}")
+    for key in ("sequence_options", "estimator_config", "failure_rule", "ground_truth"):
+        if key in spec and not isinstance(spec[key], dict):
+            raise StoreError("is not an object", file=path, field=f"spec.{key}")
+    if not isinstance(spec.get("perturbations", []), list) or not all(
+            isinstance(p, dict) for p in spec.get("perturbations", [])):
+        raise StoreError("is not a list of objects", file=path, field="spec.perturbations")
+    try:
+        RunSpec.from_dict(spec)
+    except (TypeError, ValueError, KeyError, AttributeError, RecursionError) as exc:
+        raise StoreError(f"record's spec is malformed ({type(exc).__name__}: {exc})", file=path,
+                         field="spec") from None
+    if doc.get("reason") is not None and not isinstance(doc["reason"], str):
+        raise StoreError(f"is {doc['reason']!r}, not a string", file=path, field="reason")
+    for key in ("failure_time", "started", "finished", "duration"):
+        v = doc.get(key)
+        if v is not None and not _is_number(v):
+            raise StoreError(f"is {v!r}, not a finite number", file=path, field=key)
+    for key in ("metrics", "diagnostics", "versions"):
+        if not isinstance(doc.get(key, {}), dict):
+            raise StoreError("is not an object", file=path, field=key)
+    if not isinstance(doc.get("perturbation_spec", []), list):
+        raise StoreError("is not a list", file=path, field="perturbation_spec")
+    metrics = doc.get("metrics", {})
+    for key, v in metrics.items():
+        if key in NUMERIC_METRICS and v is not None and not _is_number(v):
+            raise StoreError(f"is {v!r}, not a finite number or null", file=path, field=f"metrics.{key}")
+        if key in FLAG_METRICS and v is not None and not isinstance(v, bool):
+            raise StoreError(f"is {v!r}, not true, false or null", file=path, field=f"metrics.{key}")
+    for key in ("spec", "metrics", "diagnostics", "versions", "perturbation_spec"):
+        _check_json(doc.get(key), key, path)
+    files, sums = doc.get("files", {}), doc.get("checksums", {})
+    if not isinstance(files, dict):
+        raise StoreError("is not an object", file=path, field="files")
+    if not isinstance(sums, dict) or not all(isinstance(v, dict) for v in sums.values()):
+        raise StoreError("is not an object of objects", file=path, field="checksums")
+    for key, name in files.items():
+        _check_name(path.parent, key, name, path)
+        if want is not None and name not in sums:
+            raise StoreError(f"names {name!r}, which has no size and SHA-256 in checksums", file=path,
+                             field=f"files.{key}")
+    return doc
+
+
 def _is_full(exc: BaseException) -> bool:
     return isinstance(exc, OSError) and exc.errno in (errno.ENOSPC, errno.EDQUOT)
 
@@ -122,36 +273,70 @@ class RepairReport:
     """What :meth:`ResultStore.repair` found and did.
 
     Attributes:
-        requeued: ``(run_id, why)`` of runs whose record was dropped (its files missing
-            or damaged): they run again.
-        set_aside: ``(record path, where it went, why)`` of unreadable records.
+        requeued: ``(run_id, why, where)`` of runs whose record was set aside because a
+            file it names is missing or damaged (``where``: the record's new place in
+            ``corrupt/``, its files beside it): they run again.
+        set_aside: ``(record path, where it went, why)`` of records that could not be read
+            or trusted (malformed, edited after it was written, naming a file outside its
+            run folder); the run is re-queued.
         reclassified: run ids an older version recorded as ``failed`` for a harness fault
             (killed from outside, harness timeout, executor): now ``error``.
         temporary, orphans: temporary and unreferenced files of vio_gym's removed.
         indexed, unindexed: index rows added or refreshed, rows without a record dropped.
+        disagreed: run ids whose index row said something else than their record (the
+            row is rewritten from the record, the truth).
         index_rebuilt: the index could not be read and was rebuilt from the records
             (the unreadable file is kept beside it).
     """
 
-    requeued: list[tuple[str, str]] = field(default_factory=list)
+    requeued: list[tuple[str, str, str]] = field(default_factory=list)
     set_aside: list[tuple[str, str, str]] = field(default_factory=list)
     reclassified: list[str] = field(default_factory=list)
     temporary: int = 0
     orphans: int = 0
     indexed: int = 0
     unindexed: int = 0
+    disagreed: list[str] = field(default_factory=list)
     index_rebuilt: str | None = None
 
     def messages(self) -> list[str]:
         """One line per thing a user should know about (re-queued, set aside, rebuilt)."""
-        out = [f"runs/{rid}: {why}; run re-queued" for rid, why in self.requeued]
+        out = [f"runs/{rid}: {why}; moved to {dst}, run re-queued" for rid, why, dst in self.requeued]
         out += [f"{src}: {why}; moved to {dst}, run re-queued" for src, dst, why in self.set_aside]
         if self.reclassified:
             out.append(f"{len(self.reclassified)} runs recorded as failed by a harness fault "
                        "(killed, harness timeout, executor) are now errors and run again")
+        if self.disagreed:
+            out.append(f"index.sqlite: {len(self.disagreed)} rows disagreed with their records "
+                       f"(runs/{self.disagreed[0]}{' and others' if len(self.disagreed) > 1 else ''}); "
+                       "rewritten from the records")
         if self.index_rebuilt:
             out.append(f"index.sqlite could not be read; rebuilt from the records (old file: {self.index_rebuilt})")
         return out
+
+    @property
+    def changed(self) -> bool:
+        """Whether repair found anything to fix (and fixed it)."""
+        return bool(self.requeued or self.set_aside or self.reclassified or self.temporary or self.orphans
+                    or self.indexed or self.unindexed or self.disagreed or self.index_rebuilt)
+
+
+@dataclass
+class VerifyReport:
+    """What :meth:`ResultStore.verify` found (it changes nothing).
+
+    Attributes:
+        checked: run folders holding a record.
+        verified: records whose content, files (sizes and SHA-256) and index row agree.
+        problems: one line per problem, naming the file (and the field).
+        unsealed: records written by an older version, without a SHA-256 of their own
+            (their files are checked, their metrics cannot be).
+    """
+
+    checked: int = 0
+    verified: int = 0
+    problems: list[str] = field(default_factory=list)
+    unsealed: int = 0
 
 
 class ResultStore:
@@ -199,8 +384,8 @@ class ResultStore:
 
     def _connect(self) -> sqlite3.Connection:
         """The index. A writer (``create``) opens the file, rebuilding it when it cannot be
-        read; a reader whose index is missing, unreadable or lacks records builds it in
-        memory from the records (the folder is not written)."""
+        read; a reader builds it in memory from the records that check out (the folder
+        is not written, and an edited record is seen as it is, not as the file says)."""
         if self._db is None:
             path = self.root / "index.sqlite"
             if not self._create:
@@ -228,28 +413,22 @@ class ResultStore:
         return db
 
     def _reader_index(self, path: Path) -> sqlite3.Connection:
-        records = self._record_dirs()
-        try:
-            if not path.is_file():
-                raise sqlite3.DatabaseError("no index")
-            db = sqlite3.connect(f"file:{path}?mode=ro", uri=True, timeout=30.0)
-            try:
-                have = {r for (r,) in db.execute("SELECT run_id FROM runs")}
-            except sqlite3.DatabaseError:
-                db.close()
-                raise
-            if set(records) <= have:
-                return db
-            db.close()
-        except sqlite3.DatabaseError:
-            pass
+        """An index in memory from the records that check out (content, file names,
+        sizes), whatever ``index.sqlite`` says: a reader sees what the records say, and a
+        record it cannot trust is left out with one warning naming the file and field
+        (``vio-gym repair`` sets it aside). Nothing is written."""
         db = self._open_index(":memory:")
-        for rid in sorted(records):
-            try:
-                doc = self._read_doc(self.runs_dir / rid / "record.json")
-            except StoreError:
-                continue  # a sweep's repair sets it aside; a reader only skips it
-            self._index(doc, self.runs_dir / rid / "record.json", db=db)
+        docs = []
+        for rid in sorted(self._record_dirs()):
+            rec = self.runs_dir / rid / "record.json"
+            kind, doc, err = self._inspect(rec.parent, full_hash=False)
+            if kind == "ok":
+                docs.append(doc)
+            elif err is not None:
+                warn_data(f"{err.message}; left out (`vio-gym repair {self.root}` sets it aside and "
+                          "re-queues its run)", file=err.file, field=err.field)
+        for doc in sorted(docs, key=lambda d: (d.get("finished") or 0.0, d["run_id"])):
+            self._index(doc, self.runs_dir / doc["run_id"] / "record.json", db=db)
         return db
 
     def _record_dirs(self) -> list[str]:
@@ -347,27 +526,36 @@ class ResultStore:
     # -- records ----------------------------------------------------------------------
     def write(self, record: RunRecord) -> Path:
         """Write a finished run: trajectories, then the record (naming them with their
-        sizes and hashes), then its index row. A full disk raises StoreError; nothing is
-        left half-written (a trajectory without its record is removed by :meth:`repair`)."""
+        sizes and hashes, and sealed by :func:`record_digest`), then its index row. A
+        record the store could not read back (a seed beyond 64 bits, a non-finite value
+        deep in a field) raises StoreError before anything is written; a full disk raises
+        StoreError; nothing is left half-written (a trajectory without its record is
+        removed by :meth:`repair`)."""
         run_dir = self.runs_dir / record.run_id
         for p in (self.runs_dir, run_dir):
             if p.is_symlink():
                 raise StoreError("is a symbolic link; a results folder holds only its own folders", file=p)
+        token = secrets.token_hex(4)
+        trajs = {key: traj for key, traj in (("trajectory", record.trajectory), ("ground_truth", record.ground_truth))
+                 if traj is not None and len(traj.t) > 0}
+        files = {key: f"{token}.{key}.tum" for key in trajs}
+        doc = {**record.to_json_dict(), "files": files}
+        try:
+            doc = json.loads(_json(doc))
+        except ValueError as exc:
+            raise StoreError(f"the run's record cannot be stored ({exc}); nothing was written",
+                             file=run_dir / "record.json") from None
+        validate_record(doc, run_dir / "record.json")  # what could not be read back is never written
         try:
             run_dir.mkdir(parents=True, exist_ok=True)
-            token = secrets.token_hex(4)
-            files: dict[str, str] = {}
             digests: dict[str, dict[str, Any]] = {}
-            for key, traj in (("trajectory", record.trajectory), ("ground_truth", record.ground_truth)):
-                if traj is not None and len(traj.t) > 0:
-                    name = f"{token}.{key}.tum"
-                    data = traj.to_tum_text().encode("utf-8")
-                    atomic_write(run_dir / name, data)
-                    files[key] = name
-                    digests[name] = {**file_digest(data), "mtime_ns": (run_dir / name).stat().st_mtime_ns}
-            doc = record.to_json_dict()
-            doc["files"] = files
+            for key, traj in trajs.items():
+                name = files[key]
+                data = traj.to_tum_text().encode("utf-8")
+                atomic_write(run_dir / name, data)
+                digests[name] = {**file_digest(data), "mtime_ns": (run_dir / name).stat().st_mtime_ns}
             doc["checksums"] = digests
+            doc[RECORD_DIGEST] = record_digest(doc)
             path = atomic_write(run_dir / "record.json", _json(doc))
         except OSError as exc:
             if _is_full(exc):
@@ -378,11 +566,12 @@ class ResultStore:
         self._remove_orphans(run_dir, files.values())
         return path
 
-    def _index(self, doc: dict[str, Any], path: Path, *, db: sqlite3.Connection | None = None) -> None:
+    def _row(self, doc: dict[str, Any], path: Path) -> tuple:
+        """The index row of a (validated) record."""
         spec = doc["spec"]
         tags = spec.get("tags", {})
         level = tags.get("level")
-        row = (
+        return (
             doc["run_id"],
             doc["status"],
             doc.get("reason"),
@@ -393,13 +582,16 @@ class ResultStore:
             tags.get("parameter"),
             None if level is None else _json(level),
             None if tags.get("axes") is None else _json(tags["axes"]),
-            spec["seed"],
+            spec.get("seed", 0),
             doc.get("failure_time"),
             doc.get("duration"),
             doc.get("finished", 0.0),
             _json(doc.get("metrics", {})),
             str(path.relative_to(self.root)),
         )
+
+    def _index(self, doc: dict[str, Any], path: Path, *, db: sqlite3.Connection | None = None) -> None:
+        row = self._row(doc, path)
         db = db or self._connect()
         try:
             with db:
@@ -426,35 +618,17 @@ class ResultStore:
                 counts[0 if temporary else 1] += 1
         return counts[0], counts[1]
 
-    def repair(self, *, verify: bool = False) -> RepairReport:
-        """Make the folder consistent and trustworthy before a sweep writes to it.
-
-        - temporary files of interrupted atomic writes (vio_gym's names only) are deleted;
-        - a symbolic link under ``runs/`` raises StoreError: it is never followed;
-        - an unreadable record is moved to ``corrupt/`` (the run is then re-queued);
-        - a record whose files are missing, of another size or (when their time stamp
-          changed, or with ``verify``) of another SHA-256 is dropped: the run is re-queued;
-        - trajectory files no record names, and run folders left empty, are deleted;
-          a user's own files in a run folder stay;
-        - the index is rebuilt from the records where it lacks them (or cannot be read),
-          and rows without a record are dropped.
-        """
-        report = RepairReport()
-        if not self.root.exists():
-            return report
+    def _check_links(self) -> None:
         for p in (self.root / "runs", self.root / "corrupt"):
             if p.is_symlink():
                 raise StoreError(f"is a symbolic link (to {os.readlink(p)}); a results folder holds "
                                  "only its own folders: remove the link", file=p)
-        for e in os.scandir(self.root):
-            if _OUR_TEMPORARY.fullmatch(e.name) and not e.is_symlink() and e.is_file(follow_symlinks=False):
-                os.unlink(e.path)
-                report.temporary += 1
-        db = self._connect()
-        report.index_rebuilt = self._rebuilt
-        indexed = {rid: fin for rid, fin in db.execute("SELECT run_id, finished FROM runs")}
-        on_disk: set[str] = set()
+
+    def _run_entries(self) -> list[os.DirEntry]:
+        """The run folders under ``runs/`` (by vio_gym's names), sorted; a symbolic link
+        among them raises StoreError: it is never followed."""
         entries = sorted(os.scandir(self.runs_dir), key=lambda e: e.name) if self.runs_dir.is_dir() else []
+        out = []
         for e in entries:
             if not _RUN_ID.fullmatch(e.name):
                 continue  # not a run folder of ours: leave it alone
@@ -462,20 +636,66 @@ class ResultStore:
                 raise StoreError(
                     f"is a symbolic link (to {os.readlink(e.path)}); repair never follows links out "
                     "of the results folder: remove the link", file=e.path)
-            if not e.is_dir(follow_symlinks=False):
-                continue
+            if e.is_dir(follow_symlinks=False):
+                out.append(e)
+        return out
+
+    def repair(self, *, verify: bool = False) -> RepairReport:
+        """Make the folder consistent and trustworthy before a sweep writes to it.
+
+        - temporary files of interrupted atomic writes (vio_gym's names only) are deleted;
+        - a symbolic link under ``runs/`` raises StoreError: it is never followed;
+        - a record that cannot be read or trusted (malformed, a field of the wrong type,
+          edited after it was written -- its SHA-256 -- or naming a file outside its run
+          folder) is moved to ``corrupt/`` with the trajectory files beside it: the run is
+          re-queued;
+        - a record whose files are missing, of another size or (when their time stamp
+          changed, or with ``verify``) of another SHA-256 is moved to ``corrupt/`` with
+          its files: the run is re-queued. Nothing a record names is deleted;
+        - trajectory files no record names (a run killed before its record), and run
+          folders left empty, are deleted; a user's own files in a run folder stay;
+        - the index is rebuilt from the records where it lacks them, disagrees with them
+          (any column: an edited metric) or cannot be read, and rows without a record are
+          dropped.
+        """
+        report = RepairReport()
+        if not self.root.exists():
+            return report
+        self._check_links()
+        for e in os.scandir(self.root):
+            if _OUR_TEMPORARY.fullmatch(e.name) and not e.is_symlink() and e.is_file(follow_symlinks=False):
+                os.unlink(e.path)
+                report.temporary += 1
+        db = self._connect()
+        report.index_rebuilt = self._rebuilt
+        indexed = {row[0]: tuple(row) for row in db.execute("SELECT * FROM runs")}
+        on_disk: set[str] = set()
+        for e in self._run_entries():
             run_dir = Path(e.path)
-            doc = self._check_record(run_dir, report, verify)
-            if doc is None:
+            kind, doc, err = self._inspect(run_dir, full_hash=verify)
+            if kind in ("refused", "damaged"):
+                assert err is not None
+                rec = run_dir / "record.json"
+                dest = self._quarantine(run_dir, doc if kind == "damaged" else None)
+                if kind == "damaged":
+                    report.requeued.append((run_dir.name, err.message, str(dest)))
+                else:
+                    why = f"{err.field}: {err.message}" if err.field else err.message
+                    report.set_aside.append((str(rec), str(dest), why))
+                kind = "none"
+            if kind == "none":
                 tmp, orphans = self._remove_orphans(run_dir, ())
                 report.temporary += tmp
                 report.orphans += orphans
                 with contextlib.suppress(OSError):
                     run_dir.rmdir()  # only when empty: a user's file keeps it
                 continue
+            assert doc is not None
             if doc["status"] == "failed" and _LEGACY_HARNESS_FAULTS.match(str(doc.get("reason") or "")):
                 doc = {**doc, "status": "error", "reason": f"{doc['reason']} (a harness fault, recorded "
                        "as failed by an older version)"}
+                if RECORD_DIGEST in doc:
+                    doc[RECORD_DIGEST] = record_digest(doc)
                 atomic_write(run_dir / "record.json", _json(doc))
                 report.reclassified.append(doc["run_id"])
                 indexed.pop(doc["run_id"], None)
@@ -483,7 +703,10 @@ class ResultStore:
             tmp, orphans = self._remove_orphans(run_dir, doc.get("files", {}).values())
             report.temporary += tmp
             report.orphans += orphans
-            if indexed.get(doc["run_id"]) != doc.get("finished", 0.0):
+            have = indexed.get(doc["run_id"])
+            if have != self._row(doc, run_dir / "record.json"):
+                if have is not None:
+                    report.disagreed.append(doc["run_id"])
                 self._index(doc, run_dir / "record.json")
                 report.indexed += 1
         stale = set(indexed) - on_disk
@@ -493,69 +716,151 @@ class ResultStore:
             report.unindexed = len(stale)
         return report
 
-    def _check_record(self, run_dir: Path, report: RepairReport, verify: bool) -> dict[str, Any] | None:
-        """The run folder's record if it is whole and its files check out, else None
-        (after setting an unreadable record aside or dropping one with damaged files)."""
+    def verify(self) -> VerifyReport:
+        """Check every record as :meth:`repair` would with ``verify`` (content and its
+        SHA-256, file names, sizes and SHA-256 of its files) and that ``index.sqlite``
+        agrees with the records; change nothing. Each problem is one line."""
+        out = VerifyReport()
+        self._check_links()
+        problems = out.problems
+        for e in os.scandir(self.root):
+            if _OUR_TEMPORARY.fullmatch(e.name) and not e.is_symlink() and e.is_file(follow_symlinks=False):
+                problems.append(f"{e.path}: temporary file of an interrupted write (repair removes it)")
+        docs: dict[str, dict[str, Any]] = {}
+        for e in self._run_entries():
+            run_dir = Path(e.path)
+            kind, doc, err = self._inspect(run_dir, full_hash=True)
+            if kind == "none":
+                if any(_OUR_TRAJECTORY.fullmatch(n) or _OUR_TEMPORARY.fullmatch(n) for n in os.listdir(run_dir)):
+                    problems.append(f"{run_dir}: files of a run without a record (a run killed before its "
+                                    "record; repair removes them)")
+                continue
+            out.checked += 1
+            if err is not None:
+                action = "its run is re-queued" if kind == "damaged" else "repair sets it aside and re-queues its run"
+                problems.append(f"{err}; {action}")
+                continue
+            assert doc is not None
+            if RECORD_DIGEST not in doc:
+                out.unsealed += 1
+            keep = set(doc.get("files", {}).values()) | {"record.json"}
+            stray = [n for n in sorted(os.listdir(run_dir)) if n not in keep and (
+                _OUR_TRAJECTORY.fullmatch(n) or _OUR_TEMPORARY.fullmatch(n))]
+            if stray:
+                problems.append(f"{run_dir}: {len(stray)} files of vio_gym's that its record does not name "
+                                f"({stray[0]}{', ...' if len(stray) > 1 else ''}); repair removes them")
+            docs[doc["run_id"]] = doc
+        index = self.root / "index.sqlite"
+        rows: dict[str, tuple] | None = None
+        if not index.is_file():
+            problems.append(f"{index}: missing (repair rebuilds it from the records)")
+        else:
+            try:
+                db = sqlite3.connect(f"file:{index}?mode=ro", uri=True, timeout=30.0)
+                try:
+                    rows = {row[0]: tuple(row) for row in db.execute("SELECT * FROM runs")}
+                finally:
+                    db.close()
+            except sqlite3.DatabaseError as exc:
+                problems.append(f"{index}: cannot be read ({exc}); repair rebuilds it from the records")
+        bad_rows = set()
+        if rows is not None:
+            names = ("run_id",) + _INDEX_COLUMNS
+            for rid, doc in docs.items():
+                want = self._row(doc, self.runs_dir / rid / "record.json")
+                have = rows.get(rid)
+                if have is None:
+                    problems.append(f"{index}: no row for runs/{rid} (repair adds it)")
+                    bad_rows.add(rid)
+                elif have != want:
+                    diff = [n for n, a, b in zip(names, have, want) if a != b]
+                    if "metrics" in diff:
+                        old, new = json.loads(have[names.index("metrics")]), doc.get("metrics", {})
+                        diff = [f"metrics.{k}" for k in sorted(set(old) | set(new)) if old.get(k) != new.get(k)] + [
+                            n for n in diff if n != "metrics"]
+                    problems.append(f"{index}: row of runs/{rid} disagrees with its record ({', '.join(diff[:4])}"
+                                    f"{', ...' if len(diff) > 4 else ''}); repair rewrites it from the record")
+                    bad_rows.add(rid)
+            for rid in sorted(set(rows) - set(docs)):
+                problems.append(f"{index}: row of runs/{rid} has no record that checks out (repair drops it)")
+        out.verified = len(docs) - len(bad_rows if rows is not None else docs)
+        return out
+
+    def _inspect(self, run_dir: Path, *, full_hash: bool) -> tuple[str, dict[str, Any] | None, StoreError | None]:
+        """``(kind, record, why)`` of a run folder. ``kind``: ``none`` (no record),
+        ``ok``, ``refused`` (the record cannot be read or trusted; ``record`` None) or
+        ``damaged`` (a file it names is missing or another than it wrote). Touches nothing."""
         rec = run_dir / "record.json"
         if not rec.exists() and not rec.is_symlink():
-            return None
+            return "none", None, None
         try:
             if rec.is_symlink() or not rec.is_file():
                 raise StoreError("record is not a regular file", file=rec)
-            doc = self._read_doc(rec)
-            if doc["run_id"] != run_dir.name:
-                raise StoreError(f"record is of run {doc['run_id']!r}, not of its folder", file=rec)
-            if doc.get("status") not in STATUSES:
-                raise StoreError(f"record has no valid status ({doc.get('status')!r})", file=rec)
-            RunSpec.from_dict(doc["spec"])
-        except (StoreError, TypeError, ValueError, KeyError, AttributeError) as exc:
-            why = exc.message if isinstance(exc, StoreError) else f"record is malformed ({type(exc).__name__}: {exc})"
-            dest = self.root / "corrupt" / f"{run_dir.name}.{time.strftime('%Y%m%dT%H%M%S')}.{secrets.token_hex(2)}.record.json"
-            dest.parent.mkdir(exist_ok=True)
-            os.replace(rec, dest)
-            report.set_aside.append((str(rec), str(dest), why))
-            return None
-        damage = self._damaged_file(run_dir, doc, verify)
+            doc = validate_record(self._read_doc(rec), rec)
+        except StoreError as exc:
+            return "refused", None, exc
+        damage = self._damaged_file(run_dir, doc, full_hash)
         if damage is not None:
-            rec.unlink()
-            report.requeued.append((doc["run_id"], damage))
-            return None
-        return doc
+            return "damaged", doc, damage
+        return "ok", doc, None
+
+    def _quarantine(self, run_dir: Path, doc: dict[str, Any] | None) -> Path:
+        """Move the run folder's record, and the trajectory files it names (or, when it
+        cannot be read, every trajectory file of vio_gym's names there), into
+        ``corrupt/`` side by side; returns the record's new path. Nothing is deleted."""
+        prefix = f"{run_dir.name}.{time.strftime('%Y%m%dT%H%M%S')}.{secrets.token_hex(2)}."
+        corrupt = self.root / "corrupt"
+        corrupt.mkdir(exist_ok=True)
+        if doc is not None:
+            names = [n for n in doc.get("files", {}).values()]
+        else:
+            names = [n for n in os.listdir(run_dir) if _OUR_TRAJECTORY.fullmatch(n)]
+        for name in names:
+            p = run_dir / name
+            if p.is_file() and not p.is_symlink():
+                os.replace(p, corrupt / (prefix + name))
+        dest = corrupt / (prefix + "record.json")
+        os.replace(run_dir / "record.json", dest)
+        return dest
 
     @staticmethod
-    def _damaged_file(run_dir: Path, doc: dict[str, Any], verify: bool) -> str | None:
-        """Why a file the record names cannot be trusted, or None."""
+    def _damaged_file(run_dir: Path, doc: dict[str, Any], verify: bool) -> StoreError | None:
+        """Why a file the (validated) record names cannot be trusted, or None."""
+        rec = run_dir / "record.json"
         files = doc.get("files") or {}
         sums = doc.get("checksums") or {}
         for key, name in files.items():
-            p = run_dir / str(name)
-            if not isinstance(name, str) or "/" in name or p.is_symlink():
-                return f"{key} file {name!r} is not a plain file of the run folder"
+            p = run_dir / name
+            where = {"file": p, "field": f"files.{key}"}
             try:
                 st = p.stat()
             except FileNotFoundError:
-                return f"{key} file {name} is missing"
+                return StoreError(f"{key} file {name} is missing", file=rec, field=f"files.{key}")
+            if not p.is_file():
+                return StoreError(f"{key} file {name} is not a regular file", file=rec, field=f"files.{key}")
             want = sums.get(name)
             if want is None:  # an older record: no sizes or hashes; at least it must parse
                 try:
                     Trajectory.from_tum(p)
                 except TrajectoryError as exc:
-                    return f"{key} file {name} is unreadable ({exc.message})"
+                    return StoreError(f"{key} file {name} is unreadable ({exc.message})", **where)
                 continue
             if st.st_size != want.get("bytes"):
-                return f"{key} file {name} has {st.st_size} bytes, its record says {want.get('bytes')}"
+                return StoreError(f"{key} file {name} has {st.st_size} bytes, its record says {want.get('bytes')}",
+                                  **where)
             if verify or st.st_mtime_ns != want.get("mtime_ns"):
                 digest = hashlib.sha256(p.read_bytes()).hexdigest()
                 if digest != want.get("sha256"):
-                    return f"{key} file {name} does not match its SHA-256 in the record"
+                    return StoreError(f"{key} file {name} does not match its SHA-256 in the record", **where)
         return None
 
     @staticmethod
     def _read_doc(path: Path) -> dict[str, Any]:
         try:
             doc = json.loads(path.read_text(encoding="utf-8"))
-        except (OSError, ValueError) as exc:
-            raise StoreError(f"record is unreadable ({exc})", file=path) from None
+        except (OSError, ValueError, RecursionError) as exc:
+            raise StoreError(f"record is unreadable ({type(exc).__name__ if isinstance(exc, RecursionError) else exc})",
+                             file=path) from None
         if not isinstance(doc, dict) or "run_id" not in doc or "spec" not in doc:
             raise StoreError("record lacks run_id or spec", file=path)
         return doc
@@ -565,18 +870,31 @@ class ResultStore:
         return dict(self._connect().execute("SELECT run_id, status FROM runs"))
 
     def load(self, run_id: str, *, trajectories: bool = True) -> RunRecord:
-        """The record of a finished run (with its trajectories unless told otherwise)."""
+        """The record of a finished run (with its trajectories unless told otherwise).
+
+        A record that does not check out (see :func:`validate_record`), or a trajectory
+        of another size or SHA-256 than its record says, raises StoreError naming the
+        file and the field."""
         rec = self.runs_dir / run_id / "record.json"
-        if not rec.exists():
+        if not _RUN_ID.fullmatch(str(run_id)) or not rec.exists():
             raise StoreError(f"no finished run {run_id!r}", file=self.root)
-        doc = self._read_doc(rec)
+        doc = validate_record(self._read_doc(rec), rec)
         trajs: dict[str, Trajectory | None] = {"trajectory": None, "ground_truth": None}
         if trajectories:
+            sums = doc.get("checksums") or {}
             for key, name in doc.get("files", {}).items():
+                p = _check_name(rec.parent, key, name, rec)
+                want = sums.get(name)
                 try:
-                    trajs[key] = Trajectory.from_tum(rec.parent / name)
+                    if want is not None:
+                        if file_digest(p.read_bytes()) != {k: want.get(k) for k in ("bytes", "sha256")}:
+                            raise StoreError("does not match the size and SHA-256 its record gives it", file=p,
+                                             field=f"files.{key}")
+                    trajs[key] = Trajectory.from_tum(p)
+                except FileNotFoundError:
+                    raise StoreError("is missing", file=p, field=f"files.{key}") from None
                 except TrajectoryError as exc:
-                    raise StoreError(f"trajectory unreadable ({exc})", file=rec.parent / name) from None
+                    raise StoreError(f"trajectory unreadable ({exc})", file=p) from None
         return RunRecord.from_json_dict(doc, trajs["trajectory"], trajs["ground_truth"])
 
     def records(self, run_ids: Iterable[str] | None = None, *, trajectories: bool = False) -> list[RunRecord]:
