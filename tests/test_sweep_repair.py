@@ -174,6 +174,7 @@ def test_failures_an_older_version_recorded_for_harness_faults_become_errors_and
     scenario, out = sweep
     rid, doc = _a_run(out)
     doc.update(status="failed", reason="timeout: no result after 4 s, killed")
+    del doc["record_sha256"]  # an older version wrote no SHA-256 of the record itself
     (out / "runs" / rid / "record.json").write_text(json.dumps(doc))
     summary = run_sweep(scenario, out, workers=1, progress=False)
     assert summary.executed == 1 and "now errors and run again" in summary.repairs[0]
