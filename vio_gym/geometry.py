@@ -5,14 +5,20 @@ Conventions (fixed project-wide):
   (``x_a = T_a_b @ x_b``).
 - Quaternions are in scipy / TUM order ``qx qy qz qw``.
 - The world frame W has gravity along -z.
+
+Batches of quaternions -> matrices, matrices -> quaternions and rotation logs/angles are
+computed here in numpy with scipy's own formulas and order of operations (bit-identical
+to ``scipy.spatial.transform.Rotation``, tested), so reading and scoring a trajectory
+never imports scipy (``import scipy.spatial`` costs more than all of ``vio-gym eval``);
+scipy is imported only where it is still used (batches of ``so3_exp``, edge cases).
 """
 
 from __future__ import annotations
 
 import math
+import sys
 
 import numpy as np
-from scipy.spatial.transform import Rotation
 
 #: Gravity magnitude used everywhere (m/s^2), the value of EuRoC, OpenVINS and ORB-SLAM3.
 GRAVITY_MAGNITUDE = 9.81
@@ -20,12 +26,103 @@ GRAVITY_MAGNITUDE = 9.81
 GRAVITY_W = np.array([0.0, 0.0, -GRAVITY_MAGNITUDE])
 
 
-def make_T(R: np.ndarray | Rotation, p: np.ndarray) -> np.ndarray:
+def _Rotation():
+    from scipy.spatial.transform import Rotation
+
+    return Rotation
+
+
+def _is_scipy_rotation(R) -> bool:
+    transform = sys.modules.get("scipy.spatial.transform")  # not imported: R is none
+    return transform is not None and isinstance(R, transform.Rotation)
+
+
+def _norm_rows(q: np.ndarray) -> np.ndarray:
+    """Euclidean norm over the last axis, summed left to right (scipy's normalisation)."""
+    acc = q[..., 0] * q[..., 0]
+    for k in range(1, q.shape[-1]):
+        acc = acc + q[..., k] * q[..., k]
+    return np.sqrt(acc)
+
+
+def _matrices_of_quats(q: np.ndarray) -> np.ndarray:
+    """``Rotation.from_quat(q).as_matrix()`` for finite, non-zero ``qx qy qz qw`` (..., 4)."""
+    q = q / _norm_rows(q)[..., None]
+    x, y, z, w = q[..., 0], q[..., 1], q[..., 2], q[..., 3]
+    x2, y2, z2, w2 = x * x, y * y, z * z, w * w
+    xy, zw, xz, yw, yz, xw = x * y, z * w, x * z, y * w, y * z, x * w
+    M = np.empty(q.shape[:-1] + (3, 3))
+    M[..., 0, 0] = x2 - y2 - z2 + w2
+    M[..., 0, 1] = 2 * (xy - zw)
+    M[..., 0, 2] = 2 * (xz + yw)
+    M[..., 1, 0] = 2 * (xy + zw)
+    M[..., 1, 1] = -x2 + y2 - z2 + w2
+    M[..., 1, 2] = 2 * (yz - xw)
+    M[..., 2, 0] = 2 * (xz - yw)
+    M[..., 2, 1] = 2 * (yz + xw)
+    M[..., 2, 2] = -x2 - y2 + z2 + w2
+    return M
+
+
+def _quats_of_matrices(R: np.ndarray) -> np.ndarray | None:
+    """``Rotation.from_matrix(R).as_quat()`` (..., 4), or None to leave it to scipy.
+
+    scipy's steps: matrices not orthogonal to 1e-12 are replaced by the nearest rotation
+    (SVD), then the largest of the diagonal and the trace picks the formula. Non-finite
+    matrices and non-positive determinants (which scipy refuses) return None.
+    """
+    if not np.isfinite(R).all() or np.any(np.linalg.det(R) <= 0):
+        return None
+    eye = np.eye(3)
+    gram = R @ np.swapaxes(R, -1, -2)
+    ortho = np.all(np.abs(gram - eye) <= 1e-12 + 1e-5 * eye, axis=(-2, -1))
+    if not ortho.all():
+        R = R.copy()
+        U, _, Vt = np.linalg.svd(R[~ortho], full_matrices=False)
+        R[~ortho] = U @ Vt
+    r00, r01, r02 = R[..., 0, 0], R[..., 0, 1], R[..., 0, 2]
+    r10, r11, r12 = R[..., 1, 0], R[..., 1, 1], R[..., 1, 2]
+    r20, r21, r22 = R[..., 2, 0], R[..., 2, 1], R[..., 2, 2]
+    tr = r00 + r11 + r22
+    choice = np.argmax(np.stack([r00, r11, r22, tr], axis=-1), axis=-1)[..., None]
+    cases = (
+        (1 - tr + 2 * r00, r10 + r01, r20 + r02, r21 - r12),
+        (r10 + r01, 1 - tr + 2 * r11, r21 + r12, r02 - r20),
+        (r20 + r02, r21 + r12, 1 - tr + 2 * r22, r10 - r01),
+        (r21 - r12, r02 - r20, r10 - r01, 1 + tr),
+    )
+    q = np.stack(cases[3], axis=-1)
+    for k in (2, 1, 0):
+        q = np.where(choice == k, np.stack(cases[k], axis=-1), q)
+    return q / _norm_rows(q)[..., None]
+
+
+def _rotvecs_of_quats(q: np.ndarray) -> np.ndarray:
+    """``Rotation.from_quat(q).as_rotvec()`` of unit quaternions (..., 4); the angle by
+    ``math.atan2``/``math.sin`` element by element (numpy's SIMD versions differ from the
+    C library's in the last bit, scipy uses the C library's)."""
+    x, y, z, w = q[..., 0], q[..., 1], q[..., 2], q[..., 3]
+    flip = (w < 0) | ((w == 0) & ((x < 0) | ((x == 0) & ((y < 0) | ((y == 0) & (z < 0))))))
+    q = np.where(flip[..., None], -q, q)
+    ax = _norm_rows(q[..., :3])
+    n = ax.size
+    angle = 2 * np.fromiter(map(math.atan2, ax.ravel().tolist(), q[..., 3].ravel().tolist()),
+                            np.float64, n).reshape(ax.shape)
+    small = angle <= 1e-3
+    a2 = angle**2
+    half_sin = np.fromiter(map(math.sin, (angle / 2.0).ravel().tolist()), np.float64, n)
+    div_sin = half_sin.reshape(ax.shape) + small  # scipy's guard against 0 / 0
+    scale = np.where(small, 2 + a2 / 12 + 7 * a2**2 / 2880, angle / div_sin)
+    return scale[..., None] * q[..., :3]
+
+
+def make_T(R, p: np.ndarray) -> np.ndarray:
     """Homogeneous transform(s) from rotation(s) and translation(s).
 
-    Accepts a single rotation (3x3 or Rotation) and a 3-vector, or batches (N,3,3) / (N,3).
+    Accepts a single rotation (3x3 or scipy ``Rotation``) and a 3-vector, or batches
+    (N,3,3) / (N,3).
     """
-    if isinstance(R, Rotation):
+    if _is_scipy_rotation(R):
         R = R.as_matrix()
     R = np.asarray(R, dtype=np.float64)
     p = np.asarray(p, dtype=np.float64)
@@ -67,7 +164,10 @@ def T_from_pq(p: np.ndarray, q_xyzw: np.ndarray) -> np.ndarray:
                 (2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y), c),
                 (0.0, 0.0, 0.0, 1.0),
             ))
-    return make_T(Rotation.from_quat(q).as_matrix(), p)
+    if q.ndim >= 2 and q.shape[-1] == 4 and np.isfinite(q).all():
+        if q.size == 0 or np.all(_norm_rows(q) > 0):
+            return make_T(_matrices_of_quats(q), p)
+    return make_T(_Rotation().from_quat(q).as_matrix(), p)  # scipy's errors for the rest
 
 
 def T_from_jpl(q_GtoI: np.ndarray, p_IinG: np.ndarray) -> np.ndarray:
@@ -89,7 +189,9 @@ def pq_from_T(T: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         q1 = _quat_of_orthonormal(T)
         if q1 is not None:
             return T[:3, 3].copy(), q1
-    q = Rotation.from_matrix(T[..., :3, :3]).as_quat()
+    q = _quats_of_matrices(T[..., :3, :3]) if T.ndim >= 3 else None
+    if q is None:
+        q = _Rotation().from_matrix(T[..., :3, :3]).as_quat()
     q = np.where(q[..., 3:4] < 0, -q, q)
     return T[..., :3, 3].copy(), q
 
@@ -155,7 +257,7 @@ def so3_exp(phi: np.ndarray) -> np.ndarray:
     """
     phi = np.asarray(phi, dtype=np.float64)
     if phi.shape != (3,):
-        return Rotation.from_rotvec(phi).as_matrix()
+        return _Rotation().from_rotvec(phi).as_matrix()
     theta = _norm3(phi)
     K = skew(phi)
     if theta < 1e-8:
@@ -171,14 +273,17 @@ def so3_log(R: np.ndarray) -> np.ndarray:
     """
     R = np.asarray(R, dtype=np.float64)
     if R.shape != (3, 3):
-        return Rotation.from_matrix(R).as_rotvec()
+        q = _quats_of_matrices(R) if R.ndim >= 3 and R.shape[-2:] == (3, 3) else None
+        if q is not None:
+            return _rotvecs_of_quats(q)
+        return _Rotation().from_matrix(R).as_rotvec()
     c = min(1.0, max(-1.0, 0.5 * (R[0, 0] + R[1, 1] + R[2, 2] - 1.0)))
     w = np.array([R[2, 1] - R[1, 2], R[0, 2] - R[2, 0], R[1, 0] - R[0, 1]])
     if c > 1.0 - 1e-10:
         return 0.5 * w
     theta = math.acos(c)
     if theta > math.pi - 1e-3:
-        return Rotation.from_matrix(R).as_rotvec()
+        return _Rotation().from_matrix(R).as_rotvec()
     return (0.5 * theta / math.sin(theta)) * w
 
 

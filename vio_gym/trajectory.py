@@ -19,12 +19,15 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 from os import PathLike
+from typing import TYPE_CHECKING
 
 import numpy as np
-from scipy.spatial.transform import Rotation, Slerp
 
 from vio_gym.errors import TrajectoryError
 from vio_gym.geometry import T_from_pq, pq_from_T
+
+if TYPE_CHECKING:  # scipy is imported where it is used: reading a file never needs it
+    from scipy.spatial.transform import Rotation
 
 
 @dataclass(frozen=True, eq=False)
@@ -126,6 +129,8 @@ class Trajectory:
 
     @property
     def rotations(self) -> Rotation:
+        from scipy.spatial.transform import Rotation
+
         return Rotation.from_matrix(self.T[:, :3, :3])
 
     @property
@@ -210,6 +215,8 @@ class Trajectory:
             )
         times_c = np.clip(times, self.t[0], self.t[-1])
         p = np.stack([np.interp(times_c, self.t, self.T[:, i, 3]) for i in range(3)], axis=1)
+        from scipy.spatial.transform import Slerp
+
         R = Slerp(self.t, self.rotations)(times_c).as_matrix()
         T = np.zeros((times.size, 4, 4))
         T[:, :3, :3] = R
