@@ -1,12 +1,15 @@
 """The CERBERUS archive as it is published, written by vio_gym from the synthetic tunnel.
 
 Per robot: split ROS 1 sensor bags with four Alphasense camera topics, a VLP16 bag, the
-vendor calibration (ncameras as a list, the IMU under ``sensors``, the second camera of
-the pair rolled by 180 deg), ground truth only at 10 Hz LiDAR times off the frames as
-``gt_ros1.bag`` and ``gt_ros2.bag`` (a ROS 2 folder named ``.bag``), and the CompSLAM,
-CompSLAM_post and M3RM trajectory folders (estimates!) beside them. The catalog must find
-the sensor bags and the ground truth by content, never a trajectory folder's estimate;
-the paper's scenarios, cut down, must run on it with msckf and give real ATE numbers.
+vendor calibration (ncameras as a list, pinhole + equidistant as the Alphasense manual
+documents, the IMU under ``sensors``, the second camera of the pair rolled by 180 deg),
+ground truth only at 10 Hz LiDAR times off the frames as ``gt_ros1.bag`` and
+``gt_ros2.bag`` (a ROS 2 folder named ``.bag``), and the CompSLAM, CompSLAM_post and M3RM
+trajectory folders (estimates!) beside them. The catalog must find the sensor bags and
+the ground truth by content, never a trajectory folder's estimate; the images must be
+rendered through the equidistant calibration the archive holds, and msckf must track on
+the front pair (cam0 and the rolled cam1, what a run reads); the paper's scenarios, cut
+down, must run on it with msckf and give real ATE numbers.
 """
 
 from __future__ import annotations
@@ -22,12 +25,13 @@ import yaml
 
 from vio_gym.data import open_sequence
 from vio_gym.data.calibration_files import load_calibration
-from vio_gym.data.cerberus_archive import TRAJECTORY_FOLDERS, UPRIGHT_PAIR
+from vio_gym.data.cerberus_archive import ALPHASENSE_EQUIDISTANT, TRAJECTORY_FOLDERS, UPRIGHT_PAIR
 from vio_gym.data.groundtruth import read_ground_truth
 from vio_gym.data.synthetic import GT_OFFSET
 from vio_gym.trajectory_formats import read_trajectory
 
 ROOT = Path(__file__).resolve().parents[1]
+MANUAL = ROOT.parent / "shared" / "data" / "calibration" / "alphasense_7s_sensors_example.yaml"
 #: the segment rule scaled to a few seconds per robot (the archive's robots stand, then walk)
 RULE = {"min_speed": 0.15, "smooth": 0.5, "max_gap": 1.0, "min_duration": 1.0, "max_duration": None}
 RULE_ARGS = ["--min-speed", "0.15", "--smooth", "0.5", "--max-gap", "1", "--min-duration", "1", "--max-duration", "0"]
@@ -97,6 +101,74 @@ def test_the_vendor_calibration_has_the_rolled_second_camera(archive):
     np.testing.assert_allclose(cal.T_B_G, GT_OFFSET, atol=1e-15)
 
 
+def test_the_vendor_calibration_is_equidistant_as_the_alphasense_manual_documents(archive):
+    path = archive / "anymal_1" / "calibration" / "7s_sensors.yaml"
+    vendor = yaml.safe_load(path.read_text())
+    assert [c["camera"]["distortion"]["type"] for c in vendor["ncameras"][0]["cameras"]] == ["equidistant"] * 4
+    cal = load_calibration(path)
+    assert [c.distortion_model for c in cal.cameras] == ["equidistant"] * 4
+    # each camera its own coefficients, stored as the file's k2..k5 (= OpenCV k1..k4), rolled cam1 too
+    assert [c.distortion for c in cal.cameras] == list(ALPHASENSE_EQUIDISTANT)
+    if MANUAL.is_file():  # they are the manual's example's cam0..cam3
+        from vio_gym.errors import DataWarning
+
+        with pytest.warns(DataWarning, match="no IMU rate"):  # the example gives none
+            manual = load_calibration(MANUAL)
+        assert [c.distortion for c in manual.cameras[:4]] == list(ALPHASENSE_EQUIDISTANT)
+        assert {c.distortion_model for c in manual.cameras} == {"equidistant"}
+
+
+def test_the_images_are_rendered_through_the_calibration_the_archive_holds(archive):
+    """Bit for bit: every image of the pair (and of cam2) is the scene seen through the
+    equidistant camera the vendor file states, so ground truth and calibration are honest."""
+    from vio_gym.data.cerberus_archive import EPOCH, ArchiveSpec, robot_sequence
+    from vio_gym.data.sevensense import find_camera
+
+    full = load_calibration(archive / "anymal_1" / "calibration" / "7s_sensors.yaml")
+    spec = ArchiveSpec(duration=3.0, width=128, height=96, standstill=1.0)  # the fixture's archive
+    synth = robot_sequence(spec, 0)
+    for pair in (["cam0", "cam1"], ["cam0", "cam2"]):
+        seq = open_sequence("cerberus/seq0", archive=archive, rule=RULE, stereo=pair)
+        assert [c.distortion_model for c in seq.calibration.cameras] == ["equidistant"] * 2
+        for j in (0, len(seq) // 2, len(seq) - 1):
+            i = round((int(seq.frame_stamps_ns[j]) - EPOCH * 1_000_000_000) / 5e7)  # 20 Hz from the epoch
+            for cam, img in zip(seq.calibration.cameras, seq.images(j)):
+                c = find_camera(full, cam.name)
+                np.testing.assert_array_equal(img, synth.render_view(i, cam, c))
+    # the distortion is visible: the same camera without it renders another image
+    cam0 = full.cameras[0]
+    plain = synth.render_view(40, cam0.replace(distortion_model="none", distortion=()), 0).astype(int)
+    assert np.abs(plain - synth.render_view(40, cam0, 0).astype(int)).mean() > 2.0
+
+
+@pytest.fixture(scope="module")
+def walk_archive(tmp_path_factory):
+    """One robot, 4 s of walking at 256x192: enough for msckf to track."""
+    out = tmp_path_factory.mktemp("cerberus_walk") / "archive"
+    proc = cli("synth", "tunnel", "--layout", "cerberus", "--out", out, "--robots", "1", "--duration", "5",
+               "-p", "width=256", "-p", "height=192", "-p", "standstill=1.0", "--quiet")
+    assert proc.returncode == 0, proc.stderr
+    return out
+
+
+def test_msckf_tracks_on_the_equidistant_front_pair(walk_archive):
+    """The equidistant path end to end: vendor file -> bag sequence -> msckf's front end
+    (undistortion, the rolled cam1) -> ATE against the interpolated LiDAR-timed truth."""
+    from vio_gym.env import VioEnv
+    from vio_gym.estimators import make_estimator
+    from vio_gym.run import run_episode
+
+    seq = open_sequence("cerberus/seq0", archive=walk_archive, rule=RULE)  # the default pair: what a run reads
+    assert [c.name for c in seq.calibration.cameras] == ["/alphasense_driver_ros/cam0", "/alphasense_driver_ros/cam1"]
+    assert [c.distortion_model for c in seq.calibration.cameras] == ["equidistant"] * 2
+    assert seq.frame_times[-1] - seq.frame_times[0] > 3.0
+    res = run_episode(VioEnv(seq), make_estimator("msckf"), seed=0)
+    assert not res.failed and res.exception is None and res.metrics["gt_interpolated"] and res.metrics["coverage"] == 1.0
+    path = res.metrics["path_length"]
+    assert path > 1.2  # it walked
+    assert res.metrics["ate_rmse"] < min(0.04, 0.03 * path), res.metrics  # measured 14 mm over 1.7 m
+
+
 def test_cerberus_list_finds_sensor_bags_and_ground_truth_not_the_trajectory_folders(archive):
     proc = cli("cerberus", "list", "--archive", archive, "--json")
     assert proc.returncode == 0, proc.stderr
@@ -146,7 +218,7 @@ def test_a_run_on_the_archive_scores_against_interpolated_ground_truth(archive, 
     from vio_gym.estimators import make_estimator
     from vio_gym.run import run_episode
 
-    seq = open_sequence("cerberus/seq0", archive=archive, rule=RULE, stereo=list(UPRIGHT_PAIR))
+    seq = open_sequence("cerberus/seq0", archive=archive, rule=RULE)
     res = run_episode(VioEnv(seq), make_estimator("gt_replay"), seed=0)
     assert res.metrics["gt_interpolated"] and np.isfinite(res.metrics["ate_rmse"])
     assert res.metrics["ate_rmse"] < 0.01  # the replay of the interpolated truth
@@ -155,12 +227,12 @@ def test_a_run_on_the_archive_scores_against_interpolated_ground_truth(archive, 
 # -- the paper's scenarios, cut down, with msckf on a larger archive --------------------------------------
 def cut_down(name: str, archive: Path, out: Path) -> Path:
     """``scenarios/NAME.yaml`` reduced to two levels per parameter (the two nearest the
-    nominal), msckf, the archive's two sequences on the upright pair."""
+    nominal), msckf, the archive's two sequences on the default (front) pair."""
     src = ROOT / "scenarios" / f"{name}.yaml"
     d = yaml.safe_load(src.read_text())
     d["name"] = f"{name}_cut"
     d["levels"] = str(ROOT / "scenarios" / d["levels"])
-    opts = {"archive": str(archive), "rule": RULE, "stereo": list(UPRIGHT_PAIR)}
+    opts = {"archive": str(archive), "rule": RULE}
     d["sequences"] = [{"id": f"cerberus/seq{k}", "options": opts} for k in (0, 1)]
     d["estimators"] = ["msckf"]
     d["seeds"] = [0]

@@ -54,18 +54,29 @@ def run(args: argparse.Namespace) -> int:
         from vio_gym.data.groundtruth import read_ground_truth
 
         by_robot = {}
+        gts = {}
         for f in args.gt:
             name = Path(f).stem
-            by_robot[name] = cerberus.cut_segments(read_ground_truth(f), rule, robot=name)
+            gts[name] = read_ground_truth(f)
+            by_robot[name] = cerberus.cut_segments(gts[name], rule, robot=name)
             out["segments"].extend(s.to_dict() for s in by_robot[name])
         chosen = cerberus.select_sequences(by_robot)[: cerberus.N_SEQUENCES]
     else:
         root = cerberus.archive_root(args.archive)
-        out["missions"] = [m.to_dict() for m in cerberus.find_missions(root)]
-        entries = cerberus.catalog(args.archive, rule)
+        missions = cerberus.find_missions(root)
+        out["missions"] = [m.to_dict() for m in missions]
+        entries = cerberus.catalog(root, rule)
         chosen = [s for _m, s in entries]
         out["segments"] = [s.to_dict() for s in chosen]
+        gts = None
     out["catalog"] = [{"name": f"cerberus/seq{i}"} | s.to_dict() for i, s in enumerate(chosen)]
+    if not chosen:  # say why, and what to change
+        if gts is None:
+            from vio_gym.data.groundtruth import read_ground_truth
+
+            gts = {m.robot: read_ground_truth(m.ground_truth) for m in missions}
+        out["note"] = (f"no segment: {cerberus.shortfall(gts, rule)}; a shorter recording needs a "
+                       "rule scaled to it (--min-duration, --smooth, --max-gap)")
     if args.json:
         print(json.dumps(out, indent=2))
         return 0
@@ -79,6 +90,8 @@ def run(args: argparse.Namespace) -> int:
         print(f"{c['name']:<16} {c['robot']:<16} {c['t0']:>16.3f} {c['t1']:>16.3f} {c['duration']:>8.1f} "
               f"{c['distance']:>8.1f} {c['mean_speed']:>6.2f}")
     print(f"{len(out['catalog'])} sequences, {total / 60:.1f} min in total")
+    if "note" in out:
+        print(out["note"])
     return 0
 
 

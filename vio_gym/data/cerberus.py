@@ -350,13 +350,31 @@ def _discover(sub: Path) -> Mission | None:
                    trajectories=trajectories, other_bags=others)
 
 
-def catalog(archive: str | os.PathLike[str] | None = None, rule: SegmentRule | None = None) -> list[tuple[Mission, Segment]]:
-    """``(mission, segment)`` of seq0..seq7 (fewer if the archive yields fewer segments)."""
+def shortfall(ground_truths: dict[str, Trajectory], rule: SegmentRule | None = None) -> str:
+    """Why ``rule`` cuts fewer segments than wanted, for messages: the longest active
+    stretch of the missions' ground truth (``{robot: trajectory}``) against ``min_duration``."""
+    rule = rule or SegmentRule()
+    loose = SegmentRule(min_speed=rule.min_speed, smooth=rule.smooth, max_gap=rule.max_gap,
+                        min_duration=0.0, max_duration=None)
+    runs = [s for r, gt in ground_truths.items() for s in cut_segments(gt, loose, robot=r)]
+    if not runs:
+        return f"no ground-truth pose moves at {rule.min_speed:g} m/s or faster (min_speed)"
+    best = max(runs, key=lambda s: (s.duration, s.robot))
+    return (f"the longest active stretch is {best.duration:.1f} s ({best.robot}); min_duration is "
+            f"{rule.min_duration:g} s")
+
+
+def _ground_truths(missions: dict[str, Mission]) -> dict[str, Trajectory]:
     from vio_gym.data.groundtruth import read_ground_truth
 
+    return {r: read_ground_truth(m.ground_truth) for r, m in missions.items()}
+
+
+def catalog(archive: str | os.PathLike[str] | None = None, rule: SegmentRule | None = None) -> list[tuple[Mission, Segment]]:
+    """``(mission, segment)`` of seq0..seq7 (fewer if the archive yields fewer segments)."""
     root = archive_root(archive)
     missions = {m.robot: m for m in find_missions(root)}
-    by_robot = {r: cut_segments(read_ground_truth(m.ground_truth), rule, robot=r) for r, m in missions.items()}
+    by_robot = {r: cut_segments(gt, rule, robot=r) for r, gt in _ground_truths(missions).items()}
     per_robot = max(SEGMENTS_PER_ROBOT, -(-N_SEQUENCES // max(len(missions), 1)))
     chosen = select_sequences(by_robot, per_robot=per_robot)[:N_SEQUENCES]
     return [(missions[s.robot], s) for s in chosen]
@@ -384,10 +402,13 @@ def open_sequence(name: str, *, archive: str | os.PathLike[str] | None = None,
     k = int(name[3:])
     entries = catalog(archive, rule)
     if k >= len(entries):
+        root = archive_root(archive)
+        why = shortfall(_ground_truths({m.robot: m for m in find_missions(root)}), rule)
         raise SequenceError(
-            f"the archive yields only {len(entries)} active segments; {name} does not exist "
-            "(see `vio-gym cerberus segments`)",
-            file=archive_root(archive), field="sequence",
+            f"the archive yields only {len(entries)} active segments; {name} does not exist ({why}; "
+            "the segment rule is rule={min_speed, smooth, max_gap, min_duration, max_duration}; "
+            "see `vio-gym cerberus segments`)",
+            file=root, field="sequence",
         )
     mission, seg = entries[k]
     if mission.calibration is None and "calibration" not in options:

@@ -11,9 +11,10 @@ interpolation meet the archive's real shapes in tests and on a laptop::
                                                 Image) and /alphasense_driver_ros/imu
         velodyne_anymal_1.bag                   VLP16 point clouds (PointCloud2) at 10 Hz
         calibration/7s_sensors.yaml             the Alphasense vendor layout: ncameras as a
-                                                list, IMU sigmas under sensors, the robot
-                                                base (ground-truth frame) as an
-                                                ODOMETRY_6DOF sensor with its extrinsic
+                                                list, pinhole + equidistant cameras, IMU
+                                                sigmas under sensors, the robot base
+                                                (ground-truth frame) as an ODOMETRY_6DOF
+                                                sensor with its extrinsic
         gt_ros1.bag                             unsynchronised ground truth, ROS 1
                                                 (PoseStamped /ground_truth at the LiDAR times)
         gt_ros2.bag/                            the same as a ROS 2 bag (sqlite3)
@@ -24,13 +25,19 @@ interpolation meet the archive's real shapes in tests and on a laptop::
 Faithful in what matters to a VIO benchmark: ground truth only at 10 Hz LiDAR times
 offset from the camera frames (``lidar_offset``, 25 ms) and given for the robot base,
 not the IMU (``T_B_G`` = :data:`~vio_gym.data.synthetic.GT_OFFSET`, stated in the
-calibration); more camera topics than the stereo pair; the pair's second camera rolled
-by 180 deg about its optical axis as on real Alphasense units (its intrinsics and
-``T_B_C`` transformed with it, and its images rendered through that calibration).
-``cam2`` is an upright camera 2 cm below the rolled one, so that runs can use a pair
-without a rolled camera (``stereo=[cam0, cam2]``) until the estimators' front end
-handles rolled cameras; ``cam3`` looks to the left (a side camera). The file and topic
-names inside the robot folders are vio_gym's: the archive's own are not documented.
+calibration); more camera topics than the stereo pair; pinhole cameras with the
+Alphasense factory's equidistant (Kannala-Brandt) distortion, each with the four
+coefficients of the matching camera of the Alphasense Core manual's example calibration
+(:data:`ALPHASENSE_EQUIDISTANT`; they act on the ray's angle, whatever the image size),
+every image rendered through exactly the calibration written; the pair's second camera rolled by 180 deg about its optical axis
+as on real Alphasense units (its intrinsics and ``T_B_C`` transformed with it).
+
+A run reads two cameras, the stereo pair: by default ``cam0`` and the rolled ``cam1``
+(the front pair; the estimators' front end matches a rolled camera). ``cam2`` is an
+upright camera 2 cm below ``cam1`` (:data:`UPRIGHT_PAIR` ``= (cam0, cam2)`` is a pair
+without a rolled camera, for comparison), ``cam3`` looks to the left (a side camera);
+both are in the bags but read only when ``stereo=`` names them. The file and topic names
+inside the robot folders are vio_gym's: the archive's own are not documented.
 
 Everything is deterministic from the seed; the archive is written under a temporary
 name and renamed into place.
@@ -61,8 +68,18 @@ LIDAR_TOPIC = "/velodyne_points"
 GT_TOPIC = "/ground_truth"
 #: 2021-09-23 16:00 UTC, the day of the SubT Final prize round (s since the epoch)
 EPOCH = 1632412800
-#: the stereo pair of an archive that avoids the rolled camera (until the front end handles it)
+#: the pair a run reads by default: the front pair, ``cam1`` rolled (the topic preset's cam0/cam1)
+FRONT_PAIR = ("cam0", "cam1")
+#: a pair without the rolled camera (``cam2`` upright below ``cam1``), for comparison
 UPRIGHT_PAIR = ("cam0", "cam2")
+#: equidistant coefficients (OpenCV/Kalibr k1..k4, the values a Sevensense file stores as
+#: its k2..k5) of cam0..cam3 of the Alphasense Core manual's example ``7s_sensors.yaml``
+ALPHASENSE_EQUIDISTANT = (
+    (-0.0416026702, 0.0022689289, -0.0027567794, 0.000401603),
+    (-0.0401505666, -0.0043543854, 0.0037690653, -0.0016622367),
+    (-0.0391856077, -0.002086056, 0.0011426976, -0.0007623923),
+    (-0.0415514737, 0.0033150215, -0.0031847652, 0.0004627569),
+)
 
 
 @dataclass(frozen=True)
@@ -119,13 +136,19 @@ def rolled(cam: CameraCalibration, name: str) -> CameraCalibration:
 
 
 def archive_rig(base: Calibration) -> Calibration:
-    """The archive's four cameras from the synthetic rig's pair (see the module docstring)."""
-    left, right = base.cameras[:2]
-    c0 = left.replace(name=CAMERA_TOPIC.format(0))
-    c1 = rolled(right, CAMERA_TOPIC.format(1))
-    c2 = right.replace(T_B_C=make_T(np.eye(3), [0.0, 0.0, -0.02]) @ right.T_B_C, name=CAMERA_TOPIC.format(2))
+    """The archive's four cameras from the synthetic rig's pair (see the module docstring):
+    the pair's intrinsics and mounting, each camera with its equidistant coefficients."""
+    left, right = (c.replace(distortion_model="equidistant", distortion=ALPHASENSE_EQUIDISTANT[0])
+                   for c in base.cameras[:2])
+
+    def own(c: CameraCalibration, k: int) -> CameraCalibration:
+        return c.replace(distortion=ALPHASENSE_EQUIDISTANT[k], name=CAMERA_TOPIC.format(k))
+
+    c0 = own(left, 0)
+    c1 = rolled(own(right, 1), CAMERA_TOPIC.format(1))
+    c2 = own(right.replace(T_B_C=make_T(np.eye(3), [0.0, 0.0, -0.02]) @ right.T_B_C), 2)
     R_side = np.array([[1.0, 0.0, 0.0], [0.0, 0.0, 1.0], [0.0, -1.0, 0.0]])  # looks along +y (left)
-    c3 = left.replace(T_B_C=make_T(R_side, [0.0, 0.06, 0.05]), name=CAMERA_TOPIC.format(3))
+    c3 = own(left.replace(T_B_C=make_T(R_side, [0.0, 0.06, 0.05])), 3)
     return base.replace(cameras=(c0, c1, c2, c3))
 
 
@@ -157,13 +180,23 @@ def write_cerberus_archive(out: str | PathLike[str], spec: ArchiveSpec | None = 
     return out
 
 
+def robot_sequence(spec: ArchiveSpec, k: int):
+    """The synthetic sequence robot ``k`` of the archive is written from (its ground truth,
+    IMU and motion; its images are rendered through :func:`archive_rig`'s cameras by
+    ``render_view(i, rig.cameras[c], c)``)."""
+    from vio_gym.data.synthetic import SyntheticSequence
+
+    return SyntheticSequence(spec.preset, seed=spec.seed + k, duration=spec.duration, gt_frame="offset",
+                             gt_rate=spec.lidar_rate, gt_offset=spec.lidar_offset, cache=False,
+                             standstill=spec.standstill, distortion_model="equidistant",
+                             k1=ALPHASENSE_EQUIDISTANT[0][0], k2=ALPHASENSE_EQUIDISTANT[0][1], **_scaled(spec))
+
+
 def _write_robot(folder: Path, spec: ArchiveSpec, k: int, progress) -> None:
     from vio_gym.data.sevensense import write_sevensense
-    from vio_gym.data.synthetic import GT_OFFSET, SyntheticSequence
+    from vio_gym.data.synthetic import GT_OFFSET
 
-    seq = SyntheticSequence(spec.preset, seed=spec.seed + k, duration=spec.duration, gt_frame="offset",
-                            gt_rate=spec.lidar_rate, gt_offset=spec.lidar_offset, cache=False,
-                            standstill=spec.standstill, **_scaled(spec))
+    seq = robot_sequence(spec, k)
     rig = archive_rig(seq.calibration)
     assert np.array_equal(rig.T_B_G, GT_OFFSET)
     t0_ns = (EPOCH + 3600 * k) * 1_000_000_000  # each robot starts an hour after the previous
