@@ -156,6 +156,8 @@ class GroundTruthReplay:
         fail_if: a callable (or ``"module:function"``)
             ``fail_if(believed, true, params) -> bool | float | None``: True = LOST from
             ``trigger_time``, a number = LOST from that time (s), False/None = no failure.
+            A ``"module:function"`` string imports that module: from a scenario or the
+            command line it needs ``--allow-import`` (:mod:`vio_gym.trust`).
         trigger_time: when a tolerance, bound or predicate triggers, LOST from this time
             (s from the first frame; default 0, the start).
         world: 4x4 pose ``T_W'_W`` of the truth's world in the replay's own world (the

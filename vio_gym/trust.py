@@ -26,7 +26,8 @@ with the kind of value it takes (:data:`ESTIMATOR_KEYS`, :data:`WRAPPER_KEYS`):
 ``settings``
     a mapping handed on to the system's own settings (OpenVINS's options, ORB-SLAM3's
     extra settings, sequence options): every string in it that looks like a path (or
-    sits under a key like ``*file*``, ``*path*``, ``*dir*``) is checked as ``read``.
+    sits under a key like ``*file*``, ``*path*``, ``*folder*``, ``*_dir``) is checked as
+    ``read``.
 ``sequence``
     a sequence id: a catalogue name (``synthetic/tunnel``) names nothing; ``scheme:PATH``
     reads PATH (``read``).
@@ -41,9 +42,10 @@ else the current folder (a value given on the command line or in the API), or th
 ``roots`` a caller passes.
 
 A third party declares its factory's keys with a ``config_keys`` attribute
-(``{key: kind}``, kinds as above); a factory may also define
+(``{key: kind}``, kinds as above); a factory not in :data:`ESTIMATOR_KEYS` may also define
 ``untrusted_code(config) -> str | None``, a description of code a config would run
-beyond the installed packages, or None.
+beyond the installed packages, or None (vio_gym's own factories are judged by the table
+alone).
 """
 
 from __future__ import annotations
@@ -73,7 +75,7 @@ CODE_SUFFIXES = (".py", ".pyc", ".pyw", ".so", ".dylib", ".dll", ".pyd", ".sh", 
                  ".bat", ".cmd", ".pth", ".whl", ".egg")
 _MODULE_REF = re.compile(r"^[A-Za-z_]\w*(\.[A-Za-z_]\w*)*:[A-Za-z_][\w.]*$")
 _FILE_NAME = re.compile(r"^[^\s:]+\.[A-Za-z][A-Za-z0-9]{0,5}$")
-_PATH_KEY = re.compile(r"(file|path|dir|folder|vocab|mask|atlas|manifest|spec|root)", re.IGNORECASE)
+_PATH_KEY = re.compile(r"(file|path|folder|(^|[_.])dirs?($|[_.]))", re.IGNORECASE)
 
 
 @dataclass(frozen=True)
@@ -377,8 +379,9 @@ def config_problems(factory: Any, config: Mapping[str, Any], *,
                else judge.key(str(key), declared, value))
         if why is not None:
             out.append(why)
-    hook = getattr(factory, "untrusted_code", None)
-    if not out and hook is not None and not isinstance(hook, Mapping):
+    # vio_gym's own table decides for its own factories; a third party's hook adds to it
+    hook = None if factory_id(factory) in ESTIMATOR_KEYS else getattr(factory, "untrusted_code", None)
+    if not out and hook is not None:
         what = hook(dict(config))
         if what is not None:
             out.append(what)

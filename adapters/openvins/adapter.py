@@ -52,6 +52,9 @@ class OpenVins(WorkerEpisodes):
         timeout: seconds allowed for one frame before the worker is killed.
         open_timeout: seconds allowed for loading the bridge and constructing OpenVINS.
         build: a build manifest (``manifest.json``) to use instead of the current build.
+            Its bridge module is loaded: from a scenario or the command line, a manifest
+            that is not a build in vio_gym's OpenVINS cache needs ``--allow-import``
+            (:mod:`vio_gym.trust`).
         workdir: parent folder of each episode's work folder (its three config files and
             ``openvins.log``); default the system temp folder. ``keep_workdir`` keeps it.
     """

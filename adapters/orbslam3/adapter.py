@@ -113,6 +113,10 @@ class OrbSlam3(WorkerEpisodes):
             (tests use them to provoke ORB-SLAM3's exit()).
         workdir: parent folder for each episode's work folder (settings, log, trajectory);
             default the system temp folder. ``keep_workdir`` keeps it after ``close``.
+
+    From a scenario or the command line, ``vocabulary``, ``workdir`` and file names in
+    ``settings_extra`` / ``vocabulary_options`` must lie in the folders the user named
+    (or vio_gym's cache), else they need ``--allow-import`` (:mod:`vio_gym.trust`).
     """
 
     deterministic = False
