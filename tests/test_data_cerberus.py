@@ -113,3 +113,32 @@ def test_unknown_segment_rule_key_is_named():
     with pytest.raises(SequenceError) as exc:
         open_sequence("cerberus/seq0", rule={"min_sped": 0.2})
     assert exc.value.field == "rule" and "min_sped" in exc.value.message and "min_speed" in exc.value.message
+
+
+def test_a_rule_that_cuts_nothing_says_the_longest_stretch_and_how_to_scale_it(archive, monkeypatch):
+    """The 60 s rule on a short recording: `segments` prints no sequence and says why (the
+    longest active stretch against min_duration); opening seq0 is one error saying the same."""
+    monkeypatch.setenv("VIO_GYM_CERBERUS", str(archive))
+    table = subprocess.run([sys.executable, "-m", "vio_gym.cli", "cerberus", "segments", "--archive", str(archive),
+                            "--smooth", "0.1", "--max-gap", "0.1"], capture_output=True, text=True, timeout=120)
+    assert table.returncode == 0, table.stderr
+    assert "0 sequences" in table.stdout
+    note = table.stdout.splitlines()[-1]
+    assert note.startswith("no segment: the longest active stretch is 1.") and "min_duration is 60 s" in note
+    assert "--min-duration" in note
+    rep = json.loads(subprocess.run([sys.executable, "-m", "vio_gym.cli", "cerberus", "segments", "--archive",
+                                     str(archive), "--smooth", "0.1", "--max-gap", "0.1", "--json"],
+                                    capture_output=True, text=True, timeout=120).stdout)
+    assert rep["catalog"] == [] and rep["note"] == note
+    with pytest.raises(SequenceError) as exc:
+        open_sequence("cerberus/seq0", rule={"smooth": 0.1, "max_gap": 0.1})
+    msg = exc.value.message
+    assert "only 0 active segments" in msg and "longest active stretch is 1." in msg and "rule=" in msg
+    assert exc.value.field == "sequence"
+    # a rule nothing moves under says that instead
+    from vio_gym.data.cerberus import shortfall
+
+    gt = mission_gt([(10, 0.0)])
+    assert "no ground-truth pose moves at 0.15 m/s" in shortfall({"r": gt})
+    assert shortfall({"r": mission_gt([(5, 0.0), (20, 0.5)])}, SegmentRule(min_duration=30)).startswith(
+        "the longest active stretch is 2")
