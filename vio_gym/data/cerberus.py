@@ -386,7 +386,16 @@ def sequence_names() -> list[str]:
 
 def open_sequence(name: str, *, archive: str | os.PathLike[str] | None = None,
                   rule: SegmentRule | dict[str, Any] | None = None, **options: Any):
-    """Open ``cerberus/seqK``: the K-th catalog segment as a bag sequence (options pass on)."""
+    """Open ``cerberus/seqK``: the K-th catalog segment as a bag sequence.
+
+    Args:
+        name: ``seq0`` .. ``seq7``.
+        archive: the archive folder (default: ``VIO_GYM_CERBERUS`` or the config file).
+        rule: the segment rule the catalog is cut by: a :class:`SegmentRule` or a mapping
+            of some of its fields (the others keep their defaults); default the 60 s rule.
+        **options: passed on to :class:`~vio_gym.data.rosbag.BagSequence` (``stereo=``
+            chooses the pair a run reads; default the front pair cam0/cam1).
+    """
     from vio_gym.data.catalog import check_options
     from vio_gym.data.rosbag import BagSequence
 
