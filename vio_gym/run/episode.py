@@ -18,7 +18,7 @@ import numpy as np
 
 from vio_gym.env.failure import Failure
 from vio_gym.env.record import EpisodeRecord
-from vio_gym.errors import TrajectoryError, VioGymError
+from vio_gym.errors import SequenceError, TrajectoryError, VioGymError
 from vio_gym.estimator import Estimate, diagnostics_of, final_trajectory_of
 from vio_gym.trajectory import Trajectory
 
@@ -114,6 +114,37 @@ class EpisodeResult:
         )
 
 
+#: Fewest frames (in the played mission) and ground-truth poses a run can be judged on:
+#: the failure rule, the ATE and the coverage all need a motion, so two of each.
+MIN_FRAMES = 2
+MIN_TRUTH_POSES = 2
+
+
+def too_short_to_judge(env: gymnasium.Env) -> str | None:
+    """Why ``env``'s episode is too short to judge (None if it is not): fewer than
+    :data:`MIN_FRAMES` frames in the mission or :data:`MIN_TRUTH_POSES` ground-truth poses.
+    Such a run is invalid input, not an estimator's failure."""
+    base = env.unwrapped
+    seq = getattr(base, "sequence", None)
+    times = getattr(base, "frame_times", None)
+    if seq is None or times is None:
+        return None
+    frames = len(times)
+    limits = [x for x in (getattr(base, "max_steps", None), _wrapper_steps(env)) if x is not None]
+    if limits:
+        frames = min(frames, *limits)
+    gt = getattr(seq, "ground_truth", None)
+    poses = None if gt is None else len(gt.t)
+    if frames >= MIN_FRAMES and (poses is None or poses >= MIN_TRUTH_POSES):
+        return None
+    span = float(times[min(frames, len(times)) - 1] - times[0]) if frames else 0.0
+    what = f"{frames} frame{'s' if frames != 1 else ''} over {span:g} s"
+    if poses is not None:
+        what += f" and {poses} ground-truth pose{'s' if poses != 1 else ''}"
+    return (f"sequence {getattr(seq, 'id', '?')} has {what}: too short to judge (a run needs at least "
+            f"{MIN_FRAMES} frames and {MIN_TRUTH_POSES} ground-truth poses)")
+
+
 def run_episode(
     env: gymnasium.Env,
     estimator: Any,
@@ -149,7 +180,14 @@ def run_episode(
     An estimator that cannot answer frame by frame (an external process that reads a whole
     recording) defines ``play(env, seed=, options=) -> EpisodeResult``; it is called
     instead, so sweeps, searches and the command line run such systems too.
+
+    Raises:
+        SequenceError: the episode is too short to judge (:func:`too_short_to_judge`):
+            invalid input, not the estimator's failure.
     """
+    short = too_short_to_judge(env)
+    if short is not None:
+        raise SequenceError(short, field="duration")
     play = getattr(estimator, "play", None)
     if callable(play):
         return play(env, seed=seed, options=options)

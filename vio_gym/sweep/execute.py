@@ -2,7 +2,9 @@
 
 :func:`execute_run` never raises for a problem of the run itself: it returns a
 :class:`RunRecord` whose status says what happened (``ok``, ``failed`` by the failure
-rule or by an estimator exception, ``error`` when the run could not be set up). A crash
+rule or by an estimator exception, ``error`` when the run could not be set up, when the
+harness's side of it raised -- the data, the environment, a perturbation, a full disk
+under the frame cache -- or when it is too short to judge, ``invalid input: ...``). A crash
 of native code kills the process; :func:`vio_gym.sweep.isolation.run_isolated` records
 that case.
 """
@@ -18,7 +20,7 @@ from dataclasses import replace
 from functools import lru_cache
 from typing import Any
 
-from vio_gym.errors import EstimatorError, VioGymError
+from vio_gym.errors import EstimatorError, SequenceError, VioGymError
 from vio_gym.sweep.spec import RunRecord, RunSpec, thaw
 
 
@@ -97,6 +99,12 @@ def execute_run(spec: RunSpec) -> RunRecord:
     stage = "environment"
     try:
         env = make_run_env(spec)
+        from vio_gym.run.episode import too_short_to_judge
+
+        short = too_short_to_judge(env)
+        if short is not None:
+            stage = "invalid input"
+            raise SequenceError(short, field="duration")
         pert_spec: list = []
         if spec.perturbations:
             from vio_gym.wrappers import perturbation_spec

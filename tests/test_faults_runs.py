@@ -1,0 +1,72 @@
+"""Fault classes that follow the cause (issue 26), inside one run: a run too short to judge
+is invalid input (``error``), never the estimator's ``failed``; what the harness's data
+raises in the middle of an external system's recording pass is the harness's (``error``),
+while the system's own faults stay its failures.
+"""
+
+from __future__ import annotations
+
+import sys
+from pathlib import Path
+
+import pytest
+from vio_gym_adapters.baselines import GroundTruthReplay
+from vio_gym_adapters.external import ExternalProcess, run_offline_episode
+
+from vio_gym.data import open_sequence
+from vio_gym.data.export import export_euroc
+from vio_gym.env import VioEnv
+from vio_gym.errors import SequenceError
+from vio_gym.run import run_episode
+from vio_gym.sweep.execute import execute_run
+from vio_gym.sweep.spec import RunSpec
+from vio_gym.wrappers.testing import tiny_env, tiny_sequence
+
+
+def test_a_run_of_one_frame_is_invalid_input_not_a_failure():
+    record = execute_run(RunSpec("synthetic/tunnel", sequence_options={"duration": 1e-9}, estimator="gt_replay"))
+    # before: "failed: estimator_error: reset: ... the ground truth has fewer than two poses"
+    assert record.status == "error", record.reason
+    assert record.reason.startswith("invalid input: duration: sequence synthetic/tunnel has 1 frame over 0 s "
+                                    "and 1 ground-truth pose: too short to judge"), record.reason
+
+
+def test_run_episode_refuses_an_episode_too_short_to_judge_and_plays_two_frames():
+    env = VioEnv("synthetic/tunnel", sequence_options={"duration": 1e-9})
+    with pytest.raises(SequenceError, match="too short to judge") as err:
+        run_episode(env, GroundTruthReplay())
+    assert err.value.field == "duration"
+    result = run_episode(tiny_env(frames=2, width=32, height=24), GroundTruthReplay(), seed=0)
+    assert not result.failed and result.metrics["frames"] == 2
+
+
+def _corrupt_euroc(tmp_path: Path, bad_frame: int = 5) -> str:
+    folder = tmp_path / "corrupt"
+    export_euroc(tiny_sequence(frames=8, width=32, height=24), folder)
+    images = sorted((folder / "mav0" / "cam0" / "data").iterdir())
+    images[bad_frame].write_bytes(b"not a png")  # read when the episode reaches it
+    return f"euroc:{folder}"
+
+
+SILENT_SPEC = {"name": "silent", "command": [sys.executable, "-c", "pass"],
+               "trajectory": {"path": "{output}/nothing.txt"}}
+
+
+def test_a_corrupt_image_in_an_external_systems_recording_pass_is_the_harnesss(tmp_path):
+    env = VioEnv(open_sequence(_corrupt_euroc(tmp_path)))
+    est = ExternalProcess(SILENT_SPEC, workdir=tmp_path / "work")
+    # before: a failed episode (estimator_error) with the data's message, blamed on the system
+    with pytest.raises(SequenceError, match="cannot read image"):
+        run_offline_episode(env, est, seed=0)
+    assert est.workdir is None and list((tmp_path / "work").iterdir()) == []  # its folder went too
+
+
+def test_in_a_sweep_run_it_is_an_error_and_the_systems_own_fault_a_failure(tmp_path):
+    corrupt = execute_run(RunSpec(_corrupt_euroc(tmp_path), estimator="external",
+                                  estimator_config={"spec": SILENT_SPEC}))
+    assert corrupt.status == "error", corrupt.reason
+    assert corrupt.reason.startswith("episode: ") and "cannot read image" in corrupt.reason
+    clean = tmp_path / "clean"
+    export_euroc(tiny_sequence(frames=8, width=32, height=24), clean)
+    silent = execute_run(RunSpec(f"euroc:{clean}", estimator="external", estimator_config={"spec": SILENT_SPEC}))
+    assert silent.status == "failed" and "wrote no trajectory" in silent.reason, silent.reason
