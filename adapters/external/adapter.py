@@ -16,7 +16,18 @@ recording and write a trajectory file, so they run after the stream is complete:
 
 A process that exits non-zero, times out or writes no trajectory raises
 :class:`~vio_gym.errors.EstimatorError` with the reason and the tail of its log; in
-:func:`run_offline_episode` that is a failed episode.
+:func:`run_offline_episode` that is a failed episode. What fails on the harness's side --
+the environment (a corrupt image, a perturbation), or an ``OSError`` while recording or
+exporting (a full disk) -- is raised instead, so a sweep records an ``error``, not a
+failure of the system.
+
+The program runs in a process group of its own: on its timeout, on an interruption
+(Ctrl-C) and after it exits, the whole group is killed (helpers it forked included).
+Inside a sweep's run the group is also registered with the run
+(:func:`vio_gym.run.children.register_group`), so the harness kills it when it kills
+the run. Episode folders are the estimator's own (:func:`vio_gym.run.children.owned_workdir`):
+inside a run they live in the run's scratch folder and go with it however the run
+ends; ``close`` removes them unless ``keep_workdir``.
 """
 
 from __future__ import annotations
@@ -25,11 +36,9 @@ import dataclasses
 import glob
 import os
 import shutil
-import signal
 import subprocess
 import sys
-import tempfile
-from collections.abc import Iterator, Mapping
+from collections.abc import Callable, Iterator, Mapping
 from os import PathLike
 from pathlib import Path
 from typing import Any
@@ -49,6 +58,7 @@ from vio_gym.calibration import Calibration
 from vio_gym.errors import EstimatorError
 from vio_gym.estimator import Estimate, Observation, Status
 from vio_gym.geometry import T_from_pq, inv_T
+from vio_gym.run.children import kill_group, owned_workdir, register_group
 from vio_gym.trajectory import Trajectory
 
 
@@ -113,6 +123,7 @@ class ExternalProcess:
         self.workdir_parent = None if workdir is None else Path(workdir)
         self.keep_workdir = bool(keep_workdir)
         self._workdir: Path | None = None
+        self._remove_workdir: Callable[[], None] | None = None
         self._calibration: Calibration | None = None
         self._n = 0
         self._times: list[float] = []
@@ -146,10 +157,8 @@ class ExternalProcess:
     def reset(self, calibration: Calibration, seed: int | None = None) -> None:
         self.close()
         self._calibration = calibration
-        parent = self.workdir_parent
-        if parent is not None:
-            parent.mkdir(parents=True, exist_ok=True)
-        self._workdir = Path(tempfile.mkdtemp(prefix=f"vio_gym_{self.spec.name}_", dir=parent))
+        self._workdir, self._remove_workdir = owned_workdir(
+            f"vio_gym_{self.spec.name}_", self.workdir_parent, keep=self.keep_workdir)
         (self._workdir / "stream").mkdir()
         self._n, self._times, self._final, self.run_info = 0, [], None, {}
 
@@ -225,14 +234,18 @@ class ExternalProcess:
                                         stdin=subprocess.DEVNULL, start_new_session=True)
             except OSError as exc:
                 raise EstimatorError(f"cannot start {args[0]!r}: {exc}", file=spec.file, field="command") from None
+            register_group(proc.pid)  # the harness kills it if it kills this run
             try:
                 code = proc.wait(timeout=spec.timeout)
             except subprocess.TimeoutExpired:
-                os.killpg(proc.pid, signal.SIGKILL)
-                proc.wait()
+                _kill_and_reap(proc)
                 self.run_info["returncode"] = None
                 raise EstimatorError(f"{spec.name} timed out after {spec.timeout:g} s (killed)"
                                      + self._log_note(log), field="timeout") from None
+            except BaseException:  # interrupted (Ctrl-C): the program goes too
+                _kill_and_reap(proc)
+                raise
+            kill_group(proc.pid)  # helpers it forked and left running
         self.run_info["returncode"] = code
         if code != 0:
             how = f"killed by signal {-code}" if code < 0 else f"exited with code {code}"
@@ -274,8 +287,19 @@ class ExternalProcess:
     def close(self) -> None:
         """Remove the episode folder unless kept (idempotent); a kept folder stays in ``workdir``."""
         if self._workdir is not None and not self.keep_workdir:
-            shutil.rmtree(self._workdir, ignore_errors=True)
+            remove = self._remove_workdir
+            self._remove_workdir = None
+            if remove is not None:
+                remove()
+            else:  # pragma: no cover - a folder set by hand
+                shutil.rmtree(self._workdir, ignore_errors=True)
             self._workdir = None
+
+
+def _kill_and_reap(proc: subprocess.Popen) -> None:
+    """Kill the program's whole process group and reap the program."""
+    kill_group(proc.pid)
+    proc.wait()
 
 
 def _snap(traj: Trajectory, frame_times: np.ndarray, tol: float = 1e-3) -> Trajectory:
@@ -337,23 +361,41 @@ def run_offline_episode(env: Any, estimator: ExternalProcess, *, seed: int | Non
 
     Returns the :class:`~vio_gym.run.EpisodeResult` of the replay (``estimator`` set to the
     external adapter's name); a process failure is a failed episode with the reason.
+
+    Raises:
+        Exception: what the environment raises (the harness's data or perturbations), and
+            an ``OSError`` of the adapter's own recording or export (a full disk): faults
+            of the harness, not of the system.
     """
     from vio_gym.run.episode import run_episode
 
     obs, info = env.reset(seed=seed, options=options)
     error: BaseException | None = None
     traj = None
+
+    def system(call: Callable[..., Any], *args: Any) -> Any:
+        """``call(*args)``; an exception but an OSError is the system's failure (kept in ``error``)."""
+        nonlocal error
+        try:
+            return call(*args)
+        except OSError:
+            raise
+        except Exception as exc:
+            error = exc
+            return None
+
     try:
-        estimator.reset(info["calibration"], seed)
+        system(estimator.reset, info["calibration"], seed)
         placeholder = Estimate(np.eye(4), Status.OK).to_action()  # keeps the recording pass alive
-        while True:
-            estimator.step(obs)
+        while error is None:
+            system(estimator.step, obs)
+            if error is not None:
+                break
             obs, _, terminated, truncated, _ = env.step(placeholder)
             if terminated or truncated:
                 break
-        traj = estimator.final_trajectory()
-    except Exception as exc:
-        error = exc
+        if error is None:
+            traj = system(estimator.final_trajectory)
     finally:
         run_info = dict(estimator.run_info)
         estimator.close()

@@ -3,30 +3,33 @@
 from __future__ import annotations
 
 import shutil
-import tempfile
+from collections.abc import Callable
 from pathlib import Path
 
 from vio_gym_adapters.native.process import NativeProcess
+
+from vio_gym.run.children import owned_workdir
 
 
 class WorkerEpisodes:
     """Base of the native adapters (ORB-SLAM3, OpenVINS): one work folder and one worker per episode.
 
-    Subclasses set ``workdir_parent`` (None: the system temp folder) and ``keep_workdir``,
-    call :meth:`_new_workdir` then :meth:`_start_worker` in ``reset``, and inherit
-    ``close`` and ``workdir``.
+    Subclasses set ``workdir_parent`` (None: the run's scratch folder inside a sweep, else
+    the system temp folder) and ``keep_workdir``, call :meth:`_new_workdir` then
+    :meth:`_start_worker` in ``reset``, and inherit ``close`` and ``workdir``. The folder
+    is made by :func:`vio_gym.run.children.owned_workdir`: inside a sweep's run it goes
+    with the run's scratch folder however the run ends.
     """
 
     workdir_parent: Path | None = None
     keep_workdir: bool = False
     _proc: NativeProcess | None = None
     _workdir: Path | None = None
+    _remove_workdir: Callable[[], None] | None = None
 
     def _new_workdir(self, system: str) -> Path:
-        parent = self.workdir_parent
-        if parent is not None:
-            parent.mkdir(parents=True, exist_ok=True)
-        self._workdir = Path(tempfile.mkdtemp(prefix=f"vio_gym_{system}_", dir=parent))
+        self._workdir, self._remove_workdir = owned_workdir(
+            f"vio_gym_{system}_", self.workdir_parent, keep=self.keep_workdir)
         return self._workdir
 
     def _start_worker(self, system: str, label: str, timeout: float) -> NativeProcess:
@@ -45,5 +48,9 @@ class WorkerEpisodes:
             self._proc.close()
             self._proc = None
         if self._workdir is not None and not self.keep_workdir:
-            shutil.rmtree(self._workdir, ignore_errors=True)
+            remove, self._remove_workdir = self._remove_workdir, None
+            if remove is not None:
+                remove()
+            else:  # a folder set by hand
+                shutil.rmtree(self._workdir, ignore_errors=True)
             self._workdir = None
