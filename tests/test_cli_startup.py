@@ -14,6 +14,7 @@ import sys
 import textwrap
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -96,3 +97,55 @@ def test_version_and_help_import_nothing_heavy():
         rc, heavy, _ = cli_modules(*argv)
         assert rc in (0, None), argv
         assert heavy == [], argv
+
+
+def test_a_verb_imports_only_its_own_module():
+    d = run_python("""
+import contextlib, io, sys
+from vio_gym.cli import main
+with contextlib.redirect_stdout(io.StringIO()):
+    try:
+        main(["eval", "--help"])
+    except SystemExit:
+        pass
+extra = {"verbs": sorted(m for m in sys.modules if m.startswith("vio_gym.cli."))}
+""" + _LOADED)
+    assert d["verbs"] == ["vio_gym.cli.eval"]
+    assert d["heavy"] == []
+
+
+def test_every_verb_parses_alone_as_in_the_full_parser():
+    from vio_gym.cli import _module_names, build_parser
+
+    def choices(parser):
+        sub = next(a for a in parser._actions if a.dest == "command")
+        return sub.choices
+
+    full = choices(build_parser())
+    assert set(full) == set(_module_names()) and "eval" in full
+    for name in full:
+        alone = choices(build_parser([name, "--help"]))
+        assert list(alone) == [name]
+        assert alone[name].format_help() == full[name].format_help()
+    assert choices(build_parser(["--version"])) == {}
+    assert set(choices(build_parser(["evl"]))) == set(full)  # the error lists them all
+
+
+def test_a_misspelt_verb_is_one_line_naming_the_real_ones(capsys):
+    from vio_gym.cli import main
+
+    with pytest.raises(SystemExit) as exc:
+        main(["evl", "a", "b"])
+    err = capsys.readouterr().err
+    assert exc.value.code == 2 and err.count("\n") == 1 and "'eval'" in err and "'sweep'" in err
+
+
+def test_eval_imports_neither_gymnasium_scipy_nor_matplotlib(tmp_path):
+    rng = np.random.default_rng(0)
+    t = 1000 + np.arange(300) / 20
+    rows = np.column_stack([t, rng.normal(size=(300, 3)).cumsum(0), np.tile([0, 0, 0, 1.0], (300, 1))])
+    np.savetxt(tmp_path / "gt.txt", rows, fmt="%.9f")
+    for argv in (["--relation", "both"], ["--rpe", "1", "--delta-unit", "frames"], ["--json"]):
+        rc, heavy, err = cli_modules("eval", str(tmp_path / "gt.txt"), str(tmp_path / "gt.txt"), *argv)
+        assert rc == 0, err
+        assert heavy == ["numpy"], argv

@@ -17,7 +17,6 @@ A registry cannot be read without importing Gymnasium, so no one can see the dif
 
 from __future__ import annotations
 
-import importlib.abc
 import sys
 from types import ModuleType
 
@@ -31,10 +30,11 @@ def _register() -> None:
     importlib.import_module(REGISTRATION)
 
 
-class _RegisteringLoader(importlib.abc.Loader):
-    """Gymnasium's own loader, then vio_gym's registration."""
+class _RegisteringLoader:
+    """Gymnasium's own loader, then vio_gym's registration (duck-typed: ``importlib.abc``
+    alone costs more to import than all of ``vio-gym --version``)."""
 
-    def __init__(self, inner: importlib.abc.Loader, finder: _WhenImported) -> None:
+    def __init__(self, inner, finder: _WhenImported) -> None:
         self._inner = inner
         self._finder = finder
 
@@ -53,7 +53,7 @@ class _RegisteringLoader(importlib.abc.Loader):
         _register()
 
 
-class _WhenImported(importlib.abc.MetaPathFinder):
+class _WhenImported:
     """Finds nothing itself: wraps the loader of the spec the next finders give Gymnasium."""
 
     def find_spec(self, fullname: str, path=None, target=None):

@@ -1,8 +1,10 @@
 """The ``vio-gym`` command line.
 
-Each subcommand is a module in this package defining ``COMMAND`` (its name), ``HELP``
-(one line), ``add_arguments(parser)`` and ``run(args) -> int``. Modules keep heavy
-imports inside ``run`` so ``vio-gym --help`` stays fast.
+Each subcommand is a module in this package named after it, defining ``COMMAND`` (its
+name), ``HELP`` (one line), ``add_arguments(parser)`` and ``run(args) -> int``. Modules
+keep heavy imports inside ``run``; the parser of ``vio-gym VERB ...`` imports only that
+verb's module and ``vio-gym --version`` none (``import vio_gym`` itself imports neither
+gymnasium nor numpy), so a CI job can call the command hundreds of times.
 
 User errors (:class:`vio_gym.errors.VioGymError`, and ``OSError`` such as an output
 folder that cannot be created) print as one line on stderr and exit with code 2;
@@ -15,7 +17,7 @@ from __future__ import annotations
 
 import argparse
 import importlib
-import pkgutil
+import os
 import sys
 from collections.abc import Sequence
 
@@ -23,15 +25,35 @@ from vio_gym import __version__
 from vio_gym.errors import DataWarning, VioGymError
 
 
-def _commands() -> list:
+def _module_names() -> list[str]:
+    """The verb modules of this package, by file name (nothing imported; ``pkgutil`` would
+    cost more than the rest of ``vio-gym --version``)."""
+    names = {f[:-3] for d in __path__ for f in os.listdir(d) if f.endswith(".py")}
+    return sorted(n for n in names if n.isidentifier() and not n.startswith("_"))
+
+
+def _commands(only: Sequence[str] | None = None) -> list:
     mods = []
-    for info in pkgutil.iter_modules(__path__):
-        if info.name.startswith("_"):
-            continue
-        mod = importlib.import_module(f"{__name__}.{info.name}")
+    for name in _module_names() if only is None else only:
+        mod = importlib.import_module(f"{__name__}.{name}")
         if hasattr(mod, "COMMAND") and hasattr(mod, "run"):
             mods.append(mod)
     return sorted(mods, key=lambda m: m.COMMAND)
+
+
+def _verbs_needed(argv: Sequence[str]) -> list[str] | None:
+    """The verb modules a command line needs: ``[VERB]`` for ``vio-gym VERB ...``, none for
+    ``vio-gym --version``, or None (all: the top-level help lists them, and a misspelt verb
+    is answered with the list of the real ones)."""
+    for arg in argv:
+        if arg in ("-h", "--help"):
+            return None
+        if arg == "--version":
+            return []
+        if not arg.startswith("-"):
+            # a module named after its verb, whose COMMAND says so, is all it takes
+            return [arg] if arg in _module_names() else None
+    return None
 
 
 class _OneLineParser(argparse.ArgumentParser):
@@ -43,7 +65,8 @@ class _OneLineParser(argparse.ArgumentParser):
         self.exit(2, f"vio-gym: error: {prefix}{message} (see: {self.prog} --help)\n")
 
 
-def build_parser() -> argparse.ArgumentParser:
+def build_parser(argv: Sequence[str] | None = None) -> argparse.ArgumentParser:
+    """The parser of every verb; with ``argv``, of only the verb(s) that command line needs."""
     parser = _OneLineParser(
         prog="vio-gym",
         description="Stress-test visual-inertial odometry: environments, perturbations, "
@@ -51,13 +74,15 @@ def build_parser() -> argparse.ArgumentParser:
     )
     parser.add_argument("--version", action="version", version=f"vio-gym {__version__}")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
-    for mod in _commands():
+    only = None if argv is None else _verbs_needed(argv)
+    mods = _commands(only)
+    if only and [m.COMMAND for m in mods] != [*only]:  # (`list` here is the verb module)
+        mods = _commands()  # a module whose COMMAND is not its name: build them all
+    for mod in mods:
         p = sub.add_parser(mod.COMMAND, help=mod.HELP, description=mod.HELP)
         mod.add_arguments(p)
         p.set_defaults(_run=mod.run)
     return parser
-
-
 
 
 def _show_data_warning(original):
@@ -76,7 +101,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     """Entry point of the ``vio-gym`` console script; returns the exit code."""
     import warnings
 
-    parser = build_parser()
+    argv = sys.argv[1:] if argv is None else [*argv]
+    parser = build_parser(argv)
     args = parser.parse_args(argv)
     if getattr(args, "_run", None) is None:
         parser.print_help()
