@@ -222,3 +222,17 @@ def test_the_cli_names_the_key_of_a_file_outside_the_current_folder(tmp_path, mo
     assert main(argv) == 2
     err = capsys.readouterr().err.strip()
     assert len(err.splitlines()) == 1 and "'vocabulary' reads" in err and "--allow-import" in err
+
+
+def test_a_work_folder_may_be_temporary_but_not_inside_vio_gym_s_packages(tmp_path):
+    import tempfile
+
+    import vio_gym_adapters
+
+    named = tmp_path / "named"
+    named.mkdir()
+    check_trusted("openvins", {"workdir": tempfile.gettempdir()}, allow_import=False, roots=[named])
+    package = Path(vio_gym_adapters.__file__).parent
+    check_trusted("orbslam3", {"vocabulary": str(package / "README.txt")}, allow_import=False, roots=[named])
+    with pytest.raises(EstimatorError, match="config key 'workdir' writes into"):
+        check_trusted("openvins", {"workdir": str(package)}, allow_import=False, roots=[named])

@@ -21,8 +21,9 @@ with the kind of value it takes (:data:`ESTIMATOR_KEYS`, :data:`WRAPPER_KEYS`):
     is vio_gym's own (a shipped spec; a build in vio_gym's OpenVINS cache).
 ``read`` / ``write``
     a file read (a vocabulary) or a folder written into (a work folder). Allowed inside
-    the folders the user named (see below), vio_gym's cache and its installed packages
-    (``write``: also the system temp folder); anything else needs permission.
+    the folders the user named (see below) and vio_gym's cache; ``read`` also inside
+    vio_gym's installed packages, ``write`` inside the system temp folder (the default
+    parent of work folders); anything else needs permission.
 ``settings``
     a mapping handed on to the system's own settings (OpenVINS's options, ORB-SLAM3's
     extra settings, sequence options): every string in it that looks like a path (or
@@ -231,20 +232,23 @@ def user_roots(file: str | PathLike[str] | None = None,
     return [_real(Path.cwd())]
 
 
-def _own_roots() -> list[Path]:
-    """vio_gym's own folders: its cache and its installed packages."""
+def _own_roots(*, write: bool = False) -> list[Path]:
+    """vio_gym's own folders: its cache, and its installed packages (read only) or the
+    system temp folder (write only: the default parent of every work folder)."""
+    from vio_gym.data.frame_cache import cache_root
+
+    out = [_real(cache_root())]
+    if write:
+        return [*out, _real(tempfile.gettempdir())]
     import vio_gym
 
-    out = [_real(Path(vio_gym.__file__).parent)]
+    out.append(_real(Path(vio_gym.__file__).parent))
     try:
         import vio_gym_adapters
 
         out.append(_real(Path(vio_gym_adapters.__file__).parent))
     except ImportError:
         pass
-    from vio_gym.data.frame_cache import cache_root
-
-    out.append(_real(cache_root()))
     return out
 
 
@@ -292,20 +296,18 @@ def _walk(value: Any, where: str) -> Iterator[tuple[str, Any]]:
 class _Judge:
     def __init__(self, roots: list[Path]) -> None:
         self.roots = roots
-        self._own: list[Path] | None = None
+        self._own: dict[bool, list[Path]] = {}
 
-    @property
-    def own(self) -> list[Path]:
-        if self._own is None:
-            self._own = _own_roots()
-        return self._own
+    def own(self, write: bool) -> list[Path]:
+        if write not in self._own:
+            self._own[write] = _own_roots(write=write)
+        return self._own[write]
 
     def path(self, where: str, value: Any, *, write: bool = False) -> str | None:
         if not isinstance(value, (str, PathLike)) or not str(value).strip():
             return None
         real = _real(value)
-        allowed = self.roots + self.own + ([_real(tempfile.gettempdir())] if write else [])
-        if _inside(real, allowed):
+        if _inside(real, self.roots + self.own(write)):
             return None
         verb = "writes into" if write else "reads"
         named = " or ".join(str(r) for r in self.roots)
