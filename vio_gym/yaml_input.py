@@ -13,6 +13,11 @@ from typing import Any
 
 from vio_gym.errors import VioGymError
 
+#: How deep a YAML document a user wrote may nest (mappings and lists): far beyond any
+#: scenario, spec or calibration, far below the recursion limits of the parser and of
+#: whatever walks the data later (JSON, freezing, hashing).
+MAX_DEPTH = 32
+
 
 def load_yaml(
     text: str,
@@ -20,14 +25,84 @@ def load_yaml(
     error: type[VioGymError] = VioGymError,
     file: str | PathLike[str] | None = None,
     field: str | None = None,
+    strict: bool = False,
 ) -> Any:
-    """``yaml.safe_load(text)``; malformed YAML raises ``error`` naming ``file`` and the line."""
+    """``yaml.safe_load(text)``; malformed YAML raises ``error`` naming ``file`` and the line.
+
+    With ``strict`` (scenario files, level tables, perturbation specs), a key written twice
+    in one mapping and a document nested deeper than :data:`MAX_DEPTH` are errors too
+    (PyYAML keeps the last of two keys silently); the line is the second key's.
+    """
     import yaml
 
     try:
-        return yaml.safe_load(text)
+        if not strict:
+            return yaml.safe_load(text)
+        return _strict_load(text, error, file=file, field=field)
     except yaml.YAMLError as exc:
         raise yaml_error(exc, error, file=file, field=field) from None
+    except RecursionError:
+        raise error(f"malformed YAML (nested deeper than {MAX_DEPTH} levels)", file=file, field=field) from None
+
+
+def compose_yaml(
+    text: str,
+    *,
+    error: type[VioGymError] = VioGymError,
+    file: str | PathLike[str] | None = None,
+) -> Any:
+    """The node tree of ``text`` (for line numbers), with the errors of :func:`load_yaml`."""
+    import yaml
+
+    try:
+        return yaml.compose(text, Loader=yaml.SafeLoader)
+    except yaml.YAMLError as exc:
+        raise yaml_error(exc, error, file=file) from None
+    except RecursionError:
+        raise error(f"malformed YAML (nested deeper than {MAX_DEPTH} levels)", file=file) from None
+
+
+def _strict_load(text: str, error: type[VioGymError], *, file: Any, field: str | None) -> Any:
+    import yaml
+
+    class Loader(yaml.SafeLoader):
+        depth = 0
+
+        def compose_node(self, parent, index):  # noqa: ANN001 - PyYAML's hook
+            self.depth += 1
+            try:
+                if self.depth > MAX_DEPTH:
+                    mark = self.peek_event().start_mark
+                    raise error(f"malformed YAML (nested deeper than {MAX_DEPTH} levels)", file=file,
+                                field=field, line=mark.line + 1)
+                return super().compose_node(parent, index)
+            finally:
+                self.depth -= 1
+
+        def construct_mapping(self, node, deep=False):  # noqa: ANN001 - PyYAML's hook
+            if isinstance(node, yaml.MappingNode):
+                seen: set = set()
+                for key_node, _ in node.value:  # the keys written here (a merge '<<' may be overridden)
+                    if key_node.tag == "tag:yaml.org,2002:merge":
+                        continue
+                    key = self.construct_object(key_node, deep=True)
+                    try:
+                        twice = key in seen
+                        seen.add(key)
+                    except TypeError:  # an unhashable key: PyYAML's own error follows
+                        continue
+                    if twice:
+                        where = f"{field}.{key}" if field else str(key)
+                        raise error(f"key {key!r} is written twice in one mapping (YAML keeps only "
+                                    "the last: remove one)", file=file, field=where,
+                                    line=key_node.start_mark.line + 1)
+            return super().construct_mapping(node, deep=deep)
+
+    loader = Loader(text)
+    try:
+        return loader.get_single_data()
+    finally:
+        loader.dispose()
 
 
 def yaml_error(

@@ -63,9 +63,21 @@ In a perturbation template a string ``$name`` is replaced by the value of axis
 ``name`` (``$level`` in an ``oat`` protocol); ``$name*K`` and ``$name/K`` by the value
 times or over K, and ``10^$name`` by ten to the value.
 
-Every number (levels, config, failure rule, timeout) must be finite. Names (the
-scenario's, labels, protocols) are safe file names: a letter or digit first, then
-letters, digits, ``.``, ``_`` or ``-``, at most 100 characters.
+Every number (levels, config, failure rule, timeout) must be finite, and every integer
+fit in 64 bits (``[-2**63, 2**63)``: the results store keeps them as SQLite integers).
+Times have sane bounds: ``timeout`` and the failure rule's ``lost_timeout`` and
+``init_timeout`` are at most :data:`MAX_SECONDS` (7 days: ``timeout: 1e300`` overflowed
+every wait), at least 1 s (``timeout``) and 10 ms (the rule's; :data:`MIN_TIMEOUT`,
+:data:`MIN_RULE_SECONDS`), and each sequence must play at least
+:data:`vio_gym.sweep.validation.MIN_FRAMES` frames (10: 0.45 s of the 20 Hz tunnel), or
+no run of it could be judged (``duration: 1e-9`` plays one frame, so every run would
+fail). Where a mapping or a list is required (``failure_rule``, ``config``,
+``options``, a parameter's entry, ``hold``, ``fixed``), ``null`` means
+absent and any other value that is not one -- ``0``, ``false``, ``""``, ``[]`` -- is an
+error rather than taken as absent. A key written twice in one mapping, and nesting
+deeper than 32 levels, are errors (the file's line is named). Names (the
+scenario's, labels, protocols, parameters) are safe file names: a letter or digit first,
+then letters, digits, ``.``, ``_`` or ``-``, at most 100 characters.
 
 An estimator named ``module:Class``, or a config that makes a registered estimator run
 code a file names (an external spec that is not shipped), is refused unless the caller
@@ -92,8 +104,6 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-import yaml
-
 from vio_gym.errors import ScenarioError, find_non_finite
 from vio_gym.sweep.spec import FrozenDict, RunSpec, freeze, thaw
 
@@ -115,6 +125,18 @@ _TOP_KEYS = {
 _FAILURE_RULE_KEYS = ("lost_timeout", "init_timeout", "divergence", "silent_divergence",
                       "silent_divergence_min_error", "silent_divergence_fails")
 _METRICS = ("penalised_rmse", "ate_rmse", "final_ate_rmse")
+#: The longest time (s) a scenario may give a run (``timeout``) or the failure rule
+#: (``lost_timeout``, ``init_timeout``): 7 days.
+MAX_SECONDS = 7 * 24 * 3600.0
+_TIME_KEYS = ("lost_timeout", "init_timeout")
+#: The shortest: a run's ``timeout`` at least 1 s (a run process takes longer to start), the
+#: failure rule's times at least 10 ms (below any camera's frame interval: "at the first
+#: invalid frame"; a smaller one would only round).
+MIN_TIMEOUT, MIN_RULE_SECONDS = 1.0, 0.01
+#: Integers of a scenario are SQLite integers in the results store: 64-bit signed.
+INT_MIN, INT_MAX = -(2**63), 2**63 - 1
+#: The most seeds a ``seeds: N`` count may ask for (a list may name any int64 seeds).
+MAX_SEED_COUNT = 10_000
 #: A safe file name: never empty, '.', '..', hidden, a path or a line break.
 _NAME_RE = re.compile(r"[A-Za-z0-9][A-Za-z0-9_.-]{0,99}")
 _NAME_RULE = "a letter or digit, then letters, digits, '.', '_' or '-' (at most 100)"
@@ -366,20 +388,54 @@ class _Checker:
             raise self.fail(key, "is empty: give at least one entry")
         return list(value)
 
-    def number(self, value: Any, key: str, *, positive: bool = False) -> float:
+    def optional_mapping(self, value: Any, key: str, allowed: Mapping[str, bool] | tuple[str, ...]) -> dict:
+        """:meth:`mapping` where ``null`` means absent ({}); ``0``, ``false``, ``""``, ``[]``
+        are errors, not absent."""
+        return {} if value is None else self.mapping(value, key, allowed)
+
+    def number(self, value: Any, key: str, *, positive: bool = False, low: float | None = None,
+               high: float | None = None) -> float:
         if isinstance(value, bool) or not isinstance(value, (int, float)):
-            raise self.fail(key, f"must be a number, got {value!r}")
-        if not math.isfinite(value):
+            raise self.fail(key, f"must be a number, got {_short(value)}")
+        try:
+            v = float(value)
+        except OverflowError:  # an integer beyond the float range
+            raise self.fail(key, f"must be finite, got an integer of {len(str(abs(value)))} digits") from None
+        if not math.isfinite(v):
             raise self.fail(key, f"must be finite, got {value!r}")
-        if positive and not value > 0:
+        if positive and not v > 0:
             raise self.fail(key, f"must be > 0, got {value!r}")
-        return float(value)
+        if low is not None and v < low:
+            raise self.fail(key, f"must be at least {low:g}, got {v:g}")
+        if high is not None and v > high:
+            raise self.fail(key, f"must be at most {high:g}, got {v:g}")
+        return v
+
+    def integer(self, value: Any, key: str, *, low: int = INT_MIN, high: int = INT_MAX) -> int:
+        """An int (not a bool) within ``[low, high]`` (default: 64-bit signed)."""
+        if isinstance(value, bool) or not isinstance(value, int):
+            raise self.fail(key, f"must be an integer, got {_short(value)}")
+        if not low <= value <= high:
+            raise self.fail(key, f"must be an integer in [{low}, {high}], got {_short(value)}")
+        return int(value)
+
+    def text(self, value: Any, key: str, default: str = "") -> str:
+        """Text, or ``default`` for null; a number, a list or a mapping is an error."""
+        if value is None:
+            return default
+        if not isinstance(value, str):
+            raise self.fail(key, f"must be text, got {_short(value)}")
+        return value
 
     def json_value(self, value: Any, key: str) -> Any:
-        """``value`` frozen; a non-JSON value or a non-finite number raises, naming its key."""
+        """``value`` frozen; a non-JSON value, a non-finite number or an integer beyond 64
+        bits raises, naming its key."""
         bad = find_non_finite(value, key)
         if bad is not None:
             raise self.fail(bad[0], f"must be finite, got {bad[1]!r}")
+        big = _find_big_int(value, key)
+        if big is not None:
+            raise self.fail(big[0], f"an integer must fit in 64 bits ([-2**63, 2**63)), got {_short(big[1])}")
         try:
             return freeze(value)
         except TypeError as exc:
@@ -391,25 +447,53 @@ class _Checker:
         return value
 
 
+def _short(value: Any, limit: int = 60) -> str:
+    """``repr(value)`` cut to ``limit`` characters (a deep or long value stays one line)."""
+    try:
+        text = repr(value)
+    except (RecursionError, ValueError):  # ValueError: an integer too long for repr
+        text = f"a {type(value).__name__}"
+    return text if len(text) <= limit else text[: limit - 3] + "..."
+
+
+def _find_big_int(value: Any, key: str) -> tuple[str, int] | None:
+    """``(key, value)`` of the first integer outside 64 bits inside ``value``, or None."""
+    if isinstance(value, bool):
+        return None
+    if isinstance(value, int):
+        return None if INT_MIN <= value <= INT_MAX else (key, value)
+    if isinstance(value, Mapping):
+        for k, v in value.items():
+            found = _find_big_int(v, f"{key}.{k}" if key else str(k))
+            if found is not None:
+                return found
+    elif isinstance(value, (list, tuple)):
+        for i, v in enumerate(value):
+            found = _find_big_int(v, f"{key}[{i}]")
+            if found is not None:
+                return found
+    return None
+
+
 def read_yaml(path: str | Path) -> Any:
-    """Parse a YAML file; a missing or malformed file raises ScenarioError."""
+    """Parse a YAML file; a missing or malformed file, a key written twice in one mapping
+    or nesting deeper than 32 levels raises ScenarioError naming the file and the line."""
+    from vio_gym.yaml_input import load_yaml
+
     path = Path(path)
     try:
         text = path.read_text(encoding="utf-8")
     except FileNotFoundError:
         raise ScenarioError("file not found", file=path) from None
-    except (OSError, UnicodeDecodeError) as exc:
+    except (OSError, UnicodeDecodeError, ValueError) as exc:  # ValueError: a NUL in the path
         raise ScenarioError(f"cannot read file ({exc})", file=path) from None
     try:
-        return yaml.safe_load(text)
-    except yaml.YAMLError as exc:
-        mark = getattr(exc, "problem_mark", None)
-        problem = getattr(exc, "problem", None) or str(exc).splitlines()[0]
-        raise ScenarioError(
-            f"not valid YAML: {problem}",
-            file=path,
-            line=None if mark is None else mark.line + 1,
-        ) from None
+        return load_yaml(text, error=ScenarioError, file=path, strict=True)
+    except ScenarioError as exc:
+        message = exc.message
+        if message.startswith("malformed YAML (") and message.endswith(")"):
+            message = f"not valid YAML: {message[len('malformed YAML ('):-1]}"
+        raise ScenarioError(message, file=path, field=exc.field, line=exc.line) from None
 
 
 def load_scenario(path: str | Path, *, check_estimators: bool = True, allow_import: bool = False) -> Scenario:
@@ -451,29 +535,30 @@ def parse_scenario(
     """Validate a scenario given as a parsed mapping (see :func:`load_scenario`)."""
     c = _Checker(file)
     top = c.mapping(data, "", _TOP_KEYS)
-    name = c.name(top.get("name") or (file.stem if file is not None else "scenario"), "name")
-    description = top.get("description") or ""
-    if not isinstance(description, str):
-        raise c.fail("description", "must be text")
+    name = top.get("name")
+    name = c.name(name if name is not None else (file.stem if file is not None else "scenario"), "name")
+    description = c.text(top.get("description"), "description")
 
     sequences = _sequences(c, top["sequences"])
     estimators = _estimators(c, top["estimators"], check_estimators, allow_import)
     seeds = _seeds(c, top.get("seeds", [0]))
 
-    rule = c.mapping(top.get("failure_rule") or {}, "failure_rule", _FAILURE_RULE_KEYS)
+    rule = c.optional_mapping(top.get("failure_rule"), "failure_rule", _FAILURE_RULE_KEYS)
     for k, v in rule.items():
         if k == "silent_divergence_fails":
             if not isinstance(v, bool):
-                raise c.fail(f"failure_rule.{k}", f"must be true or false, got {v!r}")
+                raise c.fail(f"failure_rule.{k}", f"must be true or false, got {_short(v)}")
+        elif k in _TIME_KEYS and v is not None:
+            c.number(v, f"failure_rule.{k}", low=MIN_RULE_SECONDS, high=MAX_SECONDS)
         elif v is not None:
             c.number(v, f"failure_rule.{k}", positive=True)
-    timeout = c.number(top.get("timeout", 1800), "timeout", positive=True)
+    timeout = c.number(top.get("timeout", 1800), "timeout", low=MIN_TIMEOUT, high=MAX_SECONDS)
     ground_truth = _ground_truth(c, top.get("ground_truth"))
     baseline = top.get("baseline", True)
     if not isinstance(baseline, bool):
         raise c.fail("baseline", f"must be true or false, got {baseline!r}")
     metric = top.get("metric", "penalised_rmse")
-    if metric not in _METRICS:
+    if not isinstance(metric, str) or metric not in _METRICS:
         raise c.fail("metric", f"must be one of {', '.join(_METRICS)}, got {metric!r}")
     factor = top.get("failure_factor")
     if factor is not None:
@@ -526,8 +611,10 @@ def _sequences(c: _Checker, value: Any) -> tuple[tuple[str, Mapping[str, Any]], 
         sid = entry["id"]
         if not isinstance(sid, str) or not sid:
             raise c.fail(f"{key}.id", f"must be a sequence id, got {sid!r}")
-        options = c.mapping(entry.get("options") or {}, f"{key}.options", _AnyKeys())
+        options = c.optional_mapping(entry.get("options"), f"{key}.options", _AnyKeys())
         options = c.json_value(options, f"{key}.options")
+        if "duration" in options:
+            c.number(options["duration"], f"{key}.options.duration", positive=True)
         for sid_ in _expand_wildcard(c, sid, f"{key}.id"):
             out.append((sid_, options))
     return tuple(out)
@@ -564,7 +651,8 @@ def _estimators(
         name = entry["name"]
         if not isinstance(name, str) or not name:
             raise c.fail(f"{key}.name", f"must be an estimator name, got {name!r}")
-        config = c.mapping(entry.get("config") or {}, f"{key}.config", _AnyKeys())
+        config = c.optional_mapping(entry.get("config"), f"{key}.config", _AnyKeys())
+        config = thaw(c.json_value(config, f"{key}.config"))
         if not allow_import:
             from vio_gym.trust import check_trusted
 
@@ -610,13 +698,13 @@ def _check_estimator(c: _Checker, name: str, key: str) -> None:
 
 def _seeds(c: _Checker, value: Any) -> tuple[int, ...]:
     if isinstance(value, int) and not isinstance(value, bool):
-        if value < 1:
-            raise c.fail("seeds", f"a seed count must be >= 1, got {value}")
+        if not 1 <= value <= MAX_SEED_COUNT:
+            raise c.fail("seeds", f"a seed count must be in [1, {MAX_SEED_COUNT}], got {_short(value)}")
         return tuple(range(value))
     seeds = c.nonempty_list(value, "seeds")
     for i, s in enumerate(seeds):
-        if isinstance(s, bool) or not isinstance(s, int) or s < 0:
-            raise c.fail(f"seeds[{i}]", f"must be a non-negative integer, got {s!r}")
+        if isinstance(s, bool) or not isinstance(s, int) or not 0 <= s <= INT_MAX:
+            raise c.fail(f"seeds[{i}]", f"must be an integer in [0, 2**63 - 1], got {_short(s)}")
     if len(set(seeds)) != len(seeds):
         raise c.fail("seeds", "holds a seed twice")
     return tuple(seeds)
@@ -665,8 +753,11 @@ def _table_entry(c: _Checker, table: Mapping, key: str) -> dict:
     values may be ``{unit: "%", values: [...]}`` (converted to the argument's unit).
     """
     t = {k: v for k, v in table.items() if k in _TABLE_KEYS}
+    for k in ("unit", "label", "description"):
+        if k in t:
+            t[k] = c.text(t[k], f"{key}.{k}")
     if isinstance(t["perturbation"], str):
-        fixed = c.mapping(t.get("fixed") or {}, f"{key}.fixed", _AnyKeys())
+        fixed = c.optional_mapping(t.get("fixed"), f"{key}.fixed", _AnyKeys())
         levels = t.get("levels")
         if not isinstance(levels, Mapping) or not levels:
             raise c.fail(f"{key}.levels", "must map argument names to level lists")
@@ -676,7 +767,7 @@ def _table_entry(c: _Checker, table: Mapping, key: str) -> dict:
             unit = ""
             if isinstance(spec, Mapping):
                 spec = c.mapping(spec, f"{key}.levels.{arg}", ("unit", "values"))
-                unit = str(spec.get("unit", ""))
+                unit = c.text(spec.get("unit"), f"{key}.levels.{arg}.unit")
                 spec = spec.get("values")
             if unit not in UNIT_DIVISORS:
                 raise c.fail(f"{key}.levels.{arg}.unit", f"unknown unit {unit!r}; known: {', '.join(UNIT_DIVISORS)}")
@@ -705,12 +796,29 @@ def _levels(c: _Checker, value: Any, key: str) -> tuple[Any, ...]:
     levels = c.nonempty_list(value, key)
     for i, v in enumerate(levels):
         if isinstance(v, bool) or not isinstance(v, (int, float, str)):
-            raise c.fail(f"{key}[{i}]", f"a level must be a number or a name, got {v!r}")
+            raise c.fail(f"{key}[{i}]", f"a level must be a number or a name, got {_short(v)}")
         if isinstance(v, float) and not math.isfinite(v):
             raise c.fail(f"{key}[{i}]", f"a level must be finite, got {v!r}")
+        if isinstance(v, int) and not INT_MIN <= v <= INT_MAX:
+            raise c.fail(f"{key}[{i}]", f"an integer level must fit in 64 bits, got {_short(v)}")
+        if isinstance(v, str) and _is_number_text(v):
+            raise c.fail(f"{key}[{i}]", f"the level {v!r} is a number written as text: write it without quotes")
+    names = [isinstance(v, str) for v in levels]
+    if any(names) and not all(names):
+        i = names.index(not names[0])
+        raise c.fail(f"{key}[{i}]", f"mixes numbers and names: the levels must be all numbers or all names, "
+                                    f"got {levels[i]!r} after {levels[0]!r}")
     if len(set(map(repr, levels))) != len(levels):
         raise c.fail(key, "holds a level twice")
     return tuple(levels)
+
+
+def _is_number_text(text: str) -> bool:
+    try:
+        float(text)
+    except ValueError:
+        return False
+    return True
 
 
 def _stack(c: _Checker, value: Any, key: str) -> tuple[Mapping[str, Any], ...]:
@@ -720,9 +828,52 @@ def _stack(c: _Checker, value: Any, key: str) -> tuple[Mapping[str, Any], ...]:
     for i, p in enumerate(items):
         k = f"{key}[{i}]" if seq else key
         if not isinstance(p, Mapping) or not isinstance(p.get("name"), str):
-            raise c.fail(k, f"a perturbation must be a mapping with a 'name', got {p!r}")
-        out.append(c.json_value(p, k))
+            raise c.fail(k, f"a perturbation must be a mapping with a 'name', got {_short(p)}")
+        frozen = c.json_value(p, k)
+        _check_placeholders(c, frozen, k)
+        out.append(frozen)
     return tuple(out)
+
+
+def _check_placeholders(c: _Checker, template: Any, key: str) -> None:
+    """Every ``$name*K`` / ``$name/K`` of a template has a finite, nonzero number K."""
+    if isinstance(template, Mapping):
+        for k, v in template.items():
+            _check_placeholders(c, v, f"{key}.{k}")
+    elif isinstance(template, (list, tuple)):
+        for i, v in enumerate(template):
+            _check_placeholders(c, v, f"{key}[{i}]")
+    elif isinstance(template, str):
+        m = _PLACEHOLDER.match(template.strip())
+        if m and m.group(4) is not None:
+            try:
+                k = float(m.group(4))
+            except ValueError:
+                k = math.nan
+            if not math.isfinite(k) or (m.group(3) == "/" and k == 0):
+                raise c.fail(key, f"{template!r}: the factor after {m.group(3)!r} must be a finite number"
+                                  f"{' other than 0' if m.group(3) == '/' else ''}")
+
+
+def _scaled(template: Any) -> set[str]:
+    """Placeholders a template does arithmetic on (``$x*K``, ``$x/K``, ``10^$x``): their
+    levels must be numbers."""
+    if isinstance(template, Mapping):
+        return set().union(*(_scaled(v) for v in template.values())) if template else set()
+    if isinstance(template, (list, tuple)):
+        return set().union(*(_scaled(v) for v in template)) if template else set()
+    if isinstance(template, str):
+        m = _PLACEHOLDER.match(template.strip())
+        return {m.group(2)} if m and (m.group(1) or m.group(3)) else set()
+    return set()
+
+
+def _numeric_levels(c: _Checker, name: str, levels: tuple, stack: Any, key: str) -> None:
+    """A placeholder the template scales takes only numbers (a name would crash the product)."""
+    if name in _scaled(stack):
+        for i, v in enumerate(levels):
+            if isinstance(v, str):
+                raise c.fail(f"{key}[{i}]", f"the template scales ${name}, so its levels must be numbers, got {v!r}")
 
 
 _GLOBAL_COMMON = {"kind": True, "parameters": True, "seed": False, "resamples": False, "confidence": False}
@@ -749,8 +900,8 @@ def _protocols(c: _Checker, value: Any, tables: dict[str, dict]) -> tuple[Protoc
         if not isinstance(proto, Mapping):
             raise c.fail(key, "must be a mapping")
         kind = proto.get("kind")
-        if kind not in _PROTOCOL_KEYS:
-            raise c.fail(f"{key}.kind", f"must be one of {', '.join(_PROTOCOL_KEYS)}, got {kind!r}")
+        if not isinstance(kind, str) or kind not in _PROTOCOL_KEYS:
+            raise c.fail(f"{key}.kind", f"must be one of {', '.join(_PROTOCOL_KEYS)}, got {_short(kind)}")
         proto = c.mapping(proto, key, _PROTOCOL_KEYS[kind])
         if kind == "oat":
             out.append(Protocol(pname, kind, parameters=_oat(c, proto["parameters"], key, tables)))
@@ -759,6 +910,8 @@ def _protocols(c: _Checker, value: Any, tables: dict[str, dict]) -> tuple[Protoc
             missing = _placeholders(stack) - {a for a, _ in axes}
             if missing:
                 raise c.fail(f"{key}.perturbation", f"uses ${sorted(missing)[0]}, which is not an axis")
+            for a, levels in axes:
+                _numeric_levels(c, a, levels, stack, f"{key}.axes.{a}")
             out.append(Protocol(pname, kind, axes=axes, perturbation=stack))
         elif kind in GLOBAL_KINDS:
             out.append(Protocol(pname, kind, design=_global(c, kind, proto, key, tables)))
@@ -774,8 +927,11 @@ def _oat(c: _Checker, value: Any, key: str, tables: dict[str, dict]) -> tuple[Pa
     out = []
     for name, entry in value.items():
         k = f"{key}.{name}"
-        entry = c.mapping(entry or {}, k, _PARAM_KEYS)
+        c.name(name, k)
+        entry = c.optional_mapping(entry, k, _PARAM_KEYS)
         table_name = entry.get("table", name)
+        if not isinstance(table_name, str):
+            raise c.fail(f"{k}.table", f"must be a level table's name, got {_short(table_name)}")
         table = tables.get(table_name)
         if "table" in entry and table is None:
             raise c.fail(f"{k}.table", f"no level table {table_name!r}{_closest(table_name, tables)}")
@@ -795,14 +951,15 @@ def _oat(c: _Checker, value: Any, key: str, tables: dict[str, dict]) -> tuple[Pa
             raise c.fail(f"{k}.perturbation", f"uses ${sorted(missing)[0]}; an oat template may use only $level")
         if "level" not in _placeholders(stack):
             raise c.fail(f"{k}.perturbation", "does not use $level, so every level would be the same run")
+        _numeric_levels(c, "level", levels, stack, f"{k}.levels")
         out.append(
             Parameter(
                 name=str(name),
                 perturbation=stack,
                 levels=levels,
                 nominal=merged.get("nominal"),
-                unit=str(merged.get("unit", "") or ""),
-                label=str(merged.get("label", "") or ""),
+                unit=c.text(merged.get("unit"), f"{k}.unit"),
+                label=c.text(merged.get("label"), f"{k}.label"),
             )
         )
     return tuple(out)
@@ -823,6 +980,8 @@ def _grid(c: _Checker, proto: dict, key: str, tables: dict[str, dict]) -> tuple[
         return _axes(c, proto["axes"], f"{key}.axes", tables), _stack(
             c, proto["perturbation"], f"{key}.perturbation")
     name = proto["table"]
+    if not isinstance(name, str):
+        raise c.fail(f"{key}.table", f"must be a level table's name, got {_short(name)}")
     table = tables.get(name)
     if table is None or "axes" not in table or len(table["axes"]) < 2:
         raise c.fail(f"{key}.table", f"no multi-axis level table {name!r}{_closest(str(name), tables)}")
@@ -864,6 +1023,8 @@ def _runs(c: _Checker, value: Any, key: str) -> tuple:
             raise c.fail(f"{k}.label", f"must be a unique safe name ({_NAME_RULE}), got {label!r}")
         labels.add(label)
         stack = entry["perturbations"]
+        if not isinstance(stack, (Mapping, list, tuple)):
+            raise c.fail(f"{k}.perturbations", f"must be a list of perturbations ([] for none), got {_short(stack)}")
         stack = _stack(c, stack, f"{k}.perturbations") if stack else ()
         out.append((label, stack))
     return tuple(out)
@@ -872,9 +1033,11 @@ def _runs(c: _Checker, value: Any, key: str) -> tuple:
 _GLOBAL_PARAM_KEYS = ("table", "axis", "range", "distribution", "hold", "perturbation", "unit", "label")
 
 
-def _count(c: _Checker, value: Any, key: str, *, low: int) -> int:
+def _count(c: _Checker, value: Any, key: str, *, low: int, high: int = INT_MAX) -> int:
     if isinstance(value, bool) or not isinstance(value, int) or value < low:
-        raise c.fail(key, f"must be an integer >= {low}, got {value!r}")
+        raise c.fail(key, f"must be an integer >= {low}, got {_short(value)}")
+    if value > high:
+        raise c.fail(key, f"must be an integer <= {high}, got {_short(value)}")
     return int(value)
 
 
@@ -882,20 +1045,21 @@ def _global(c: _Checker, kind: str, proto: dict, key: str, tables: dict[str, dic
     """The SALib design of a ``morris`` or ``sobol`` protocol (see :mod:`vio_gym.sensitivity.design`)."""
     from vio_gym.sensitivity.design import is_power_of_two, sample_design
 
-    settings: dict[str, Any] = {"seed": _count(c, proto.get("seed", 0), f"{key}.seed", low=0)}
-    settings["resamples"] = _count(c, proto.get("resamples", 1000), f"{key}.resamples", low=10)
+    settings: dict[str, Any] = {"seed": _count(c, proto.get("seed", 0), f"{key}.seed", low=0, high=2**32 - 1)}
+    settings["resamples"] = _count(c, proto.get("resamples", 1000), f"{key}.resamples", low=10, high=100_000)
     conf = c.number(proto.get("confidence", 0.95), f"{key}.confidence")
     if not 0.0 < conf < 1.0:
         raise c.fail(f"{key}.confidence", f"must be between 0 and 1 (exclusive), got {conf!r}")
     settings["confidence"] = conf
     if kind == "morris":
-        settings["trajectories"] = _count(c, proto.get("trajectories", 10), f"{key}.trajectories", low=2)
-        levels = _count(c, proto.get("levels", 4), f"{key}.levels", low=2)
+        settings["trajectories"] = _count(c, proto.get("trajectories", 10), f"{key}.trajectories", low=2,
+                                          high=10_000)
+        levels = _count(c, proto.get("levels", 4), f"{key}.levels", low=2, high=1000)
         if levels % 2:
             raise c.fail(f"{key}.levels", f"must be even (Morris' grid with the step p / (2 (p - 1))), got {levels}")
         settings["levels"] = levels
     else:
-        n = _count(c, proto["N"], f"{key}.N", low=2)
+        n = _count(c, proto["N"], f"{key}.N", low=2, high=2**20)
         if not is_power_of_two(n):
             lo = 1 << (n.bit_length() - 1)
             raise c.fail(f"{key}.N", f"must be a power of two (Sobol' sequence balance), got {n}; "
@@ -920,7 +1084,7 @@ def _factors(c: _Checker, value: Any, key: str, tables: dict[str, dict]) -> list
     for name, entry in value.items():
         k = f"{key}.{name}"
         c.name(name, k)
-        entry = c.mapping(entry or {}, k, _GLOBAL_PARAM_KEYS)
+        entry = c.optional_mapping(entry, k, _GLOBAL_PARAM_KEYS)
         hold_allowed: tuple[str, ...] = ()
         if "perturbation" in entry:
             for bad in ("table", "axis"):
@@ -933,7 +1097,9 @@ def _factors(c: _Checker, value: Any, key: str, tables: dict[str, dict]) -> list
                 raise c.fail(f"{k}.range", "is required for an inline perturbation")
             levels, unit, placeholder, group, table_name = None, "", "level", str(name), ""
         else:
-            table_name = str(entry.get("table", name))
+            table_name = entry.get("table", name)
+            if not isinstance(table_name, str):
+                raise c.fail(f"{k}.table", f"must be a level table's name, got {_short(table_name)}")
             table = tables.get(table_name)
             if table is None:
                 why = _closest(table_name, tables) if tables else " (the scenario names no level tables: add 'levels: paper')"
@@ -943,6 +1109,8 @@ def _factors(c: _Checker, value: Any, key: str, tables: dict[str, dict]) -> list
             if multi:
                 axes = dict(table["axes"])
                 axis = entry.get("axis", name if name in axes else None)
+                if axis is not None and not isinstance(axis, str):
+                    raise c.fail(f"{k}.axis", f"must be an axis name, got {_short(axis)}")
                 if axis is None:
                     raise c.fail(f"{k}.axis", f"table {table_name!r} has axes {', '.join(axes)}: say which one")
                 if axis not in axes:
@@ -959,20 +1127,18 @@ def _factors(c: _Checker, value: Any, key: str, tables: dict[str, dict]) -> list
                     raise c.fail(k, f"level table {table_name!r} has no levels")
                 levels, placeholder, group = table["levels"], "level", str(name)
                 unit = str(table.get("unit", "") or "")
-        unit = str(entry.get("unit", unit) or "")
+        unit = c.text(entry.get("unit"), f"{k}.unit", default=unit)
         low, high = _range(c, entry.get("range"), levels, f"{k}.range")
         dist, shape = _distribution(c, entry.get("distribution"), low, high, f"{k}.distribution")
         hold = {}
         if "hold" in entry:
-            given = c.mapping(entry["hold"] or {}, f"{k}.hold", _AnyKeys())
+            given = c.optional_mapping(entry["hold"], f"{k}.hold", _AnyKeys())
             for a, v in given.items():
                 if a not in hold_allowed:
                     allowed = ", ".join(hold_allowed) or "nothing (no other axis)"
                     raise c.fail(f"{k}.hold.{a}", f"is no other axis of the table; it may hold {allowed}")
                 hold[str(a)] = c.number(v, f"{k}.hold.{a}")
-        label = entry.get("label", "")
-        if not isinstance(label, str):
-            raise c.fail(f"{k}.label", "must be text")
+        label = c.text(entry.get("label"), f"{k}.label")
         out.append(Factor(name=str(name), template=template, placeholder=placeholder, group=group, low=low,
                           high=high, distribution=dist, shape=shape, hold=FrozenDict(hold), unit=unit,
                           table=table_name, label=label))
@@ -1037,7 +1203,7 @@ def _distribution(c: _Checker, value: Any, low: float, high: float, key: str) ->
         value = {"name": value}
     entry = c.mapping(value, key, ("name", "peak", "mean", "sd"))
     name = entry.get("name")
-    if name not in DISTRIBUTIONS:
+    if not isinstance(name, str) or name not in DISTRIBUTIONS:
         raise c.fail(f"{key}.name", f"must be one of {', '.join(DISTRIBUTIONS)}, got {name!r}")
     needs = {"uniform": (), "log-uniform": (), "triangular": ("peak",), "normal": ("mean", "sd")}[name]
     for extra in set(entry) - {"name", *needs}:

@@ -6,7 +6,9 @@ and *builds*, without running, each distinct piece once:
 - each estimator with its config (the factory is called and the object closed), so an
   unknown config key or a bad value fails here;
 - each sequence's environment with the failure rule, so a sequence that cannot be
-  opened or a bad rule fails here;
+  opened or a bad rule fails here, and so does one too short to judge a run on: fewer
+  than :data:`MIN_FRAMES` frames (a ``duration: 1e-9`` plays one frame, and ATE,
+  coverage and the failure rule need a trajectory);
 - each distinct perturbation stack on that environment, so an unknown wrapper or
   argument, a unit that does not fit, a non-finite or out-of-range level fails here.
 
@@ -27,6 +29,10 @@ from typing import Any
 
 from vio_gym.errors import EstimatorError, PerturbationError, SequenceError, VioGymError
 from vio_gym.sweep.spec import RunSpec, canonical_json, thaw
+
+#: The fewest frames a sequence must play for a run on it to be judged: 10 (0.45 s of
+#: the 20 Hz synthetic tunnel; an alignment needs 3 poses, a lost timeout a few frames).
+MIN_FRAMES = 10
 
 #: ``spec -> (field, detail)``: where in the input a run's estimator or stack comes from.
 FieldOf = Callable[[RunSpec], "tuple[str, str]"]
@@ -130,6 +136,12 @@ def validate_runs(
                                         file=file, field=where) from None
                 envs[ekey] = env
                 durations[ekey] = float(env.sequence.duration)
+                if len(env.sequence) < MIN_FRAMES:
+                    where, detail = sequence_field(spec)
+                    raise SequenceError(_detail(
+                        f"sequence {spec.sequence!r} plays {len(env.sequence)} frame(s) "
+                        f"({env.sequence.duration:.3g} s): a run needs at least {MIN_FRAMES} to be judged "
+                        "(give a longer duration)", detail), file=file, field=where)
             if not spec.perturbations:
                 continue
             skey = canonical_json(thaw(spec.perturbations))
