@@ -288,12 +288,17 @@ class Calibration:
         imu: IMU noise model.
         T_B_G: pose of the ground-truth frame G in the IMU frame B.
         time_offset: ``t_imu = t_cam + time_offset`` (s), Kalibr's ``timeshift_cam_imu``.
+        T_B_G_assumed: True when the file read gave no ground-truth frame and ``T_B_G`` is
+            the identity by assumption (a Kalibr camchain never gives one). Sequences with
+            ground truth warn about it, and the silent-divergence test, which compares
+            motions in that frame, is skipped. Giving ``T_B_G`` (:meth:`replace`) clears it.
     """
 
     cameras: tuple[CameraCalibration, ...]
     imu: ImuCalibration = field(default_factory=ImuCalibration)
     T_B_G: np.ndarray = field(default_factory=lambda: np.eye(4))
     time_offset: float = 0.0
+    T_B_G_assumed: bool = False
 
     def __post_init__(self) -> None:
         cams = tuple(self.cameras)
@@ -307,6 +312,9 @@ class Calibration:
             raise CalibrationError("not an ImuCalibration", field="imu")
         object.__setattr__(self, "T_B_G", _frozen_matrix(self.T_B_G, "T_B_G"))
         object.__setattr__(self, "time_offset", _finite(self.time_offset, "time_offset"))
+        if not isinstance(self.T_B_G_assumed, (bool, np.bool_)):
+            raise CalibrationError(f"must be true or false, got {self.T_B_G_assumed!r}", field="T_B_G_assumed")
+        object.__setattr__(self, "T_B_G_assumed", bool(self.T_B_G_assumed))
 
     @property
     def stereo(self) -> bool:
@@ -325,7 +333,9 @@ class Calibration:
         return float(np.linalg.norm(self.T_C0_C1[:3, 3]))
 
     def replace(self, **changes: Any) -> Calibration:
-        """A validated copy with some fields changed."""
+        """A validated copy with some fields changed (a new ``T_B_G`` is a given one)."""
+        if "T_B_G" in changes:
+            changes.setdefault("T_B_G_assumed", False)
         return dataclasses.replace(self, **changes)
 
     def with_camera(self, index: int, camera: CameraCalibration) -> Calibration:
@@ -334,12 +344,15 @@ class Calibration:
         return self.replace(cameras=tuple(cams))
 
     def to_dict(self) -> dict[str, Any]:
-        return {
+        d = {
             "cameras": [c.to_dict() for c in self.cameras],
             "imu": self.imu.to_dict(),
             "T_B_G": self.T_B_G.tolist(),
             "time_offset": self.time_offset,
         }
+        if self.T_B_G_assumed:  # only then: every other calibration's dict is as before
+            d["T_B_G_assumed"] = True
+        return d
 
     @classmethod
     def from_dict(cls, d: dict[str, Any], *, file: str | PathLike[str] | None = None) -> Calibration:
@@ -347,7 +360,7 @@ class Calibration:
         try:
             if not isinstance(d, dict):
                 raise CalibrationError("top level must be a mapping")
-            unknown = set(d) - {"cameras", "imu", "T_B_G", "time_offset"}
+            unknown = set(d) - {"cameras", "imu", "T_B_G", "time_offset", "T_B_G_assumed"}
             if unknown:
                 raise CalibrationError(f"unknown key(s) {sorted(unknown)}")
             if "cameras" not in d:
@@ -365,6 +378,7 @@ class Calibration:
                 imu=imu,
                 T_B_G=d.get("T_B_G", np.eye(4)),
                 time_offset=d.get("time_offset", 0.0),
+                T_B_G_assumed=d.get("T_B_G_assumed", "T_B_G" not in d),
             )
         except CalibrationError as exc:
             if file is not None and exc.file is None:

@@ -6,7 +6,8 @@ Kalibr camchain (``cam0``), Sevensense/maplab (``ncameras`` as a list or a mappi
 ``cameras[i].camera``, or an ``NCAMERA`` entry of ``sensors``), vio_gym
 (``cameras[i].intrinsics``). Kalibr files carry no ``T_B_G``: give it apart; a
 Sevensense file gives it where it places an ``ODOMETRY_6DOF`` sensor (see
-:mod:`vio_gym.data.sevensense`).
+:mod:`vio_gym.data.sevensense`). A file that gives no ``T_B_G`` comes back with the
+identity and ``T_B_G_assumed`` set, so a sequence with ground truth can say so.
 """
 
 from __future__ import annotations
@@ -58,10 +59,11 @@ def load_calibration(spec: CalibrationSpec, *, imu: str | PathLike[str] | None =
     path = Path(spec)
     d = read_yaml(path)
     dialect = calibration_dialect(d)
-    if dialect == "kalibr":
-        return read_kalibr(path, imu)
+    if dialect == "kalibr":  # a camchain never holds the ground truth's frame
+        return read_kalibr(path, imu).replace(T_B_G_assumed=True)
     if dialect == "sevensense":
-        return read_sevensense(path, imu=imu)
+        cal = read_sevensense(path, imu=imu)
+        return cal if _sevensense_gives_T_B_G(d) else cal.replace(T_B_G_assumed=True)
     if dialect == "vio_gym":
         return Calibration.from_dict(d, file=path)
     raise CalibrationError(
@@ -69,3 +71,12 @@ def load_calibration(spec: CalibrationSpec, *, imu: str | PathLike[str] | None =
         "or vio_gym 'cameras[].intrinsics')",
         file=path, field="cameras",
     )
+
+
+def _sevensense_gives_T_B_G(d: Any) -> bool:
+    """Whether a Sevensense file places the ground-truth frame: one ``ODOMETRY_6DOF`` sensor
+    with an id (the rule :func:`vio_gym.data.sevensense.read_sevensense` reads it by)."""
+    sensors = d.get("sensors") if isinstance(d, dict) else None
+    odo = [x for x in (sensors if isinstance(sensors, list) else [])
+           if isinstance(x, dict) and str(x.get("sensor_type", "")).upper() == "ODOMETRY_6DOF"]
+    return len(odo) == 1 and odo[0].get("id") is not None

@@ -15,6 +15,14 @@ frame served is checked against the calibration's image size, and an unreadable 
 is one error naming the file. Stamps are kept as the files' integer nanoseconds
 (:attr:`~vio_gym.data.Sequence.frame_stamps_ns`), seconds are ``ns / 1e9``. The cache
 fingerprint covers every image file (name, size, mtime).
+
+An IMU file without samples, or whose samples do not overlap the frames, is refused
+(as the bag source refuses it); one that covers only part of the frames is a warning.
+Every assumption is one :class:`~vio_gym.errors.DataWarning`: the IMU rate when
+``imu0/sensor.yaml`` is missing (then the measured rate and vio_gym's default noise
+figures are used) or disagrees with the data, the ground-truth frame when nothing gives
+``T_BS`` of ``state_groundtruth_estimate0``, and the bit depth of 16-bit PNGs (detected
+from the largest value of the first frames, unless ``mono16_shift`` is given).
 """
 
 from __future__ import annotations
@@ -36,13 +44,15 @@ from vio_gym.data.sequence import Sequence
 from vio_gym.errors import CalibrationError, SequenceError, warn_data
 from vio_gym.trajectory import Trajectory
 
+#: IMU samples this close to the frames (s) count as overlapping them (the bag source's margin).
+IMU_MARGIN = 1.0
 _DIST = {"radial-tangential": "radtan", "radtan": "radtan", "equidistant": "equidistant", "none": "none"}
 
 
 def _csv_rows(path: Path) -> list[tuple[int, list[str]]]:
     if not path.is_file():
         raise SequenceError("file not found", file=path)
-    with open(path, encoding="utf-8", newline="") as fh:
+    with open(path, encoding="utf-8-sig", newline="") as fh:  # a byte-order mark is not line 1's
         return [(i + 1, r) for i, r in enumerate(csv.reader(fh))
                 if r and r[0].strip() and not r[0].lstrip().startswith("#")]
 
@@ -122,6 +132,8 @@ class EurocSequence(Sequence):
         mono: accept a folder without ``cam1`` (a monocular sequence: both images of a
             frame are cam0's, the calibration holds cam0 only).
         strict: refuse ``data.csv`` rows without an image file instead of dropping them.
+        mono16_shift: right shift taking 16-bit PNGs to 8 bit; by default detected from
+            the largest value of the first frames (12-bit data: 4), with a warning.
     """
 
     def __init__(
@@ -138,12 +150,17 @@ class EurocSequence(Sequence):
         id: str | None = None,
         mono: bool = False,
         strict: bool = False,
+        mono16_shift: int | None = None,
     ) -> None:
+        from vio_gym.data.rosbag.messages import check_shift
+
         root = Path(path).expanduser()
         mav = root if (root / "cam0").is_dir() else root / "mav0"
         if not (mav / "cam0").is_dir():
             raise SequenceError("not an EuRoC folder (no mav0/cam0)", file=root)
         self._mav = mav
+        self._shift = check_shift(mono16_shift, error=SequenceError, file=root)
+        self._shift_asked = self._shift is not None
         self._id = id or f"euroc/{(mav.parent if mav.name == 'mav0' else mav).name}"
         stereo = (mav / "cam1").is_dir()
         if not stereo and not mono:
@@ -199,7 +216,9 @@ class EurocSequence(Sequence):
         self._frame_times = ft
         self._frame_ns = ns[0][idx0][keep].copy()
         self._frame_ns.setflags(write=False)
-        self._imu, self._imu_ns = self._read_imu(mav / "imu0" / "data.csv")
+        imu_csv = mav / "imu0" / "data.csv"
+        self._imu, self._imu_ns = self._read_imu(imu_csv)
+        self._check_imu_overlap(imu_csv)
         if calibration is not None:
             cal = load_calibration(calibration)
             if not stereo:
@@ -207,18 +226,21 @@ class EurocSequence(Sequence):
         else:
             cams = tuple(read_camera_yaml(mav / f"cam{s}" / "sensor.yaml", f"cam{s}") for s in sides)
             imu_yaml = mav / "imu0" / "sensor.yaml"
-            imu = read_imu_yaml(imu_yaml) if imu_yaml.is_file() else ImuCalibration()
+            imu = read_imu_yaml(imu_yaml) if imu_yaml.is_file() else self._default_imu(imu_yaml)
             extra = mav / "vio_gym.yaml"
             offset = _time_offset(extra) if extra.is_file() else 0.0
-            cal = Calibration(cameras=cams, imu=imu, time_offset=offset)
+            # the folder's ground-truth frame is its own file's T_BS (read below), or assumed
+            cal = Calibration(cameras=cams, imu=imu, time_offset=offset, T_B_G_assumed=True)
         gt_dir = mav / "state_groundtruth_estimate0"
-        if T_B_G is None and calibration is None and (gt_dir / "sensor.yaml").is_file():
+        if T_B_G is None and cal.T_B_G_assumed and (gt_dir / "sensor.yaml").is_file():
+            # a calibration that gives no T_B_G (a Kalibr camchain) leaves it to the folder
             d = read_yaml(gt_dir / "sensor.yaml")
             if isinstance(d, dict) and "T_BS" in d:
                 T_B_G = matrix4(d["T_BS"], "T_BS", gt_dir / "sensor.yaml")
         if T_B_G is not None:
             cal = cal.replace(T_B_G=np.asarray(T_B_G, dtype=np.float64))
         self._calibration = cal
+        self._check_imu_rate(imu_csv)
         from vio_gym.data.groundtruth import read_ground_truth
 
         if ground_truth is not None:
@@ -228,6 +250,11 @@ class EurocSequence(Sequence):
         else:
             gt = Trajectory.empty()
         self._gt = gt
+        if len(gt) and cal.T_B_G_assumed:
+            where = gt_dir / "sensor.yaml" if ground_truth is None else Path(ground_truth)
+            warn_data("no ground-truth frame given (no T_BS in state_groundtruth_estimate0/sensor.yaml, "
+                      "none in the calibration): T_B_G = identity assumed, the ground truth taken as the "
+                      "IMU's pose; pass T_B_G= if it is another frame", file=where, field="T_B_G", stacklevel=3)
         self._check_sizes()
         self._cache = self._open_cache() if cache else None
 
@@ -295,9 +322,81 @@ class EurocSequence(Sequence):
         ns.setflags(write=False)
         return vals, ns
 
+    def _check_imu_overlap(self, path: Path) -> None:
+        """Refuse an IMU without samples or beside the frames; warn when it covers part of them."""
+        t = self._imu[:, 0]
+        f0, f1 = float(self._frame_times[0]), float(self._frame_times[-1])
+        if t.size == 0:
+            raise SequenceError("no IMU samples (the file holds no data rows)", file=path, field="imu")
+        if not np.any((t >= f0 - IMU_MARGIN) & (t <= f1 + IMU_MARGIN)):
+            raise SequenceError(
+                f"no IMU samples overlap the frames: the IMU spans {t[0]:.3f}..{t[-1]:.3f} s, the frames "
+                f"{f0:.3f}..{f1:.3f} s", file=path, field="imu")
+        step = float(np.median(np.diff(t))) if t.size > 1 else 0.0
+        slack = max(0.1, 2.0 * step)
+        if t[0] > f0 + slack or t[-1] < f1 - slack:
+            ft = self._frame_times
+            inside = int(np.count_nonzero((ft >= t[0]) & (ft <= t[-1])))
+            warn_data(f"the IMU covers only {inside} of the {ft.size} frames (IMU {t[0]:.3f}..{t[-1]:.3f} s, "
+                      f"frames {f0:.3f}..{f1:.3f} s): the others have no IMU samples", file=path,
+                      field="imu", stacklevel=4)
+
+    def _measured_rate(self) -> float | None:
+        ns = self._imu_ns  # exact integer steps: 5,000,000 ns is 200 Hz, not 200.005
+        return 1e9 / float(np.median(np.diff(ns))) if ns.size >= 10 else None
+
+    def _default_imu(self, yaml_path: Path) -> ImuCalibration:
+        """No ``imu0/sensor.yaml``: the rate measured from the data, default noise figures; said."""
+        measured = self._measured_rate()
+        imu = ImuCalibration() if measured is None else ImuCalibration(rate=round(measured, 1))
+        figures = ", ".join(f"{k} {v:g}" for k, v in imu.to_dict().items() if k != "rate")
+        rate = f"{imu.rate:g} Hz {'measured (median step)' if measured is not None else 'assumed'}"
+        warn_data(f"file not found: IMU rate {rate} and vio_gym's default noise figures used ({figures})",
+                  file=yaml_path, field="imu", stacklevel=4)
+        self._imu_rate_from_data = True
+        return imu
+
+    def _check_imu_rate(self, path: Path) -> None:
+        """One warning when the IMU file's rate is not the calibration's (noise discretisation)."""
+        if getattr(self, "_imu_rate_from_data", False):
+            return
+        measured = self._measured_rate()
+        said = self._calibration.imu.rate
+        if measured is not None and abs(measured - said) > 0.2 * said:
+            warn_data(f"the calibration says the IMU runs at {said:g} Hz, its data at {measured:.1f} Hz "
+                      "(median step): estimators discretise the noise with the calibration's rate",
+                      file=path, field="imu", stacklevel=4)
+
     def _check_sizes(self) -> None:
         for side in range(self._sides):
-            self._checked(self._load(self._files[side][0]), side, self._files[side][0])
+            f = self._files[side][0]
+            raw = self._read(f)
+            if raw.dtype == np.uint16 and self._shift is None:
+                self._shift = self._detect_shift()
+            self._checked(self._to8(raw), side, f)
+
+    def _detect_shift(self) -> int:
+        """The right shift of 16-bit PNGs from the largest value of the first frames (warned)."""
+        from vio_gym.data.rosbag.messages import MONO16_PROBE_FRAMES, mono16_depth, mono16_note
+
+        peak, frames = 0, 0
+        for side in range(self._sides):
+            for f in self._files[side][:MONO16_PROBE_FRAMES]:
+                img = self._read(f)
+                if img.dtype == np.uint16:
+                    peak, frames = max(peak, int(img.max(initial=0))), frames + 1
+        warn_data(mono16_note(peak, frames, "mono16_shift="), file=self._files[0][0].parent, field="data",
+                  stacklevel=5)
+        return mono16_depth(peak)[1]
+
+    def _to8(self, img: np.ndarray) -> np.ndarray:
+        if img.dtype == np.uint16:
+            shift = 8 if self._shift is None else self._shift
+            return np.clip(img >> shift, 0, 255).astype(np.uint8)
+        return img
+
+    def _load(self, path: Path) -> np.ndarray:
+        return self._to8(self._read(path))
 
     def _checked(self, img: np.ndarray, side: int, path: Path) -> np.ndarray:
         """``img`` if its size is the calibration's, else one error naming the file and field."""
@@ -310,7 +409,8 @@ class EurocSequence(Sequence):
         return img
 
     @staticmethod
-    def _load(path: Path) -> np.ndarray:
+    def _read(path: Path) -> np.ndarray:
+        """The image as stored (uint8, or uint16 for 16-bit PNGs), colour made gray."""
         import cv2
 
         try:
@@ -320,8 +420,6 @@ class EurocSequence(Sequence):
                                 file=path, field="data") from None
         if img is None:
             raise SequenceError("cannot read image (missing, truncated or not an image)", file=path, field="data")
-        if img.dtype == np.uint16:
-            img = (img >> 8).astype(np.uint8)
         if img.ndim == 3:
             img = cv2.cvtColor(img, cv2.COLOR_BGR2GRAY if img.shape[2] == 3 else cv2.COLOR_BGRA2GRAY)
         return img
@@ -378,6 +476,8 @@ class EurocSequence(Sequence):
                 h.update(f"{f.name}:{st.st_size}:{st.st_mtime_ns};".encode())
         h.update(self._frame_times.tobytes())
         h.update(self._imu.tobytes())
+        if self._shift is not None:  # 16-bit data: the 8-bit frames depend on the shift
+            h.update(f"mono16>>{self._shift};".encode())
         h.update(json.dumps(self._calibration.to_dict(), sort_keys=True).encode())
         self._fingerprint = h.hexdigest()[:16]
         return self._fingerprint

@@ -52,11 +52,42 @@ def stamp_seconds(stamp: Any) -> float:
     return stamp_ns(stamp) / 1e9
 
 
-def _to_gray8(img: np.ndarray, *, color: str, mono16_shift: int) -> np.ndarray:
+#: Bit depths 16-bit camera data is read as: the smallest that holds its largest value.
+MONO16_DEPTHS = (8, 10, 12, 14, 16)
+#: Frames per camera whose largest value decides the bit depth of 16-bit data.
+MONO16_PROBE_FRAMES = 10
+
+
+def mono16_depth(peak: int) -> tuple[int, int]:
+    """``(bits, shift)`` for 16-bit data whose largest value is ``peak``: the smallest of
+    :data:`MONO16_DEPTHS` that holds it (a 12-bit sensor's 0..4095 is 12 bits, shift 4)."""
+    bits = next(b for b in MONO16_DEPTHS if int(peak) < (1 << b))
+    return bits, bits - 8
+
+
+def mono16_note(peak: int, frames: int, how: str) -> str:
+    """The warning that says which bit depth 16-bit data was read with, and how to say otherwise."""
+    bits, shift = mono16_depth(peak)
+    return (f"16-bit images with no declared bit depth: the largest value in the first {frames} "
+            f"frame(s) is {int(peak)}, so {bits}-bit data is assumed (>> {shift} to 8 bit; pass "
+            f"{how} to say otherwise)")
+
+
+def check_shift(value: Any, *, error: type = BagError, file: Any = None) -> int | None:
+    """``mono16_shift`` as an int in 0..8 (None: detect the bit depth from the data)."""
+    if value is None:
+        return None
+    if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or not 0 <= int(value) <= 8:
+        raise error(f"must be an integer 0..8 (bits dropped from 16-bit data), got {value!r}",
+                    file=file, field="mono16_shift")
+    return int(value)
+
+
+def _to_gray8(img: np.ndarray, *, color: str, mono16_shift: int | None) -> np.ndarray:
     import cv2
 
     if img.dtype == np.uint16:
-        img = np.clip(img >> mono16_shift, 0, 255).astype(np.uint8)
+        img = np.clip(img >> (8 if mono16_shift is None else mono16_shift), 0, 255).astype(np.uint8)
     if img.ndim == 3:
         code = {
             ("bgr", 3): cv2.COLOR_BGR2GRAY,
@@ -69,16 +100,49 @@ def _to_gray8(img: np.ndarray, *, color: str, mono16_shift: int) -> np.ndarray:
 
 
 def decode_image(
-    msg: Any, msgtype: str, *, topic: str, file: str | None = None, mono16_shift: int = 8
+    msg: Any, msgtype: str, *, topic: str, file: str | None = None, mono16_shift: int | None = 8
 ) -> np.ndarray:
     """An Image or CompressedImage message as a uint8 (H, W) gray image.
 
     mono8 comes back as a read-only view of the message buffer; everything else is a new
-    array. 16-bit data is scaled by ``>> mono16_shift`` (8 keeps the high byte).
+    array. 16-bit data is scaled by ``>> mono16_shift`` (8 keeps the high byte; the bag
+    source detects the bit depth with :func:`image_peak` and :func:`mono16_depth`).
     Raises :class:`BagError` naming the topic for an unsupported encoding or bad data.
     """
     if msgtype == COMPRESSED:
         return _decode_compressed(msg, topic=topic, file=file, mono16_shift=mono16_shift)
+    enc = str(msg.encoding).lower()
+    if enc in _MONO8:
+        h, w, step = int(msg.height), int(msg.width), int(msg.step)
+        try:
+            return msg.data.reshape(h, step)[:, :w]
+        except ValueError as exc:
+            raise _misfit(msg, enc, exc, topic, file) from None
+    raw = _raw_image(msg, topic=topic, file=file)
+    return _to_gray8(raw, color="rgb" if enc.startswith("rgb") else "bgr", mono16_shift=mono16_shift)
+
+
+def image_peak(msg: Any, msgtype: str, *, topic: str, file: str | None = None) -> int | None:
+    """The largest value of a 16-bit image message (None for 8-bit data)."""
+    if msgtype == COMPRESSED:
+        img = _imdecode(msg, topic=topic, file=file)
+    else:
+        if str(msg.encoding).lower() not in _MONO16:
+            return None
+        img = _raw_image(msg, topic=topic, file=file)
+    return int(img.max(initial=0)) if img.dtype == np.uint16 else None
+
+
+def _misfit(msg: Any, enc: str, exc: Exception, topic: str, file: str | None) -> BagError:
+    return BagError(
+        f"image data of {msg.data.size} bytes does not fit height={int(msg.height)} width={int(msg.width)} "
+        f"step={int(msg.step)} encoding={enc!r} ({exc})",
+        file=file, field=f"{topic}.data",
+    )
+
+
+def _raw_image(msg: Any, *, topic: str, file: str | None) -> np.ndarray:
+    """An Image message's pixels as stored (uint16 for mono16, (H, W, C) uint8 for colour)."""
     enc = str(msg.encoding).lower()
     h, w, step = int(msg.height), int(msg.width), int(msg.step)
     data = msg.data
@@ -87,25 +151,24 @@ def decode_image(
             return data.reshape(h, step)[:, :w]
         if enc in _MONO16:
             dt = ">u2" if msg.is_bigendian else "<u2"
-            a = np.frombuffer(data, dtype=dt).reshape(h, step // 2)[:, :w]
-            return _to_gray8(a.astype(np.uint16), color="bgr", mono16_shift=mono16_shift)
+            return np.frombuffer(data, dtype=dt).reshape(h, step // 2)[:, :w].astype(np.uint16)
         if enc in _COLOR:
             ch = _COLOR[enc]
-            a = data.reshape(h, step)[:, : w * ch].reshape(h, w, ch)
-            return _to_gray8(a, color="rgb" if enc.startswith("rgb") else "bgr", mono16_shift=mono16_shift)
+            return data.reshape(h, step)[:, : w * ch].reshape(h, w, ch)
     except ValueError as exc:
-        raise BagError(
-            f"image data of {data.size} bytes does not fit height={h} width={w} step={step} "
-            f"encoding={enc!r} ({exc})",
-            file=file, field=f"{topic}.data",
-        ) from None
+        raise _misfit(msg, enc, exc, topic, file) from None
     raise BagError(
         f"unsupported image encoding {msg.encoding!r}; supported: {', '.join(SUPPORTED_ENCODINGS)}",
         file=file, field=f"{topic}.encoding",
     )
 
 
-def _decode_compressed(msg: Any, *, topic: str, file: str | None, mono16_shift: int) -> np.ndarray:
+def _decode_compressed(msg: Any, *, topic: str, file: str | None, mono16_shift: int | None) -> np.ndarray:
+    # cv2.imdecode returns colour data in BGR order whatever the format string says
+    return _to_gray8(_imdecode(msg, topic=topic, file=file), color="bgr", mono16_shift=mono16_shift)
+
+
+def _imdecode(msg: Any, *, topic: str, file: str | None) -> np.ndarray:
     import cv2
 
     fmt = str(msg.format).lower()
@@ -117,8 +180,7 @@ def _decode_compressed(msg: Any, *, topic: str, file: str | None, mono16_shift: 
     img = cv2.imdecode(np.frombuffer(msg.data, dtype=np.uint8), cv2.IMREAD_UNCHANGED)
     if img is None:
         raise BagError(f"cannot decode {msg.format!r} image data", file=file, field=f"{topic}.data")
-    # cv2.imdecode returns colour data in BGR order whatever the format string says
-    return _to_gray8(img, color="bgr", mono16_shift=mono16_shift)
+    return img
 
 
 def imu_row(msg: Any) -> tuple[float, float, float, float, float, float, float]:

@@ -36,9 +36,14 @@ from vio_gym.data.rosbag.messages import (
     COMPRESSED,
     IMAGE_TYPES,
     IMU,
+    MONO16_PROBE_FRAMES,
     POSE_TYPES,
+    check_shift,
     decode_image,
+    image_peak,
     imu_row,
+    mono16_depth,
+    mono16_note,
     pose_of,
     stamp_ns,
     to_ns,
@@ -127,7 +132,9 @@ class BagSequence(Sequence):
         stereo_tolerance: largest |stamp0 - stamp1| of a stereo pair (s).
         imu_margin: IMU kept this long before the first and after the last frame (s).
         cache: decode frames once into the frame cache (default) or read on demand.
-        mono16_shift: 16-bit images are mapped to 8 bit by this right shift.
+        mono16_shift: 16-bit images are mapped to 8 bit by this right shift; by default
+            the bit depth is detected from the largest value of the first frames (12-bit
+            data in ``mono16``: shift 4) and one warning says what was assumed.
         id: the sequence id (default ``bag/<file stem>``).
         stereo: the two cameras of the pair, each a calibration label (``cam2``,
             ``/alphasense_driver_ros/cam2``) or a topic; default: the topic map's cam0/cam1
@@ -151,7 +158,7 @@ class BagSequence(Sequence):
         stereo_tolerance: float = 0.003,
         imu_margin: float = 1.0,
         cache: bool = True,
-        mono16_shift: int = 8,
+        mono16_shift: int | None = None,
         id: str | None = None,
         stereo: Iterable[str] | None = None,
     ) -> None:
@@ -192,7 +199,7 @@ class BagSequence(Sequence):
         self._window = (start, end, duration)
         self._tol = float(stereo_tolerance)
         self._imu_margin = float(imu_margin)
-        self._shift = int(mono16_shift)
+        self._shift = check_shift(mono16_shift, file=self._where)
         self._id = id or side.get("id") or f"bag/{self._paths[0].stem}"
         self._use_cache = bool(cache)
         self._reader = None
@@ -315,6 +322,9 @@ class BagSequence(Sequence):
     def _open(self) -> None:
         self._reader = open_reader(self._paths)
         self._resolve_topics()
+        if self._shift is None:
+            self._shift = self._detect_shift()
+        self._warn_assumed_T_B_G()
         key_src = {
             "v": _SCAN_VERSION, "bag": content_digest(self._paths), "topics": self._resolved.to_dict(),
             "window": self._window, "tol": self._tol, "imu_margin": self._imu_margin,
@@ -431,6 +441,36 @@ class BagSequence(Sequence):
         cams = self._calibration.cameras
         if self._resolved.cam1 and len(cams) < 2:
             raise SequenceError("bag has a second camera but the calibration has one", file=self._where, field="calibration")
+
+    def _detect_shift(self) -> int:
+        """The right shift of 16-bit frames, from the largest value of the first
+        :data:`MONO16_PROBE_FRAMES` frames of each camera (8-bit data: the first frame
+        tells, the shift is unused); one warning states the bit depth assumed."""
+        peak, frames = None, 0
+        for side, conns in enumerate(self._conns[:2]):
+            if not conns:
+                continue  # a mono bag: no cam1 (an empty list would stream every topic)
+            topic = self._resolved.cam0 if side == 0 else self._resolved.cam1
+            for k, (_conn, _rec, msg, mt, _raw) in enumerate(self._stream(conns)):
+                p = image_peak(msg, mt, topic=topic, file=self._where)
+                if p is None:
+                    break
+                peak, frames = max(peak or 0, p), frames + 1
+                if k + 1 >= MONO16_PROBE_FRAMES:
+                    break
+        if peak is None:
+            return 8  # 8-bit data: as before (the scan key is unchanged)
+        warn_data(mono16_note(peak, frames, "mono16_shift="), file=self._where, field=self._resolved.cam0,
+                  stacklevel=5)
+        return mono16_depth(peak)[1]
+
+    def _warn_assumed_T_B_G(self) -> None:
+        """One warning when ground truth will be compared through an assumed identity T_B_G."""
+        if self._calibration.T_B_G_assumed and (self._gt_file is not None or self._resolved.ground_truth):
+            src = f" ({self._calib_source})" if self._calib_source else ""
+            warn_data(f"the calibration{src} gives no ground-truth frame: T_B_G = identity assumed (the "
+                      "ground truth taken as the IMU's pose); pass T_B_G= if the truth is another frame",
+                      file=self._where, field="T_B_G", stacklevel=5)
 
     def _choose_cameras(self, types: Mapping[str, str]) -> dict[str, str]:
         """Pick the stereo pair from the calibration; return the pair's topics by role.
