@@ -236,3 +236,24 @@ def test_a_work_folder_may_be_temporary_but_not_inside_vio_gym_s_packages(tmp_pa
     check_trusted("orbslam3", {"vocabulary": str(package / "README.txt")}, allow_import=False, roots=[named])
     with pytest.raises(EstimatorError, match="config key 'workdir' writes into"):
         check_trusted("openvins", {"workdir": str(package)}, allow_import=False, roots=[named])
+
+
+def test_a_subclass_of_a_vio_gym_estimator_keeps_its_declarations(tmp_path, monkeypatch):
+    from vio_gym_adapters.baselines import GroundTruthReplay
+
+    class MyReplay(GroundTruthReplay):
+        def __init__(self, *, plugin=None, **kw):
+            super().__init__(**kw)
+
+    monkeypatch.setitem(_REGISTERED, "my_replay", MyReplay)
+    with pytest.raises(EstimatorError, match="config key 'fail_if' names code"):
+        check_trusted("my_replay", {"fail_if": "os:system"}, allow_import=False, roots=[tmp_path])
+    with pytest.raises(EstimatorError, match="'plugin' is not declared"):
+        check_trusted("my_replay", {"plugin": "pkg:fn"}, allow_import=False, roots=[tmp_path])
+
+
+def test_every_declared_kind_is_known():
+    from vio_gym.trust import KINDS
+
+    for fid, schema in ESTIMATOR_KEYS.items():
+        assert {k.kind for k in schema.all_keys().values()} <= set(KINDS), fid

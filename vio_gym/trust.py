@@ -198,7 +198,9 @@ def factory_id(factory: Any) -> str:
 
 
 def schema_of(factory: Any) -> Schema | None:
-    """The declared keys of ``factory``: vio_gym's table, else its ``config_keys``, else None."""
+    """The declared keys of ``factory``: vio_gym's table, else its ``config_keys``, else
+    the table's entry of the nearest vio_gym class it derives from (keys it adds are then
+    undeclared), else None."""
     found = ESTIMATOR_KEYS.get(factory_id(factory))
     if found is not None:
         return found
@@ -209,6 +211,10 @@ def schema_of(factory: Any) -> Schema | None:
             raise EstimatorError(f"config_keys of {factory_id(factory)} has unknown kind(s) {bad}; "
                                  f"kinds: {', '.join(KINDS)}", field="config_keys")
         return Schema(dict(own))
+    for base in getattr(factory, "__mro__", ())[1:]:
+        found = ESTIMATOR_KEYS.get(factory_id(base))
+        if found is not None:
+            return found
     return None
 
 
