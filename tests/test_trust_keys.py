@@ -257,3 +257,28 @@ def test_every_declared_kind_is_known():
 
     for fid, schema in ESTIMATOR_KEYS.items():
         assert {k.kind for k in schema.all_keys().values()} <= set(KINDS), fid
+
+
+def test_the_reference_estimators_settings_are_numbers_flags_and_choices():
+    """The MSCKF's and the sliding window's keys are declared ``value`` as a whole (their
+    config dataclasses): every leaf field is a number, a flag or a checked choice, so a
+    field that could name a file (a ``str``) must be declared here first."""
+    from vio_gym_adapters.msckf.config import MsckfConfig
+    from vio_gym_adapters.sliding_window.config import SlidingWindowConfig
+
+    choices = {("TrackerConfig", "detector")}  # validated against a fixed list
+
+    def leaves(cls):
+        hints = __import__("typing").get_type_hints(cls)
+        for f in dataclasses.fields(cls):
+            t = hints[f.name]
+            if dataclasses.is_dataclass(t):
+                yield from leaves(t)
+            else:
+                yield cls.__name__, f.name, t
+
+    for config in (MsckfConfig, SlidingWindowConfig):
+        for owner, name, t in leaves(config):
+            text = str(t)
+            assert "str" not in text or (owner, name) in choices, (owner, name, text)
+            assert any(w in text for w in ("int", "float", "bool", "str")), (owner, name, text)
