@@ -7,7 +7,12 @@ A package adds an estimator the way a third-party plug-in does, in its ``pyproje
 
 The entry point names a factory (usually a class) called with the estimator's config as
 keyword arguments. A factory may define ``available() -> (bool, why)`` (a static or class
-method) to say whether it can run here (a missing binary, a missing vocabulary).
+method) to say whether it can run here (a missing binary, a missing vocabulary), and
+should declare what its config keys take, ``config_keys = {"model": "read", "rate":
+"value"}`` (the kinds of :mod:`vio_gym.trust`): a config from a scenario or the command
+line is judged by it before the factory is called (an undeclared key is judged by its
+value: a ``module:attr`` string or a path to a code file is refused without
+``--allow-import``).
 
 Example:
     >>> from vio_gym.estimators import estimator_names, make_estimator
