@@ -5,9 +5,23 @@ every later use (in this process or any other) reads it back through a memory ma
 
 Layout, under the cache root (env var ``VIO_GYM_CACHE``, default ``~/.cache/vio_gym``)::
 
-    <root>/<namespace>/<key>/meta.json   shape, dtype, count and the caller's metadata
+    <root>/.vio_gym_cache-<inode>        marker: vio_gym made this folder its cache (empty)
+    <root>/<namespace>/<key>/meta.json   shape, dtype, count, the caller's metadata and the
+                                         entry's files (size and inode of each)
     <root>/<namespace>/<key>/data.bin    count * prod(shape) items, frame i at offset i
     <root>/<namespace>/<key>/filled.bin  one byte per frame: 1 once frame i is complete
+    <root>/<namespace>/<key>/NAME.<sha>.npz  side arrays, named by their content's SHA-256
+
+Ownership: vio_gym deletes only what it can prove it wrote. The root is a cache only if
+vio_gym created it, found it empty, or it is the default ``~/.cache/vio_gym``; its
+marker (an empty file) is named by the folder's inode, so a marker copied into another
+folder proves nothing there. A folder that is none of these (``VIO_GYM_CACHE`` pointing at a folder of
+the user's) is never used: opening an entry raises :class:`CacheFolderError` (an
+``OSError``, so the sources fall back to decoding or rendering every time) and ``prune``
+deletes nothing. Inside the root, an entry is evicted only if every file in its folder is
+provably its own: ``data.bin`` and ``filled.bin`` with the inode and size ``meta.json``
+recorded when they were made (a copy has other inodes), side arrays whose content hashes
+to their name. An entry folder holding anything else is never evicted.
 
 Size cap: the cache holds at most ``VIO_GYM_CACHE_MAX`` bytes of frames (``200M``,
 ``20G``, ``1.5GiB`` or a plain byte count; ``0`` or ``none``: no cap; default
@@ -24,7 +38,14 @@ Concurrency and atomicity: the entry's files are created complete (a sparse file
 full size) under temporary names and renamed into place, so a reader never sees a short
 file; racing creators agree on the first one renamed. A writer stores frame ``i`` into
 ``data.bin`` first and only then sets ``filled[i]``, so a reader that sees the flag sees
-the whole frame. Two processes filling the same frame write the same bytes (frames are
+the whole frame.
+
+A full disk is an ``OSError`` (``ENOSPC``), never a ``SIGBUS``: frames and flags are
+written with ``pwrite`` (a write to a sparse file that finds no free block fails), never
+through a memory map (where the same failure is a ``SIGBUS`` that kills the process);
+``filled.bin`` is written out whole when the entry is made, and the maps are read-only
+and read only frames already stored. :meth:`FrameCache.get_or_compute` then stops
+storing and hands out the computed frame (with a warning). Two processes filling the same frame write the same bytes (frames are
 deterministic functions of the key), which is harmless. A process killed mid-frame
 leaves the flag unset, and the frame is simply produced again. Pages are not fsync'ed
 per frame (the page cache is shared by all processes); after a machine crash, delete
@@ -43,13 +64,15 @@ Example:
 
 from __future__ import annotations
 
+import errno
 import hashlib
 import json
 import os
 import re
 import secrets
-import shutil
+import stat
 import tempfile
+import warnings
 from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
@@ -61,6 +84,11 @@ from vio_gym.atomic import atomic_write
 from vio_gym.errors import StoreError, VioGymError
 
 ENV_VAR = "VIO_GYM_CACHE"
+#: The marker file of a cache root vio_gym made (or found empty, or the default one).
+ROOT_MARKER = ".vio_gym_cache"
+_ENTRY_FILES = ("data.bin", "filled.bin")
+_ARRAYS = re.compile(r"^(?P<name>[A-Za-z0-9_-]+)\.(?P<sha>[0-9a-f]{32})\.npz$")
+_FULL_DISK = (errno.ENOSPC, errno.EDQUOT, errno.EFBIG)
 MAX_ENV_VAR = "VIO_GYM_CACHE_MAX"
 #: The cap when ``VIO_GYM_CACHE_MAX`` is not set (bytes): 20 GiB.
 DEFAULT_MAX = 20 * 1024**3
@@ -87,6 +115,59 @@ def parse_size(text: str | int | float, field: str = MAX_ENV_VAR) -> int | None:
     return None if value == 0 else int(value)
 
 
+class CacheFolderError(StoreError, OSError):
+    """The cache root is a folder vio_gym did not make for its cache (an ``OSError``:
+    the sources fall back to working without a cache)."""
+
+
+def default_cache_root() -> Path:
+    return Path.home() / ".cache" / "vio_gym"
+
+
+def _marker(root: Path) -> Path:
+    return root / f"{ROOT_MARKER}-{root.stat().st_ino}"
+
+
+def _marker_ok(root: Path) -> bool:
+    try:
+        return not root.is_symlink() and stat.S_ISREG(_marker(root).lstat().st_mode)
+    except OSError:
+        return False
+
+
+def cache_root_owned(root: str | os.PathLike[str] | None = None) -> bool:
+    """Whether ``root`` holds vio_gym's marker for this very folder (not a copied one)."""
+    return _marker_ok(Path(root) if root is not None else cache_root())
+
+
+def claim_cache_root(root: str | os.PathLike[str] | None = None) -> Path:
+    """Make ``root`` vio_gym's cache folder (create and mark it) or check that it is one.
+
+    A folder is marked if vio_gym creates it here, if it is empty, or if it is the default
+    ``~/.cache/vio_gym`` (vio_gym's by name). Any other folder raises
+    :class:`CacheFolderError` and nothing is written into it."""
+    base = Path(root) if root is not None else cache_root()
+    if _marker_ok(base):
+        return base
+    if base.is_symlink() or (base.exists() and not base.is_dir()):
+        raise CacheFolderError("is not a folder; point VIO_GYM_CACHE at a new or empty folder", file=base)
+    base.mkdir(parents=True, exist_ok=True)
+    try:
+        names = [n for n in os.listdir(base) if not n.startswith(ROOT_MARKER)]
+    except OSError as exc:
+        raise CacheFolderError(f"cannot list the cache folder ({exc.strerror})", file=base) from None
+    if names and os.path.abspath(base) != os.path.abspath(default_cache_root()):
+        raise CacheFolderError(
+            f"is not a folder vio-gym made for its cache (no {ROOT_MARKER} of its own) and holds other files; "
+            "vio-gym keeps its cache only in a folder it made or found empty: point VIO_GYM_CACHE at one",
+            file=base)
+    try:  # empty (it costs no disk); its name is the proof
+        os.close(os.open(_marker(base), os.O_WRONLY | os.O_CREAT, 0o644))
+    except OSError as exc:
+        raise CacheFolderError(f"cannot mark the cache folder ({exc.strerror})", file=base) from None
+    return base
+
+
 def cache_max() -> int | None:
     """The cap in bytes (``$VIO_GYM_CACHE_MAX``, default :data:`DEFAULT_MAX`); None: no cap."""
     env = os.environ.get(MAX_ENV_VAR)
@@ -106,11 +187,13 @@ class CacheEntry:
     filled: int
     last_used: float
     meta: dict
+    #: whether every file of the entry is provably vio_gym's (only such an entry is evicted)
+    owned: bool = True
 
     def to_dict(self) -> dict[str, Any]:
         return {"path": str(self.path), "namespace": self.namespace, "key": self.key, "used_bytes": self.used_bytes,
                 "reserved_bytes": self.reserved_bytes, "count": self.count, "filled": self.filled,
-                "last_used": self.last_used, "meta": self.meta}
+                "last_used": self.last_used, "meta": self.meta, "owned": self.owned}
 
 
 def _disk_bytes(folder: Path) -> int:
@@ -129,6 +212,7 @@ def cache_entries(root: str | os.PathLike[str] | None = None, *, details: bool =
     first. With ``details``, frames filled and metadata are read too (slower)."""
     base = Path(root) if root is not None else cache_root()
     out = []
+    owned_root = _marker_ok(base)
     try:
         namespaces = [e for e in os.scandir(base) if e.is_dir(follow_symlinks=False)]
     except OSError:
@@ -160,27 +244,95 @@ def cache_entries(root: str | os.PathLike[str] | None = None, *, details: bool =
                     filled = int(np.count_nonzero(np.fromfile(folder / "filled.bin", dtype=np.uint8)))
                 except (OSError, ValueError):
                     pass
-            out.append(CacheEntry(folder, ns.name, k.name, _disk_bytes(folder), reserved, count, filled, last, meta))
+            owned = owned_root and entry_files(folder) is not None
+            out.append(CacheEntry(folder, ns.name, k.name, _disk_bytes(folder), reserved, count, filled, last, meta,
+                                  owned))
     return sorted(out, key=lambda e: e.last_used)
 
 
-def remove_entry(folder: str | os.PathLike[str]) -> bool:
-    """Delete one entry: renamed away first (atomic), so no process opens it half-deleted."""
+def _sha_of(path: Path) -> str:
+    h = hashlib.sha256()
+    with open(path, "rb") as fh:
+        while chunk := fh.read(1 << 20):
+            h.update(chunk)
+    return h.hexdigest()
+
+
+def entry_files(folder: str | os.PathLike[str]) -> list[str] | None:
+    """The files of the entry in ``folder`` if every file there is provably vio_gym's own
+    (``meta.json`` naming ``data.bin`` and ``filled.bin`` by their inode and size, side
+    arrays whose content hashes to their name); None if anything in it is not."""
     folder = Path(folder)
+    try:
+        doc = json.loads((folder / "meta.json").read_text(encoding="utf-8"))
+        files = doc["files"]
+        names = sorted(os.listdir(folder))
+    except (OSError, ValueError, KeyError, TypeError):
+        return None
+    if not isinstance(files, dict) or sorted(files) != list(_ENTRY_FILES):
+        return None
+    for name in names:
+        p = folder / name
+        try:
+            st = p.lstat()
+        except OSError:
+            return None
+        if not stat.S_ISREG(st.st_mode):
+            return None
+        if name in _ENTRY_FILES:
+            rec = files[name]
+            if not isinstance(rec, dict) or rec.get("inode") != st.st_ino or rec.get("size") != st.st_size:
+                return None
+        elif name != "meta.json":
+            m = _ARRAYS.match(name)
+            if m is None or _sha_of(p)[:32] != m.group("sha"):
+                return None
+    if not all(n in names for n in ("meta.json", *_ENTRY_FILES)):
+        return None
+    return names
+
+
+def remove_entry(folder: str | os.PathLike[str]) -> bool:
+    """Delete one entry if all its files are provably vio_gym's (:func:`entry_files`);
+    renamed away first (atomic), so no process opens it half-deleted. False if it is not
+    (nothing is deleted then) or it is gone."""
+    folder = Path(folder)
+    if entry_files(folder) is None:
+        return False
     gone = folder.with_name(f".evicted-{folder.name}-{secrets.token_hex(4)}")
     try:
         os.rename(folder, gone)
     except OSError:
         return False
-    shutil.rmtree(gone, ignore_errors=True)
+    names = entry_files(gone)
+    if names is None:  # changed between the check and the rename: put it back untouched
+        try:
+            os.rename(gone, folder)
+        except OSError:
+            pass
+        return False
+    for name in names:
+        try:
+            os.unlink(gone / name)
+        except FileNotFoundError:
+            pass
+    try:
+        os.rmdir(gone)
+    except OSError:  # something appeared meanwhile: it stays, under the entry's name if free
+        try:
+            os.rename(gone, folder)
+        except OSError:
+            pass
     return True
 
 
 def prune_cache(max_bytes: int | None = 0, root: str | os.PathLike[str] | None = None,
                 keep: str | os.PathLike[str] | None = None) -> list[CacheEntry]:
     """Evict least recently used entries until the cache uses at most ``max_bytes``
-    (0: empty it; None: nothing to do); ``keep`` is never evicted. Returns the evicted."""
-    if max_bytes is None:
+    (0: empty it; None: nothing to do); ``keep`` is never evicted, nor an entry that is
+    not provably vio_gym's, nor anything in a root that is not its cache folder
+    (:func:`cache_root_owned`). Returns the evicted."""
+    if max_bytes is None or not cache_root_owned(root):
         return []
     entries = cache_entries(root)
     total = sum(e.used_bytes for e in entries)
@@ -189,7 +341,7 @@ def prune_cache(max_bytes: int | None = 0, root: str | os.PathLike[str] | None =
     for e in entries:
         if total <= max_bytes:
             break
-        if keep_path is not None and e.path == keep_path:
+        if (keep_path is not None and e.path == keep_path) or not e.owned:
             continue
         if remove_entry(e.path):
             total -= e.used_bytes
@@ -200,7 +352,14 @@ def prune_cache(max_bytes: int | None = 0, root: str | os.PathLike[str] | None =
 def cache_root() -> Path:
     """The cache root: ``$VIO_GYM_CACHE`` or ``~/.cache/vio_gym``."""
     env = os.environ.get(ENV_VAR)
-    return Path(env).expanduser() if env else Path.home() / ".cache" / "vio_gym"
+    return Path(env).expanduser() if env else default_cache_root()
+
+
+def _write_zeros(fd: int, size: int) -> None:
+    block = bytes(min(size, 1 << 20))
+    done = 0
+    while done < size:
+        done += os.write(fd, block[: size - done])
 
 
 def cache_key(params: Any, length: int = 24) -> str:
@@ -232,7 +391,8 @@ class FrameCache:
         root: cache root (default :func:`cache_root`).
 
     The entry is created on first use. Opening an existing entry with a different shape,
-    dtype or count raises :class:`StoreError`.
+    dtype or count raises :class:`StoreError`; a root that is not vio_gym's cache folder
+    raises :class:`CacheFolderError` (see :func:`claim_cache_root`).
     """
 
     def __init__(self, namespace: str, key: str, *, shape: tuple[int, ...], dtype: Any,
@@ -245,7 +405,7 @@ class FrameCache:
         self.count = int(count)
         if self.count <= 0 or any(s <= 0 for s in self.shape):
             raise StoreError(f"invalid cache entry size count={count}, shape={shape}", field="shape")
-        self.root = Path(root if root is not None else cache_root())
+        self.root = claim_cache_root(root)
         self.dir = self.root / namespace / key
         self._frame_bytes = int(np.prod(self.shape)) * self.dtype.itemsize
         self._create(meta or {})
@@ -257,15 +417,23 @@ class FrameCache:
         except OSError:
             pass
         self._enforce_cap()
-        self._data = np.memmap(self.dir / "data.bin", dtype=self.dtype, mode="r+",
+        # read-only maps: every write is a pwrite (a full disk is ENOSPC, not SIGBUS)
+        self._data = np.memmap(self.dir / "data.bin", dtype=self.dtype, mode="r",
                                shape=(self.count,) + self.shape)
-        self._filled = np.memmap(self.dir / "filled.bin", dtype=np.uint8, mode="r+",
+        self._filled = np.memmap(self.dir / "filled.bin", dtype=np.uint8, mode="r",
                                  shape=(self.count,))
+        self._wfd: int | None = None
+        self._ffd: int | None = None
 
     # -- creation --------------------------------------------------------------------
     def _meta(self, extra: dict[str, Any]) -> dict[str, Any]:
-        return {"shape": list(self.shape), "dtype": self.dtype.str, "count": self.count,
-                "meta": extra}
+        doc = {"shape": list(self.shape), "dtype": self.dtype.str, "count": self.count, "meta": extra}
+        files = {}
+        for name in _ENTRY_FILES:
+            st = (self.dir / name).stat()
+            files[name] = {"inode": st.st_ino, "size": st.st_size}
+        doc["files"] = files  # the proof that these very files are vio_gym's (what eviction checks)
+        return doc
 
     def _create(self, meta: dict[str, Any]) -> None:
         meta_path = self.dir / "meta.json"
@@ -279,8 +447,13 @@ class FrameCache:
                 continue
             fd, tmp = tempfile.mkstemp(prefix=f".{name}.", dir=self.dir)
             try:
-                os.ftruncate(fd, size)  # sparse: costs no disk until written
-                os.close(fd)
+                try:
+                    if name == "filled.bin":  # the flags written out: setting one never needs a block
+                        _write_zeros(fd, size)
+                    else:
+                        os.ftruncate(fd, size)  # sparse: costs no disk until written (by pwrite)
+                finally:
+                    os.close(fd)
                 try:
                     os.link(tmp, final)  # fails if another process won the race
                 except FileExistsError:
@@ -297,7 +470,7 @@ class FrameCache:
             got = json.loads(meta_path.read_text(encoding="utf-8"))
         except (OSError, ValueError) as exc:
             raise StoreError(f"unreadable cache metadata ({exc})", file=meta_path) from None
-        want = self._meta({})
+        want = {"shape": list(self.shape), "dtype": self.dtype.str, "count": self.count}
         for k in ("shape", "dtype", "count"):
             if got.get(k) != want[k]:
                 raise StoreError(
@@ -345,9 +518,25 @@ class FrameCache:
         frame = np.asarray(frame)
         if frame.shape != self.shape:
             raise StoreError(f"frame shape {frame.shape} != cache shape {self.shape}", field="shape")
-        self._data[i] = frame
-        self._filled[i] = 1
+        self._write(np.ascontiguousarray(frame, dtype=self.dtype), i * self._frame_bytes)
+        self._set_filled(i)
         self._stored(self._frame_bytes)
+
+    def _write(self, buf: Any, offset: int) -> None:
+        if self._wfd is None:
+            # pwrite goes straight to the page cache the maps share; storing through a
+            # writable memory map would page-fault on every 4 KiB of a sparse file instead,
+            # and a full disk would be a SIGBUS there
+            self._wfd = os.open(self.dir / "data.bin", os.O_WRONLY)
+        view = memoryview(buf).cast("B")
+        while len(view):
+            n = os.pwrite(self._wfd, view, offset)
+            view, offset = view[n:], offset + n
+
+    def _set_filled(self, i: int) -> None:
+        if self._ffd is None:
+            self._ffd = os.open(self.dir / "filled.bin", os.O_WRONLY)
+        os.pwrite(self._ffd, b"\x01", i)
 
     def put_parts(self, i: int, *parts: np.ndarray) -> None:
         """Store frame ``i`` from its parts along the first axis (e.g. the two images of a
@@ -356,45 +545,59 @@ class FrameCache:
         if len(parts) != self.shape[0]:
             raise StoreError(f"{len(parts)} parts for a frame of {self.shape[0]}", field="shape")
         part_bytes = self._frame_bytes // self.shape[0]
-        if getattr(self, "_wfd", None) is None:
-            # pwrite goes straight to the page cache the maps share; storing through a
-            # fresh memory map would page-fault on every 4 KiB of a sparse file instead
-            self._wfd = os.open(self.dir / "data.bin", os.O_WRONLY)
         for k, part in enumerate(parts):
             if np.shape(part) != self.shape[1:]:
                 raise StoreError(f"part shape {np.shape(part)} != {self.shape[1:]}", field="shape")
-            buf = np.ascontiguousarray(part, dtype=self.dtype)
-            os.pwrite(self._wfd, buf, i * self._frame_bytes + k * part_bytes)
-        self._filled[i] = 1
+            self._write(np.ascontiguousarray(part, dtype=self.dtype), i * self._frame_bytes + k * part_bytes)
+        self._set_filled(i)
         self._stored(self._frame_bytes)
 
     def save_arrays(self, name: str, **arrays: np.ndarray) -> None:
-        """Store small side arrays (an index, timestamps) with the entry, atomically."""
+        """Store small side arrays (an index, timestamps) with the entry, atomically, in a
+        file named by its content's hash (what proves it vio_gym's)."""
         import io
 
+        if not re.fullmatch(r"[A-Za-z0-9_-]+", name):
+            raise StoreError(f"invalid side-array name {name!r}", field="name")
         buf = io.BytesIO()
         np.savez(buf, **arrays)
-        atomic_write(self.dir / f"{name}.npz", buf.getvalue())
+        blob = buf.getvalue()
+        atomic_write(self.dir / f"{name}.{hashlib.sha256(blob).hexdigest()[:32]}.npz", blob)
 
     def load_arrays(self, name: str) -> dict[str, np.ndarray] | None:
-        """The side arrays saved under ``name``, or None if there are none (or unreadable)."""
-        p = self.dir / f"{name}.npz"
+        """The side arrays saved under ``name`` (the newest), or None if there are none."""
         try:
-            with np.load(p) as z:
-                return {k: z[k] for k in z.files}
-        except (OSError, ValueError):
+            found = [e for e in os.scandir(self.dir)
+                     if (m := _ARRAYS.match(e.name)) is not None and m.group("name") == name]
+            found.sort(key=lambda e: e.stat().st_mtime, reverse=True)
+        except OSError:
             return None
+        for e in found:
+            try:
+                with np.load(e.path) as z:
+                    return {k: z[k] for k in z.files}
+            except (OSError, ValueError):
+                continue
+        return None
 
     def get_or_compute(self, i: int, compute: Callable[[int], np.ndarray]) -> np.ndarray:
         """Frame ``i`` from the cache, computing and storing it first if missing (once this
         entry alone fills the cache's cap, a missing frame is computed and not stored)."""
         if not self.has(i):
             frame = compute(i)
-            if self._full:
-                out = np.array(frame)
-                out.setflags(write=False)
-                return out
-            self.put(i, frame)
+            if not self._full:
+                try:
+                    self.put(i, frame)
+                    return self.get(i)
+                except OSError as exc:
+                    if exc.errno not in _FULL_DISK:
+                        raise
+                    self._full = True  # a full disk: compute from now on, store nothing more
+                    warnings.warn(f"frame cache: {self.dir} is on a full disk ({exc.strerror}); frames are "
+                                  "computed without storing them", stacklevel=2)
+            out = np.array(frame)
+            out.setflags(write=False)
+            return out
         return self.get(i)
 
     def missing(self) -> np.ndarray:
@@ -420,9 +623,10 @@ class FrameCache:
 
     def close(self) -> None:
         """Drop the memory maps (views handed out stay valid until garbage-collected)."""
-        if getattr(self, "_wfd", None) is not None:
-            os.close(self._wfd)
-            self._wfd = None
+        for attr in ("_wfd", "_ffd"):
+            if getattr(self, attr, None) is not None:
+                os.close(getattr(self, attr))
+                setattr(self, attr, None)
         self._data = None  # type: ignore[assignment]
         self._filled = None  # type: ignore[assignment]
 
