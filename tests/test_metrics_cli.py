@@ -126,3 +126,63 @@ def test_plot_type_matplotlib_cannot_write_fails_before_any_output(files, tmp_pa
     cap = capsys.readouterr()
     assert cap.out == "" and cap.err.count("\n") == 1 and "--plot" in cap.err and "png" in cap.err
     assert not (tmp_path / "fig.xyz").exists()
+
+
+def run_cli_or_exit(capsys, *argv):
+    """Like run_cli, also for argparse's refusals (SystemExit)."""
+    try:
+        code = main(["eval", *map(str, argv)])
+    except SystemExit as exc:
+        code = exc.code
+    out, err = capsys.readouterr()
+    return code, out, err
+
+
+@pytest.mark.parametrize("opts,says", [
+    (["--rpe", "inf"], "--rpe: must be a finite number > 0, got 'inf'"),
+    (["--rpe", "inf", "--delta-unit", "frames"], "--rpe: must be a finite number > 0"),  # was OverflowError
+    (["--rpe", "nan", "--delta-unit", "frames"], "--rpe: must be a finite number > 0"),
+    (["--rpe", "1e400"], "--rpe: must be a finite number > 0"),
+    (["--rpe", "-2"], "--rpe: must be a finite number > 0"),
+    (["--rpe", "0"], "--rpe: must be a finite number > 0"),
+    (["--rpe", "two"], "--rpe: expected a number, got 'two'"),
+    (["--rpe", "1.5", "--delta-unit", "frames"], "--rpe: a window in frames is a whole number"),
+    (["--n-align", "0"], "--n-align: must be >= 1"),
+    (["--n-align", "2.5"], "--n-align: expected a whole number"),
+    (["--max-diff", "-0.1"], "--max-diff: must be a finite number >= 0"),
+    (["--max-diff", "inf"], "--max-diff: must be a finite number >= 0"),
+    (["--interpolate", "--max-gap", "nan"], "--max-gap: must be a finite number >= 0"),
+    (["--offset=-inf"], "--offset: must be a finite number"),
+    (["--offset", "nan"], "--offset: must be a finite number"),
+    (["--all-pairs"], "--all-pairs: needs --rpe DELTA"),
+    (["--delta-unit", "frames"], "--delta-unit: needs --rpe DELTA"),
+    (["--max-gap", "2"], "--max-gap: needs --interpolate"),
+    (["--interpolate", "--max-diff", "0.02"], "--max-diff: would be ignored with --interpolate"),
+    (["--align", "se4"], "--align: invalid choice"),
+])
+def test_every_bad_option_is_one_line_exit_2_before_any_file_is_read(capsys, tmp_path, opts, says):
+    missing = tmp_path / "not_there.txt"  # reading it would be another error: options go first
+    code, out, err = run_cli_or_exit(capsys, missing, missing, *opts)
+    assert code == 2 and out == ""
+    assert err.count("\n") == 1 and err.startswith("vio-gym: error: ") and says in err, err
+    assert "Traceback" not in err and "not_there" not in err
+
+
+def test_the_options_that_need_another_work_with_it(capsys, files):
+    gt_f, est_f, *_ = files
+    for opts in (["--rpe", "1", "--delta-unit", "frames", "--all-pairs"], ["--rpe", "2.5", "--delta-unit", "s"],
+                 ["--interpolate", "--max-gap", "0.5"], ["--max-diff", "0.02"], ["--n-align", "50"],
+                 ["--rpe", "3"]):
+        code, out, err = run_cli_or_exit(capsys, gt_f, est_f, *opts)
+        assert code == 0, (opts, err)
+        assert out.count("rmse") == 1
+
+
+def test_a_tum_file_stamped_0_1_2_is_not_taken_for_kitti(capsys, tmp_path):
+    gt = smooth_trajectory(60, rate=1.0, seed=4, t0=0.0)  # stamps 0, 1, 2, ... as KITTI's
+    assert np.array_equal(gt.t, np.arange(60.0))
+    gt.to_tum(tmp_path / "gt.txt")
+    gt.select(np.arange(0, 60, 2)).to_tum(tmp_path / "est.txt")  # 30 poses: not by index
+    code, out, err = run_cli_or_exit(capsys, tmp_path / "gt.txt", tmp_path / "est.txt")
+    assert code == 0, err
+    assert "pairs\t30" in out and stats_of(out)["rmse"] < 1e-6
