@@ -145,6 +145,14 @@ class VioEnv(gymnasium.Env):
         edges = np.concatenate([[self._times[0] - self._dt], self._times])
         self._imu_bounds: list[int] = np.searchsorted(self._imu[:, 0], edges, side="right").tolist()
         self._truth = _TruthAtFrames(seq.ground_truth, self._calibration.T_B_G, self._times)
+        # an assumed T_B_G leaves the truth's orientation unknown: the silent-divergence test
+        # compares motions in the body frame, so a rotated truth frame would fake a divergence
+        self._silent_test = not (getattr(self._calibration, "T_B_G_assumed", False) and any(self._truth.has_list))
+        if not self._silent_test:
+            from vio_gym.errors import warn_data
+
+            warn_data(f"{seq.id}: T_B_G is assumed (identity), so the silent-divergence test, which compares "
+                      "motions in the ground truth's frame, is skipped; give T_B_G to run it", field="T_B_G")
         self.observation_space = observation_space(self._calibration, self._times[0], self._times[-1])
         self.action_space = action_space()
         fps = 1.0 / self._dt if self._dt > 0 else 20.0
@@ -231,7 +239,7 @@ class VioEnv(gymnasium.Env):
             reward = -self.penalty_rate * (t - times[j])
         failure = self._monitor.update(
             t, k, valid, None if T is None else T[:3, 3], truth.path_list[k] if has[k] else None,
-            T, truth.G[k] if has[k] else None,
+            T, truth.G[k] if has[k] and self._silent_test else None,
         )
         self._rows.append((
             k, t, int(status), _NAN7 if pose is None else pose, err_t, err_R, reward,
