@@ -47,7 +47,8 @@ from vio_gym.sweep.validation import environment_key, validate_scenario
 class SweepSummary:
     """What a sweep did: runs planned, skipped (already finished), run now, and of
     those run now how many ``failed`` (the estimator) and ended in ``error`` (the
-    harness); ``repairs`` are the lines repair printed (re-queued, set aside)."""
+    harness; runs the executor refused to start count here too, without a record);
+    ``repairs`` are the lines repair printed (re-queued, set aside)."""
 
     out: Path
     planned: int
@@ -255,10 +256,11 @@ def run_sweep(
                 file=err,
                 flush=True,
             )
+        not_started = 0
         if todo:
             with _terminate_as_interrupt(), open_executor(executor, workers=workers, address=address) as ex:
                 store.begin(scenario.name, text, scenario_summary(scenario), specs)
-                _drain(ex, todo, timeout, store, bar, on_record)
+                not_started = _drain(ex, todo, timeout, store, bar, on_record)
         else:
             store.begin(scenario.name, text, scenario_summary(scenario), specs)
     return SweepSummary(
@@ -267,7 +269,7 @@ def run_sweep(
         skipped=len(specs) - len(todo),
         executed=bar.done,
         failed=bar.failed,
-        errors=bar.errors,
+        errors=bar.errors + not_started,
         seconds=time.monotonic() - t0,
         repairs=tuple(report.messages()),
     )
@@ -290,11 +292,22 @@ def _terminate_as_interrupt():
         signal.signal(signal.SIGTERM, old)
 
 
-def _drain(ex, todo, timeout, store, bar, on_record) -> None:
+def _drain(ex, todo, timeout, store, bar, on_record) -> int:
+    """Submit ``todo``, store each record as it comes; the number of runs not started
+    because the executor refused them (a dead pool or cluster: said in one line on the
+    progress stream; they have no record, so a resume runs them)."""
     futures: dict[Future, RunSpec] = {}
+    not_started = 0
     try:
-        for spec in todo:
-            futures[ex.submit(run_isolated, spec.to_dict(), timeout)] = spec
+        for i, spec in enumerate(todo):
+            try:
+                fut = ex.submit(run_isolated, spec.to_dict(), timeout)
+            except Exception as exc:  # noqa: BLE001 - the executor died: stop submitting
+                not_started = len(todo) - i
+                print(f"vio-gym: executor: cannot submit runs ({type(exc).__name__}: {exc}); {not_started} runs "
+                      "not started (a resume runs them)", file=bar.stream, flush=True)
+                break
+            futures[fut] = spec
         remaining = set(futures)
         while remaining:
             done, remaining = wait(remaining, return_when=FIRST_COMPLETED)
@@ -309,6 +322,7 @@ def _drain(ex, todo, timeout, store, bar, on_record) -> None:
             fut.cancel()
         kill_live_runs()
         raise
+    return not_started
 
 
 def _record_of(fut: Future, spec: RunSpec) -> RunRecord:
