@@ -73,7 +73,7 @@ def test_an_assumed_truth_frame_skips_the_silent_divergence_test_with_a_warning(
     result, notes = play(True, np.eye(4))
     assert result.record.silent_divergence is None
     assert result.metrics["ate_rmse"] < 1e-9  # positions agree: the ATE never saw the mount
-    assert any("T_B_G is assumed (identity), so the silent-divergence test" in n for n in notes), notes
+    assert any("T_B_G: assumed identity for memory/mounted-truth, so the silent-divergence test" in n for n in notes), notes
 
 
 def test_the_same_identity_stated_still_runs_the_test():

@@ -151,7 +151,7 @@ class VioEnv(gymnasium.Env):
         if not self._silent_test:
             from vio_gym.errors import warn_data
 
-            warn_data(f"{seq.id}: T_B_G is assumed (identity), so the silent-divergence test, which compares "
+            warn_data(f"assumed identity for {seq.id}, so the silent-divergence test, which compares "
                       "motions in the ground truth's frame, is skipped; give T_B_G to run it", field="T_B_G")
         self.observation_space = observation_space(self._calibration, self._times[0], self._times[-1])
         self.action_space = action_space()
