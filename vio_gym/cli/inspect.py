@@ -41,9 +41,10 @@ def inspect_bag(paths_spec) -> dict:
 
     Rates come from the ``header.stamp`` of each topic's first :data:`RATE_SAMPLE` messages
     (record times for messages without a header), the same way for ROS 1, ROS 2 sqlite3
-    and MCAP; image topics also give their size and encoding.
+    and MCAP; image topics also give their size and encoding, 16-bit ones the bit depth
+    their first frame shows (``bits``: 12-bit data in ``mono16`` says ``12-bit``).
     """
-    from vio_gym.data.rosbag.messages import IMAGE_TYPES, decode_image
+    from vio_gym.data.rosbag.messages import IMAGE_TYPES, decode_image, image_peak, mono16_depth
     from vio_gym.data.rosbag.reader import describe_paths, open_reader, resolve_paths
     from vio_gym.data.rosbag.topics import PRESETS, propose_topic_map
     from vio_gym.errors import BagError, VioGymError
@@ -69,6 +70,9 @@ def inspect_bag(paths_spec) -> dict:
                         try:
                             img = decode_image(msg, conn.msgtype, topic=name, file=where)
                             row["size"] = f"{img.shape[1]}x{img.shape[0]}"
+                            peak = image_peak(msg, conn.msgtype, topic=name, file=where)
+                            if peak is not None:  # 16-bit data: the depth its first frame shows
+                                row["bits"] = f"{mono16_depth(peak)[0]}-bit (first frame's largest value {peak})"
                         except VioGymError as exc:
                             row["problem"] = exc.message
                     if len(stamps) >= RATE_SAMPLE:
@@ -105,7 +109,7 @@ def run(args: argparse.Namespace) -> int:
     w = max([len(r["topic"]) for r in rep["topics"]] + [5])
     print(f"{'topic':<{w}}  {'type':<36} {'count':>8} {'rate Hz':>9}  details")
     for r in rep["topics"]:
-        det = " ".join(str(r[k]) for k in ("size", "encoding", "format", "problem") if k in r)
+        det = " ".join(str(r[k]) for k in ("size", "encoding", "bits", "format", "problem") if k in r)
         rate = "" if r["rate_hz"] is None else f"{r['rate_hz']:.2f}"
         print(f"{r['topic']:<{w}}  {(r['type'] or '?').replace('/msg/', '/'):<36} {r['count']:>8} {rate:>9}  {det}")
     if rep["matching_presets"]:
