@@ -317,8 +317,9 @@ class _Judge:
             return None
         verb = "writes into" if write else "reads"
         named = " or ".join(str(r) for r in self.roots)
-        return (f"config key {where!r} {verb} {str(value)!r} ({real}), outside the folders the user "
-                f"named ({named}) and vio_gym's own")
+        shown = repr(str(value)) + ("" if str(real) == str(value) else f" ({real})")
+        return (f"config key {where!r} {verb} {shown}, outside the folders the user named "
+                f"({named}) and vio_gym's cache")
 
     def settings(self, where: str, value: Any) -> str | None:
         for leaf_where, leaf in _walk(value, where):
