@@ -9,12 +9,14 @@ The estimators live here and reach the run processes as ``test_faults_isolation:
 from __future__ import annotations
 
 import os
+import resource
 import signal
 import threading
 import time
 from pathlib import Path
 
 import pytest
+from vio_gym_adapters.baselines import GroundTruthReplay
 
 from vio_gym.estimator import Estimate
 from vio_gym.sweep.housekeeping import process_alive
@@ -65,6 +67,15 @@ class RaisesSigbus(_Quiet):
         if self.frames == 2:
             signal.raise_signal(signal.SIGBUS)
         return Estimate.not_initialized()
+
+
+class FillsTheDiskAtClose(GroundTruthReplay):
+    """Tracks perfectly; on close it lowers this process's file size limit to 1 KiB, so
+    the harness's write of the record fails (EFBIG) as on a full disk."""
+
+    def close(self) -> None:
+        resource.setrlimit(resource.RLIMIT_FSIZE, (1024, resource.getrlimit(resource.RLIMIT_FSIZE)[1]))
+        super().close()
 
 
 @pytest.fixture
@@ -144,3 +155,12 @@ def test_the_faulting_frame_is_the_current_threads_innermost_one():
             '  File "/x/vio_gym/env/vio_env.py", line 398 in _observation\n\nExtension modules: numpy\n')
     assert faulting_frame(dump) == ("/x/vio_gym/data/frame_cache.py", 348, "put")
     assert faulting_frame("Segmentation fault\n") is None
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("fresh", [False, True], ids=["forked", "fresh"])
+def test_a_record_the_harness_cannot_write_is_its_error(tests_on_path, fresh):
+    record = run_isolated(_spec("test_faults_isolation:FillsTheDiskAtClose"), 300, fresh=fresh)
+    # before: "failed: crashed: exit code 1 without a result", blamed on the estimator
+    assert record.status == "error", record.reason
+    assert record.reason == "harness: writing the record: OSError: [Errno 27] File too large", record.reason

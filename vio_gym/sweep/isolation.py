@@ -13,7 +13,9 @@ their own), waits at most ``timeout`` seconds, and always returns a
   run), ran past the harness's ``timeout`` or left an unreadable result: ``error``,
   so a resume runs it again;
 - the fork server it was forked from died (the run is lost with it; the next run
-  starts a new server), or its process could not be started: ``error``;
+  starts a new server), its process could not be started, or the harness's side of it
+  raised (reading the spec, writing the record on a full temp disk: exit code
+  :data:`HARNESS_EXIT` and one line on its stderr): ``error``;
 - SIGBUS whose cause is the harness's data: ``error`` (see :func:`sigbus_cause`).
   SIGBUS is what a process gets when a page of a memory-mapped file cannot be read or
   written (a full disk under a sparse frame-cache file, a truncated file). The faulting
@@ -67,6 +69,12 @@ _SINGLE_THREAD = {
 
 #: Free bytes on the frame cache's disk under which a SIGBUS is taken as the disk's fault.
 FULL_DISK = 64 * 1024**2
+
+#: Exit code of a run process whose harness side raised (reading its spec, running
+#: :func:`~vio_gym.sweep.execute.execute_run`, writing its record -- a full temp disk):
+#: an ``error``. (An estimator's native code that calls ``exit(86)`` is taken for it.)
+HARNESS_EXIT = 86
+_HARNESS_MARK = "vio_gym harness: "
 
 _live: set = set()
 _live_lock = threading.Lock()
@@ -280,10 +288,16 @@ def run_isolated(spec: RunSpec | dict, timeout: float | None = None, *, fresh: b
             stderr = _read(err_path)
             if rc is not None and rc < 0:
                 status, reason = _signal_outcome(-rc, stderr)
+            elif rc == HARNESS_EXIT:
+                said = [ln for ln in stderr.splitlines() if ln.startswith(_HARNESS_MARK)]
+                reason = ("harness: " + said[-1][len(_HARNESS_MARK):] if said else
+                          f"harness: the run's process failed on the harness's side (exit code {rc}, nothing on "
+                          "its stderr: a full disk under the temp folder?)")
+                stderr = ""
             else:
                 status, reason = "failed", f"crashed: exit code {rc} without a result"
             frame = faulting_frame(stderr)
-            tail = _tail(err_path)
+            tail = _tail(err_path) if stderr else ""
             if frame is not None:
                 if status == "failed":
                     reason += f" (at {Path(frame[0]).name}:{frame[1]} in {frame[2]})"
@@ -467,11 +481,24 @@ def _die_with_parent() -> None:
 
 
 def _run_and_write(spec_path: str, out_path: str) -> None:
-    from vio_gym.sweep.execute import execute_run
+    """Read the spec, run it, write the record; an exception on the way (the harness's:
+    :func:`~vio_gym.sweep.execute.execute_run` keeps the run's own problems in its
+    record) is said in one line on stderr and ends the process with :data:`HARNESS_EXIT`."""
+    stage = "reading the run's spec"
+    try:
+        from vio_gym.sweep.execute import execute_run
 
-    spec = RunSpec.from_dict(json.loads(Path(spec_path).read_text(encoding="utf-8")))
-    record = execute_run(spec)
-    atomic_write(out_path, pickle.dumps(record, protocol=pickle.HIGHEST_PROTOCOL))
+        spec = RunSpec.from_dict(json.loads(Path(spec_path).read_text(encoding="utf-8")))
+        stage = "running"
+        record = execute_run(spec)
+        stage = "writing the record"
+        atomic_write(out_path, pickle.dumps(record, protocol=pickle.HIGHEST_PROTOCOL))
+    except Exception as exc:  # noqa: BLE001 - the harness's side of the run broke
+        try:
+            print(f"{_HARNESS_MARK}{stage}: {type(exc).__name__}: {exc}", file=sys.stderr, flush=True)
+        except Exception:  # noqa: BLE001, S110 - a full disk may take stderr too
+            pass
+        os._exit(HARNESS_EXIT)
 
 
 def _watch_driver(driver_pid: int, period: float = 0.5) -> None:
