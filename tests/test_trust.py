@@ -41,6 +41,7 @@ def test_the_os_system_scenario_is_refused_without_allow_import(tmp_path, monkey
     assert not marker.exists() and not (tmp_path / "out").exists()
 
 
+@pytest.mark.slow
 def test_the_os_system_scenario_runs_with_allow_import(tmp_path, monkeypatch, capsys):
     monkeypatch.chdir(tmp_path)
     marker = tmp_path / "it_ran"
