@@ -342,11 +342,9 @@ class OwnedOutput:
         self.error = error
         self._written: dict[str, dict[str, Any]] = {}
         self._lock = threading.Lock()
-        self._real: str | None = None
+        self._real = os.path.realpath(self.folder)
 
     def _rel(self, path: str | os.PathLike[str]) -> str | None:
-        if self._real is None:
-            return None
         real = os.path.realpath(path)
         if not real.startswith(self._real + os.sep):
             return None
@@ -356,7 +354,8 @@ class OwnedOutput:
         return self._rel(path) is not None
 
     def check(self, path: str | os.PathLike[str]) -> None:
-        """Raise unless ``path`` (relative to the folder, or absolute) may be written."""
+        """Raise unless ``path`` (relative to the folder, or absolute) may be written (call
+        it before a long computation; the writes in the block are checked anyway)."""
         p = Path(path)
         if not p.is_absolute() and self._rel(p) is None:
             p = self.folder / p
@@ -373,6 +372,15 @@ class OwnedOutput:
         raise self.error(f"exists and was not written by vio-gym (or changed since); {self.option} replaces only "
                          "vio-gym's own files: add --overwrite to replace it, or choose another folder", file=p)
 
+    def check_folder(self) -> None:
+        """Raise unless the folder is one (or may be made: only inside the current folder
+        if its parent is missing); nothing is created."""
+        if self.folder.is_symlink() and not self.folder.is_dir():
+            raise self.error("is a broken symbolic link; choose another " + self.option, file=self.folder)
+        if self.folder.exists() and not self.folder.is_dir():
+            raise self.error("exists and is not a folder; choose another " + self.option, file=self.folder)
+        check_parent(self.folder, option=self.option, error=self.error)
+
     def record(self, path: str | os.PathLike[str], sha256: str, size: int) -> None:
         rel = self._rel(path)
         if rel is not None and rel != MANIFEST:
@@ -382,11 +390,7 @@ class OwnedOutput:
     def __enter__(self) -> OwnedOutput:
         from vio_gym.atomic import add_write_watcher
 
-        if self.folder.is_symlink() or (self.folder.exists() and not self.folder.is_dir()):
-            raise self.error("exists and is not a folder; choose another " + self.option, file=self.folder)
-        check_parent(self.folder, option=self.option, error=self.error)
-        self.folder.mkdir(parents=True, exist_ok=True)
-        self._real = os.path.realpath(self.folder)
+        self.check_folder()
         if os.path.exists(os.path.join(self._real, MANIFEST)) and not self.overwrite \
                 and read_manifest(self._real) is None:
             raise self.error(f"{MANIFEST} exists and is not a manifest vio-gym wrote; {self.option} leaves the "

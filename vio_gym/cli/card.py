@@ -1,4 +1,10 @@
-"""``vio-gym card RESULTS``: robustness cards (Markdown, HTML, JSON) of a sweep."""
+"""``vio-gym card RESULTS``: robustness cards (Markdown, HTML, JSON) of a sweep.
+
+The cards folder (``--out``, default ``RESULTS/cards``) keeps a manifest of the files
+written (:mod:`vio_gym.output_folder`): writing again replaces those, unchanged, and no
+other file unless ``--overwrite``; every file the cards would replace is checked before
+any is written. A missing parent folder of ``--out`` is made only inside the current folder.
+"""
 
 from __future__ import annotations
 
@@ -23,19 +29,28 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--search", action="append", default=[], metavar="DIR",
                         help="a results folder of 'vio-gym search threshold' runs to sharpen the brackets "
                              "(repeatable; folders inside RESULTS are found on their own)")
+    parser.add_argument("--overwrite", action="store_true",
+                        help="replace files in the cards folder that vio-gym cannot prove it wrote")
 
 
 def run(args: argparse.Namespace) -> int:
     from pathlib import Path
 
     from vio_gym.card import Criterion, build_cards, write_cards
+    from vio_gym.errors import StoreError
+    from vio_gym.output_folder import OwnedOutput
     from vio_gym.sweep.store import ResultStore
 
     with ResultStore(args.results) as store:
+        out = Path(args.out) if args.out else store.root / "cards"
+        guard = OwnedOutput(out, command="card", option="--out", overwrite=args.overwrite, error=StoreError)
+        guard.check_folder()
         cards = build_cards(store, estimator=args.estimator, sequence=args.sequence, pooled=args.pooled,
                             criterion=Criterion(factor=args.factor, floor=args.floor), searches=args.search)
-        out = Path(args.out) if args.out else store.root / "cards"
-        written = write_cards(cards, out, report=store.root / "report" / "index.html")
+        for name in ["index.html", *(f"{c.name}.{ext}" for c in cards for ext in ("md", "html", "json"))]:
+            guard.check(name)  # all of them before any is written
+        with guard:
+            written = write_cards(cards, out, report=store.root / "report" / "index.html")
     for card, path in zip(cards, written):
         print(f"card: {path} ({len(card.statements)} statements)")
         for s in card.statements:

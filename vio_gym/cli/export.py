@@ -1,4 +1,8 @@
-"""``vio-gym export SEQUENCE OUT``: write any sequence as an EuRoC folder or a ROS 1 / ROS 2 bag."""
+"""``vio-gym export SEQUENCE OUT``: write any sequence as an EuRoC folder or a ROS 1 / ROS 2 bag.
+
+OUT must not exist (nothing is ever overwritten); a missing parent folder of OUT is made
+only inside the current folder (:func:`vio_gym.output_folder.check_parent`).
+"""
 
 from __future__ import annotations
 
@@ -24,8 +28,10 @@ def run(args: argparse.Namespace) -> int:
     from vio_gym.data import open_sequence
     from vio_gym.data.export import export_bag, export_euroc
     from vio_gym.errors import SequenceError
+    from vio_gym.output_folder import check_parent
     from vio_gym.yaml_input import parse_key_values
 
+    check_parent(args.out, option="OUT", error=SequenceError)
     opts = parse_key_values(args.option, field="--option", error=SequenceError)
     seq = open_sequence(args.sequence, **opts)
     try:

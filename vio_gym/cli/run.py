@@ -2,7 +2,10 @@
 
 ``--perturb SPEC`` perturbs the run (a YAML/JSON file, or an inline list in
 :func:`vio_gym.wrappers.perturb`'s format); ``--video out.mp4`` records what the agent
-saw, frame by frame, beside the top-down paths.
+saw, frame by frame, beside the top-down paths. ``--save DIR`` and ``--video`` replace
+only files vio-gym wrote (``--save``: listed in DIR's manifest, unchanged; a lone video:
+never) unless ``--overwrite``, checked before the run; a missing parent folder is made
+only inside the current folder (:mod:`vio_gym.output_folder`).
 """
 
 from __future__ import annotations
@@ -49,6 +52,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="allow a config that runs code a file names (an external spec that is not shipped)")
     parser.add_argument("--save", default=None, metavar="DIR",
                         help="write result.json and the online/final trajectories (TUM) into DIR")
+    parser.add_argument("--overwrite", action="store_true",
+                        help="let --save and --video replace files vio-gym cannot prove it wrote")
 
 
 def spec_argument(text: str) -> Any:
@@ -80,12 +85,19 @@ def run(args: argparse.Namespace) -> int:
     check_number(args.init_timeout, "--init-timeout", low=0.0, low_open=True, optional=True)
     check_number(args.silent_divergence, "--silent-divergence", low=0.0, low_open=True, optional=True)
     assoc = gt_association_of(args)
+    save_guard = None
     if args.save:
+        from vio_gym.output_folder import OwnedOutput
+
+        save_guard = OwnedOutput(args.save, command="run", option="--save", overwrite=args.overwrite)
+        save_guard.check_folder()
+        for name in SAVED_FILES:  # a file of the user's in the way fails before the run
+            save_guard.check(name)
         Path(args.save).mkdir(parents=True, exist_ok=True)  # an unusable folder fails before the run
     if args.video:
         from vio_gym.env.video import check_video_path
 
-        check_video_path(args.video)  # a bad name fails before the run
+        check_video_path(args.video, overwrite=args.overwrite)  # a bad name fails before the run
     env_kwargs: dict[str, Any] = {}
     if args.lost_timeout is not None:
         env_kwargs["lost_timeout"] = args.lost_timeout
@@ -120,7 +132,7 @@ def run(args: argparse.Namespace) -> int:
         if args.video:
             from vio_gym.env.video import record_episode_video
 
-            env, finish_video = record_episode_video(env, args.video)
+            env, finish_video = record_episode_video(env, args.video, overwrite=args.overwrite)
         result = run_episode(env, estimator, seed=args.seed, ground_truth=assoc)
     finally:
         env.close()
@@ -168,18 +180,23 @@ def run(args: argparse.Namespace) -> int:
         print("exception  " + result.exception.strip().splitlines()[-1])
     if finish_video is not None:
         print(f"video      {video} ({result.metrics['frames'] + 1} frames: reset and every answer)")
-    if args.save:
+    if save_guard is not None:
         from vio_gym.atomic import atomic_write
 
         out = Path(args.save)
         saved = result.to_dict()
         saved["perturbations"] = _spec_of(env)
-        atomic_write(out / "result.json", json.dumps(saved, indent=1))
-        result.online.to_tum(out / "online.tum")
-        if result.final is not None:
-            result.final.to_tum(out / "final.tum")
+        with save_guard:  # each file checked again as it replaces one, and listed in the manifest
+            atomic_write(out / "result.json", json.dumps(saved, indent=1))
+            result.online.to_tum(out / "online.tum")
+            if result.final is not None:
+                result.final.to_tum(out / "final.tum")
         print(f"saved      {out}")
     return 0
+
+
+#: What ``--save DIR`` writes into DIR (besides vio-gym's manifest).
+SAVED_FILES = ("result.json", "online.tum", "final.tum")
 
 
 def _spec_of(env: Any) -> list[dict[str, Any]]:

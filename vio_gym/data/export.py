@@ -103,7 +103,7 @@ class _Staged:
 
     def __init__(self, target: Path) -> None:
         self.target = target
-        if target.exists():
+        if target.exists() or target.is_symlink():
             raise SequenceError("exists already, not overwriting", file=target)
         target.parent.mkdir(parents=True, exist_ok=True)
         self.dir = Path(tempfile.mkdtemp(prefix=f".{target.name}.", dir=target.parent))
@@ -112,11 +112,12 @@ class _Staged:
         return self.dir / (name or self.target.name)
 
     def publish(self, *names: str) -> None:
-        for name in names:
+        for name in names:  # every one checked before any is moved: nothing is replaced
             dst = self.target.with_name(name)
-            if dst.exists():
+            if dst.exists() or dst.is_symlink():
                 raise SequenceError("exists already, not overwriting", file=dst)
-            (self.dir / name).rename(dst)
+        for name in names:
+            (self.dir / name).rename(self.target.with_name(name))
         shutil.rmtree(self.dir, ignore_errors=True)
 
     def discard(self) -> None:

@@ -6,7 +6,10 @@ go: gymnasium keeps every frame of an episode in memory and encodes them at the 
 (moviepy); here each frame is piped to ffmpeg as it is captured (imageio-ffmpeg, the
 encoder moviepy itself uses, H.264 in MP4), so a minute of 720x540 stereo (~3 MB a frame)
 costs no memory, and the file appears whole (written beside, then renamed) when the
-recording stops. :func:`record_episode_video` is what ``vio-gym run --video`` uses.
+recording stops. :func:`record_episode_video` is what ``vio-gym run --video`` uses; it
+replaces an existing file only when asked (``overwrite``, ``--overwrite``: a lone file
+carries no proof that vio-gym wrote it) and makes a missing parent folder only inside the
+current folder (:func:`vio_gym.output_folder.check_parent`).
 """
 
 from __future__ import annotations
@@ -128,27 +131,40 @@ def count_frames(path: str | os.PathLike[str]) -> int:
     return int(n)
 
 
-def check_video_path(path: str | os.PathLike[str]) -> Path:
-    """``path`` if it can receive a video (an ``.mp4`` in a folder that exists or can be made)."""
+def _refuse_existing(out: Path) -> None:
+    raise VioGymError("exists; vio-gym replaces a file it cannot prove it wrote only with --overwrite",
+                      file=str(out), field="--video")
+
+
+def check_video_path(path: str | os.PathLike[str], *, overwrite: bool = False) -> Path:
+    """``path`` if it can receive a video: an ``.mp4`` that does not exist (or ``overwrite``),
+    in a folder that exists or may be made (only inside the current folder)."""
+    from vio_gym.output_folder import check_parent
+
     out = Path(path)
     if out.suffix.lower() != ".mp4":
         raise VioGymError(f"the video is written as MP4: name it *.mp4, got {out.name!r}", file=str(out),
                           field="--video")
     if out.is_dir():
         raise VioGymError("is a folder; give the video's file name", file=str(out), field="--video")
+    if (out.exists() or out.is_symlink()) and not overwrite:
+        _refuse_existing(out)
+    check_parent(out, option="--video")
     out.parent.mkdir(parents=True, exist_ok=True)
     return out
 
 
-def record_episode_video(env: gymnasium.Env, path: str | os.PathLike[str]) -> tuple[gymnasium.Env, Callable[[], Path]]:
+def record_episode_video(env: gymnasium.Env, path: str | os.PathLike[str], *,
+                         overwrite: bool = False) -> tuple[gymnasium.Env, Callable[[], Path]]:
     """Wrap ``env`` (built with ``render_mode="rgb_array"``) to record its episode to
     ``path`` (an ``.mp4``); returns ``(wrapped env, finish)``. Call ``finish()`` after
     closing the env: it moves the video into place and returns its path. Nothing is
     written at ``path`` unless a recording completed. If several episodes are played (an
     external system's adapter records the stream, then replays its trajectory), the last
-    one is kept: the one whose answers were scored.
+    one is kept: the one whose answers were scored. An existing file at ``path`` is
+    replaced only with ``overwrite``.
     """
-    out = check_video_path(path)
+    out = check_video_path(path, overwrite=overwrite)
     if env.render_mode != "rgb_array":
         raise VioGymError("a video needs render_mode='rgb_array'", field="render_mode")
     try:
@@ -157,9 +173,10 @@ def record_episode_video(env: gymnasium.Env, path: str | os.PathLike[str]) -> tu
     except ImportError:
         raise VioGymError("videos need moviepy and imageio-ffmpeg (pip install 'vio-gym[video]')",
                           field="--video") from None
-    folder = out.parent / f".{out.name}.recording"
-    folder.mkdir(parents=True, exist_ok=True)
+    import tempfile
     import warnings
+
+    folder = Path(tempfile.mkdtemp(prefix=f".{out.name}.recording.", dir=out.parent))  # ours alone
 
     with warnings.catch_warnings():  # RecordVideo warns about an existing folder: ours is new
         warnings.simplefilter("ignore")
@@ -173,6 +190,8 @@ def record_episode_video(env: gymnasium.Env, path: str | os.PathLike[str]) -> tu
             if made is None:
                 raise VioGymError("no video was recorded (the episode produced no frame)", file=str(out),
                                   field="--video")
+            if not overwrite and (out.exists() or out.is_symlink()):  # appeared during the episode
+                _refuse_existing(out)
             os.replace(made, out)
         finally:
             for leftover in folder.iterdir():
