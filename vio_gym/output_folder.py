@@ -404,3 +404,13 @@ class OwnedOutput:
         remove_write_watcher(self)
         if self._written:
             write_manifest(self._real, self.command, self._written)
+
+
+def check_output_options(args: Any, *names: str, error: type[VioGymError] = VioGymError) -> None:
+    """:func:`check_parent` for each output option ``args.<name>`` that is given (named
+    ``--name`` in the message): a command fails before any work, and makes no missing
+    folder outside the current folder."""
+    for name in names:
+        value = getattr(args, name, None)
+        if value:
+            check_parent(value, option="--" + name.replace("_", "-"), error=error)
