@@ -149,3 +149,19 @@ def test_eval_imports_neither_gymnasium_scipy_nor_matplotlib(tmp_path):
         rc, heavy, err = cli_modules("eval", str(tmp_path / "gt.txt"), str(tmp_path / "gt.txt"), *argv)
         assert rc == 0, err
         assert heavy == ["numpy"], argv
+
+
+@pytest.mark.parametrize("columns", ["", "60", "200"])
+def test_help_is_argparse_default_layout_at_every_width(monkeypatch, columns):
+    import argparse
+
+    from vio_gym.cli import _formatter, build_parser
+
+    monkeypatch.setenv("COLUMNS", columns)
+    parser = build_parser()
+    sub = next(a for a in parser._actions if isinstance(a, argparse._SubParsersAction))
+    for p in (parser, sub.choices["eval"], sub.choices["run"]):
+        ours = p.format_help()
+        assert p.formatter_class is _formatter
+        p.formatter_class = argparse.HelpFormatter  # what argparse alone lays out (via shutil)
+        assert ours == p.format_help()

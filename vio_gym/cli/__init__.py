@@ -56,6 +56,24 @@ def _verbs_needed(argv: Sequence[str]) -> list[str] | None:
     return None
 
 
+def _terminal_width() -> int:
+    """``shutil.get_terminal_size().columns`` without importing shutil (which imports bz2
+    and lzma: argparse's own formatter costs a verb more than its parser otherwise)."""
+    try:
+        if int(os.environ["COLUMNS"]) > 0:
+            return int(os.environ["COLUMNS"])
+    except (KeyError, ValueError):
+        pass
+    try:
+        return os.get_terminal_size(sys.__stdout__.fileno()).columns or 80
+    except (AttributeError, ValueError, OSError):
+        return 80
+
+
+def _formatter(prog: str) -> argparse.HelpFormatter:
+    return argparse.HelpFormatter(prog, width=_terminal_width() - 2)  # argparse's own margin
+
+
 class _OneLineParser(argparse.ArgumentParser):
     """An argument parser whose errors are one line on stderr and exit code 2."""
 
@@ -69,6 +87,7 @@ def build_parser(argv: Sequence[str] | None = None) -> argparse.ArgumentParser:
     """The parser of every verb; with ``argv``, of only the verb(s) that command line needs."""
     parser = _OneLineParser(
         prog="vio-gym",
+        formatter_class=_formatter,
         description="Stress-test visual-inertial odometry: environments, perturbations, "
         "sweeps, reports and failure-threshold search.",
     )
@@ -79,7 +98,8 @@ def build_parser(argv: Sequence[str] | None = None) -> argparse.ArgumentParser:
     if only and [m.COMMAND for m in mods] != [*only]:  # (`list` here is the verb module)
         mods = _commands()  # a module whose COMMAND is not its name: build them all
     for mod in mods:
-        p = sub.add_parser(mod.COMMAND, help=mod.HELP, description=mod.HELP)
+        p = sub.add_parser(mod.COMMAND, help=mod.HELP, description=mod.HELP,
+                           formatter_class=_formatter)
         mod.add_arguments(p)
         p.set_defaults(_run=mod.run)
     return parser

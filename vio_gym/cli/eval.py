@@ -207,14 +207,15 @@ def _plot(path, result, title: str) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    import json
-
     from vio_gym.errors import TrajectoryError
     from vio_gym.metrics import ate, rpe
 
     _check_options(args)
     if args.plot:
         _check_plot_format(args.plot)
+    from vio_gym.output_folder import check_output_options
+
+    check_output_options(args, "plot")  # a missing folder is made only inside the current one
     gt, gt_kitti = _load(args.gt, args.gt_format or args.format, args.time_unit, args.kitti_project)
     est, est_kitti = _load(args.est, args.est_format or args.format, args.time_unit, args.kitti_project)
     max_diff, offset = args.max_diff, args.offset
@@ -237,6 +238,8 @@ def run(args: argparse.Namespace) -> int:
                                   field=exc.field) from None
         raise
     if args.json:
+        import json
+
         print(json.dumps(res.to_dict(), indent=2))
     else:
         sections = {"trans": ("translation part (m)", res.trans),
