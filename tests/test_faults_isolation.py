@@ -164,3 +164,54 @@ def test_a_record_the_harness_cannot_write_is_its_error(tests_on_path, fresh):
     # before: "failed: crashed: exit code 1 without a result", blamed on the estimator
     assert record.status == "error", record.reason
     assert record.reason == "harness: writing the record: OSError: [Errno 27] File too large", record.reason
+
+
+@pytest.fixture
+def full_disk(tmp_path):
+    """A 24 MiB filesystem of this test's own (a tmpfs: needs the right to mount), more than
+    FULL_DISK free until it is filled."""
+    import subprocess
+
+    disk = tmp_path / "disk"
+    disk.mkdir()
+    if subprocess.run(["mount", "-t", "tmpfs", "-o", "size=24m", "tmpfs", str(disk)],
+                      capture_output=True).returncode != 0:
+        pytest.skip("cannot mount a small filesystem here")
+    try:
+        yield disk
+    finally:
+        subprocess.run(["umount", "-l", str(disk)], capture_output=True)
+
+
+def _fill(disk: Path) -> None:
+    with open(disk / "filler", "wb") as fh:
+        try:
+            while True:
+                fh.write(b"\0" * 65536)
+                fh.flush()
+        except OSError:
+            pass
+
+
+def test_a_sigbus_outside_the_data_code_is_the_disks_only_while_the_cache_disk_is_full(full_disk, monkeypatch):
+    from vio_gym.sweep.isolation import sigbus_cause
+
+    monkeypatch.setenv("VIO_GYM_CACHE", str(full_disk / "cache"))
+    dump = ("Fatal Python error: Bus error\n\nCurrent thread 0x00007f02 (most recent call first):\n"
+            '  File "/somewhere/my_estimator.py", line 12 in step\n')
+    assert sigbus_cause(dump) is None  # room on the disk: the estimator's own crash
+    _fill(full_disk)
+    cause = sigbus_cause(dump)
+    assert cause is not None and "had 0 B free: taken as a mapped cache file that could not be written, not proven" \
+        in cause and "faulting code my_estimator.py:12 in step" in cause
+
+
+@pytest.mark.slow
+def test_a_run_whose_frame_cache_disk_fills_up_is_never_the_estimators_failure(full_disk, monkeypatch):
+    # the issue's case: a cold cache on a disk too small for it (the sparse files are
+    # created, the pages cannot be): "failed: crashed: killed by SIGBUS" before
+    monkeypatch.setenv("VIO_GYM_CACHE", str(full_disk / "cache"))
+    record = run_isolated(_spec("gt_replay"), 300, fresh=False)
+    assert record.status != "failed", record.reason
+    if record.status == "error":
+        assert record.reason.startswith("harness: killed by SIGBUS"), record.reason

@@ -68,7 +68,7 @@ _SINGLE_THREAD = {
 }
 
 #: Free bytes on the frame cache's disk under which a SIGBUS is taken as the disk's fault.
-FULL_DISK = 64 * 1024**2
+FULL_DISK = 16 * 1024**2
 
 #: Exit code of a run process whose harness side raised (reading its spec, running
 #: :func:`~vio_gym.sweep.execute.execute_run`, writing its record -- a full temp disk):
