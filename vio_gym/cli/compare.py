@@ -40,7 +40,9 @@ def run(args: argparse.Namespace) -> int:
     from vio_gym.atomic import atomic_write
     from vio_gym.card import Criterion
     from vio_gym.compare import compare, to_json_text, to_junit, to_markdown
+    from vio_gym.output_folder import check_output_options
 
+    check_output_options(args, "json", "junit")  # a missing folder is made only inside the current one
     base_label = args.base_label or args.label
     new_label = args.new_label or args.label
     report = compare(args.base, args.new, base_label=base_label, new_label=new_label, metric=args.metric,

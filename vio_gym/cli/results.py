@@ -22,6 +22,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
+    from vio_gym.output_folder import check_output_options
+
+    check_output_options(args, "csv", "parquet")  # a missing folder is made only inside the current one
     from vio_gym.report.table import (
         format_narrow,
         format_table,

@@ -151,6 +151,9 @@ def run(args: argparse.Namespace) -> int:
     from vio_gym.search import Evaluator, find_failure, find_threshold, worst_case
 
     assoc = gt_association_of(args)  # a bad --gt-* value fails before anything is written
+    from vio_gym.output_folder import check_output_options
+
+    check_output_options(args, "json")  # a missing folder is made only inside the current one
     given = args.gt_association != "auto" or args.gt_max_gap is not None or args.gt_max_diff is not None
     out = Path(args.out) if args.out else Path("results") / "search"
     what, criterion, config, options, _ = _validate(args, out)

@@ -62,10 +62,12 @@ def run(args: argparse.Namespace) -> int:
 
     from vio_gym.atomic import atomic_write
     from vio_gym.errors import StoreError
+    from vio_gym.output_folder import check_output_options
     from vio_gym.sensitivity.analysis import FAILURE, analyse, global_protocols
     from vio_gym.sensitivity.oat import compare, oat_effects
     from vio_gym.sweep.store import ResultStore
 
+    check_output_options(args, "json", "to")  # a missing folder is made only inside the current one
     metrics = ("penalised_rmse", "ate_rmse", "final_ate_rmse")
     if args.metric is not None and args.metric not in metrics:
         raise StoreError(f"unknown metric {args.metric!r}; choose {', '.join(metrics)}", field="--metric")
