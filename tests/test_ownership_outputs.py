@@ -77,7 +77,15 @@ def test_run_video_keeps_a_users_file(tmp_path, capsys):
     lambda far: [*RUN, "--video", str(far / "v.mp4")],
     lambda far: ["export", "synthetic/straight", str(far / "euroc"), "-o", "duration=0.2"],
     lambda far: ["synth", "straight", "--out", str(far / "seq"), "--duration", "0.2", "-q"],
-], ids=["run-save", "run-video", "export", "synth"])
+    lambda far: ["eval", "gt.tum", "est.tum", "--plot", str(far / "fig.png")],
+    lambda far: ["compare", "base", "new", "--json", str(far / "c.json")],
+    lambda far: ["results", "results", "--csv", str(far / "t.csv")],
+    lambda far: ["sensitivity", "results", "--json", str(far / "s.json")],
+    lambda far: ["sensitivity", "results", "--to", str(far / "plots")],
+    lambda far: ["search", "threshold", "--estimator", "gt_replay", "--axis", "ExtrinsicRotationError.angle",
+                 "--limit", "2", "--json", str(far / "th.json")],
+], ids=["run-save", "run-video", "export", "synth", "eval-plot", "compare-json", "results-csv", "sensitivity-json",
+        "sensitivity-to", "search-json"])
 def test_no_missing_parent_is_made_outside_the_current_folder(tmp_path, monkeypatch, capsys, argv):
     here = tmp_path / "here"
     here.mkdir()
