@@ -67,9 +67,12 @@ def test_eval_json_and_rotation_and_rpe(capsys, files):
 
 def test_eval_plot_is_written(capsys, files, tmp_path):
     gt_f, est_f, *_ = files
-    png = tmp_path / "out" / "ate.png"
+    png = tmp_path / "ate.png"
     assert run_cli(capsys, gt_f, est_f, "--plot", png)[0] == 0
     assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    # a folder vio-gym may not make (outside the current one) fails before any output
+    code, out, err = run_cli(capsys, gt_f, est_f, "--plot", tmp_path / "missing" / "ate.png")
+    assert code == 2 and out == "" and err.count("\n") == 1 and "--plot" in err
 
 
 def test_eval_reads_euroc_ground_truth_against_tum(capsys, files, tmp_path):
