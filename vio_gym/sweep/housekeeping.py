@@ -7,6 +7,10 @@ holds an ``.owner`` file with the pid and the kernel start time of the process t
 it; :func:`remove_stale_tempdirs`, called when a sweep starts, removes the folders whose
 owner is gone (a pid reused by another process does not count as the owner: its start
 time differs).
+
+vio_gym deletes only what it can prove it made: the owner file names the inode of the
+folder it was written for, so a copy of a run folder (``cp -r`` keeps the ``.owner``, not
+the inode) is never removed, nor a folder without an owner file, however old.
 """
 
 from __future__ import annotations
@@ -16,17 +20,12 @@ import json
 import os
 import shutil
 import tempfile
-import time
 from collections.abc import Iterable, Iterator
 from pathlib import Path
 
 #: Prefixes of the temporary folders vio_gym makes (and may remove when stale).
 TEMP_PREFIXES = ("vio_gym_run_", "vio_gym_dask_")
 OWNER_FILE = ".owner"
-#: A folder without an owner file (written by a version before owner files) counts as
-#: stale once it is this old (s): a fresh one may be a folder whose owner file is not
-#: written yet.
-UNOWNED_AGE = 24 * 3600.0
 
 
 def process_start_time(pid: int) -> int | None:
@@ -46,7 +45,7 @@ def owned_tempdir(prefix: str, root: str | os.PathLike[str] | None = None) -> It
     """A temporary folder with an owner file naming this process; removed on exit."""
     path = Path(tempfile.mkdtemp(prefix=prefix, dir=root))
     try:
-        owner = {"pid": os.getpid(), "start": process_start_time(os.getpid())}
+        owner = {"pid": os.getpid(), "start": process_start_time(os.getpid()), "inode": path.stat().st_ino}
         (path / OWNER_FILE).write_text(json.dumps(owner), encoding="utf-8")
         yield path
     finally:
@@ -54,16 +53,14 @@ def owned_tempdir(prefix: str, root: str | os.PathLike[str] | None = None) -> It
 
 
 def _owner_alive(folder: Path) -> bool:
+    """False only if ``folder`` is provably a folder of a process that is gone."""
     try:
         owner = json.loads((folder / OWNER_FILE).read_text(encoding="utf-8"))
-        pid, start = int(owner["pid"]), owner.get("start")
-    except FileNotFoundError:
-        try:
-            return time.time() - folder.stat().st_mtime < UNOWNED_AGE
-        except OSError:
-            return True
+        pid, start, inode = int(owner["pid"]), owner.get("start"), owner["inode"]
+        if inode != folder.stat().st_ino:
+            return True  # an owner file copied with the folder's files: not this folder's
     except (OSError, ValueError, KeyError, TypeError):
-        return True  # unreadable: not provably stale, leave it
+        return True  # none, unreadable or of an old version: not provably stale, leave it
     now = process_start_time(pid)
     if now is None:
         return not Path("/proc/self/stat").exists() and process_alive(pid)
@@ -91,7 +88,8 @@ def remove_stale_tempdirs(
     """Remove the temporary folders of ``prefixes`` whose owning process is gone.
 
     Only folders of this user directly under ``root`` (default: the system temp folder)
-    are considered, never a symbolic link. Returns the folders removed.
+    are considered, never a symbolic link, and only those whose owner file was written
+    for that very folder (its inode). Returns the folders removed.
     """
     base = Path(root) if root is not None else Path(tempfile.gettempdir())
     prefixes = tuple(prefixes)
