@@ -21,12 +21,13 @@ def test_folders_of_dead_owners_go_and_live_ones_stay(tmp_path):
     dead.wait()
     stale = tmp_path / "vio_gym_run_stale"
     stale.mkdir()
-    (stale / ".owner").write_text(json.dumps({"pid": dead.pid, "start": 1}))
+    (stale / ".owner").write_text(json.dumps({"pid": dead.pid, "start": 1, "inode": stale.stat().st_ino}))
     (stale / "record.pkl").write_bytes(b"x")
     reused = tmp_path / "vio_gym_run_reused"  # a live pid, but another process's start time
     reused.mkdir()
-    (reused / ".owner").write_text(json.dumps({"pid": os.getpid(), "start": process_start_time(os.getpid()) - 1}))
-    old = tmp_path / "vio_gym_dask_old"  # from a version before owner files, a day old
+    (reused / ".owner").write_text(json.dumps({"pid": os.getpid(), "start": process_start_time(os.getpid()) - 1,
+                                               "inode": reused.stat().st_ino}))
+    old = tmp_path / "vio_gym_dask_old"  # no owner file, a day old: not provably vio-gym's, kept
     old.mkdir()
     os.utime(old, (time.time() - 2 * 86400,) * 2)
     fresh = tmp_path / "vio_gym_run_fresh"  # no owner file yet: may be being made now
@@ -35,8 +36,8 @@ def test_folders_of_dead_owners_go_and_live_ones_stay(tmp_path):
     other.mkdir()
     with owned_tempdir("vio_gym_run_", root=tmp_path) as live:
         removed = remove_stale_tempdirs(root=tmp_path)
-        assert sorted(p.name for p in removed) == sorted([stale.name, reused.name, old.name])
-        assert live.is_dir() and fresh.is_dir() and other.is_dir()
+        assert sorted(p.name for p in removed) == sorted([stale.name, reused.name])
+        assert live.is_dir() and fresh.is_dir() and other.is_dir() and old.is_dir()
     assert not live.exists()
 
 
