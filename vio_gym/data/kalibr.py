@@ -28,7 +28,7 @@ def read_yaml(path: str | PathLike[str]) -> Any:
 
     path = Path(path)
     try:
-        text = path.read_text(encoding="utf-8")
+        text = path.read_text(encoding="utf-8-sig")  # a byte-order mark would hide %YAML:1.0
     except FileNotFoundError:
         raise CalibrationError("calibration file not found", file=path) from None
     except (IsADirectoryError, UnicodeDecodeError) as exc:
