@@ -125,13 +125,17 @@ def test_a_calibration_without_T_B_G_takes_the_folders_ground_truth_frame(tmp_pa
 
 
 # -- byte-order mark ---------------------------------------------------------------------------
-def test_a_byte_order_mark_in_the_csv_files_keeps_every_row(tmp_path):
+def test_a_byte_order_mark_in_the_csv_and_yaml_files_keeps_every_row(tmp_path):
     root = folder(tmp_path)
     for rel in ("cam0/data.csv", "cam1/data.csv", "imu0/data.csv"):
         f = root / "mav0" / rel
         f.write_text(f.read_text(), encoding="utf-8-sig")
+    for rel in ("cam0/sensor.yaml", "imu0/sensor.yaml", "state_groundtruth_estimate0/sensor.yaml"):
+        f = root / "mav0" / rel  # as EuRoC writes them: an OpenCV %YAML:1.0 directive first
+        f.write_text("%YAML:1.0\n" + f.read_text(), encoding="utf-8-sig")
     back, notes = opened(root)
     ref = tiny_sequence()
+    assert back.calibration == ref.calibration
     np.testing.assert_array_equal(back.frame_times, ref.frame_times)
     np.testing.assert_array_equal(back.imu, ref.imu)
     assert notes == []
