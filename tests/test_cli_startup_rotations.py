@@ -39,6 +39,10 @@ def matrices(kind: str) -> np.ndarray:
         return np.round(R, 6)
     if kind == "orthogonality_threshold":  # around scipy's 1e-12 test, both sides
         return R + rng.choice([-1, 1], R.shape) * rng.uniform(1e-13, 1e-11, R.shape)
+    if kind == "near_singular":  # determinant too small for the written-out formula's sign
+        out = R[:50].copy()
+        out[:, :, 2] *= rng.uniform(1e-12, 1e-7, (50, 1))
+        return out
     if kind == "axes":  # ties of the diagonal and the trace, exact 0 and pi
         out = [np.eye(3), np.diag([1.0, -1, -1]), np.diag([-1.0, 1, -1]), np.diag([-1.0, -1, 1]),
                Rotation.from_rotvec([0, 0, np.pi / 2]).as_matrix(),
@@ -47,7 +51,8 @@ def matrices(kind: str) -> np.ndarray:
     raise AssertionError(kind)
 
 
-KINDS = ["random", "small", "tiny", "near_pi", "kitti_6_digits", "orthogonality_threshold", "axes"]
+KINDS = ["random", "small", "tiny", "near_pi", "kitti_6_digits", "orthogonality_threshold",
+         "near_singular", "axes"]
 
 
 @pytest.mark.parametrize("kind", KINDS)
@@ -84,6 +89,8 @@ def test_what_scipy_refuses_is_still_refused_by_scipy():
         T_from_pq(np.zeros((2, 3)), np.array([[0, 0, 0, 1.0], [0, 0, 0, 0]]))
     with pytest.raises(ValueError, match="determinant"):
         so3_log(np.array([np.eye(3), -np.eye(3)]))
+    with pytest.raises(ValueError, match="determinant"):  # a sign the formula cannot tell
+        so3_log(np.array([np.eye(3), np.diag([1.0, 1.0, -1e-10])]))
     nan = np.array([[0, 0, 0, 1.0], [np.nan, 0, 0, 1.0]])
     with pytest.raises(ValueError):  # what scipy says of a NaN quaternion
         Rotation.from_quat(nan)

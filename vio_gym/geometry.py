@@ -69,32 +69,59 @@ def _quats_of_matrices(R: np.ndarray) -> np.ndarray | None:
 
     scipy's steps: matrices not orthogonal to 1e-12 are replaced by the nearest rotation
     (SVD), then the largest of the diagonal and the trace picks the formula. Non-finite
-    matrices and non-positive determinants (which scipy refuses) return None.
+    matrices and non-positive determinants (which scipy refuses) return None. Determinant
+    and Gram matrix are written out element by element (numpy's batched 3x3 ``det`` and
+    ``@`` cost more than the rest); a determinant too small for its sign to be certain
+    that way is taken from ``np.linalg.det``, as scipy takes it.
     """
-    if not np.isfinite(R).all() or np.any(np.linalg.det(R) <= 0):
+    shape = R.shape[:-2]
+    R = R.reshape(-1, 3, 3)
+    if not np.isfinite(R).all():
         return None
-    eye = np.eye(3)
-    gram = R @ np.swapaxes(R, -1, -2)
-    ortho = np.all(np.abs(gram - eye) <= 1e-12 + 1e-5 * eye, axis=(-2, -1))
+    r00, r01, r02 = R[:, 0, 0], R[:, 0, 1], R[:, 0, 2]
+    r10, r11, r12 = R[:, 1, 0], R[:, 1, 1], R[:, 1, 2]
+    r20, r21, r22 = R[:, 2, 0], R[:, 2, 1], R[:, 2, 2]
+    det = r00 * (r11 * r22 - r12 * r21) - r01 * (r10 * r22 - r12 * r20) + r02 * (r10 * r21 - r11 * r20)
+    scale = np.max(np.abs(R), axis=(1, 2)) if R.size else np.zeros(0)
+    unsure = np.abs(det) <= 1e-6 * scale**3
+    if np.any(det[~unsure] <= 0) or (unsure.any() and np.any(np.linalg.det(R[unsure]) <= 0)):
+        return None
+    tol = 1e-12
+    diag = tol + 1e-5  # allclose-style: atol + rtol * |1|
+    ortho = (
+        (np.abs(r00 * r00 + r01 * r01 + r02 * r02 - 1) <= diag)
+        & (np.abs(r10 * r10 + r11 * r11 + r12 * r12 - 1) <= diag)
+        & (np.abs(r20 * r20 + r21 * r21 + r22 * r22 - 1) <= diag)
+        & (np.abs(r00 * r10 + r01 * r11 + r02 * r12) <= tol)
+        & (np.abs(r00 * r20 + r01 * r21 + r02 * r22) <= tol)
+        & (np.abs(r10 * r20 + r11 * r21 + r12 * r22) <= tol)
+    )
     if not ortho.all():
         R = R.copy()
         U, _, Vt = np.linalg.svd(R[~ortho], full_matrices=False)
         R[~ortho] = U @ Vt
-    r00, r01, r02 = R[..., 0, 0], R[..., 0, 1], R[..., 0, 2]
-    r10, r11, r12 = R[..., 1, 0], R[..., 1, 1], R[..., 1, 2]
-    r20, r21, r22 = R[..., 2, 0], R[..., 2, 1], R[..., 2, 2]
+        r00, r01, r02 = R[:, 0, 0], R[:, 0, 1], R[:, 0, 2]
+        r10, r11, r12 = R[:, 1, 0], R[:, 1, 1], R[:, 1, 2]
+        r20, r21, r22 = R[:, 2, 0], R[:, 2, 1], R[:, 2, 2]
     tr = r00 + r11 + r22
-    choice = np.argmax(np.stack([r00, r11, r22, tr], axis=-1), axis=-1)[..., None]
-    cases = (
-        (1 - tr + 2 * r00, r10 + r01, r20 + r02, r21 - r12),
-        (r10 + r01, 1 - tr + 2 * r11, r21 + r12, r02 - r20),
-        (r20 + r02, r21 + r12, 1 - tr + 2 * r22, r10 - r01),
-        (r21 - r12, r02 - r20, r10 - r01, 1 + tr),
-    )
-    q = np.stack(cases[3], axis=-1)
-    for k in (2, 1, 0):
-        q = np.where(choice == k, np.stack(cases[k], axis=-1), q)
-    return q / _norm_rows(q)[..., None]
+    choice = np.argmax(np.stack([r00, r11, r22, tr], axis=-1), axis=-1)
+    q = np.empty((R.shape[0], 4))
+    for k in range(4):
+        m = choice == k
+        if not m.any():
+            continue
+        a00, a01, a02, a10, a11, a12, a20, a21, a22, t = (
+            v[m] for v in (r00, r01, r02, r10, r11, r12, r20, r21, r22, tr))
+        if k == 0:
+            rows = (1 - t + 2 * a00, a10 + a01, a20 + a02, a21 - a12)
+        elif k == 1:
+            rows = (a10 + a01, 1 - t + 2 * a11, a21 + a12, a02 - a20)
+        elif k == 2:
+            rows = (a20 + a02, a21 + a12, 1 - t + 2 * a22, a10 - a01)
+        else:
+            rows = (a21 - a12, a02 - a20, a10 - a01, 1 + t)
+        q[m] = np.stack(rows, axis=-1)
+    return (q / _norm_rows(q)[:, None]).reshape(shape + (4,))
 
 
 def _rotvecs_of_quats(q: np.ndarray) -> np.ndarray:
@@ -102,7 +129,9 @@ def _rotvecs_of_quats(q: np.ndarray) -> np.ndarray:
     ``math.atan2``/``math.sin`` element by element (numpy's SIMD versions differ from the
     C library's in the last bit, scipy uses the C library's)."""
     x, y, z, w = q[..., 0], q[..., 1], q[..., 2], q[..., 3]
-    flip = (w < 0) | ((w == 0) & ((x < 0) | ((x == 0) & ((y < 0) | ((y == 0) & (z < 0))))))
+    flip = w < 0
+    if np.any(w == 0):  # scipy's canonical sign: the first non-zero of w, x, y, z positive
+        flip = flip | ((w == 0) & ((x < 0) | ((x == 0) & ((y < 0) | ((y == 0) & (z < 0))))))
     q = np.where(flip[..., None], -q, q)
     ax = _norm_rows(q[..., :3])
     n = ax.size
