@@ -293,8 +293,8 @@ def replace_folder(new: str | os.PathLike[str], out: str | os.PathLike[str], *,
         check_replaceable(out, force=True, error=error, flag=flag)
         found = remove_owned(out)
         if out.exists():
-            raise error(f"holds files vio-gym did not write ({', '.join(found.users[:3])}); they stay, and the "
-                        f"new output is in {new}", file=out)
+            raise error(f"holds files vio-gym did not write ({', '.join(found.users[:3])}), added meanwhile: "
+                        "they stay, and the new output was not put in its place", file=out)
     new.rename(out)
 
 

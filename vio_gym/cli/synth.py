@@ -165,10 +165,10 @@ def _cerberus(args: argparse.Namespace, out, replace: bool) -> int:
         try:
             write_cerberus_archive(tmp, spec, progress=progress)
             write_manifest(tmp, "synth")
+            replace_folder(tmp, out, error=SequenceError)
         except BaseException:
-            shutil.rmtree(tmp, ignore_errors=True)
+            shutil.rmtree(tmp, ignore_errors=True)  # the new archive we made beside, never out
             raise
-        replace_folder(tmp, out, error=SequenceError)
     else:
         write_cerberus_archive(out, spec, progress=progress)
         write_manifest(out, "synth")
