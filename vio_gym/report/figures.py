@@ -361,13 +361,22 @@ def _text_color(cmap, norm, v: float) -> str:
 
 
 def _aligned(est: np.ndarray, gt: np.ndarray) -> np.ndarray:
-    """``est`` positions SE(3)-aligned to ``gt`` (same length)."""
-    if len(est) < 3:
+    """``est`` positions SE(3)-aligned to ``gt`` (same length); fewer than three poses,
+    or poses that do not span a plane (a line, one point), are only shifted onto the
+    ground truth's centroid: there is no rotation to find."""
+    if len(est) == 0:
         return est
-    from vio_gym.metrics import umeyama
+    from vio_gym.metrics import DegenerateAlignment, umeyama
 
-    R, t, s = umeyama(est, gt)
-    return (s * (np.asarray(R) @ est.T)).T + np.asarray(t).reshape(1, 3)
+    if len(est) >= 3:
+        try:
+            R, t, s = umeyama(est, gt)
+            out = (s * (np.asarray(R) @ est.T)).T + np.asarray(t).reshape(1, 3)
+            if np.all(np.isfinite(out)):
+                return out
+        except DegenerateAlignment:
+            pass
+    return est - est.mean(axis=0) + gt.mean(axis=0) if len(est) >= 3 else est
 
 
 def gallery_figure(
@@ -428,6 +437,12 @@ def _gallery_panel(ax, lax: LevelAxis, rec: Any, row: dict, metric: str) -> None
         return
     # ground truth is stored at the estimate's times (those inside its span)
     common, i_est, i_gt = np.intersect1d(np.round(est.t, 6), np.round(gt.t, 6), return_indices=True)
+    if len(common) == 0:
+        ax.text(0.5, 0.5, "no pose at a ground-truth time: nothing to draw", ha="center", va="center",
+                transform=ax.transAxes, color="#b00", fontsize=8, wrap=True, gid="no-pose")
+        ax.set_xticks([])
+        ax.set_yticks([])
+        return
     gp = gt.T[i_gt, :3, 3]
     ep = _aligned(est.T[i_est, :3, 3], gp)
     ax.plot(gp[:, 0], gp[:, 1], "k-", lw=1.2, label="ground truth")

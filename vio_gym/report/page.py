@@ -27,10 +27,11 @@ from pathlib import Path
 from typing import Any
 
 from vio_gym.atomic import atomic_write
-from vio_gym.errors import StoreError
+from vio_gym.errors import StoreError, warn_data
 from vio_gym.report import analysis, figures
 from vio_gym.report.labels import LevelAxis, format_number, metric_label, plan_axes
 from vio_gym.report.table import results_table, write_csv
+from vio_gym.sweep.spec import RunRecord
 from vio_gym.sweep.store import ResultStore
 
 THRESHOLD_COLUMNS = (
@@ -169,6 +170,17 @@ def _safe(label: str) -> str:
     return "".join(ch if ch.isalnum() or ch in "-_." else "_" for ch in label)
 
 
+def _gallery_record(store: ResultStore, run_id: str) -> RunRecord:
+    """The run's record with its trajectories; when they do not check out (missing,
+    another size or SHA-256 than the record says, unreadable), one warning naming the
+    file and the record without them (its panel says there is no pose to draw)."""
+    try:
+        return store.load(run_id, trajectories=True)
+    except StoreError as exc:
+        warn_data(f"{exc.message}; its gallery panel is drawn without it", file=exc.file, field=exc.field)
+        return store.load(run_id, trajectories=False)
+
+
 def write_report(store: ResultStore, to: Path | None = None, *, metric: str | None = None) -> Path:
     """Write the report of ``store`` into ``to`` (default ``OUT/report``); returns index.html."""
     columns, rows = results_table(store)
@@ -248,7 +260,7 @@ def write_report(store: ResultStore, to: Path | None = None, *, metric: str | No
                 panels = []
                 for (lb, par), row in sorted(worst.items()):
                     if lb == label:
-                        panels.append((par, store.load(row["run_id"], trajectories=True), row))
+                        panels.append((par, _gallery_record(store, row["run_id"]), row))
                 img3 = figures.gallery(
                     panels, to / f"gallery_{pname}_{_safe(label)}.png", metric=metric, parameters=params,
                     axes=axes, title=f"{label}: worst run per parameter ({pname}; failed runs first)",
