@@ -19,7 +19,8 @@ their own), waits at most ``timeout`` seconds, and always returns a
 - SIGBUS whose cause is the harness's data: ``error`` (see :func:`sigbus_cause`).
   SIGBUS is what a process gets when a page of a memory-mapped file cannot be read or
   written (a full disk under a sparse frame-cache file, a truncated file). The faulting
-  thread's innermost Python frame (``faulthandler``'s dump on the run's stderr) decides:
+  thread's innermost Python frame outside the libraries (numpy's memmap indexing, the
+  standard library), from ``faulthandler``'s dump on the run's stderr, decides:
   in the data, environment or perturbation code (``vio_gym/data``, ``vio_gym/env``,
   ``vio_gym/wrappers``, which read the frame cache) it is the harness's; elsewhere it is
   still the harness's when the frame cache's disk is full (under :data:`FULL_DISK`
