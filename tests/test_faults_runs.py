@@ -6,6 +6,7 @@ while the system's own faults stay its failures.
 
 from __future__ import annotations
 
+import subprocess
 import sys
 from pathlib import Path
 
@@ -21,6 +22,42 @@ from vio_gym.run import run_episode
 from vio_gym.sweep.execute import execute_run
 from vio_gym.sweep.spec import RunSpec
 from vio_gym.wrappers.testing import tiny_env, tiny_sequence
+
+
+class WritesItsLog(GroundTruthReplay):
+    """Tracks perfectly and appends 256 KiB a frame to a log file at ``path``."""
+
+    def __init__(self, path: str = "", **kw) -> None:
+        super().__init__(**kw)
+        self.path = path
+
+    def step(self, observation):
+        with open(self.path, "ab") as fh:
+            fh.write(b"\0" * 262144)
+        return super().step(observation)
+
+
+@pytest.fixture
+def small_disk(tmp_path):
+    """A 512 KiB filesystem of this test's own (a tmpfs: needs the right to mount)."""
+    disk = tmp_path / "disk"
+    disk.mkdir()
+    if subprocess.run(["mount", "-t", "tmpfs", "-o", "size=512k", "tmpfs", str(disk)],
+                      capture_output=True).returncode != 0:
+        pytest.skip("cannot mount a small filesystem here")
+    try:
+        yield disk
+    finally:
+        subprocess.run(["umount", "-l", str(disk)], capture_output=True)
+
+
+def test_a_full_disk_inside_the_estimators_call_is_the_harnesss_error(small_disk):
+    spec = RunSpec("synthetic/tunnel", sequence_options={"duration": 1.0}, estimator="test_faults_runs:WritesItsLog",
+                   estimator_config={"path": str(small_disk / "estimator.log")})
+    record = execute_run(spec)
+    # before: "failed: estimator_error: step: OSError: [Errno 28] No space left on device"
+    assert record.status == "error", record.reason
+    assert record.reason.startswith("episode: disk full: OSError: [Errno 28] No space left on device"), record.reason
 
 
 def test_a_run_of_one_frame_is_invalid_input_not_a_failure():

@@ -7,6 +7,7 @@ exception recorded. Scoring uses :mod:`vio_gym.metrics` (the one ATE of the proj
 
 from __future__ import annotations
 
+import errno
 import math
 import time
 import traceback
@@ -145,6 +146,15 @@ def too_short_to_judge(env: gymnasium.Env) -> str | None:
             f"{MIN_FRAMES} frames and {MIN_TRUTH_POSES} ground-truth poses)")
 
 
+def disk_full(exc: BaseException) -> bool:
+    """True for an ``OSError`` of a full disk or quota (ENOSPC, EDQUOT), itself or as the
+    cause of ``exc``: wherever it is raised, the machine's fault, never an estimator's."""
+    for e in (exc, exc.__cause__):
+        if isinstance(e, OSError) and e.errno in (errno.ENOSPC, errno.EDQUOT):
+            return True
+    return False
+
+
 def run_episode(
     env: gymnasium.Env,
     estimator: Any,
@@ -184,6 +194,8 @@ def run_episode(
     Raises:
         SequenceError: the episode is too short to judge (:func:`too_short_to_judge`):
             invalid input, not the estimator's failure.
+        OSError: a full disk (:func:`disk_full`), even inside the estimator's calls;
+            and whatever the environment raises (its data, its perturbations).
     """
     short = too_short_to_judge(env)
     if short is not None:
@@ -201,6 +213,8 @@ def run_episode(
 
     def crashed(where: str, exc: BaseException) -> None:
         nonlocal exception
+        if disk_full(exc):
+            raise exc  # the machine's disk, not the estimator: the harness's error
         exception = traceback.format_exc(limit=20)
         base.fail("estimator_error", f"{where}: {type(exc).__name__}: {exc}")
 
@@ -242,6 +256,8 @@ def run_episode(
                 try:
                     final = final_trajectory_of(estimator)
                 except Exception as exc:
+                    if disk_full(exc):
+                        raise
                     exception = traceback.format_exc(limit=20)
                     final = None
                     base.fail("estimator_error", f"final_trajectory: {type(exc).__name__}: {exc}")

@@ -80,7 +80,10 @@ def _short_exc(exc: BaseException) -> str:
         return str(exc)
     frames = traceback.extract_tb(exc.__traceback__)
     where = f" at {frames[-1].filename.rsplit('/', 1)[-1]}:{frames[-1].lineno}" if frames else ""
-    return f"{type(exc).__name__}: {exc}{where}"
+    from vio_gym.run.episode import disk_full
+
+    what = "disk full: " if disk_full(exc) else ""
+    return f"{what}{type(exc).__name__}: {exc}{where}"
 
 
 def _float(x: Any) -> Any:
