@@ -126,12 +126,17 @@ def test_eviction_under_the_cap_still_goes_least_recently_used_first(tmp_path, m
     assert cache_key({"k": 2}) in {e.key for e in cache_entries(tmp_path)}
 
 
-def test_side_arrays_are_named_by_their_hash_and_read_back(tmp_path):
+def test_side_arrays_are_listed_by_their_hash_and_read_back(tmp_path):
     c = FrameCache("t", "k", shape=(4,), dtype=np.uint8, count=2, root=tmp_path)
     assert c.load_arrays("index") is None
-    c.save_arrays("index", t=np.arange(5.0))
-    assert np.array_equal(c.load_arrays("index")["t"], np.arange(5.0))
-    (npz,) = c.dir.glob("index.*.npz")
+    c.save_arrays("index", t=np.arange(5.0), locs=np.arange(6).reshape(3, 2))
+    npz = c.dir / "index.npz"
+    first = npz.read_bytes()
+    c.save_arrays("index", t=np.arange(5.0), locs=np.arange(6).reshape(3, 2))
+    assert npz.read_bytes() == first  # the same arrays, the same bytes: racing savers agree
+    got = c.load_arrays("index")
+    assert np.array_equal(got["t"], np.arange(5.0)) and got["locs"].shape == (3, 2)
+    assert entry_files(c.dir) == ["data.bin", "filled.bin", "index.npz", "meta.json"]
     blob = npz.read_bytes()
     npz.write_bytes(blob[:100] + bytes([blob[100] ^ 1]) + blob[101:])  # changed: not provably vio-gym's
     assert entry_files(c.dir) is None

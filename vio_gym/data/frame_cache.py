@@ -7,10 +7,12 @@ Layout, under the cache root (env var ``VIO_GYM_CACHE``, default ``~/.cache/vio_
 
     <root>/.vio_gym_cache-<inode>        marker: vio_gym made this folder its cache (empty)
     <root>/<namespace>/<key>/meta.json   shape, dtype, count, the caller's metadata and the
-                                         entry's files (size and inode of each)
+                                         entry's files (inode and size of the two below,
+                                         SHA-256 of each side-array file)
     <root>/<namespace>/<key>/data.bin    count * prod(shape) items, frame i at offset i
     <root>/<namespace>/<key>/filled.bin  one byte per frame: 1 once frame i is complete
-    <root>/<namespace>/<key>/NAME.<sha>.npz  side arrays, named by their content's SHA-256
+    <root>/<namespace>/<key>/NAME.npz    side arrays (an index), written byte-for-byte
+                                         the same for the same arrays
 
 Ownership: vio_gym deletes only what it can prove it wrote. The root is a cache only if
 vio_gym created it, found it empty, or it is the default ``~/.cache/vio_gym``; its
@@ -20,8 +22,8 @@ the user's) is never used: opening an entry raises :class:`CacheFolderError` (an
 ``OSError``, so the sources fall back to decoding or rendering every time) and ``prune``
 deletes nothing. Inside the root, an entry is evicted only if every file in its folder is
 provably its own: ``data.bin`` and ``filled.bin`` with the inode and size ``meta.json``
-recorded when they were made (a copy has other inodes), side arrays whose content hashes
-to their name. An entry folder holding anything else is never evicted.
+recorded when they were made (a copy has other inodes), side arrays whose SHA-256 it
+lists. An entry folder holding anything else is never evicted.
 
 Size cap: the cache holds at most ``VIO_GYM_CACHE_MAX`` bytes of frames (``200M``,
 ``20G``, ``1.5GiB`` or a plain byte count; ``0`` or ``none``: no cap; default
@@ -87,7 +89,7 @@ ENV_VAR = "VIO_GYM_CACHE"
 #: The marker file of a cache root vio_gym made (or found empty, or the default one).
 ROOT_MARKER = ".vio_gym_cache"
 _ENTRY_FILES = ("data.bin", "filled.bin")
-_ARRAYS = re.compile(r"^(?P<name>[A-Za-z0-9_-]+)\.(?P<sha>[0-9a-f]{32})\.npz$")
+_ARRAY_NAME = re.compile(r"[A-Za-z0-9_-]+")
 _FULL_DISK = (errno.ENOSPC, errno.EDQUOT, errno.EFBIG)
 MAX_ENV_VAR = "VIO_GYM_CACHE_MAX"
 #: The cap when ``VIO_GYM_CACHE_MAX`` is not set (bytes): 20 GiB.
@@ -260,12 +262,13 @@ def _sha_of(path: Path) -> str:
 
 def entry_files(folder: str | os.PathLike[str]) -> list[str] | None:
     """The files of the entry in ``folder`` if every file there is provably vio_gym's own
-    (``meta.json`` naming ``data.bin`` and ``filled.bin`` by their inode and size, side
-    arrays whose content hashes to their name); None if anything in it is not."""
+    (``meta.json`` naming ``data.bin`` and ``filled.bin`` by their inode and size, and
+    each side-array file by its SHA-256); None if anything in it is not."""
     folder = Path(folder)
     try:
         doc = json.loads((folder / "meta.json").read_text(encoding="utf-8"))
         files = doc["files"]
+        arrays = doc.get("arrays") or {}
         names = sorted(os.listdir(folder))
     except (OSError, ValueError, KeyError, TypeError):
         return None
@@ -284,8 +287,7 @@ def entry_files(folder: str | os.PathLike[str]) -> list[str] | None:
             if not isinstance(rec, dict) or rec.get("inode") != st.st_ino or rec.get("size") != st.st_size:
                 return None
         elif name != "meta.json":
-            m = _ARRAYS.match(name)
-            if m is None or _sha_of(p)[:32] != m.group("sha"):
+            if not isinstance(arrays, dict) or arrays.get(name) is None or _sha_of(p) != arrays[name]:
                 return None
     if not all(n in names for n in ("meta.json", *_ENTRY_FILES)):
         return None
@@ -353,6 +355,20 @@ def cache_root() -> Path:
     """The cache root: ``$VIO_GYM_CACHE`` or ``~/.cache/vio_gym``."""
     env = os.environ.get(ENV_VAR)
     return Path(env).expanduser() if env else default_cache_root()
+
+
+def _npz_bytes(arrays: dict[str, Any]) -> bytes:
+    """``np.savez``'s format with fixed zip time stamps: the same arrays, the same bytes."""
+    import io
+    import zipfile
+
+    buf = io.BytesIO()
+    with zipfile.ZipFile(buf, "w", compression=zipfile.ZIP_STORED, allowZip64=True) as zf:
+        for key, value in arrays.items():
+            info = zipfile.ZipInfo(f"{key}.npy", date_time=(1980, 1, 1, 0, 0, 0))
+            with zf.open(info, "w", force_zip64=True) as fh:
+                np.lib.format.write_array(fh, np.asanyarray(value), allow_pickle=False)
+    return buf.getvalue()
 
 
 def _write_zeros(fd: int, size: int) -> None:
@@ -553,32 +569,29 @@ class FrameCache:
         self._stored(self._frame_bytes)
 
     def save_arrays(self, name: str, **arrays: np.ndarray) -> None:
-        """Store small side arrays (an index, timestamps) with the entry, atomically, in a
-        file named by its content's hash (what proves it vio_gym's)."""
-        import io
-
-        if not re.fullmatch(r"[A-Za-z0-9_-]+", name):
+        """Store small side arrays (an index, timestamps) with the entry as ``NAME.npz``,
+        atomically; its SHA-256 goes into ``meta.json`` (what proves it vio_gym's). The
+        same arrays give the same bytes, so processes saving them at once agree."""
+        if not _ARRAY_NAME.fullmatch(name):
             raise StoreError(f"invalid side-array name {name!r}", field="name")
-        buf = io.BytesIO()
-        np.savez(buf, **arrays)
-        blob = buf.getvalue()
-        atomic_write(self.dir / f"{name}.{hashlib.sha256(blob).hexdigest()[:32]}.npz", blob)
+        blob = _npz_bytes(arrays)
+        fname = f"{name}.npz"
+        atomic_write(self.dir / fname, blob)
+        digest = hashlib.sha256(blob).hexdigest()
+        meta_path = self.dir / "meta.json"
+        doc = json.loads(meta_path.read_text(encoding="utf-8"))
+        if (doc.get("arrays") or {}).get(fname) != digest:
+            doc["arrays"] = {**(doc.get("arrays") or {}), fname: digest}
+            atomic_write(meta_path, json.dumps(doc, indent=1, default=_json_default))
 
     def load_arrays(self, name: str) -> dict[str, np.ndarray] | None:
-        """The side arrays saved under ``name`` (the newest), or None if there are none."""
+        """The side arrays saved under ``name``, or None if there are none (or unreadable)."""
+        p = self.dir / f"{name}.npz"
         try:
-            found = [e for e in os.scandir(self.dir)
-                     if (m := _ARRAYS.match(e.name)) is not None and m.group("name") == name]
-            found.sort(key=lambda e: e.stat().st_mtime, reverse=True)
-        except OSError:
+            with np.load(p) as z:
+                return {k: z[k] for k in z.files}
+        except (OSError, ValueError):
             return None
-        for e in found:
-            try:
-                with np.load(e.path) as z:
-                    return {k: z[k] for k in z.files}
-            except (OSError, ValueError):
-                continue
-        return None
 
     def get_or_compute(self, i: int, compute: Callable[[int], np.ndarray]) -> np.ndarray:
         """Frame ``i`` from the cache, computing and storing it first if missing (once this
