@@ -110,10 +110,15 @@ def test_compare_of_a_few_runs(folders, tmp_path, capsys):
     (r,) = [g for g in c.groups if g.group == "oat/R_IC"]
     assert len(r.new_failures) == 2 and not r.fixed  # +0.4 deg, seeds 0 and 1
     assert {(s.side, s.moved) for s in r.shifts} == {("below", "none"), ("above", "inward")}
-    # two discordant pairs cannot make a sign test reject: reported, not gated
-    assert r.verdict == "same" and "2 new failures, 0 fixed" in r.why and report.exit_code == 0
+    # two discordant pairs can neither make a sign test reject nor show the absence of a
+    # change: "inconclusive" (exit 3), never "same", and it says how many seeds would decide
+    assert r.verdict == "inconclusive" and "2 new failures, 0 fixed" in r.why and report.exit_code == 3
+    assert "`worse` by the failure count with about " in r.decide and "seeds failing like these (now 2" in r.decide
+    assert c.verdict == "inconclusive" and "camera-IMU rotation error" in c.overall.decide
     root = ET.fromstring(to_junit(report).split("?>", 1)[1])
     assert root.tag == "testsuites" and len(list(root.iter("testcase"))) == len(c.groups) + 1
+    skipped = [case.get("name") for case in root.iter("testcase") if case.find("skipped") is not None]
+    assert "camera-IMU rotation error Δθ_RIC" in skipped and not list(root.iter("failure"))
     assert main(["compare", str(base), str(noisy), "--json", str(tmp_path / "c.json"),
                  "--junit", str(tmp_path / "c.xml")]) == 1  # three times the error at every point
     out = capsys.readouterr().out
@@ -127,6 +132,12 @@ def test_compare_of_a_few_runs(folders, tmp_path, capsys):
     assert main(["compare", str(base), str(base)]) == 0
     assert main(["compare", str(base), str(tight), "--alpha", "2"]) == 2
     assert "--alpha" in capsys.readouterr().err
+    for bad in ("-1", "nan", "0.5", "inf"):  # a factor below 1 or not finite: one line, exit 2
+        assert main(["compare", str(base), str(tight), "--factor", bad]) == 2
+        err = capsys.readouterr().err
+        assert "--factor" in err and len(err.strip().splitlines()) == 1 and "Traceback" not in err
+    assert main(["compare", str(base), str(tight), "--max-error", "nan"]) == 2
+    assert "--max-error" in capsys.readouterr().err
 
 
 def test_one_sequence_id_with_two_option_sets_gives_two_cards(tmp_path):

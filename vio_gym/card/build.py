@@ -31,7 +31,15 @@ from vio_gym.card.model import (
     Statement,
 )
 from vio_gym.errors import VioGymError
-from vio_gym.report.analysis import failure_mode, guess_nominal, level_order, metric_value
+from vio_gym.metrics.tolerance import (
+    NominalRmse,
+    judge,
+    judge_parameter,
+    judge_runs,
+    nominal_level_rmse,
+    parameter_threshold,
+)
+from vio_gym.report.analysis import failure_mode, guess_nominal, level_order
 from vio_gym.report.labels import LevelAxis, format_number, plan_axes
 from vio_gym.sweep.store import ResultStore
 
@@ -41,48 +49,6 @@ _OWN_FOLDERS = {"runs", "report", "cards", "corrupt"}
 
 def _is_number(v: Any) -> bool:
     return isinstance(v, (int, float)) and not isinstance(v, bool)
-
-
-class NominalRmse:
-    """The unperturbed run's penalised RMSE per (sequence, seed), with fallbacks."""
-
-    def __init__(self, rows: Sequence[dict]) -> None:
-        self.by_seed: dict[tuple[str, int], float] = {}
-        for r in rows:
-            if r.get("protocol") == "baseline" and r.get("status") != "error":
-                v = metric_value(r, "penalised_rmse")
-                if math.isfinite(v):
-                    self.by_seed[(r["sequence"], int(r["seed"]))] = v
-        vals = list(self.by_seed.values())
-        self.median = statistics.median(vals) if vals else math.nan
-
-    def bound(self, sequence: str, seed: int, criterion: Criterion, fallback: float = math.nan) -> float:
-        base = self.by_seed.get((sequence, int(seed)))
-        if base is None:
-            base = self.median if math.isfinite(self.median) else fallback
-        if not math.isfinite(base):
-            return math.nan
-        return max(criterion.factor * base, criterion.floor)
-
-
-def judge(row: Mapping[str, Any], bound: float, *, source: str = "sweep") -> RunVerdict:
-    """``row`` (a results-table row) against the criterion's RMSE ``bound`` (m)."""
-    value = metric_value(dict(row), "penalised_rmse")
-    why = ""
-    if row.get("status") == "failed":
-        mode = failure_mode(dict(row)) or "failed"
-        when = row.get("failure_time")  # on the sequence's clock (EuRoC: Unix time)
-        # never initialised: the time is only when the init timeout fired, not an event
-        why = mode + (f" at {when:.2f} s" if _is_number(when) and mode != "never initialised" else "")
-    elif row.get("silent_divergence") is True:
-        why = "silent divergence"
-    elif not math.isfinite(value):
-        why = "no penalised RMSE"
-    elif math.isfinite(bound) and value > bound:
-        why = f"penalised RMSE {value:.3g} m > bound {bound:.3g} m"
-    axes = tuple(sorted(row["axes"].items())) if isinstance(row.get("axes"), dict) else ()
-    return RunVerdict(str(row.get("run_id")), row.get("level"), int(row.get("seed", 0)), str(row.get("sequence")),
-                      not why, why, value, bound, source, axes)
 
 
 # -- search threshold runs stored beside the sweep -------------------------------------
@@ -192,6 +158,7 @@ def build_cards(
     pooled: bool = False,
     criterion: Criterion | None = None,
     searches: Iterable[str | Path] = (),
+    reference: Sequence[Mapping[str, Any]] | None = None,
 ) -> list[Card]:
     """The robustness cards of a results folder.
 
@@ -205,15 +172,14 @@ def build_cards(
             penalised RMSE <= 2 x the unperturbed run's).
         searches: further results folders holding ``search threshold`` runs (those inside
             the folder are found on their own).
+        reference: results-table rows whose unperturbed runs the relative criterion is
+            relative to (another estimator's, as :func:`reference_rows` picks them; default:
+            each card's own), so two cards judged against one reference are comparable.
 
     Raises:
         VioGymError: no finished runs, or ``estimator``/``sequence`` matches none.
     """
-    criterion = criterion or Criterion()
-    if not criterion.factor >= 1.0 or not math.isfinite(criterion.factor):
-        raise VioGymError(f"must be a finite number >= 1, got {criterion.factor!r}", field="--factor")
-    if not criterion.floor >= 0.0 or not math.isfinite(criterion.floor):
-        raise VioGymError(f"must be a finite number >= 0, got {criterion.floor!r}", field="--floor")
+    criterion = (criterion or Criterion()).check()
     ctx = _Context(store, search_stores(store.root, searches))
     if not ctx.rows:
         raise VioGymError("no finished runs to make a card of; run 'vio-gym sweep' first", file=store.root)
@@ -235,18 +201,39 @@ def build_cards(
         groups = [seqs] if pooled else [[s] for s in seqs]
         for group in groups:
             rows = [r for r in mine if r["sequence"] in group]
-            cards.append(_card(ctx, label, tuple(group), pooled and len(seqs) > 1, rows, criterion))
+            ref = None if reference is None else [r for r in reference if r.get("sequence") in group]
+            if ref is not None and not any(r.get("protocol") == "baseline" for r in ref):
+                raise VioGymError(f"the reference has no unperturbed run of {', '.join(group)}", field="--reference")
+            cards.append(_card(ctx, label, tuple(group), pooled and len(seqs) > 1, rows, criterion, ref))
     return cards
 
 
+def reference_rows(folder: str | Path, label: str | None = None) -> list[dict]:
+    """The finished runs of estimator ``label`` (default: the folder's only one) of a
+    results folder, to judge other cards relative to its unperturbed runs."""
+    with ResultStore(folder) as st:
+        rows = [r for r in st.rows() if r["status"] != "error"]
+    labels = sorted({r["label"] for r in rows})
+    if label is None:
+        if len(labels) != 1:
+            raise VioGymError(f"the reference folder has estimators {', '.join(labels) or 'none'}: say which with "
+                              "--reference-label", file=folder, field="--reference-label")
+        label = labels[0]
+    if label not in labels:
+        raise VioGymError(f"no estimator {label!r} in the reference folder (it has {', '.join(labels)})",
+                          file=folder, field="--reference-label")
+    return [r for r in rows if r["label"] == label]
+
+
 def _card(ctx: _Context, label: str, sequences: tuple[str, ...], pooled: bool, rows: list[dict],
-          criterion: Criterion) -> Card:
+          criterion: Criterion, reference: Sequence[Mapping[str, Any]] | None = None) -> Card:
     errors = sum(r["status"] == "error" for r in rows)
     rows = [r for r in rows if r["status"] != "error"]
+    reference = rows if reference is None else list(reference)
     spec0 = ctx.specs.get(rows[0]["run_id"]) if rows else None
     est_name = rows[0]["estimator"] if rows else label
     config = dict((spec0 or {}).get("estimator_config") or {})
-    nominal = NominalRmse(rows)
+    nominal = NominalRmse(reference)
     base_rows = [r for r in rows if r.get("protocol") == "baseline"]
     stats = _nominal_stats(base_rows)
     params: list[ParameterCard] = []
@@ -258,11 +245,11 @@ def _card(ctx: _Context, label: str, sequences: tuple[str, ...], pooled: bool, r
                 sel = [r for r in rows if r.get("protocol") == pname and r.get("parameter") == par["name"]]
                 if sel:
                     params.append(_parameter(ctx, pname, par, sel, nominal, criterion, est_name, config,
-                                             sequences))
+                                             sequences, reference))
         elif kind == "grid" and len(proto.get("axes", [])) == 2:
             sel = [r for r in rows if r.get("protocol") == pname and isinstance(r.get("axes"), dict)]
             if sel:
-                envelopes.append(_envelope(ctx, pname, proto, sel, nominal, criterion))
+                envelopes.append(_envelope(ctx, pname, proto, sel, reference, criterion))
     modes: dict[str, list[str]] = defaultdict(list)
     for r in rows:
         m = failure_mode(r)
@@ -309,17 +296,14 @@ def _kind(axis: LevelAxis, entry: Mapping[str, Any] | None) -> str:
 
 def _parameter(ctx: _Context, protocol: str, par: Mapping[str, Any], rows: list[dict], nominal: NominalRmse,
                criterion: Criterion, est_name: str, config: Mapping[str, Any],
-               sequences: tuple[str, ...]) -> ParameterCard:
-    from vio_gym.metrics import failure_threshold
-
+               sequences: tuple[str, ...], reference: Sequence[Mapping[str, Any]]) -> ParameterCard:
     name = par["name"]
     axis = ctx.axes.get(protocol, {}).get(name) or LevelAxis(name, name)
     declared = par.get("levels") or [r.get("level") for r in rows]
     nom = guess_nominal(declared, par.get("nominal"))
-    nominal_rows = {(r["sequence"], r["seed"]): metric_value(r, "penalised_rmse") for r in rows
-                    if nom is not None and r.get("level") == nom}
-    verdicts = [judge(r, nominal.bound(r["sequence"], r["seed"], criterion,
-                                       nominal_rows.get((r["sequence"], r["seed"]), math.nan))) for r in rows]
+    nominal_rows = nominal_level_rmse(rows, nom)
+    # the one criterion, by the same function as the report's thresholds table
+    verdicts = judge_parameter(rows, nom, criterion, reference=reference)
     by_level: dict[Any, list[RunVerdict]] = defaultdict(list)
     for v in verdicts:
         by_level[v.level].append(v)
@@ -331,7 +315,7 @@ def _parameter(ctx: _Context, protocol: str, par: Mapping[str, Any], rows: list[
         empty = Side("below", None, None, None, note="levels are not numbers")
         return ParameterCard(protocol, name, axis, None, False, empty, Side("above", None, None, None),
                              summaries, _kind(axis, entry))
-    th = failure_threshold([float(v.level) for v in verdicts], [not v.passed for v in verdicts], float(nom))
+    th = parameter_threshold(verdicts, float(nom))
     below = _side("below", th.lower_bracket, verdicts, float(nom))
     above = _side("above", th.upper_bracket, verdicts, float(nom))
     found = _search_side_verdicts(ctx, rows, axis, entry, nominal, criterion, est_name, config, sequences,
@@ -363,7 +347,8 @@ def _side(side: str, bracket: Sequence[Any], verdicts: Sequence[RunVerdict], nom
     reach = failing if failing is not None else swept
     inside = [v for v in verdicts if reach is not None and _between(float(v.level), nom, reach)]
     ends = [v.run_id for v in verdicts if float(v.level) in {x for x in (tolerated, failing) if x is not None}]
-    return Side(side, tolerated, failing, swept, "oat levels", tuple(sorted({v.seed for v in inside})), tuple(ends))
+    return Side(side, tolerated, failing, swept, "oat levels", tuple(sorted({v.seed for v in inside})),
+                tuple(dict.fromkeys(ends)))
 
 
 def _between(x: float, a: float, b: float) -> bool:
@@ -456,13 +441,13 @@ def _sharpen(side: Side, search: Sequence[RunVerdict], nom: float) -> Side:
     ends = tuple(v.run_id for v in mine if float(v.level) in (tol, fail))
     seeds = {v.seed for v in used} | (set() if all(from_search) else set(side.seeds))
     return Side(side.side, float(new_tol), float(new_fail), side.swept_to, source, tuple(sorted(seeds)),
-                ends if all(from_search) else ends + side.run_ids,
+                tuple(dict.fromkeys(ends if all(from_search) else ends + side.run_ids)),
                 f"bisection over {len({float(v.level) for v in mine})} levels; the OAT bracket was "
                 f"[{format_number(side.tolerated)}, {format_number(side.failing)}]")
 
 
-def _envelope(ctx: _Context, protocol: str, proto: Mapping[str, Any], rows: list[dict], nominal: NominalRmse,
-              criterion: Criterion) -> Envelope:
+def _envelope(ctx: _Context, protocol: str, proto: Mapping[str, Any], rows: list[dict],
+              reference: Sequence[Mapping[str, Any]], criterion: Criterion) -> Envelope:
     (a1, l1), (a2, l2) = proto["axes"]
     axes = ctx.axes.get(protocol, {})
     ax1 = axes.get(a1) or LevelAxis(a1, a1)
@@ -470,7 +455,8 @@ def _envelope(ctx: _Context, protocol: str, proto: Mapping[str, Any], rows: list
     # walk along the occlusion rate when the grid has one, else along the first axis
     if ax2.perturbation == "Occlusion.rate" and ax1.perturbation != "Occlusion.rate":
         (a1, l1, ax1), (a2, l2, ax2) = (a2, l2, ax2), (a1, l1, ax1)
-    verdicts = [judge(r, nominal.bound(r["sequence"], r["seed"], criterion)) for r in rows]
+    judged = judge_runs(rows, criterion, reference=reference)
+    verdicts = [judged[str(r["run_id"])] for r in rows]
     cells: dict[tuple[Any, Any], list[RunVerdict]] = defaultdict(list)
     for r, v in zip(rows, verdicts):
         cells[(r["axes"].get(a1), r["axes"].get(a2))].append(v)
@@ -487,8 +473,8 @@ def _envelope(ctx: _Context, protocol: str, proto: Mapping[str, Any], rows: list
         runs = [v for p in along for v in cells[(p, across)]]
         ends = tuple(v.run_id for p in (tracks, failing) if p is not None for v in cells[(p, across)])
         why = () if failing is None else tuple(dict.fromkeys(v.why for v in cells[(failing, across)] if not v.passed))
-        out.append(EnvelopeRow(across, tracks, failing, along[-1], tuple(sorted({v.seed for v in runs})), ends,
-                               non_mono, why))
+        out.append(EnvelopeRow(across, tracks, failing, along[-1], tuple(sorted({v.seed for v in runs})),
+                               tuple(dict.fromkeys(ends)), non_mono, why, tuple(along)))
     return Envelope(protocol, ax1, ax2, tuple(out))
 
 
@@ -542,7 +528,7 @@ def _statements(stats: Sequence[Stat], base_rows: Sequence[dict], params: Sequen
 
 def _parameter_statement(p: ParameterCard) -> Statement:
     ax = p.axis
-    runs = p.below.run_ids + p.above.run_ids
+    runs = tuple(dict.fromkeys(p.below.run_ids + p.above.run_ids))  # the nominal runs end both sides: once
     what = _subject(ax)
     if p.nominal_failed:
         return Statement(f"{what}: fails already at the nominal level {ax.value_text(p.nominal)}.", p.anchor, runs)
@@ -594,32 +580,48 @@ def _parameter_statement(p: ParameterCard) -> Statement:
 
 
 def _envelope_statement(env: Envelope) -> Statement:
+    """What the grid supports, and no more: the values of the second axis actually swept
+    ("at d = 1, the only d swept", never "at every d"), the levels swept at each, and no
+    "keep below" where not even the smallest level swept was tolerated."""
     along, across = env.along, env.across
-    runs = tuple(r for row in env.rows for r in row.run_ids)
+    runs = tuple(dict.fromkeys(r for row in env.rows for r in row.run_ids))
     if not env.rows:
         return Statement(f"{along.title}: no runs.", env.anchor, ())
+    sym = across.symbol.split(" =")[0] if across.symbol else across.name
+    ds = [across.value_text(row.value) for row in env.rows]
+    where = f"at {ds[0]} (the only {sym} swept)" if len(ds) == 1 else f"at every swept {sym} ({', '.join(ds)})"
+
+    def levels(row: EnvelopeRow) -> str:
+        return ", ".join(along.value_text(v) for v in row.levels) if row.levels else along.value_text(row.swept_to)
+
     failing = [row for row in env.rows if row.first_failing is not None]
     if not failing:
         top = max((row.swept_to for row in env.rows), key=float)
-        sym = across.symbol.split(" =")[0] if across.symbol else across.name
-        return Statement(f"{along.title}: tracks at every swept {sym} up to "
-                         f"{along.value_text(top)} (no failure in the grid).", env.anchor, runs)
+        return Statement(f"{along.title}: tolerated at every level swept up to {along.value_text(top)} {where} "
+                         f"(levels swept: {levels(env.rows[0])}; nothing above was swept).", env.anchor, runs)
     parts = []
-    for row in env.rows:
-        d = across.value_text(row.value)
+    for row, d in zip(env.rows, ds):
         if row.first_failing is None:
-            parts.append(f"{d}: up to {along.value_text(row.tracks_up_to)} (no failure)")
+            parts.append(f"{d}: tolerated up to {along.value_text(row.tracks_up_to)} (no failure)")
         elif row.tracks_up_to is None:
-            parts.append(f"{d}: fails already at {along.value_text(row.first_failing)}")
+            parts.append(f"{d}: not tolerated already at {along.value_text(row.first_failing)}, the smallest "
+                         "level swept")
         else:
-            parts.append(f"{d}: up to {along.value_text(row.tracks_up_to)} (fails at "
-                         f"{along.value_text(row.first_failing)})")
+            parts.append(f"{d}: tolerated up to {along.value_text(row.tracks_up_to)}, not at "
+                         f"{along.value_text(row.first_failing)} (nothing swept in between)")
+        if row.non_monotone:
+            parts[-1] += ", tolerated again at a larger level (non-monotone)"
     worst = min(failing, key=lambda r: float(r.first_failing))
-    keep = ("below " + along.value_text(worst.first_failing)) if worst.tracks_up_to is None else \
-        f"at or below {along.value_text(worst.tracks_up_to)}"
-    sym = across.symbol.split(" =")[0] if across.symbol else across.name
-    return Statement(f"Keep {along.title} {keep} at every swept {sym}; per {sym}: " + "; ".join(parts) + ".",
-                     env.anchor, runs)
+    if worst.tracks_up_to is None:
+        head = (f"{along.title}: no tolerated level is known {where}: not tolerated already at "
+                f"{along.value_text(worst.first_failing)}, the smallest level swept"
+                + (f" at {across.value_text(worst.value)}" if len(ds) > 1 else "")
+                + "; nothing smaller was swept")
+    else:
+        head = (f"Keep {along.title} at or below {along.value_text(worst.tracks_up_to)} {where} (levels swept: "
+                f"{levels(worst)})")
+    detail = f"; per {sym}: " + "; ".join(parts) if len(parts) > 1 else ""
+    return Statement(head + detail + ".", env.anchor, runs)
 
 
 def _reproduce(ctx: _Context, label: str, sequences: tuple[str, ...], rows: Sequence[dict], criterion: Criterion,

@@ -10,58 +10,11 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 from typing import Any
 
+# the one criterion of card, report and gate lives in vio_gym.metrics.tolerance (re-exported here)
+from vio_gym.metrics.tolerance import Criterion, RunVerdict  # noqa: F401
 from vio_gym.report.labels import LevelAxis
 
 FORMAT = "vio_gym-card/1"
-
-
-@dataclass(frozen=True)
-class Criterion:
-    """When a run counts as tolerated: it tracks (status ``ok``, no silent divergence)
-    and its drift-penalised RMSE is at most ``factor`` times the unperturbed run's of
-    the same sequence and seed (at least ``floor`` metres, so a near-zero nominal error
-    does not turn float noise into failures).
-
-    Args:
-        factor: the bound on the relative penalised RMSE (>= 1).
-        floor: the smallest bound (m).
-    """
-
-    factor: float = 2.0
-    floor: float = 0.001
-
-    def describe(self) -> str:
-        return (f"tracks (status ok, no silent divergence) and penalised RMSE ≤ {self.factor:g} × the "
-                f"unperturbed run's of the same seed (at least {self.floor * 1000:g} mm)")
-
-
-@dataclass(frozen=True)
-class RunVerdict:
-    """One run judged by the card's criterion.
-
-    Attributes:
-        run_id: the run.
-        level: its level (None for the baseline), ``axes`` for a grid point.
-        seed: its seed.
-        sequence: its sequence id.
-        passed: True if it meets the criterion.
-        why: why it did not (``lost``, ``never initialised``, ``penalised RMSE 0.31 m >
-            bound 0.05 m``...), empty when it passed.
-        value: its penalised RMSE (m; NaN if none).
-        bound: the RMSE bound it was held to (m; NaN if there was no nominal).
-        source: ``sweep`` or ``search`` (a ``search threshold`` run).
-    """
-
-    run_id: str
-    level: Any
-    seed: int
-    sequence: str
-    passed: bool
-    why: str
-    value: float
-    bound: float
-    source: str = "sweep"
-    axes: tuple[tuple[str, Any], ...] = ()
 
 
 @dataclass(frozen=True)
@@ -138,7 +91,8 @@ class ParameterCard:
 class EnvelopeRow:
     """For one value of the second grid axis (the dynamic factor d): the largest first-axis
     value (occlusion rate p) still tolerated by the card's criterion (it tracks, and its
-    penalised RMSE is within the bound), walking up from the smallest; ``why`` says why the
+    penalised RMSE is within the bound), walking up from the smallest (``levels``: the values
+    swept there; none in between was); ``why`` says why the
     runs at ``first_failing`` were not (``lost at 3.20 s``, ``penalised RMSE 0.0265 m >
     bound 0.0132 m``: a run that tracked with too large an error)."""
 
@@ -150,6 +104,7 @@ class EnvelopeRow:
     run_ids: tuple[str, ...]
     non_monotone: bool = False
     why: tuple[str, ...] = ()
+    levels: tuple[Any, ...] = ()  # the first-axis values swept at this value, increasing
 
 
 @dataclass(frozen=True)

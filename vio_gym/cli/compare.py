@@ -1,7 +1,9 @@
 """``vio-gym compare BASE NEW``: did NEW make the estimator less robust or less accurate?
 
-Exit code 0: no regression beyond the tolerance; 1: a regression (a parameter or the
-pooled test is worse); 2: the folders cannot be compared, or bad input (one line says why).
+Exit code 0: ``same`` (shown within the tolerance) or ``better``; 1: ``worse`` (a parameter
+or the pooled test); 3: ``inconclusive`` (no regression shown, and no equivalence either:
+the summary says which seeds or levels would decide); 2: the folders cannot be compared,
+or bad input (one line says why).
 """
 
 from __future__ import annotations
@@ -9,7 +11,8 @@ from __future__ import annotations
 import argparse
 
 COMMAND = "compare"
-HELP = "compare two results folders run by run: verdict better/same/worse, exit 1 on a regression"
+HELP = ("compare two results folders run by run: better/same (exit 0), worse (exit 1) or inconclusive "
+        "(exit 3)")
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -26,8 +29,16 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--tolerance", type=float, default=0.10,
                         help="relative change of the median error ratio that counts (default 0.10 = 10 %%)")
     parser.add_argument("--factor", type=float, default=2.0,
-                        help="a run is tolerated when it tracks and its penalised RMSE is at most FACTOR x its "
-                             "folder's unperturbed run (default 2, as the card)")
+                        help="a run of either folder is tolerated when it tracks and its penalised RMSE is at most "
+                             "FACTOR x BASE's unperturbed run of the same seed (default 2, as the card)")
+    parser.add_argument("--max-error", type=float, default=None, metavar="METRES",
+                        help="absolute criterion instead: tolerated when it tracks and its penalised RMSE is at "
+                             "most METRES, in both folders")
+    parser.add_argument("--equivalence-alpha", type=float, default=0.05,
+                        help="level of the equivalence tests behind 'same' (default 0.05)")
+    parser.add_argument("--failure-margin", type=float, default=0.2,
+                        help="'same' must show that fewer than this fraction of the pairs fail only in NEW "
+                             "(default 0.2)")
     parser.add_argument("--floor", type=float, default=0.001, help="smallest RMSE that counts, metres (default 0.001)")
     parser.add_argument("--json", default=None, metavar="FILE", help="also write the comparison as JSON")
     parser.add_argument("--junit", default=None, metavar="FILE", help="also write JUnit XML (a case per parameter)")
@@ -47,7 +58,8 @@ def run(args: argparse.Namespace) -> int:
     new_label = args.new_label or args.label
     report = compare(args.base, args.new, base_label=base_label, new_label=new_label, metric=args.metric,
                      alpha=args.alpha, tolerance=args.tolerance, floor=args.floor,
-                     criterion=Criterion(factor=args.factor, floor=args.floor))
+                     criterion=Criterion(factor=args.factor, floor=args.floor, max_error=args.max_error),
+                     equivalence_alpha=args.equivalence_alpha, failure_margin=args.failure_margin)
     text = to_markdown(report)
     sys.stdout.write(text)
     if args.markdown:

@@ -5,6 +5,7 @@ See :mod:`vio_gym.compare.comparison` for the pairing, the tests and the verdict
 """
 
 from vio_gym.compare.comparison import (
+    EXIT_CODES,
     VERDICTS,
     CellDiff,
     Comparison,
@@ -16,6 +17,6 @@ from vio_gym.compare.comparison import (
 from vio_gym.compare.render import to_json, to_json_text, to_junit, to_markdown
 
 __all__ = [
-    "VERDICTS", "CellDiff", "Comparison", "ComparisonReport", "GroupResult", "Shift", "compare", "to_json",
+    "EXIT_CODES", "VERDICTS", "CellDiff", "Comparison", "ComparisonReport", "GroupResult", "Shift", "compare", "to_json",
     "to_json_text", "to_junit", "to_markdown",
 ]

@@ -124,3 +124,68 @@ def holm(pvalues: Sequence[float]) -> list[float]:
         running = max(running, min(1.0, (m - rank) * float(pvalues[i])))
         out[i] = running
     return out
+
+
+def _wilcoxon_one_sided(x: np.ndarray, alternative: str) -> float:
+    """One-sided Wilcoxon signed-rank p of ``x`` (exact zeros dropped; 1 when none is left)."""
+    from scipy import stats
+
+    x = x[np.abs(x) > 1e-12]
+    if x.size == 0:
+        return 1.0
+    return float(stats.wilcoxon(x, alternative=alternative).pvalue)
+
+
+def equivalence_test(base: Sequence[float], new: Sequence[float], *, floor: float, tolerance: float) -> float:
+    """Two one-sided tests (TOST) that the paired log ratios ln(new / base) lie within
+    ±ln(1 + ``tolerance``): Wilcoxon signed-rank of the ratios shifted by the margin, one
+    test per side; the p-value is the larger of the two (small: the change is *shown*
+    to be within the tolerance). ``n`` identical pairs give 2^-n: too few pairs can never
+    show equivalence, however alike."""
+    if tolerance <= 0.0:
+        return 1.0
+    b = np.maximum(np.asarray(base, dtype=float), floor)
+    n_ = np.maximum(np.asarray(new, dtype=float), floor)
+    ok = np.isfinite(b) & np.isfinite(n_)
+    r = np.log(n_[ok] / b[ok])
+    if r.size == 0:
+        return 1.0
+    d = math.log1p(tolerance)
+    return max(_wilcoxon_one_sided(r - d, "less"), _wilcoxon_one_sided(r + d, "greater"))
+
+
+def seed_equivalence_test(base: Sequence[float], new: Sequence[float], *, margin: float) -> float:
+    """TOST on per-seed summaries (unpaired): Mann-Whitney U that NEW's values shifted by
+    ``-margin`` lie below BASE's and shifted by ``+margin`` above them; the larger p."""
+    from scipy import stats
+
+    a = np.asarray([x for x in base if math.isfinite(x)], dtype=float)
+    b = np.asarray([x for x in new if math.isfinite(x)], dtype=float)
+    if a.size == 0 or b.size == 0 or margin <= 0.0:
+        return 1.0
+    return max(float(stats.mannwhitneyu(b - margin, a, alternative="less").pvalue),
+               float(stats.mannwhitneyu(b + margin, a, alternative="greater").pvalue))
+
+
+def failure_equivalence_test(new_failures: int, pairs: int, margin: float) -> float:
+    """Exact one-sided binomial p that the rate of pairs failing only in NEW is below
+    ``margin`` (small: at most that fraction of new failures is *shown*); ``n`` pairs
+    without a new failure give (1 - margin)^n."""
+    from scipy import stats
+
+    if pairs <= 0 or margin <= 0.0:
+        return 1.0
+    if margin >= 1.0:
+        return 0.0
+    return float(stats.binomtest(int(new_failures), int(pairs), margin, alternative="less").pvalue)
+
+
+def seed_failure_equivalence_test(base: Sequence[float], new: Sequence[float], margin: float) -> float:
+    """Per-seed failure fractions (unpaired): Mann-Whitney U that NEW's fractions minus
+    ``margin`` lie below BASE's (small: NEW fails at most ``margin`` more often)."""
+    from scipy import stats
+
+    a, b = np.asarray(base, dtype=float), np.asarray(new, dtype=float)
+    if a.size == 0 or b.size == 0 or margin <= 0.0:
+        return 1.0
+    return float(stats.mannwhitneyu(b - margin, a, alternative="less").pvalue)
