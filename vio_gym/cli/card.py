@@ -26,6 +26,14 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                              "unperturbed run's of the same seed (default 2)")
     parser.add_argument("--floor", type=float, default=0.001,
                         help="the smallest RMSE bound, in metres (default 0.001)")
+    parser.add_argument("--max-error", type=float, default=None, metavar="METRES",
+                        help="absolute criterion instead: tolerated when it tracks and its penalised RMSE is at "
+                             "most METRES (the same bound for every estimator: cards that compare)")
+    parser.add_argument("--reference", default=None, metavar="DIR",
+                        help="relative to another results folder's unperturbed runs (e.g. the default "
+                             "estimator's), not each card's own, so a worse estimator cannot look more robust")
+    parser.add_argument("--reference-label", default=None, metavar="LABEL",
+                        help="the estimator of --reference (default: its only one)")
     parser.add_argument("--search", action="append", default=[], metavar="DIR",
                         help="a results folder of 'vio-gym search threshold' runs to sharpen the brackets "
                              "(repeatable; folders inside RESULTS are found on their own)")
@@ -37,6 +45,7 @@ def run(args: argparse.Namespace) -> int:
     from pathlib import Path
 
     from vio_gym.card import Criterion, build_cards, write_cards
+    from vio_gym.card.build import reference_rows
     from vio_gym.errors import StoreError
     from vio_gym.output_folder import OwnedOutput
     from vio_gym.sweep.store import ResultStore
@@ -45,8 +54,11 @@ def run(args: argparse.Namespace) -> int:
         out = Path(args.out) if args.out else store.root / "cards"
         guard = OwnedOutput(out, command="card", option="--out", overwrite=args.overwrite, error=StoreError)
         guard.check_folder()
+        ref = None if args.reference is None else reference_rows(args.reference, args.reference_label)
+        what = "" if not ref else f"{ref[0]['label']}'s in {args.reference}"
         cards = build_cards(store, estimator=args.estimator, sequence=args.sequence, pooled=args.pooled,
-                            criterion=Criterion(factor=args.factor, floor=args.floor), searches=args.search)
+                            criterion=Criterion(factor=args.factor, floor=args.floor, max_error=args.max_error,
+                                                reference=what), searches=args.search, reference=ref)
         for name in ["index.html", *(f"{c.name}.{ext}" for c in cards for ext in ("md", "html", "json"))]:
             guard.check(name)  # all of them before any is written
         with guard:
