@@ -185,6 +185,7 @@ def test_cerberus_list_finds_sensor_bags_and_ground_truth_not_the_trajectory_fol
     text = cli("cerberus", "list", "--archive", archive)
     assert text.returncode == 0 and "ground truth  anymal_2/gt_ros1.bag" in text.stdout
     assert "cerberus/seq7" in text.stdout
+    assert "catalog names (which of them an archive yields: `vio-gym cerberus segments`)" in text.stdout
 
 
 def test_cerberus_segments_cut_the_walks_from_the_ground_truth(archive):

@@ -130,6 +130,8 @@ def _list(args: argparse.Namespace) -> int:
                 print(f"    trajectories  {', '.join(rel(p) for p in m.trajectories)} (estimates: not read)")
             if m.other_bags:
                 print(f"    other bags    {len(m.other_bags)} (point clouds, trajectory bags, other flavours)")
+    if root is not None:  # names, not a promise: how many exist depends on the segment rule
+        print("catalog names (which of them an archive yields: `vio-gym cerberus segments`):")
     for n in names:
         print(n)
     return 0
