@@ -59,6 +59,7 @@ from vio_gym.errors import EstimatorError
 from vio_gym.estimator import Estimate, Observation, Status
 from vio_gym.geometry import T_from_pq, inv_T
 from vio_gym.run.children import kill_group, owned_workdir, register_group
+from vio_gym.sweep.housekeeping import process_start_time
 from vio_gym.trajectory import Trajectory
 
 
@@ -234,18 +235,19 @@ class ExternalProcess:
                                         stdin=subprocess.DEVNULL, start_new_session=True)
             except OSError as exc:
                 raise EstimatorError(f"cannot start {args[0]!r}: {exc}", file=spec.file, field="command") from None
+            started = process_start_time(proc.pid)  # tells its group from a later one of its pid
             register_group(proc.pid)  # the harness kills it if it kills this run
             try:
                 code = proc.wait(timeout=spec.timeout)
             except subprocess.TimeoutExpired:
-                _kill_and_reap(proc)
+                _kill_and_reap(proc, started)
                 self.run_info["returncode"] = None
                 raise EstimatorError(f"{spec.name} timed out after {spec.timeout:g} s (killed)"
                                      + self._log_note(log), field="timeout") from None
             except BaseException:  # interrupted (Ctrl-C): the program goes too
-                _kill_and_reap(proc)
+                _kill_and_reap(proc, started)
                 raise
-            kill_group(proc.pid)  # helpers it forked and left running
+            kill_group(proc.pid, started)  # helpers it forked and left running
         self.run_info["returncode"] = code
         if code != 0:
             how = f"killed by signal {-code}" if code < 0 else f"exited with code {code}"
@@ -296,9 +298,9 @@ class ExternalProcess:
             self._workdir = None
 
 
-def _kill_and_reap(proc: subprocess.Popen) -> None:
+def _kill_and_reap(proc: subprocess.Popen, started: int | None) -> None:
     """Kill the program's whole process group and reap the program."""
-    kill_group(proc.pid)
+    kill_group(proc.pid, started)
     proc.wait()
 
 
