@@ -125,6 +125,15 @@ def test_time_unit_ns_on_fractional_stamps_is_exit_2_in_one_line(capsys, tmp_pat
     assert err.count("\n") == 1 and "has a fraction" in err, err
 
 
+def test_time_unit_s_on_nanosecond_stamps_is_refused_naming_the_line(tmp_path, gt):
+    f = tmp_path / "ns.txt"
+    ns = np.round(gt.t * 1e9).astype(np.int64)
+    f.write_text("".join(f"{n} {p[0]} {p[1]} {p[2]} 0 0 0 1\n" for n, p in zip(ns, gt.positions)))
+    with pytest.raises(TrajectoryError, match=r"ns\.txt:1: time_unit: time unit s asked for.*beyond 1e14 s"):
+        read_trajectory(f, time_unit="s")
+    np.testing.assert_array_equal(read_trajectory(f, time_unit="ns").ns, ns)
+
+
 def test_integer_stamps_without_a_unit_say_which_unit_was_assumed(tmp_path, gt):
     secs = tmp_path / "whole_seconds.txt"
     secs.write_text("".join(f"{k} {p[0]} {p[1]} {p[2]} 0 0 0 1\n" for k, p in enumerate(gt.positions)))

@@ -199,6 +199,14 @@ def _time_unit(path: Path, t_text: list[str], header_unit: str | None, forced: s
                     f"time unit ns asked for, but stamp {t_text[frac]!r} has a fraction "
                     "(nanosecond stamps are integers): give time unit s or leave it to detection",
                     file=path, line=t_lines[frac] if t_lines else None, field="time_unit")
+        else:
+            big = next((k for k, s in enumerate(t_text) if _is_number(s) and abs(float(s)) > _NS_MAGNITUDE),
+                       None)
+            if big is not None:  # 1e14 s is 3 million years: such stamps are nanoseconds
+                raise TrajectoryError(
+                    f"time unit s asked for, but stamp {t_text[big]!r} is beyond 1e14 s (3 million "
+                    "years): nanoseconds read as seconds; give time unit ns or leave it to detection",
+                    file=path, line=t_lines[big] if t_lines else None, field="time_unit")
         return forced
     integers = all(_INT.match(s) for s in t_text)
     if not integers:
