@@ -25,6 +25,7 @@ from typing import Any
 HANDLERS = {
     "orbslam3": "vio_gym_adapters.orbslam3.worker:OrbSlam3Worker",
     "openvins": "vio_gym_adapters.openvins.worker:OpenVinsWorker",
+    "schurvins": "vio_gym_adapters.schurvins.worker:SchurVinsWorker",
 }
 
 
