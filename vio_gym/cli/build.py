@@ -1,4 +1,4 @@
-"""``vio-gym build openvins --source DIR_OR_TARBALL``: build a real system from source into the cache."""
+"""``vio-gym build {openvins,schurvins} --source DIR_OR_TARBALL``: build a real system from source into the cache."""
 
 from __future__ import annotations
 
@@ -8,16 +8,17 @@ import sys
 from collections.abc import Callable
 
 COMMAND = "build"
-HELP = "build a real system from its source into the vio_gym cache (openvins)"
+HELP = "build a real system from its source into the vio_gym cache (openvins, schurvins)"
 
 _STEP = re.compile(r"^(?P<stage>[^:]+: [^:]+): \[\s*(?P<pct>\d+)%\]")
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("system", choices=["openvins"], help="the system to build")
+    parser.add_argument("system", choices=["openvins", "schurvins"], help="the system to build")
     parser.add_argument("--source", required=True, metavar="DIR_OR_TARBALL",
-                        help="OpenVINS source: a checkout or a .tar.gz (e.g. "
-                             "../shared/third_party/open_vins-6948812.tar.gz)")
+                        help="the system's source: a checkout or a .tar.gz (e.g. "
+                             "../shared/third_party/open_vins-6948812.tar.gz, "
+                             "../shared/third_party/schurvins-d8ab6df.tar.gz)")
     parser.add_argument("-j", "--jobs", type=int, default=None,
                         help="parallel compile jobs (default: the number of CPUs)")
 
@@ -45,6 +46,8 @@ def progress_printer(stream=None) -> Callable[[str], None]:
 
 
 def run(args: argparse.Namespace) -> int:
+    if args.system == "schurvins":
+        return _run_schurvins(args)
     from vio_gym_adapters.openvins.build import build_openvins
 
     show = progress_printer()
@@ -56,4 +59,20 @@ def run(args: argparse.Namespace) -> int:
     note = f"built in {built.seconds:.0f} s" if built.seconds else "cached"
     print(f"openvins: {note}: bridge {built.bridge}")
     print(f"openvins: library {built.library}")
+    return 0
+
+
+def _run_schurvins(args: argparse.Namespace) -> int:
+    from vio_gym_adapters.schurvins.build import build_schurvins
+
+    show = progress_printer()
+    try:
+        built = build_schurvins(args.source, jobs=args.jobs, progress=show)
+    finally:
+        if sys.stderr.isatty():
+            sys.stderr.write("\n")
+    note = f"built in {built.seconds:.0f} s" if built.seconds else "cached"
+    print(f"schurvins: {note}: bridge {built.bridge}")
+    print(f"schurvins: library {built.library} (compiled in {built.library_seconds:.0f} s wall, "
+          f"{built.library_cpu_seconds:.0f} s CPU)")
     return 0

@@ -1,0 +1,187 @@
+"""SchurVINS (SVO 2.0 + the Schur-complement VIO) as a live vio_gym estimator, frame by frame.
+
+SchurVINS is built from the user's source by ``vio-gym build schurvins`` (:mod:`.build`)
+with vio_gym's own bridge (``bridge/svo_bridge.cpp``), which drives SVO's stereo frame
+handler as upstream's ROS node does. Each episode writes SVO's calibration from the
+*believed* calibration and its options (:mod:`.config`) and runs one frame handler in a
+worker process (:mod:`vio_gym_adapters.native`): a failed ``CHECK`` (abort), a segfault,
+an ``exit()`` or a hang raises :class:`~vio_gym_adapters.native.WorkerDied` naming the
+signal and SVO's last lines, and the runner records a failed episode.
+
+Per frame: the IMU samples in ``(t_prev, t]`` go in first, then the stereo pair at the
+camera time ``t`` (SVO applies the believed time offset through ``delay_imu_cam``).
+Status, from SVO's stage and tracking quality: NOT_INITIALIZED until SVO first reaches
+its tracking stage (``kPaused``/``kInitializing`` before), OK while tracking, LOST in
+relocalisation, with insufficient tracking quality, when SVO re-initialises after having
+tracked (its new map starts a new world frame), or when the pose is not finite. The pose
+is SVO's ``T_W_B`` (IMU frame in SVO's gravity-aligned world). SchurVINS is a filter over
+a sliding window and does not re-optimise the past: :meth:`SchurVinsLive.final_trajectory`
+is None.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+from os import PathLike
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from vio_gym_adapters.native import NativeProcess, WorkerEpisodes
+from vio_gym_adapters.schurvins.build import SchurVinsBuild, current_build
+from vio_gym_adapters.schurvins.config import episode_settings, read_params, write_episode_files
+
+from vio_gym.calibration import Calibration
+from vio_gym.errors import EstimatorError, check_number
+from vio_gym.estimator import Estimate, Observation, Status
+from vio_gym.trajectory import Trajectory
+
+
+class SchurVinsLive(WorkerEpisodes):
+    """SchurVINS (stereo-inertial), built from source, stepped live in a worker process.
+
+    Args:
+        options: keys of SchurVINS's ``vio_stereo.yaml`` (any key upstream's
+            ``svo_factory.cpp`` reads) that override it and vio_gym's defaults
+            (:mod:`.config`), e.g. ``{"max_fts": 120, "obs_dev": 1.5}``.
+        timeout: seconds allowed for one frame before the worker is killed.
+        open_timeout: seconds allowed for loading the bridge and constructing SVO.
+        build: a build manifest (``manifest.json``) to use instead of the current build.
+            Its bridge module is loaded: from a scenario or the command line, a manifest
+            that is not a build in vio_gym's SchurVINS cache needs ``--allow-import``
+            (:mod:`vio_gym.trust`).
+        workdir: parent folder of each episode's work folder (``settings.yaml``,
+            ``calib.yaml`` and ``schurvins.log``); default the system temp folder.
+            ``keep_workdir`` keeps it.
+    """
+
+    #: One thread of computation per episode (see :data:`.config.VIO_GYM_DEFAULTS`).
+    deterministic = True
+    #: Bumped when the adapter's behaviour (its defaults, its conversions) changes.
+    version = 1
+
+    def __init__(
+        self,
+        *,
+        options: Mapping[str, Any] | None = None,
+        timeout: float = 60.0,
+        open_timeout: float = 120.0,
+        build: str | PathLike[str] | None = None,
+        workdir: str | PathLike[str] | None = None,
+        keep_workdir: bool = False,
+    ) -> None:
+        if options is not None and not isinstance(options, Mapping):
+            raise EstimatorError(f"options must be a mapping, got {type(options).__name__}",
+                                 field="options")
+        self.timeout = check_number(timeout, "timeout", error=EstimatorError, low=0, low_open=True)
+        self.open_timeout = check_number(open_timeout, "open_timeout", error=EstimatorError, low=0,
+                                         low_open=True)
+        self.options = dict(options or {})
+        self.build_manifest = None if build is None else Path(build)
+        self.workdir_parent = None if workdir is None else Path(workdir)
+        self.keep_workdir = bool(keep_workdir)
+        self._proc: NativeProcess | None = None
+        self._workdir: Path | None = None
+        self._state: dict[str, Any] | None = None
+        self._tracked = False
+        self._imu_frames = 0
+        #: the options of the current episode
+        self.settings: dict[str, Any] = {}
+        #: camera time (s) of the first frame SVO tracked, or None
+        self.initialized_at: float | None = None
+
+    @staticmethod
+    def available() -> tuple[bool, str]:
+        """Whether a bridge is built for this source (else the command that builds it)."""
+        built, why = current_build()
+        return (True, f"built: {built.bridge}") if built is not None else (False, why)
+
+    def _build(self) -> SchurVinsBuild:
+        if self.build_manifest is not None:
+            return SchurVinsBuild.from_file(self.build_manifest)
+        built, why = current_build()
+        if built is None:
+            raise EstimatorError(f"SchurVINS is not available: {why}", field="schurvins")
+        return built
+
+    # -- the estimator protocol ------------------------------------------------------------
+    def reset(self, calibration: Calibration, seed: int | None = None) -> None:
+        """Start a fresh SchurVINS for ``calibration`` (SVO's RANSAC draws from its own fixed seed: ``seed`` is unused)."""
+        self.close()
+        built = self._build()
+        self._new_workdir("schurvins")
+        self.settings = episode_settings(read_params(built.stereo_params), self.options, self._workdir)
+        files = write_episode_files(self._workdir, calibration, self.settings)
+        self._state, self._tracked, self.initialized_at, self._imu_frames = None, False, None, 0
+        self._start_worker("schurvins", "SchurVINS", self.timeout)
+        read = set(self._proc.request("open", built.bridge, str(files["settings"]), str(files["calib"]),
+                                      timeout=self.open_timeout))
+        unknown = sorted(k for k in self.options if k not in read)
+        if unknown:
+            self.close()
+            raise EstimatorError(f"SchurVINS reads no option {', '.join(unknown)} (its keys are "
+                                 "those of svo_ros/src/svo_factory.cpp)", field=f"options.{unknown[0]}")
+
+    def step(self, observation: Observation) -> Estimate:
+        if self._proc is None:
+            raise EstimatorError("step() before reset()", field="reset")
+        t = float(np.asarray(observation["t"]))
+        imu = np.ascontiguousarray(np.asarray(observation["imu"], dtype=np.float64).reshape(-1, 7))
+        left = np.ascontiguousarray(observation["cam0"], dtype=np.uint8)
+        right = np.ascontiguousarray(observation["cam1"], dtype=np.uint8)
+        state = self._proc.request("step", int(round(t * 1e9)), imu, left, right)
+        self._state = state
+        self._imu_frames += int(bool(state.get("imu_ready")) and state["stage"] == "Tracking")
+        return self._estimate(state, t)
+
+    def _estimate(self, state: Mapping[str, Any], t: float) -> Estimate:
+        stage = state["stage"]
+        if stage != "Tracking" or state.get("T_W_B") is None:
+            # before the first tracked frame SVO is initialising; after it, a relocalisation
+            # or a restart (a new map, a new world frame) is a lost track
+            return Estimate.lost() if self._tracked else Estimate.not_initialized()
+        T = np.asarray(state["T_W_B"], dtype=np.float64)
+        if not np.all(np.isfinite(T)):
+            return Estimate.lost()
+        if state["tracking_quality"] == "Insufficient":
+            return Estimate.lost()
+        self._tracked = True
+        if self.initialized_at is None:
+            self.initialized_at = t
+        return Estimate(T, Status.OK)
+
+    def diagnostics(self) -> dict[str, float]:
+        """What SVO and SchurVINS hold after the last frame.
+
+        ``num_features``: features in the last frame bundle; ``num_observations``: SVO's
+        count of feature observations in it; ``num_keyframes``: keyframes in the map;
+        ``state_size``: SchurVINS's error-state dimension as its update rule sets it, 15
+        (IMU) + 6 per pose in its window, one pose per frame with IMU up to
+        ``window_size`` (counted here: the filter's covariance is private); ``imu_ready``: 1 if the frame carried
+        the IMU samples SchurVINS propagates with; ``restarts``: automatic
+        re-initialisations so far.
+        """
+        s = self._state
+        if s is None:
+            return {}
+        window = int(self.settings.get("window_size", 5))
+        out = {k: float(s[k]) for k in ("num_features", "num_observations", "num_keyframes", "restarts")}
+        out["imu_ready"] = float(bool(s.get("imu_ready")))
+        out["state_size"] = float(15 + 6 * min(self._imu_frames, window))
+        return out
+
+    @property
+    def tracking(self) -> dict[str, str]:
+        """SVO's own words for the last frame: its stage, tracking quality and update result."""
+        if self._state is None:
+            return {}
+        return {k: str(self._state[k]) for k in ("stage", "tracking_quality", "update_result")}
+
+    def final_trajectory(self) -> Trajectory | None:
+        """None: SchurVINS does not re-optimise its past poses."""
+        return None
+
+    @property
+    def worker_cpu_seconds(self) -> float:
+        """CPU time (s) the worker process spent in this episode's steps (SchurVINS's own cost)."""
+        return 0.0 if self._state is None else float(self._state.get("cpu_seconds", 0.0))
