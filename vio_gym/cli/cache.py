@@ -66,7 +66,7 @@ def run(args: argparse.Namespace) -> int:
                              "deletes nothing here (check VIO_GYM_CACHE)", file=root)
         evicted = prune_cache(0 if limit is None else limit, root)
         freed = sum(e.used_bytes for e in evicted)
-        entries = cache_entries(root)
+        entries = cache_entries(root, details=True)
         left = sum(e.used_bytes for e in entries)
         kept = [e for e in entries if not e.owned]
         note = (f" ({len(kept)} entries kept: they hold files vio-gym cannot prove it wrote)" if kept else "")

@@ -189,8 +189,9 @@ class CacheEntry:
     filled: int
     last_used: float
     meta: dict
-    #: whether every file of the entry is provably vio_gym's (only such an entry is evicted)
-    owned: bool = True
+    #: whether every file of the entry is provably vio_gym's (only such an entry is evicted);
+    #: None unless listed with ``details``
+    owned: bool | None = None
 
     def to_dict(self) -> dict[str, Any]:
         return {"path": str(self.path), "namespace": self.namespace, "key": self.key, "used_bytes": self.used_bytes,
@@ -211,7 +212,8 @@ def _disk_bytes(folder: Path) -> int:
 
 def cache_entries(root: str | os.PathLike[str] | None = None, *, details: bool = False) -> list[CacheEntry]:
     """The cache's entries (``<root>/<namespace>/<key>/meta.json``), least recently used
-    first. With ``details``, frames filled and metadata are read too (slower)."""
+    first. With ``details``, frames filled, metadata and whether the entry is provably
+    vio_gym's are read too (slower)."""
     base = Path(root) if root is not None else cache_root()
     out = []
     owned_root = _marker_ok(base)
@@ -246,7 +248,7 @@ def cache_entries(root: str | os.PathLike[str] | None = None, *, details: bool =
                     filled = int(np.count_nonzero(np.fromfile(folder / "filled.bin", dtype=np.uint8)))
                 except (OSError, ValueError):
                     pass
-            owned = owned_root and entry_files(folder) is not None
+            owned = (owned_root and entry_files(folder) is not None) if details else None
             out.append(CacheEntry(folder, ns.name, k.name, _disk_bytes(folder), reserved, count, filled, last, meta,
                                   owned))
     return sorted(out, key=lambda e: e.last_used)
@@ -343,9 +345,9 @@ def prune_cache(max_bytes: int | None = 0, root: str | os.PathLike[str] | None =
     for e in entries:
         if total <= max_bytes:
             break
-        if (keep_path is not None and e.path == keep_path) or not e.owned:
+        if keep_path is not None and e.path == keep_path:
             continue
-        if remove_entry(e.path):
+        if remove_entry(e.path):  # False for an entry that is not provably vio_gym's: kept
             total -= e.used_bytes
             evicted.append(e)
     return evicted
