@@ -118,3 +118,13 @@ def test_a_calibration_without_a_ground_truth_frame_warns_that_identity_is_assum
     no_truth, notes = opened(tmp_path / "g.bag", calibration=d, cache=False, mono16_shift=4,
                              topics={**topics, "ground_truth": None})
     assert notes == []  # nothing is compared: nothing assumed
+
+
+def test_inspect_of_a_text_file_named_bag_says_it_is_text(tmp_path):
+    f = tmp_path / "trajectory.bag"
+    f.write_text("".join(f"{100 + 0.05 * k:.6f} {0.1 * k} 0 0 0 0 0 1\n" for k in range(50)))
+    out = subprocess.run([sys.executable, "-m", "vio_gym.cli", "inspect", str(f)], capture_output=True,
+                         text=True, timeout=120)
+    assert out.returncode == 2 and out.stdout == ""
+    assert out.stderr == f"vio-gym: error: {f}: not a ROS bag: the file holds text, not a bag header " \
+                         "(a trajectory file? vio-gym eval reads those)\n"

@@ -93,6 +93,10 @@ def open_reader(paths: list[Path]) -> Any:
     # a ROS 2 bag is a folder (even one named ``gt_ros2.bag``), an .mcap or a .db3 file;
     # a file is told by its first bytes, as rosbags needs the suffix to match them
     kinds = [file_kind(p) for p in paths]
+    for p, k in zip(paths, kinds):
+        if k is None and p.is_file() and p.suffix in (".bag", ".mcap") and _is_text(p):
+            raise BagError("not a ROS bag: the file holds text, not a bag header (a trajectory file? "
+                           "vio-gym eval reads those)", file=p)
     is2 = any(p.is_dir() or (k or p.suffix) in (".mcap", ".db3") for p, k in zip(paths, kinds))
     store = get_typestore(Stores.ROS2_HUMBLE if is2 else Stores.ROS1_NOETIC)
     where = describe_paths(paths)
@@ -119,6 +123,18 @@ def open_reader(paths: list[Path]) -> Any:
         hint = "; if the recording was cut, `rosbag reindex` may repair it" if "index" in why.lower() and not is2 else ""
         raise BagError(f"cannot open bag ({why}); is the file truncated or not a bag?{hint}", file=where) from None
     return reader
+
+
+def _is_text(path: Path) -> bool:
+    try:
+        with open(path, "rb") as fh:
+            head = fh.read(4096)
+        head.decode("utf-8")
+    except UnicodeDecodeError as exc:  # a character cut by the 4096-byte read is still text
+        return exc.start >= len(head) - 3 and b"\x00" not in head
+    except OSError:
+        return False
+    return bool(head) and b"\x00" not in head
 
 
 def _why(exc: BaseException) -> str:
