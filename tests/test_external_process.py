@@ -234,7 +234,7 @@ def test_shipped_systems_say_why_they_are_unavailable():
     from vio_gym.estimators import estimator_status
 
     status = estimator_status()
-    for name in ("openvins_ros", "schurvins", "airslam", "orbslam3_upstream"):
+    for name in ("openvins_ros", "schurvins_ros", "airslam", "orbslam3_upstream"):
         ok, why = status[name]
         assert ok or "not found on PATH" in why
 
