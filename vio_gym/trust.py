@@ -146,6 +146,11 @@ ESTIMATOR_KEYS: dict[str, Schema] = {
         "build": Key(EXECUTE, own="vio_gym_adapters.openvins.build:is_own_build",
                      what="a build manifest whose bridge module is loaded"),
         "workdir": WRITE, "keep_workdir": VALUE}),
+    "vio_gym_adapters.schurvins.adapter:SchurVinsLive": Schema({
+        "options": SETTINGS, "timeout": VALUE, "open_timeout": VALUE,
+        "build": Key(EXECUTE, own="vio_gym_adapters.schurvins.build:is_own_build",
+                     what="a build manifest whose bridge module is loaded"),
+        "workdir": WRITE, "keep_workdir": VALUE}),
     "vio_gym_adapters.external.adapter:ExternalProcess": Schema({
         "spec": Key(EXECUTE, own="vio_gym_adapters.external.spec:is_shipped_spec_value",
                     what="an external spec whose command is run"),
