@@ -6,8 +6,10 @@ one of those paths. Checked by the pids the program writes, not by trusting the 
 
 from __future__ import annotations
 
+import json
 import os
 import signal
+import sys
 import threading
 import time
 from pathlib import Path
@@ -112,4 +114,35 @@ def test_the_harnesss_timeout_kills_the_program_and_its_helper_and_removes_its_f
     # before: the program, in a session of its own, outlived the run it was killed with,
     # and its folder stayed in the temp folder
     assert _gone(program, helper)
+    assert not workdir.exists()
+
+
+@pytest.mark.slow
+def test_a_program_orphaned_by_a_killed_sweep_is_killed_when_the_next_sweep_starts(tmp_path, no_orphans):
+    import subprocess
+
+    from vio_gym.run.children import kill_groups_of_dead_runs
+    from vio_gym.sweep.housekeeping import remove_stale_tempdirs
+
+    data = tmp_path / "euroc"
+    export_euroc(tiny_sequence(frames=6, width=32, height=24), data)
+    pids = tmp_path / "pids"
+    spec = RunSpec(f"euroc:{data}", estimator="external", estimator_config={"spec": _spec(pids, timeout=300)})
+    temp = tmp_path / "temp"
+    temp.mkdir()
+    # a fresh-interpreter run (as on a remote Dask worker) dies with its parent at once,
+    # before it can kill the program's group: its parent here stands for the sweep
+    sweep = subprocess.Popen(
+        [sys.executable, "-c", "import json, sys\nfrom vio_gym.sweep.isolation import run_isolated\n"
+         "run_isolated(json.loads(sys.argv[1]), 600, fresh=True)", json.dumps(spec.to_dict())],
+        env={**os.environ, "TMPDIR": str(temp)})
+    program, helper, workdir = _read_pids(pids)
+    no_orphans += [program, helper]
+    sweep.kill()
+    sweep.wait()
+    time.sleep(1.0)
+    assert process_alive(program) and process_alive(helper)  # orphaned
+    assert kill_groups_of_dead_runs(temp) == 1  # what the next sweep does first
+    assert _gone(program, helper)
+    remove_stale_tempdirs(root=temp)
     assert not workdir.exists()

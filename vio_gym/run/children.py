@@ -15,6 +15,10 @@ that gap:
   (removed with it, whatever killed the run), or, outside a sweep, a folder with an owner
   file (``vio_gym_run_*`` in the temp folder: removed by the next sweep's housekeeping if
   its process was killed before it could remove it).
+
+A sweep killed with SIGKILL takes its runs with it before they can kill their groups;
+the next sweep kills those (:func:`kill_groups_of_dead_runs`, the run folders whose owner
+is gone) before its housekeeping removes the folders.
 """
 
 from __future__ import annotations
@@ -121,3 +125,32 @@ def owned_workdir(prefix: str, parent: str | os.PathLike[str] | None = None,
     stack = contextlib.ExitStack()
     path = stack.enter_context(owned_tempdir("vio_gym_run_" + prefix.removeprefix("vio_gym_")))
     return path, stack.close
+
+
+def kill_groups_of_dead_runs(root: str | os.PathLike[str] | None = None) -> int:
+    """Kill the process groups registered in run scratch folders (``vio_gym_run_*``
+    under ``root``, default the temp folder) whose owning process is gone: what a sweep
+    killed with SIGKILL could not kill itself. Called before those folders are removed
+    (:func:`vio_gym.sweep.housekeeping.remove_stale_tempdirs`); the number of groups
+    signalled."""
+    from vio_gym.sweep.housekeeping import _owner_alive
+
+    base = Path(root) if root is not None else Path(tempfile.gettempdir())
+    try:
+        entries = list(os.scandir(base))
+    except OSError:
+        return 0
+    killed = 0
+    for entry in entries:
+        if not entry.name.startswith("vio_gym_run_"):
+            continue
+        try:
+            if entry.is_symlink() or not entry.is_dir(follow_symlinks=False) or \
+                    entry.stat(follow_symlinks=False).st_uid != os.getuid():
+                continue
+        except OSError:
+            continue
+        folder = Path(entry.path)
+        if (folder / GROUPS_FILE).exists() and not _owner_alive(folder):
+            killed += kill_registered_groups(folder)
+    return killed

@@ -7,7 +7,8 @@ never touches an existing results folder and a kill never loses a finished run:
    perturbation stack is built without running (:mod:`vio_gym.sweep.validation`); the
    executor's options are checked; the results folder is checked to be this
    scenario's (or new) -- all before any file is written;
-2. temporary folders of dead sweeps are removed; the results folder is locked and
+2. programs that runs of dead sweeps started are killed, the temporary folders of dead
+   sweeps are removed; the results folder is locked and
    repaired (what an earlier kill or a user's hand left: re-queued runs and records set
    aside are printed);
 3. the executor is started, then the folder is told the plan;
@@ -34,6 +35,7 @@ from pathlib import Path
 from typing import IO
 
 from vio_gym.errors import check_number
+from vio_gym.run.children import kill_groups_of_dead_runs
 from vio_gym.sweep.executors import check_executor, default_workers, open_executor
 from vio_gym.sweep.housekeeping import remove_stale_tempdirs
 from vio_gym.sweep.isolation import kill_live_runs, run_isolated
@@ -233,6 +235,7 @@ def run_sweep(
     text = None
     if scenario.path is not None:
         text = Path(scenario.path).read_text(encoding="utf-8")
+    kill_groups_of_dead_runs()  # programs left by runs of a sweep killed with SIGKILL
     remove_stale_tempdirs()
     n_workers = workers or default_workers()
     err = stream or sys.stderr
