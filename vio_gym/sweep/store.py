@@ -145,17 +145,22 @@ def record_digest(doc: dict[str, Any]) -> str:
     JSON the store writes (sorted keys): any edit of a metric, status, spec or file entry
     changes it. It detects edits and accidents, not a forger (who can recompute it)."""
     body = {k: v for k, v in doc.items() if k != RECORD_DIGEST}
-    return hashlib.sha256(_json(body).encode("utf-8")).hexdigest()
+    text = json.dumps(body, sort_keys=True, allow_nan=True, default=str)  # as _json, NaN let through to be refused
+    return hashlib.sha256(text.encode("utf-8")).hexdigest()
 
 
 def _is_number(v: Any) -> bool:
     return isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v)
 
 
+def _is_scalar(v: Any) -> bool:
+    return v is None or isinstance(v, (str, bool)) or _is_number(v)
+
+
 def _check_json(value: Any, field: str, path: Path, depth: int = 0) -> None:
     """``value`` is JSON the index can store: no NaN or infinity, not absurdly nested."""
     if depth > 32:
-        raise StoreError("record is nested too deeply", file=path, field=field)
+        raise StoreError("is nested more than 32 levels deep", file=path, field=re.split(r"[.\[]", field)[0])
     if isinstance(value, float) and not math.isfinite(value):
         raise StoreError(f"holds {value} (a record stores a non-finite number as null)", file=path, field=field)
     if isinstance(value, dict):
@@ -221,6 +226,13 @@ def validate_record(doc: Any, path: Path) -> dict[str, Any]:
     for key in ("label", "protocol", "parameter"):
         if tags.get(key) is not None and not isinstance(tags[key], str):
             raise StoreError(f"is {tags[key]!r}, not a string", file=path, field=f"spec.tags.{key}")
+    if not _is_scalar(tags.get("level")):
+        raise StoreError(f"is {tags['level']!r}; a level is a number, a string, a boolean or null",
+                         file=path, field="spec.tags.level")
+    axes = tags.get("axes")
+    if axes is not None and not (isinstance(axes, dict) and all(_is_scalar(v) for v in axes.values())):
+        raise StoreError(f"is {axes!r}, not an object of levels (numbers, strings, booleans or null)",
+                         file=path, field="spec.tags.axes")
     for key in ("sequence_options", "estimator_config", "failure_rule", "ground_truth"):
         if key in spec and not isinstance(spec[key], dict):
             raise StoreError("is not an object", file=path, field=f"spec.{key}")
