@@ -39,7 +39,9 @@ def test_curve_is_mean_and_std_over_seeds_with_failures_counted():
 
 
 def test_threshold_is_the_first_failing_level_each_side_with_its_bracket():
-    (t,) = analysis.summary_rows(paper_like_rows(), "oat", "penalised_rmse")
+    # a bound of 100 x nominal: only the failure rule's failures count here (the default,
+    # 2 x, is the card's criterion: test_card_criterion.py)
+    (t,) = analysis.summary_rows(paper_like_rows(), "oat", "penalised_rmse", factor=100.0)
     assert (t.label, t.parameter, t.nominal) == ("msckf", "R_IC", 0.0)
     assert (t.lower, t.upper) == (-2.0, 2.0)
     assert t.lower_bracket == (-1.2, -2.0) and t.upper_bracket == (1.2, 2.0)
@@ -93,11 +95,11 @@ def test_figures_render_to_png(tmp_path):
 def test_threshold_table_formats_brackets_for_the_page_and_csv():
     from vio_gym.report.page import threshold_table
 
-    (t,) = threshold_table(analysis.summary_rows(paper_like_rows(), "oat", "penalised_rmse"))
+    (t,) = threshold_table(analysis.summary_rows(paper_like_rows(), "oat", "penalised_rmse", factor=100.0))
     assert (t["threshold_low"], t["bracket_low"]) == (-2.0, "[-1.2, -2]")
     assert (t["threshold_high"], t["bracket_high"]) == (2.0, "[1.2, 2]")
     rows = [r for r in paper_like_rows() if r["level"] != 2.0 and r["level"] != -2.0]
-    (t,) = threshold_table(analysis.summary_rows(rows, "oat", "penalised_rmse"))
+    (t,) = threshold_table(analysis.summary_rows(rows, "oat", "penalised_rmse", factor=100.0))
     assert t["threshold_high"] is None and t["bracket_high"] == "none up to 1.2"
 
 

@@ -153,6 +153,7 @@ def test_worst_level_of_the_threshold_rows_uses_human_units():
 
     rows = rows_with_failures()
     rows += [row(None, s, 0.02, protocol="baseline", parameter=None) for s in (0, 1, 2)]
-    (t,) = threshold_display(analysis.summary_rows(rows, "oat", "penalised_rmse"), {"R_IC": R_IC})
+    # factor 3: +0.8 deg (2.5 x nominal) is tolerated; the default 2 x would fail it, as the card does
+    (t,) = threshold_display(analysis.summary_rows(rows, "oat", "penalised_rmse", factor=3.0), {"R_IC": R_IC})
     assert (t["lo_fail"], t["lo_tol"], t["hi_tol"], t["hi_fail"]) == ("-2°", "0°", "+0.8°", "+1.2°")
     assert np.isfinite(float(t["rel"].split()[0]))

@@ -77,8 +77,10 @@ def test_threshold_table_has_a_row_per_estimator_and_parameter(smoke):
         ("dead_reckoning", "b_a"), ("dead_reckoning", "f"), ("gt_replay", "b_a"), ("gt_replay", "f")]
     by = {(r["estimator"], r["parameter"]): r for r in rows}
     ba = by[("dead_reckoning", "b_a")]
-    assert float(ba["nominal"]) == 0.0 and ba["failed"] == "0" and ba["runs"] == "3"
-    assert ba["bracket_high"] == "none up to 1"  # passing up to the largest level, no failure
+    assert float(ba["nominal"]) == 0.0 and ba["failed"] == "1" and ba["runs"] == "3"
+    # b_a = 1 tracks with over 3 x the nominal error: not tolerated by the one criterion of
+    # card, report and gate (2 x the unperturbed run), so the table says so too
+    assert float(ba["threshold_high"]) == 1.0 and ba["bracket_high"] == "[0, 1]"
     assert float(ba["coverage_mean"]) == 1.0
     assert float(ba["rel_rmse_max"]) > 3 and float(ba["rel_rmse_max_level"]) == 1.0
 

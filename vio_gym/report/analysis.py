@@ -231,11 +231,16 @@ def summary_rows(
     metric: str,
     parameters: dict[str, dict] | None = None,
     factor: float | None = None,
+    criterion: Any = None,
 ) -> list[ThresholdRow]:
     """Failure threshold (with brackets), coverage and worst relative RMSE per
-    estimator label and parameter of an ``oat`` protocol."""
-    from vio_gym.metrics import failure_threshold
+    estimator label and parameter of an ``oat`` protocol. A run fails unless it is
+    tolerated by the one criterion of card, report and gate
+    (:mod:`vio_gym.metrics.tolerance`: ``criterion``, default factor ``factor`` or 2 x the
+    unperturbed run of its label), by the same function the card reads its intervals with."""
+    from vio_gym.metrics.tolerance import Criterion, judge_parameter, parameter_threshold
 
+    criterion = criterion or Criterion(factor=factor or 2.0)
     parameters = parameters or {}
     rel_all = relative(rows, metric)
     groups: dict[tuple[str, str], list[tuple[dict, float]]] = defaultdict(list)
@@ -248,14 +253,11 @@ def summary_rows(
         levels = [r.get("level") for r, _ in items]
         nominal = guess_nominal(info.get("levels") or levels, info.get("nominal"))
         numeric = nominal is not None and all(_is_number(v) for v in levels)
-        failed = [r["status"] == "failed" for r, _ in items]
-        rels = [rel for _, rel in items]
-        th = None
-        if numeric:
-            kw = {}
-            if factor is not None:
-                kw = {"relative_rmse": [0.0 if math.isnan(x) else x for x in rels], "factor": factor}
-            th = failure_threshold([float(v) for v in levels], failed, nominal, **kw)
+        mine = [r for r, _ in items]
+        own = [r for r in rows if r.get("label") == label and r.get("status") != "error"]
+        verdicts = judge_parameter(mine, nominal, criterion, reference=own)
+        failed = [not v.passed for v in verdicts]
+        th = parameter_threshold(verdicts, nominal) if numeric else None
         cov = [float(r["coverage"]) for r, _ in items if _is_number(r.get("coverage"))]
         # worst relative RMSE: of the per-level mean over seeds
         by_level: dict[Any, list[float]] = defaultdict(list)

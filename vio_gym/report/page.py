@@ -247,11 +247,13 @@ def write_report(store: ResultStore, to: Path | None = None, *, metric: str | No
             summ = analysis.summary_rows(rows, pname, metric, params, factor)
             th = threshold_table(summ)
             atomic_write(to / f"thresholds_{pname}.csv", _csv_text(THRESHOLD_COLUMNS, th))
-            rule = "the failure rule" + (f" or relative RMSE > {factor:g}" if factor else "")
+            from vio_gym.metrics.tolerance import Criterion  # the card's and the gate's criterion
+
+            rule = f"a run is tolerated when it {Criterion(factor=factor or 2.0).describe()}, as on the cards"
             parts.append(_html_table(
                 list(_THRESHOLD_HEADERS), threshold_display(summ, axes),
-                f"Failure thresholds: walking out from the nominal level, the last level that passed "
-                f"and the first that failed (by {rule}) on each side; coverage and worst relative RMSE "
+                f"Failure thresholds: walking out from the nominal level, the last level tolerated at every seed "
+                f"and the first that was not ({rule}) on each side; coverage and worst relative RMSE "
                 "(mean over seeds, vs the unperturbed run). Machine-readable: "
                 f"thresholds_{pname}.csv", headers=_THRESHOLD_HEADERS,
             ))
