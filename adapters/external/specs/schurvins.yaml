@@ -1,4 +1,5 @@
-# SchurVINS (SVO-based) under ROS 1: its launch file with our camera/IMU files, the bag played.
+# SchurVINS (SVO-based) under ROS 1 (estimator `schurvins_ros`; the live build is `schurvins`):
+# its launch file with our camera/IMU files, the bag played.
 name: schurvins
 input:
   format: bag
