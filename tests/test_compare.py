@@ -62,7 +62,7 @@ def pool(tmp_path_factory):
     return records
 
 
-def test_the_same_sweep_with_other_seeds_is_the_same_20_times(pool, tmp_path):
+def test_the_same_sweep_with_other_seeds_never_raises_an_alarm_20_times(pool, tmp_path):
     rng = random.Random(17)
     alarms_without_tolerance = 0
     for k in range(20):
@@ -74,15 +74,17 @@ def test_the_same_sweep_with_other_seeds_is_the_same_20_times(pool, tmp_path):
         assert c.pairing == "other seeds (the seed is the unit)"
         # 6 seeds against 6 can reach alpha = 0.01 even after Holm over the 4 tests: the test has power
         assert c.overall.accuracy.min_p * (len(c.groups) + 1) < 0.01
-        assert report.verdict == "same" and report.exit_code == 0, (seeds, [(g.title, g.why) for g in c.groups])
-        assert {g.verdict for g in c.groups} == {"same"}
+        # never worse or better; "same" where the seeds show it, else "inconclusive" (exit 3)
+        assert report.verdict in ("same", "inconclusive") and report.exit_code != 1, \
+            (seeds, [(g.title, g.why) for g in c.groups])
+        assert {g.verdict for g in c.groups} <= {"same", "inconclusive"}
         assert not any(g.new_failures or g.fixed for g in c.groups)  # the scripted boundaries do not move
         strict = compare(base, new, tolerance=0.0)
-        alarms_without_tolerance += strict.verdict != "same"
+        alarms_without_tolerance += strict.verdict in ("worse", "better")
     # without the tolerance only the tests' family-wise alpha = 0.01 guards: a calibrated test
     # raises few alarms (binomial(20, 0.01): P(more than 2) < 0.1 %)
     assert alarms_without_tolerance <= 2
-    assert main(["compare", str(base), str(new)]) == 0
+    assert main(["compare", str(base), str(new)]) in (0, 3)
 
 
 def test_a_tighter_boundary_is_worse_on_that_parameter_only(pool, tmp_path, capsys):

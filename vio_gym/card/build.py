@@ -588,7 +588,7 @@ def _envelope_statement(env: Envelope) -> Statement:
     if not env.rows:
         return Statement(f"{along.title}: no runs.", env.anchor, ())
     sym = across.symbol.split(" =")[0] if across.symbol else across.name
-    ds = [across.value_text(row.value) for row in env.rows]
+    ds = [f"{sym} = {across.value_text(row.value)}" for row in env.rows]
     where = f"at {ds[0]} (the only {sym} swept)" if len(ds) == 1 else f"at every swept {sym} ({', '.join(ds)})"
 
     def levels(row: EnvelopeRow) -> str:
@@ -615,7 +615,7 @@ def _envelope_statement(env: Envelope) -> Statement:
     if worst.tracks_up_to is None:
         head = (f"{along.title}: no tolerated level is known {where}: not tolerated already at "
                 f"{along.value_text(worst.first_failing)}, the smallest level swept"
-                + (f" at {across.value_text(worst.value)}" if len(ds) > 1 else "")
+                + (f" at {sym} = {across.value_text(worst.value)}" if len(ds) > 1 else "")
                 + "; nothing smaller was swept")
     else:
         head = (f"Keep {along.title} at or below {along.value_text(worst.tracks_up_to)} {where} (levels swept: "
@@ -638,7 +638,8 @@ def _reproduce(ctx: _Context, label: str, sequences: tuple[str, ...], rows: Sequ
     cmd_card = f"vio-gym card {ctx.store.root} --estimator {label}" + (
         f" --sequence {sequences[0]}" if len(sequences) == 1 else " --pooled") + (
         f" --factor {criterion.factor:g}" if criterion.factor != 2.0 else "") + (
-        f" --floor {criterion.floor:g}" if criterion.floor != 0.001 else "")
+        f" --floor {criterion.floor:g}" if criterion.floor != 0.001 else "") + (
+        f" --max-error {criterion.max_error:g}" if criterion.max_error is not None else "")
     return {
         "scenario": ctx.summary.get("name"),
         "scenario_file": str(scenario_file) if scenario_file.is_file() else None,
