@@ -128,3 +128,18 @@ def test_inspect_of_a_text_file_named_bag_says_it_is_text(tmp_path):
     assert out.returncode == 2 and out.stdout == ""
     assert out.stderr == f"vio-gym: error: {f}: not a ROS bag: the file holds text, not a bag header " \
                          "(a trajectory file? vio-gym eval reads those)\n"
+
+
+def test_a_bag_whose_imu_covers_part_of_the_frames_says_so(tmp_path):
+    from data_helpers import stereo_messages
+
+    fac = MessageFactory(1)
+    msgs = [m for m in stereo_messages(fac, n=12)
+            if m[1] != "sensor_msgs/msg/Imu" or m[2] >= T0_NS + 6 * FRAME_NS]  # IMU from frame 6 on
+    write_raw_bag(tmp_path / "half.bag", msgs)
+    seq, notes = opened(tmp_path / "half.bag", calibration=calibration(), cache=False)
+    assert len(seq) == 12
+    assert any(f"{IMU}: the IMU covers only 6 of the 12 frames" in n for n in notes), notes
+    write_raw_bag(tmp_path / "full.bag", stereo_messages(fac, n=12))
+    _, notes = opened(tmp_path / "full.bag", calibration=calibration(), cache=False)
+    assert not any("covers only" in n for n in notes), notes

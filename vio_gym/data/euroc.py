@@ -117,6 +117,21 @@ def _time_offset(path: Path) -> float:
         raise CalibrationError(f"expected seconds, got {d['time_offset']!r}", file=path, field="time_offset") from None
 
 
+def imu_coverage_note(imu_t: np.ndarray, frame_t: np.ndarray) -> str | None:
+    """The warning for IMU samples that start after the first frame or end before the last
+    (by more than 0.1 s or two IMU steps), or None when they cover every frame."""
+    if imu_t.size == 0 or frame_t.size == 0:
+        return None
+    step = float(np.median(np.diff(imu_t))) if imu_t.size > 1 else 0.0
+    slack = max(0.1, 2.0 * step)
+    f0, f1 = float(frame_t[0]), float(frame_t[-1])
+    if imu_t[0] <= f0 + slack and imu_t[-1] >= f1 - slack:
+        return None
+    inside = int(np.count_nonzero((frame_t >= imu_t[0]) & (frame_t <= imu_t[-1])))
+    return (f"the IMU covers only {inside} of the {frame_t.size} frames (IMU {imu_t[0]:.3f}..{imu_t[-1]:.3f} s, "
+            f"frames {f0:.3f}..{f1:.3f} s): the others have no IMU samples")
+
+
 class EurocSequence(Sequence):
     """A sequence read from an EuRoC/ASL folder.
 
@@ -332,14 +347,9 @@ class EurocSequence(Sequence):
             raise SequenceError(
                 f"no IMU samples overlap the frames: the IMU spans {t[0]:.3f}..{t[-1]:.3f} s, the frames "
                 f"{f0:.3f}..{f1:.3f} s", file=path, field="imu")
-        step = float(np.median(np.diff(t))) if t.size > 1 else 0.0
-        slack = max(0.1, 2.0 * step)
-        if t[0] > f0 + slack or t[-1] < f1 - slack:
-            ft = self._frame_times
-            inside = int(np.count_nonzero((ft >= t[0]) & (ft <= t[-1])))
-            warn_data(f"the IMU covers only {inside} of the {ft.size} frames (IMU {t[0]:.3f}..{t[-1]:.3f} s, "
-                      f"frames {f0:.3f}..{f1:.3f} s): the others have no IMU samples", file=path,
-                      field="imu", stacklevel=4)
+        note = imu_coverage_note(t, self._frame_times)
+        if note:
+            warn_data(note, file=path, field="imu", stacklevel=4)
 
     def _measured_rate(self) -> float | None:
         ns = self._imu_ns  # exact integer steps: 5,000,000 ns is 200 Hz, not 200.005

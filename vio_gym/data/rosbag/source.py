@@ -704,6 +704,11 @@ class BagSequence(Sequence):
         if "locs" in index:
             self._check_located_sizes(np.asarray(index["locs"]))
         self._check_imu_rate()
+        from vio_gym.data.euroc import imu_coverage_note
+
+        note = imu_coverage_note(imu[:, 0], ft)
+        if note:
+            warn_data(note, file=self._where, field=self._resolved.imu, stacklevel=5)
 
     def _check_located_sizes(self, locs: np.ndarray) -> None:
         """Every frame's header size against the calibration (a warm index included)."""
