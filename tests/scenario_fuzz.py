@@ -88,6 +88,9 @@ class Mutation:
     where: str
     scenario: str
     levels: str | None = None
+    #: for a falsy value of another type than the one replaced: the text with the key
+    #: dropped instead; accepting the value as that (the same runs) is a defect
+    absent: str | None = None
 
     @property
     def id(self) -> str:
@@ -168,15 +171,31 @@ def _values(node: Any) -> list[tuple[str, Any]]:
     return out
 
 
+def _category(v: Any) -> str:
+    if isinstance(v, bool):
+        return "bool"
+    if isinstance(v, (int, float)):
+        return "number"
+    return type(v).__name__
+
+
+def _falsy_other(value: Any, node: Any) -> bool:
+    """A falsy value that is no null and not of the replaced value's kind (``0`` for a
+    mapping, ``[]`` for a number): one a validator might take as absent."""
+    return value is not None and not value and _category(value) != _category(node)
+
+
 def scenario_mutations(base: str, data: dict) -> Iterator[Mutation]:
     """Every mutation of one runnable scenario, in a fixed order."""
     for path, node in _paths(data):
         if not path:
             continue
         w = _where(path)
-        yield Mutation(base, "drop", w, _dump(_set(data, path, None, drop=True)))
+        dropped = _dump(_set(data, path, None, drop=True))
+        yield Mutation(base, "drop", w, dropped)
         for kind, value in _values(node):
-            yield Mutation(base, kind, w, _dump(_set(data, path, value)))
+            absent = dropped if _falsy_other(value, node) and isinstance(path[-1], str) else None
+            yield Mutation(base, kind, w, _dump(_set(data, path, value)), absent=absent)
         for deep in ("list", "mapping"):
             marker = "zzdeepzz"
             text = _dump(_set(data, path, marker)).replace(marker, _deep_text(deep))
@@ -214,7 +233,7 @@ def level_mutations(base: str, data: dict) -> Iterator[Mutation]:
         for kind, value in _values(node):
             yield Mutation(base, kind, w, scenario, _dump(_set(tables, path, value)))
         if isinstance(node, dict):
-            for k, v in node.items():
+            for k in node:
                 twice = _set(tables, path, {**node, _SENTINEL: "other"})
                 yield Mutation(base, "duplicate-key-other", f"{w}.{k}", scenario,
                                _dump(twice).replace(_SENTINEL, str(k)))
@@ -363,6 +382,25 @@ def later_problems(path: Path) -> str:
     return ""
 
 
+def _taken_as_absent(m: Mutation, folder: Path) -> str:
+    """'' unless ``m``'s falsy value gives the runs the key's absence gives."""
+    from vio_gym.errors import VioGymError
+    from vio_gym.sweep.scenario import load_scenario
+
+    if m.absent is None:
+        return ""
+    other = folder / "absent.yaml"
+    other.write_text(m.absent)
+    try:
+        dropped = {s.run_id for s in load_scenario(other).expand()}
+    except VioGymError:
+        return ""
+    finally:
+        other.unlink()
+    given = {s.run_id for s in load_scenario(folder / f"fuzz_{m.base}").expand()}
+    return "the value was taken as absent (the same runs as without the key)" if given == dropped else ""
+
+
 def judge(m: Mutation, folder: Path) -> Outcome:
     """Write ``m`` into an empty ``folder`` (with its level table) and run the command line on it."""
     if folder.exists():
@@ -381,7 +419,7 @@ def judge(m: Mutation, folder: Path) -> Outcome:
             return Outcome(m, "traceback", (tb or err).strip().splitlines()[-1])
         if code == 0:
             try:
-                problem = later_problems(path)
+                problem = later_problems(path) or _taken_as_absent(m, folder)
             except Exception as exc:  # noqa: BLE001 - a later crash is the defect
                 problem = f"{type(exc).__name__}: {exc}"
             return Outcome(m, "accepted-but-invalid" if problem else "accepted", problem)
@@ -398,3 +436,170 @@ def judge(m: Mutation, folder: Path) -> Outcome:
         return Outcome(m, "refused", lines[0])
     finally:
         os.chdir(cwd)
+
+
+# -- the command line -------------------------------------------------------------------
+#: A scenario that validates and runs in a second (gt_replay on 0.5 s of the tunnel).
+GOOD_SCENARIO = """\
+name: fuzz
+sequences: [{id: synthetic/tunnel, options: {duration: 0.5}}]
+estimators: [gt_replay]
+protocols:
+  oat:
+    kind: oat
+    parameters:
+      f: {perturbation: {name: FocalLengthError, scale: $level}, levels: [0.95, 1.05]}
+"""
+#: ``verb words``: what comes before the option under test (a valid rest of the line:
+#: if the bad value were accepted, the command would run cheaply, or fail on the value).
+_BASES = {
+    ("build",): ["build", "openvins"],
+    ("card",): ["card", "store"],
+    ("cerberus", "segments"): ["cerberus", "segments", "--ground-truth", "gt.txt"],
+    ("compare",): ["compare", "store", "store"],
+    ("eval",): ["eval", "gt.txt", "est.txt"],
+    ("run",): ["run", "gt_replay", "synthetic/tunnel", "--duration", "0.5"],
+    ("search", "threshold"): ["search", "threshold", "--axis", "FocalLengthError.scale", "--limit", "1.2",
+                              "-o", "duration=0.5"],
+    ("search", "failure"): ["search", "failure", "--dim", "FocalLengthError.scale:0.95:1.05", "-o", "duration=0.5",
+                            "--max-examples", "1"],
+    ("search", "worst"): ["search", "worst", "--dim", "FocalLengthError.scale:0.95:1.05", "-o", "duration=0.5",
+                          "--budget", "1"],
+    ("sweep",): ["sweep", "fuzz.yaml", "--dry-run"],
+    ("synth",): ["synth", "tunnel", "--out", "seq", "--duration", "0.5"],
+    ("vocab", "build"): ["vocab", "build"],
+    ("vocab", "path"): ["vocab", "path"],
+}
+_FLOAT_BAD = ["nan", "inf", "-inf", "abc", ""]
+_INT_BAD = ["abc", "1.5", "", "1e3"]
+#: int options that name a seed, a count of runs or workers: 2**63 too must be refused
+_BIG_INT = "9223372036854775808"
+_BIG_INT_OPTIONS = {("search", "threshold"): {"--seed", "--seeds"}, ("search", "failure"): {"--seed", "--max-examples"},
+                    ("search", "worst"): {"--seed", "--budget"}, ("sweep",): {"--workers"}}
+#: where a value is not a number: what the line must name
+_POSITIONAL = [
+    (["sweep", "no_such.yaml", "--dry-run"], "no_such.yaml"),
+    (["sweep", "", "--dry-run"], "error"),
+    (["sweep", ".", "--dry-run"], "."),
+    (["sweep", "a\x00b.yaml", "--dry-run"], "a"),
+    (["sweep", "gt.txt", "--dry-run"], "gt.txt"),
+    (["sweep", "fuzz.yaml", "--executor", "bogus"], "--executor"),
+    (["sweep", "fuzz.yaml", "--out", "gt.txt", "--quiet"], "gt.txt"),
+    (["results", "no_such_folder"], "no_such_folder"),
+    (["results", "gt.txt"], "gt.txt"),
+    (["results", "."], "not a vio-gym results folder"),
+    (["report", "no_such_folder"], "no_such_folder"),
+    (["report", "gt.txt"], "gt.txt"),
+    (["card", "no_such_folder"], "no_such_folder"),
+    (["card", "gt.txt"], "gt.txt"),
+    (["compare", "store", "no_such_folder"], "no_such_folder"),
+    (["compare", "no_such_folder", "store"], "no_such_folder"),
+    (["sensitivity", "no_such_folder"], "no_such_folder"),
+    (["sensitivity", "store"], "no morris or sobol protocol"),
+    (["sensitivity", "store", "--metric", "bogus"], "--metric"),
+    (["eval", "no_such.txt", "est.txt"], "no_such.txt"),
+    (["eval", "gt.txt", "no_such.txt"], "no_such.txt"),
+    (["eval", "gt.txt", "fuzz.yaml"], "fuzz.yaml"),
+    (["eval", "store", "est.txt"], "store"),
+    (["inspect", "no_such.bag"], "no_such.bag"),
+    (["export", "synthetic/nope", "exported"], "synthetic/nope"),
+    (["run", "gt_replay", "synthetic/nope"], "synthetic/nope"),
+    (["run", "nope", "synthetic/tunnel"], "nope"),
+    (["run", "gt_replay", "synthetic/tunnel", "--duration", "0.5", "-c", "k=[x"], "--config"),
+    (["run", "gt_replay", "synthetic/tunnel", "--duration", "1e-9"], "frame"),
+    (["list", "bogus"], "bogus"),
+    (["cache", "bogus"], "bogus"),
+    (["search", "threshold", "--axis", "Nope.scale", "--limit", "1.2"], "Nope"),
+    (["search", "threshold", "--axis", "FocalLengthError.scale", "--limit", "1.2", "-o", "duration=1e-9"],
+     "--sequence"),
+    (["search", "threshold", "--axis", "FocalLengthError.scale", "--limit", "1.2", "-o", f"seed={_BIG_INT}"],
+     "--option"),
+    (["search", "worst", "--dim", "FocalLengthError.scale:0.95:1.05", "--config", '{"position_noise": 1e999}'],
+     "--config"),
+    (["search", "worst", "--dim", "FocalLengthError.scale:0.95:1.05", "--config", '{"k": ' + "9" * 30 + "}"],
+     "--config"),
+    (["search", "worst", "--dim", "FocalLengthError.scale"], "--dim"),
+    (["search", "worst", "--dim", "FocalLengthError.scale:a:b"], "--dim"),
+    (["search", "worst", "--dim", "FocalLengthError.scale:0.95:1.05", "--out", "gt.txt"], "gt.txt"),
+    (["sweep", "fuzz.yaml", "--timeout", "1e300"], "--timeout"),
+    (["sweep", "fuzz.yaml", "--timeout", "1e-9"], "--timeout"),
+    (["sweep", "fuzz.yaml", "--workers", "-1"], "--workers"),
+]
+
+
+def _typed_options() -> list[tuple[tuple[str, ...], str, type]]:
+    """``(verb words, option, int|float)`` of every typed option of every verb."""
+    import argparse
+
+    from vio_gym.cli import build_parser
+
+    def subs(p):
+        return [a for a in p._actions if isinstance(a, argparse._SubParsersAction)]
+
+    out = []
+    for verb, parser in subs(build_parser())[0].choices.items():
+        inner = subs(parser)
+        leaves = [((verb, v), p) for a in inner for v, p in a.choices.items()] if inner else [((verb,), parser)]
+        for words, p in leaves:
+            for a in p._actions:
+                if a.option_strings and a.type is not None and words in _BASES:
+                    kind = int if a.type is int else float
+                    out.append((words, a.option_strings[-1], kind))
+    return out
+
+
+def cli_cases() -> list[tuple[list[str], str]]:
+    """``(argv, what the one error line must name)`` of every bad command line, in order."""
+    cases = []
+    for words, option, kind in _typed_options():
+        values = _FLOAT_BAD if kind is float else list(_INT_BAD)
+        if kind is int and option in _BIG_INT_OPTIONS.get(words, ()):
+            values = [*values, _BIG_INT]
+        for v in values:
+            cases.append(([*_BASES[words], option, v], option))
+    return cases + [(list(a), n) for a, n in _POSITIONAL]
+
+
+def cli_folder(folder: Path) -> Path:
+    """A working folder for the command-line fuzz: ``fuzz.yaml``, its finished results
+    folder ``store`` (3 runs of gt_replay), TUM trajectories ``gt.txt`` and ``est.txt``."""
+    from vio_gym.sweep import load_scenario, run_sweep
+
+    folder.mkdir(parents=True, exist_ok=True)
+    (folder / "fuzz.yaml").write_text(GOOD_SCENARIO)
+    summary = run_sweep(load_scenario(folder / "fuzz.yaml"), folder / "store", workers=1, progress=False,
+                        stream=io.StringIO())
+    assert summary.errors == 0, summary
+    rows = [f"{0.1 * i:.1f} {0.5 * i:.3f} 0 0 0 0 0 1" for i in range(40)]
+    (folder / "gt.txt").write_text("\n".join(rows) + "\n")
+    (folder / "est.txt").write_text("\n".join(rows) + "\n")
+    return folder
+
+
+def _snapshot(root: Path) -> dict[str, float]:
+    return {str(p.relative_to(root)): p.stat().st_mtime_ns for p in root.rglob("*") if "vio_gym_cache" not in p.parts}
+
+
+def judge_cli(argv: list[str], needle: str, folder: Path) -> tuple[str, str]:
+    """``(verdict, line)`` of one bad command line run in ``folder``: refused, or
+    traceback | not-one-line | unnamed | accepted | wrote-output."""
+    before = _snapshot(folder)
+    cwd = os.getcwd()
+    os.chdir(folder)
+    try:
+        code, _, err, tb = cli(argv)
+    finally:
+        os.chdir(cwd)
+    if tb or "Traceback" in err:
+        return "traceback", (tb or err).strip().splitlines()[-1]
+    lines = err.strip().splitlines()
+    changed = sorted(set(_snapshot(folder).items()) ^ set(before.items()))
+    if code == 0:
+        return "accepted", f"exit 0; wrote {changed[:3]}" if changed else "exit 0"
+    if code != 2 or len(lines) != 1 or not lines[0].startswith("vio-gym: error: "):
+        return "not-one-line", f"exit {code}: {err.strip()[:300]}"
+    if needle not in lines[0]:
+        return "unnamed", lines[0]
+    if changed:
+        return "wrote-output", f"{lines[0]}; changed {changed[:3]}"
+    return "refused", lines[0]

@@ -15,6 +15,8 @@ import argparse
 from typing import Any
 
 COMMAND = "search"
+#: The most runs ``--budget`` and ``--max-examples`` may ask for.
+MAX_TRIALS = 100_000
 HELP = "find a failure threshold (bisection), a failure (hypothesis) or a worst case (optimiser)"
 
 
@@ -76,6 +78,7 @@ def _validate(args: argparse.Namespace, out: Any) -> tuple[Any, Any, Any, dict, 
     from vio_gym.search import Axis, Criterion, Evaluator, parse_dimension
     from vio_gym.search.space import stack_of
     from vio_gym.search.trials import check_metric
+    from vio_gym.sweep.scenario import INT_MAX, MAX_SEED_COUNT, find_big_int
     from vio_gym.sweep.store import ResultStore
     from vio_gym.sweep.validation import validate_runs
     from vio_gym.trust import check_trusted
@@ -93,9 +96,17 @@ def _validate(args: argparse.Namespace, out: Any) -> tuple[Any, Any, Any, dict, 
     if bad is not None:
         raise VioGymError(f"{bad[0]} must be finite", field="--config")
     options = parse_key_values(args.option, field="--option")
+    # integers are SQLite integers in the results folder: 64 bits
+    for flag, value in (("--config", config), ("--option", options)):
+        big = find_big_int(value)
+        if big is not None:
+            raise VioGymError(f"{big[0]}: an integer must fit in 64 bits, got {str(big[1])[:30]}...", field=flag)
+        bad = find_non_finite(value)
+        if bad is not None:
+            raise VioGymError(f"{bad[0]} must be finite", field=flag)
     check_trusted(args.estimator, config, allow_import=args.allow_import, field="--estimator")
-    if args.seed < 0:
-        raise VioGymError(f"must be >= 0, got {args.seed}", field="--seed")
+    if not 0 <= args.seed <= INT_MAX:
+        raise VioGymError(f"must be an integer in [0, 2**63 - 1], got {args.seed}", field="--seed")
     check_number(args.max_rmse, "--max-rmse", low=0.0, optional=True)
     try:
         criterion = Criterion(max_rmse=args.max_rmse, min_coverage=args.min_coverage, metric=args.metric,
@@ -114,8 +125,8 @@ def _validate(args: argparse.Namespace, out: Any) -> tuple[Any, Any, Any, dict, 
         check_number(args.tol, "--tol", low=0.0, low_open=True, optional=True)
         if args.start is not None:
             check_number(args.start, "--start", low=0.0, low_open=True, high=abs(limit - ax.identity))
-        if args.seeds < 1:
-            raise VioGymError(f"must be >= 1, got {args.seeds}", field="--seeds")
+        if not 1 <= args.seeds <= MAX_SEED_COUNT:
+            raise VioGymError(f"must be in [1, {MAX_SEED_COUNT}], got {args.seeds}", field="--seeds")
         what, bounds = ax, [[ax.entry(limit)]]
         field = "--axis"
     else:
@@ -127,11 +138,11 @@ def _validate(args: argparse.Namespace, out: Any) -> tuple[Any, Any, Any, dict, 
                 x[i] = b
                 bounds.append(list(stack_of(what, x)))
         field = "--dim"
-        if args.verb == "failure" and args.max_examples < 1:
-            raise VioGymError(f"must be >= 1, got {args.max_examples}", field="--max-examples")
+        if args.verb == "failure" and not 1 <= args.max_examples <= MAX_TRIALS:
+            raise VioGymError(f"must be in [1, {MAX_TRIALS}], got {args.max_examples}", field="--max-examples")
         if args.verb == "worst":
-            if args.budget < 1:
-                raise VioGymError(f"must be >= 1, got {args.budget}", field="--budget")
+            if not 1 <= args.budget <= MAX_TRIALS:
+                raise VioGymError(f"must be in [1, {MAX_TRIALS}], got {args.budget}", field="--budget")
             check_metric(args.objective, "--objective")
     ResultStore.check_target(out, "search")
     probe = Evaluator(args.estimator, args.sequence, estimator_config=config, sequence_options=options,

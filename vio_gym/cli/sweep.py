@@ -11,6 +11,8 @@ import argparse
 
 COMMAND = "sweep"
 HELP = "run a scenario file (resumable) on a process pool, Dask or Ray"
+#: The most runs in flight ``--workers`` may ask for (each is a process of its own).
+MAX_WORKERS = 1024
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -35,15 +37,17 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 def run(args: argparse.Namespace) -> int:
     from pathlib import Path
 
-    from vio_gym.errors import check_number
+    from vio_gym.errors import VioGymError, check_number
     from vio_gym.sweep.executors import check_executor
     from vio_gym.sweep.runner import describe_run, run_sweep
-    from vio_gym.sweep.scenario import load_scenario
+    from vio_gym.sweep.scenario import MAX_SECONDS, MIN_TIMEOUT, load_scenario
     from vio_gym.sweep.validation import validate_scenario
 
     check_executor(args.executor, workers=args.workers, address=args.address)
-    if args.timeout is not None:
-        check_number(args.timeout, "--timeout", low=0.0, low_open=True)
+    if args.workers is not None and args.workers > MAX_WORKERS:
+        raise VioGymError(f"must be at most {MAX_WORKERS}, got {args.workers}", field="--workers")
+    if args.timeout is not None:  # the bounds of a scenario's timeout (1 s to 7 days)
+        check_number(args.timeout, "--timeout", low=MIN_TIMEOUT, high=MAX_SECONDS)
     scenario = load_scenario(args.scenario, allow_import=args.allow_import)
     if args.dry_run:
         specs = scenario.expand()

@@ -433,7 +433,7 @@ class _Checker:
         bad = find_non_finite(value, key)
         if bad is not None:
             raise self.fail(bad[0], f"must be finite, got {bad[1]!r}")
-        big = _find_big_int(value, key)
+        big = find_big_int(value, key)
         if big is not None:
             raise self.fail(big[0], f"an integer must fit in 64 bits ([-2**63, 2**63)), got {_short(big[1])}")
         try:
@@ -456,7 +456,7 @@ def _short(value: Any, limit: int = 60) -> str:
     return text if len(text) <= limit else text[: limit - 3] + "..."
 
 
-def _find_big_int(value: Any, key: str) -> tuple[str, int] | None:
+def find_big_int(value: Any, key: str = "") -> tuple[str, int] | None:
     """``(key, value)`` of the first integer outside 64 bits inside ``value``, or None."""
     if isinstance(value, bool):
         return None
@@ -464,12 +464,12 @@ def _find_big_int(value: Any, key: str) -> tuple[str, int] | None:
         return None if INT_MIN <= value <= INT_MAX else (key, value)
     if isinstance(value, Mapping):
         for k, v in value.items():
-            found = _find_big_int(v, f"{key}.{k}" if key else str(k))
+            found = find_big_int(v, f"{key}.{k}" if key else str(k))
             if found is not None:
                 return found
     elif isinstance(value, (list, tuple)):
         for i, v in enumerate(value):
-            found = _find_big_int(v, f"{key}[{i}]")
+            found = find_big_int(v, f"{key}[{i}]")
             if found is not None:
                 return found
     return None

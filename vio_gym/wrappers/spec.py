@@ -253,9 +253,7 @@ def _load(spec: Any) -> tuple[list[Any], str | None, list[int | None]]:
     file = None
     lines: list[int | None] = []
     if isinstance(spec, (str, PathLike)):
-        import yaml
-
-        from vio_gym.yaml_input import yaml_error
+        from vio_gym.yaml_input import compose_yaml, load_yaml
 
         file = str(spec)
         try:
@@ -263,11 +261,9 @@ def _load(spec: Any) -> tuple[list[Any], str | None, list[int | None]]:
         except (OSError, ValueError) as exc:  # ValueError: a NUL in the path, bad encoding
             reason = getattr(exc, "strerror", None) or str(exc)
             raise PerturbationError(f"cannot read spec ({reason})", file=file) from None
-        try:
-            spec = yaml.safe_load(text)
-            node = yaml.compose(text)
-        except yaml.YAMLError as exc:
-            raise yaml_error(exc, PerturbationError, file=file) from None
+        # strict: a key written twice or nesting deeper than 32 is an error naming the line
+        spec = load_yaml(text, error=PerturbationError, file=file, strict=True)
+        node = compose_yaml(text, error=PerturbationError, file=file)
         if isinstance(spec, Mapping) and "perturbations" in spec:
             spec = spec["perturbations"]
             node = next((v for k, v in node.value if k.value == "perturbations"), None)
@@ -361,11 +357,12 @@ def load_levels(path: str | PathLike[str]) -> tuple[dict[str, LevelTable], tuple
         text = Path(path).read_text(encoding="utf-8")
     except OSError as exc:
         raise PerturbationError(f"cannot read level tables ({exc.strerror})", file=file) from None
-    doc = load_yaml(text, error=PerturbationError, file=file)
+    doc = load_yaml(text, error=PerturbationError, file=file, strict=True)
     if not isinstance(doc, Mapping) or not isinstance(doc.get("tables"), Mapping):
         raise PerturbationError("expected a mapping with key 'tables'", file=file, field="tables")
     seeds = doc.get("seeds", [0])
-    if not isinstance(seeds, list) or not all(isinstance(x, int) and not isinstance(x, bool) for x in seeds):
+    if not isinstance(seeds, list) or not all(isinstance(x, int) and not isinstance(x, bool) and 0 <= x < 2**63
+                                              for x in seeds):
         raise PerturbationError(f"seeds must be a list of integers, got {seeds!r}", file=file, field="seeds")
     seeds = tuple(seeds)
     tables = {}
@@ -373,7 +370,10 @@ def load_levels(path: str | PathLike[str]) -> tuple[dict[str, LevelTable], tuple
         where = f"tables.{key}"
         if not isinstance(t, Mapping) or "perturbation" not in t or not isinstance(t.get("levels"), Mapping):
             raise PerturbationError("needs 'perturbation' and a 'levels' mapping", file=file, field=where)
-        fixed = t.get("fixed") or {}
+        if not isinstance(t["perturbation"], str):
+            raise PerturbationError(f"must name a wrapper, got {t['perturbation']!r}", file=file,
+                                    field=f"{where}.perturbation")
+        fixed = {} if t.get("fixed") is None else t["fixed"]
         if not isinstance(fixed, Mapping):
             raise PerturbationError(f"fixed must be a mapping, got {fixed!r}", file=file, field=f"{where}.fixed")
         fixed = dict(fixed)
