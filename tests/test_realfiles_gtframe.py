@@ -91,3 +91,24 @@ def test_the_true_truth_frame_given_runs_the_test_and_finds_nothing():
     assert result.record.silent_divergence is None
     assert result.metrics["ate_rmse"] < 1e-9
     assert not any("silent-divergence test" in n for n in notes)
+
+
+def test_only_a_recorded_calibration_file_assumes_the_truth_frame(tmp_path):
+    """A vio_gym YAML without T_B_G read for a recording assumes it; the same file read as a
+    synthetic rig (``Calibration.from_yaml``) does not: there the identity is the truth."""
+    import yaml
+
+    from vio_gym.calibration import Calibration
+    from vio_gym.data.calibration_files import load_calibration
+
+    d = calibration().to_dict()
+    del d["T_B_G"]
+    f = tmp_path / "rig.yaml"
+    f.write_text(yaml.safe_dump(d))
+    assert load_calibration(f).T_B_G_assumed and load_calibration(d).T_B_G_assumed
+    assert not Calibration.from_yaml(f).T_B_G_assumed
+    stated = calibration().to_dict()
+    assert not load_calibration(stated).T_B_G_assumed
+    back = Calibration.from_dict(load_calibration(f).to_dict())  # the flag survives a round trip
+    assert back.T_B_G_assumed and back == load_calibration(f)
+    assert not load_calibration(f).replace(T_B_G=MOUNT).T_B_G_assumed

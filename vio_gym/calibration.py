@@ -289,7 +289,9 @@ class Calibration:
         T_B_G: pose of the ground-truth frame G in the IMU frame B.
         time_offset: ``t_imu = t_cam + time_offset`` (s), Kalibr's ``timeshift_cam_imu``.
         T_B_G_assumed: True when the file read gave no ground-truth frame and ``T_B_G`` is
-            the identity by assumption (a Kalibr camchain never gives one). Sequences with
+            the identity by assumption (a Kalibr camchain never gives one; set by
+            :func:`vio_gym.data.calibration_files.load_calibration`, which the recorded
+            sources use, not by :meth:`from_dict`: a synthetic rig's identity is its truth). Sequences with
             ground truth warn about it, and the silent-divergence test, which compares
             motions in that frame, is skipped. Giving ``T_B_G`` (:meth:`replace`) clears it.
     """
@@ -378,7 +380,7 @@ class Calibration:
                 imu=imu,
                 T_B_G=d.get("T_B_G", np.eye(4)),
                 time_offset=d.get("time_offset", 0.0),
-                T_B_G_assumed=d.get("T_B_G_assumed", "T_B_G" not in d),
+                T_B_G_assumed=d.get("T_B_G_assumed", False),
             )
         except CalibrationError as exc:
             if file is not None and exc.file is None:

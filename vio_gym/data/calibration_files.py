@@ -52,7 +52,7 @@ def load_calibration(spec: CalibrationSpec, *, imu: str | PathLike[str] | None =
     if isinstance(spec, Calibration):
         return spec
     if isinstance(spec, Mapping):
-        return Calibration.from_dict(dict(spec))
+        return _stated(Calibration.from_dict(dict(spec)), spec)
     from vio_gym.data.kalibr import read_kalibr, read_yaml
     from vio_gym.data.sevensense import read_sevensense
 
@@ -65,12 +65,17 @@ def load_calibration(spec: CalibrationSpec, *, imu: str | PathLike[str] | None =
         cal = read_sevensense(path, imu=imu)
         return cal if _sevensense_gives_T_B_G(d) else cal.replace(T_B_G_assumed=True)
     if dialect == "vio_gym":
-        return Calibration.from_dict(d, file=path)
+        return _stated(Calibration.from_dict(d, file=path), d)
     raise CalibrationError(
         "not a calibration file vio_gym knows (expected Kalibr 'cam0', Sevensense 'cameras[].camera' "
         "or vio_gym 'cameras[].intrinsics')",
         file=path, field="cameras",
     )
+
+
+def _stated(cal: Calibration, d: Mapping[str, Any]) -> Calibration:
+    """``cal`` marked ``T_B_G_assumed`` when its mapping holds no ``T_B_G``."""
+    return cal if "T_B_G" in d or cal.T_B_G_assumed else cal.replace(T_B_G_assumed=True)
 
 
 def _sevensense_gives_T_B_G(d: Any) -> bool:
