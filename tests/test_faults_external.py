@@ -71,6 +71,7 @@ def no_orphans():
             pass
 
 
+@pytest.mark.slow
 def test_its_own_timeout_kills_the_program_and_its_helper_and_removes_its_folder(tmp_path, no_orphans):
     pids = tmp_path / "pids"
     result = run_offline_episode(tiny_env(frames=4, width=32, height=24),
