@@ -63,7 +63,8 @@ MUTATIONS = {
     "perturbation_spec_an_object": (lambda d: d.update(perturbation_spec={"a": 1}), "perturbation_spec"),
     "metrics_null": (lambda d: d.update(metrics=None), "metrics"),
     "versions_a_list": (lambda d: d.update(versions=[1]), "versions"),
-    "nested_too_deep": (lambda d: d["diagnostics"].update(deep=json.loads("[" * 40 + "]" * 40)), "diagnostics"),
+    "nan_deep_in_diagnostics": (lambda d: d["diagnostics"].update(per_frame=[1.0, float("nan")]),
+                                "diagnostics.per_frame[1]"),
 }
 
 

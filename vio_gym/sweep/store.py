@@ -44,6 +44,7 @@ import os
 import re
 import secrets
 import sqlite3
+import stat
 import time
 from collections.abc import Iterable, Iterator
 from dataclasses import dataclass, field
@@ -157,18 +158,17 @@ def _is_scalar(v: Any) -> bool:
     return v is None or isinstance(v, (str, bool)) or _is_number(v)
 
 
-def _check_json(value: Any, field: str, path: Path, depth: int = 0) -> None:
-    """``value`` is JSON the index can store: no NaN or infinity, not absurdly nested."""
-    if depth > 32:
-        raise StoreError("is nested more than 32 levels deep", file=path, field=re.split(r"[.\[]", field)[0])
+def _check_json(value: Any, field: str, path: Path) -> None:
+    """``value`` is JSON the index can store: no NaN or infinity (else StoreError naming
+    the field that holds it)."""
     if isinstance(value, float) and not math.isfinite(value):
         raise StoreError(f"holds {value} (a record stores a non-finite number as null)", file=path, field=field)
     if isinstance(value, dict):
         for k, v in value.items():
-            _check_json(v, f"{field}.{k}", path, depth + 1)
+            _check_json(v, f"{field}.{k}", path)
     elif isinstance(value, list):
         for i, v in enumerate(value):
-            _check_json(v, f"{field}[{i}]", path, depth + 1)
+            _check_json(v, f"{field}[{i}]", path)
 
 
 def _check_name(run_dir: Path, key: Any, name: Any, path: Path) -> Path:
@@ -181,13 +181,11 @@ def _check_name(run_dir: Path, key: Any, name: Any, path: Path) -> Path:
             or "\0" in name or os.path.isabs(name):
         raise StoreError(f"names {name!r}, not a file of its run folder (no folders, '..' or absolute paths)",
                          file=path, field=field)
-    target = run_dir / name
-    if target.is_symlink():
+    target = os.path.join(run_dir, name)  # a bare name in a real run folder: inside it unless a link
+    if os.path.islink(target):
         raise StoreError(f"names {name!r}, a symbolic link (to {os.readlink(target)}); a record's files are "
                          "plain files of its run folder", file=path, field=field)
-    if target.exists() and target.resolve().parent != run_dir.resolve():
-        raise StoreError(f"names {name!r}, which resolves outside its run folder", file=path, field=field)
-    return target
+    return Path(target)
 
 
 def validate_record(doc: Any, path: Path) -> dict[str, Any]:
@@ -201,7 +199,13 @@ def validate_record(doc: Any, path: Path) -> dict[str, Any]:
         if key not in doc:
             raise StoreError(f"record lacks {key}", file=path, field=key)
     want = doc.get(RECORD_DIGEST)
-    if want is not None and want != record_digest(doc):
+    body = {k: v for k, v in doc.items() if k != RECORD_DIGEST}
+    try:
+        text: str | None = _json(body)
+    except ValueError:  # a NaN somewhere: found by field below
+        text = None
+    if want is not None and want != (record_digest(doc) if text is None else
+                                     hashlib.sha256(text.encode("utf-8")).hexdigest()):
         raise StoreError("record does not match its own SHA-256: it was edited after the run wrote it",
                          file=path, field=RECORD_DIGEST)
     rid = doc["run_id"]
@@ -261,8 +265,10 @@ def validate_record(doc: Any, path: Path) -> dict[str, Any]:
             raise StoreError(f"is {v!r}, not a finite number or null", file=path, field=f"metrics.{key}")
         if key in FLAG_METRICS and v is not None and not isinstance(v, bool):
             raise StoreError(f"is {v!r}, not true, false or null", file=path, field=f"metrics.{key}")
-    for key in ("spec", "metrics", "diagnostics", "versions", "perturbation_spec"):
-        _check_json(doc.get(key), key, path)
+    if text is None:
+        for key in ("spec", "metrics", "diagnostics", "versions", "perturbation_spec"):
+            _check_json(doc.get(key), key, path)
+        raise StoreError("holds a non-finite number", file=path) from None
     files, sums = doc.get("files", {}), doc.get("checksums", {})
     if not isinstance(files, dict):
         raise StoreError("is not an object", file=path, field="files")
@@ -431,6 +437,11 @@ class ResultStore:
         (``vio-gym repair`` sets it aside). Nothing is written."""
         db = self._open_index(":memory:")
         docs = []
+        with contextlib.suppress(OSError):
+            for e in os.scandir(self.runs_dir):
+                if _RUN_ID.fullmatch(e.name) and e.is_symlink():
+                    warn_data(f"is a symbolic link (to {os.readlink(e.path)}); left out, never followed",
+                              file=e.path)
         for rid in sorted(self._record_dirs()):
             rec = self.runs_dir / rid / "record.json"
             kind, doc, err = self._inspect(rec.parent, full_hash=False)
@@ -803,10 +814,12 @@ class ResultStore:
         ``ok``, ``refused`` (the record cannot be read or trusted; ``record`` None) or
         ``damaged`` (a file it names is missing or another than it wrote). Touches nothing."""
         rec = run_dir / "record.json"
-        if not rec.exists() and not rec.is_symlink():
+        try:
+            mode = os.lstat(rec).st_mode
+        except FileNotFoundError:
             return "none", None, None
         try:
-            if rec.is_symlink() or not rec.is_file():
+            if not stat.S_ISREG(mode):
                 raise StoreError("record is not a regular file", file=rec)
             doc = validate_record(self._read_doc(rec), rec)
         except StoreError as exc:
@@ -848,7 +861,7 @@ class ResultStore:
                 st = p.stat()
             except FileNotFoundError:
                 return StoreError(f"{key} file {name} is missing", file=rec, field=f"files.{key}")
-            if not p.is_file():
+            if not stat.S_ISREG(st.st_mode):
                 return StoreError(f"{key} file {name} is not a regular file", file=rec, field=f"files.{key}")
             want = sums.get(name)
             if want is None:  # an older record: no sizes or hashes; at least it must parse
