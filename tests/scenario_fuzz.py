@@ -24,7 +24,10 @@ slice (``tests/test_validation_fuzz.py``).
 from __future__ import annotations
 
 import contextlib
+import copy
+import functools
 import io
+import itertools
 import json
 import math
 import os
@@ -33,7 +36,7 @@ import shutil
 import sqlite3
 import threading
 from collections.abc import Iterator
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
@@ -80,25 +83,46 @@ def bundled() -> list[tuple[str, dict]]:
 # -- mutations --------------------------------------------------------------------------
 @dataclass(frozen=True)
 class Mutation:
-    """One malformed scenario: ``scenario`` text, the level-table text (None: the bundled
-    one), where it differs (``where``, a key path) and how (``kind``)."""
+    """One malformed scenario: the ``scenario`` text, the level-table text (``levels``;
+    None: the bundled one), where it differs (``where``, a key path) and how (``kind``).
+    The texts are made when first read (``render``), so listing thousands is cheap."""
 
     base: str
     kind: str
     where: str
-    scenario: str
-    levels: str | None = None
-    #: for a falsy value of another type than the one replaced: the text with the key
-    #: dropped instead; accepting the value as that (the same runs) is a defect
-    absent: str | None = None
+    render: Any = field(repr=False, compare=False, default=None)
+
+    @functools.cached_property
+    def _texts(self) -> tuple[str, str | None, str | None]:
+        return self.render()
+
+    @property
+    def scenario(self) -> str:
+        return self._texts[0]
+
+    @property
+    def levels(self) -> str | None:
+        return self._texts[1]
+
+    @property
+    def absent(self) -> str | None:
+        """For a falsy value of another type than the one replaced: the text with the
+        key dropped instead; accepting the value as that (the same runs) is a defect."""
+        return self._texts[2]
+
+    @property
+    def on_levels(self) -> bool:
+        return self.where.startswith("levels:")
 
     @property
     def id(self) -> str:
         return f"{self.base}:{self.kind}:{self.where}"
 
 
-class _Dup(str):
-    """A key to be written twice (its second spelling is made equal in the text)."""
+def text_mutation(base: str, kind: str, where: str, scenario: str, levels: str | None = None,
+                  absent: str | None = None) -> Mutation:
+    """A mutation given by its texts."""
+    return Mutation(base, kind, where, lambda: (scenario, levels, absent))
 
 
 _SENTINEL = "zzdupkeyzz"
@@ -110,8 +134,7 @@ _NEGATIVE = [-1, -0.5]
 
 
 def _dump(data: Any) -> str:
-    text = yaml.safe_dump(data, sort_keys=False, default_flow_style=None, width=10**6, allow_unicode=True)
-    return text
+    return yaml.safe_dump(data, sort_keys=False, default_flow_style=None, width=10**6, allow_unicode=True)
 
 
 def _paths(node: Any, path: tuple = ()) -> Iterator[tuple[tuple, Any]]:
@@ -132,7 +155,7 @@ def _where(path: tuple) -> str:
 
 
 def _set(data: Any, path: tuple, value: Any, *, drop: bool = False) -> Any:
-    data = json.loads(json.dumps(data))
+    data = copy.deepcopy(data)
     if not path:
         return value
     node = data
@@ -191,52 +214,49 @@ def scenario_mutations(base: str, data: dict) -> Iterator[Mutation]:
         if not path:
             continue
         w = _where(path)
-        dropped = _dump(_set(data, path, None, drop=True))
-        yield Mutation(base, "drop", w, dropped)
+        yield Mutation(base, "drop", w, lambda path=path: (_dump(_set(data, path, None, drop=True)), None, None))
         for kind, value in _values(node):
-            absent = dropped if _falsy_other(value, node) and isinstance(path[-1], str) else None
-            yield Mutation(base, kind, w, _dump(_set(data, path, value)), absent=absent)
+            absent = _falsy_other(value, node) and isinstance(path[-1], str)
+            yield Mutation(base, kind, w, lambda path=path, value=value, absent=absent: (
+                _dump(_set(data, path, value)), None, _dump(_set(data, path, None, drop=True)) if absent else None))
         for deep in ("list", "mapping"):
-            marker = "zzdeepzz"
-            text = _dump(_set(data, path, marker)).replace(marker, _deep_text(deep))
-            yield Mutation(base, f"deep-{deep}", w, text)
+            yield Mutation(base, f"deep-{deep}", w, lambda path=path, deep=deep: (
+                _dump(_set(data, path, "zzdeepzz")).replace("zzdeepzz", _deep_text(deep)), None, None))
         if isinstance(node, dict):
-            yield Mutation(base, "unknown-key", w, _dump(_set(data, path, {**node, "zzunknown": 1})))
+            yield Mutation(base, "unknown-key", w, lambda path=path, node=node: (
+                _dump(_set(data, path, {**node, "zzunknown": 1})), None, None))
             for k, v in node.items():
-                twice = _set(data, path, {**node, _SENTINEL: v})
-                yield Mutation(base, "duplicate-key-same", f"{w}.{k}",
-                               _dump(twice).replace(_SENTINEL, str(k)))
-                other = _set(data, path, {**node, _SENTINEL: "other"})
-                yield Mutation(base, "duplicate-key-other", f"{w}.{k}",
-                               _dump(other).replace(_SENTINEL, str(k)))
-    top = dict(data)
-    for k in list(top):
-        twice = {**top, _SENTINEL: top[k]}
-        yield Mutation(base, "duplicate-top-key", k, _dump(twice).replace(_SENTINEL, str(k)))
-    yield Mutation(base, "top-list", "<top>", _dump([data]))
-    yield Mutation(base, "top-text", "<top>", "just text\n")
-    yield Mutation(base, "top-empty", "<top>", "")
-    yield Mutation(base, "not-yaml", "<top>", _dump(data) + "protocols: [unclosed\n")
-    yield Mutation(base, "tab-indent", "<top>", _dump(data).replace("  ", "\t", 1))
+                for kind, second in (("duplicate-key-same", v), ("duplicate-key-other", "other")):
+                    yield Mutation(base, kind, f"{w}.{k}", lambda path=path, node=node, k=k, second=second: (
+                        _dump(_set(data, path, {**node, _SENTINEL: second})).replace(_SENTINEL, str(k)), None, None))
+    for k in list(data):
+        yield Mutation(base, "duplicate-top-key", k, lambda k=k: (
+            _dump({**data, _SENTINEL: data[k]}).replace(_SENTINEL, str(k)), None, None))
+    yield Mutation(base, "top-list", "<top>", lambda: (_dump([data]), None, None))
+    yield text_mutation(base, "top-text", "<top>", "just text\n")
+    yield text_mutation(base, "top-empty", "<top>", "")
+    yield Mutation(base, "not-yaml", "<top>", lambda: (_dump(data) + "protocols: [unclosed\n", None, None))
+    yield Mutation(base, "tab-indent", "<top>", lambda: (_dump(data).replace("  ", "\t", 1), None, None))
 
 
 def level_mutations(base: str, data: dict) -> Iterator[Mutation]:
     """Mutations of the level-table file ``levels/paper.yaml`` a runnable scenario names."""
     tables = yaml.safe_load((LEVELS / "paper.yaml").read_text())
-    scenario = _dump(data)
     used = _used_tables(data)
     for path, node in _paths(tables):
-        if len(path) < 2 or (len(path) >= 2 and path[0] == "tables" and path[1] not in used):
+        if len(path) < 2 or (path[0] == "tables" and path[1] not in used):
             continue
         w = "levels:" + _where(path)
-        yield Mutation(base, "drop", w, scenario, _dump(_set(tables, path, None, drop=True)))
+        yield Mutation(base, "drop", w, lambda path=path: (_dump(data), _dump(_set(tables, path, None, drop=True)),
+                                                           None))
         for kind, value in _values(node):
-            yield Mutation(base, kind, w, scenario, _dump(_set(tables, path, value)))
+            yield Mutation(base, kind, w, lambda path=path, value=value: (
+                _dump(data), _dump(_set(tables, path, value)), None))
         if isinstance(node, dict):
             for k in node:
-                twice = _set(tables, path, {**node, _SENTINEL: "other"})
-                yield Mutation(base, "duplicate-key-other", f"{w}.{k}", scenario,
-                               _dump(twice).replace(_SENTINEL, str(k)))
+                yield Mutation(base, "duplicate-key-other", f"{w}.{k}", lambda path=path, node=node, k=k: (
+                    _dump(data), _dump(_set(tables, path, {**node, _SENTINEL: "other"})).replace(_SENTINEL, str(k)),
+                    None))
 
 
 def _used_tables(data: dict) -> set[str]:
@@ -253,7 +273,7 @@ def _used_tables(data: dict) -> set[str]:
 
 def all_mutations() -> list[Mutation]:
     """Every mutation of every bundled scenario (and of the level table the first one
-    that names ``levels/paper.yaml`` uses)."""
+    that names ``levels/paper.yaml`` uses), texts not made yet."""
     out: list[Mutation] = []
     levels_done = False
     for name, data in bundled():
@@ -265,24 +285,30 @@ def all_mutations() -> list[Mutation]:
 
 
 def select(mutations: list[Mutation], n: int, seed: int = 0) -> list[Mutation]:
-    """``n`` mutations chosen deterministically, every (file, kind) before any twice."""
+    """``n`` mutations chosen deterministically: one of every kind before any kind twice,
+    the files taken in turn within a kind (each kind starting at another file)."""
     rng = random.Random(seed)
-    groups: dict[tuple[str, str], list[Mutation]] = {}
+    by_kind: dict[str, dict[str, list[Mutation]]] = {}
     for m in mutations:
-        key = (m.base + (" levels" if m.levels is not None else ""), m.kind.split("=")[0])
-        groups.setdefault(key, []).append(m)
-    for g in groups.values():
-        rng.shuffle(g)
-    keys = sorted(groups)
-    rng.shuffle(keys)
+        file = m.base + (" levels" if m.on_levels else "")
+        by_kind.setdefault(m.kind.split("=")[0], {}).setdefault(file, []).append(m)
+    kinds = sorted(by_kind)
+    rng.shuffle(kinds)
+    queues = []
+    for i, kind in enumerate(kinds):
+        files = sorted(by_kind[kind])
+        files = files[i % len(files):] + files[: i % len(files)]
+        for f in files:
+            rng.shuffle(by_kind[kind][f])
+        queue = [m for group in itertools.zip_longest(*(by_kind[kind][f] for f in files)) for m in group if m]
+        queues.append(queue)
     out: list[Mutation] = []
-    depth = 0
-    while len(out) < n and any(depth < len(g) for g in groups.values()):
-        for k in keys:
-            if depth < len(groups[k]) and len(out) < n:
-                out.append(groups[k][depth])
-        depth += 1
-    return out
+    for group in itertools.zip_longest(*queues):
+        out += [m for m in group if m is not None]
+        if len(out) >= n:
+            break
+    return out[:n]
+
 
 
 # -- judging ----------------------------------------------------------------------------
