@@ -165,3 +165,19 @@ def test_help_is_argparse_default_layout_at_every_width(monkeypatch, columns):
         assert p.formatter_class is _formatter
         p.formatter_class = argparse.HelpFormatter  # what argparse alone lays out (via shutil)
         assert ours == p.format_help()
+
+
+def test_a_failing_registration_never_breaks_import_gymnasium():
+    d = run_python("""
+import warnings
+import vio_gym, vio_gym._gym_hook as hook
+def boom():  # a registration that raises
+    raise RuntimeError("registration exploded")
+hook._register = boom
+with warnings.catch_warnings(record=True) as caught:
+    warnings.simplefilter("always")
+    import gymnasium
+extra = {"gym": gymnasium.__name__, "warned": [str(w.message) for w in caught]}
+""" + _LOADED)
+    assert d["gym"] == "gymnasium"
+    assert any("could not register" in w and "exploded" in w for w in d["warned"])

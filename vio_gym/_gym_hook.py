@@ -50,7 +50,13 @@ class _RegisteringLoader:
         if module.__spec__ is not None:
             module.__spec__.loader = self._inner
         self._finder.remove()
-        _register()
+        try:
+            _register()
+        except Exception as exc:  # never turn vio_gym's problem into gymnasium's ImportError
+            import warnings
+
+            warnings.warn(f"vio_gym could not register its gymnasium ids: {exc!r}",
+                          RuntimeWarning, stacklevel=2)
 
 
 class _WhenImported:

@@ -1,7 +1,10 @@
-"""Gymnasium ids of vio_gym, registered on ``import vio_gym``.
+"""Gymnasium ids of vio_gym, registered when this module is imported.
 
-Only ``gymnasium.register`` with entry-point strings runs here: nothing heavy is imported
-until an environment is made.
+``import vio_gym`` imports it at once if gymnasium is already imported, else the moment
+gymnasium is (``vio_gym/_gym_hook.py``), so ``import vio_gym`` then
+``gymnasium.make("vio_gym/SyntheticTunnel-v0")`` works in either import order while the
+``vio-gym`` command imports no gymnasium. Only ``gymnasium.register`` with entry-point
+strings runs here: nothing heavy is imported until an environment is made.
 """
 
 from __future__ import annotations
