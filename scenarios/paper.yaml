@@ -1,0 +1,72 @@
+# The paper's protocol, whole (Sec. IV-A and IV-B): the one-at-a-time stress test of nine
+# sensor parameters at their 11 levels x 3 seeds, and the 10 x 9 occlusion-rate x
+# dynamic-factor grid, on a CERBERUS-like synthetic mission, for the paper's systems that
+# run here and the two built-in estimators of their paradigms.
+#
+# The mission: synthetic/tunnel (a mine drift walked by a legged robot: gait 1.5-3 Hz with
+# bob, sway, roll and pitch), 60 s, rendered through the Alphasense Core rig of CERBERUS
+# (rigs/alphasense_core.yaml: the factory calibration's front pair cam0/cam1 at the paper's
+# 720x540 / 20 Hz, the second camera mounted rolled 180 deg as on the robot, equidistant
+# distortion; IMU 200 Hz with sigma_a = 0.01 m/s^2/sqrt(Hz), the nominal the paper's
+# "0.02512 at 10^0.4" implies). Level tables: levels/paper.yaml (the paper's values).
+#
+# Runs per estimator: 9 x 11 x 3 = 297 OAT + 3 unperturbed + 90 cells x 3 seeds per
+# occluder (the paper ran one seed per cell; a scenario's seeds apply to every protocol,
+# so seeds 1 and 2 of the grid are extra) = 840; x 4 estimators = 3,360 runs (4,200 with schurvins). Cost and the
+# claims: docs/paper.md. On a cluster, unchanged:
+#   vio-gym sweep scenarios/paper.yaml --out results/paper --workers 2
+#   vio-gym sweep scenarios/paper.yaml --out results/paper --executor dask --address tcp://HOST:8786
+#   vio-gym sweep scenarios/paper.yaml --out results/paper --executor ray
+#   vio-gym paper results/paper
+# schurvins is listed commented out: uncomment it once `vio-gym build schurvins` has built
+# it (validation refuses an estimator that is not built); until then `vio-gym paper` says
+# its claims are not measurable here, and why. AirSLAM (CUDA + TensorRT) is not run.
+name: paper
+description: >
+  The paper's full protocol: nine OAT sensor parameters x 11 levels x 3 seeds and the
+  10 x 9 occlusion x dynamics grid (flat centred cut-out and rendered actor), 60 s of a
+  legged robot in a mine drift seen by the Alphasense Core rig.
+sequences:
+  - id: synthetic/tunnel
+    options:
+      duration: 60.0
+      calibration: scenarios/rigs/alphasense_core.yaml   # read from the current folder: run from the repo root
+estimators:
+  - orbslam3         # ORB-SLAM3 (optimisation, the paper's)
+  - openvins         # OpenVINS (filtering, the paper's)
+  # - schurvins      # SchurVINS (optimisation, the paper's): uncomment once `vio-gym build
+  #                  # schurvins` has built it (validation refuses an estimator not built)
+  - msckf            # vio_gym's MSCKF: the filtering paradigm
+  - sliding_window   # vio_gym's sliding-window optimiser: the optimisation paradigm
+seeds: [0, 1, 2]
+failure_rule:
+  lost_timeout: 1.0     # the paper's "no valid pose for 1 s"
+  init_timeout: 10.0
+timeout: 3600
+baseline: true
+metric: penalised_rmse   # ATE RMSE with the paper's 0.025 m/s drift penalty after a failure
+levels: levels/paper.yaml
+protocols:
+  oat:
+    kind: oat
+    parameters:
+      b_a: {}
+      b_g: {}
+      R_IC: {}
+      sigma_a: {}
+      sigma_g: {}
+      t_IC: {}
+      f: {}
+      c_p: {}
+      k1: {}
+  # the paper's "centered synthetic masks": the flat centred cut-out (style textured)
+  occlusion:
+    kind: grid
+    table: occlusion
+  # a physical occluder on the same grid: a person / machine rendered into the drift
+  occlusion_actor:
+    kind: grid
+    axes:
+      p: [3.35, 10, 20, 30, 40, 50, 60, 70, 80, 90]
+      d: [0.05, 0.1, 0.2, 0.5, 1, 2, 5, 10, 20]
+    perturbation: {name: Occlusion, rate: "$p*0.01", dynamics: $d, style: rendered}
