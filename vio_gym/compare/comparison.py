@@ -466,14 +466,16 @@ def _compare_labels(b: _Folder, n: _Folder, bl: str, nl: str, metric: str, st: _
                      if rb["seed"] in by_seed]
             paired_b.update(rb["run_id"] for rb, _ in pairs)
             paired_n.update(rn["run_id"] for _, rn in pairs)
-            if len(pairs) > 1 and _seed_free(pairs, vb, vn, metric):
-                # the seed changed nothing at this point on either side (an unperturbed run of
-                # a deterministic estimator, a perturbation without direction): one pair, not n
-                cells.append(_cell(group, _point_text(pairs[0][0], b.axes), [p[0] for p in pairs],
-                                   [p[1] for p in pairs], vb, vn, metric, unpert))
-                continue
+            # seeds whose runs came out identical on both sides (value and outcome) are copies,
+            # not replicates: one pair. The seed changed nothing there -- an unperturbed run of a
+            # deterministic estimator, a perturbation without direction, or a direction repeated
+            # (axis "seed" is the seed modulo 3: seeds 0 and 3 perturb along the same axis)
+            copies: dict[tuple, list[tuple[dict, dict]]] = defaultdict(list)
             for rb, rn in pairs:
-                cells.append(_cell(group, _point_text(rb, b.axes), [rb], [rn], vb, vn, metric, unpert))
+                copies[(_content(rb, vb, metric), _content(rn, vn, metric))].append((rb, rn))
+            for same in copies.values():
+                cells.append(_cell(group, _point_text(same[0][0], b.axes), [p[0] for p in same],
+                                   [p[1] for p in same], vb, vn, metric, unpert))
         else:
             cells.append(_cell(group, _point_text(rb_all[0], b.axes), rb_all, rn_all, vb, vn, metric, unpert))
             paired_b.update(r["run_id"] for r in rb_all)
@@ -535,17 +537,10 @@ def _overall(pooled: GroupResult, results: Sequence[GroupResult]) -> GroupResult
                     why=("every parameter shown within the tolerance" if len(results) > 1 else pooled.why))
 
 
-def _seed_free(pairs: Sequence[tuple[dict, dict]], vb: Mapping[str, RunVerdict], vn: Mapping[str, RunVerdict],
-               metric: str) -> bool:
-    """True if every seed gave the same value and outcome, in BASE and in NEW."""
-    for side, v in ((0, vb), (1, vn)):
-        runs = [p[side] for p in pairs]
-        vals = {metric_value(r, metric) for r in runs}
-        if len(vals) != 1 or len({v[r["run_id"]].passed for r in runs}) != 1:
-            return False
-        if any(math.isnan(x) for x in vals):
-            return False
-    return True
+def _content(row: Mapping[str, Any], v: Mapping[str, RunVerdict], metric: str) -> tuple[str, bool, str]:
+    """What a run came out as: its metric (exactly), whether it was tolerated, and why not."""
+    verdict = v[row["run_id"]]
+    return repr(metric_value(dict(row), metric)), verdict.passed, verdict.why
 
 
 def _replace(r: GroupResult, **kw: Any) -> GroupResult:
@@ -642,9 +637,12 @@ def _decide(cells: Sequence[CellDiff], raw: _Raw, st: _Settings, family: int, sa
         return (f"with other seeds the seed is the unit: a change can be shown with at least {k} seeds on each "
                 f"side, the absence of one with at least {e} (now {a} and "
                 f"{len({s for c in cells for s in c.seeds_new})})"), "seeds"
-    copies = all(len(c.seeds_base) > 1 for c in cells)
+    seeds = max(1, len({s for c in cells for s in c.seeds_base}))
+    points = max(1, len({c.point for c in cells}))
+    # seeds that came out identical were merged: fewer distinct runs per point than seeds
+    copies = len(cells) < points * seeds
     unit = "levels" if copies else "seeds"
-    units = len(cells) if copies else max(1, len({s for c in cells for s in c.seeds_base}))
+    units = points if copies else seeds
     n = len(cells)
     parts = []
     # worse / better by the failure count, if further units fail like these
@@ -684,8 +682,9 @@ def _decide(cells: Sequence[CellDiff], raw: _Raw, st: _Settings, family: int, sa
         else:
             parts.append(f"`same` needs more than {50 * units} {unit} at this spread")
     if copies:
-        parts.append("the seeds of these points are copies (the seed changes nothing there): more levels decide, "
-                     "more seeds do not")
+        parts.append(f"its {seeds} seeds give {len(cells) / points:.3g} distinct runs per point, the others are copies "
+                     "(the seed changes nothing there, or a direction repeats: axis 'seed' is the seed modulo 3): "
+                     "more levels decide, or directions that differ per seed (axis 'random'); more seeds add copies")
     return "; ".join(parts), unit
 
 
