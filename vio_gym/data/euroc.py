@@ -463,7 +463,7 @@ class EurocSequence(Sequence):
         a = self._checked(self._load(f0), 0, f0)
         b = a if f1 == f0 else self._checked(self._load(f1), 1, f1)
         if c is not None:
-            c.put_parts(index, a, b)
+            c.try_put(index, a, b)  # a full disk: warned once, frames read from the files
         return a, b
 
     def close(self) -> None:

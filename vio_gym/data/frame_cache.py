@@ -600,20 +600,32 @@ class FrameCache:
         entry alone fills the cache's cap, a missing frame is computed and not stored)."""
         if not self.has(i):
             frame = compute(i)
-            if not self._full:
-                try:
-                    self.put(i, frame)
-                    return self.get(i)
-                except OSError as exc:
-                    if exc.errno not in _FULL_DISK:
-                        raise
-                    self._full = True  # a full disk: compute from now on, store nothing more
-                    warnings.warn(f"frame cache: {self.dir} is on a full disk ({exc.strerror}); frames are "
-                                  "computed without storing them", stacklevel=2)
+            if self.try_put(i, frame):
+                return self.get(i)
             out = np.array(frame)
             out.setflags(write=False)
             return out
         return self.get(i)
+
+    def try_put(self, i: int, *parts: np.ndarray) -> bool:
+        """Store frame ``i`` (one array, or its parts as :meth:`put_parts` takes them) unless
+        the disk is full: then warn once, store nothing more in this entry, and return
+        False, so the caller goes on with the frame it computed. Other errors raise."""
+        if self._full:
+            return False
+        try:
+            if len(parts) == 1:
+                self.put(i, parts[0])
+            else:
+                self.put_parts(i, *parts)
+            return True
+        except OSError as exc:
+            if exc.errno not in _FULL_DISK:
+                raise
+            self._full = True  # a full disk: compute from now on, store nothing more
+            warnings.warn(f"frame cache: {self.dir} is on a full disk ({exc.strerror}); frames are "
+                          "computed without storing them", stacklevel=3)
+            return False
 
     def missing(self) -> np.ndarray:
         """Indices of the frames not yet cached."""
