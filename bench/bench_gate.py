@@ -1,7 +1,8 @@
 """The regression gate on a real estimator: ``scenarios/gate.yaml`` for ``msckf`` and for
-``msckf`` with fewer features (``max_features`` 25 and 15 instead of 150), then
-``vio-gym compare`` of each against it (and the other way, and against itself), and the
-robustness cards.
+``msckf`` with twice the believed pixel noise (``pixel_noise`` 6 instead of 3) and with
+fewer features (``max_features`` 15 instead of 150), then ``vio-gym compare`` of each
+against it (and the other way, and against itself), and the robustness cards -- each
+weakened one's judged by its own nominal and by msckf's (``--reference``).
 
 Records the verdict table of the comparison (what a CI log shows), the exit codes, and
 the CPU time of ``compare`` and ``card`` against reading the two folders' results tables
@@ -9,7 +10,7 @@ the CPU time of ``compare`` and ``card`` against reading the two folders' result
 sweeps' CPU is that of their run processes (reaped by us or by the fork server).
 
 Run: ``python bench/bench_gate.py [--out results/bench-gate] [--workers 2] [--dry-run]``
-(three sweeps of 39 runs; a second run resumes them, so delete ``--out`` after an
+(three sweeps of 65 runs; a second run resumes them, so delete ``--out`` after an
 estimator changed: run ids do not name the estimator's version).
 """
 
@@ -25,7 +26,7 @@ from pathlib import Path
 from sections import ROOT, bench_arguments, publish
 
 CLOCK = time.process_time
-WEAK = {"max25": {"max_features": 25}, "max15": {"max_features": 15}}
+WEAK = {"pix2": {"pixel_noise": 6.0}, "max15": {"max_features": 15}}
 
 
 def children_cpu() -> float:
@@ -86,6 +87,7 @@ def main() -> None:
         n_base, cpu = n_base + n, cpu + c
 
     from vio_gym.card import build_cards
+    from vio_gym.card.build import reference_rows
     from vio_gym.compare import compare, to_markdown
     from vio_gym.sweep import ResultStore
 
@@ -103,27 +105,64 @@ def main() -> None:
 
     _, t_card = timed(cards)
     load = "/".join(f"{x:.1f}" for x in os.getloadavg())
+    step_s = 0.0
+    for folder in (base, *weak.values()):
+        with ResultStore(folder) as st:
+            step_s += sum(float(r.get("agent_time_total") or 0.0) for r in st.rows())
+    resumed = f" (the rest resumed from `--out`); the estimator's step time summed over all {3 * planned} " \
+        f"records: {step_s:.0f} s" if n_base < 3 * planned else ""
     body = [
         "## Regression gate (`bench/bench_gate.py`)",
         "",
-        f"`scenarios/gate.yaml` ({planned} runs: msckf on 8 s of the synthetic tunnel, seeds 0-2) for `msckf` and "
-        f"for `msckf` with `max_features` 25 and 15 (default 150). Sweeps run now: {n_base} runs, {cpu:.0f} CPU-s "
-        f"in their run processes (load {load}).",
+        f"`scenarios/gate.yaml` ({planned} runs: msckf on 8 s of the synthetic tunnel, seeds 0-4) for `msckf`, "
+        f"for `msckf` with `pixel_noise` 6 (default 3) and with `max_features` 15 (default 150). Sweeps run now: "
+        f"{n_base} runs, {cpu:.0f} CPU-s in their run processes{resumed} (load {load}). Both sides of every "
+        "comparison are "
+        "judged by BASE's nominal; copies of the unperturbed run count once.",
         "",
     ]
+    ref = reference_rows(base)
     for name, folder in weak.items():
         cfg = WEAK[name]
         report = compare(base, folder)
         back = compare(folder, base)
-        body += [f"### `msckf` → `msckf` with `max_features: {cfg['max_features']}`", "",
+        (cmp,) = report.comparisons
+        what = ", ".join(f"`{k}: {v}`" for k, v in cfg.items())
+        body += [f"### `msckf` → `msckf` with {what}", "",
                  f"`vio-gym compare`: **{report.verdict}**, exit code {report.exit_code}; the other way round: "
-                 f"**{back.verdict}** (exit {back.exit_code}).", ""]
-        body += [line for line in to_markdown(report).splitlines() if line.startswith("|")]
+                 f"**{back.verdict}** (exit {back.exit_code}). Copies of the unperturbed run left out of the "
+                 f"pooled test: {cmp.copies}.", ""]
+        md = to_markdown(report).splitlines()
+        body += [line for line in md if line.startswith("|") and "| point |" not in line][:len(cmp.groups) + 3]
+        body += [f"- would decide {g.title}: {g.decide}" for g in cmp.groups if g.verdict == "inconclusive"]
         body.append("")
         with ResultStore(folder) as st:
-            for c in build_cards(st):
-                body += [f"- card statement: {s.text}" for s in c.statements[1:]]
-        body.append("")
+            own = build_cards(st)
+            against = build_cards(st, reference=ref)
+        for label, cards_ in (("its own nominal", own), ("msckf's nominal (`--reference`)", against)):
+            body.append(f"Card, judged by {label}:")
+            body.append("")
+            for c in cards_:
+                body += [f"- {s.text}" for s in c.statements[1:]]
+            body.append("")
+    # one criterion: the report's thresholds table and the cards, on every folder and parameter
+    from vio_gym.report.analysis import summary_rows
+
+    agree, total = 0, 0
+    for folder in (base, *weak.values()):
+        with ResultStore(folder) as st:
+            plan, rows = st.plan(), st.rows()
+            cards_ = build_cards(st)
+        oat = next(p for p in plan["scenario"]["protocols"] if p["kind"] == "oat")
+        table = {(t.label, t.parameter): t for t in summary_rows(rows, oat["name"], "penalised_rmse",
+                                                                 {p["name"]: p for p in oat["parameters"]})}
+        for c in cards_:
+            for p in c.parameters:
+                t = table[(c.label, p.parameter)]
+                total += 1
+                agree += (t.lower, t.upper) == (p.below.failing, p.above.failing)
+    body += [f"The report's failure-thresholds table and the cards agree on {agree} of {total} parameters "
+             "(first failing level on each side; the three folders).", ""]
     itself = compare(base, base)
     body += [f"A folder against itself: **{itself.verdict}** (exit {itself.exit_code}).", "",
              "Card of `msckf` itself:", ""]
