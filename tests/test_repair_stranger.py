@@ -267,6 +267,20 @@ def test_repair_moves_a_damaged_run_aside_and_deletes_nothing_a_record_names(swe
     assert (summary.executed, summary.skipped, summary.repairs) == (1, 5, ())
 
 
+def test_repair_never_moves_a_users_file_a_damaged_record_names(sweep, capsys):
+    _, out = sweep
+    run_dir, doc = oat_run(out)
+    (run_dir / "my_notes.txt").write_text("mine, not a trajectory")
+    old = doc["files"]["trajectory"]
+    doc["checksums"]["my_notes.txt"] = doc["checksums"].pop(old)  # sizes and hashes of another file
+    doc["files"]["trajectory"] = "my_notes.txt"
+    rewrite(run_dir, doc)
+    code, report, _ = cli(capsys, "repair", str(out))
+    assert code == 1 and f"runs/{run_dir.name}: trajectory file my_notes.txt has 22 bytes" in report
+    assert (run_dir / "my_notes.txt").read_text() == "mine, not a trajectory"
+    assert not (run_dir / "record.json").exists() and not list((out / "corrupt").glob("*my_notes.txt"))
+
+
 def test_repair_exit_codes(sweep, tmp_path, capsys):
     _, out = sweep
     assert cli(capsys, "repair", str(out), "--verify")[:2] == (0, f"verify: 6 records, 6 check out, 0 problems -> {out}\n")

@@ -56,6 +56,7 @@ MUTATIONS = {
     "spec_unknown_key": (lambda d: d["spec"].update(bogus=1), "spec"),
     "files_a_list": (lambda d: d.update(files=["x"]), "files"),
     "files_unknown_key": (lambda d: d["files"].update(notes="x.txt"), "files.notes"),
+    "files_name_the_record": (lambda d: d["files"].update(trajectory="record.json"), "files.trajectory"),
     "checksums_a_list": (lambda d: d.update(checksums=[1]), "checksums"),
     "run_id_of_another_run": (lambda d: d.update(run_id="0" * 16), "run_id"),
     "finished_a_string": (lambda d: d.update(finished="x"), "finished"),

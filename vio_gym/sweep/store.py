@@ -177,8 +177,8 @@ def _check_name(run_dir: Path, key: Any, name: Any, path: Path) -> Path:
     field = f"files.{key}"
     if key not in FILE_KEYS:
         raise StoreError(f"unknown file key {key!r} (expected {' or '.join(FILE_KEYS)})", file=path, field=field)
-    if not isinstance(name, str) or not name or name in (".", "..") or "/" in name or "\\" in name \
-            or "\0" in name or os.path.isabs(name):
+    if not isinstance(name, str) or not name or name in (".", "..", "record.json") or "/" in name \
+            or "\\" in name or "\0" in name or os.path.isabs(name):
         raise StoreError(f"names {name!r}, not a file of its run folder (no folders, '..' or absolute paths)",
                          file=path, field=field)
     target = os.path.join(run_dir, name)  # a bare name in a real run folder: inside it unless a link
@@ -830,17 +830,14 @@ class ResultStore:
         return "ok", doc, None
 
     def _quarantine(self, run_dir: Path, doc: dict[str, Any] | None) -> Path:
-        """Move the run folder's record, and the trajectory files it names (or, when it
-        cannot be read, every trajectory file of vio_gym's names there), into
-        ``corrupt/`` side by side; returns the record's new path. Nothing is deleted."""
+        """Move the run folder's record, and the trajectory files of vio_gym's names it
+        names (or, when it cannot be read, all of them there), into ``corrupt/`` side by
+        side; returns the record's new path. Nothing is deleted, no other file moved."""
         prefix = f"{run_dir.name}.{time.strftime('%Y%m%dT%H%M%S')}.{secrets.token_hex(2)}."
         corrupt = self.root / "corrupt"
         corrupt.mkdir(exist_ok=True)
-        if doc is not None:
-            names = [n for n in doc.get("files", {}).values()]
-        else:
-            names = [n for n in os.listdir(run_dir) if _OUR_TRAJECTORY.fullmatch(n)]
-        for name in names:
+        names = doc.get("files", {}).values() if doc is not None else os.listdir(run_dir)
+        for name in [n for n in names if _OUR_TRAJECTORY.fullmatch(n)]:  # never a user's file
             p = run_dir / name
             if p.is_file() and not p.is_symlink():
                 os.replace(p, corrupt / (prefix + name))
