@@ -196,6 +196,9 @@ def test_a_perturbation_spec_file_with_a_key_twice_is_refused(tmp_path):
     (["search", "worst", "--dim", "FocalLengthError.scale:0.95:1.05", "-o", "seed=9223372036854775808"],
      "--option"),
     (["search", "worst", "--dim", "FocalLengthError.scale:0.95:1.05", "-o", "duration=1e-9"], "--sequence"),
+    (["search", "worst", "--dim", "FocalLengthError.scale:0.95:1.05:0"], "--dim dimension FocalLengthError.scale"),
+    (["search", "worst", "--dim", "../up=FocalLengthError.scale:0.95:1.05"], "--dim"),
+    (["search", "threshold", "--axis", "Nope.scale", "--limit", "1.2"], "--axis"),
 ])
 def test_command_line_values_beyond_what_is_stored_are_one_line(tmp_path, monkeypatch, capsys, argv, flag):
     monkeypatch.chdir(tmp_path)

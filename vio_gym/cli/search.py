@@ -12,6 +12,8 @@ sweep store's format, so ``vio-gym report`` shows them.
 from __future__ import annotations
 
 import argparse
+import contextlib
+from collections.abc import Iterator
 from typing import Any
 
 COMMAND = "search"
@@ -67,6 +69,20 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                     help="metric to maximise (penalised_rmse, ate_rmse, final_ate_rmse, ate_rot_rmse, ...)")
 
 
+@contextlib.contextmanager
+def _flag(flag: str) -> Iterator[None]:
+    """Errors inside name ``flag`` first (``--dim: dimension X resolution: ...``)."""
+    from vio_gym.errors import VioGymError
+
+    try:
+        yield
+    except VioGymError as exc:
+        if exc.field is not None and exc.field.startswith(flag):
+            raise
+        where = flag if exc.field is None else f"{flag} {exc.field}"
+        raise type(exc)(exc.message, file=exc.file, field=where, line=exc.line) from None
+
+
 def _validate(args: argparse.Namespace, out: Any) -> tuple[Any, Any, Any, dict, dict]:
     """Check every argument and build, without running, what the search will run (its
     estimator, environment and the stacks at the bounds): (axis or dims, criterion,
@@ -116,7 +132,8 @@ def _validate(args: argparse.Namespace, out: Any) -> tuple[Any, Any, Any, dict, 
                                               "min_coverage": "--min-coverage"}.get(exc.field, exc.field)) from None
     fixed: dict = {}
     if args.verb == "threshold":
-        ax = Axis.parse(args.axis)
+        with _flag("--axis"):
+            ax = Axis.parse(args.axis)
         fixed = parse_key_values(args.fixed, field="--fixed")
         ax = Axis(ax.name, ax.argument, fixed, ax.label)
         limit = check_number(args.limit, "--limit")
@@ -130,7 +147,8 @@ def _validate(args: argparse.Namespace, out: Any) -> tuple[Any, Any, Any, dict, 
         what, bounds = ax, [[ax.entry(limit)]]
         field = "--axis"
     else:
-        what = [parse_dimension(d) for d in args.dim]
+        with _flag("--dim"):
+            what = [parse_dimension(d) for d in args.dim]
         bounds = []
         for i, d in enumerate(what):
             for b in (d.low, d.high):

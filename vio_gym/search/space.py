@@ -171,6 +171,11 @@ def parse_dimension(text: str) -> Dimension:
         if "=" not in item:
             raise PerturbationError(f"expected key=value, got {item!r} in {text!r}", field="--dim")
     fixed = parse_key_values(rest, field="--dim", error=PerturbationError)
+    from vio_gym.sweep.scenario import is_safe_name
+
+    if label.strip() and not is_safe_name(label.strip()):  # it names the parameter in results and reports
+        raise PerturbationError(f"a label is a letter or digit, then letters, digits, '.', '_' or '-', "
+                                f"got {label.strip()!r}", field="--dim")
     return dimension(parts[0], numbers[0], numbers[1], numbers[2] if len(numbers) == 3 else None,
                      label=label.strip(), **fixed)
 
