@@ -10,6 +10,7 @@ import subprocess
 import sys
 from pathlib import Path
 
+import numpy as np
 import pytest
 from vio_gym_adapters.baselines import GroundTruthReplay
 from vio_gym_adapters.external import ExternalProcess, run_offline_episode
@@ -18,6 +19,7 @@ from vio_gym.data import open_sequence
 from vio_gym.data.export import export_euroc
 from vio_gym.env import VioEnv
 from vio_gym.errors import SequenceError
+from vio_gym.estimator import Estimate, Status
 from vio_gym.run import run_episode
 from vio_gym.sweep.execute import execute_run
 from vio_gym.sweep.spec import RunSpec
@@ -37,6 +39,19 @@ class WritesItsLog(GroundTruthReplay):
         return super().step(observation)
 
 
+class FliesAway(GroundTruthReplay):
+    """Tracks perfectly, then on its fifth frame reports a pose 2000 km away."""
+
+    def step(self, observation):
+        est = super().step(observation)
+        self.frames = getattr(self, "frames", 0) + 1
+        if self.frames == 5:
+            T = np.eye(4)
+            T[0, 3] = 2.0e6
+            return Estimate(T, Status.OK)
+        return est
+
+
 @pytest.fixture
 def small_disk(tmp_path):
     """A 512 KiB filesystem of this test's own (a tmpfs: needs the right to mount)."""
@@ -51,8 +66,15 @@ def small_disk(tmp_path):
         subprocess.run(["umount", "-l", str(disk)], capture_output=True)
 
 
-def test_a_full_disk_inside_the_estimators_call_is_the_harnesss_error(small_disk):
-    spec = RunSpec("synthetic/tunnel", sequence_options={"duration": 1.0}, estimator="test_faults_runs:WritesItsLog",
+@pytest.fixture(scope="module")
+def tiny_euroc(tmp_path_factory) -> str:
+    folder = tmp_path_factory.mktemp("faults_runs") / "euroc"
+    export_euroc(tiny_sequence(frames=8, width=32, height=24), folder)
+    return f"euroc:{folder}"
+
+
+def test_a_full_disk_inside_the_estimators_call_is_the_harnesss_error(small_disk, tiny_euroc):
+    spec = RunSpec(tiny_euroc, estimator="test_faults_runs:WritesItsLog",
                    estimator_config={"path": str(small_disk / "estimator.log")})
     record = execute_run(spec)
     # before: "failed: estimator_error: step: OSError: [Errno 28] No space left on device"
@@ -107,3 +129,13 @@ def test_in_a_sweep_run_it_is_an_error_and_the_systems_own_fault_a_failure(tmp_p
     export_euroc(tiny_sequence(frames=8, width=32, height=24), clean)
     silent = execute_run(RunSpec(f"euroc:{clean}", estimator="external", estimator_config={"spec": SILENT_SPEC}))
     assert silent.status == "failed" and "wrote no trajectory" in silent.reason, silent.reason
+
+
+def test_a_pose_beyond_the_environments_bound_is_the_estimators_failure_not_an_error(tiny_euroc):
+    result = run_episode(tiny_env(frames=8, width=32, height=24), FliesAway(), seed=0)
+    # before: the environment's ActionError escaped run_episode, so a sweep recorded an
+    # error (the harness's) and reran the diverged estimator on every resume
+    assert result.failed and result.failure.reason == "estimator_error"
+    assert result.failure.frame_index == 4 and "is beyond 1e+06 m" in result.failure.detail
+    record = execute_run(RunSpec(tiny_euroc, estimator="test_faults_runs:FliesAway"))
+    assert record.status == "failed" and "is beyond 1e+06 m" in record.reason, record.reason

@@ -19,7 +19,7 @@ import numpy as np
 
 from vio_gym.env.failure import Failure
 from vio_gym.env.record import EpisodeRecord
-from vio_gym.errors import SequenceError, TrajectoryError, VioGymError
+from vio_gym.errors import ActionError, SequenceError, TrajectoryError, VioGymError
 from vio_gym.estimator import Estimate, diagnostics_of, final_trajectory_of
 from vio_gym.trajectory import Trajectory
 
@@ -249,7 +249,11 @@ def run_episode(
                     break
                 if diag is not None:
                     action["diagnostics"] = diag
-                obs, _, terminated, truncated, info = env.step(action)
+                try:
+                    obs, _, terminated, truncated, info = env.step(action)
+                except ActionError as exc:  # the environment refused the estimator's action
+                    crashed("step", exc)  # (a pose diverged beyond the bound): its failure
+                    break
                 if terminated or truncated:
                     break
             if exception is None:
