@@ -28,11 +28,12 @@ def covered(rate, footprint="auto", width=W, height=H, frames=2, dynamics=1.0):
 @pytest.mark.parametrize("footprint", ["auto", "person", "machine", "box"])
 @pytest.mark.parametrize("rate", PAPER_RATES)
 def test_occluder_covers_requested_fraction_within_half_a_percent(rate, footprint):
-    env, frames = covered(rate, footprint)
-    for obs in frames:
+    env, frames = covered(rate, footprint, frames=6, dynamics=5.0)
+    for k, obs in enumerate(frames):
         fraction = float(np.mean(obs["cam0"] == 0))
         assert abs(fraction - rate) <= 0.005
-        assert np.sum(obs["cam0"] == 0) == round(rate * W * H)  # in fact exact to the pixel
+        if k == 0 or not env.shape.clipped:  # in fact exact to the pixel, centred or inside the image
+            assert np.sum(obs["cam0"] == 0) == round(rate * W * H)
     assert env.footprint in ("person", "machine", "box")
 
 
@@ -106,13 +107,13 @@ def test_displacement_grows_with_d():
 
 
 def test_rendered_content_moves_by_the_state_displacement():
-    # a static outline (large rate: clipped, no sway) with content scrolling by speed * d
+    # a large (clipped) outline: content scrolling by speed * d, carried by the outline's sway
     env = Occlusion(tiny_env(frames=4, width=W, height=H, constant=0), rate=0.9, dynamics=2.0, speed=3.0,
                     style="textured")
     frames, _ = rollout(env, seed=0, steps=2)
     a, b = frames[0]["cam0"].astype(int), frames[1]["cam0"].astype(int)
-    shift = env.state(1)[0] - env.state(0)[0]
-    assert shift == 6
+    assert env.state(1)[0] - env.state(0)[0] == 6
+    shift = sum(env.state(1)) - sum(env.state(0))
     rows = slice(H // 2 - 50, H // 2 + 50)
     cols = slice(W // 2 - 100, W // 2 + 100)
     assert np.array_equal(np.roll(a, shift, axis=1)[rows, cols], b[rows, cols])

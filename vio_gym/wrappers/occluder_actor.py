@@ -26,6 +26,15 @@ of its motion per camera frame. Its own motion at ``tau`` is
 walks at the pace it keeps (a person leading the robot), or :data:`WALKING_PACE` (1.4 m/s,
 a person's preferred walking speed) when the ground truth moves less than
 :data:`MIN_PACE` on average (a person walking about in front of a standing camera).
+Never aliasing: the gait and the wander are band-limited against the camera rate, as
+the cut-outs' sway is (:data:`~vio_gym.wrappers.occlusion.MIN_PERIOD_FRAMES`): where d
+would make a gait cycle (a stride, or the machine's shortest rocking period) five camera
+frames or shorter, the gait's cadence is capped instead: its phase advances by at most
+a fifth of a cycle per frame (at d = 20 a person walking 0.75 m/s would make 0.58 strides
+per frame, which the camera sees as a slow backward gait; capped, its limbs move as at
+5.2 m/s, four strides a second), while
+the metres it walks (:meth:`ActorMotion.distance`, ``d v`` per second) are not capped;
+likewise the wander's period never drops below five frames (d > 24 at 20 Hz).
 Its distance to the robot is not scaled by d: the actor keeps station, as the paper's
 centred masks keep their size, so its speed over the floor is the robot's plus its own
 motion times d.
@@ -71,6 +80,8 @@ MIN_PACE = 0.2
 #: Lateral wander amplitude (m) and period (s of the actor's own time).
 WANDER_AMPLITUDE = {"person": 0.15, "machine": 0.10}
 WANDER_PERIOD = 6.0
+#: The shortest period (camera frames) of any periodic motion of the actor.
+MIN_PERIOD_FRAMES = 4
 #: Half width (s) of the window camera 0's pose is averaged over to place the actor.
 FOLLOW_HALF_WINDOW = 0.5
 _F32 = np.float32
@@ -100,6 +111,8 @@ class ActorMotion:
         frame_rate: the dataset's camera rate ``F_dataset`` (Hz).
         pace: ``v``, metres walked per second of the actor's own time.
         wander: lateral amplitude ``A`` (m); ``phase`` its phase (rad).
+        cycle: metres walked per gait cycle (:data:`STRIDE`; the machine's shortest
+            rocking period) -- the band limit of the gait.
     """
 
     dynamics: float
@@ -107,6 +120,19 @@ class ActorMotion:
     pace: float
     wander: float
     phase: float = 0.0
+    cycle: float = STRIDE
+
+    def _limit(self, cycles_per_update: float) -> float:
+        """Factor (>= 1) by which a motion of ``cycles_per_update`` is slowed so that it
+        advances at most 1 / (MIN_PERIOD_FRAMES + 1) cycle per camera frame (a period of
+        five frames or more)."""
+        per_frame = cycles_per_update * max(self.dynamics, 1.0)
+        return max(1.0, per_frame * (MIN_PERIOD_FRAMES + 1))
+
+    def gait_distance(self, frame: int) -> float:
+        """The gait's own distance (m, what drives its phase) at camera frame ``frame``:
+        :meth:`distance`, divided by the band limit (the cadence is capped beyond it)."""
+        return self.distance(frame) / self._limit(self.pace / (self.frame_rate * self.cycle))
 
     def tau(self, frame: int) -> float:
         """The actor's own time (s) at camera frame ``frame``."""
@@ -118,7 +144,17 @@ class ActorMotion:
 
     def lateral(self, frame: int) -> float:
         """Offset (m, +y of the actor frame: left) of the wander at camera frame ``frame``."""
-        return self.wander * math.sin(2.0 * math.pi * self.tau(frame) / WANDER_PERIOD + self.phase)
+        slow = self._limit(1.0 / (self.frame_rate * WANDER_PERIOD))
+        return self.wander * math.sin(2.0 * math.pi * self.tau(frame) / (WANDER_PERIOD * slow) + self.phase)
+
+
+def gait_cycle(actor) -> float:
+    """Metres walked per cycle of the actor's fastest periodic motion: a stride for a
+    person; for the machine, the period of its fastest body rock (``1.3`` rad per wheel
+    radian)."""
+    if getattr(actor, "kind", "person") == "machine":
+        return 2.0 * math.pi * actor.wheel_radius * (actor.width / 2.5) / 1.3
+    return STRIDE
 
 
 def make_actor(footprint: str, vest: bool) -> Person | Machine:

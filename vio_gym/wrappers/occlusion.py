@@ -16,15 +16,25 @@ the image; it changes with the dynamic factor ``d = F_mask / F_dataset``. Styles
   depth its size implies (so camera 1 sees it at the right disparity), its grey levels
   mapped per frame to the mean and contrast of the image region it covers, with that
   region's sensor noise.
+- ``paper``: the paper's "centered synthetic masks" that "simulate the spatial footprint of
+  personnel and equipment" (its Fig. 2, Sec. IV-B): a centred rectangle of the image's own
+  aspect ratio covering ``p`` exactly (to the pixel), so it stays inside the image at every
+  ``p < 1`` (at 90 % it leaves 2.6 % of the width on either side), carrying corner-rich
+  content that moves rigidly with it -- the "structured motion clusters" of dynamic
+  features the paper's text blames for OpenVINS's failure at 30 % -- and swaying sideways
+  (below). Footprint ``frame`` by default; ``box``, ``person`` or ``machine`` on request.
 - ``textured``, ``black``, ``noise``: the flat cut-out of the paper's centred masks -- a
   silhouette covering ``p`` exactly (to the pixel; clipped by the image border when larger
   than the image), at ``depth`` metres (2 m) in front of camera 0, shifted in camera 1 by
   the stereo disparity of that depth. ``textured`` carries blocky, corner-rich content
   scrolling by ``speed`` pixels per update, ``black`` starves, ``noise`` flickers.
+  (``paper`` is the same cut-out with the ``frame`` footprint and content that does not
+  scroll within it.)
 - ``auto`` (default): ``rendered`` where the sequence has geometry, else ``matched``.
 
-Footprints: ``person``, ``machine``, ``auto`` (a person below 25 %, a machine from 25 %);
-``box`` for the cut-out only.
+Footprints: ``person``, ``machine``, ``auto`` (a person below 25 %, a machine from 25 %;
+``frame`` for ``paper``); ``box`` (a square) and ``frame`` (a rectangle of the image's
+aspect ratio) for the cut-outs only.
 
 Dynamics. The occluder makes ``m_k = floor(d k)`` updates by camera frame ``k``: below
 d = 1 it holds each state for ``1/d`` frames (quasi-static), above it makes several
@@ -32,7 +42,21 @@ updates per frame. For the actor styles an update is one dataset frame of its ow
 motion (:mod:`vio_gym.wrappers.occluder_actor`: its gait at the robot's mean pace and a
 lateral wander, both run d times as fast; it keeps its distance). For the cut-out an
 update scrolls its content by ``speed`` pixels along +u (a mean displacement of
-``speed * d`` pixels per frame) and sways its outline by up to 4 % of the image width.
+``speed * d`` pixels per frame; ``paper``: no scroll) and sways its outline, content and
+all, sideways by up to 4 % of the image width (:func:`sway`).
+
+Never aliasing. Every periodic part of the occluder's motion is band-limited against the
+camera rate: no component whose period is :data:`MIN_PERIOD_FRAMES` (4) camera frames
+or shorter is drawn. The sway is a sum of six sines of periods 20 ... 500 updates
+(geometrically spaced, amplitudes proportional to the period, summing to the sway
+amplitude); a component of ``f`` cycles per update runs at ``f max(d, 1)`` cycles per
+camera frame and is dropped when that reaches 1/4, so as d grows the sway speeds up
+(its speed grows as d times the components kept) without ever folding into a jitter.
+A cut-out's content wraps with a period of at least four frames of scrolling. The actor's
+gait and wander follow the same rule (:mod:`vio_gym.wrappers.occluder_actor`).
+Where the outline touches the image border (60 % and 90 % for the person and machine
+outlines) it still sways, by as much as keeps the covered fraction within
+:data:`AREA_TOLERANCE` of ``p`` at every offset, so d changes the frames at every ``p``.
 """
 
 from __future__ import annotations
@@ -48,16 +72,21 @@ import numpy as np
 from vio_gym.errors import PerturbationError
 from vio_gym.wrappers.base import PerturbationWrapper, check_choice, check_number
 
-CUTOUT_STYLES = ("textured", "black", "noise")
+CUTOUT_STYLES = ("paper", "textured", "black", "noise")
 ACTOR_STYLES = ("rendered", "hivis", "matched")
 STYLES = ("auto", *ACTOR_STYLES, *CUTOUT_STYLES)
-FOOTPRINTS = ("auto", "person", "machine", "box")
+FOOTPRINTS = ("auto", "person", "machine", "box", "frame")
+#: Footprints that only a cut-out can take.
+CUTOUT_FOOTPRINTS = ("box", "frame")
 #: Tolerance on the covered fraction of the image by the cut-out (0.5 % of the image area).
 AREA_TOLERANCE = 0.005
 #: Depth (m) of the cut-out when none is given.
 CUTOUT_DEPTH = 2.0
 _SWAY_FRACTION = 0.04
-_SWAY_PERIOD = 80  # mask updates per sway cycle
+#: The shortest period (camera frames) of any periodic motion of the occluder.
+MIN_PERIOD_FRAMES = 4
+#: Sway components: cycles per update (periods 20 ... 500 updates, geometric).
+SWAY_FREQUENCIES = tuple(1.0 / (20.0 * 25.0 ** (j / 5.0)) for j in range(6))
 
 # Outlines in units of the occluder's height (x right, y down, origin inside the shape).
 _PERSON = [
@@ -78,6 +107,33 @@ _MACHINE = [
 ]
 _BOX = [("poly", [(-0.5, -0.5), (0.5, -0.5), (0.5, 0.5), (-0.5, 0.5)])]
 _SHAPES = {"person": _PERSON, "machine": _MACHINE, "box": _BOX}
+
+
+def sway_components(dynamics: float) -> list[tuple[float, float]]:
+    """``(frequency, weight)`` of the sway's components kept at ``d``: frequency in cycles
+    per update, weight the share of the sway amplitude (weights of all six sum to 1; those
+    whose period would not be longer than :data:`MIN_PERIOD_FRAMES` camera frames are
+    dropped: at d = 20 the periods of 138, 263 and 500 updates, 6.9 to 25 frames, remain;
+    up to d = 100 the slowest does)."""
+    total = sum(1.0 / f for f in SWAY_FREQUENCIES)
+    rate = max(float(dynamics), 1.0)
+    return [(f, (1.0 / f) / total) for f in SWAY_FREQUENCIES if f * rate * MIN_PERIOD_FRAMES < 1.0 - 1e-9]
+
+
+def sway(updates: int, dynamics: float, amplitude: float) -> int:
+    """Sideways offset (pixels) of a cut-out after ``updates`` updates at ``d``: the kept
+    :func:`sway_components`, 0 at update 0, within ``+-amplitude``."""
+    if amplitude <= 0:
+        return 0
+    x = sum(w * np.sin(2.0 * np.pi * f * updates) for f, w in sway_components(dynamics))
+    return int(round(amplitude * x))
+
+
+def _shape(footprint: str, width: int, height: int) -> list:
+    if footprint == "frame":
+        a = 0.5 * width / height
+        return [("poly", [(-a, -0.5), (a, -0.5), (a, 0.5), (-a, 0.5)])]
+    return _SHAPES[footprint]
 
 
 @dataclass(frozen=True)
@@ -117,7 +173,7 @@ def silhouette(footprint: str, rate: float, width: int, height: int, margin: int
     that sees it shifted (camera 1, by the disparity) sees the part beyond camera 0's
     border too; ``x0, y0`` are in image coordinates (negative when it extends beyond).
     """
-    shape = _SHAPES[footprint]
+    shape = _shape(footprint, width, height)
     target = rate * width * height
     W, H = width + 2 * margin, height + 2 * margin
     window = (slice(margin, margin + height), slice(margin, margin + width))
@@ -202,11 +258,13 @@ class Occlusion(PerturbationWrapper):
         dynamics: ``d = F_mask / F_dataset``, updates per frame, within [0, 100]
             (the paper: 0.05 ... 20); 0 is a static occluder.
         style: ``"auto"`` (default), ``"rendered"``, ``"hivis"``, ``"matched"``, or a
-            cut-out: ``"textured"``, ``"black"``, ``"noise"``.
+            cut-out: ``"paper"`` (the paper's centred mask), ``"textured"``, ``"black"``,
+            ``"noise"``.
         depth: metres in front of camera 0 of a cut-out (default 2 m); the actor styles
             stand at the distance their rate implies, so they take no depth.
         footprint: ``"person"``, ``"machine"``, ``"auto"`` (a person below 25 % coverage,
-            a machine from 25 %) or, for a cut-out, ``"box"``.
+            a machine from 25 %; ``"frame"`` for ``paper``) or, for a cut-out, ``"box"`` or
+            ``"frame"`` (a centred rectangle of the image's aspect ratio).
         speed: pixels a cut-out's content scrolls per update, within [0, 200].
 
     Example:
@@ -237,9 +295,9 @@ class Occlusion(PerturbationWrapper):
             raise PerturbationError(
                 f"style {style!r} stands where its rate puts it; depth applies to the cut-out "
                 f"styles {list(CUTOUT_STYLES)} only", field="depth")
-        if footprint == "box" and style not in CUTOUT_STYLES:
-            raise PerturbationError(f"footprint 'box' is a cut-out; style {style!r} draws a person "
-                                    "or a machine", field="footprint")
+        if footprint in CUTOUT_FOOTPRINTS and style not in CUTOUT_STYLES:
+            raise PerturbationError(f"footprint {footprint!r} is a cut-out; style {style!r} draws a "
+                                    "person or a machine", field="footprint")
         super().__init__(
             env, rate=rate, dynamics=dynamics, style=style, depth=depth,
             footprint=footprint, speed=speed,
@@ -248,7 +306,12 @@ class Occlusion(PerturbationWrapper):
         self.dynamics = dynamics
         self.style = style
         self.depth = CUTOUT_DEPTH if depth is None else depth
-        self.footprint = footprint if footprint != "auto" else ("person" if rate < 0.25 else "machine")
+        if footprint != "auto":
+            self.footprint = footprint
+        elif style == "paper":
+            self.footprint = "frame"
+        else:
+            self.footprint = "person" if rate < 0.25 else "machine"
         self.speed = speed
         #: the style drawn (``auto`` resolved at reset)
         self.drawn = style if style != "auto" else None
@@ -290,6 +353,7 @@ class Occlusion(PerturbationWrapper):
             WANDER_AMPLITUDE,
             ActorMotion,
             camera_in_follow_frame,
+            gait_cycle,
             make_actor,
             solve_distance,
         )
@@ -306,7 +370,7 @@ class Occlusion(PerturbationWrapper):
         rng = self.rng
         self.actor = make_actor(self.footprint, vest=self.drawn == "hivis")
         self.motion = ActorMotion(self.dynamics, frame_rate, pace, WANDER_AMPLITUDE[self.footprint],
-                                  float(rng.uniform(0.0, 2.0 * np.pi)))
+                                  float(rng.uniform(0.0, 2.0 * np.pi)), gait_cycle(self.actor))
         material_seed = int(rng.integers(0, 2**31 - 1))
         self._t_max = float(times[-1])
         if self.drawn == "matched":
@@ -326,12 +390,40 @@ class Occlusion(PerturbationWrapper):
         margin = min(abs(self.disparity[0]) + abs(self.disparity[1]) + sway_max + 2, 4 * max(width, height))
         self.shape = silhouette(self.footprint, self.rate, width, height, margin)
         bh, bw = self.shape.mask.shape
-        x0, x1 = self.shape.x0, self.shape.x0 + bw
-        room = 0 if self.shape.clipped else min(x0, width - x1)
-        self.sway_amplitude = int(min(sway_max, max(room - 1, 0)))
-        self._period = max(2 * width, bw + 1)
+        self.sway_amplitude = self._sway_room(width, height, sway_max)
+        scroll = 0.0 if self.drawn == "paper" else self.speed
+        # the content wraps no sooner than four frames of scrolling: it never aliases
+        self._period = max(2 * width, bw + 1, int(np.ceil(MIN_PERIOD_FRAMES * scroll * max(self.dynamics, 1.0))))
         self._texture = self._make_texture(bh, bw)
         self._mask255 = np.where(self.shape.mask, np.uint8(255), np.uint8(0))
+
+    def _sway_room(self, width: int, height: int, sway_max: int) -> int:
+        """The largest sway (pixels, at most ``sway_max``) at which camera 0's covered
+        area stays what it is centred (exact) for an outline inside the image, or within
+        :data:`AREA_TOLERANCE` of ``p`` for one the image border clips."""
+        shape = self.shape
+        bh, bw = shape.mask.shape
+        if shape.area == 0:
+            return 0
+        r0, r1 = max(-shape.y0, 0), min(height - shape.y0, bh)
+        cols = np.concatenate([[0], np.cumsum(shape.mask[r0:r1].sum(axis=0))])
+        target = self.rate * width * height
+        tol = AREA_TOLERANCE * width * height if shape.clipped else 0.0
+        centred = None
+        for s in range(0, sway_max + 1):
+            ok = True
+            for sign in ((1,) if s == 0 else (1, -1)):
+                x0 = shape.x0 + sign * s
+                lo, hi = min(max(-x0, 0), bw), min(max(width - x0, 0), bw)
+                area = int(cols[hi] - cols[lo])
+                if centred is None:
+                    centred = area
+                if (abs(area - target) > tol) if shape.clipped else (area != centred or x0 < 1
+                                                                     or x0 + bw > width - 1):
+                    ok = False
+            if not ok:
+                return max(s - 1, 0)
+        return sway_max
 
     def _stereo_shift(self, width: int, height: int) -> tuple[int, int]:
         try:
@@ -357,14 +449,20 @@ class Occlusion(PerturbationWrapper):
             return np.zeros((bh, bw), np.uint8)
         if self.drawn == "noise":
             tex = rng.integers(0, 256, size=(bh, period), dtype=np.uint8)
+        elif self.drawn == "paper":  # its own content, rigid: the bounding box's width
+            return self._blocks(rng, bh, bw)
         else:
-            # blocks of several sizes: strong corners a FAST/ORB detector locks onto
-            tex = np.zeros((bh, period), np.float32)
-            for block, weight in ((24, 0.5), (9, 0.35), (4, 0.15)):
-                small = rng.integers(0, 256, size=(-(-bh // block), -(-period // block)))
-                tex += weight * np.kron(small, np.ones((block, block)))[:bh, :period]
-            tex = np.clip(tex, 0, 255).astype(np.uint8)
+            tex = self._blocks(rng, bh, period)
         return np.ascontiguousarray(np.concatenate([tex, tex[:, :bw]], axis=1))
+
+    @staticmethod
+    def _blocks(rng: np.random.Generator, bh: int, bw: int) -> np.ndarray:
+        """Blocks of several sizes: strong corners a FAST/ORB detector locks onto."""
+        tex = np.zeros((bh, bw), np.float32)
+        for block, weight in ((24, 0.5), (9, 0.35), (4, 0.15)):
+            small = rng.integers(0, 256, size=(-(-bh // block), -(-bw // block)))
+            tex += weight * np.kron(small, np.ones((block, block)))[:bh, :bw]
+        return np.ascontiguousarray(np.clip(tex, 0, 255).astype(np.uint8))
 
     # -- motion ---------------------------------------------------------------------
     def updates(self, frame: int) -> int:
@@ -372,10 +470,13 @@ class Occlusion(PerturbationWrapper):
         return int(np.floor(self.dynamics * frame + 1e-9))
 
     def state(self, frame: int) -> tuple[int, int]:
-        """Cut-out: ``(content_offset, outline_offset)`` in pixels along +u at frame ``frame``."""
+        """Cut-out: ``(content_offset, outline_offset)`` in pixels along +u at frame ``frame``
+        (the content scroll within the outline -- 0 for ``paper`` -- and the outline's
+        :func:`sway`, which carries the content with it)."""
         m = self.updates(frame)
-        sway = int(round(getattr(self, "sway_amplitude", 0) * np.sin(2.0 * np.pi * m / _SWAY_PERIOD)))
-        return int(round(self.speed * m)), sway
+        offset = sway(m, self.dynamics, getattr(self, "sway_amplitude", 0))
+        scroll = 0 if self.drawn == "paper" else int(round(self.speed * m))
+        return scroll, offset
 
     def actor_pose(self, frame: int) -> tuple[np.ndarray, Any]:
         """Actor styles: ``(T, primitives)`` at frame ``frame`` -- the actor frame's pose and
@@ -396,7 +497,7 @@ class Occlusion(PerturbationWrapper):
             t = float(seq.frame_times[frame])
             T = follow_frame(seq.pose, self.true_calibration.cameras[0].T_B_C, t,
                              self.distance + self.actor.back, self._t_max) @ wander
-        return T, self.actor.pose(m.tau(frame), m.distance(frame)).transformed(T)
+        return T, self.actor.pose(m.tau(frame), m.gait_distance(frame)).transformed(T)
 
     # -- rendering ------------------------------------------------------------------
     def _observe(self, obs):
@@ -423,6 +524,8 @@ class Occlusion(PerturbationWrapper):
         bh, bw = self.shape.mask.shape
         if self.drawn == "black":
             patch = None
+        elif self.drawn == "paper":
+            patch = self._texture
         elif self.drawn == "noise":
             m = self.updates(frame)
             # a fresh window of the noise bank at every update, reproducible per update
