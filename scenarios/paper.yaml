@@ -67,6 +67,6 @@ protocols:
   occlusion_actor:
     kind: grid
     axes:
-      p: [3.35, 10, 20, 30, 40, 50, 60, 70, 80, 90]
-      d: [0.05, 0.1, 0.2, 0.5, 1, 2, 5, 10, 20]
-    perturbation: {name: Occlusion, rate: "$p*0.01", dynamics: $d, style: rendered}
+      rate: [3.35, 10, 20, 30, 40, 50, 60, 70, 80, 90]      # %, as the table's
+      dynamics: [0.05, 0.1, 0.2, 0.5, 1, 2, 5, 10, 20]
+    perturbation: {name: Occlusion, rate: "$rate*0.01", dynamics: $dynamics, style: rendered}
