@@ -1,0 +1,162 @@
+"""SchurVINS (built from source, stepped live through VioEnv) on the synthetic tunnel.
+
+Everything through ``VioEnv`` + ``run_episode``, as a sweep runs it:
+
+1. the build as recorded in the current manifest (``vio-gym build schurvins``: the library's
+   compile, wall and CPU time of the compiler processes, and the load it ran under);
+2. nominal, default tunnel (``--duration``, 60 s) for ``--seeds`` (0 1 2): ``schurvins``
+   beside ``msckf`` and ``openvins`` (when built) in the same run -- coverage, online ATE
+   (SE(3)-aligned, m and % of the path), the tilt error, frames per second of CPU
+   (``time.process_time`` of ``estimator.step`` plus the worker process's CPU in its steps
+   for the native systems), and when SchurVINS first tracked;
+3. repeatability: the same ``--repeat-duration`` s of tunnel twice through ``schurvins``,
+   the largest difference between the two pose sequences.
+
+    .venv/bin/python bench/bench_schurvins.py [--duration 60] [--seeds 0 1 2] [--workers 2] [--dry-run]
+
+Writes the ``schurvins`` section of bench/RESULTS.md (``--dry-run``: prints it) and prints
+the JSON record.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import time
+from concurrent.futures import ProcessPoolExecutor
+from multiprocessing import get_context
+
+import numpy as np
+from bench_openvins import fmt, tilt_error_deg
+from bench_sliding_window import Timed  # CPU and wall time of estimator.step
+from sections import bench_arguments, publish
+
+
+def episode(job: dict) -> dict:
+    """One episode; ``job``: key, estimator, duration, seed, config, perturbations."""
+    from vio_gym.env import VioEnv
+    from vio_gym.estimators import make_estimator
+    from vio_gym.run.episode import run_episode
+    from vio_gym.sweep.execute import body_truth
+    from vio_gym.wrappers import perturb
+
+    env = VioEnv("synthetic/tunnel", sequence_options={"duration": job["duration"]})
+    if job.get("perturbations"):
+        env = perturb(env, job["perturbations"])
+    seq = env.unwrapped.sequence
+    est = make_estimator(job["estimator"], **job.get("config", {}))
+    timed = Timed(est)
+    c, w = time.process_time(), time.perf_counter()
+    res = run_episode(env, timed, seed=job["seed"])
+    m = res.metrics
+    path = seq.ground_truth.path_length()
+    cpu = timed.cpu + float(getattr(est, "worker_cpu_seconds", 0.0))
+    ate = m["ate_rmse"]
+    out = {
+        "key": job["key"], "estimator": job["estimator"], "seed": job["seed"], "duration_s": job["duration"],
+        "path_m": path, "failed": bool(res.failed),
+        "failure": None if res.failure is None else f"{res.failure.reason}: {res.failure.detail}",
+        "online_ate_m": ate, "online_ate_pct": 100.0 * ate / path if np.isfinite(ate) else float("nan"),
+        "tilt_deg": tilt_error_deg(res.online, body_truth(seq)),
+        "coverage": m["coverage"], "frames": m["frames"], "frames_ok": m["frames_ok"],
+        "fps_cpu": timed.steps / cpu if cpu > 0 else float("nan"),
+        "episode_wall_s": time.perf_counter() - w, "episode_cpu_s": time.process_time() - c,
+        "load_1min": os.getloadavg()[0],
+        "initialized_at_s": getattr(est, "initialized_at", None),
+    }
+    if job["estimator"] == "schurvins":
+        out["diagnostics"] = est.diagnostics()
+        out["tracking"] = est.tracking
+    if job.get("keep_poses") and res.online is not None:
+        out["poses"] = np.asarray(res.online.T).tolist()
+    close = getattr(est, "close", None)
+    if close is not None:
+        close()
+    env.close()
+    return out
+
+
+def build_record() -> dict:
+    from vio_gym_adapters.schurvins.build import current_build
+
+    built, why = current_build()
+    if built is None:
+        return {"error": why}
+    return {"library_wall_s": built.library_seconds, "library_cpu_s": built.library_cpu_seconds,
+            "library_mb": os.path.getsize(built.library) / 1e6, "compiler": built.compiler}
+
+
+def repeatability(duration: float) -> dict:
+    jobs = [{"key": f"repeat_{i}", "estimator": "schurvins", "duration": duration, "seed": 0,
+             "keep_poses": True} for i in range(2)]
+    a, b = (episode(j) for j in jobs)
+    pa, pb = np.asarray(a.pop("poses", [])), np.asarray(b.pop("poses", []))
+    same_shape = pa.shape == pb.shape
+    return {"duration_s": duration, "frames": [len(pa), len(pb)],
+            "max_abs_diff": float(np.abs(pa - pb).max()) if same_shape and pa.size else float("nan"),
+            "bit_identical": bool(same_shape and np.array_equal(pa, pb)), "runs": [a, b]}
+
+
+def markdown(record: dict) -> str:
+    lines = ["## SchurVINS, built from source, live through VioEnv (`bench/bench_schurvins.py`)", ""]
+    b = record["build"]
+    if "error" in b:
+        lines += [f"No build: {b['error']}.", ""]
+    else:
+        lines += ["`vio-gym build schurvins --source ../shared/third_party/schurvins-d8ab6df.tar.gz -j2` "
+                  f"(vio_gym's CMake over the unmodified tree, 51 core translation units): library compile "
+                  f"{b['library_wall_s'] / 60:.1f} min wall, {b['library_cpu_s'] / 60:.1f} CPU-min of the "
+                  f"compiler processes on a shared 2-core machine; library {b['library_mb']:.1f} MB "
+                  f"({b['compiler']}).", ""]
+    n = record["duration_s"]
+    lines += [f"Default synthetic tunnel, {n:g} s, nominal, seeds {record['seeds']}. Online ATE: SE(3)-aligned "
+              "online estimate; coverage: share of frames with status OK; CPU fps: process CPU of "
+              "`estimator.step` plus the worker process's CPU in its steps (native systems).", "",
+              "| estimator | seed | path (m) | coverage | online ATE (m) | % of path | tilt (deg) | fps (CPU) | first OK (s) | status |",
+              "|---|---|---|---|---|---|---|---|---|---|"]
+    for x in record["runs"]:
+        status = "failed: " + (x["failure"] or "")[:80] if x["failed"] else "ok"
+        lines.append(f"| `{x['estimator']}` | {x['seed']} | {x['path_m']:.1f} | {fmt(x['coverage'], 3)} | "
+                     f"{fmt(x['online_ate_m'], 4)} | {fmt(x['online_ate_pct'], 3)} | {fmt(x['tilt_deg'], 2)} | "
+                     f"{fmt(x['fps_cpu'], 1)} | {fmt(x['initialized_at_s'], 2)} | {status} |")
+    r = record.get("repeat")
+    if r:
+        lines += ["", f"Repeatability: the same {r['duration_s']:g} s through `schurvins` twice: "
+                  f"{r['frames'][0]} and {r['frames'][1]} poses, "
+                  + ("bit-identical." if r["bit_identical"] else
+                     f"largest pose difference {r['max_abs_diff']:.3g} (not bit-identical).")]
+    lines += ["", f"Load average at the end: {record['load_end']}."]
+    return "\n".join(lines) + "\n"
+
+
+def main() -> int:
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--duration", type=float, default=60.0)
+    ap.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2])
+    ap.add_argument("--estimators", nargs="+", default=["schurvins", "msckf", "openvins"])
+    ap.add_argument("--repeat-duration", type=float, default=10.0)
+    ap.add_argument("--workers", type=int, default=2)
+    bench_arguments(ap)
+    args = ap.parse_args()
+
+    from vio_gym.estimators import estimator_status
+
+    status = estimator_status()
+    names = [e for e in args.estimators if status.get(e, (False, ""))[0]]
+    jobs = [{"key": f"{e}_{s}", "estimator": e, "duration": args.duration, "seed": s}
+            for s in args.seeds for e in names]
+    t0 = time.perf_counter()
+    with ProcessPoolExecutor(max_workers=args.workers, mp_context=get_context("spawn")) as ex:
+        runs = list(ex.map(episode, jobs))
+    repeat = repeatability(args.repeat_duration) if "schurvins" in names and args.repeat_duration > 0 else None
+    record = {"duration_s": args.duration, "seeds": args.seeds, "build": build_record(), "runs": runs,
+              "repeat": repeat, "skipped": sorted(set(args.estimators) - set(names)),
+              "wall_s": time.perf_counter() - t0, "load_end": [round(x, 2) for x in os.getloadavg()]}
+    print(json.dumps(record, indent=1, default=str))
+    publish("schurvins", markdown(record), args, script=__file__, estimators=names)
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
