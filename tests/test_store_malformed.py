@@ -175,3 +175,47 @@ def test_the_store_refuses_to_write_a_record_it_could_not_read_back_and_writes_n
     with pytest.raises(StoreError, match="cannot be stored"):
         store.write(nan_deep)
     assert not (tmp_path / "out" / "runs").exists()
+
+
+def _protocol(plan: dict, **change) -> dict:
+    return {**plan, "scenario": {**plan["scenario"], "protocols": [{**plan["scenario"]["protocols"][0], **change}]}}
+
+
+#: name: (mutation of plan.json, the field the one line names)
+PLAN_MUTATIONS = {
+    "a_list": (lambda p: [], ""),
+    "runs_missing": (lambda p: {k: v for k, v in p.items() if k != "runs"}, "runs"),
+    "runs_a_number": (lambda p: {**p, "runs": 5}, "runs"),
+    "run_a_string": (lambda p: {**p, "runs": ["x", *p["runs"]]}, "runs[0]"),
+    "scenario_a_list": (lambda p: {**p, "scenario": [1]}, "scenario"),
+    "name_a_list": (lambda p: {**p, "scenario": {**p["scenario"], "name": [1]}}, "scenario.name"),
+    "failure_factor_a_string": (lambda p: {**p, "scenario": {**p["scenario"], "failure_factor": "x"}},
+                                "scenario.failure_factor"),
+    "protocols_an_object": (lambda p: {**p, "scenario": {**p["scenario"], "protocols": {"a": 1}}}, "scenario.protocols"),
+    "protocol_without_kind": (lambda p: {**p, "scenario": {**p["scenario"], "protocols": [{"name": "oat"}]}},
+                              "scenario.protocols[0]"),
+    "parameters_a_string": (lambda p: _protocol(p, parameters="x"), "scenario.protocols[0].parameters"),
+    "levels_a_string": (lambda p: _protocol(p, parameters=[{"name": "f", "levels": "x"}]),
+                        "scenario.protocols[0].parameters[0].levels"),
+    "axes_a_string": (lambda p: _protocol(p, axes="x"), "scenario.protocols[0].axes"),
+}
+
+
+@pytest.mark.parametrize("name", sorted(PLAN_MUTATIONS))
+def test_a_malformed_plan_is_one_line_for_every_reader_and_a_problem_for_verify(finished, tmp_path, capsys, name):
+    """Before: AttributeError, KeyError or TypeError tracebacks in results, report, card
+    and compare (the plan is read for the table's order and the report's protocols)."""
+    _, base = finished
+    out = tmp_path / "out"
+    shutil.copytree(base, out)
+    mutate, field = PLAN_MUTATIONS[name]
+    plan = json.loads((out / "plan.json").read_text())
+    (out / "plan.json").write_text(json.dumps(mutate(plan)))
+    where = f"{out / 'plan.json'}: {field}: " if field else f"{out / 'plan.json'}: "
+    for argv in (["results", str(out)], ["report", str(out), "--to", str(tmp_path / "report")],
+                 ["card", str(out), "--out", str(tmp_path / "cards")], ["compare", str(base), str(out)]):
+        code, _, err = run_cli(capsys, *argv)
+        (line,) = err.strip().splitlines()
+        assert code == 2 and line.startswith(f"vio-gym: error: {where}"), (argv[0], err)
+    code, text, _ = run_cli(capsys, "repair", str(out), "--verify")
+    assert code == 1 and f"problem: {where}" in text

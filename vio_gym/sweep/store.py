@@ -282,6 +282,68 @@ def validate_record(doc: Any, path: Path) -> dict[str, Any]:
     return doc
 
 
+def validate_plan(plan: Any, path: Path) -> dict[str, Any]:
+    """``plan`` (a parsed ``plan.json`` at ``path``) if the fields reports, cards and
+    comparisons read have their types: ``runs`` a list of ``{run_id, spec}``, the
+    ``scenario`` summary's name, metric, failure factor, seeds and protocols (each with a
+    name, a kind, parameters with their levels and axes); else StoreError naming the file
+    and the field."""
+    def fail(field: str, what: str) -> StoreError:
+        return StoreError(what, file=path, field=field)
+
+    if not isinstance(plan, dict):
+        raise fail("", f"is a JSON {type(plan).__name__}, not an object")
+    if plan and "runs" not in plan:
+        raise fail("runs", "is missing (the runs of the last sweep)")
+    runs = plan.get("runs", [])
+    if not isinstance(runs, list):
+        raise fail("runs", "is not a list")
+    for i, r in enumerate(runs):
+        if not (isinstance(r, dict) and isinstance(r.get("run_id"), str) and isinstance(r.get("spec"), dict)):
+            raise fail(f"runs[{i}]", "is not an object with a run_id (a string) and a spec (an object)")
+    summary = plan.get("scenario", {})
+    if not isinstance(summary, dict):
+        raise fail("scenario", "is not an object")
+    for key, ok, what in (("name", lambda v: isinstance(v, str), "a string"),
+                          ("metric", lambda v: isinstance(v, str), "a string"),
+                          ("failure_factor", _is_number, "a finite number"),
+                          ("timeout", _is_number, "a finite number"),
+                          ("seeds", lambda v: isinstance(v, list) and all(
+                              isinstance(s, int) and not isinstance(s, bool) for s in v), "a list of integers")):
+        if summary.get(key) is not None and not ok(summary[key]):
+            raise fail(f"scenario.{key}", f"is {summary[key]!r}, not {what}")
+    protocols = summary.get("protocols", [])
+    if not isinstance(protocols, list):
+        raise fail("scenario.protocols", "is not a list")
+    for i, proto in enumerate(protocols):
+        where = f"scenario.protocols[{i}]"
+        if not (isinstance(proto, dict) and isinstance(proto.get("name"), str) and isinstance(proto.get("kind"), str)):
+            raise fail(where, "is not an object with a name and a kind (strings)")
+        params = proto.get("parameters", [])
+        if not isinstance(params, list):
+            raise fail(f"{where}.parameters", "is not a list")
+        for j, par in enumerate(params):
+            pw = f"{where}.parameters[{j}]"
+            if not (isinstance(par, dict) and isinstance(par.get("name"), str)):
+                raise fail(pw, "is not an object with a name (a string)")
+            levels = par.get("levels", [])
+            if not isinstance(levels, list) or not all(_is_scalar(v) for v in levels):
+                raise fail(f"{pw}.levels", "is not a list of levels (numbers, strings, booleans or null)")
+            if not _is_scalar(par.get("nominal")):
+                raise fail(f"{pw}.nominal", f"is {par['nominal']!r}, not a level")
+            for key in ("unit", "label"):
+                if par.get(key) is not None and not isinstance(par[key], str):
+                    raise fail(f"{pw}.{key}", f"is {par[key]!r}, not a string")
+        axes = proto.get("axes", [])
+        if not isinstance(axes, list) or not all(
+                isinstance(a, list) and len(a) == 2 and isinstance(a[0], str) and isinstance(a[1], list)
+                and all(_is_scalar(v) for v in a[1]) for a in axes):
+            raise fail(f"{where}.axes", "is not a list of [axis name, levels]")
+        if proto.get("design") is not None and not isinstance(proto["design"], dict):
+            raise fail(f"{where}.design", "is not an object")
+    return plan
+
+
 def _is_full(exc: BaseException) -> bool:
     return isinstance(exc, OSError) and exc.errno in (errno.ENOSPC, errno.EDQUOT)
 
@@ -537,14 +599,17 @@ class ResultStore:
         self._connect()
 
     def plan(self) -> dict[str, Any]:
-        """The plan of the last sweep (``scenario`` summary and ``runs``), or {}."""
+        """The plan of the last sweep (``scenario`` summary and ``runs``), or {}; one that
+        cannot be read or does not check out (:func:`validate_plan`) raises StoreError."""
         path = self.root / "plan.json"
         try:
-            return json.loads(path.read_text(encoding="utf-8"))
+            plan = json.loads(path.read_text(encoding="utf-8"))
         except FileNotFoundError:
             return {}
-        except (OSError, ValueError) as exc:
-            raise StoreError(f"cannot read ({exc})", file=path) from None
+        except (OSError, ValueError, RecursionError) as exc:
+            raise StoreError(f"cannot read ({type(exc).__name__ if isinstance(exc, RecursionError) else exc})",
+                             file=path) from None
+        return validate_plan(plan, path)
 
     # -- records ----------------------------------------------------------------------
     def write(self, record: RunRecord) -> Path:
@@ -773,6 +838,10 @@ class ResultStore:
                 problems.append(f"{run_dir}: {len(stray)} files of vio_gym's that its record does not name "
                                 f"({stray[0]}{', ...' if len(stray) > 1 else ''}); repair removes them")
             docs[doc["run_id"]] = doc
+        try:
+            self.plan()
+        except StoreError as exc:
+            problems.append(f"{exc}; the next sweep of its scenario writes it again")
         index = self.root / "index.sqlite"
         rows: dict[str, tuple] | None = None
         if not index.is_file():
@@ -938,7 +1007,7 @@ class ResultStore:
         if planned_only:
             plan = self.plan()
             if plan:
-                planned = {r["run_id"]: i for i, r in enumerate(plan["runs"])}
+                planned = {r["run_id"]: i for i, r in enumerate(plan.get("runs", []))}
         cur = self._connect().execute(
             "SELECT run_id, status, reason, sequence, estimator, label, protocol, parameter, "
             "level, axes, seed, failure_time, duration, metrics FROM runs"
