@@ -300,3 +300,21 @@ def test_repair_exit_codes(sweep, tmp_path, capsys):
         main(["repair", "--help"])
     text = capsys.readouterr().out
     assert "exit codes:" in text and "0  the folder is clean" in text and "2  bad input" in text
+
+
+def test_an_index_of_another_shape_is_set_aside_and_rebuilt_by_repair(sweep, capsys):
+    """Before: every write failed (``table runs has 2 columns but 16 values were
+    supplied``), so no sweep could resume in that folder."""
+    _, out = sweep
+    (out / "index.sqlite").unlink()
+    db = sqlite3.connect(out / "index.sqlite")
+    with db:
+        db.execute("CREATE TABLE runs (run_id TEXT PRIMARY KEY, note TEXT)")
+        db.execute("INSERT INTO runs VALUES ('0000000000000000', 'not ours')")
+    db.close()
+    code, text, _ = cli(capsys, "repair", str(out), "--verify")
+    assert code == 1 and "index.sqlite: no row for runs/" in text
+    code, text, _ = cli(capsys, "repair", str(out))
+    assert code == 1 and "index.sqlite could not be read; rebuilt from the records (old file: index.sqlite.corrupt-" in text
+    assert len(list(out.glob("index.sqlite.corrupt-*"))) == 1  # kept, not deleted
+    assert cli(capsys, "repair", str(out), "--verify")[0] == 0

@@ -487,6 +487,9 @@ class ResultStore:
         try:
             db.executescript(_SCHEMA)
             db.execute("SELECT count(*) FROM runs").fetchone()
+            columns = tuple(r[1] for r in db.execute("PRAGMA table_info(runs)"))
+            if columns != ("run_id",) + _INDEX_COLUMNS:  # another program's table: set aside, rebuilt
+                raise sqlite3.DatabaseError(f"table runs has columns {columns}")
         except sqlite3.DatabaseError:
             db.close()
             raise
