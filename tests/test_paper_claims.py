@@ -195,3 +195,12 @@ def test_a_bad_claims_file_exits_2_before_reading_the_folder(tmp_path, capsys):
     assert main(["paper", str(tmp_path / "nowhere"), "--claims", str(bad)]) == 2
     err = capsys.readouterr().err
     assert "claims[1].id" in err and "used twice" in err and len(err.strip().splitlines()) == 1
+
+
+@pytest.mark.slow  # the whole report of the store: ~60 s at load 14
+def test_the_report_of_a_paper_sweep_has_the_claims_section(store_path, tmp_path):
+    to = tmp_path / "report"
+    assert main(["report", str(store_path), "--to", str(to)]) == 0
+    page = (to / "index.html").read_text()
+    assert "The paper's claims beside our measurement" in page
+    assert "20 claims: 10 reproduced" in page and "openvins-occlusion-peak" in page

@@ -44,7 +44,9 @@ def claim_rows(results: Sequence[ClaimResult], figures: dict[str, list[str]] | N
         out.append({
             "id": c.id, "section": c.section, "systems": ", ".join(c.systems), "quantity": c.quantity,
             "paper": c.paper, "measured": r.measured, "verdict": r.verdict, "why": r.why,
-            "figure": ", ".join(figures.get(c.figure, [])) or c.figure or "–",
+            "figure": ", ".join(f for f in figures.get(c.figure, [])
+                                if any(f.endswith(f"_{_safe(s)}.png") or f.endswith("_all.png") for s in c.systems))
+                      or c.figure or "–",
             "runs": " ".join(r.runs[:12]) + (f" (+{len(r.runs) - 12} more)" if len(r.runs) > 12 else ""),
         })
     return out
@@ -61,6 +63,7 @@ def format_claims(results: Sequence[ClaimResult], *, width: int = 48) -> str:
         (r.claim.id, r.verdict, cut(r.claim.paper), cut(r.measured)) for r in results]
     widths = [max(len(row[i]) for row in cells) for i in range(4)]
     lines = ["  ".join(v.ljust(w) for v, w in zip(row, widths)).rstrip() for row in cells]
+    lines += [f"  {r.claim.id}: {r.verdict}: {r.why}" for r in results if r.why and r.verdict != REPRODUCED]
     counts = {v: sum(r.verdict == v for r in results) for v in (REPRODUCED, "differs", NOT_MEASURABLE)}
     lines.append(f"{len(results)} claims: " + ", ".join(f"{n} {v}" for v, n in counts.items()))
     return "\n".join(lines)
