@@ -56,6 +56,7 @@ EUROC_COLUMNS = (0, 1, 2, 3, 5, 6, 7, 4)
 _NS_MAGNITUDE = 1e14  # a stamp above this is nanoseconds (1e14 s is 3 million years)
 _NS_STEP = 1e3  # a median step of this or more is nanoseconds (1 us, or 17 min if seconds)
 _INT = re.compile(r"^[+-]?\d+$")
+_INTS = re.compile(r"[+-]?\d+(?:\n[+-]?\d+)*")  # integer stamps, one a line
 _TIME_NAMES = ("timestamp", "time", "t", "stamp", "field.header.stamp", "%time", "sec",
                "seconds", "ts", "time_s", "time_ns", "timestamp_ns", "timestamp_s")
 
@@ -110,26 +111,58 @@ class _Text:
 
     path: Path
     header: str | None  # the header line's text (comment marker removed)
-    data: list[tuple[int, str]]  # (1-based line number, stripped text)
+    lines: list[str]  # the data lines, stripped
+    linenos: range | list[int]  # their 1-based line numbers
     delimiter: str | None
+
+    @property
+    def data(self) -> list[tuple[int, str]]:
+        """(1-based line number, stripped text) of each data line."""
+        return list(zip(self.linenos, self.lines))
+
+    @property
+    def body(self) -> str:
+        """The data lines joined by newlines (what numpy's parser and the regexes read)."""
+        cached = self.__dict__.get("_body")
+        if cached is None:
+            cached = "\n".join(self.lines)
+            object.__setattr__(self, "_body", cached)
+        return cached
+
+
+def _is_header(s: str) -> bool:
+    return s[0] in "#%" or not _is_number(_split(s.replace(",", " "), None)[0])
 
 
 def _scan_text(path: Path) -> _Text:
+    raw = _lines(path)
+    stripped = [r.strip() for r in raw]
     header = None
-    data: list[tuple[int, str]] = []
-    for lineno, raw in enumerate(_lines(path), start=1):
-        s = raw.strip()
-        if not s:
-            continue
-        if s[0] in "#%" or (not data and not _is_number(_split(s.replace(",", " "), None)[0])):
-            if not data:
-                header = s.lstrip("#").strip() if s[0] == "#" else s
-            continue
-        data.append((lineno, s))
-    if not data:
+    k = 0  # the lines before the first data line: blanks, comments and a header
+    while k < len(stripped):
+        s = stripped[k]
+        if s:
+            if not _is_header(s):
+                break
+            header = s.lstrip("#").strip() if s[0] == "#" else s
+        k += 1
+    rest = stripped[k:]
+    # the common file: after its header only data lines (checked in C passes, not per line)
+    joined = "\n".join(rest)
+    if "" not in rest and "#" not in joined and "%" not in joined:
+        lines, linenos = rest, range(k + 1, k + 1 + len(rest))
+    else:
+        pairs = [(k + 1 + j, s) for j, s in enumerate(rest) if s and s[0] not in "#%"]
+        lines = [s for _, s in pairs]
+        linenos = [n for n, _ in pairs]
+        joined = None
+    if not lines:
         raise TrajectoryError("no poses in file", file=path)
-    delimiter = "," if "," in data[0][1] else None
-    return _Text(path, header, data, delimiter)
+    delimiter = "," if "," in lines[0] else None
+    text = _Text(path, header, lines, linenos, delimiter)
+    if joined is not None:
+        object.__setattr__(text, "_body", joined)
+    return text
 
 
 def _norm(name: str) -> tuple[str, str | None]:
@@ -208,7 +241,7 @@ def _time_unit(path: Path, t_text: list[str], header_unit: str | None, forced: s
                     "years): nanoseconds read as seconds; give time unit ns or leave it to detection",
                     file=path, line=t_lines[big] if t_lines else None, field="time_unit")
         return forced
-    integers = all(_INT.match(s) for s in t_text)
+    integers = _INTS.fullmatch("\n".join(t_text)) is not None
     if not integers:
         if header_unit == "ns":
             notes.append("the header says ns but the stamps have fractions: read as seconds "
@@ -252,9 +285,27 @@ def detect_layout(spec: str | PathLike[str], format: str = "auto", *,
     return _layout(text, format, time_unit)
 
 
+_FIRST_FIELD = {None: re.compile(r"^(\S+)", re.M), ",": re.compile(r"^([^,\n]*)", re.M)}
+
+
+def _time_column(text: _Text, t_col: int) -> tuple[list[str], list[int] | range]:
+    """The time column's text of every data line that has it, with the line numbers."""
+    if t_col == 0:  # the usual case, in one C pass over the file
+        t_text = _FIRST_FIELD[text.delimiter].findall(text.body)
+        if len(t_text) == len(text.lines):
+            return [x.strip() for x in t_text] if text.delimiter else t_text, text.linenos
+    t_text, t_lines = [], []
+    for lineno, line in zip(text.linenos, text.lines):
+        parts = _split(line, text.delimiter)
+        if len(parts) > t_col:
+            t_text.append(parts[t_col])
+            t_lines.append(lineno)
+    return t_text, t_lines
+
+
 def _layout(text: _Text, format: str, time_unit: str | None) -> TrajectoryLayout:
     path, delim = text.path, text.delimiter
-    first_line, first = text.data[0]
+    first_line, first = text.linenos[0], text.lines[0]
     ncols = len(_split(first, delim))
     notes: list[str] = []
     named = _named_columns(text.header, delim, ncols) if (text.header and format == "auto") else None
@@ -265,12 +316,7 @@ def _layout(text: _Text, format: str, time_unit: str | None) -> TrajectoryLayout
             f"cannot tell the format from {ncols} columns (TUM has 8 't x y z qx qy qz qw', "
             "KITTI 12, EuRoC CSV 't,x,y,z,qw,qx,qy,qz' and more)", file=path, line=first_line)
     t_col = named[0][0] if named else 0
-    t_text, t_lines = [], []
-    for lineno, line in text.data:
-        parts = _split(line, delim)
-        if len(parts) > t_col:
-            t_text.append(parts[t_col])
-            t_lines.append(lineno)
+    t_text, t_lines = _time_column(text, t_col)
     unit = _time_unit(path, t_text, named[1] if named else None, time_unit, notes, t_lines)
     if named is not None:
         cols = named[0]
@@ -301,12 +347,12 @@ def _parse_fast(text: _Text, layout: TrajectoryLayout, cols: list[int]):
     import io
     import warnings
 
-    body = "\n".join(s for _, s in text.data)
+    body = text.body
     try:
         with warnings.catch_warnings():
             warnings.simplefilter("ignore")
             a = np.loadtxt(io.StringIO(body), delimiter=layout.delimiter, ndmin=2, dtype=np.float64)
-            if a.shape[0] != len(text.data) or a.shape[1] <= max(cols):
+            if a.shape[0] != len(text.lines) or a.shape[1] <= max(cols):
                 return None
             ns = None
             if layout.format != "kitti" and layout.time_unit == "ns":
@@ -317,7 +363,7 @@ def _parse_fast(text: _Text, layout: TrajectoryLayout, cols: list[int]):
     vals = a[:, cols]
     if not np.all(np.isfinite(vals)):
         return None
-    return vals, ns, np.array([ln for ln, _ in text.data], dtype=np.int64)
+    return vals, ns, np.asarray(text.linenos, dtype=np.int64)
 
 
 def _parse(text: _Text, layout: TrajectoryLayout) -> tuple[np.ndarray, np.ndarray | None, np.ndarray]:
@@ -329,9 +375,9 @@ def _parse(text: _Text, layout: TrajectoryLayout) -> tuple[np.ndarray, np.ndarra
     kitti = layout.format == "kitti"
     cols = list(range(12)) if kitti else list(layout.columns)
     need = max(cols) + 1
-    n0 = len(_split(text.data[0][1], delim))
+    n0 = len(_split(text.lines[0], delim))
     rows: list[list[str]] = []
-    linenos = np.empty(len(text.data), dtype=np.int64)
+    linenos = np.empty(len(text.lines), dtype=np.int64)
     for k, (lineno, s) in enumerate(text.data):
         parts = _split(s, delim)
         if delim is None and len(parts) != n0:

@@ -7,6 +7,19 @@ from dataclasses import asdict, dataclass
 import numpy as np
 
 
+def _median(e: np.ndarray) -> float:
+    """``np.median`` of a 1-D series, to the bit (the middle element, or the mean of the two
+    middle ones), without the ``numpy.ma`` import that ``np.median`` makes on first use."""
+    n = e.size
+    if np.isnan(e).any():
+        return float("nan")
+    h = n // 2
+    if n % 2:
+        return float(np.partition(e, h)[h])
+    part = np.partition(e, [h - 1, h])
+    return float(np.mean(part[h - 1:h + 1]))
+
+
 @dataclass(frozen=True)
 class ErrorStats:
     """Statistics of errors e_1..e_N (units of the errors).
@@ -34,7 +47,7 @@ class ErrorStats:
         return cls(
             rmse=float(np.sqrt(np.mean(sq))),
             mean=float(np.mean(e)),
-            median=float(np.median(e)),
+            median=_median(e),
             std=float(np.std(e)),
             min=float(np.min(e)),
             max=float(np.max(e)),
