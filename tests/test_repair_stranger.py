@@ -318,3 +318,23 @@ def test_an_index_of_another_shape_is_set_aside_and_rebuilt_by_repair(sweep, cap
     assert code == 1 and "index.sqlite could not be read; rebuilt from the records (old file: index.sqlite.corrupt-" in text
     assert len(list(out.glob("index.sqlite.corrupt-*"))) == 1  # kept, not deleted
     assert cli(capsys, "repair", str(out), "--verify")[0] == 0
+
+
+def test_an_older_records_trajectories_are_parsed_only_where_they_are_drawn_or_verified(sweep, tmp_path, capsys):
+    """A record of an older version lists its files without sizes or hashes: a reader of
+    the table only needs them to exist (parsing every trajectory of a large folder for a
+    table would cost seconds); the report parses what it draws, verify parses all."""
+    _, out = sweep
+    for run_dir in sorted((out / "runs").iterdir()):
+        doc = json.loads((run_dir / "record.json").read_text())
+        if doc["spec"]["tags"].get("protocol") != "oat":
+            continue
+        del doc["record_sha256"], doc["checksums"]
+        (run_dir / doc["files"]["trajectory"]).write_text("not a trajectory\n")
+        (run_dir / "record.json").write_text(json.dumps(doc))
+    code, table, err = cli(capsys, "results", str(out))
+    assert code == 0 and err == "" and table.count(" ok ") == 6
+    code, _, err = cli(capsys, "report", str(out), "--to", str(tmp_path / "rep"))
+    assert code == 0 and "trajectory unreadable" in err and "its gallery panel is drawn without it" in err
+    code, text, _ = cli(capsys, "repair", str(out), "--verify")
+    assert code == 1 and text.count("is unreadable") == 4

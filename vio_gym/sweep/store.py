@@ -509,7 +509,7 @@ class ResultStore:
                               file=e.path)
         for rid in sorted(self._record_dirs()):
             rec = self.runs_dir / rid / "record.json"
-            kind, doc, err = self._inspect(rec.parent, full_hash=False)
+            kind, doc, err = self._inspect(rec.parent, full_hash=False, parse_unsealed=False)
             if kind == "ok":
                 docs.append(doc)
             elif err is not None:
@@ -881,7 +881,8 @@ class ResultStore:
         out.verified = len(docs) - len(bad_rows if rows is not None else docs)
         return out
 
-    def _inspect(self, run_dir: Path, *, full_hash: bool) -> tuple[str, dict[str, Any] | None, StoreError | None]:
+    def _inspect(self, run_dir: Path, *, full_hash: bool,
+                 parse_unsealed: bool = True) -> tuple[str, dict[str, Any] | None, StoreError | None]:
         """``(kind, record, why)`` of a run folder. ``kind``: ``none`` (no record),
         ``ok``, ``refused`` (the record cannot be read or trusted; ``record`` None) or
         ``damaged`` (a file it names is missing or another than it wrote). Touches nothing."""
@@ -896,7 +897,7 @@ class ResultStore:
             doc = validate_record(self._read_doc(rec), rec)
         except StoreError as exc:
             return "refused", None, exc
-        damage = self._damaged_file(run_dir, doc, full_hash)
+        damage = self._damaged_file(run_dir, doc, full_hash, parse_unsealed)
         if damage is not None:
             return "damaged", doc, damage
         return "ok", doc, None
@@ -918,8 +919,10 @@ class ResultStore:
         return dest
 
     @staticmethod
-    def _damaged_file(run_dir: Path, doc: dict[str, Any], verify: bool) -> StoreError | None:
-        """Why a file the (validated) record names cannot be trusted, or None."""
+    def _damaged_file(run_dir: Path, doc: dict[str, Any], verify: bool, parse_unsealed: bool = True) -> StoreError | None:
+        """Why a file the (validated) record names cannot be trusted, or None. A file an
+        older record lists without size and hash is parsed unless ``parse_unsealed`` is
+        False (readers, which only need it to exist: the report parses what it draws)."""
         rec = run_dir / "record.json"
         files = doc.get("files") or {}
         sums = doc.get("checksums") or {}
@@ -934,6 +937,8 @@ class ResultStore:
                 return StoreError(f"{key} file {name} is not a regular file", file=rec, field=f"files.{key}")
             want = sums.get(name)
             if want is None:  # an older record: no sizes or hashes; at least it must parse
+                if not parse_unsealed:
+                    continue
                 try:
                     Trajectory.from_tum(p)
                 except TrajectoryError as exc:
