@@ -246,3 +246,47 @@ claims:
       statistic: failed_fraction
       groups: [[orbslam3, schurvins, sliding_window], [openvins, msckf]]
     figure: heatmap
+  # The occlusion claims again under a physical occluder (protocol occlusion_actor of
+  # scenarios/paper.yaml: a person or machine rendered into the drift): the paper's
+  # "centered synthetic masks" are the cut-out above; these say whether its picture holds
+  # when the occluder is a body in the scene.
+  - id: openvins-occlusion-onset-actor
+    section: "V-B, OpenVINS (rendered occluder)"
+    quote: "with a distinct failure envelope emerging at a 30% occlusion rate"
+    systems: [openvins]
+    quantity: lowest occlusion rate p [%] with a failing cell (any d), rendered actor
+    paper: "30 %"
+    rule: {kind: onset, protocol: occlusion_actor, axis: rate, value: 30}
+    figure: heatmap
+  - id: openvins-occlusion-peak-actor
+    section: "V-B, OpenVINS (rendered occluder)"
+    quote: "where the Absolute Trajectory Error (ATE) RMSE peaks at 5.54 m"
+    systems: [openvins]
+    quantity: largest cell RMSE at p = 30 % (any d), rendered actor, m
+    paper: "5.54 m"
+    rule: {kind: cell, protocol: occlusion_actor, at: {rate: 30}, statistic: max, value: 5.54, factor: 2.0}
+    figure: heatmap
+  - id: orbslam3-occlusion-90-d20-actor
+    section: "V-B, ORB-SLAM3 (rendered occluder)"
+    quote: >-
+      preserving an exceptionally low RMSE range of 0.04 m to 0.15 m even under the most
+      demanding configurations of 90% occlusion and d = 20
+    systems: [orbslam3]
+    quantity: cell RMSE at p = 90 %, d = 20, rendered actor, m
+    paper: "0.04 - 0.15 m"
+    rule: {kind: cell, protocol: occlusion_actor, at: {rate: 90, dynamics: 20}, statistic: max, low: 0.04, high: 0.15}
+    figure: heatmap
+  - id: paradigm-occlusion-actor
+    section: "V-B, comparative (rendered occluder)"
+    quote: >-
+      Optimization-based architectures ... effectively marginalize dynamic outliers ...
+      whereas filter-based estimators exhibit a critical vulnerability threshold
+    systems: [orbslam3, schurvins, sliding_window, openvins, msckf]
+    quantity: fraction of grid cells not tolerated, rendered actor
+    paper: "optimisation below filtering"
+    rule:
+      kind: order
+      protocol: occlusion_actor
+      statistic: failed_fraction
+      groups: [[orbslam3, schurvins, sliding_window], [openvins, msckf]]
+    figure: heatmap

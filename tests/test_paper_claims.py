@@ -94,6 +94,11 @@ EXPECTED = {
     "airslam-occlusion-30": NOT_MEASURABLE,
     "airslam-occlusion-80-d20": NOT_MEASURABLE,
     "paradigm-occlusion": DIFFERS,
+    # the store has no runs of the rendered occluder's grid
+    "openvins-occlusion-onset-actor": NOT_MEASURABLE,
+    "openvins-occlusion-peak-actor": NOT_MEASURABLE,
+    "orbslam3-occlusion-90-d20-actor": NOT_MEASURABLE,
+    "paradigm-occlusion-actor": NOT_MEASURABLE,
 }
 
 
@@ -144,6 +149,8 @@ def test_the_measurements_and_reasons_name_what_decided(results):
         results["schurvins-ric-sensitive"].why
     assert "CUDA and TensorRT" in results["airslam-imu-noise"].why
     assert "perturbs no illumination" in results["schurvins-illumination"].why
+    assert "openvins: the folder's scenario has no protocol 'occlusion_actor'" in \
+        results["openvins-occlusion-peak-actor"].why
     balanced = results["orbslam3-most-balanced"]
     assert "orbslam3 0" in balanced.measured and "not judged: airslam" in balanced.why
 
@@ -153,7 +160,7 @@ def test_vio_gym_paper_prints_the_table_and_writes_the_page(store_path, tmp_path
     to = tmp_path / "page"
     assert main(["paper", str(store_path), "--claims", str(CLAIMS), "--to", str(to)]) == 0
     out = capsys.readouterr().out
-    assert "20 claims: 10 reproduced, 4 differs, 6 not measurable here" in out
+    assert "24 claims: 10 reproduced, 4 differs, 10 not measurable here" in out
     assert "openvins-ba-threshold" in out
     names = sorted(p.name for p in to.iterdir())
     for name in ("index.html", "claims.csv", "sensitivity_all.png", "sensitivity_openvins.png",
@@ -161,7 +168,7 @@ def test_vio_gym_paper_prints_the_table_and_writes_the_page(store_path, tmp_path
         assert name in names
     page = (to / "index.html").read_text()
     assert "The paper's claims beside our measurement" in page and "5.54 m" in page
-    assert (to / "claims.csv").read_text().count("\n") == 21
+    assert (to / "claims.csv").read_text().count("\n") == 25
     (to / "index.html").write_text("the user's page")  # not vio-gym's any more: refused without --overwrite
     assert main(["paper", str(store_path), "--claims", str(CLAIMS), "--to", str(to)]) == 2
     assert "--overwrite" in capsys.readouterr().err
@@ -203,4 +210,4 @@ def test_the_report_of_a_paper_sweep_has_the_claims_section(store_path, tmp_path
     assert main(["report", str(store_path), "--to", str(to)]) == 0
     page = (to / "index.html").read_text()
     assert "The paper's claims beside our measurement" in page
-    assert "20 claims: 10 reproduced" in page and "openvins-occlusion-peak" in page
+    assert "24 claims: 10 reproduced" in page and "openvins-occlusion-peak" in page

@@ -277,10 +277,11 @@ class _Folder:
         for rs in self.by_label.values():
             self.verdicts.update(judge_runs(rs, self.criterion))
         self.protocols = {p["name"]: p for p in (plan.get("scenario") or {}).get("protocols", [])}
-        self.planned: dict[str, int] = defaultdict(int)
+        self.planned: dict[tuple[str, str], int] = defaultdict(int)  # (label, protocol) -> planned runs
         for run in plan.get("runs", []):
-            tags = (run.get("spec") or {}).get("tags") or {}
-            self.planned[str(tags.get("label", (run.get("spec") or {}).get("estimator")))] += 1
+            spec = run.get("spec") or {}
+            tags = spec.get("tags") or {}
+            self.planned[(str(tags.get("label", spec.get("estimator"))), str(tags.get("protocol")))] += 1
         self.base = {}
         for r in self.rows:
             if r.get("protocol") == "baseline" and _is_number(r.get("penalised_rmse")):
@@ -318,13 +319,15 @@ def _missing(folder: _Folder, claims: Claims, labels: Sequence[str], protocol: s
         elif lb in claims.unavailable:
             why.append(f"{lb}: {claims.unavailable[lb]}")
         else:
-            planned = folder.planned.get(lb, 0)
+            planned = folder.planned.get((lb, protocol), 0)
             errs = sum(1 for r in folder.errors if r.get("label") == lb and r.get("protocol") == protocol)
             if planned:
                 why.append(f"{lb}: none of its {planned} planned runs of protocol {protocol!r} has a result"
                            + (f" ({errs} harness errors)" if errs else ""))
+            elif any(k[0] == lb for k in folder.planned):
+                why.append(f"{lb}: the folder's scenario has no protocol {protocol!r} for it")
             else:
-                why.append(f"{lb}: no runs in this folder (not in the scenario: not built or not run)")
+                why.append(f"{lb}: no runs in this folder (not in its scenario: not built or not run)")
     return have, why
 
 
