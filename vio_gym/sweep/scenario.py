@@ -123,7 +123,8 @@ _TOP_KEYS = {
     "protocols": True,
 }
 _FAILURE_RULE_KEYS = ("lost_timeout", "init_timeout", "divergence", "silent_divergence",
-                      "silent_divergence_min_error", "silent_divergence_fails")
+                      "silent_divergence_min_error", "silent_divergence_fails", "hold_frames",
+                      "hold_motion")
 _METRICS = ("penalised_rmse", "ate_rmse", "final_ate_rmse")
 #: The longest time (s) a scenario may give a run (``timeout``) or the failure rule
 #: (``lost_timeout``, ``init_timeout``): 7 days.
