@@ -641,6 +641,9 @@ def _decide(cells: Sequence[CellDiff], raw: _Raw, st: _Settings, family: int, sa
     points = max(1, len({c.point for c in cells}))
     # seeds that came out identical were merged: fewer distinct runs per point than seeds
     copies = len(cells) < points * seeds
+    if copies and len(cells) == 1:
+        return (f"one experiment: its {seeds} seed{'s' if seeds > 1 else ''} came out identical (copies), so more "
+                "seeds do not decide here; the parameters' tests and the pooled test carry this run"), ""
     unit = "levels" if copies else "seeds"
     units = points if copies else seeds
     n = len(cells)
