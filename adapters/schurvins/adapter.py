@@ -10,10 +10,13 @@ signal and SVO's last lines, and the runner records a failed episode.
 
 Per frame: the IMU samples in ``(t_prev, t]`` go in first, then the stereo pair at the
 camera time ``t`` (SVO applies the believed time offset through ``delay_imu_cam``).
-Status, from SVO's stage and tracking quality: NOT_INITIALIZED until SVO first reaches
-its tracking stage (``kPaused``/``kInitializing`` before), OK while tracking, LOST in
-relocalisation, with insufficient tracking quality, when SVO re-initialises after having
-tracked (its new map starts a new world frame), or when the pose is not finite. The pose
+Status, from SVO's stage and update result: NOT_INITIALIZED until SVO first reaches its
+tracking stage (``kPaused``/``kInitializing`` before), OK while tracking, LOST in
+relocalisation (a failed update), when SVO re-initialises after having tracked (its new
+map starts a new world frame), or when the pose is not finite. An *insufficient* tracking
+quality while tracking is not a loss in SVO's stereo pipeline: it makes the frame a
+keyframe and re-triangulates from the stereo pair, the pose kept
+(``svo/src/frame_handler_stereo.cpp``); it is in :attr:`SchurVinsLive.tracking`. The pose
 is SVO's ``T_W_B`` (IMU frame in SVO's gravity-aligned world). SchurVINS is a filter over
 a sliding window and does not re-optimise the past: :meth:`SchurVinsLive.final_trajectory`
 is None.
@@ -143,7 +146,7 @@ class SchurVinsLive(WorkerEpisodes):
         T = np.asarray(state["T_W_B"], dtype=np.float64)
         if not np.all(np.isfinite(T)):
             return Estimate.lost()
-        if state["tracking_quality"] == "Insufficient":
+        if state["update_result"] == "Failure":
             return Estimate.lost()
         self._tracked = True
         if self.initialized_at is None:

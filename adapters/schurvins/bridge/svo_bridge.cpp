@@ -14,6 +14,7 @@
 // SchurVINS is GPL-3.0 and is built from the user's source by `vio-gym build schurvins`;
 // this file includes its headers and links its library, and copies none of its code.
 
+#include <algorithm>
 #include <memory>
 #include <set>
 #include <stdexcept>
@@ -229,7 +230,9 @@ public:
     if (!ncam || ncam->numCameras() < 2) {
       throw std::runtime_error("SchurVINS needs two cameras in " + calib_path);
     }
-    ncam->keepFirstNCams(2);
+    if (ncam->numCameras() > 2) {
+      ncam->keepFirstNCams(2);  // as svo_factory's makeStereo (it CHECKs N < the count)
+    }
     handler_ = std::make_shared<svo::FrameHandlerStereo>(
         base_options(p), depth_filter_options(p), detector_options(p), init_options(p),
         stereo_options(p), reprojector_options(p), tracker_options(p), ncam);
@@ -243,6 +246,7 @@ public:
       throw std::invalid_argument("SchurVINS is visual-inertial: use_imu must be true");
     }
     svo::ImuCalibration imu_calib = svo::ImuHandler::loadCalibrationFromFile(calib_path);
+    delay_imu_cam_ = imu_calib.delay_imu_cam;
     svo::ImuInitialization imu_init = svo::ImuHandler::loadInitializationFromFile(calib_path);
     svo::IMUHandlerOptions imu_options;
     imu_options.temporal_stationary_check = p.get<bool>("imu_temporal_stationary_check", false);
@@ -262,17 +266,29 @@ public:
     }
     auto r = samples.unchecked<2>();
     for (py::ssize_t i = 0; i < r.shape(0); ++i) {
+      imu_t_min_ = imu_count_ == 0 ? r(i, 0) : std::min(imu_t_min_, r(i, 0));
+      imu_t_max_ = imu_count_ == 0 ? r(i, 0) : std::max(imu_t_max_, r(i, 0));
+      ++imu_count_;
       imu_->addImuMeasurement(svo::ImuMeasurement(r(i, 0), Eigen::Vector3d(r(i, 1), r(i, 2), r(i, 3)),
                                                   Eigen::Vector3d(r(i, 4), r(i, 5), r(i, 6))));
     }
   }
 
-  // a stereo pair at camera time t_ns (ns); returns false if the frame was skipped because
-  // the attitude could not be aligned with gravity yet (as the ROS node does)
+  // a stereo pair at camera time t_ns (ns); returns false if the frame was skipped: when the
+  // IMU samples received do not bracket the frame's time (SchurVINS CHECKs that every frame
+  // it processes carries IMU samples on both sides; upstream's node starts the IMU seconds
+  // before the images), or when the attitude cannot be aligned with gravity yet (as the
+  // ROS node does)
   bool feed_stereo(int64_t t_ns, const U8Image &left, const U8Image &right) {
     std::vector<cv::Mat> images = {to_mat(left, "left"), to_mat(right, "right")};
+    const double t_imu = t_ns * 1e-9 - delay_imu_cam_;
+    if (imu_count_ == 0 || !(imu_t_min_ < t_imu) || imu_t_max_ < t_imu) {
+      ++skipped_;
+      return false;
+    }
     py::gil_scoped_release release;
     if (!set_imu_prior(t_ns)) {
+      ++skipped_;
       return false;
     }
     handler_->addImageBundle(images, static_cast<uint64_t>(t_ns));
@@ -288,11 +304,13 @@ public:
   py::dict state() {
     py::dict out;
     const svo::Stage stage = handler_->stage();
-    out["stage"] = handler_->stageStr();
-    out["tracking_quality"] = handler_->trackingQualityStr();
-    out["update_result"] = handler_->UpdateResultStr();
+    out["stage"] = name_of([&] { return handler_->stageStr(); });
+    // before SVO has processed a frame these two are unset (no name in SVO's tables)
+    out["tracking_quality"] = name_of([&] { return handler_->trackingQualityStr(); });
+    out["update_result"] = name_of([&] { return handler_->UpdateResultStr(); });
     out["frames"] = frames_;
     out["restarts"] = restarts_;
+    out["skipped"] = skipped_;
     out["num_observations"] = (int)handler_->lastNumObservations();
     out["num_keyframes"] = (int)(handler_->map() ? handler_->map()->size() : 0);
     svo::FrameBundlePtr last = handler_->getLastFrames();
@@ -310,6 +328,14 @@ public:
   std::vector<std::string> keys_read() const { return keys_read_; }
 
 private:
+  template <typename F> static std::string name_of(F f) {
+    try {
+      return f();
+    } catch (const std::out_of_range &) {
+      return "None";
+    }
+  }
+
   // svo_interface.cpp's setImuPrior, without the ceres backend
   bool set_imu_prior(int64_t t_ns) {
     const double t = t_ns * 1e-9;
@@ -335,6 +361,9 @@ private:
   bool attitude_from_gravity_ = true;
   int frames_ = 0;
   int restarts_ = 0;
+  int skipped_ = 0;
+  long imu_count_ = 0;
+  double imu_t_min_ = 0.0, imu_t_max_ = 0.0, delay_imu_cam_ = 0.0;
   std::vector<std::string> keys_read_;
 };
 
