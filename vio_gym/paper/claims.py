@@ -373,7 +373,7 @@ def _evaluate_one(claim: Claim, folder: _Folder, claims: Claims) -> ClaimResult:
 def _threshold(rule: Mapping[str, Any], folder: _Folder, label: str):
     from vio_gym.metrics.tolerance import judge_parameter, parameter_threshold
 
-    rows = folder.of(label, rule["protocol"], [rule["parameter"]])
+    rows = [r for r in folder.of(label, rule["protocol"], [rule["parameter"]]) if _is_number(r.get("level"))]
     if not rows:
         return NOT_MEASURABLE, "no runs", f"no runs of {rule['parameter']}", []
     rows.sort(key=lambda r: (float(r["level"]), r["seed"]))
@@ -419,7 +419,7 @@ def _stable(rule: Mapping[str, Any], folder: _Folder, label: str):
 def _linear(rule: Mapping[str, Any], folder: _Folder, label: str):
     parts, bad, ids = [], [], []
     for par in rule["parameters"]:
-        rows = folder.of(label, rule["protocol"], [par])
+        rows = [r for r in folder.of(label, rule["protocol"], [par]) if _is_number(r.get("level"))]
         nominal = folder.nominal(rule["protocol"], par, rows) if rows else None
         if not rows or nominal is None:
             bad.append(f"{par}: no runs")
