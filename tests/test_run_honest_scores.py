@@ -126,11 +126,12 @@ class DriftingReplay:
         pass
 
 
-def test_an_estimator_diverging_while_reporting_ok_is_flagged_but_not_failed():
-    result = run_episode(twenty_seconds(), DriftingReplay(scale=1.5), seed=0)
+def test_with_the_old_rule_a_silent_divergence_is_flagged_but_not_failed():
+    result = run_episode(twenty_seconds(silent_divergence_fails=False), DriftingReplay(scale=1.5), seed=0)
     m = result.metrics
     sd = result.record.silent_divergence
-    assert not m["failed"] and m["silent_divergence"] is True
+    assert not m["failed"] and m["silent_divergence"] is True and m["diverged"] is True
+    assert m["coverage"] == 1.0 and result.record.rule.to_dict()["silent_divergence_fails"] is False
     # error = 0.5 * distance: past 0.3 of the distance at once, past 1 m after 2 m (t = 4 s)
     assert sd.time == pytest.approx(4.05, abs=1e-9) and sd.error == pytest.approx(0.5 * sd.travelled)
     assert m["silent_divergence_time"] == sd.time
@@ -143,8 +144,8 @@ def test_a_tracking_estimator_in_its_own_world_frame_is_not_flagged(scale):
     assert result.metrics["silent_divergence"] is False and result.record.silent_divergence is None
 
 
-def test_the_rule_can_count_a_silent_divergence_as_a_failure():
-    env = twenty_seconds(silent_divergence_fails=True)
+def test_by_default_a_silent_divergence_ends_the_track():
+    env = twenty_seconds()
     result = run_episode(env, DriftingReplay(scale=1.5), seed=0)
     f = result.failure
     assert f.reason == "silent_divergence" and f.time == pytest.approx(4.05, abs=1e-9)
@@ -179,7 +180,8 @@ def test_msckf_under_textured_occlusion_diverges_silently():
     assert ok_at.tolist() == [int(Status.OK)]  # it said OK while this far off
     assert m["ate_pct_path"] == pytest.approx(100.0 * m["ate_rmse"] / m["path_length"], rel=1e-12)
     assert m["ate_pct_path"] > 10.0
-    assert not m["failed"]  # silent: only the divergence check tells
+    # silent: only the divergence check tells, and it ends the track there
+    assert m["failed"] and m["failure_reason"] == "silent_divergence" and m["coverage"] < 1.0
 
 
 def test_silent_divergence_reaches_the_sweep_table_and_the_report(tmp_path, monkeypatch):
@@ -206,7 +208,9 @@ def test_silent_divergence_reaches_the_sweep_table_and_the_report(tmp_path, monk
         page = write_report(store).read_text()
     by_label = {r["label"]: r for r in rows}
     assert {"silent_divergence", "ate_pct_path"} <= set(columns)
-    assert by_label["drifting"]["silent_divergence"] is True and by_label["drifting"]["status"] == "ok"
+    # the divergence ends its track: failed, and marked diverged in the table
+    assert by_label["drifting"]["silent_divergence"] is True and by_label["drifting"]["status"] == "failed"
+    assert by_label["drifting"]["diverged"] is True and by_label["gt_replay"]["diverged"] is False
     assert by_label["gt_replay"]["silent_divergence"] is False
     assert by_label["drifting"]["silent_divergence_time"] > 0
     assert "1 silently diverged" in page and "Silent divergence: runs that reported OK while diverging" in page

@@ -18,7 +18,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--columns", default=None, metavar="A,B,...|all",
                         help="columns to print (default: a narrow set -- run_id, status, label, protocol, "
                              "point (parameter=level or grid axes), seed, penalised RMSE, ATE %% of path, "
-                             "coverage, reason); 'all' prints every column; CSV and Parquet hold every column")
+                             "coverage, diverged, reason; a partial final ATE is printed with its span); 'all' prints every column; CSV and Parquet hold every column")
 
 
 def run(args: argparse.Namespace) -> int:

@@ -41,6 +41,12 @@ import numpy as np
 
 from vio_gym.errors import VioGymError
 
+#: True displacement (m, straight line from the segment's first frame) below which the
+#: truth counts as standing still, so a still estimate holds (:attr:`FailureRule.hold_motion`);
+#: beyond it the estimate must move with the truth. A chord, not the path length, so the
+#: jitter of a real ground truth at rest does not accumulate.
+HOLD_MIN_TRAVEL = 0.02
+
 #: Tolerance (s) on time comparisons, so 10.0 s + 1.0 s fires at the frame stamped 11.0 s.
 TIME_EPS = 1e-9
 
@@ -64,8 +70,19 @@ class FailureRule:
             as silently diverged (default 0.3; ``inf`` disables the flag).
         silent_divergence_min_error: metres the error must exceed as well, so a short
             distance travelled (a standstill start) cannot raise the flag (default 1 m).
-        silent_divergence_fails: count a silent divergence as a failure of the run
-            (reason ``silent_divergence``); default False: flagged, not failed.
+        silent_divergence_fails: a silent divergence ends the track: the run fails there
+            (reason ``silent_divergence``), so its coverage stops and the drift penalty
+            grows from that frame, as for a declared divergence (default True; False is the
+            behaviour before issue 27: flagged in the metrics, not failed).
+        hold_frames: consecutive valid poses a tracking segment needs before it *holds*
+            (default 3). Only a track that holds initialises the run and ends a lost
+            stretch: an estimator that re-initialises every frame or two never tracks, and
+            fails by ``init_timeout`` / ``lost`` (1 restores the behaviour before issue 27:
+            any valid pose counts).
+        hold_motion: a segment does not hold while its estimated displacement is below this
+            fraction of the true displacement since it began, once the truth has moved
+            more than :data:`HOLD_MIN_TRAVEL` m from there (default 0.5): OK poses standing
+            still while the truth moves are no track.
     """
 
     lost_timeout: float = 1.0
@@ -73,7 +90,9 @@ class FailureRule:
     divergence: float = 50.0
     silent_divergence: float = 0.3
     silent_divergence_min_error: float = 1.0
-    silent_divergence_fails: bool = False
+    silent_divergence_fails: bool = True
+    hold_frames: float = 3.0
+    hold_motion: float = 0.5
 
     def __post_init__(self) -> None:
         for f in dataclasses.fields(self):
@@ -158,6 +177,12 @@ class FailureMonitor:
         self.segment_pose = None  # (R_s^T, p_s) of the estimate at the segment start
         self.segment_truth = None  # (R_s^T, p_s) of the truth there
         self.silent: SilentDivergence | None = None  # first silent divergence, if any
+        self.frames_seen = 0
+        self.segment_n = 0  # consecutive valid frames in the current segment
+        self.segment_held = False
+        self.segment_t0 = t_start
+        self.segment_hold_origin = None
+        self.segment_hold_truth0 = None
 
     def update(
         self, t: float, index: int, valid: bool, position=None, true_path: float | None = None,
@@ -173,50 +198,85 @@ class FailureMonitor:
             pose: the estimate ``T_W_B`` (4x4) when valid, for the silent-divergence test.
             truth: the true body pose (4x4) at ``t``, or None where it is unknown.
         """
-        rule = self.rule
+        self.frames_seen += 1
         if valid:
-            if not self.initialized:
-                self.initialized = True
-                self.init_time = t
-            self.invalid_since = None
-            if true_path is None:
-                return None
-            if self.segment_origin is None:  # a new tracking segment starts here
-                self.segment_origin, self.segment_path0 = position, true_path
-                if pose is not None and truth is not None:
-                    self.segment_pose = (pose[:3, :3].T, pose[:3, 3])
-                    self.segment_truth = (truth[:3, :3].T, truth[:3, 3])
-                return None
-            travelled = true_path - self.segment_path0
-            if math.isfinite(rule.divergence):
-                d = position - self.segment_origin
-                moved = math.sqrt(float(d @ d))
-                if not math.isfinite(moved) or moved > travelled + rule.divergence:
-                    return Failure(
-                        t, "divergence", index,
-                        f"estimate moved {moved:.3g} m while the truth travelled "
-                        f"{travelled:.3g} m (bound +{rule.divergence:g} m)",
-                    )
-            if self.segment_pose is not None and truth is not None and math.isfinite(rule.silent_divergence):
-                return self._silent(t, index, pose, truth, travelled)
-            return None
+            if self.segment_n == 0:
+                self.segment_t0, self.segment_hold_origin = t, position
+                self.segment_hold_truth0 = None if truth is None else truth[:3, 3].copy()
+            self.segment_n += 1
+            if not self.segment_held and self._holds(position, truth):
+                self.segment_held = True
+                if not self.initialized:
+                    self.initialized = True
+                    self.init_time = self.segment_t0
+                self.invalid_since = None
+            failure = self._divergence(t, index, position, true_path, pose, truth)
+            if failure is not None or self.segment_held:
+                return failure
+            # OK frames of a track that does not hold (yet) do not end the wait
+            return self._timeouts(t, index)
         self.segment_origin = None
         self.segment_pose = self.segment_truth = None
+        self.segment_n, self.segment_held = 0, False
+        if self.initialized and self.invalid_since is None:
+            self.invalid_since = t
+        return self._timeouts(t, index)
+
+    def _holds(self, position, truth) -> bool:
+        """True when the current tracking segment holds (see :class:`FailureRule`)."""
+        rule = self.rule
+        if self.segment_n < rule.hold_frames - TIME_EPS:
+            return False
+        if truth is None or self.segment_hold_truth0 is None or position is None:
+            return True  # the truth is unknown here: the count alone decides
+        d = truth[:3, 3] - self.segment_hold_truth0
+        true_moved = math.sqrt(float(d @ d))
+        if true_moved <= HOLD_MIN_TRAVEL:
+            return True
+        d = position - self.segment_hold_origin
+        return math.sqrt(float(d @ d)) >= rule.hold_motion * true_moved
+
+    def _timeouts(self, t: float, index: int) -> Failure | None:
+        rule = self.rule
         if not self.initialized:
             if t - self.t_start >= rule.init_timeout - TIME_EPS:
                 return Failure(
                     t, "init_timeout", index,
-                    f"no valid pose within {rule.init_timeout:g} s of the start",
+                    f"no track held within {rule.init_timeout:g} s of the start (a track holds "
+                    f"after {rule.hold_frames:g} consecutive valid poses that follow the motion)",
                 )
             return None
-        if self.invalid_since is None:
-            self.invalid_since = t
-        if t - self.invalid_since >= rule.lost_timeout - TIME_EPS:
+        if self.invalid_since is not None and t - self.invalid_since >= rule.lost_timeout - TIME_EPS:
             return Failure(
                 t, "lost", index,
                 f"no valid pose since t={self.invalid_since:.3f} s "
                 f"(lost timeout {rule.lost_timeout:g} s)",
             )
+        return None
+
+    def _divergence(self, t: float, index: int, position, true_path, pose, truth) -> Failure | None:
+        """The divergence tests of an OK estimate (declared bound, then silent)."""
+        rule = self.rule
+        if true_path is None:
+            return None
+        if self.segment_origin is None:  # a new tracking segment starts here
+            self.segment_origin, self.segment_path0 = position, true_path
+            if pose is not None and truth is not None:
+                self.segment_pose = (pose[:3, :3].T, pose[:3, 3])
+                self.segment_truth = (truth[:3, :3].T, truth[:3, 3])
+            return None
+        travelled = true_path - self.segment_path0
+        if math.isfinite(rule.divergence):
+            d = position - self.segment_origin
+            moved = math.sqrt(float(d @ d))
+            if not math.isfinite(moved) or moved > travelled + rule.divergence:
+                return Failure(
+                    t, "divergence", index,
+                    f"estimate moved {moved:.3g} m while the truth travelled "
+                    f"{travelled:.3g} m (bound +{rule.divergence:g} m)",
+                )
+        if self.segment_pose is not None and truth is not None and math.isfinite(rule.silent_divergence):
+            return self._silent(t, index, pose, truth, travelled)
         return None
 
     def _silent(self, t: float, index: int, pose, truth, travelled: float) -> Failure | None:
@@ -240,7 +300,13 @@ class FailureMonitor:
         return None
 
     def at_end(self, t: float, index: int) -> Failure | None:
-        """The failure to record when the data ends (never initialised), if any."""
+        """The failure to record when the data ends (no track held), if any.
+
+        Data shorter than ``hold_frames`` frames, all of them valid, holds: the count could
+        not be reached."""
+        if (not self.initialized and self.segment_n and self.segment_n == self.frames_seen
+                and self.frames_seen < self.rule.hold_frames - TIME_EPS):
+            self.initialized, self.init_time = True, self.segment_t0
         if not self.initialized:
-            return Failure(t, "not_initialized", index, "the data ended before any valid pose")
+            return Failure(t, "not_initialized", index, "the data ended before any track held")
         return None

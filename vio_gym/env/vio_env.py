@@ -68,10 +68,11 @@ class VioEnv(gymnasium.Env):
             :func:`vio_gym.data.open_sequence` (``"synthetic/tunnel"``, ``"bag:PATH"``).
         sequence_options: keyword options for ``open_sequence`` (e.g. ``duration``).
         lost_timeout, init_timeout, divergence, silent_divergence,
-        silent_divergence_min_error, silent_divergence_fails: the failure rule (see
-            :class:`~vio_gym.env.failure.FailureRule` for defaults and meaning; a silent
-            divergence -- an OK estimate whose error passes a fraction of the distance
-            travelled -- is always recorded, and fails the run only on request).
+        silent_divergence_min_error, silent_divergence_fails, hold_frames, hold_motion: the
+            failure rule (see :class:`~vio_gym.env.failure.FailureRule` for defaults and
+            meaning; a silent divergence -- an OK estimate whose error passes a fraction of
+            the distance travelled -- is always recorded and, by default, ends the track:
+            the run fails there; only a track that holds initialises the run).
         max_steps: truncate after this many steps (None: the whole sequence).
         render_mode: None or ``"rgb_array"`` (stereo pair beside a top-down view of the
             estimated and true paths).
@@ -98,6 +99,8 @@ class VioEnv(gymnasium.Env):
         silent_divergence: float = FailureRule.silent_divergence,
         silent_divergence_min_error: float = FailureRule.silent_divergence_min_error,
         silent_divergence_fails: bool = FailureRule.silent_divergence_fails,
+        hold_frames: float = FailureRule.hold_frames,
+        hold_motion: float = FailureRule.hold_motion,
         max_steps: int | None = None,
         render_mode: str | None = None,
         penalty_rate: float = DEFAULT_PENALTY_RATE,
@@ -110,7 +113,8 @@ class VioEnv(gymnasium.Env):
         if max_steps is not None and (int(max_steps) != max_steps or max_steps < 1):
             raise VioGymError(f"must be a positive integer, got {max_steps!r}", field="max_steps")
         self.rule = FailureRule(lost_timeout, init_timeout, divergence, silent_divergence,
-                                silent_divergence_min_error, silent_divergence_fails)
+                                silent_divergence_min_error, silent_divergence_fails, hold_frames,
+                                hold_motion)
         self.max_steps = None if max_steps is None else int(max_steps)
         self.render_mode = render_mode
         self.penalty_rate = float(penalty_rate)

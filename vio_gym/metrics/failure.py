@@ -9,6 +9,7 @@ written in ``docs/metrics.md``.
 
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass
 
 import numpy as np
@@ -187,6 +188,83 @@ def penalised_rmse(
     """
     return penalised_errors(gt, est, failure_time, rate=rate, t_start=t_start, t_end=t_end,
                             times=times, **ate_kw).rmse
+
+
+#: A final trajectory whose span covers less than this fraction of the mission's true path
+#: is *partial* (e.g. the last map of a system that lost and re-initialised).
+FULL_SPAN = 0.9
+
+
+@dataclass(frozen=True)
+class Span:
+    """The part of a mission a (final) trajectory covers, and its ATE with that span.
+
+    Attributes:
+        t_first, t_last: first and last time (s) of the trajectory's poses paired with
+            the ground truth inside the mission.
+        poses: poses paired with the ground truth inside the mission.
+        pose_fraction: ``poses`` / frames of the mission (capped at 1).
+        coverage: the true path length between ``t_first`` and ``t_last`` over that of
+            the mission (:func:`coverage_ratio` of the span).
+        partial: ``coverage < FULL_SPAN``.
+        rmse: the ATE RMSE over the span (m).
+        penalised_rmse: the RMSE over the whole mission, the uncovered parts charged at
+            the drift rate from the span's ends: at a sample time tau before ``t_first``,
+            e_first + rate (t_first - tau); after ``t_last``, e_last + rate (tau - t_last)
+            (m; equals ``rmse`` sampled at the mission times when the span is the mission).
+    """
+
+    t_first: float
+    t_last: float
+    poses: int
+    pose_fraction: float
+    coverage: float
+    partial: bool
+    rmse: float
+    penalised_rmse: float
+
+    def to_dict(self) -> dict:
+        return dataclasses.asdict(self)
+
+
+def trajectory_span(
+    gt: Trajectory,
+    est: Trajectory,
+    *,
+    t_start: float,
+    t_end: float,
+    times: np.ndarray,
+    rate: float = PAPER_DRIFT_RATE,
+    **ate_kw,
+) -> Span:
+    """The span of ``est`` in the mission [t_start, t_end] and its penalised ATE (see :class:`Span`).
+
+    ``times`` are the mission's sample times (the frame stamps). Raises
+    :class:`TrajectoryError` if no pose of ``est`` meets the ground truth in the mission.
+    """
+    if rate < 0 or not np.isfinite(rate):
+        raise TrajectoryError(f"drift rate must be finite and >= 0, got {rate}", field="rate")
+    inside = est.slice(t_start - 1e-9, t_end + 1e-9)
+    if not len(inside):
+        raise TrajectoryError(f"no pose in the mission [{t_start:g}, {t_end:g}] s", field="final")
+    res = ate(gt, inside, **ate_kw)
+    t = np.asarray(res.t, dtype=np.float64)
+    e = np.asarray(res.errors, dtype=np.float64)
+    t_first, t_last = float(t[0]), float(t[-1])
+    sample = np.asarray(times, dtype=np.float64).reshape(-1)
+    sample = sample[(sample >= t_start - 1e-9) & (sample <= t_end + 1e-9)]
+    before = sample[sample < t_first]
+    after = sample[sample > t_last]
+    head = float(e[0]) + rate * (t_first - before)
+    tail = float(e[-1]) + rate * (after - t_last)
+    all_e = np.concatenate([head, e, tail])
+    covered = (coverage_ratio(gt, t_last, t_start=t_start, t_end=t_end)
+               - coverage_ratio(gt, t_first, t_start=t_start, t_end=t_end))
+    covered = float(min(max(covered, 0.0), 1.0))
+    n = int(e.size)
+    frac = min(1.0, n / sample.size) if sample.size else 1.0
+    return Span(t_first, t_last, n, float(frac), covered, covered < FULL_SPAN,
+                float(res.trans.rmse), float(np.sqrt(np.mean(all_e * all_e))))
 
 
 def relative_rmse(rmse: float, baseline_rmse: float) -> float:

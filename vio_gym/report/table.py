@@ -15,7 +15,8 @@ from vio_gym.errors import StoreError, VioGymError
 from vio_gym.sweep.store import BASE_COLUMNS, ResultStore
 
 #: Metrics shown first (others follow alphabetically).
-MAIN_METRICS = ("ate_rmse", "ate_pct_path", "penalised_rmse", "final_ate_rmse", "coverage", "silent_divergence")
+MAIN_METRICS = ("ate_rmse", "ate_pct_path", "penalised_rmse", "final_ate_rmse", "final_span_coverage",
+                "final_poses", "final_penalised_rmse", "coverage", "diverged", "silent_divergence")
 
 
 def results_table(store: ResultStore, *, planned_only: bool = True) -> tuple[list[str], list[dict[str, Any]]]:
@@ -41,9 +42,23 @@ def _cell(value: Any) -> str:
 #: Columns ``vio-gym results`` prints by default (``point`` is parameter=level or the
 #: grid axes; ``sequence`` joins them when a sweep has more than one).
 NARROW_COLUMNS = ("run_id", "status", "label", "protocol", "point", "seed", "penalised_rmse", "ate_pct_path",
-                  "coverage", "reason")
+                  "coverage", "diverged", "reason")
 _SHORT_NAMES = {"penalised_rmse": "pen_rmse[m]", "ate_pct_path": "ate[%path]", "ate_rmse": "ate[m]",
                 "coverage": "cov"}
+
+
+def final_cell(row: dict[str, Any]) -> str:
+    """A run's final ATE as printed: with its span and penalised value when the final
+    trajectory covers only part of the mission (``final_partial``), never alone."""
+    v = row.get("final_ate_rmse")
+    text = f"{v:.4g}" if isinstance(v, float) and math.isfinite(v) else _cell(v)
+    if row.get("final_partial") is True and text:
+        span = row.get("final_span_coverage")
+        pen = row.get("final_penalised_rmse")
+        pct = f"{100 * span:.0f} %" if isinstance(span, (int, float)) else "?"
+        pen_text = f"{pen:.4g}" if isinstance(pen, (int, float)) else "n/a"
+        text += f" ({row.get('final_poses')} poses, {pct} of path; pen. {pen_text})"
+    return text
 
 
 def point_of(row: dict[str, Any]) -> str:
@@ -96,6 +111,10 @@ def format_narrow(columns: Sequence[str], rows: Sequence[dict[str, Any]], *, rea
         for c in columns:
             v = point_of(r) if c == "point" else r.get(c)
             text = f"{v:.4g}" if isinstance(v, float) and math.isfinite(v) else _cell(v)
+            if c == "final_ate_rmse":
+                text = final_cell(r)
+            elif c == "diverged":
+                text = "DIVERGED" if v is True else ""
             if c == "reason" and len(text) > reason_width:
                 text = text[: reason_width - 1] + "…"
             line.append(text)

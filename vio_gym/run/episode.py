@@ -45,7 +45,14 @@ class EpisodeResult:
             ATE, or the online one when there is none), ``failed``, ``failure_time``,
             ``failure_reason``, ``silent_divergence`` (True if an OK estimate's error
             passed the failure rule's fraction of the distance travelled) and
-            ``silent_divergence_time`` (s, or None), ``frames`` (answered),
+            ``silent_divergence_time`` (s, or None), ``diverged`` (a declared or silent
+            divergence), ``track_held`` (a track held: see ``FailureRule.hold_frames``;
+            a failed run whose track never held has coverage 0 and is penalised from the
+            mission start), the final trajectory's span (``final_span_start`` /
+            ``final_span_end`` (s), ``final_poses``, ``final_pose_fraction`` of the
+            mission's frames, ``final_span_coverage`` of its true path, ``final_partial``
+            when that is below 0.9, ``final_penalised_rmse``: its ATE with the uncovered
+            parts charged at the drift rate), ``frames`` (answered),
             ``frames_ok``, ``frames_dropped``, ``mission_start``, ``mission_end``,
             ``agent_time_mean``/``_max``/``_total`` (s), ``realtime_factor``
             (mission duration / agent time), and how the ground truth was paired:
@@ -298,6 +305,32 @@ def run_episode(
     )
 
 
+_NO_SPAN = {"final_span_start": None, "final_span_end": None, "final_poses": 0,
+            "final_pose_fraction": 0.0, "final_span_coverage": 0.0, "final_partial": None,
+            "final_penalised_rmse": math.nan}
+
+
+def _final_span(gt: Trajectory, tr: Trajectory, t_start: float, t_end: float, mission: np.ndarray,
+                kw: dict[str, Any], rmse: float, notes: list[str]) -> dict[str, Any]:
+    """The final trajectory's span and penalised ATE (:func:`vio_gym.metrics.failure.trajectory_span`)."""
+    from vio_gym.metrics.failure import trajectory_span
+
+    if not len(tr) or not math.isfinite(rmse):
+        return dict(_NO_SPAN)
+    try:
+        sp = trajectory_span(gt, tr, t_start=t_start, t_end=t_end, times=mission, **kw)
+    except TrajectoryError as exc:
+        notes.append(f"final span: {exc}")
+        return dict(_NO_SPAN)
+    if sp.partial:
+        notes.append(f"final ATE {rmse:.4g} m covers {sp.poses} poses, {sp.t_first - t_start:.2f}"
+                     f"-{sp.t_last - t_start:.2f} s, {100 * sp.coverage:.0f} % of the path "
+                     f"(penalised for the rest: {sp.penalised_rmse:.4g} m)")
+    return {"final_span_start": sp.t_first, "final_span_end": sp.t_last, "final_poses": sp.poses,
+            "final_pose_fraction": sp.pose_fraction, "final_span_coverage": sp.coverage,
+            "final_partial": sp.partial, "final_penalised_rmse": sp.penalised_rmse}
+
+
 def _wrapper_steps(env: gymnasium.Env) -> int | None:
     spec = getattr(env, "spec", None)
     return None if spec is None else spec.max_episode_steps
@@ -366,6 +399,15 @@ def score(
         pct, length = path_percent(r, gt)
         return float(r.trans.rmse), float(r.rot.rmse), pct, length
 
+    # a divergence, declared or silent (recorded even when the rule lets the run go on)
+    m["diverged"] = bool(silent is not None or (failure is not None and failure.reason in
+                                                 ("divergence", "silent_divergence")))
+    # A run that fails without a track that ever held (no valid pose, or valid poses that
+    # re-initialise every frame or stand still: FailureRule.hold_frames / hold_motion)
+    # tracked nothing: its coverage is 0 and its drift penalty grows from the mission start.
+    never_held = failure is not None and (m["frames_ok"] == 0 or record.init_time is None)
+    m["track_held"] = record.init_time is not None
+    scored = online.slice(None, t_start - 1.0) if never_held else online
     m["ate_rmse"], m["ate_rot_rmse"], m["ate_pct_path"], m["path_length"] = ate_of(online, "online ATE")
     if final is not None:
         m["final_ate_rmse"], m["final_ate_rot_rmse"], m["final_ate_pct_path"], _ = ate_of(final, "final ATE")
@@ -374,16 +416,16 @@ def score(
         m["final_ate_rmse"], m["final_ate_rot_rmse"] = m["ate_rmse"], m["ate_rot_rmse"]
         m["final_ate_pct_path"] = m["ate_pct_path"]
         m["final_source"] = "online"
-    # A run that fails without ever giving a valid pose tracked nothing: its coverage
-    # is 0, not the distance up to the moment the rule gave up on it.
-    tf_cov = t_start if (failure is not None and m["frames_ok"] == 0) else tf
+    m.update(_final_span(gt, online if final is None else final, t_start, t_end, mission, kw,
+                         m["final_ate_rmse"], notes))
+    tf_cov = t_start if never_held else tf
     try:
         m["coverage"] = coverage_ratio(gt, tf_cov, t_start=t_start, t_end=t_end) if t_end > t_start else math.nan
     except TrajectoryError as exc:
         notes.append(f"coverage: {exc}")
         m["coverage"] = math.nan
     try:
-        m["penalised_rmse"] = float(penalised_rmse(gt, online, tf, t_start=t_start, t_end=t_end,
+        m["penalised_rmse"] = float(penalised_rmse(gt, scored, tf, t_start=t_start, t_end=t_end,
                                                    times=mission, **kw))
     except TrajectoryError as exc:
         notes.append(f"penalised RMSE: {exc}")
