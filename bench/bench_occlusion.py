@@ -13,6 +13,13 @@ Three parts, each writing its own section of ``bench/RESULTS.md``:
     frames (``../shared/data``, when present) the matched style at 10 / 30 / 60 %. CPU per
     stereo frame of drawing the occluder, against stepping the unwrapped environment
     (the baseline, measured in the same run).
+``cost``  (section ``occlusion-cost``)
+    CPU per stereo frame of drawing each occluder (``time.process_time`` over 30
+    consecutive frames, OpenCV on one thread, frames cached first), per style and p, with
+    the rendered actor's distance, and -- the "d meaningful, never aliases" rule -- per
+    cut-out style and p in {30, 60, 90} % the share of camera 0's pixels that change from
+    frame to frame at d in {0, 0.5, 5, 20} (on a flat grey image, so only the occluder
+    changes) and the dominant period (frames) of the outline's sway at d = 20.
 ``mechanism``  (section ``occlusion-mechanism``)
     For each estimator and a few cells, one run with per-frame instrumentation: where the
     features go. FAST corners on the occluder (share of all); the shared stereo front end
@@ -27,6 +34,7 @@ Three parts, each writing its own section of ``bench/RESULTS.md``:
 
     python bench/bench_occlusion.py          # all three (make bench): realism, grid --run, mechanism
     python bench/bench_occlusion.py realism
+    python bench/bench_occlusion.py cost
     python bench/bench_occlusion.py mechanism [--estimators orbslam3 msckf sliding_window openvins]
     python bench/bench_occlusion.py grid [results/occlusion_tunnel] [--run] [--estimators ...]
 
@@ -220,6 +228,94 @@ def realism(args) -> str:
                          f"{r['mean_diff']:+.2f} | {r['contrast_ratio']:.3f} |")
         lines += ["", "At 10 % the person covers V1_01's nearly textureless white wall and window: its outline "
                   "and limbs carry most of its corners.", ""]
+    return "\n".join(lines)
+
+
+# -- cost and dynamics ------------------------------------------------------------------------
+COST_FRAMES = 30
+
+
+def draw_cost(style: str, rate: float, frames: int = COST_FRAMES) -> dict:
+    """CPU (ms) per stereo frame of drawing the occluder, over ``frames`` consecutive
+    frames from frame 10 (the clean frames rendered and cached first), d = 1."""
+    env = tunnel_env(rate=rate, dynamics=1.0, style=style)
+    env.reset(seed=0)
+    clean = [frame_of(env, k)[0] for k in range(10, 10 + frames)]
+    env.draw(9, clean[0])  # warm: materials, rays
+    t0 = CLOCK()
+    for i, c in enumerate(clean):
+        env.draw(10 + i, c)
+    ms = 1000.0 * (CLOCK() - t0) / frames
+    return {"style": style, "rate": rate, "ms": ms,
+            "distance": env.distance if env.distance is not None else env.depth}
+
+
+def changed_share(style: str, rate: float, d: float, frames: int = 100) -> float:
+    from vio_gym.wrappers import Occlusion
+    from vio_gym.wrappers.testing import rollout, tiny_env
+
+    env = Occlusion(tiny_env(frames=frames + 1, width=720, height=540, constant=128), rate=rate, dynamics=d,
+                    style=style)
+    out, _ = rollout(env, seed=0, steps=frames)
+    return float(np.mean([np.mean(a["cam0"] != b["cam0"]) for a, b in zip(out, out[1:])]))
+
+
+def sway_period(style: str, rate: float, d: float = 20.0, frames: int = 400) -> tuple[float, int]:
+    """Dominant period (frames) of the outline's sway at ``d`` and its amplitude (px)."""
+    from vio_gym.wrappers import Occlusion
+    from vio_gym.wrappers.testing import tiny_env
+
+    env = Occlusion(tiny_env(width=720, height=540), rate=rate, dynamics=d, style=style)
+    env.reset(seed=0)
+    x = np.array([env.state(k)[1] for k in range(frames)], dtype=np.float64)
+    power = np.abs(np.fft.rfft((x - x.mean()) * np.hanning(x.size))) ** 2
+    freq = np.fft.rfftfreq(x.size)
+    return 1.0 / freq[1 + int(np.argmax(power[1:]))], int(env.sway_amplitude)
+
+
+def cost(args) -> str:
+    import cv2
+
+    cv2.setNumThreads(1)
+    styles = ("paper", "black", "textured", "matched", "rendered")
+    rows = [draw_cost(style, rate) for style in styles for rate in RATES]
+    lines = ["## Occluder cost and dynamics (`bench/bench_occlusion.py cost`)", "",
+             f"CPU per stereo frame of drawing the occluder (`time.process_time` over {COST_FRAMES} consecutive "
+             "frames of the synthetic tunnel, 20 s, seed 0, d = 1, frames 10 on, clean frames cached first; "
+             "OpenCV on one thread). Target for the rendered actor: <= 5 ms.", "",
+             "| style | " + " | ".join(f"{100 * r:g} %" for r in RATES) + " |",
+             "|---|" + "---:|" * len(RATES)]
+    for style in styles:
+        cells = [r for r in rows if r["style"] == style]
+        lines.append(f"| {style} | " + " | ".join(f"{r['ms']:.1f} ms" for r in cells) + " |")
+    ren = [r for r in rows if r["style"] == "rendered"]
+    cut = [r["ms"] for r in rows if r["style"] in ("paper", "black", "textured")]
+    lo, hi = min(r["ms"] for r in ren), max(r["ms"] for r in ren)
+    lines += ["", "Rendered actor's distance (camera 0 to its back): "
+              + ", ".join(f"{r['distance']:.2f} m at {100 * r['rate']:g} %" for r in ren) + ".", "",
+              f"The rendered actor costs {lo:.0f}-{hi:.0f} ms per stereo frame, {lo / 5:.0f}-{hi / 5:.0f}x the "
+              f"5 ms target: {'met' if hi <= 5 else 'not met'}. Its cost grows with the pixels it covers "
+              "(per camera, in NumPy: exact ray-primitive intersection and surface attributes at its edges, "
+              "the headlamp's lighting, the depth test against the drift, texture and sensor per pixel); "
+              f"the cut-outs cost {max(cut):.1f} ms at most.", ""]
+    ds = (0.0, 0.5, 5.0, 20.0)
+    lines += ["Share of camera 0's pixels changing from one frame to the next (100 frames, 720 x 540, flat "
+              "grey scene, seed 0) and the outline's sway at d = 20 (dominant period over 400 frames, "
+              "amplitude):", "",
+              "| style | p | " + " | ".join(f"d = {d:g}" for d in ds) + " | sway period at d = 20 | amplitude |",
+              "|---|---:|" + "---:|" * len(ds) + "---:|---:|"]
+    for style in ("paper", "black", "textured"):
+        for rate in (0.3, 0.6, 0.9):
+            shares = [changed_share(style, rate, d) for d in ds]
+            period, amp = sway_period(style, rate)
+            lines.append(f"| {style} | {100 * rate:g} % | " + " | ".join(f"{100 * x:.2f} %" for x in shares)
+                         + f" | {period:.1f} frames | {amp} px |")
+    load = os.getloadavg()
+    lines += ["", "d = 0 leaves every pixel as it was; the share grows with d at every p (`textured` saturates at "
+              "p from d = 5, every covered pixel changing as its content scrolls); the sway's dominant period at "
+              "d = 20 is longer than 4 frames for every style (no component of 4 frames or less is drawn).", "",
+              f"Load average at the end {load[0]:.1f} / {load[1]:.1f} / {load[2]:.1f} on {os.cpu_count()} "
+              "cores.", ""]
     return "\n".join(lines)
 
 
@@ -577,6 +673,7 @@ def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     sub = ap.add_subparsers(dest="part")
     sub.add_parser("realism")
+    sub.add_parser("cost")
     m = sub.add_parser("mechanism")
     m.add_argument("--estimators", nargs="+", default=SYSTEMS)
     m.add_argument("--cells", nargs="+", default=MECHANISM_CELLS, help="p%%:d[:style] (style: rendered by default)")
@@ -589,13 +686,15 @@ def main() -> int:
     g.add_argument("--workers", type=int, default=2)
     g.add_argument("--note", help="a sentence for the section (why a system is missing, what ran alongside)")
     args = ap.parse_args()
-    parts = [args.part] if args.part else ["realism", "grid", "mechanism"]  # make bench: everything
+    parts = [args.part] if args.part else ["realism", "cost", "grid", "mechanism"]  # make bench: everything
     if args.part is None:  # the defaults of each part
         args = argparse.Namespace(estimators=SYSTEMS, cells=MECHANISM_CELLS, fresh=False,
                                   results="results/occlusion_tunnel", run=True, workers=2, note=None)
     for part in parts:
         if part == "realism":
             write_section("occlusion-realism", realism(args), script=__file__, estimators=[])
+        elif part == "cost":
+            write_section("occlusion-cost", cost(args), script=__file__, estimators=[])
         elif part == "mechanism":
             from vio_gym.estimators import estimator_status
 
