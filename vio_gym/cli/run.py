@@ -43,8 +43,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--silent-divergence", type=float, default=None, metavar="FRACTION",
                         help="flag an OK estimate whose error passes this fraction of the distance "
                              "travelled (default 0.3)")
-    parser.add_argument("--fail-on-silent-divergence", action="store_true",
-                        help="count a silent divergence as a failure of the run")
+    parser.add_argument("--fail-on-silent-divergence", action=argparse.BooleanOptionalAction, default=None,
+                        help="count a silent divergence as a failure of the run (the default; "
+                             "--no-fail-on-silent-divergence only flags it, the rule before issue 27)")
     parser.add_argument("--video", default=None, metavar="OUT.mp4",
                         help="record the episode (what the agent saw, beside the paths) as MP4")
     add_gt_arguments(parser)
@@ -105,8 +106,8 @@ def run(args: argparse.Namespace) -> int:
         env_kwargs["init_timeout"] = args.init_timeout
     if args.silent_divergence is not None:
         env_kwargs["silent_divergence"] = args.silent_divergence
-    if args.fail_on_silent_divergence:
-        env_kwargs["silent_divergence_fails"] = True
+    if args.fail_on_silent_divergence is not None:
+        env_kwargs["silent_divergence_fails"] = args.fail_on_silent_divergence
     if args.video:
         env_kwargs["render_mode"] = "rgb_array"
     spec = None if args.perturb is None else spec_argument(args.perturb)
@@ -164,7 +165,9 @@ def run(args: argparse.Namespace) -> int:
         print(f"diverged   SILENTLY at t={sd.time:.3f} s: error {sd.error:.3g} m after {sd.travelled:.3g} m "
               "travelled while reporting OK")
     print(f"ATE        {mm(m['ate_rmse'])}{pct(m['ate_pct_path'])} online, "
-          f"{mm(m['final_ate_rmse'])}{pct(m['final_ate_pct_path'])} final ({m['final_source']})")
+          f"{mm(m['final_ate_rmse'])}{pct(m['final_ate_pct_path'])} final ({m['final_source']})"
+          + (f" over {m['final_poses']} poses, {100 * m['final_span_coverage']:.0f} % of the path "
+             f"(penalised for the rest: {mm(m['final_penalised_rmse'])})" if m.get("final_partial") else ""))
     print(f"path       {m['path_length']:.2f} m measured" if math.isfinite(m["path_length"]) else "path       n/a")
     how = (f"interpolated at the estimate's stamps (gaps up to {m['gt_max_gap']:g} s)" if m["gt_interpolated"]
            else f"nearest stamp within {m['gt_max_diff']:g} s")
