@@ -52,12 +52,16 @@ DEEP = 1200
 
 
 # -- the bundled scenarios, made runnable here ------------------------------------------
-def runnable(data: dict) -> dict:
-    """A bundled scenario that validates on this machine: sequences that need an archive
-    replaced by 2 s of the synthetic tunnel, estimators that are not available here dropped
-    (msckf if none is left). The mutations start from it, so each one changes one thing."""
-    from vio_gym.estimators import estimator_status
+#: Estimators a runnable scenario keeps: pure Python, available on every machine (a
+#: native one's availability changes with what is built: the fuzz must not).
+PORTABLE = ("msckf", "sliding_window", "gt_replay", "dead_reckoning", "dead_reckoning_raw")
 
+
+def runnable(data: dict) -> dict:
+    """A bundled scenario that validates on any machine: sequences that need an archive
+    replaced by 2 s of the synthetic tunnel, estimators other than :data:`PORTABLE`
+    dropped (msckf if none is left). The mutations start from it, so each one changes one
+    thing, and the same on every machine."""
     data = json.loads(json.dumps(data))
     seqs = []
     for s in data.get("sequences") or []:
@@ -65,19 +69,25 @@ def runnable(data: dict) -> dict:
         seqs.append(s if str(sid).startswith("synthetic/") else {"id": "synthetic/tunnel",
                                                                  "options": {"duration": 2.0}})
     data["sequences"] = seqs
-    status = estimator_status()
-    ests = []
-    for e in data.get("estimators") or []:
-        name = e if isinstance(e, str) else e.get("name")
-        if status.get(name, (True, ""))[0]:
-            ests.append(e)
+    ests = [e for e in data.get("estimators") or [] if (e if isinstance(e, str) else e.get("name")) in PORTABLE]
     data["estimators"] = ests or ["msckf"]
     return data
 
 
+@functools.lru_cache(maxsize=1)
+def _bundled() -> tuple[tuple[str, str], ...]:
+    out = []
+    for p in sorted(SCENARIOS.glob("*.yaml")):
+        data = yaml.safe_load(p.read_text())
+        if isinstance(data, dict) and "protocols" in data:  # not a data file beside them (paper_claims)
+            out.append((p.name, json.dumps(runnable(data))))
+    return tuple(out)
+
+
 def bundled() -> list[tuple[str, dict]]:
-    """``(file name, runnable data)`` of every bundled scenario, in name order."""
-    return [(p.name, runnable(yaml.safe_load(p.read_text()))) for p in sorted(SCENARIOS.glob("*.yaml"))]
+    """``(file name, runnable data)`` of every bundled scenario (a YAML file of
+    ``scenarios/`` with ``protocols``), in name order."""
+    return [(name, json.loads(text)) for name, text in _bundled()]
 
 
 # -- mutations --------------------------------------------------------------------------
@@ -434,6 +444,8 @@ def judge(m: Mutation, folder: Path) -> Outcome:
     (folder / "levels").mkdir(parents=True)
     (folder / "levels" / "paper.yaml").write_text(m.levels if m.levels is not None else
                                                  (LEVELS / "paper.yaml").read_text())
+    if (SCENARIOS / "rigs").is_dir():  # calibrations a scenario names relative to the repository
+        shutil.copytree(SCENARIOS / "rigs", folder / "scenarios" / "rigs")
     path = folder / f"fuzz_{m.base}"
     path.write_text(m.scenario)
     before = _tree(folder)
