@@ -322,15 +322,15 @@ def heatmap_figure_of(
                     lines.append(f"{nn}/{hm.n[i, j]} never init.")
                 ns = int(silent[i, j])
                 if ns:
-                    lines.append(f"⚠ {ns}/{hm.n[i, j]} silent div.")
+                    lines.append(f"⚠ {ns}/{hm.n[i, j]} diverged")
                 ax.text(j, i, "\n".join(lines), ha="center", va="center", fontsize=6.5, gid="cell",
                         color=_text_color(cmap, norm, v), fontweight="bold" if nf or nn or ns else "normal")
                 if nf or nn:
                     ax.add_patch(plt.Rectangle((j - 0.5, i - 0.5), 1, 1, fill=False, ec="red", lw=1.4,
                                                gid="failed-cell"))
-                elif ns:
-                    ax.add_patch(plt.Rectangle((j - 0.5, i - 0.5), 1, 1, fill=False, ec="orange", lw=1.4, ls="--",
-                                               gid="silent-cell"))
+                if ns:  # diverged cells: a dashed orange frame (inside a red one if they failed)
+                    ax.add_patch(plt.Rectangle((j - 0.45, i - 0.45), 0.9, 0.9, fill=False, ec="orange", lw=1.4,
+                                               ls="--", gid="silent-cell"))
         if im is not None:
             cb = fig.colorbar(im, ax=list(grid.flat), fraction=0.04, pad=0.02)
             cb.set_label(metric_label(metric) + " (log scale)", fontsize=8)
@@ -342,8 +342,8 @@ def heatmap_figure_of(
         head = f"{title}\n" if title else ""
         how = ("failed runs enter the mean with their drift penalty" if metric in FAILURE_AWARE_METRICS
                else "failed runs are left out of the mean")
-        fig.suptitle(f"{head}mean over seeds per cell; red frame: failed runs; dashed orange: runs that reported "
-                     f"OK while silently diverging; {how}", fontsize=9)
+        fig.suptitle(f"{head}mean over seeds per cell; red frame: failed runs; dashed orange: diverged runs "
+                     f"(declared or silent); {how}", fontsize=9)
     return fig
 
 
