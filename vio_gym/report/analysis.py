@@ -334,7 +334,9 @@ def heatmaps(rows: Sequence[dict], protocol: str, metric: str, axes: Sequence[tu
                 vals[ij].append(math.nan)
             fails[ij] += r["status"] == "failed"
             nevers[ij] += kind == "never initialised"
-            silents[ij] += r["status"] == "ok" and r.get("silent_divergence") is True
+            # a diverged run (declared or silent; since issue 27 a failure by default) or an OK
+            # run flagged by the old rule: the cell is marked diverged
+            silents[ij] += r.get("diverged") is True or (r["status"] == "ok" and r.get("silent_divergence") is True)
         mean = np.full((len(rl), len(cl)), np.nan)
         failed = np.zeros((len(rl), len(cl)), dtype=int)
         never = np.zeros((len(rl), len(cl)), dtype=int)
