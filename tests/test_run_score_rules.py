@@ -131,3 +131,23 @@ def test_the_narrow_table_shows_a_partial_final_with_its_span():
     full = dict(row, final_partial=False, diverged=False)
     text = format_narrow(["run_id", "status", "final_ate_rmse", "diverged"], [full])
     assert "poses" not in text and "DIVERGED" not in text
+
+
+def test_the_occlusion_heatmap_marks_diverged_cells():
+    from vio_gym.report import analysis
+    from vio_gym.report.figures import heatmap_figure_of
+
+    def cell(p, d, **kw):
+        return {"run_id": f"r{p}-{d}", "label": "msckf", "sequence": "synthetic/tunnel", "protocol": "occ",
+                "parameter": None, "level": None, "seed": 0, "status": "ok", "penalised_rmse": 0.1,
+                "ate_rmse": 0.1, "coverage": 1.0, "frames_ok": 10, "axes": {"rate": p, "dynamics": d}, **kw}
+
+    rows = [cell(30, 5), cell(60, 5, status="failed", reason="silent_divergence: error 9.9 m", diverged=True,
+                              silent_divergence=True, coverage=0.4)]
+    (hm,) = analysis.heatmaps(rows, "occ", "penalised_rmse", [("rate", [30, 60]), ("dynamics", [5])])
+    assert hm.silent.tolist() == [[0], [1]]
+    ax = next(a for a in heatmap_figure_of([hm], metric="penalised_rmse").axes if a.images)
+    texts = [t.get_text() for t in ax.texts if t.get_gid() == "cell"]
+    assert any("⚠ 1/1 diverged" in t for t in texts) and not any("diverged" in t for t in texts[:1])
+    assert sum(p.get_gid() == "silent-cell" for p in ax.patches) == 1
+    assert sum(p.get_gid() == "failed-cell" for p in ax.patches) == 1
