@@ -504,11 +504,19 @@ def mechanism_reading(rows: list[dict]) -> list[str]:
 
 # -- grid ---------------------------------------------------------------------------------
 def _failed(r: dict) -> str:
-    """`` **F** (t N %)`` for a failed run: the share of frames it answered with a tracked pose."""
-    if r["status"] != "failed":
-        return ""
-    ok, n = r.get("frames_ok"), r.get("frames")
-    return " **F**" + (f" (t {100 * ok / n:.0f} %)" if ok is not None and n else "")
+    """`` **F** (t N %)`` for a failed run (the share of frames it answered with a tracked
+    pose), `` **D**`` for a diverged one (declared or silent), and a partial final
+    trajectory's span (``final over N poses, P % of path``)."""
+    tag = ""
+    if r["status"] == "failed":
+        ok, n = r.get("frames_ok"), r.get("frames")
+        tag = " **F**" + (f" (t {100 * ok / n:.0f} %)" if ok is not None and n else "")
+    if r.get("diverged") is True or r.get("silent_divergence") is True:
+        tag += " **D**"
+    span = r.get("final_span_coverage")
+    if r.get("final_partial") is True and isinstance(span, (int, float)):
+        tag += f" (final over {r.get('final_poses')} poses, {100 * span:.0f} % of path)"
+    return tag
 
 
 def grid(args) -> str:
@@ -529,7 +537,8 @@ def grid(args) -> str:
              "the estimator's final trajectory: ORB-SLAM3's saved one, the filters' own poses) / "
              "*penalised RMSE* (m, online poses with the 0.025 m/s drift penalty after a failure, over the "
              "whole mission); **F** = failed by the rule (lost > 1 s, never initialised within 10 s, "
-             f"diverged, or the estimator itself crashed: a failed cell with no number), *t* = share of the frames "
+             f"diverged, or the estimator itself crashed: a failed cell with no number), **D** = diverged "
+             f"(declared or silent), *t* = share of the frames "
              f"answered with a tracked pose, *err* = harness error ({errors} in this store).", ""]
     absent = [e for e in args.estimators if e not in estimators]
     why = dict(u.split(" ", 1) for u in getattr(args, "unavailable", []))
