@@ -602,10 +602,42 @@ def _r_max(rays: np.ndarray) -> float:
     return 1.5 * float(np.max(np.linalg.norm(corner[:2] / corner[2], axis=0)))
 
 
-def _boxes(prims: Primitives, cam, rays: np.ndarray) -> list:
-    """:func:`_pixel_box` of every primitive."""
+def boxes_per_primitive(prims: Primitives, cam, rays: np.ndarray) -> list:
+    """:func:`_pixel_box` of every primitive, one at a time (the reference :func:`_boxes`
+    is checked against, and the cost baseline of ``bench/bench_occlusion.py cost``)."""
     r_max = _r_max(rays)
     return [_pixel_box(prims, i, cam, r_max) for i in range(len(prims))]
+
+
+def _boxes(prims: Primitives, cam, rays: np.ndarray) -> list:
+    """:func:`_pixel_box` of every primitive, all their corners projected at once (the
+    same boxes as :func:`boxes_per_primitive`)."""
+    r_max = _r_max(rays)
+    n = len(prims)
+    if n == 0:
+        return []
+    H, W = cam.height, cam.width
+    half = np.stack([_half_extents(prims, i) for i in range(n)])
+    corners = prims.c[:, None, :] + (_CORNERS[None, :, :] * half[:, None, :]) @ np.swapaxes(prims.R, 1, 2)
+    z = corners[..., 2]
+    xy = corners[..., :2] / np.where(z > 1e-3, z, 1.0)[..., None]
+    rad = np.linalg.norm(xy, axis=-1)
+    xy *= np.minimum(1.0, r_max / np.maximum(rad, 1e-12))[..., None]  # beyond the image: stay beyond
+    uv, _ = cam.project(np.concatenate([xy, np.ones(xy.shape[:-1] + (1,))], axis=-1))
+    lo = np.floor(uv.min(axis=1)) - 2
+    hi = np.ceil(uv.max(axis=1)) + 3
+    out: list = []
+    for i in range(n):
+        if np.all(z[i] <= 0.0):
+            out.append(None)
+            continue
+        if np.any(z[i] <= 1e-3):
+            out.append((0, H, 0, W))
+            continue
+        x0, x1 = int(max(lo[i, 0], 0)), int(min(hi[i, 0], W))
+        y0, y1 = int(max(lo[i, 1], 0)), int(min(hi[i, 1], H))
+        out.append(None if x1 <= x0 or y1 <= y0 else (y0, y1, x0, x1))
+    return out
 
 
 def _halved(boxes: list, H: int, W: int) -> list:
