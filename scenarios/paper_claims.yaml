@@ -25,7 +25,8 @@
 #              paper's range, or value and factor: within value/factor .. value*factor.
 #   order      protocol, parameters (oat; omit for a grid), statistic (failed_fraction |
 #              mean_relative_rmse), groups: a list of lists of labels, best first: every
-#              present member of a group is strictly below every present member of the next.
+#              present member of a group is below every present member of the next, by
+#              `margin` (a fraction of the larger; default 0: any difference counts).
 #   none       reason: the protocol measures nothing that decides this claim.
 #
 # `unavailable: {label: why}` names systems that cannot run here; a claim whose systems
@@ -140,6 +141,7 @@ claims:
       protocol: oat
       parameters: [b_a, b_g]
       statistic: mean_relative_rmse
+      margin: 0.1      # "superior": at least 10 % lower, not a hair
       groups: [[orbslam3, schurvins, sliding_window], [openvins, msckf]]
     figure: sensitivity
   - id: paradigm-spatial-miscalibration
@@ -174,6 +176,7 @@ claims:
       protocol: oat
       parameters: [f, c_p]
       statistic: mean_relative_rmse
+      margin: 0.1      # "superior": at least 10 % lower, not a hair
       groups: [[openvins], [orbslam3, schurvins]]
     figure: sensitivity
   - id: openvins-occlusion-onset

@@ -211,3 +211,15 @@ def test_the_report_of_a_paper_sweep_has_the_claims_section(store_path, tmp_path
     page = (to / "index.html").read_text()
     assert "The paper's claims beside our measurement" in page
     assert "24 claims: 10 reproduced" in page and "openvins-occlusion-peak" in page
+
+
+def test_an_order_needs_its_margin(store_path):
+    """orbslam3's mean relative RMSE over f and c_p is 1.31 x nominal, openvins's 1.0: below
+    it by 24 %, so a 10 % margin holds and a 30 % margin does not."""
+    rule = {"kind": "order", "protocol": "oat", "parameters": ["f", "c_p"], "statistic": "mean_relative_rmse",
+            "groups": [["openvins"], ["orbslam3"]]}
+    claims = parse_claims({"claims": [dict(BASE_CLAIM, id=f"m{m}", rule=dict(rule, margin=m)) for m in (0.1, 0.3)]})
+    with ResultStore(store_path) as st:
+        got = {r.claim.id: r for r in evaluate(claims, st.rows(), st.plan())}
+    assert got["m0.1"].verdict == REPRODUCED
+    assert got["m0.3"].verdict == DIFFERS and "by 30%" in got["m0.3"].why

@@ -39,7 +39,8 @@ RULE_KEYS: dict[str, dict[str, bool]] = {
     "onset": {"kind": True, "protocol": True, "axis": True, "value": False, "after": False},
     "cell": {"kind": True, "protocol": True, "at": False, "statistic": True, "low": False, "high": False,
              "value": False, "factor": False},
-    "order": {"kind": True, "protocol": True, "parameters": False, "statistic": True, "groups": True},
+    "order": {"kind": True, "protocol": True, "parameters": False, "statistic": True, "groups": True,
+              "margin": False},
     "none": {"kind": True, "reason": True},
 }
 _CLAIM_KEYS = {"id": True, "section": True, "quote": True, "systems": True, "quantity": True, "paper": True,
@@ -207,6 +208,9 @@ def _rule(file: Path | None, value: Any, key: str) -> dict[str, Any]:
             _labels(file, r["parameters"], f"{key}.parameters")
         if r["statistic"] not in _ORDER_STATS:
             raise _fail(file, f"{key}.statistic", f"must be one of {', '.join(_ORDER_STATS)}, got {r['statistic']!r}")
+        margin = _number(file, r.get("margin", 0.0), f"{key}.margin")
+        if not 0.0 <= margin < 1.0:
+            raise _fail(file, f"{key}.margin", f"must be in [0, 1), got {margin!r}")
         groups = r["groups"]
         if not isinstance(groups, list) or len(groups) < 2:
             raise _fail(file, f"{key}.groups", "must be a list of at least two lists of labels, best first")
@@ -532,10 +536,12 @@ def _order(claim: Claim, folder: _Folder, claims: Claims) -> ClaimResult:
     if any(not math.isfinite(values[lb]) for g in groups for lb in g):
         return ClaimResult(claim, NOT_MEASURABLE, measured, f"no {stat} for some system (no unperturbed run?)", runs)
     bad = []
+    margin = float(rule.get("margin", 0.0))
     for a, b in zip(groups, groups[1:]):
         worst_a, best_b = max(a, key=values.get), min(b, key=values.get)
-        if not values[worst_a] < values[best_b]:
-            bad.append(f"{worst_a} ({values[worst_a]:.3g}) is not below {best_b} ({values[best_b]:.3g})")
+        if not values[worst_a] < values[best_b] * (1.0 - margin):
+            by = f" by {margin:.0%}" if margin else ""
+            bad.append(f"{worst_a} ({values[worst_a]:.3g}) is not below {best_b} ({values[best_b]:.3g}){by}")
     reason = "; ".join(bad + ([f"not judged: {w}" for w in why] if why else []))
     return ClaimResult(claim, DIFFERS if bad else REPRODUCED, f"{stat}: {measured}", reason, runs)
 
