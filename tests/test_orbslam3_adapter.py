@@ -28,7 +28,7 @@ SMALL = {"duration": 3.0, "width": 360, "height": 270, "focal": 175.0, "cx": 178
 
 @pytest.fixture(scope="session")
 def small_vocabulary(tmp_path_factory):
-    from vio_gym.vocabulary import VocabularySource, build_vocabulary
+    from vio_gym_adapters.orbslam3.vocabulary import VocabularySource, build_vocabulary
 
     # the test episode's own frames (seed 0): already rendered for the runs, and enough for plumbing
     source = VocabularySource(sequences=("synthetic/tunnel",), seeds=(0,), frames_per_sequence=5,

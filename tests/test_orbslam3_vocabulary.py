@@ -4,8 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-
-from vio_gym.vocabulary import (
+from vio_gym_adapters.orbslam3.vocabulary import (
     ENV_VAR,
     Vocabulary,
     VocabularyError,

@@ -57,37 +57,52 @@ from vio_gym_adapters.native.process import log_tail
 from vio_gym.calibration import Calibration
 from vio_gym.errors import EstimatorError
 from vio_gym.estimator import Estimate, Observation, Status
-from vio_gym.geometry import T_from_pq, inv_T
+from vio_gym.geometry import inv_T
 from vio_gym.run.children import kill_group, owned_workdir, register_group
 from vio_gym.sweep.housekeeping import process_start_time
 from vio_gym.trajectory import Trajectory
 
 
 def read_trajectory(path: str | PathLike[str], fmt: str) -> Trajectory:
-    """``tum`` (s, extra columns ignored: OpenVINS's covariance) or ``euroc_ns`` rows."""
+    """An external program's trajectory through :mod:`vio_gym.trajectory_formats` (the one reader).
+
+    ``tum``: ``t x y z qx qy qz qw`` in seconds (extra columns ignored: OpenVINS's
+    covariance); ``euroc_ns``: the same columns with nanosecond stamps (ORB-SLAM3's
+    ``SaveTrajectoryEuRoC``). An empty file is an empty trajectory; of repeated stamps the
+    last pose is kept; a malformed file is an :class:`~vio_gym.errors.EstimatorError`
+    naming the file and the line.
+    """
+    return read_program_trajectory(path, time_unit="ns" if fmt == "euroc_ns" else "s")
+
+
+def read_program_trajectory(path: str | PathLike[str], *, time_unit: str) -> Trajectory:
+    """A ``t x y z qx qy qz qw`` file a system wrote (stamps in ``time_unit``), read by
+    :func:`vio_gym.trajectory_formats.read_trajectory`: empty or absent is empty, repeated
+    stamps keep their last pose, a malformed file is one EstimatorError line.
+
+    The stamps are read as plain numbers and scaled: systems print nanoseconds as floats
+    (ORB-SLAM3's ``setprecision(6)`` gives ``1.40364e+18``), which the reader's own unit
+    check rightly refuses as either unit in a file of unknown origin, so the layout is
+    given (TUM columns, numbers as they stand) rather than detected.
+    """
+    import warnings
+
+    from vio_gym.errors import DataWarning, TrajectoryError
+    from vio_gym.trajectory_formats import TUM_COLUMNS, TrajectoryLayout, _read_text, _scan_text
+
     p = Path(path)
-    rows = []
-    for i, line in enumerate(p.read_text().splitlines(), start=1):
-        s = line.strip()
-        if not s or s.startswith("#"):
-            continue
-        parts = s.replace(",", " ").split()
-        try:
-            vals = [float(x) for x in parts[:8]]
-        except ValueError:
-            raise EstimatorError("malformed trajectory row", file=p, line=i) from None
-        if len(vals) < 8:
-            raise EstimatorError(f"expected at least 8 columns, got {len(parts)}", file=p, line=i)
-        rows.append(vals)
-    if not rows:
+    if not p.is_file() or not p.read_text(errors="replace").strip():
         return Trajectory.empty()
-    a = np.array(rows)
-    t = a[:, 0] * (1e-9 if fmt == "euroc_ns" else 1.0)
-    order = np.argsort(t, kind="stable")
-    a, t = a[order], t[order]
-    keep = np.r_[np.diff(t) > 0, True]  # repeated stamps: keep the last
-    q = a[keep, 4:8]
-    return Trajectory(t[keep], T_from_pq(a[keep, 1:4], q / np.linalg.norm(q, axis=1, keepdims=True)))
+    try:
+        text = _scan_text(p)
+        layout = TrajectoryLayout("tum", text.delimiter, TUM_COLUMNS, "s")
+        with warnings.catch_warnings():  # a system's repeated stamps are its own business
+            warnings.simplefilter("ignore", DataWarning)
+            tr = _read_text(p, layout, text, project_rotations=False, unique=False)
+    except TrajectoryError as exc:
+        raise EstimatorError(str(exc)) from None
+    keep = np.r_[np.diff(tr.t) > 0, True]  # of repeated stamps, the last pose the system wrote
+    return Trajectory(tr.t[keep] * (1.0 if time_unit == "s" else 1e-9), tr.T[keep])
 
 
 class ExternalProcess:
@@ -219,7 +234,7 @@ class ExternalProcess:
                   "config": str(config_dir), "output": str(output), "python": sys.executable}
         values.update({f"config.{role}": str(p) for role, p in files.items()})
         if "vocabulary" in placeholders_used(spec):
-            from vio_gym.vocabulary import resolve_vocabulary
+            from vio_gym_adapters.orbslam3.vocabulary import resolve_vocabulary
 
             values["vocabulary"] = str(resolve_vocabulary(self.vocabulary))
         args = [fill(a, values, file=spec.file) for a in spec.command]

@@ -2,7 +2,7 @@
 
 Each episode runs ORB-SLAM3 in its own worker process (:mod:`vio_gym_adapters.native`): a settings file
 written from the believed calibration (:mod:`.settings`), a DBoW2 vocabulary
-(:mod:`vio_gym.vocabulary`: the official ``ORBvoc.txt`` if given, else vio_gym's own,
+(:mod:`.vocabulary`: the official ``ORBvoc.txt`` if given, else vio_gym's own,
 built and cached on first use), then one request per frame with the IMU samples in
 ``(t_prev, t]``. If ORB-SLAM3 exits, crashes or hangs, ``step`` raises
 :class:`~vio_gym_adapters.native.WorkerDied` and the runner records a failed episode with the reason.
@@ -35,7 +35,7 @@ from vio_gym_adapters.orbslam3.settings import OrbSlam3Options, derotated_camera
 from vio_gym.calibration import Calibration
 from vio_gym.errors import EstimatorError
 from vio_gym.estimator import Estimate, Observation, Status
-from vio_gym.geometry import T_from_pq, inv_T, is_rigid
+from vio_gym.geometry import inv_T, is_rigid
 from vio_gym.trajectory import Trajectory
 
 #: pyorbslam3 TrackingState value -> name (the enum's order in ORB-SLAM3's Tracking.h).
@@ -58,39 +58,28 @@ def read_euroc_trajectory(path: str | PathLike[str], frame_times: np.ndarray | N
                           time_offset: float = 0.0) -> Trajectory:
     """ORB-SLAM3's ``SaveTrajectoryEuRoC`` file: ``t_ns x y z qx qy qz qw`` rows.
 
-    Times are snapped to the nearest of ``frame_times`` within 1 ms (the file prints a few
-    digits only) after subtracting ``time_offset``; repeated times keep the last row.
+    Read by :mod:`vio_gym.trajectory_formats` (through
+    :func:`vio_gym_adapters.external.adapter.read_program_trajectory`). Times are snapped
+    to the nearest of ``frame_times`` within 1 ms (the file prints a few digits only) after
+    subtracting ``time_offset``; of rows that land on one time the last is kept.
     """
+    from vio_gym_adapters.external.adapter import read_program_trajectory
+
     p = Path(path)
     if not p.is_file() or p.stat().st_size == 0:
         return Trajectory.empty()
-    rows = []
-    for i, line in enumerate(p.read_text().splitlines(), start=1):
-        parts = line.replace(",", " ").split()
-        if not parts or parts[0].startswith("#"):
-            continue
-        try:
-            vals = [float(x) for x in parts[:8]]
-        except ValueError:
-            raise EstimatorError("malformed trajectory row", file=p, line=i) from None
-        if len(vals) != 8:
-            raise EstimatorError(f"expected 8 columns, got {len(parts)}", file=p, line=i)
-        rows.append(vals)
-    if not rows:
-        return Trajectory.empty()
-    a = np.array(rows)
-    t = a[:, 0] * 1e-9 - time_offset
+    tr = read_program_trajectory(p, time_unit="ns")
+    if len(tr) == 0:
+        return tr
+    t, T = tr.t - time_offset, tr.T
     if frame_times is not None and len(frame_times):
         ft = np.asarray(frame_times, dtype=np.float64)
         j = np.clip(np.searchsorted(ft, t), 1, len(ft) - 1)
         near = np.where(np.abs(ft[j - 1] - t) <= np.abs(ft[j] - t), j - 1, j)
         t = np.where(np.abs(ft[near] - t) < 1e-3, ft[near], t)
     keep = np.ones(len(t), bool)
-    order = np.argsort(t, kind="stable")
-    t, a = t[order], a[order]
     keep[:-1] = np.diff(t) > 0
-    T = T_from_pq(a[keep, 1:4], a[keep, 4:8] / np.linalg.norm(a[keep, 4:8], axis=1, keepdims=True))
-    return Trajectory(t[keep], T)
+    return Trajectory(t[keep], T[keep])
 
 
 class OrbSlam3(WorkerEpisodes):
@@ -102,7 +91,7 @@ class OrbSlam3(WorkerEpisodes):
     Args:
         vocabulary: path of a DBoW2 text vocabulary (e.g. the official ``ORBvoc.txt``);
             default ``$VIO_GYM_ORBVOC`` or vio_gym's own (built and cached if missing).
-        vocabulary_options: options of :func:`vio_gym.vocabulary.build_vocabulary` for the
+        vocabulary_options: options of :func:`.vocabulary.build_vocabulary` for the
             built vocabulary (``k``, ``levels``, ``source``...).
         options: :class:`~.settings.OrbSlam3Options` fields (ORB extractor, ``th_depth``...).
         timeout: seconds allowed for one frame before the worker is killed.
@@ -174,7 +163,7 @@ class OrbSlam3(WorkerEpisodes):
         """Whether pyorbslam3 is installed (the vocabulary is built on first use if missing)."""
         if importlib.util.find_spec("pyorbslam3") is None:
             return False, "pyorbslam3 is not installed (pip install 'vio-gym[orbslam3]')"
-        from vio_gym.vocabulary import ENV_VAR, default_vocabulary_path
+        from vio_gym_adapters.orbslam3.vocabulary import ENV_VAR, default_vocabulary_path
 
         if os.environ.get(ENV_VAR):
             return True, f"vocabulary from ${ENV_VAR}"
@@ -185,7 +174,7 @@ class OrbSlam3(WorkerEpisodes):
     # -- the estimator protocol ------------------------------------------------------------
     def reset(self, calibration: Calibration, seed: int | None = None) -> None:
         """Start a fresh ORB-SLAM3 for ``calibration`` (ORB-SLAM3 is not seedable; ignored)."""
-        from vio_gym.vocabulary import resolve_vocabulary
+        from vio_gym_adapters.orbslam3.vocabulary import resolve_vocabulary
 
         self.close()
         self._calibration = calibration

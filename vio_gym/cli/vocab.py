@@ -30,7 +30,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from vio_gym.vocabulary import (
+    from vio_gym_adapters.orbslam3.vocabulary import (
         VocabularySource,
         build_vocabulary,
         default_vocabulary_path,
