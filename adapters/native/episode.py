@@ -32,9 +32,11 @@ class WorkerEpisodes:
             f"vio_gym_{system}_", self.workdir_parent, keep=self.keep_workdir)
         return self._workdir
 
-    def _start_worker(self, system: str, label: str, timeout: float) -> NativeProcess:
+    def _start_worker(self, system: str, label: str, timeout: float,
+                      handler: str | None = None) -> NativeProcess:
         assert self._workdir is not None, "_new_workdir first"
-        self._proc = NativeProcess(system, self._workdir, label=label, timeout=timeout)
+        self._proc = NativeProcess(handler or system, self._workdir, label=label, timeout=timeout,
+                                   log_name=system)
         return self._proc
 
     @property

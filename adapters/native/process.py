@@ -59,10 +59,13 @@ class NativeProcess:
         label: the system's name in messages (default ``system``).
         timeout: seconds allowed per request (a request may pass its own).
         env: extra environment variables of the worker.
+        log_name: the log's name without ``.log`` (default ``system``; a plug-in on the
+            ``native`` handler names its own).
     """
 
     def __init__(self, system: str, workdir: Path, *, label: str | None = None,
-                 timeout: float = 60.0, env: dict[str, str] | None = None) -> None:
+                 timeout: float = 60.0, env: dict[str, str] | None = None,
+                 log_name: str | None = None) -> None:
         from vio_gym_adapters.native.worker import HANDLERS
 
         if system not in HANDLERS:
@@ -71,7 +74,7 @@ class NativeProcess:
         self.label = label or system
         self.workdir = Path(workdir)
         self.timeout = float(timeout)
-        self.log = self.workdir / f"{system}.log"
+        self.log = self.workdir / f"{log_name or system}.log"
         parent, child = socket.socketpair()
         full_env = dict(os.environ, OMP_NUM_THREADS=os.environ.get("OMP_NUM_THREADS", "1"))
         full_env.update(env or {})

@@ -2,7 +2,9 @@
 
 Started by :class:`~vio_gym_adapters.native.process.NativeProcess` as
 ``python -m vio_gym_adapters.native.worker SYSTEM FD LOG``. ``SYSTEM`` names a handler in
-:data:`HANDLERS` (a fixed table: no module named on a command line is imported).
+:data:`HANDLERS` (a fixed table: no module named on a command line is imported); the
+kit's plug-ins all use ``native`` (:class:`~.bridge_worker.BridgeWorker`, which loads the
+bridge module the adapter names).
 Requests and replies are pickled tuples on the inherited socket ``FD``; the system's own
 console output (C++ ``cout``/``cerr``/``printf``) goes to the file ``LOG``, so it can neither
 corrupt the channel nor flood the parent. A crash or ``exit()`` inside the system kills
@@ -24,7 +26,8 @@ from typing import Any
 #: system -> "module:class" of its handler.
 HANDLERS = {
     "orbslam3": "vio_gym_adapters.orbslam3.worker:OrbSlam3Worker",
-    "openvins": "vio_gym_adapters.openvins.worker:OpenVinsWorker",
+    "openvins": "vio_gym_adapters.native.bridge_worker:BridgeWorker",
+    "native": "vio_gym_adapters.native.bridge_worker:BridgeWorker",
     "schurvins": "vio_gym_adapters.schurvins.worker:SchurVinsWorker",
 }
 

@@ -3,8 +3,8 @@
 OpenVINS is built from the user's source by ``vio-gym build openvins`` (:mod:`.build`) with
 vio_gym's own bridge (``bridge/ov_bridge.cpp``). Each episode writes OpenVINS's three
 files from the *believed* calibration (:mod:`.config`) and runs one ``VioManager`` in a
-worker process (:mod:`vio_gym_adapters.native`, the mechanism ORB-SLAM3 uses): a
-segfault, an abort, an ``exit()`` or a hang raises
+worker process through the native plug-in kit (:class:`~vio_gym_adapters.native.NativeEstimator`,
+the mechanism every C++ system uses): a segfault, an abort, an ``exit()`` or a hang raises
 :class:`~vio_gym_adapters.native.WorkerDied` naming the signal and OpenVINS's last lines,
 and the runner records a failed episode.
 
@@ -24,7 +24,7 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-from vio_gym_adapters.native import NativeProcess, WorkerEpisodes
+from vio_gym_adapters.native.estimator import NativeEstimator
 from vio_gym_adapters.openvins.build import OpenVinsBuild, current_build
 from vio_gym_adapters.openvins.config import (
     ONLINE_CALIBRATION_KEYS,
@@ -34,13 +34,13 @@ from vio_gym_adapters.openvins.config import (
 )
 
 from vio_gym.calibration import Calibration
-from vio_gym.errors import EstimatorError, check_number
-from vio_gym.estimator import Estimate, Observation, Status
+from vio_gym.errors import EstimatorError
+from vio_gym.estimator import Estimate, Status
 from vio_gym.geometry import T_from_jpl
 from vio_gym.trajectory import Trajectory
 
 
-class OpenVins(WorkerEpisodes):
+class OpenVins(NativeEstimator):
     """OpenVINS's MSCKF (stereo-inertial), built from source, in a worker process.
 
     Args:
@@ -59,6 +59,11 @@ class OpenVins(WorkerEpisodes):
             ``openvins.log``); default the system temp folder. ``keep_workdir`` keeps it.
     """
 
+    system = "openvins"
+    label = "OpenVINS"
+    handler = "openvins"
+    #: the bridge binds OpenVINS's ``VioManager`` under its own name too
+    bridge_class = "VioManager"
     #: One thread of computation per episode (see :data:`.config.VIO_GYM_DEFAULTS`).
     deterministic = True
     #: Bumped when the adapter's behaviour (its defaults, its conversions) changes.
@@ -78,24 +83,16 @@ class OpenVins(WorkerEpisodes):
         if options is not None and not isinstance(options, Mapping):
             raise EstimatorError(f"options must be a mapping, got {type(options).__name__}",
                                  field="options")
-        self.timeout = check_number(timeout, "timeout", error=EstimatorError, low=0, low_open=True)
-        self.open_timeout = check_number(open_timeout, "open_timeout", error=EstimatorError, low=0,
-                                         low_open=True)
+        super().__init__(timeout=timeout, open_timeout=open_timeout, workdir=workdir,
+                         keep_workdir=keep_workdir)
         opts = dict(options or {})
         if online_calibration:
             for key in ONLINE_CALIBRATION_KEYS:
                 opts.setdefault(key, True)
         self.options = opts
         self.build_manifest = None if build is None else Path(build)
-        self.workdir_parent = None if workdir is None else Path(workdir)
-        self.keep_workdir = bool(keep_workdir)
-        self._proc: NativeProcess | None = None
-        self._workdir: Path | None = None
-        self._state: dict[str, Any] | None = None
         #: the ``estimator_config.yaml`` values of the current episode
         self.settings: dict[str, Any] = {}
-        #: camera time (s) of the first frame reported initialised, or None
-        self.initialized_at: float | None = None
 
     @staticmethod
     def available() -> tuple[bool, str]:
@@ -111,31 +108,21 @@ class OpenVins(WorkerEpisodes):
             raise EstimatorError(f"OpenVINS is not available: {why}", field="openvins")
         return built
 
-    # -- the estimator protocol ------------------------------------------------------------
-    def reset(self, calibration: Calibration, seed: int | None = None) -> None:
-        """Start a fresh OpenVINS for ``calibration`` (OpenVINS draws no random numbers: ``seed`` is unused)."""
-        self.close()
-        built = self._build()
-        self._new_workdir("openvins")
-        self.settings = episode_settings(read_opencv_yaml(built.euroc_config), self.options, self._workdir)
-        files = write_episode_files(self._workdir, calibration, self.settings)
-        self._state, self.initialized_at = None, None
-        self._start_worker("openvins", "OpenVINS", self.timeout)
-        self._proc.request("open", built.bridge, str(files["estimator"]), timeout=self.open_timeout)
+    # -- the kit's hooks ------------------------------------------------------------------
+    def bridge_path(self) -> str:
+        return self._build().bridge
 
-    def step(self, observation: Observation) -> Estimate:
-        if self._proc is None:
-            raise EstimatorError("step() before reset()", field="reset")
-        t = float(np.asarray(observation["t"]))
-        imu = np.ascontiguousarray(np.asarray(observation["imu"], dtype=np.float64).reshape(-1, 7))
-        left = np.ascontiguousarray(observation["cam0"], dtype=np.uint8)
-        right = np.ascontiguousarray(observation["cam1"], dtype=np.uint8)
-        state = self._proc.request("step", t, imu, left, right)
-        self._state = state
+    def write_config(self, workdir: Path, calibration: Calibration, seed: int | None) -> Path:
+        """OpenVINS's three files from the believed calibration (OpenVINS draws no random
+        numbers: ``seed`` is unused); the bridge opens ``estimator_config.yaml``."""
+        built = self._build()
+        self.settings = episode_settings(read_opencv_yaml(built.euroc_config), self.options, workdir)
+        return write_episode_files(workdir, calibration, self.settings)["estimator"]
+
+    def to_estimate(self, state: dict[str, Any]) -> Estimate:
+        """NOT_INITIALIZED until ``initialized()``; the JPL IMU state converted once; LOST if non-finite."""
         if not state["initialized"]:
             return Estimate.not_initialized()
-        if self.initialized_at is None:
-            self.initialized_at = t
         q, p = np.asarray(state["q_GtoI"], dtype=np.float64), np.asarray(state["p_IinG"], dtype=np.float64)
         if not (np.all(np.isfinite(q)) and np.all(np.isfinite(p))) or np.linalg.norm(q) < 0.5:
             return Estimate.lost()
@@ -170,8 +157,3 @@ class OpenVins(WorkerEpisodes):
         if self._state is None:
             return []
         return [np.asarray(v, dtype=np.float64) for v in self._state["cam_intrinsics"]]
-
-    @property
-    def worker_cpu_seconds(self) -> float:
-        """CPU time (s) the worker process spent in this episode's steps (OpenVINS's own cost)."""
-        return 0.0 if self._state is None else float(self._state.get("cpu_seconds", 0.0))

@@ -8,27 +8,26 @@ and the dependency versions), then builds the bridge module ``_ov_bridge`` from
 ``adapters/openvins/bridge/`` against it (key: also the bridge source and the Python
 version). A finished build writes ``manifest.json`` last: a second call finds it and
 returns at once. CMake and make output goes to a log file on disk; a progress line is
-shown; a failure names the log.
+shown; a failure names the log. These mechanics are the native plug-in kit's
+(:mod:`vio_gym_adapters.native.build`); the bridge is a kit bridge (``vio_gym_native.hpp``,
+``vio_gym_add_bridge``), so its key covers the kit's header too.
 """
 
 from __future__ import annotations
 
-import fcntl
 import hashlib
 import json
 import os
-import re
 import shutil
-import subprocess
-import sys
-import sysconfig
 import tarfile
 import time
 from collections.abc import Callable, Iterator, Sequence
-from contextlib import contextmanager
 from dataclasses import asdict, dataclass, replace
 from os import PathLike
 from pathlib import Path, PurePosixPath
+
+from vio_gym_adapters.native import build as kit
+from vio_gym_adapters.native.build import TOOLS, cmake_bridge, compiler_identity, kit_hash
 
 from vio_gym.atomic import atomic_write
 from vio_gym.errors import BuildError
@@ -43,9 +42,6 @@ DEBIAN_PACKAGES = (
     "libeigen3-dev", "libopencv-dev", "libceres-dev", "libboost-system-dev",
     "libboost-filesystem-dev", "libboost-thread-dev", "libboost-date-time-dev",
 )
-#: Build tools: executable -> the Debian package that provides it.
-TOOLS = {"cmake": "cmake", "make": "make", "c++": "g++"}
-
 #: The parts of an OpenVINS tree the build reads; a git checkout's other folders are ignored.
 SOURCE_PARTS = ("ov_core", "ov_init", "ov_msckf", "config/euroc_mav")
 
@@ -63,7 +59,17 @@ BRIDGE_DIR = Path(__file__).resolve().parent / "bridge"
 BRIDGE_MODULE = "_ov_bridge"
 BUILD_COMMAND = "vio-gym build openvins --source DIR_OR_TARBALL"
 
-_SKIP = re.compile(r"(^|/)(\.[^/]*|build[^/]*|__pycache__)(/|$)")
+_SKIP = kit.SKIP
+# the kit's pieces under the names the OpenVINS and SchurVINS builds have used
+_key = kit.content_key
+_package_versions = kit.package_versions
+_pybind11_version = kit.pybind11_version
+_run_logged = kit.run_logged
+_tail = kit.log_tail
+_locked = kit.locked
+_jobs = kit.jobs_or_cpus
+__all__ = ["TOOLS", "compiler_identity", "check_requirements", "missing_requirements", "OpenVinsBuild",
+           "OpenVinsSource", "build_openvins", "current_build", "is_own_build"]
 
 
 def openvins_cache_dir() -> Path:
@@ -118,47 +124,13 @@ class OpenVinsBuild:
 
 # -- requirements --------------------------------------------------------------------------
 def missing_requirements(packages: Sequence[str] = DEBIAN_PACKAGES) -> list[str]:
-    """Debian packages to install before building: missing tools and ``-dev`` packages.
-
-    Tools are looked up on ``PATH``; packages through ``dpkg-query`` (honouring
-    ``DPKG_ADMINDIR``). On a system without dpkg only the tools are checked and CMake
-    reports what it cannot find.
-    """
-    missing = [pkg for tool, pkg in TOOLS.items() if shutil.which(tool) is None]
-    if shutil.which("dpkg-query") is None:
-        return missing
-    out = subprocess.run(["dpkg-query", "-W", "-f=${Package}\t${db:Status-Status}\n", *packages],
-                         capture_output=True, text=True, check=False).stdout
-    installed = {name.split(":")[0] for name, _, status in
-                 (line.partition("\t") for line in out.splitlines()) if status.strip() == "installed"}
-    return missing + [p for p in packages if p not in installed]
+    """Debian packages to install before building (:func:`vio_gym_adapters.native.build.missing_requirements`)."""
+    return kit.missing_requirements(packages)
 
 
 def check_requirements(packages: Sequence[str] = DEBIAN_PACKAGES) -> None:
     """Raise one :class:`BuildError` line naming the ``apt-get install`` to run, if any is missing."""
-    missing = missing_requirements(packages)
-    if missing:
-        raise BuildError(f"missing Debian packages {', '.join(missing)}; run: "
-                         f"apt-get install -y {' '.join(missing)}", field="packages")
-
-
-def _package_versions(packages: Sequence[str]) -> dict[str, str]:
-    if shutil.which("dpkg-query") is None:
-        return {}
-    out = subprocess.run(["dpkg-query", "-W", "-f=${Package}\t${Version}\n", *packages],
-                         capture_output=True, text=True, check=False).stdout
-    return dict(line.split("\t", 1) for line in out.splitlines() if "\t" in line)
-
-
-def compiler_identity() -> str:
-    """First line of ``$CXX --version`` (default ``c++``): part of every cache key."""
-    cxx = os.environ.get("CXX", "c++")
-    try:
-        out = subprocess.run([cxx, "--version"], capture_output=True, text=True, check=True).stdout
-    except (OSError, subprocess.CalledProcessError):
-        raise BuildError(f"no C++ compiler {cxx!r}; run: apt-get install -y g++", field="CXX") from None
-    first = out.strip().splitlines()[0] if out.strip() else cxx
-    return f"{shutil.which(cxx) or cxx}: {first}"
+    kit.check_requirements(packages)
 
 
 # -- the source ----------------------------------------------------------------------------
@@ -241,17 +213,13 @@ class OpenVinsSource:
 
 
 def bridge_source_hash() -> str:
-    """Content hash of the bridge's own source (``bridge/``: C++ and CMake files)."""
+    """Content hash of the bridge's own source (``bridge/``: C++ and CMake files) and the kit's header and CMake file."""
     h = hashlib.sha256()
     for p in sorted(BRIDGE_DIR.iterdir()):
         if p.is_file() and p.suffix in (".cpp", ".h", ".txt"):
             h.update(p.name.encode() + b"\0" + hashlib.sha256(p.read_bytes()).digest())
+    h.update(b"kit\0" + kit_hash().encode())
     return h.hexdigest()
-
-
-def _key(params: object) -> str:
-    blob = json.dumps(params, sort_keys=True, separators=(",", ":"))
-    return hashlib.sha256(blob.encode()).hexdigest()[:20]
 
 
 def library_key(source_hash: str, compiler: str) -> str:
@@ -263,71 +231,8 @@ def library_key(source_hash: str, compiler: str) -> str:
 def bridge_key(lib_key: str, compiler: str) -> str:
     """Cache key of a bridge build: its library, its own source, the Python ABI, pybind11."""
     return _key({"library": lib_key, "bridge": bridge_source_hash(), "compiler": compiler,
-                 "python": sysconfig.get_config_var("EXT_SUFFIX") or sys.version,
+                 "python": kit.python_abi(),
                  "pybind11": _pybind11_version(), "builder": BRIDGE_BUILDER_VERSION})
-
-
-def _pybind11_version() -> str:
-    try:
-        import pybind11
-    except ImportError:
-        raise BuildError("the bridge needs pybind11; run: pip install 'vio-gym[openvins]'",
-                         field="pybind11") from None
-    return pybind11.__version__
-
-
-# -- running CMake ---------------------------------------------------------------------------
-_PROGRESS = re.compile(r"^\[\s*(\d+)%\]\s*(.*)$")
-
-
-def _run_logged(cmd: Sequence[str], log: Path, *, what: str,
-                progress: Callable[[str], None] | None, cwd: Path | None = None) -> None:
-    """Run ``cmd`` with its output appended to ``log``; a progress line per ``[ NN%]`` step."""
-    with open(log, "a", encoding="utf-8", errors="replace") as fh:
-        fh.write(f"\n$ {' '.join(cmd)}\n")
-        fh.flush()
-        try:
-            proc = subprocess.Popen(list(cmd), stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
-                                    stdin=subprocess.DEVNULL, cwd=cwd, text=True, errors="replace")
-        except OSError as exc:
-            raise BuildError(f"{what}: cannot start {cmd[0]} ({exc})", field="build") from None
-        assert proc.stdout is not None
-        for line in proc.stdout:
-            fh.write(line)
-            fh.flush()  # the log can be followed while it builds
-            m = _PROGRESS.match(line.strip())
-            if m and progress is not None:
-                step = m.group(2).rsplit("/", 1)[-1]
-                progress(f"{what}: [{int(m.group(1)):3d}%] {step}")
-        code = proc.wait()
-    if code != 0:
-        raise BuildError(f"{what} failed ({' '.join(cmd[:2])}... exited with code {code}); "
-                         f"last lines: {_tail(log)}; full log", file=log)
-
-
-def _tail(path: Path, n: int = 3) -> str:
-    try:
-        lines = [ln.strip() for ln in path.read_text(errors="replace").splitlines() if ln.strip()]
-    except OSError:
-        return ""
-    errors = [ln for ln in lines if "error" in ln.lower()]
-    return " | ".join((errors or lines)[-n:])
-
-
-@contextmanager
-def _locked(path: Path) -> Iterator[None]:
-    """An exclusive lock on ``path`` (another process building the same key waits)."""
-    path.parent.mkdir(parents=True, exist_ok=True)
-    with open(path, "a") as fh:
-        fcntl.flock(fh, fcntl.LOCK_EX)
-        try:
-            yield
-        finally:
-            fcntl.flock(fh, fcntl.LOCK_UN)
-
-
-def _jobs(jobs: int | None) -> int:
-    return max(1, int(jobs) if jobs else (os.cpu_count() or 1))
 
 
 def _build_library(source: OpenVinsSource, source_hash: str, folder: Path, *, jobs: int,
@@ -354,22 +259,8 @@ def _build_library(source: OpenVinsSource, source_hash: str, folder: Path, *, jo
 
 def _build_bridge(src: Path, lib: Path, folder: Path, *, jobs: int,
                   progress: Callable[[str], None] | None) -> Path:
-    import pybind11
-
-    build = folder / "build"
-    log = folder / "build.log"
-    _run_logged(["cmake", "-S", str(BRIDGE_DIR), "-B", str(build), "-DCMAKE_BUILD_TYPE=Release",
-                 f"-DOPENVINS_SOURCE={src}", f"-DOPENVINS_LIBRARY={lib}",
-                 f"-Dpybind11_DIR={pybind11.get_cmake_dir()}", f"-DPython_EXECUTABLE={sys.executable}",
-                 f"-DBRIDGE_OUTPUT_DIR={folder}"],
-                log, what="bridge: configure", progress=progress)
-    _run_logged(["cmake", "--build", str(build), "--", f"-j{jobs}"], log, what="bridge: build",
-                progress=progress)
-    suffix = sysconfig.get_config_var("EXT_SUFFIX") or ".so"
-    module = folder / f"{BRIDGE_MODULE}{suffix}"
-    if not module.is_file():
-        raise BuildError(f"the bridge build finished without {module.name}; full log", file=log)
-    return module
+    return cmake_bridge(BRIDGE_DIR, folder, BRIDGE_MODULE, jobs=jobs, what="bridge", progress=progress,
+                        defines={"OPENVINS_SOURCE": str(src), "OPENVINS_LIBRARY": str(lib)})
 
 
 def build_openvins(source: str | PathLike[str], *, jobs: int | None = None,

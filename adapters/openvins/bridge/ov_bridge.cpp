@@ -1,4 +1,5 @@
-// vio_gym's bridge to OpenVINS's VioManager (ov_msckf), exposed to Python with pybind11.
+// vio_gym's bridge to OpenVINS's VioManager (ov_msckf): a bridge of the native plug-in kit
+// (adapters/native/vio_gym_native.hpp), like every C++ system under vio_gym.
 //
 // It is a thin layer: construct a VioManager from an estimator_config.yaml (which names
 // its Kalibr files), feed IMU samples and stereo pairs, and read the IMU state back. All
@@ -14,13 +15,7 @@
 #include <string>
 #include <vector>
 
-#include <pybind11/eigen.h>
-#include <pybind11/numpy.h>
-#include <pybind11/pybind11.h>
-#include <pybind11/stl.h>
-
-#include <Eigen/Dense>
-#include <opencv2/core.hpp>
+#include "vio_gym_native.hpp"
 
 #include "core/VioManager.h"
 #include "core/VioManagerOptions.h"
@@ -35,19 +30,8 @@
 #include "utils/sensor_data.h"
 
 namespace py = pybind11;
-using U8Image = py::array_t<uint8_t, py::array::c_style | py::array::forcecast>;
-using F64Array = py::array_t<double, py::array::c_style | py::array::forcecast>;
 
 namespace {
-
-cv::Mat to_mat(const U8Image &img, const char *what) {
-  if (img.ndim() != 2) {
-    throw std::invalid_argument(std::string(what) + " must be a 2-D uint8 image");
-  }
-  // OpenVINS keeps the previous image inside its tracker: hand it its own copy
-  cv::Mat view((int)img.shape(0), (int)img.shape(1), CV_8UC1, const_cast<uint8_t *>(img.data()));
-  return view.clone();
-}
 
 class Bridge {
 public:
@@ -73,31 +57,23 @@ public:
     num_cameras_ = params.state_options.num_cameras;
   }
 
-  // samples: (N, 7) rows [t, wx, wy, wz, ax, ay, az] (s, rad/s, m/s^2, IMU frame)
-  void feed_imu(const F64Array &samples) {
-    if (samples.ndim() != 2 || samples.shape(1) != 7) {
-      throw std::invalid_argument("IMU samples must have shape (N, 7)");
-    }
-    auto r = samples.unchecked<2>();
-    for (py::ssize_t i = 0; i < r.shape(0); ++i) {
-      ov_core::ImuData m;
-      m.timestamp = r(i, 0);
-      m.wm << r(i, 1), r(i, 2), r(i, 3);
-      m.am << r(i, 4), r(i, 5), r(i, 6);
-      manager_->feed_measurement_imu(m);
-    }
+  // one IMU sample (s, rad/s, m/s^2, IMU frame)
+  void feed_imu(const vio_gym::ImuSample &s) {
+    ov_core::ImuData m;
+    m.timestamp = s.t;
+    m.wm = s.gyro;
+    m.am = s.accel;
+    manager_->feed_measurement_imu(m);
   }
 
-  // a stereo pair at camera time t (s); masks: 255 where OpenVINS must not track
-  void feed_stereo(double t, const U8Image &left, const U8Image &right, py::object mask_left,
-                   py::object mask_right) {
+  // a stereo pair at camera time t (s), the kit's own copies (OpenVINS keeps the previous
+  // image inside its tracker); empty masks: OpenVINS may track everywhere
+  void feed_stereo(double t, const cv::Mat &left, const cv::Mat &right) {
     ov_core::CameraData m;
     m.timestamp = t;
     m.sensor_ids = {0, 1};
-    m.images = {to_mat(left, "left"), to_mat(right, "right")};
-    m.masks = {mask_or_zero(mask_left, m.images[0], "mask_left"),
-               mask_or_zero(mask_right, m.images[1], "mask_right")};
-    py::gil_scoped_release release;
+    m.images = {left, right};
+    m.masks = {cv::Mat::zeros(left.rows, left.cols, CV_8UC1), cv::Mat::zeros(right.rows, right.cols, CV_8UC1)};
     manager_->feed_measurement_camera(m);
   }
 
@@ -109,6 +85,7 @@ public:
   py::dict state() {
     auto s = manager_->get_state();
     py::dict out;
+    out["initialized"] = manager_->initialized();
     out["timestamp"] = s->_timestamp;
     out["q_GtoI"] = Eigen::Vector4d(s->_imu->quat());   // JPL, [x y z w]
     out["p_IinG"] = Eigen::Vector3d(s->_imu->pos());
@@ -136,33 +113,15 @@ public:
   }
 
 private:
-  static cv::Mat mask_or_zero(const py::object &mask, const cv::Mat &image, const char *what) {
-    if (mask.is_none()) {
-      return cv::Mat::zeros(image.rows, image.cols, CV_8UC1);
-    }
-    cv::Mat m = to_mat(mask.cast<U8Image>(), what);
-    if (m.rows != image.rows || m.cols != image.cols) {
-      throw std::invalid_argument(std::string(what) + " must have the image's shape");
-    }
-    return m;
-  }
-
   std::shared_ptr<ov_msckf::VioManager> manager_;
   int num_cameras_ = 0;
 };
 
 } // namespace
 
-PYBIND11_MODULE(_ov_bridge, m) {
+VIO_GYM_BRIDGE(_ov_bridge, Bridge) {
   m.doc() = "vio_gym's bridge to OpenVINS's VioManager";
-  py::class_<Bridge>(m, "VioManager")
-      .def(py::init<const std::string &>(), py::arg("config_path"))
-      .def("feed_imu", &Bridge::feed_imu, py::arg("samples"))
-      .def("feed_stereo", &Bridge::feed_stereo, py::arg("t"), py::arg("left"), py::arg("right"),
-           py::arg("mask_left") = py::none(), py::arg("mask_right") = py::none())
-      .def("initialized", &Bridge::initialized)
-      .def("initialized_time", &Bridge::initialized_time)
-      .def("state", &Bridge::state);
+  m.attr("VioManager") = m.attr("Estimator");  // the class under OpenVINS's name
   // OpenVINS's own rotation-matrix -> JPL quaternion, so tests can check vio_gym's reading
   m.def(
       "rot_2_quat", [](const Eigen::Matrix3d &R) { return Eigen::Vector4d(ov_core::rot_2_quat(R)); },

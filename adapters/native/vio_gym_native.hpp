@@ -1,0 +1,135 @@
+// vio_gym's native plug-in kit: the one header a C++ VIO's bridge includes.
+//
+// A bridge is a class with four members -- the mapping of a system's API, nothing else:
+//
+//   struct MyVio {
+//     explicit MyVio(const std::string &config_path);      // configure (a YAML file the
+//                                                          //   Python side wrote per episode)
+//     void feed_imu(const vio_gym::ImuSample &s);          // one IMU sample (IMU frame)
+//     void feed_stereo(double t, const cv::Mat &left,      // a stereo pair at camera time t
+//                      const cv::Mat &right);              //   (CV_8UC1, the bridge's own copies)
+//     vio_gym::State state() const;                        // status, T_world_body, diagnostics
+//   };
+//   VIO_GYM_BRIDGE(_my_bridge, MyVio) {}                   // the module; {} may add more defs
+//
+// The macro makes a pybind11 extension module whose class ``Estimator`` is what
+// ``vio_gym_adapters.native.NativeEstimator`` drives in its worker process: a crash, an
+// ``exit()`` or a hang there is a failed episode, never the sweep's end. Images arrive as
+// the bridge's own copies (a tracker may keep the previous one); the GIL is released while
+// a stereo pair is processed. ``state()`` may also return a ``pybind11::dict`` of the
+// system's own numbers, converted on the Python side (OpenVINS does).
+//
+// Build it with VioGymNative.cmake's ``vio_gym_add_bridge(TARGET SOURCES ...)``.
+#pragma once
+
+#include <cstdint>
+#include <map>
+#include <stdexcept>
+#include <string>
+#include <vector>
+
+#include <pybind11/eigen.h>
+#include <pybind11/numpy.h>
+#include <pybind11/pybind11.h>
+#include <pybind11/stl.h>
+
+#include <Eigen/Dense>
+#include <opencv2/core.hpp>
+
+// Bumped when the contract between this header and the Python side changes.
+#define VIO_GYM_NATIVE_ABI 1
+
+namespace vio_gym {
+
+namespace py = pybind11;
+using U8Image = py::array_t<std::uint8_t, py::array::c_style | py::array::forcecast>;
+using F64Array = py::array_t<double, py::array::c_style | py::array::forcecast>;
+
+// One IMU sample: time (s), angular rate (rad/s), specific force (m/s^2), IMU frame.
+struct ImuSample {
+  double t = 0.0;
+  Eigen::Vector3d gyro = Eigen::Vector3d::Zero();
+  Eigen::Vector3d accel = Eigen::Vector3d::Zero();
+};
+
+// vio_gym.estimator.Status's values.
+enum class Tracking : int { OK = 0, NOT_INITIALIZED = 1, LOST = 2 };
+
+// What the system believes after the last stereo pair.
+struct State {
+  Tracking status = Tracking::NOT_INITIALIZED;
+  // the IMU (body) pose in the system's world frame: p_world = T_world_body * p_body
+  Eigen::Matrix4d T_world_body = Eigen::Matrix4d::Identity();
+  // numbers worth logging per frame (features tracked, keyframes, ...)
+  std::map<std::string, double> diagnostics;
+};
+
+// A 2-D uint8 array as the bridge's own cv::Mat (a copy: Python may reuse its buffer).
+inline cv::Mat to_mat(const U8Image &img, const char *what) {
+  if (img.ndim() != 2) {
+    throw std::invalid_argument(std::string(what) + " must be a 2-D uint8 image");
+  }
+  cv::Mat view((int)img.shape(0), (int)img.shape(1), CV_8UC1, const_cast<std::uint8_t *>(img.data()));
+  return view.clone();
+}
+
+// (N, 7) rows [t, wx, wy, wz, ax, ay, az] as samples.
+inline std::vector<ImuSample> imu_samples(const F64Array &rows) {
+  if (rows.ndim() != 2 || rows.shape(1) != 7) {
+    throw std::invalid_argument("IMU samples must have shape (N, 7)");
+  }
+  auto r = rows.unchecked<2>();
+  std::vector<ImuSample> out((size_t)r.shape(0));
+  for (py::ssize_t i = 0; i < r.shape(0); ++i) {
+    out[(size_t)i].t = r(i, 0);
+    out[(size_t)i].gyro << r(i, 1), r(i, 2), r(i, 3);
+    out[(size_t)i].accel << r(i, 4), r(i, 5), r(i, 6);
+  }
+  return out;
+}
+
+inline py::dict to_py(const State &s) {
+  py::dict out;
+  out["status"] = (int)s.status;
+  out["T_world_body"] = s.T_world_body;
+  out["diagnostics"] = s.diagnostics;
+  return out;
+}
+
+inline py::dict to_py(py::dict d) { return d; }
+
+// Bind ``E`` (the four members above) as the module's class ``name``.
+template <class E> py::class_<E> bind_estimator(py::module_ &m, const char *name = "Estimator") {
+  return py::class_<E>(m, name)
+      .def(py::init<const std::string &>(), py::arg("config_path"))
+      .def(
+          "feed_imu",
+          [](E &e, const F64Array &rows) {
+            for (const ImuSample &s : imu_samples(rows)) {
+              e.feed_imu(s);
+            }
+          },
+          py::arg("samples"))
+      .def(
+          "feed_stereo",
+          [](E &e, double t, const U8Image &left, const U8Image &right) {
+            cv::Mat l = to_mat(left, "left"), r = to_mat(right, "right");
+            py::gil_scoped_release release;
+            e.feed_stereo(t, l, r);
+          },
+          py::arg("t"), py::arg("left"), py::arg("right"))
+      .def("state", [](E &e) { return to_py(e.state()); });
+}
+
+} // namespace vio_gym
+
+// The bridge module ``name`` with ``Class`` bound as ``Estimator``; the braces that follow
+// are a function body ``(pybind11::module_ &m)`` for further definitions (may be empty).
+#define VIO_GYM_BRIDGE(name, Class)                                                               \
+  static void vio_gym_bridge_extras_(pybind11::module_ &m);                                       \
+  PYBIND11_MODULE(name, m) {                                                                      \
+    m.attr("vio_gym_native_abi") = VIO_GYM_NATIVE_ABI;                                            \
+    vio_gym::bind_estimator<Class>(m);                                                            \
+    vio_gym_bridge_extras_(m);                                                                    \
+  }                                                                                               \
+  static void vio_gym_bridge_extras_(pybind11::module_ &m)
