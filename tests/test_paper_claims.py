@@ -223,3 +223,18 @@ def test_an_order_needs_its_margin(store_path):
         got = {r.claim.id: r for r in evaluate(claims, st.rows(), st.plan())}
     assert got["m0.1"].verdict == REPRODUCED
     assert got["m0.3"].verdict == DIFFERS and "by 30%" in got["m0.3"].why
+
+
+def test_an_onset_at_the_lowest_level_swept_is_not_measurable():
+    """A failure at p = 30 % says the envelope starts at 30 % only if a lower rate was swept and held."""
+    base = {"sequence": "s", "seed": 0, "label": "openvins", "parameter": None, "level": None}
+    rows = [dict(base, run_id="b", protocol="baseline", status="ok", penalised_rmse=0.1, axes=None),
+            dict(base, run_id="c30", protocol="occ", status="failed", reason="lost: x", penalised_rmse=1.0,
+                 axes={"rate": 30, "dynamics": 5})]
+    onset = dict(BASE_CLAIM, rule={"kind": "onset", "protocol": "occ", "axis": "rate", "value": 30})
+    (r,) = evaluate(parse_claims({"claims": [onset]}), rows)
+    assert r.verdict == NOT_MEASURABLE and "no rate below the paper's onset 30 was swept" in r.why
+    rows.append(dict(base, run_id="c10", protocol="occ", status="ok", penalised_rmse=0.1,
+                     axes={"rate": 10, "dynamics": 5}))
+    (r,) = evaluate(parse_claims({"claims": [onset]}), rows)
+    assert r.verdict == REPRODUCED

@@ -480,12 +480,15 @@ def _onset(rule: Mapping[str, Any], folder: _Folder, label: str):
                 f"{sum(not c['passed'] for c in cells.values())} of {len(cells)})" if onset is not None
                 else f"no cell fails up to {axis} = {_g(levels[-1])} ({len(cells)} cells)")
     if "value" in rule:
-        ok = onset is not None and abs(onset - rule["value"]) < 1e-9
-        missing = [v for v in levels if v <= rule["value"]]
-        if not ok and not failing and levels[-1] < rule["value"]:
+        value = rule["value"]
+        if onset is not None and onset < value - 1e-9:
+            return DIFFERS, measured, f"fails below the paper's onset {_g(value)}", ids
+        if not any(v < value - 1e-9 for v in levels):
+            return NOT_MEASURABLE, measured, f"no {axis} below the paper's onset {_g(value)} was swept", ids
+        if onset is None and levels[-1] < value - 1e-9:
             return NOT_MEASURABLE, measured, f"{axis} swept only to {_g(levels[-1])}", ids
-        return (REPRODUCED if ok else DIFFERS), measured, ("" if ok else f"paper's onset {_g(rule['value'])}"
-                                                           + ("" if missing else f"; {axis} below it not swept")), ids
+        ok = onset is not None and abs(onset - value) < 1e-9
+        return (REPRODUCED if ok else DIFFERS), measured, ("" if ok else f"paper's onset {_g(value)}"), ids
     ok = onset is None or onset > rule["after"]
     return (REPRODUCED if ok else DIFFERS), measured, ("" if ok else f"fails at or below {_g(rule['after'])}"), ids
 
