@@ -237,7 +237,18 @@ COST_FRAMES = 30
 
 def draw_cost(style: str, rate: float, frames: int = COST_FRAMES) -> dict:
     """CPU (ms) per stereo frame of drawing the occluder, over ``frames`` consecutive
-    frames from frame 10 (the clean frames rendered and cached first), d = 1."""
+    frames from frame 10 (the clean frames rendered and cached first), d = 1. Style
+    ``rendered-before``: the rendered actor with each primitive's pixel box projected
+    one at a time (the renderer before it projected them all at once)."""
+    if style == "rendered-before":
+        from vio_gym.data.synthetic import actors
+
+        fast = actors._boxes
+        actors._boxes = actors.boxes_per_primitive
+        try:
+            return {**draw_cost("rendered", rate, frames), "style": style}
+        finally:
+            actors._boxes = fast
     env = tunnel_env(rate=rate, dynamics=1.0, style=style)
     env.reset(seed=0)
     clean = [frame_of(env, k)[0] for k in range(10, 10 + frames)]
@@ -277,12 +288,14 @@ def cost(args) -> str:
     import cv2
 
     cv2.setNumThreads(1)
-    styles = ("paper", "black", "textured", "matched", "rendered")
+    styles = ("paper", "black", "textured", "matched", "rendered-before", "rendered")
     rows = [draw_cost(style, rate) for style in styles for rate in RATES]
     lines = ["## Occluder cost and dynamics (`bench/bench_occlusion.py cost`)", "",
              f"CPU per stereo frame of drawing the occluder (`time.process_time` over {COST_FRAMES} consecutive "
              "frames of the synthetic tunnel, 20 s, seed 0, d = 1, frames 10 on, clean frames cached first; "
-             "OpenCV on one thread). Target for the rendered actor: <= 5 ms.", "",
+             "OpenCV on one thread). Target for the rendered actor: <= 5 ms. `rendered-before`: the same "
+             "actor with each primitive's pixel box projected one at a time, as before this run's commit "
+             "(identical boxes, so identical pixels).", "",
              "| style | " + " | ".join(f"{100 * r:g} %" for r in RATES) + " |",
              "|---|" + "---:|" * len(RATES)]
     for style in styles:
@@ -290,6 +303,7 @@ def cost(args) -> str:
         lines.append(f"| {style} | " + " | ".join(f"{r['ms']:.1f} ms" for r in cells) + " |")
     ren = [r for r in rows if r["style"] == "rendered"]
     cut = [r["ms"] for r in rows if r["style"] in ("paper", "black", "textured")]
+    before = {r["rate"]: r["ms"] for r in rows if r["style"] == "rendered-before"}
     lo, hi = min(r["ms"] for r in ren), max(r["ms"] for r in ren)
     lines += ["", "Rendered actor's distance (camera 0 to its back): "
               + ", ".join(f"{r['distance']:.2f} m at {100 * r['rate']:g} %" for r in ren) + ".", "",
@@ -297,7 +311,9 @@ def cost(args) -> str:
               f"5 ms target: {'met' if hi <= 5 else 'not met'}. Its cost grows with the pixels it covers "
               "(per camera, in NumPy: exact ray-primitive intersection and surface attributes at its edges, "
               "the headlamp's lighting, the depth test against the drift, texture and sensor per pixel); "
-              f"the cut-outs cost {max(cut):.1f} ms at most.", ""]
+              f"the cut-outs cost {max(cut):.1f} ms at most. Projecting the pixel boxes at once saves "
+              + ", ".join(f"{100 * (1 - r['ms'] / before[r['rate']]):.0f} %" for r in ren)
+              + f" at p = {', '.join(f'{100 * x:g}' for x in RATES)} %.", ""]
     ds = (0.0, 0.5, 5.0, 20.0)
     lines += ["Share of camera 0's pixels changing from one frame to the next (100 frames, 720 x 540, flat "
               "grey scene, seed 0) and the outline's sway at d = 20 (dominant period over 400 frames, "
