@@ -639,8 +639,11 @@ def _decide(cells: Sequence[CellDiff], raw: _Raw, st: _Settings, family: int, sa
                 f"{len({s for c in cells for s in c.seeds_new})})"), "seeds"
     seeds = max(1, len({s for c in cells for s in c.seeds_base}))
     points = max(1, len({c.point for c in cells}))
-    # seeds that came out identical were merged: fewer distinct runs per point than seeds
-    copies = len(cells) < points * seeds
+    # seeds that came out identical were merged: most points have fewer distinct runs than seeds
+    per_point: dict[str, int] = defaultdict(int)
+    for c in cells:
+        per_point[c.point] += 1
+    copies = 2 * sum(k < seeds for k in per_point.values()) > points
     if copies and len(cells) == 1:
         return (f"one experiment: its {seeds} seed{'s' if seeds > 1 else ''} came out identical (copies), so more "
                 "seeds do not decide here; the parameters' tests and the pooled test carry this run"), ""
