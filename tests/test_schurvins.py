@@ -286,3 +286,25 @@ def test_a_setting_that_makes_svo_abort_fails_only_its_run_and_the_next_one_runs
     assert "SchurVINS worker killed by signal SIGABRT during 'step'" in bad.reason, bad.reason
     assert good.status == "ok", good.reason
     assert good.metrics["coverage"] > 0.9
+
+
+# -- real data ------------------------------------------------------------------------------
+def test_euroc_micro_tracks_with_schurvins_imu_tuning_and_the_believed_kalibr_noise_is_reported(
+        schurvins, shared_data, tmp_path):
+    """EuRoC V1_01's first 4.75 s (a static start, SchurVINS's own kind). With the believed
+    calibration's Kalibr IMU noise SchurVINS over-trusts the IMU and drifts at rest (measured:
+    1 m); the run is honest about it (OK statuses until the harness's divergence check fails
+    it). With upstream's EuRoC tuning (``imu_noise="upstream"``) it tracks within 1 cm."""
+    from vio_gym.env import VioEnv
+
+    believed, _ = _run(VioEnv(f"euroc:{shared_data / 'euroc_v1_01_micro'}"))
+    assert believed.exception is None
+    assert {int(s) for s in believed.record.status} <= {int(Status.OK), int(Status.NOT_INITIALIZED)}
+    assert not believed.failed or believed.failure.reason == "silent_divergence"
+    tuned, est = _run(VioEnv(f"euroc:{shared_data / 'euroc_v1_01_micro'}"), imu_noise="upstream",
+                      workdir=str(tmp_path), keep_workdir=True)
+    assert not tuned.failed, tuned.failure
+    assert tuned.metrics["coverage"] > 0.95 and tuned.metrics["ate_rmse"] <= 0.01
+    (calib,) = tmp_path.glob("vio_gym_schurvins_*/calib.yaml")
+    assert yaml.safe_load(calib.read_text())["imu_params"]["sigma_acc_c"] == 0.08  # upstream's EuRoC value
+    est.close()

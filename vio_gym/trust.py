@@ -147,7 +147,7 @@ ESTIMATOR_KEYS: dict[str, Schema] = {
                      what="a build manifest whose bridge module is loaded"),
         "workdir": WRITE, "keep_workdir": VALUE}),
     "vio_gym_adapters.schurvins.adapter:SchurVinsLive": Schema({
-        "options": SETTINGS, "timeout": VALUE, "open_timeout": VALUE,
+        "options": SETTINGS, "imu_noise": VALUE, "timeout": VALUE, "open_timeout": VALUE,
         "build": Key(EXECUTE, own="vio_gym_adapters.schurvins.build:is_own_build",
                      what="a build manifest whose bridge module is loaded"),
         "workdir": WRITE, "keep_workdir": VALUE}),

@@ -32,7 +32,12 @@ from typing import Any
 import numpy as np
 from vio_gym_adapters.native import NativeProcess, WorkerEpisodes
 from vio_gym_adapters.schurvins.build import SchurVinsBuild, current_build
-from vio_gym_adapters.schurvins.config import episode_settings, read_params, write_episode_files
+from vio_gym_adapters.schurvins.config import (
+    episode_settings,
+    read_params,
+    upstream_imu_noise,
+    write_episode_files,
+)
 
 from vio_gym.calibration import Calibration
 from vio_gym.errors import EstimatorError, check_number
@@ -47,6 +52,12 @@ class SchurVinsLive(WorkerEpisodes):
         options: keys of SchurVINS's ``vio_stereo.yaml`` (any key upstream's
             ``svo_factory.cpp`` reads) that override it and vio_gym's defaults
             (:mod:`.config`), e.g. ``{"max_fts": 120, "obs_dev": 1.5}``.
+        imu_noise: ``"believed"`` (default): the IMU noise densities and random walks of the
+            believed calibration (Kalibr values), so an IMU-noise belief error reaches
+            SchurVINS; ``"upstream"``: SchurVINS's own EuRoC tuning from
+            ``svo_ros/param/calib/euroc_stereo.yaml`` (white noise ~20-40x Kalibr's, bias
+            random walks smaller), which it needs on real EuRoC data (measured on
+            ``euroc_v1_01_micro``: believed values drift 1 m at rest, upstream's track).
         timeout: seconds allowed for one frame before the worker is killed.
         open_timeout: seconds allowed for loading the bridge and constructing SVO.
         build: a build manifest (``manifest.json``) to use instead of the current build.
@@ -67,6 +78,7 @@ class SchurVinsLive(WorkerEpisodes):
         self,
         *,
         options: Mapping[str, Any] | None = None,
+        imu_noise: str = "believed",
         timeout: float = 60.0,
         open_timeout: float = 120.0,
         build: str | PathLike[str] | None = None,
@@ -80,6 +92,10 @@ class SchurVinsLive(WorkerEpisodes):
         self.open_timeout = check_number(open_timeout, "open_timeout", error=EstimatorError, low=0,
                                          low_open=True)
         self.options = dict(options or {})
+        if imu_noise not in ("believed", "upstream"):
+            raise EstimatorError(f"imu_noise must be 'believed' or 'upstream', got {imu_noise!r}",
+                                 field="imu_noise")
+        self.imu_noise = imu_noise
         self.build_manifest = None if build is None else Path(build)
         self.workdir_parent = None if workdir is None else Path(workdir)
         self.keep_workdir = bool(keep_workdir)
@@ -114,7 +130,11 @@ class SchurVinsLive(WorkerEpisodes):
         built = self._build()
         self._new_workdir("schurvins")
         self.settings = episode_settings(read_params(built.stereo_params), self.options, self._workdir)
-        files = write_episode_files(self._workdir, calibration, self.settings)
+        noise = None
+        if self.imu_noise == "upstream":
+            noise = upstream_imu_noise(Path(built.source) / "SchurVINS" / "svo_ros" / "param" / "calib"
+                                       / "euroc_stereo.yaml")
+        files = write_episode_files(self._workdir, calibration, self.settings, imu_noise=noise)
         self._state, self._tracked, self.initialized_at, self._imu_frames = None, False, None, 0
         self._start_worker("schurvins", "SchurVINS", self.timeout)
         read = set(self._proc.request("open", built.bridge, str(files["settings"]), str(files["calib"]),

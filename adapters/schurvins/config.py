@@ -84,14 +84,32 @@ def episode_settings(stereo_params: Mapping[str, Any], options: Mapping[str, Any
     return settings
 
 
-def write_episode_files(workdir: Path, calibration: Calibration, settings: Mapping[str, Any]
-                        ) -> dict[str, Path]:
-    """Write ``settings.yaml`` (the options) and ``calib.yaml`` (SVO's cameras and IMU) into ``workdir``."""
+#: The IMU noise keys of SVO's ``imu_params``.
+IMU_NOISE_KEYS = ("sigma_omega_c", "sigma_acc_c", "sigma_omega_bias_c", "sigma_acc_bias_c")
+
+
+def upstream_imu_noise(calib_yaml: str | PathLike[str]) -> dict[str, float]:
+    """The IMU noise of an SVO calibration file (upstream's ``svo_ros/param/calib/euroc_stereo.yaml``)."""
+    data = read_params(calib_yaml)
+    try:
+        return {k: float(data["imu_params"][k]) for k in IMU_NOISE_KEYS}
+    except (KeyError, TypeError, ValueError):
+        raise EstimatorError(f"no imu_params {', '.join(IMU_NOISE_KEYS)}", file=Path(calib_yaml)) from None
+
+
+def write_episode_files(workdir: Path, calibration: Calibration, settings: Mapping[str, Any], *,
+                        imu_noise: Mapping[str, float] | None = None) -> dict[str, Path]:
+    """Write ``settings.yaml`` (the options) and ``calib.yaml`` (SVO's cameras and IMU) into ``workdir``.
+
+    ``imu_noise``: SVO ``imu_params`` noise values that replace the believed calibration's
+    (see :class:`~vio_gym_adapters.schurvins.adapter.SchurVinsLive`'s ``imu_noise``).
+    """
     staging = workdir / "dialect"
     files = write_schurvins(staging, calibration)
     calib = dict(yaml.safe_load(files["camera"].read_text()))
     calib.update(yaml.safe_load(files["imu"].read_text()))
     calib["imu_params"]["delay_imu_cam"] = -float(calibration.time_offset)
+    calib["imu_params"].update(dict(imu_noise or {}))
     shutil.rmtree(staging, ignore_errors=True)
     out = {"settings": workdir / "settings.yaml", "calib": workdir / "calib.yaml"}
     atomic_write(out["calib"], yaml.safe_dump(calib, sort_keys=False, default_flow_style=None))
