@@ -32,6 +32,12 @@ from bench_openvins import fmt, tilt_error_deg
 from bench_sliding_window import Timed  # CPU and wall time of estimator.step
 from sections import bench_arguments, publish
 
+#: seconds of standstill at the start of the second tunnel variant: SchurVINS initialises
+#: its filter at rest (zero velocity with a 0.03 m/s standard deviation and the attitude
+#: from one accelerometer sample, fixed in svo/src/schur_vins.cpp), the default tunnel
+#: moves from its first frame
+STANDSTILL = 2.0
+
 
 def episode(job: dict) -> dict:
     """One episode; ``job``: key, estimator, duration, seed, config, perturbations."""
@@ -41,7 +47,7 @@ def episode(job: dict) -> dict:
     from vio_gym.sweep.execute import body_truth
     from vio_gym.wrappers import perturb
 
-    env = VioEnv("synthetic/tunnel", sequence_options={"duration": job["duration"]})
+    env = VioEnv("synthetic/tunnel", sequence_options={"duration": job["duration"], **job.get("sequence", {})})
     if job.get("perturbations"):
         env = perturb(env, job["perturbations"])
     seq = env.unwrapped.sequence
@@ -55,6 +61,7 @@ def episode(job: dict) -> dict:
     ate = m["ate_rmse"]
     out = {
         "key": job["key"], "estimator": job["estimator"], "seed": job["seed"], "duration_s": job["duration"],
+        "sequence": job.get("sequence", {}),
         "path_m": path, "failed": bool(res.failed),
         "failure": None if res.failure is None else f"{res.failure.reason}: {res.failure.detail}",
         "online_ate_m": ate, "online_ate_pct": 100.0 * ate / path if np.isfinite(ate) else float("nan"),
@@ -89,7 +96,7 @@ def build_record() -> dict:
 
 def repeatability(duration: float) -> dict:
     jobs = [{"key": f"repeat_{i}", "estimator": "schurvins", "duration": duration, "seed": 0,
-             "keep_poses": True} for i in range(2)]
+             "sequence": {"standstill": STANDSTILL}, "keep_poses": True} for i in range(2)]
     a, b = (episode(j) for j in jobs)
     pa, pb = np.asarray(a.pop("poses", [])), np.asarray(b.pop("poses", []))
     same_shape = pa.shape == pb.shape
@@ -110,14 +117,17 @@ def markdown(record: dict) -> str:
                   f"compiler processes on a shared 2-core machine; library {b['library_mb']:.1f} MB "
                   f"({b['compiler']}).", ""]
     n = record["duration_s"]
-    lines += [f"Default synthetic tunnel, {n:g} s, nominal, seeds {record['seeds']}. Online ATE: SE(3)-aligned "
-              "online estimate; coverage: share of frames with status OK; CPU fps: process CPU of "
-              "`estimator.step` plus the worker process's CPU in its steps (native systems).", "",
-              "| estimator | seed | path (m) | coverage | online ATE (m) | % of path | tilt (deg) | fps (CPU) | first OK (s) | status |",
-              "|---|---|---|---|---|---|---|---|---|---|"]
+    lines += [f"Synthetic tunnel, {n:g} s, nominal, seeds {record['seeds']}: the default tunnel (moving from "
+              f"its first frame) and the same with a {STANDSTILL:g} s standstill start "
+              "(`standstill` option). Online ATE: SE(3)-aligned online estimate; coverage: share of "
+              "frames with status OK; CPU fps: process CPU of `estimator.step` plus the worker "
+              "process's CPU in its steps (native systems).", "",
+              "| start | estimator | seed | path (m) | coverage | online ATE (m) | % of path | tilt (deg) | fps (CPU) | first OK (s) | status |",
+              "|---|---|---|---|---|---|---|---|---|---|---|"]
     for x in record["runs"]:
-        status = "failed: " + (x["failure"] or "")[:80] if x["failed"] else "ok"
-        lines.append(f"| `{x['estimator']}` | {x['seed']} | {x['path_m']:.1f} | {fmt(x['coverage'], 3)} | "
+        status = "failed: " + (x["failure"] or "")[:90] if x["failed"] else "ok"
+        start = f"standstill {x['sequence']['standstill']:g} s" if x["sequence"] else "moving"
+        lines.append(f"| {start} | `{x['estimator']}` | {x['seed']} | {x['path_m']:.1f} | {fmt(x['coverage'], 3)} | "
                      f"{fmt(x['online_ate_m'], 4)} | {fmt(x['online_ate_pct'], 3)} | {fmt(x['tilt_deg'], 2)} | "
                      f"{fmt(x['fps_cpu'], 1)} | {fmt(x['initialized_at_s'], 2)} | {status} |")
     r = record.get("repeat")
@@ -135,6 +145,7 @@ def main() -> int:
     ap.add_argument("--duration", type=float, default=60.0)
     ap.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2])
     ap.add_argument("--estimators", nargs="+", default=["schurvins", "msckf", "openvins"])
+    ap.add_argument("--starts", nargs="+", choices=["moving", "standstill"], default=["moving", "standstill"])
     ap.add_argument("--repeat-duration", type=float, default=10.0)
     ap.add_argument("--workers", type=int, default=2)
     bench_arguments(ap)
@@ -144,8 +155,9 @@ def main() -> int:
 
     status = estimator_status()
     names = [e for e in args.estimators if status.get(e, (False, ""))[0]]
-    jobs = [{"key": f"{e}_{s}", "estimator": e, "duration": args.duration, "seed": s}
-            for s in args.seeds for e in names]
+    jobs = [{"key": f"{e}_{s}_{start}", "estimator": e, "duration": args.duration, "seed": s,
+             "sequence": {} if start == "moving" else {"standstill": STANDSTILL}}
+            for start in args.starts for s in args.seeds for e in names]
     t0 = time.perf_counter()
     with ProcessPoolExecutor(max_workers=args.workers, mp_context=get_context("spawn")) as ex:
         runs = list(ex.map(episode, jobs))
