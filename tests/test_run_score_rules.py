@@ -118,6 +118,11 @@ def test_partial_final_trajectory_is_scored_with_its_span():
     # ... and charged 0.025 m/s for the 19.8 s it does not cover
     assert 0.1 < m["final_penalised_rmse"] < 0.3
     assert any("covers 5 poses" in n for n in res.notes)
+    # a late start is no partial map: the span is measured on what the run tracked
+    late = run_episode(VioEnv(TinySequence(duration=20.0)), Replay(ok=lambda k: k >= 60, final=slice(None)),
+                       seed=0).metrics
+    assert not late["failed"] and late["final_partial"] is False
+    assert late["final_penalised_rmse"] == pytest.approx(late["final_ate_rmse"], abs=1e-9)
 
 
 def test_the_narrow_table_shows_a_partial_final_with_its_span():

@@ -50,9 +50,10 @@ class EpisodeResult:
             a failed run whose track never held has coverage 0 and is penalised from the
             mission start), the final trajectory's span (``final_span_start`` /
             ``final_span_end`` (s), ``final_poses``, ``final_pose_fraction`` of the
-            mission's frames, ``final_span_coverage`` of its true path, ``final_partial``
-            when that is below 0.9, ``final_penalised_rmse``: its ATE with the uncovered
-            parts charged at the drift rate), ``frames`` (answered),
+            frames from the first valid online pose to the mission end, and
+            ``final_span_coverage`` of that true path, ``final_partial`` when that is
+            below 0.9, ``final_penalised_rmse``: its ATE with the uncovered parts of that
+            stretch charged at the drift rate), ``frames`` (answered),
             ``frames_ok``, ``frames_dropped``, ``mission_start``, ``mission_end``,
             ``agent_time_mean``/``_max``/``_total`` (s), ``realtime_factor``
             (mission duration / agent time), and how the ground truth was paired:
@@ -323,9 +324,9 @@ def _final_span(gt: Trajectory, tr: Trajectory, t_start: float, t_end: float, mi
         notes.append(f"final span: {exc}")
         return dict(_NO_SPAN)
     if sp.partial:
-        notes.append(f"final ATE {rmse:.4g} m covers {sp.poses} poses, {sp.t_first - t_start:.2f}"
-                     f"-{sp.t_last - t_start:.2f} s, {100 * sp.coverage:.0f} % of the path "
-                     f"(penalised for the rest: {sp.penalised_rmse:.4g} m)")
+        notes.append(f"final ATE {rmse:.4g} m covers {sp.poses} poses, {sp.t_first:.2f}"
+                     f"-{sp.t_last:.2f} s, {100 * sp.coverage:.0f} % of the path tracked from "
+                     f"{t_start:.2f} s (penalised for the rest: {sp.penalised_rmse:.4g} m)")
     return {"final_span_start": sp.t_first, "final_span_end": sp.t_last, "final_poses": sp.poses,
             "final_pose_fraction": sp.pose_fraction, "final_span_coverage": sp.coverage,
             "final_partial": sp.partial, "final_penalised_rmse": sp.penalised_rmse}
@@ -416,8 +417,10 @@ def score(
         m["final_ate_rmse"], m["final_ate_rot_rmse"] = m["ate_rmse"], m["ate_rot_rmse"]
         m["final_ate_pct_path"] = m["ate_pct_path"]
         m["final_source"] = "online"
-    m.update(_final_span(gt, online if final is None else final, t_start, t_end, mission, kw,
-                         m["final_ate_rmse"], notes))
+    # the span is measured on what the run tracked: from its first valid pose to the end
+    t_track = float(online.t[0]) if len(online) and not never_held else t_start
+    m.update(_final_span(gt, online if final is None else final, max(t_start, t_track), t_end,
+                         mission[mission >= t_track - 1e-9], kw, m["final_ate_rmse"], notes))
     tf_cov = t_start if never_held else tf
     try:
         m["coverage"] = coverage_ratio(gt, tf_cov, t_start=t_start, t_end=t_end) if t_end > t_start else math.nan
