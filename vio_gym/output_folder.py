@@ -23,6 +23,7 @@ matches, leaves every other file, and removes a folder only when it is empty aft
 
 from __future__ import annotations
 
+import contextlib
 import hashlib
 import json
 import os
@@ -414,3 +415,42 @@ def check_output_options(args: Any, *names: str, error: type[VioGymError] = VioG
         value = getattr(args, name, None)
         if value:
             check_parent(value, option="--" + name.replace("_", "-"), error=error)
+
+
+
+class _OutputFiles(contextlib.ExitStack):
+    """The guards of :func:`guard_output_files`, entered together."""
+
+    def __init__(self, guards: list[OwnedOutput]) -> None:
+        super().__init__()
+        self.guards = guards
+
+    def __enter__(self) -> _OutputFiles:
+        super().__enter__()
+        for guard in self.guards:
+            self.enter_context(guard)
+        return self
+
+
+def guard_output_files(args: Any, *names: str, command: str,
+                       error: type[VioGymError] = VioGymError) -> _OutputFiles:
+    """Check the single-file output options ``args.<name>`` (``--name``) before any work:
+    a missing parent folder only inside the current folder (:func:`check_parent`), and an
+    existing file replaced only if it is vio_gym's own (listed unchanged in its folder's
+    manifest) or with ``args.overwrite``. Returns the guards, not yet entered: write the
+    files inside ``with`` it, and each is recorded in its folder's manifest (so the next
+    run of the same command may replace it)."""
+    check_output_options(args, *names, error=error)
+    guards: dict[str, OwnedOutput] = {}
+    overwrite = bool(getattr(args, "overwrite", False))
+    for name in names:
+        value = getattr(args, name, None)
+        if not value:
+            continue
+        parent = Path(value).parent
+        guard = guards.get(os.path.realpath(parent))
+        if guard is None:
+            guard = guards[os.path.realpath(parent)] = OwnedOutput(
+                parent, command=command, option="--" + name.replace("_", "-"), overwrite=overwrite, error=error)
+        guard.check(Path(value).name)
+    return _OutputFiles(list(guards.values()))

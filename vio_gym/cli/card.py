@@ -21,9 +21,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--pooled", action="store_true",
                         help="one card per estimator over all its sequences (a level fails if it fails on any)")
     parser.add_argument("--out", default=None, help="cards folder (default: RESULTS/cards)")
-    parser.add_argument("--factor", type=float, default=2.0,
+    parser.add_argument("--factor", type=float, default=None,
                         help="a run is tolerated when it tracks and its penalised RMSE is at most FACTOR x the "
-                             "unperturbed run's of the same seed (default 2)")
+                             "unperturbed run's of the same seed (default: the scenario's failure_factor, "
+                             "as the report uses, else 2)")
     parser.add_argument("--floor", type=float, default=0.001,
                         help="the smallest RMSE bound, in metres (default 0.001)")
     parser.add_argument("--max-error", type=float, default=None, metavar="METRES",
@@ -56,8 +57,11 @@ def run(args: argparse.Namespace) -> int:
         guard.check_folder()
         ref = None if args.reference is None else reference_rows(args.reference, args.reference_label)
         what = "" if not ref else f"{ref[0]['label']}'s in {args.reference}"
+        factor = args.factor
+        if factor is None:  # the report's default, so the two pages judge alike
+            factor = (store.plan().get("scenario") or {}).get("failure_factor") or 2.0
         cards = build_cards(store, estimator=args.estimator, sequence=args.sequence, pooled=args.pooled,
-                            criterion=Criterion(factor=args.factor, floor=args.floor, max_error=args.max_error,
+                            criterion=Criterion(factor=factor, floor=args.floor, max_error=args.max_error,
                                                 reference=what), searches=args.search, reference=ref)
         for name in ["index.html", *(f"{c.name}.{ext}" for c in cards for ext in ("md", "html", "json"))]:
             guard.check(name)  # all of them before any is written
