@@ -127,7 +127,7 @@ failure_rule:
 timeout: 600
 baseline: true
 metric: penalised_rmse
-levels: levels/paper.yaml
+levels: paper
 protocols:
   oat:
     kind: oat
