@@ -449,6 +449,27 @@ def check_trusted(
         )
 
 
+def check_sequence(sequence_id: str, options: Mapping[str, Any], *, allow_import: bool,
+                   file: str | PathLike[str], field: str) -> None:
+    """Refuse (ScenarioError naming ``file`` and ``field``) a sequence of a scenario file
+    whose id (``scheme:PATH``) or options name a file or folder outside the folders the
+    user named -- the scenario file's folder and the current folder -- and vio_gym's
+    cache, unless ``allow_import``."""
+    if allow_import:
+        return
+    from vio_gym.errors import ScenarioError
+
+    judge = _Judge([*user_roots(file), _real(Path.cwd())])
+    scheme, sep, rest = sequence_id.partition(":")
+    why = judge.path(f"{field}.id", rest) if sep and rest and looks_like_path(rest) else None
+    if why is None:
+        why = judge.settings(f"{field}.options", dict(options))
+    if why is not None:
+        why = why.replace("config key", "sequence", 1)
+        raise ScenarioError(f"{why}; scenario files are data, so this needs {PERMISSION}",
+                            file=file, field=field)
+
+
 def check_perturbation(name: str, arguments: Mapping[str, Any], *,
                        file: str | PathLike[str] | None = None, field: str = "perturbations") -> None:
     """Refuse a perturbation argument that is not declared a ``value`` in :data:`WRAPPER_KEYS`

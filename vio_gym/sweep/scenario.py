@@ -540,7 +540,7 @@ def parse_scenario(
     name = c.name(name if name is not None else (file.stem if file is not None else "scenario"), "name")
     description = c.text(top.get("description"), "description")
 
-    sequences = _sequences(c, top["sequences"])
+    sequences = _sequences(c, top["sequences"], allow_import)
     estimators = _estimators(c, top["estimators"], check_estimators, allow_import)
     seeds = _seeds(c, top.get("seeds", [0]))
 
@@ -602,7 +602,7 @@ def _ground_truth(c: _Checker, value: Any) -> dict[str, Any]:
     return dict(given)
 
 
-def _sequences(c: _Checker, value: Any) -> tuple[tuple[str, Mapping[str, Any]], ...]:
+def _sequences(c: _Checker, value: Any, allow_import: bool = False) -> tuple[tuple[str, Mapping[str, Any]], ...]:
     out: list[tuple[str, Mapping[str, Any]]] = []
     for i, entry in enumerate(c.nonempty_list(value, "sequences")):
         key = f"sequences[{i}]"
@@ -616,6 +616,10 @@ def _sequences(c: _Checker, value: Any) -> tuple[tuple[str, Mapping[str, Any]], 
         options = c.json_value(options, f"{key}.options")
         if "duration" in options:
             c.number(options["duration"], f"{key}.options.duration", positive=True)
+        if c.file is not None:  # a file is data: its paths stay in the folders the user named
+            from vio_gym.trust import check_sequence
+
+            check_sequence(sid, options, allow_import=allow_import, file=c.file, field=key)
         for sid_ in _expand_wildcard(c, sid, f"{key}.id"):
             out.append((sid_, options))
     return tuple(out)
