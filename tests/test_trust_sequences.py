@@ -55,3 +55,18 @@ def test_a_sequence_inside_the_scenarios_folder_is_read_and_allow_import_lifts_t
     assert main(["sweep", str(sc2), "--out", str(tmp_path / "out2"), "--dry-run"]) == 2
     assert "outside the folders the user named" in capsys.readouterr().err
     assert main(["sweep", str(sc2), "--out", str(tmp_path / "out2"), "--dry-run", "--allow-import"]) == 0
+
+
+def test_a_perturbation_argument_not_declared_a_value_may_not_name_a_file(monkeypatch):
+    from vio_gym import trust
+    from vio_gym.errors import PerturbationError
+    from vio_gym.wrappers.spec import parse_spec
+
+    spec = [{"name": "Occlusion", "rate": 0.3, "style": "black"}]
+    assert parse_spec(spec)[0].name == "Occlusion"
+    undeclared = {k: v for k, v in trust.WRAPPER_KEYS["Occlusion"].items() if k != "style"}
+    monkeypatch.setitem(trust.WRAPPER_KEYS, "Occlusion", undeclared)
+    parse_spec(spec)  # a plain word is still a value
+    monkeypatch.setattr("vio_gym.wrappers.spec._convert", lambda name, arg, value, *a: value)
+    with pytest.raises(PerturbationError, match="names a module or a file"):
+        parse_spec([{"name": "Occlusion", "rate": 0.3, "style": "/etc/passwd"}])

@@ -246,6 +246,9 @@ def parse_entry(raw: Any, index: int, *, file: str | None = None, line: int | No
             out[arg] = _convert(name, arg, value, unit if arg == level else None, args, f"{tag} {name}.{arg}")
         except PerturbationError as exc:
             raise fail(exc.message, exc.field) from None
+    from vio_gym.trust import check_perturbation
+
+    check_perturbation(name, out, file=file, field=f"{tag} {name}")  # an undeclared path or module: refused
     return Entry(name, out, line)
 
 
