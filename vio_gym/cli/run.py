@@ -50,7 +50,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="record the episode (what the agent saw, beside the paths) as MP4")
     add_gt_arguments(parser)
     parser.add_argument("--allow-import", action="store_true",
-                        help="allow a config that runs code a file names (an external spec that is not shipped)")
+                        help="allow a config value that names code (fail_if, a build or spec that is not "
+                             "vio-gym's own) or a file outside the current folder and vio-gym's cache")
     parser.add_argument("--save", default=None, metavar="DIR",
                         help="write result.json and the online/final trajectories (TUM) into DIR")
     parser.add_argument("--overwrite", action="store_true",

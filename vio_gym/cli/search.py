@@ -26,7 +26,8 @@ def _common(p: argparse.ArgumentParser) -> None:
     p.add_argument("--estimator", default="gt_replay",
                    help="registered name (or module:Class with --allow-import)")
     p.add_argument("--allow-import", action="store_true",
-                   help="allow an estimator named module:Class, or an external spec that is not shipped")
+                   help="allow an estimator named module:Class, a config value that names code (fail_if, a build "
+                        "or spec that is not vio-gym's own) or a file outside the current folder")
     p.add_argument("--config", default="{}", help="estimator config, JSON")
     p.add_argument("--sequence", default="synthetic/tunnel", help="sequence id or gymnasium id")
     p.add_argument("--option", "-o", action="append", default=[], metavar="KEY=VALUE",

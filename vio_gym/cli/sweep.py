@@ -29,8 +29,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--dry-run", action="store_true",
                         help="validate (build every estimator and perturbation stack) and list the runs, run nothing")
     parser.add_argument("--allow-import", action="store_true",
-                        help="allow estimators named module:Class and external specs that are not shipped: "
-                             "they import or run code the scenario file names")
+                        help="allow estimators named module:Class, config values that name code (fail_if, a build or "
+                             "spec that is not vio-gym's own) and files outside the scenario's folder, the "
+                             "current folder and vio-gym's cache: they import or run code the scenario names")
     parser.add_argument("--quiet", action="store_true", help="no progress lines")
 
 
