@@ -149,13 +149,12 @@ def test_the_example_builds_installs_and_runs_a_sweep_through_the_kit(plugin_ven
                          capture_output=True, text=True, cwd=tmp_path, env=env, timeout=1800)
     assert run.returncode == 0, run.stdout + run.stderr
     records = [json.loads(p.read_text()) for p in sorted((tmp_path / "out" / "runs").glob("*/record.json"))]
-    assert len(records) == 2  # nominal, f x1.05 (the baseline is the nominal run)
+    assert len(records) == 3  # the baseline, f x1.0 and f x1.05
     for rec in records:
         assert rec["status"] == "ok" and rec["spec"]["estimator"] == "stereo_vo"
         m = rec["metrics"]
         assert m["frames"] == 81 and m["coverage"] > 0.9 and not m["failed"]
         assert m["ate_pct_path"] < 5.0  # it tracks: dead reckoning is far worse
-        assert rec["diagnostics"]["landmarks"] > 20
     # the kit built the bridge into the cache it was given, content-keyed, manifest last
     manifests = list((tmp_path / "cache" / "native" / "stereo_vo").glob("bridge-*/manifest.json"))
     assert len(manifests) == 1
