@@ -285,15 +285,12 @@ def detect_layout(spec: str | PathLike[str], format: str = "auto", *,
     return _layout(text, format, time_unit)
 
 
-_FIRST_FIELD = {None: re.compile(r"^(\S+)", re.M), ",": re.compile(r"^([^,\n]*)", re.M)}
-
-
 def _time_column(text: _Text, t_col: int) -> tuple[list[str], list[int] | range]:
     """The time column's text of every data line that has it, with the line numbers."""
-    if t_col == 0:  # the usual case, in one C pass over the file
-        t_text = _FIRST_FIELD[text.delimiter].findall(text.body)
-        if len(t_text) == len(text.lines):
-            return [x.strip() for x in t_text] if text.delimiter else t_text, text.linenos
+    if t_col == 0:  # the usual case: the first field of every (non-empty, stripped) line
+        if text.delimiter is None:
+            return [line.split(None, 1)[0] for line in text.lines], text.linenos
+        return [line.split(text.delimiter, 1)[0].strip() for line in text.lines], text.linenos
     t_text, t_lines = [], []
     for lineno, line in zip(text.linenos, text.lines):
         parts = _split(line, text.delimiter)
