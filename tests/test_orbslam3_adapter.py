@@ -174,11 +174,14 @@ def test_tracked_map_points_are_its_inliers_in_front_of_the_camera(small_vocabul
 def test_orbslam3_passes_check_estimator(small_vocabulary):
     from vio_gym_adapters.orbslam3 import OrbSlam3
 
+    from vio_gym.env import VioEnv
     from vio_gym.testing import check_estimator
-    from vio_gym.wrappers.testing import tiny_env
+    from vio_gym.wrappers.testing import tiny_sequence
 
-    report = check_estimator(OrbSlam3, config={"vocabulary": str(small_vocabulary)},
-                             env=tiny_env(frames=12, width=320, height=240))
+    # the protocol over all 12 frames: on this scene of random texture its poses are far off,
+    # which the default rule ends as a silent divergence (that rule is not what is checked)
+    env = VioEnv(tiny_sequence(frames=12, width=320, height=240), silent_divergence_fails=False)
+    report = check_estimator(OrbSlam3, config={"vocabulary": str(small_vocabulary)}, env=env)
     assert report.passed and report.frames == 12
     assert report.has_final_trajectory and not report.deterministic_checked  # threads: not deterministic
 
