@@ -69,7 +69,9 @@ class SchurVinsLive(WorkerEpisodes):
             ``keep_workdir`` keeps it.
     """
 
-    #: One thread of computation per episode (see :data:`.config.VIO_GYM_DEFAULTS`).
+    #: One thread of computation per episode (see :data:`.config.VIO_GYM_DEFAULTS`): short
+    #: runs repeat bit for bit; over 60 s one run of three differed (SchurVINS iterates a
+    #: std::set of point pointers, in heap-address order; docs/real_systems.md).
     deterministic = True
     #: Bumped when the adapter's behaviour (its defaults, its conversions) changes.
     version = 1
