@@ -52,3 +52,24 @@ def test_card_and_compare_take_the_scenarios_failure_factor(tmp_path, capsys):
     assert main(["compare", str(store), str(store), "--json", str(tmp_path / "c.json")]) == 0
     assert "3 ×" in (tmp_path / "c.json").read_text(encoding="utf-8") or \
         "3 \\u00d7" in (tmp_path / "c.json").read_text()
+
+
+def test_results_csv_and_eval_plot_do_not_replace_a_users_file(base, tmp_path, capsys, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    (tmp_path / "table.csv").write_text("mine\n")
+    assert main(["results", str(base), "--csv", "table.csv"]) == 2
+    assert (tmp_path / "table.csv").read_text() == "mine\n" and "--overwrite" in capsys.readouterr().err
+    assert main(["results", str(base), "--csv", "table.csv", "--overwrite"]) == 0
+    assert main(["results", str(base), "--csv", "table.csv"]) == 0  # its own now: replaced again
+    assert (tmp_path / "table.csv").read_text().startswith("run_id") or "," in (tmp_path / "table.csv").read_text()
+    capsys.readouterr()
+    import numpy as np
+
+    traj = tmp_path / "t.txt"
+    traj.write_text("\n".join(f"{k * 0.1:.1f} {np.cos(k / 5):.6f} {np.sin(k / 5):.6f} 0 0 0 0 1"
+                              for k in range(30)) + "\n")
+    (tmp_path / "plot.png").write_bytes(b"my picture")
+    assert main(["eval", str(traj), str(traj), "--plot", "plot.png"]) == 2
+    assert (tmp_path / "plot.png").read_bytes() == b"my picture"
+    assert main(["eval", str(traj), str(traj), "--plot", "plot.png", "--overwrite"]) == 0
+    assert (tmp_path / "plot.png").read_bytes().startswith(b"\x89PNG")

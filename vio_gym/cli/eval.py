@@ -128,6 +128,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--json", action="store_true", help="print the result as JSON")
     parser.add_argument("--plot", metavar="FILE", default=None,
                         help="save a figure (trajectories and error over time) to FILE")
+    parser.add_argument("--overwrite", action="store_true",
+                        help="let --plot replace a file vio-gym cannot prove it wrote")
 
 
 def _load(spec: str, fmt: str, time_unit: str | None, project: bool):
@@ -216,9 +218,10 @@ def run(args: argparse.Namespace) -> int:
 
         _check_plot_format(args.plot)
         check_output_options(args, "plot")  # a folder that cannot be made: before any work
-    from vio_gym.output_folder import check_output_options
+    from vio_gym.output_folder import guard_output_files
 
-    check_output_options(args, "plot")  # a missing folder is made only inside the current one
+    # a missing folder is made only inside the current one; a user's file is not replaced
+    outputs = guard_output_files(args, "plot", command="eval")
     gt, gt_kitti = _load(args.gt, args.gt_format or args.format, args.time_unit, args.kitti_project)
     est, est_kitti = _load(args.est, args.est_format or args.format, args.time_unit, args.kitti_project)
     max_diff, offset = args.max_diff, args.offset
@@ -259,5 +262,6 @@ def run(args: argparse.Namespace) -> int:
             ares = ate(gt, est, **kw)
         else:
             ares = res
-        _plot(args.plot, ares, f"{args.est} vs {args.gt} — ATE rmse {ares.trans.rmse:.4f} m")
+        with outputs:
+            _plot(args.plot, ares, f"{args.est} vs {args.gt} — ATE rmse {ares.trans.rmse:.4f} m")
     return 0

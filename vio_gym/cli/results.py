@@ -19,12 +19,15 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="columns to print (default: a narrow set -- run_id, status, label, protocol, "
                              "point (parameter=level or grid axes), seed, penalised RMSE, ATE %% of path, "
                              "coverage, diverged, reason; a partial final ATE is printed with its span); 'all' prints every column; CSV and Parquet hold every column")
+    parser.add_argument("--overwrite", action="store_true",
+                        help="let --csv/--parquet replace a file vio-gym cannot prove it wrote")
 
 
 def run(args: argparse.Namespace) -> int:
-    from vio_gym.output_folder import check_output_options
+    from vio_gym.output_folder import guard_output_files
 
-    check_output_options(args, "csv", "parquet")  # a missing folder is made only inside the current one
+    # a missing folder is made only inside the current one; a user's file is not replaced
+    outputs = guard_output_files(args, "csv", "parquet", command="results")
     from vio_gym.report.table import (
         format_narrow,
         format_table,
@@ -40,10 +43,11 @@ def run(args: argparse.Namespace) -> int:
     if args.status:
         rows = [r for r in rows if r["status"] == args.status]
     shown = select_columns(columns, rows, args.columns)  # a bad --columns fails before anything is written
-    if args.csv:
-        write_csv(args.csv, columns, rows)
-    if args.parquet:
-        write_parquet(args.parquet, columns, rows)
+    with outputs:
+        if args.csv:
+            write_csv(args.csv, columns, rows)
+        if args.parquet:
+            write_parquet(args.parquet, columns, rows)
     if not (args.csv or args.parquet):
         import os
         import sys

@@ -40,6 +40,8 @@ def _common(p: argparse.ArgumentParser) -> None:
     p.add_argument("--seed", type=int, default=0, help="episode seed")
     p.add_argument("--out", default=None, help="results folder (default results/search)")
     p.add_argument("--json", default=None, help="also write the result as JSON to this file")
+    p.add_argument("--overwrite", action="store_true",
+                   help="let --json replace a file vio-gym cannot prove it wrote")
     from vio_gym.cli.run import add_gt_arguments
 
     add_gt_arguments(p)
@@ -181,9 +183,10 @@ def run(args: argparse.Namespace) -> int:
     from vio_gym.search import Evaluator, find_failure, find_threshold, worst_case
 
     assoc = gt_association_of(args)  # a bad --gt-* value fails before anything is written
-    from vio_gym.output_folder import check_output_options
+    from vio_gym.output_folder import guard_output_files
 
-    check_output_options(args, "json")  # a missing folder is made only inside the current one
+    # a missing folder is made only inside the current one; a user's file is not replaced
+    outputs = guard_output_files(args, "json", command="search")
     given = args.gt_association != "auto" or args.gt_max_gap is not None or args.gt_max_diff is not None
     out = Path(args.out) if args.out else Path("results") / "search"
     what, criterion, config, options, _ = _validate(args, out)
@@ -215,6 +218,7 @@ def run(args: argparse.Namespace) -> int:
     finally:
         evaluate.save_plan("search", metric="penalised_rmse")
     if args.json:
-        atomic_write(args.json, json.dumps(result.to_dict(), indent=1, default=str))
+        with outputs:
+            atomic_write(args.json, json.dumps(result.to_dict(), indent=1, default=str))
     print(f"{evaluate.executed} runs -> {out}")
     return 0

@@ -28,6 +28,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="results folder of a sweep with an oat protocol to rank against (default: this folder's)")
     parser.add_argument("--to", metavar="DIR", default=None, help="write the plots (PNG) and a CSV of the indices here")
     parser.add_argument("--json", metavar="FILE", default=None, help="write every index as JSON")
+    parser.add_argument("--overwrite", action="store_true",
+                        help="let --json replace a file vio-gym cannot prove it wrote")
 
 
 def _table(header: list[str], rows: list[list[str]]) -> str:
@@ -62,12 +64,13 @@ def run(args: argparse.Namespace) -> int:
 
     from vio_gym.atomic import atomic_write
     from vio_gym.errors import StoreError
-    from vio_gym.output_folder import check_output_options
+    from vio_gym.output_folder import check_output_options, guard_output_files
     from vio_gym.sensitivity.analysis import FAILURE, analyse, global_protocols
     from vio_gym.sensitivity.oat import compare, oat_effects
     from vio_gym.sweep.store import ResultStore
 
-    check_output_options(args, "json", "to")  # a missing folder is made only inside the current one
+    check_output_options(args, "to")  # a missing folder is made only inside the current one
+    outputs = guard_output_files(args, "json", command="sensitivity")  # ...and a user's file is not replaced
     metrics = ("penalised_rmse", "ate_rmse", "final_ate_rmse")
     if args.metric is not None and args.metric not in metrics:
         raise StoreError(f"unknown metric {args.metric!r}; choose {', '.join(metrics)}", field="--metric")
@@ -126,5 +129,6 @@ def run(args: argparse.Namespace) -> int:
                             "rows": [{"parameter": c.parameter, "rank": c.rank, "oat_parameter": c.oat_parameter,
                                       "oat_swing": c.oat_swing, "oat_rank": c.oat_rank} for c in cmp.rows]}
             doc.append(d)
-        atomic_write(args.json, json.dumps(doc, indent=1, allow_nan=False))
+        with outputs:
+            atomic_write(args.json, json.dumps(doc, indent=1, allow_nan=False))
     return 0
