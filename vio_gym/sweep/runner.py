@@ -225,7 +225,10 @@ def run_sweep(
     """
     t0 = time.monotonic()
     if timeout is not None:
-        timeout = check_number(timeout, "--timeout", low=0.0, low_open=True)
+        from vio_gym.sweep.scenario import MAX_SECONDS, MIN_TIMEOUT
+
+        # the scenario's bounds: 1e300 s would overflow every wait (an OverflowError per run)
+        timeout = check_number(timeout, "--timeout", low=MIN_TIMEOUT, high=MAX_SECONDS)
     timeout = float(timeout or scenario.timeout)
     check_executor(executor, workers=workers, address=address)
     specs = scenario.expand()
