@@ -160,3 +160,10 @@ def test_each_belief_perturbation_reaches_the_keys_it_should(name, dialect, tmp_
     nominal = _flat(dialect, None, tmp_path)
     perturbed = _flat(dialect, perturbation, tmp_path)
     assert changed_keys(nominal, perturbed) == expected[dialect]
+
+
+def test_schurvins_delay_is_the_negative_of_vio_gyms_time_offset(tmp_path):
+    # SVO: t_imu = t_cam - delay_imu_cam; vio_gym: t_imu = t_cam + time_offset (as the live adapter writes)
+    flat = _flat("schurvins", {"name": "TimeOffset", "offset": 0.004, "target": "belief"}, tmp_path)
+    nominal = _flat("schurvins", None, tmp_path)
+    assert flat["imu:imu_params.delay_imu_cam"] == pytest.approx(nominal["imu:imu_params.delay_imu_cam"] - 0.004)

@@ -178,7 +178,9 @@ def write_schurvins(folder: str | PathLike[str], calibration: Calibration, *,
     imu = calibration.imu
     imu_params = {
         "imu_params": {
-            "delay_imu_cam": float(calibration.time_offset),
+            # SVO reads t_imu = t_cam - delay_imu_cam (svo/src/imu_handler.cpp); vio_gym's
+            # time_offset is t_imu = t_cam + offset: the delay is its negative
+            "delay_imu_cam": -float(calibration.time_offset),
             "max_imu_delta_t": 0.01,
             "acc_max": 176.0,
             "omega_max": 7.8,
