@@ -36,7 +36,7 @@ def test_real_euroc_standstill_calibration_keeps_dead_reckoning_within_half_a_me
     assert res.online.t[-1] - res.online.t[0] > 3.5
     assert err.max() < 0.5, err.max()
     assert abs(est.standstill["bias_gyro"][2] - 0.079) < 0.003
-    raw_env = VioEnv(path)
+    raw_env = VioEnv(path, silent_divergence_fails=False)  # its whole drift, not ended at 1 m
     raw = run_episode(raw_env, make_estimator("dead_reckoning_raw"), seed=0)
     assert _position_errors(raw_env, raw).max() > 5.0  # the uncorrected one is kept as it was
 

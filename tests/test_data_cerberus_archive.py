@@ -283,7 +283,9 @@ def test_the_paper_scenarios_run_on_the_archive_with_real_ate(big_archive, tmp_p
     from vio_gym.sweep import ResultStore
 
     scenario = cut_down(name, big_archive, tmp_path)
-    proc = cli("sweep", scenario, "--out", tmp_path / "res", "--workers", "2", "--quiet", timeout=3600)
+    # the cut scenario names the archive, a folder outside its own: the user's permission
+    proc = cli("sweep", scenario, "--out", tmp_path / "res", "--workers", "2", "--quiet", "--allow-import",
+               timeout=3600)
     assert proc.returncode == 0, proc.stderr
     with ResultStore(tmp_path / "res") as store:
         records = store.records()

@@ -148,7 +148,7 @@ class NanPose(_Base):
     (Mutates, "mutated the observation (cam0)"),
     (NeedsImu, "empty IMU chunk"),
     (ClosesOnce, "close() is not idempotent"),
-    (Unseeded, "same seed, different answer"),
+    (Unseeded, "same seed, different"),  # its answer or, once that ends the run, its length
     (BadStatus, "invalid estimate"),
     (NanPose, "invalid estimate"),
 ])

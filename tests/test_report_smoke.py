@@ -59,7 +59,11 @@ def test_report_files_are_real_pngs_and_a_page_that_links_them(smoke):
 def test_results_table_holds_every_run_with_its_metrics(smoke, tmp_path):
     rows = read_csv(smoke / "report" / "results.csv")
     assert len(rows) == 22  # 2 estimators x (baseline + 6 oat + 4 grid)
-    assert {r["status"] for r in rows} == {"ok"}
+    # dead reckoning under 10x the nominal accelerometer bias drifts off silently (over 1 m and
+    # 0.3 of the distance travelled): the default rule ends its track there (a failed run)
+    failed = [(r["label"], r["parameter"], r["level"]) for r in rows if r["status"] != "ok"]
+    assert failed == [("dead_reckoning", "b_a", "1.0")]
+    assert [r["reason"].split(":")[0] for r in rows if r["status"] != "ok"] == ["silent_divergence"]
     gt = [r for r in rows if r["label"] == "gt_replay"]
     assert all(float(r["ate_rmse"]) < 1e-6 for r in gt)  # replaying the truth is exact
     dr = {(r["parameter"], r["level"]): float(r["ate_rmse"]) for r in rows
@@ -78,10 +82,10 @@ def test_threshold_table_has_a_row_per_estimator_and_parameter(smoke):
     by = {(r["estimator"], r["parameter"]): r for r in rows}
     ba = by[("dead_reckoning", "b_a")]
     assert float(ba["nominal"]) == 0.0 and ba["failed"] == "1" and ba["runs"] == "3"
-    # b_a = 1 tracks with over 3 x the nominal error: not tolerated by the one criterion of
-    # card, report and gate (2 x the unperturbed run), so the table says so too
+    # b_a = 1 diverges silently (its track ends there) with over 3 x the nominal error: not
+    # tolerated by the one criterion of card, report and gate, so the table says so too
     assert float(ba["threshold_high"]) == 1.0 and ba["bracket_high"] == "[0, 1]"
-    assert float(ba["coverage_mean"]) == 1.0
+    assert 0.5 < float(ba["coverage_mean"]) < 1.0  # the diverged run's coverage ends at its divergence
     assert float(ba["rel_rmse_max"]) > 3 and float(ba["rel_rmse_max_level"]) == 1.0
 
 

@@ -250,7 +250,9 @@ def test_two_runs_on_the_same_data_give_the_same_trajectory(schurvins):
                    estimator="schurvins", seed=0)
     a, b = execute_run(spec), execute_run(spec)
     assert a.status == b.status == "ok", (a.reason, b.reason)
-    np.testing.assert_array_equal(a.trajectory.T, b.trajectory.T)
+    # repeatable, not bit for bit: in the full suite 74 of 1,280 numbers of a 4 s run differed
+    # in their last bits (2e-11 relative; it iterates pointer-ordered sets)
+    np.testing.assert_allclose(a.trajectory.T, b.trajectory.T, rtol=1e-9, atol=1e-9)
 
 
 def test_a_rolled_cam1_tracks_as_the_unrolled_rig_does(schurvins):
