@@ -32,6 +32,7 @@ from contextlib import contextmanager
 from dataclasses import asdict, dataclass, replace
 from os import PathLike
 from pathlib import Path
+from typing import Any
 
 from vio_gym.atomic import atomic_write
 from vio_gym.errors import BuildError
@@ -324,3 +325,50 @@ def find_bridge(system: str, bridge_dir: str | PathLike[str],
     except BuildError:
         return None
     return built if Path(built.bridge).is_file() else None
+
+
+# -- a system's built manifest: which one the adapter uses, and whether it is vio_gym's ------
+def current_manifest(build_cls: Any, *, env_var: str, cache_dir: Path, command: str,
+                     bridge_hash: str) -> tuple[Any | None, str]:
+    """The build a system's adapter uses and why: ``$ENV_VAR`` (a manifest) or the cache's
+    ``current.json``, read as ``build_cls`` (with ``bridge``, ``library``, ``bridge_hash``).
+
+    Returns ``(build, "")`` when usable, else ``(None, reason with the command that builds it)``.
+    """
+    env = os.environ.get(env_var)
+    path = Path(env).expanduser() if env else cache_dir / "current.json"
+    if not path.is_file():
+        where = f"${env_var} names no file" if env else "not built"
+        return None, f"{where}: run `{command}`"
+    try:
+        built = build_cls.from_file(path)
+    except BuildError as exc:
+        return None, f"{exc}: run `{command}`"
+    if not Path(built.bridge).is_file() or not Path(built.library).is_file():
+        return None, f"the build in {path.parent} is incomplete: run `{command}`"
+    if built.bridge_hash != bridge_hash:
+        return None, f"the bridge source changed since it was built: run `{command}`"
+    return built, ""
+
+
+def is_manifest_in(manifest: Any, build_cls: Any, cache_dir: Path) -> bool:
+    """True if ``manifest`` is a build vio_gym made: the manifest, its bridge, its library and
+    its source all lie in ``cache_dir``, and the bridge is an extension module (see
+    :mod:`vio_gym.trust`: another manifest names code to load)."""
+    import importlib.machinery
+
+    if not isinstance(manifest, (str, os.PathLike)) or not str(manifest):
+        return False
+    root = Path(os.path.realpath(cache_dir))
+
+    def inside(p: str | os.PathLike[str]) -> bool:
+        return root in Path(os.path.realpath(Path(p).expanduser())).parents
+
+    if not inside(manifest):
+        return False
+    try:
+        built = build_cls.from_file(Path(manifest).expanduser())
+    except BuildError:
+        return False
+    return (all(inside(p) for p in (built.bridge, built.library, built.source))
+            and str(built.bridge).endswith(tuple(importlib.machinery.EXTENSION_SUFFIXES)))

@@ -31,6 +31,7 @@ from dataclasses import asdict, dataclass, replace
 from os import PathLike
 from pathlib import Path, PurePosixPath
 
+from vio_gym_adapters.native import build as kit
 from vio_gym_adapters.openvins.build import (
     _SKIP,
     _jobs,
@@ -374,40 +375,12 @@ def current_build() -> tuple[SchurVinsBuild | None, str]:
 
     Returns ``(build, "")`` when usable, else ``(None, reason with the command that builds it)``.
     """
-    env = os.environ.get("VIO_GYM_SCHURVINS")
-    path = Path(env).expanduser() if env else schurvins_cache_dir() / "current.json"
-    if not path.is_file():
-        where = "$VIO_GYM_SCHURVINS names no file" if env else "not built"
-        return None, f"{where}: run `{BUILD_COMMAND}`"
-    try:
-        built = SchurVinsBuild.from_file(path)
-    except BuildError as exc:
-        return None, f"{exc}: run `{BUILD_COMMAND}`"
-    if not Path(built.bridge).is_file() or not Path(built.library).is_file():
-        return None, f"the build in {path.parent} is incomplete: run `{BUILD_COMMAND}`"
-    if built.bridge_hash != bridge_source_hash():
-        return None, f"the bridge source changed since it was built: run `{BUILD_COMMAND}`"
-    return built, ""
+    return kit.current_manifest(SchurVinsBuild, env_var="VIO_GYM_SCHURVINS", cache_dir=schurvins_cache_dir(),
+                                command=BUILD_COMMAND, bridge_hash=bridge_source_hash())
 
 
 def is_own_build(manifest: str | PathLike[str]) -> bool:
-    """True if ``manifest`` is a build vio_gym made: the manifest, its bridge, its library and
-    its source all lie in vio_gym's SchurVINS cache, and the bridge is an extension module
-    (see :mod:`vio_gym.trust`: another manifest names code to load)."""
-    import importlib.machinery
-
-    if not isinstance(manifest, (str, PathLike)) or not str(manifest):
-        return False
-    root = Path(os.path.realpath(schurvins_cache_dir()))
-
-    def inside(p: str | PathLike[str]) -> bool:
-        return root in Path(os.path.realpath(Path(p).expanduser())).parents
-
-    if not inside(manifest):
-        return False
-    try:
-        built = SchurVinsBuild.from_file(Path(manifest).expanduser())
-    except BuildError:
-        return False
-    return (all(inside(p) for p in (built.bridge, built.library, built.source))
-            and str(built.bridge).endswith(tuple(importlib.machinery.EXTENSION_SUFFIXES)))
+    """True if ``manifest`` is a build vio_gym made: the manifest, its bridge, its library
+    and its source all lie in vio_gym's SchurVINS cache, and the bridge is an extension
+    module (see :mod:`vio_gym.trust`: another manifest names code to load)."""
+    return kit.is_manifest_in(manifest, SchurVinsBuild, schurvins_cache_dir())

@@ -214,10 +214,7 @@ def run(args: argparse.Namespace) -> int:
 
     _check_options(args)
     if args.plot:
-        from vio_gym.output_folder import check_output_options
-
         _check_plot_format(args.plot)
-        check_output_options(args, "plot")  # a folder that cannot be made: before any work
     from vio_gym.output_folder import guard_output_files
 
     # a missing folder is made only inside the current one; a user's file is not replaced
