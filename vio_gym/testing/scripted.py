@@ -171,3 +171,153 @@ def measure_imu_bias(truth: Trajectory, rows: np.ndarray) -> dict[str, float]:
     b_g = (w @ (sample_rate - true_rate)) / span
     return {"accel": float(np.linalg.norm(b_a)), "gyro": float(np.linalg.norm(b_g))}
 
+
+
+class ScriptedEvents(ScriptedReplay):
+    """Ground-truth replay that loses track on known MID-RUN events, judged from its data.
+
+    Like a real filter, it takes the accelerometer bias it finds while it initialises
+    (the first ``init_time`` seconds of samples) as its initial bias estimate: a bias
+    present from the start is absorbed. From then on, every frame it measures the bias
+    over the last ``bias_window`` seconds of samples against the ground-truth motion
+    (:func:`measure_imu_bias`); when that departs from the initial estimate by more than
+    ``max_accel_step`` (m/s^2) -- a step of the bias mid-run -- it is LOST from that frame on.
+
+    It also watches the images: the share of camera 0's pixels that are black (grey level
+    0, what a ``style: black`` occluder leaves; the tunnel's own images have about 0.15 %)
+    above ``max_occlusion`` for longer than ``max_occlusion_duration`` seconds makes it
+    LOST from that frame on.
+
+    The known failure boundary is therefore: an accelerometer bias step larger than
+    ``max_accel_step`` with its onset after ``init_time`` (lasting long enough for the
+    window's mean to pass the bound: at least ``bias_window * max_accel_step / level``),
+    or a black occluder above ``max_occlusion`` for longer than ``max_occlusion_duration``.
+    Noise-free IMU data (``imu_noise=False, imu_bias=False`` on ``synthetic/tunnel``)
+    makes the bias measurement exact.
+
+    Args:
+        max_accel_step: largest tolerated change of the accelerometer bias after
+            initialisation (m/s^2); None: not watched.
+        max_occlusion: largest tolerated black fraction of camera 0's image; None: not watched.
+        max_occlusion_duration: seconds the black fraction may stay above ``max_occlusion``.
+        init_time: seconds of IMU data the initial bias is measured over.
+        bias_window: seconds of the sliding window of the bias measurement.
+        **replay: options of :class:`ScriptedReplay` (its static bounds) and of ``gt_replay``.
+
+    Example:
+        >>> from vio_gym.search import Evaluator
+        >>> ev = Evaluator("vio_gym.testing.scripted:ScriptedEvents", "synthetic/tunnel",
+        ...                estimator_config={"max_accel_step": 0.25},
+        ...                sequence_options={"duration": 3.0, "imu_noise": False, "imu_bias": False})
+        >>> ev([{"name": "ImuBias", "sensor": "accel", "magnitude": 0.4}]).passed  # from the start
+        True
+    """
+
+    def __init__(
+        self,
+        *,
+        max_accel_step: float | None = None,
+        max_occlusion: float | None = None,
+        max_occlusion_duration: float = 1.0,
+        init_time: float = 1.0,
+        bias_window: float = 0.5,
+        **replay: Any,
+    ) -> None:
+        from vio_gym.errors import check_number
+
+        for key, value in (("max_accel_step", max_accel_step), ("max_occlusion", max_occlusion)):
+            check_number(value, key, low=0.0, optional=True, error=EstimatorError)
+        check_number(max_occlusion_duration, "max_occlusion_duration", low=0.0, error=EstimatorError)
+        check_number(init_time, "init_time", low=0.0, low_open=True, error=EstimatorError)
+        replay.setdefault("trigger_time", 0.0)  # the replay initialises at once; only events lose it
+        super().__init__(bias_window=bias_window, **replay)
+        self.max_accel_step = None if max_accel_step is None else float(max_accel_step)
+        self.max_occlusion = None if max_occlusion is None else float(max_occlusion)
+        self.max_occlusion_duration = float(max_occlusion_duration)
+        self.init_time = float(init_time)
+        self._rows: list[np.ndarray] = []
+        self._initial_bias: np.ndarray | None = None
+        self._occluded_since: float | None = None
+        self._events_lost = False
+        self.largest_step = 0.0
+        self.largest_occlusion = 0.0
+
+    def reset(self, calibration: Calibration, seed: int | None = None) -> None:
+        super().reset(calibration, seed)
+        self._rows, self._initial_bias, self._occluded_since = [], None, None
+        self._events_lost = False
+        self.largest_step = 0.0
+        self.largest_occlusion = 0.0
+
+    def step(self, observation: Observation) -> Estimate:
+        estimate = super().step(observation)
+        t = float(observation["t"])
+        if not self._events_lost:
+            if self.max_accel_step is not None:
+                self._watch_bias(observation, t)
+            if self.max_occlusion is not None and not self._events_lost:
+                self._watch_images(observation, t)
+        return Estimate.lost() if self._events_lost else estimate
+
+    def _lose(self, cause: str) -> None:
+        self._events_lost = True
+        self.failure_cause = cause
+
+    def _watch_bias(self, observation: Observation, t: float) -> None:
+        if self._truth is None:
+            raise EstimatorError("ScriptedEvents needs the ground truth (run it through run_episode)",
+                                 field="ground_truth")
+        imu = np.asarray(observation["imu"], dtype=np.float64).reshape(-1, 7)
+        self._rows.append(imu[imu[:, 0] >= self._t0 - 1e-9])
+        rows = np.vstack(self._rows)
+        if self._initial_bias is None:
+            if t - self._t0 < self.init_time - 1e-9:
+                return
+            self._initial_bias = _accel_bias(self._truth, rows)
+            self._rows = [rows[rows[:, 0] >= t - self.bias_window - 1e-9]]
+            return
+        rows = rows[rows[:, 0] >= t - self.bias_window - 1e-9]
+        self._rows = [rows]
+        if rows.shape[0] < 3 or rows[-1, 0] - rows[0, 0] < self.bias_window - 0.02:
+            return
+        step = float(np.linalg.norm(_accel_bias(self._truth, rows) - self._initial_bias))
+        self.largest_step = max(self.largest_step, step)
+        if step > self.max_accel_step:
+            self._lose(f"accelerometer bias stepped by {step:.3f} m/s^2 at {t - self._t0:.2f} s "
+                       f"(> {self.max_accel_step:g})")
+
+    def _watch_images(self, observation: Observation, t: float) -> None:
+        black = float(np.mean(np.asarray(observation["cam0"]) == 0))
+        self.largest_occlusion = max(self.largest_occlusion, black)
+        if black <= self.max_occlusion:
+            self._occluded_since = None
+            return
+        if self._occluded_since is None:
+            self._occluded_since = t
+        if t - self._occluded_since > self.max_occlusion_duration + 1e-9:
+            self._lose(f"{black:.0%} of the image black for {t - self._occluded_since:.2f} s "
+                       f"(> {self.max_occlusion:.0%} for {self.max_occlusion_duration:g} s)")
+
+    def diagnostics(self) -> dict[str, float]:
+        return {"bias_step": self.largest_step, "black_fraction": self.largest_occlusion}
+
+
+def _accel_bias(truth: Trajectory, rows: np.ndarray) -> np.ndarray:
+    """The accelerometer bias vector of IMU ``rows`` (see :func:`measure_imu_bias`)."""
+    h = 0.005
+    t = rows[:, 0]
+    inside = (t >= truth.t[0] + h) & (t <= truth.t[-1] - h)
+    rows, t = rows[inside], t[inside]
+    if t.size < 3:
+        return np.zeros(3)
+    R = truth.interpolate(t).T[:, :3, :3]
+    span = t[-1] - t[0]
+    w = np.diff(t)
+    trap = np.zeros(t.size)
+    trap[:-1] += w / 2.0
+    trap[1:] += w / 2.0
+    trap /= span
+    mean_f = trap @ np.einsum("nij,nj->ni", R, rows[:, 4:7])
+    p = truth.interpolate(np.array([t[0] - h, t[0] + h, t[-1] - h, t[-1] + h])).positions
+    expected = ((p[3] - p[2]) - (p[1] - p[0])) / (2 * h) / span - np.asarray(GRAVITY_W)
+    return np.linalg.lstsq(np.einsum("n,nij->ij", trap, R), mean_f - expected, rcond=None)[0]
