@@ -13,7 +13,7 @@ def python_blocks(text: str) -> list[tuple[str, str]]:
     """``(section, code)`` of every python block, in page order."""
     out = []
     section = ""
-    for m in re.finditer(r"^## (.+)$|^```python\n(.*?)^```", text, re.S | re.M):
+    for m in re.finditer(r"^## ([^\n]+)$|^```python\n(.*?)^```", text, re.S | re.M):
         if m.group(1) is not None:
             section = m.group(1).strip()
         else:
@@ -23,7 +23,7 @@ def python_blocks(text: str) -> list[tuple[str, str]]:
 
 def test_the_events_page_has_its_sections():
     text = DOC.read_text(encoding="utf-8")
-    heads = re.findall(r"^## (.+)$", text, re.M)
+    heads = [h.strip() for h in re.findall(r"^## ([^\n]+)$", text, re.M)]
     for s in SECTIONS:
         assert s in heads, s
     assert any(sec == "Schedules" for sec, _ in python_blocks(text))
