@@ -58,3 +58,8 @@ def registered_ids() -> list[str]:
 
 for _env_id, _seq in SYNTHETIC_ENVS.items():
     register_sequence(_seq, _env_id)
+
+#: The attacker's environment: the agent chooses the perturbation, an estimator inside.
+ADVERSARY_ID = f"{NAMESPACE}/Adversary-v0"
+if ADVERSARY_ID not in gymnasium.registry:
+    gymnasium.register(id=ADVERSARY_ID, entry_point="vio_gym.adversary.env:AdversaryEnv", disable_env_checker=False)
