@@ -40,6 +40,12 @@ class WorkerEpisodes:
         return self._proc
 
     @property
+    def child_cpu_seconds(self) -> float | None:
+        """The worker's CPU time (s) as of its last answer (see :func:`vio_gym.run.realtime.cpu_clock`),
+        or None without a worker."""
+        return None if self._proc is None else self._proc.cpu_seconds
+
+    @property
     def workdir(self) -> Path | None:
         """The current episode's work folder (its settings files and the system's log)."""
         return self._workdir

@@ -52,6 +52,9 @@ class NativeProcess:
     """One worker running the handler ``system`` (see :data:`.worker.HANDLERS`).
 
     ``request(kind, *args)`` sends a request and waits for its reply.
+    :attr:`cpu_seconds` is the worker's CPU time as of its last reply (s, all its threads,
+    background work between requests included): a difference of two readings around a
+    request is the system's cost for it.
 
     Args:
         system: handler name, e.g. ``"orbslam3"`` or ``"openvins"``; also the log's name.
@@ -85,6 +88,8 @@ class NativeProcess:
         )
         child.close()
         self.conn = Connection(parent.detach())
+        #: the worker's process CPU time (s) reported with its last reply
+        self.cpu_seconds = 0.0
 
     def request(self, *msg: Any, timeout: float | None = None) -> Any:
         """Send ``(kind, *args)``; return the reply's payload.
@@ -107,7 +112,9 @@ class NativeProcess:
             self.kill()
             raise WorkerDied(f"{self.label} did not answer {msg[0]!r} within {limit:g} s (killed)"
                              + self._log_note(), field="timeout")
-        status, payload = reply
+        status, payload, *cpu = reply
+        if cpu and isinstance(cpu[0], float):
+            self.cpu_seconds = cpu[0]
         if status != "ok":
             raise EstimatorError(f"{self.label} worker: {payload}", field=self.system)
         return payload

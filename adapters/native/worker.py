@@ -11,8 +11,11 @@ corrupt the channel nor flood the parent. A crash or ``exit()`` inside the syste
 only this process, which the parent sees as a closed socket and an exit code.
 
 A handler is a class with one method per request kind: request ``("track", *args)``
-calls ``handler.track(*args)`` and replies ``("ok", result)``, or ``("error", message)``
-if it raises. ``("quit",)`` calls ``handler.close()`` and ends the worker.
+calls ``handler.track(*args)`` and replies ``("ok", result, cpu)``, or
+``("error", message, cpu)`` if it raises, where ``cpu`` is this process's CPU time so far
+(s, every thread: :func:`time.process_time`), so the parent can charge each request the
+system's own CPU time (real-time playback, :mod:`vio_gym.run.realtime`).
+``("quit",)`` calls ``handler.close()`` and ends the worker.
 """
 
 from __future__ import annotations
@@ -20,6 +23,7 @@ from __future__ import annotations
 import importlib
 import os
 import sys
+import time
 from multiprocessing.connection import Connection
 from typing import Any
 
@@ -60,15 +64,16 @@ def serve(conn: Connection, handler: Any) -> None:
                 close = getattr(handler, "close", None)
                 if close is not None:
                     close()
-                conn.send(("ok", None))
+                conn.send(("ok", None, time.process_time()))
                 break
             method = getattr(handler, kind, None) if not kind.startswith("_") else None
             if method is None:
-                conn.send(("error", f"unknown request {kind!r}"))
+                conn.send(("error", f"unknown request {kind!r}", time.process_time()))
             else:
-                conn.send(("ok", method(*msg[1:])))
+                result = method(*msg[1:])
+                conn.send(("ok", result, time.process_time()))
         except Exception as exc:  # a Python-level error: report it, keep serving
-            conn.send(("error", f"{type(exc).__name__}: {exc}"))
+            conn.send(("error", f"{type(exc).__name__}: {exc}", time.process_time()))
         sys.stdout.flush()
 
 

@@ -40,6 +40,14 @@ class EpisodeRecord:
             the agent never saw them, so nothing else is recorded for them).
         silent_divergence: the first frame at which an OK estimate's error passed the
             rule's fraction of the distance travelled (:class:`SilentDivergence`), or None.
+        cost: (n,) CPU seconds of each answered frame's step (this process and the
+            estimator's children; the episode runner measures it, NaN where nobody did;
+            see :mod:`vio_gym.run.realtime`).
+        latency: (n,) s from a frame's arrival at the sensor clock to its answer under a
+            real-time playback (NaN without one).
+        missed: sequence indices of the frames a real-time playback skipped because the
+            estimator was busy (a subset of ``dropped``).
+        realtime: the real-time settings (``cpu_scale``, ``policy``, ``replay``), or None.
     """
 
     sequence_id: str
@@ -58,6 +66,20 @@ class EpisodeRecord:
     init_time: float | None = None
     dropped: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=np.int64))
     silent_divergence: SilentDivergence | None = None
+    cost: np.ndarray | None = None
+    latency: np.ndarray | None = None
+    missed: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=np.int64))
+    realtime: dict[str, Any] | None = None
+
+    def __post_init__(self) -> None:
+        n = len(self)
+        for name in ("cost", "latency"):
+            a = getattr(self, name)
+            a = np.full(n, np.nan) if a is None else np.asarray(a, dtype=np.float64).reshape(-1)
+            if a.shape != (n,):
+                raise ValueError(f"{name} has {a.size} entries for {n} frames")
+            object.__setattr__(self, name, a)
+        object.__setattr__(self, "missed", np.asarray(self.missed, dtype=np.int64).reshape(-1))
 
     def __len__(self) -> int:
         return int(self.t.shape[0])
@@ -87,8 +109,12 @@ class EpisodeRecord:
         a = np.asarray(agent_time, dtype=np.float64).reshape(-1)
         if a.shape != self.t.shape:
             raise ValueError(f"agent_time has {a.size} entries for {len(self)} frames")
+        return self.replace(agent_time=a)
+
+    def replace(self, **changes: Any) -> EpisodeRecord:
+        """A copy with the given fields replaced (``cost``, ``latency``, ``missed``, ...)."""
         kw = {k: getattr(self, k) for k in self.__dataclass_fields__}
-        kw["agent_time"] = a
+        kw.update(changes)
         return EpisodeRecord(**kw)
 
     def to_dict(self) -> dict[str, Any]:
@@ -115,14 +141,19 @@ class EpisodeRecord:
             "init_time": self.init_time,
             "dropped": self.dropped.tolist(),
             "silent_divergence": None if self.silent_divergence is None else self.silent_divergence.to_dict(),
+            "cost": col(self.cost),
+            "latency": col(self.latency),
+            "missed": self.missed.tolist(),
+            "realtime": None if self.realtime is None else dict(self.realtime),
         }
 
     def __eq__(self, other: object) -> bool:
-        # Wall times differ between identical runs; they are not part of the outcome.
+        # Wall and CPU times differ between identical runs; they are not part of the outcome
+        # (the frames a real-time playback missed are).
         if not isinstance(other, EpisodeRecord):
             return NotImplemented
         arrays = ("frame_index", "t", "status", "pose", "error_translation", "error_rotation", "reward",
-                  "dropped")
+                  "dropped", "missed")
         return (
             self.sequence_id == other.sequence_id
             and all(
@@ -130,12 +161,13 @@ class EpisodeRecord:
                 and np.array_equal(getattr(self, a), getattr(other, a), equal_nan=True)
                 for a in arrays
             )
-            and self.diagnostics == other.diagnostics
+            and _same_diagnostics(self.diagnostics, other.diagnostics)
             and self.failure == other.failure
             and self.end == other.end
             and self.rule == other.rule
             and self.init_time == other.init_time
             and self.silent_divergence == other.silent_divergence
+            and _settings(self.realtime) == _settings(other.realtime)
         )
 
     __hash__ = object.__hash__
@@ -145,3 +177,24 @@ class EpisodeRecord:
         if self.silent_divergence is not None:
             how += f", silently diverged at {self.silent_divergence.time:.3f} s"
         return f"EpisodeRecord({self.sequence_id!r}, frames={len(self)}, {how})"
+
+
+def _settings(realtime: dict[str, Any] | None) -> dict[str, Any] | None:
+    """Real-time settings without ``replay`` (a replay equals the run it replays)."""
+    return None if realtime is None else {k: v for k, v in realtime.items() if k != "replay"}
+
+
+def _same_diagnostics(a: list[dict[str, Any] | None], b: list[dict[str, Any] | None]) -> bool:
+    """Equal diagnostics, a NaN equal to a NaN (an undefined number in both runs)."""
+    if len(a) != len(b):
+        return False
+    for x, y in zip(a, b):
+        if x == y:
+            continue
+        if x is None or y is None or set(x) != set(y):
+            return False
+        for k, v in x.items():
+            w = y[k]
+            if not (v == w or (isinstance(v, float) and isinstance(w, float) and v != v and w != w)):
+                return False
+    return True

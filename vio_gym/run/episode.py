@@ -56,11 +56,18 @@ class EpisodeResult:
             stretch charged at the drift rate), ``frames`` (answered),
             ``frames_ok``, ``frames_dropped``, ``mission_start``, ``mission_end``,
             ``agent_time_mean``/``_max``/``_total`` (s), ``realtime_factor``
-            (mission duration / agent time), and how the ground truth was paired:
+            (mission duration / agent time), ``cost_mean``/``_max``/``_total`` (CPU s of
+            the steps, see :mod:`vio_gym.run.realtime`), under a real-time playback
+            ``cpu_scale``, ``realtime_policy``, ``frames_missed`` (frames skipped while
+            busy), ``missed_fraction`` (of the frames that arrived) and
+            ``latency_mean``/``_max`` (s), and how the ground truth was paired:
             ``gt_association`` (``nearest`` or ``interpolate``), ``gt_interpolated``,
             ``gt_max_gap`` / ``gt_max_diff`` (s, the bound used).
         notes: why a metric is NaN (no pose tracked, degenerate alignment, ...).
         wall_time: seconds the whole episode took.
+        events: one dict per scheduled event of the wrapper stack (the
+            :class:`~vio_gym.wrappers.schedule.Event`'s fields and its metrics, see
+            :mod:`vio_gym.metrics.events`); empty without a schedule.
     """
 
     sequence: dict[str, Any]
@@ -74,6 +81,7 @@ class EpisodeResult:
     notes: list[str] = field(default_factory=list)
     wall_time: float = 0.0
     diagnostics_summary: dict[str, Any] | None = None
+    events: list[dict[str, Any]] = field(default_factory=list)  # issue 29: event metrics
 
     @property
     def failed(self) -> bool:
@@ -109,6 +117,7 @@ class EpisodeResult:
             "exception": self.exception,
             "wall_time": self.wall_time,
             "diagnostics_summary": self.diagnostics_summary,
+            "events": [dict(e) for e in self.events],
             "record": self.record.to_dict(),
             "online": rows(self.online),
             "final": rows(self.final),
@@ -171,6 +180,7 @@ def run_episode(
     options: dict[str, Any] | None = None,
     ate_options: dict[str, Any] | None = None,
     ground_truth: Any = None,
+    realtime: Any = None,
 ) -> EpisodeResult:
     """Play one episode of ``env`` with ``estimator`` and score it.
 
@@ -194,6 +204,11 @@ def run_episode(
             ``nearest``, ``interpolate``) or a mapping of its fields; None is ``auto``:
             nearest stamp where the ground truth has a sample at every frame, else
             interpolated (never across a gap longer than ``max_gap``).
+        realtime: play at the sensor clock (:class:`~vio_gym.run.realtime.RealTime`, a
+            ``cpu_scale``, or a mapping ``{cpu_scale:, policy:}``): frames that arrive
+            while the estimator is busy with an earlier one are missed; None waits for
+            the estimator. Each step's CPU cost is recorded either way
+            (``record.cost``); :meth:`RealTime.replay` of a record replays its costs.
 
     An estimator that cannot answer frame by frame (an external process that reads a whole
     recording) defines ``play(env, seed=, options=) -> EpisodeResult``; it is called
@@ -208,14 +223,25 @@ def run_episode(
     short = too_short_to_judge(env)
     if short is not None:
         raise SequenceError(short, field="duration")
+    from vio_gym.env.vio_env import frame_dropped
+    from vio_gym.run.realtime import RealTime, cpu_clock, merge_imu
+
+    rt = RealTime.from_any(realtime)
     play = getattr(estimator, "play", None)
     if callable(play):
-        return play(env, seed=seed, options=options)
+        if rt is not None:
+            raise VioGymError(f"{type(estimator).__name__} plays a whole recording at once, so it cannot be "
+                              "played in real time", field="realtime")
+        from vio_gym.metrics.events import with_events
+
+        return with_events(env, play(env, seed=seed, options=options))
     base = env.unwrapped
     seq = base.sequence
     started = time.perf_counter()
     exception: str | None = None
     agent_time: list[float] = []
+    costs: list[float] = []  # CPU s of each answered frame (replayed ones under a replay)
+    player = None if rt is None else rt.player(base.frame_times)
     final: Trajectory | None = None
     info: dict[str, Any] = {}
 
@@ -235,19 +261,27 @@ def run_episode(
             estimator.reset(reset_info["calibration"], seed)
         except Exception as exc:
             agent_time.append(0.0)
+            costs.append(0.0)
             crashed("reset", exc)
         else:
             while True:
                 t0 = time.perf_counter()
+                c0 = cpu_clock(estimator)
                 try:
                     est = estimator.step(obs)
                     diag = diagnostics_of(estimator)
                 except Exception as exc:
                     agent_time.append(time.perf_counter() - t0)
+                    costs.append(cpu_clock(estimator) - c0)
                     crashed("step", exc)
                     break
                 # agent time: the estimator's step and diagnostics, not the conversion below
                 agent_time.append(time.perf_counter() - t0)
+                cost = cpu_clock(estimator) - c0
+                if player is not None:
+                    cost = player.cost(cost)
+                    player.answered(base.frame_index, cost)
+                costs.append(cost)
                 try:
                     if not isinstance(est, Estimate):
                         est = Estimate.from_action(est)
@@ -264,6 +298,16 @@ def run_episode(
                     break
                 if terminated or truncated:
                     break
+                if player is not None:  # frames that arrive while the estimator is busy
+                    skipped = []
+                    while player.misses(base.frame_index):
+                        skipped.append(obs)
+                        obs, _, terminated, truncated, info = env.step(frame_dropped())
+                        if terminated or truncated:
+                            break
+                    if terminated or truncated:
+                        break
+                    obs = merge_imu(skipped, obs)
             if exception is None:
                 try:
                     final = final_trajectory_of(estimator)
@@ -286,8 +330,17 @@ def run_episode(
     record = base.record
     if len(agent_time) == len(record):
         record = record.with_agent_time(np.array(agent_time))
+    if len(costs) == len(record):
+        record = record.replace(cost=np.array(costs))
+    if player is not None:
+        lat = player.latency + [math.nan] * (len(record) - len(player.latency))
+        record = record.replace(latency=np.array(lat[: len(record)]), missed=np.array(player.missed, dtype=np.int64),
+                                realtime=rt.to_dict())
     metrics, notes, summary = score(base, record, final, ate_options=ate_options, max_steps=_wrapper_steps(env),
                                     ground_truth=ground_truth)
+    if player is not None and player.measured:
+        notes.append(f"realtime: the replay held {len(rt.costs)} costs; {player.measured} later frames "
+                     "were measured")
     why = getattr(estimator, "final_note", None)  # an estimator may say why it has no final trajectory
     if final is None and exception is None and isinstance(why, str) and why:
         notes.append(f"final: no trajectory ({why})")
@@ -303,7 +356,15 @@ def run_episode(
         notes=notes,
         wall_time=time.perf_counter() - started,
         diagnostics_summary=summary,
+        events=_scored_events(env, record),
     )
+
+
+def _scored_events(env: gymnasium.Env, record: EpisodeRecord) -> list[dict[str, Any]]:
+    """The metrics of the stack's scheduled events (:func:`vio_gym.metrics.events.episode_events`)."""
+    from vio_gym.metrics.events import episode_events
+
+    return episode_events(env, record)
 
 
 _NO_SPAN = {"final_span_start": None, "final_span_end": None, "final_poses": 0,
@@ -439,6 +500,19 @@ def score(
     m["agent_time_max"] = float(at.max()) if at.size else math.nan
     played = float(record.t[-1] - record.t[0]) if len(record) > 1 else 0.0
     m["realtime_factor"] = played / m["agent_time_total"] if m["agent_time_total"] > 0 else math.nan
+    cost = record.cost[np.isfinite(record.cost)]
+    m["cost_total"] = float(cost.sum()) if cost.size else math.nan
+    m["cost_mean"] = float(cost.mean()) if cost.size else math.nan
+    m["cost_max"] = float(cost.max()) if cost.size else math.nan
+    if record.realtime is not None:
+        m["cpu_scale"] = float(record.realtime["cpu_scale"])
+        m["realtime_policy"] = str(record.realtime["policy"])
+        m["frames_missed"] = int(record.missed.size)
+        arrived = len(record) + int(record.missed.size)
+        m["missed_fraction"] = record.missed.size / arrived if arrived else 0.0
+        lat = record.latency[np.isfinite(record.latency)]
+        m["latency_mean"] = float(lat.mean()) if lat.size else math.nan
+        m["latency_max"] = float(lat.max()) if lat.size else math.nan
     summary = None
     if any(d for d in record.diagnostics):
         try:
