@@ -92,7 +92,10 @@ class Curve:
     :func:`outcome`; ``mean``/``std`` are over the runs that have a value and, unless the
     metric is ``penalised_rmse`` (which is defined for failed runs: the drift penalty
     covers what they did not track), that did not fail. ``n_failed`` counts the failed
-    runs (``n_never`` those of them that never initialised).
+    runs (``n_never`` those of them that never initialised); ``n_over`` the runs that
+    tracked (status ``ok``, no silent divergence) but that the card's ``criterion``
+    (:mod:`vio_gym.metrics.tolerance`) does not tolerate, their penalised RMSE above its
+    bound: with ``n_failed`` they are every run the card calls failed.
     """
 
     label: str
@@ -108,6 +111,8 @@ class Curve:
     n_never: list[int] = field(default_factory=list)
     run_ids: list[list[str]] = field(default_factory=list)
     n_silent: list[int] = field(default_factory=list)
+    n_over: list[int] = field(default_factory=list)
+    criterion: Any = None
 
 
 #: Metrics defined for failed runs too (the value of a failed run is a measurement).
@@ -134,8 +139,14 @@ def level_order(levels: Iterable[Any], declared: Sequence[Any] | None = None) ->
     return seen
 
 
-def curves(rows: Sequence[dict], protocol: str, metric: str, parameters: dict[str, dict] | None = None) -> dict[str, list[Curve]]:
-    """``{parameter: [Curve per estimator label]}`` of an ``oat`` protocol."""
+def curves(rows: Sequence[dict], protocol: str, metric: str, parameters: dict[str, dict] | None = None,
+           factor: float | None = None, criterion: Any = None) -> dict[str, list[Curve]]:
+    """``{parameter: [Curve per estimator label]}`` of an ``oat`` protocol; each run
+    judged by ``criterion`` (default: factor ``factor`` or 2 x the label's unperturbed
+    run), by the card's own :func:`~vio_gym.metrics.tolerance.judge_parameter`."""
+    from vio_gym.metrics.tolerance import Criterion, judge_parameter
+
+    criterion = criterion or Criterion(factor=factor or 2.0)
     parameters = parameters or {}
     groups: dict[tuple[str, str], dict[Any, list[dict]]] = defaultdict(lambda: defaultdict(list))
     for r in rows:
@@ -146,7 +157,11 @@ def curves(rows: Sequence[dict], protocol: str, metric: str, parameters: dict[st
     for (par, label), by_level in groups.items():
         declared = parameters.get(par, {}).get("levels")
         levels = level_order(by_level, [_key(v) for v in declared] if declared else None)
-        c = Curve(label, par, levels, [], [], [], [])
+        c = Curve(label, par, levels, [], [], [], [], criterion=criterion)
+        mine = [r for lv in levels for r in by_level[lv]]
+        nominal = guess_nominal(declared or levels, parameters.get(par, {}).get("nominal"))
+        own = [r for r in rows if r.get("label") == label and r.get("status") != "error"]
+        passed = {id(r): v.passed for r, v in zip(mine, judge_parameter(mine, nominal, criterion, reference=own))}
         for lv in levels:
             rs = by_level[lv]
             vals = [metric_value(r, metric) for r in rs]
@@ -159,6 +174,8 @@ def curves(rows: Sequence[dict], protocol: str, metric: str, parameters: dict[st
             c.n_failed.append(sum(r["status"] == "failed" for r in rs))
             c.n_never.append(sum(k == "never initialised" for k in kinds))
             c.n_silent.append(sum(r.get("status") == "ok" and r.get("silent_divergence") is True for r in rs))
+            c.n_over.append(sum(r.get("status") == "ok" and r.get("silent_divergence") is not True
+                                and not passed[id(r)] for r in rs))
             c.values.append(vals)
             c.failed_values.append([v for v, r in zip(vals, rs) if r["status"] == "failed"])
             c.outcomes.append(kinds)
@@ -304,10 +321,20 @@ class Heatmap:
     n: np.ndarray  # (rows, cols) number of runs
     never: np.ndarray | None = None  # (rows, cols) failed runs that never initialised
     silent: np.ndarray | None = None  # (rows, cols) ok runs that silently diverged
+    #: (rows, cols) runs the card's criterion does not tolerate (failed, silently
+    #: diverged or above its bound): the cells the card calls failed
+    not_tolerated: np.ndarray | None = None
+    criterion: Any = None
 
 
-def heatmaps(rows: Sequence[dict], protocol: str, metric: str, axes: Sequence[tuple[str, Sequence[Any]]]) -> list[Heatmap]:
-    """One :class:`Heatmap` per estimator label of a two-axis ``grid`` protocol."""
+def heatmaps(rows: Sequence[dict], protocol: str, metric: str, axes: Sequence[tuple[str, Sequence[Any]]],
+             factor: float | None = None, criterion: Any = None) -> list[Heatmap]:
+    """One :class:`Heatmap` per estimator label of a two-axis ``grid`` protocol; every run
+    judged by ``criterion`` (default: factor ``factor`` or 2 x the label's unperturbed
+    run) by :func:`~vio_gym.metrics.tolerance.judge_runs`, as the card's envelope is."""
+    from vio_gym.metrics.tolerance import Criterion, NominalRmse, judge
+
+    criterion = criterion or Criterion(factor=factor or 2.0)
     if len(axes) != 2:
         return []
     (ra, rl), (ca, cl) = axes
@@ -322,6 +349,9 @@ def heatmaps(rows: Sequence[dict], protocol: str, metric: str, axes: Sequence[tu
         fails: dict[tuple[int, int], int] = defaultdict(int)
         nevers: dict[tuple[int, int], int] = defaultdict(int)
         silents: dict[tuple[int, int], int] = defaultdict(int)
+        bad: dict[tuple[int, int], int] = defaultdict(int)
+        own = [r for r in rows if r.get("label") == label and r.get("status") != "error"]
+        nominal = NominalRmse(own)  # judge_runs' bound, run by run (a grid's run ids are unique in a store)
         for r in rs:
             a = r["axes"]
             if a.get(ra) not in rl or a.get(ca) not in cl:
@@ -337,18 +367,21 @@ def heatmaps(rows: Sequence[dict], protocol: str, metric: str, axes: Sequence[tu
             # a diverged run (declared or silent; since issue 27 a failure by default) or an OK
             # run flagged by the old rule: the cell is marked diverged
             silents[ij] += r.get("diverged") is True or (r["status"] == "ok" and r.get("silent_divergence") is True)
+            bad[ij] += not judge(r, nominal.bound(r["sequence"], r["seed"], criterion)).passed
         mean = np.full((len(rl), len(cl)), np.nan)
         failed = np.zeros((len(rl), len(cl)), dtype=int)
         never = np.zeros((len(rl), len(cl)), dtype=int)
         silent = np.zeros((len(rl), len(cl)), dtype=int)
         n = np.zeros((len(rl), len(cl)), dtype=int)
+        untol = np.zeros((len(rl), len(cl)), dtype=int)
         for ij, v in vals.items():
             mean[ij] = _nanstats(v)[0]
             failed[ij] = fails[ij]
             never[ij] = nevers[ij]
             silent[ij] = silents[ij]
+            untol[ij] = bad[ij]
             n[ij] = len(v)
-        out.append(Heatmap(label, ra, ca, rl, cl, mean, failed, n, never, silent))
+        out.append(Heatmap(label, ra, ca, rl, cl, mean, failed, n, never, silent, untol, criterion))
     return out
 
 

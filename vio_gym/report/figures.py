@@ -52,6 +52,8 @@ _RC = {"text.parse_math": False, "axes.formatter.use_mathtext": False}
 FAILED_MARKER = "x"
 NEVER_MARKER = "s"
 SILENT_MARKER = "v"
+#: A run that tracked (status ok) but whose penalised RMSE is above the card's bound.
+OVER_MARKER = "d"
 
 
 def _save(fig: Figure, path: Path) -> Path:
@@ -68,11 +70,21 @@ def color_of(label: str, labels: Sequence[str]) -> str:
     return _COLORS[sorted(labels).index(label) % len(_COLORS)] if label in labels else "k"
 
 
-def _grid_layout(parameters: Sequence[str]) -> list[str | None]:
-    """Panel order: the paper's 3x3 when any of its parameters is present."""
-    if any(p in PAPER_GRID for p in parameters):
-        return list(PAPER_GRID)
-    return list(parameters)
+def _grid_layout(parameters: Sequence[str]) -> list[str]:
+    """Panel order: the swept parameters only, the paper's in its 3x3 grid's order
+    (b_a, b_g, R_IC / sigma_a, sigma_g, t_IC / f, c_p, k1), then the others as given."""
+    present = list(dict.fromkeys(parameters))
+    return [p for p in PAPER_GRID if p in present] + [p for p in present if p not in PAPER_GRID]
+
+
+def grid_shape(n: int) -> tuple[int, int]:
+    """Rows and columns of ``n`` panels: 1 x n up to three, 2 x 2 for four, then three
+    columns (2 x 3 for five or six, 3 x 3 for seven to nine)."""
+    if n <= 3:
+        return 1, max(1, n)
+    if n == 4:
+        return 2, 2
+    return math.ceil(n / 3), 3
 
 
 def _x_of(levels: Sequence[Any]) -> tuple[np.ndarray, list[str] | None]:
@@ -92,26 +104,30 @@ def _axis_of(par: str, axes: Mapping[str, LevelAxis] | None, info: Mapping[str, 
     return LevelAxis(key=par, name=info.get("label") or PAPER_LABELS.get(par, par), unit=str(info.get("unit") or ""))
 
 
-def _panels(fig_height: float, order: Sequence[str | None], present: Any, titles: Any) -> tuple[Figure, list]:
-    """A 3-column grid of panels in ``order``: ``[(ax, name)]`` for the names ``present``
-    holds; the others are titled and say "not in this sweep"; spare axes are hidden."""
-    ncols = 3
-    nrows = max(1, math.ceil(len(order) / ncols))
-    fig, grid = plt.subplots(nrows, ncols, figsize=(4.4 * ncols, fig_height * nrows), squeeze=False)
+def _panels(fig_height: float, order: Sequence[str], present: Any, width: float = 4.4) -> tuple[Figure, list]:
+    """One panel per name of ``order`` that ``present`` holds (a parameter that was not
+    swept gets none), laid out by :func:`grid_shape` under constrained layout:
+    ``(figure, [(ax, name)])``."""
+    names = [p for p in order if p in present]
+    nrows, ncols = grid_shape(len(names))
+    fig, grid = plt.subplots(nrows, ncols, figsize=(width * ncols, fig_height * nrows + 1.2), squeeze=False,
+                             layout="constrained")
     out = []
     for k, ax in enumerate(grid.flat):
-        if k >= len(order):
-            ax.set_visible(False)
+        if k >= len(names):
+            ax.remove()
             continue
-        name = order[k]
-        if name not in present:
-            ax.set_title(titles(name), fontsize=9)
-            ax.text(0.5, 0.5, "not in this sweep", ha="center", va="center", transform=ax.transAxes, color="0.5")
-            ax.set_xticks([])
-            ax.set_yticks([])
-            continue
-        out.append((ax, name))
+        out.append((ax, names[k]))
     return fig, out
+
+
+def _wrap(text: str, width_in: float, fontsize: float) -> str:
+    """``text`` broken into lines that fit ``width_in`` inches at ``fontsize`` points
+    (an average glyph is about 0.55 em wide)."""
+    import textwrap
+
+    chars = max(20, int(width_in * 72.0 / (0.55 * fontsize)))
+    return "\n".join(textwrap.fill(line, chars) for line in text.split("\n"))
 
 
 def _use_log(values: Sequence[float]) -> bool:
@@ -127,9 +143,11 @@ def sensitivity_figure(
     axes: Mapping[str, LevelAxis] | None = None,
     nominals: Mapping[str, float | None] | None = None,
     title: str = "",
-    layout: Sequence[str | None] | None = None,
+    layout: Sequence[str] | None = None,
+    criterion: Any = None,
 ) -> Figure:
-    """The metric vs level per parameter (one panel each), one line per estimator label.
+    """The metric vs level per parameter (one panel each, only the swept parameters,
+    :func:`grid_shape`), one line per estimator label.
 
     Args:
         curves: ``{parameter: [Curve, ...]}`` (:func:`vio_gym.report.analysis.curves`).
@@ -138,20 +156,26 @@ def sensitivity_figure(
             for parameters without an entry in ``axes``.
         axes: how to read each parameter's levels (:func:`vio_gym.report.labels.level_axis`).
         nominals: the nominal level of each parameter (a dotted line).
-        layout: panel order (default: the paper's 3x3 grid when its parameters are here).
+        layout: panel order (default: :func:`_grid_layout`, the paper's order).
+        criterion: the card's :class:`~vio_gym.metrics.tolerance.Criterion` the curves'
+            ``n_over`` were counted with (:func:`vio_gym.report.analysis.curves`), stated
+            in the title; None: not stated.
 
-    Artists carry ``gid`` s a test can find: ``nominal`` (the line), ``failed`` and
-    ``never-initialised`` (the strip's markers, x = level), ``mean`` (the lines).
+    Artists carry ``gid`` s a test can find: ``nominal`` (the line), ``failed``,
+    ``never-initialised`` and ``over-bound`` (the strip's markers, x = level), ``mean``
+    (the lines).
     """
     parameters = parameters or {}
     nominals = nominals or {}
     panels = list(layout) if layout is not None else _grid_layout(list(curves))
     labels = sorted({c.label for cs in curves.values() for c in cs})
+    if criterion is None:
+        criterion = next((c.criterion for cs in curves.values() for c in cs if c.criterion is not None), None)
     with plt.rc_context(_RC):
-        fig, shown = _panels(3.5, panels, curves, lambda p: _axis_of(p, axes, parameters.get(p, {})).title)
+        fig, shown = _panels(3.5, panels, curves)
         for ax, par in shown:
             lax = _axis_of(par, axes, parameters.get(par, {}))
-            ax.set_title(lax.title, fontsize=10)
+            ax.set_title(_wrap(lax.title, 4.2, 10), fontsize=10)
             _sensitivity_panel(ax, curves[par], labels, lax, nominals.get(par), metric)
         handles = [plt.Line2D([], [], color=color_of(lb, labels), marker="o", ms=4, label=lb) for lb in labels]
         handles += [
@@ -160,15 +184,19 @@ def sensitivity_figure(
             plt.Line2D([], [], color="0.2", marker=NEVER_MARKER, mfc="none", ls="", label="never initialised"),
             plt.Line2D([], [], color="0.2", marker=SILENT_MARKER, mfc="none", ls="",
                        label="reported OK, silently diverged"),
+            plt.Line2D([], [], color="0.2", marker=OVER_MARKER, mfc="none", ls="",
+                       label="tracked, above the card's bound"),
             plt.Line2D([], [], color="0.35", ls=":", label="nominal level"),
         ]
-        fig.legend(handles=handles, loc="lower center", ncol=min(len(handles), 5), fontsize=8, frameon=False,
-                   bbox_to_anchor=(0.5, -0.005))
+        ncols = grid_shape(len(shown))[1]
+        fig.legend(handles=handles, loc="outside lower center", ncol=max(2, min(len(handles), 2 * ncols)),
+                   fontsize=8, frameon=False)
         how = ("failed runs enter the mean with their drift penalty"
                if metric in FAILURE_AWARE_METRICS else "failed runs are left out of the mean")
         head = f"{title}\n" if title else ""
-        fig.suptitle(f"{head}{metric_label(metric)}: mean ± std over seeds; {how}", fontsize=10)
-        fig.tight_layout(rect=(0, 0.06 if len(panels) > 3 else 0.12, 1, 1))
+        crit = f"\nnot tolerated (markers at the top): {criterion.describe()}" if criterion is not None else ""
+        fig.suptitle(_wrap(f"{head}{metric_label(metric)}: mean ± std over seeds; {how}{crit}", 4.4 * ncols, 10),
+                     fontsize=10)
     return fig
 
 
@@ -226,13 +254,17 @@ def _sensitivity_panel(ax, cs: Sequence[Curve], labels: Sequence[str], lax: Leve
         if nx:
             ax.scatter(nx, [y] * len(nx), marker=NEVER_MARKER, facecolors="none", edgecolors=col, s=30,
                        linewidths=1.3, transform=strip, zorder=5, gid="never-initialised", clip_on=False)
+        ox = [xi for xi, no in zip(x, c.n_over or [0] * len(x)) if no > 0]
+        if ox:
+            ax.scatter(ox, [y] * len(ox), marker=OVER_MARKER, facecolors="none", edgecolors=col, s=30,
+                       linewidths=1.3, transform=strip, zorder=5, gid="over-bound", clip_on=False)
         sx = [xi for xi, ns in zip(x, c.n_silent or [0] * len(x)) if ns > 0]
         if sx:
             ax.scatter(sx, [y] * len(sx), marker=SILENT_MARKER, facecolors="none", edgecolors=col, s=30,
                        linewidths=1.3, transform=strip, zorder=5, gid="silent-divergence", clip_on=False)
-        for xi, nf, n in zip(x, c.n_failed, c.n):
-            if nf and n > 1:
-                ax.annotate(f"{nf}/{n}", (xi, y), xycoords=strip, xytext=(5, 0), textcoords="offset points",
+        for xi, nf, no, n in zip(x, c.n_failed, c.n_over or [0] * len(x), c.n):
+            if nf + no and n > 1:
+                ax.annotate(f"{nf + no}/{n}", (xi, y), xycoords=strip, xytext=(5, 0), textcoords="offset points",
                             ha="left", va="center", fontsize=6, color=col)
     if nominal is not None and ticks is None:
         ax.axvline(float(nominal), ls=":", color="0.35", lw=1.0, gid="nominal", zorder=1)
@@ -265,11 +297,12 @@ def sensitivity_grid(
     axes: Mapping[str, LevelAxis] | None = None,
     nominals: Mapping[str, float | None] | None = None,
     title: str = "",
-    layout: Sequence[str | None] | None = None,
+    layout: Sequence[str] | None = None,
+    criterion: Any = None,
 ) -> Path:
     """:func:`sensitivity_figure`, written to ``path`` (PNG)."""
     return _save(sensitivity_figure(curves, metric=metric, parameters=parameters, axes=axes, nominals=nominals,
-                                    title=title, layout=layout), path)
+                                    title=title, layout=layout, criterion=criterion), path)
 
 
 def heatmap_figure_of(
@@ -281,8 +314,11 @@ def heatmap_figure_of(
 ) -> Figure:
     """One panel per estimator (rows: the first axis, columns: the second) on one shared
     log colour scale; each cell prints its mean and its failed runs (``✗ k/n failed``;
-    ``k/n never initialised``), grey where no run has a value. Cell texts carry the gid
-    ``cell``; the image's norm is a :class:`matplotlib.colors.LogNorm`."""
+    ``k/n never initialised``), grey where no run has a value. A red frame (gid
+    ``failed-cell``) marks every cell with a run the card's criterion does not tolerate
+    (``Heatmap.not_tolerated``: failed, diverged or above its bound), a 1 x 1 grid too.
+    Cell texts carry the gid ``cell``; the image's norm is a
+    :class:`matplotlib.colors.LogNorm`."""
     axes = axes or {}
     n = max(1, len(maps))
     finite = [float(v) for m in maps for v in m.mean.ravel() if math.isfinite(v) and v > 0]
@@ -310,6 +346,7 @@ def heatmap_figure_of(
             ax.set_title(hm.label, fontsize=10)
             never = hm.never if hm.never is not None else np.zeros_like(hm.failed)
             silent = hm.silent if hm.silent is not None else np.zeros_like(hm.failed)
+            untol = hm.not_tolerated if hm.not_tolerated is not None else hm.failed
             for (i, j), v in np.ndenumerate(hm.mean):
                 if hm.n[i, j] == 0:
                     ax.text(j, i, "no run", ha="center", va="center", fontsize=6, color="0.3", gid="cell")
@@ -323,13 +360,16 @@ def heatmap_figure_of(
                 ns = int(silent[i, j])
                 if ns:
                     lines.append(f"⚠ {ns}/{hm.n[i, j]} diverged")
+                nt = int(untol[i, j])
+                if nt > int(hm.failed[i, j]) + ns:
+                    lines.append(f"✗ {nt}/{hm.n[i, j]} not tolerated")
                 ax.text(j, i, "\n".join(lines), ha="center", va="center", fontsize=6.5, gid="cell",
-                        color=_text_color(cmap, norm, v), fontweight="bold" if nf or nn or ns else "normal")
-                if nf or nn:
-                    ax.add_patch(plt.Rectangle((j - 0.5, i - 0.5), 1, 1, fill=False, ec="red", lw=1.4,
-                                               gid="failed-cell"))
+                        color=_text_color(cmap, norm, v), fontweight="bold" if nf or nn or ns or nt else "normal")
+                if nf or nn or nt:  # every cell the card calls failed, by the card's criterion
+                    ax.add_patch(plt.Rectangle((j - 0.5, i - 0.5), 1, 1, fill=False, ec="red", lw=2.0,
+                                               gid="failed-cell", clip_on=False, zorder=3))
                 if ns:  # diverged cells: a dashed orange frame (inside a red one if they failed)
-                    ax.add_patch(plt.Rectangle((j - 0.45, i - 0.45), 0.9, 0.9, fill=False, ec="orange", lw=1.4,
+                    ax.add_patch(plt.Rectangle((j - 0.42, i - 0.42), 0.84, 0.84, fill=False, ec="orange", lw=1.4,
                                                ls="--", gid="silent-cell"))
         if im is not None:
             cb = fig.colorbar(im, ax=list(grid.flat), fraction=0.04, pad=0.02)
@@ -342,8 +382,10 @@ def heatmap_figure_of(
         head = f"{title}\n" if title else ""
         how = ("failed runs enter the mean with their drift penalty" if metric in FAILURE_AWARE_METRICS
                else "failed runs are left out of the mean")
-        fig.suptitle(f"{head}mean over seeds per cell; red frame: failed runs; dashed orange: diverged runs "
-                     f"(declared or silent); {how}", fontsize=9)
+        crit = next((m.criterion for m in maps if m.criterion is not None), None)
+        red = f"runs not tolerated ({crit.describe()})" if crit is not None else "failed runs"
+        fig.suptitle(_wrap(f"{head}mean over seeds per cell; red frame: {red}; dashed orange: diverged runs "
+                           f"(declared or silent); {how}", width * n + 1.0, 9), fontsize=9)
     return fig
 
 
@@ -387,30 +429,45 @@ def gallery_figure(
     parameters: Mapping[str, Mapping[str, Any]] | None = None,
     axes: Mapping[str, LevelAxis] | None = None,
 ) -> Figure:
-    """Trajectory gallery: for each (parameter, record, row) the xy plane of ground
-    truth and the SE(3)-aligned estimate, with a distance-z inset; a failed run's title
-    says so and its failure point is marked (gid ``failure-point``); a run without a
-    pose says why there is nothing to draw."""
+    """Trajectory gallery, one cell per swept parameter (:func:`grid_shape`): for each
+    (parameter, record, row) the xy plane of ground truth and the SE(3)-aligned estimate
+    (gid ``xy``) over the position error against time on axes scaled to the error
+    (gid ``error``; mm when it stays below 0.1 m), so a millimetre error is as visible as
+    a metre's. A failed run's title says so; its failure point (gid ``failure-point``)
+    and failure time (gid ``failure-time``) are marked; a run without a pose says why
+    there is nothing to draw."""
     parameters = parameters or {}
     by_par = {p: (rec, row) for p, rec, row in panels}
-    order = _grid_layout(list(by_par))
+    names = _grid_layout(list(by_par))
+    nrows, ncols = grid_shape(len(names))
     with plt.rc_context(_RC):
-        fig, shown = _panels(4.0, order, by_par, lambda p: _axis_of(p, axes, parameters.get(p, {})).title)
-        for ax, par in shown:
+        fig = plt.figure(figsize=(4.4 * ncols, 5.0 * nrows + 1.0), layout="constrained")
+        outer = fig.add_gridspec(nrows, ncols)
+        for k, par in enumerate(names):
+            sub = outer[k // ncols, k % ncols].subgridspec(2, 1, height_ratios=(2.3, 1.0))
+            ax, err = fig.add_subplot(sub[0]), fig.add_subplot(sub[1])
             rec, row = by_par[par]
-            _gallery_panel(ax, _axis_of(par, axes, parameters.get(par, {})), rec, row, metric)
+            _gallery_panel(ax, err, _axis_of(par, axes, parameters.get(par, {})), rec, row, metric)
         handles = [plt.Line2D([], [], color="k", label="ground truth"),
-                   plt.Line2D([], [], color="tab:red", label="estimate (SE(3)-aligned)"),
-                   plt.Line2D([], [], color="red", marker="X", ls="", ms=7, label="failure point")]
-        fig.legend(handles=handles, loc="lower center", ncol=3, fontsize=8, frameon=False,
-                   bbox_to_anchor=(0.5, -0.01))
+                   plt.Line2D([], [], color="tab:red", label="estimate (SE(3)-aligned); below: its position error"),
+                   plt.Line2D([], [], color="red", marker="X", ls="", ms=7, label="failure point / time")]
+        fig.legend(handles=handles, loc="outside lower center", ncol=3 if ncols > 1 else 1, fontsize=8,
+                   frameon=False)
         if title:
-            fig.suptitle(title, fontsize=11)
-        fig.tight_layout(rect=(0, 0.03, 1, 1))
+            fig.suptitle(_wrap(title, 4.4 * ncols, 11), fontsize=11)
     return fig
 
 
-def _gallery_panel(ax, lax: LevelAxis, rec: Any, row: dict, metric: str) -> None:
+def _no_pose(ax, err, text: str) -> None:
+    ax.text(0.5, 0.5, text, ha="center", va="center", transform=ax.transAxes, color="#b00", fontsize=8, wrap=True,
+            gid="no-pose")
+    for a in (ax, err):
+        a.set_xticks([])
+        a.set_yticks([])
+    err.set_visible(False)
+
+
+def _gallery_panel(ax, err, lax: LevelAxis, rec: Any, row: dict, metric: str) -> None:
     v = row.get(metric, row.get("ate_rmse"))
     vtxt = f"{metric_label(metric).split(' [')[0]} {v:.3g} m" if isinstance(v, (int, float)) and v is not None \
         and math.isfinite(v) else "no value"
@@ -424,45 +481,51 @@ def _gallery_panel(ax, lax: LevelAxis, rec: Any, row: dict, metric: str) -> None
             state = f"FAILED ({failure_mode(row)}{at})"
     else:
         state = "tracked to the end" + (" (silent divergence)" if row.get("silent_divergence") is True else "")
-    ax.set_title(f"{lax.title}: {lax.value_text(row.get('level'))}, seed {row.get('seed')}\n{state}; {vtxt}",
-                 fontsize=8, color="#b00" if row.get("status") == "failed" else "k")
+    head = f"{lax.title}: {lax.value_text(row.get('level'))}, seed {row.get('seed')}"
+    ax.set_title(_wrap(f"{head}\n{state}; {vtxt}", 4.2, 8), fontsize=8,
+                 color="#b00" if row.get("status") == "failed" else "k")
     est, gt = rec.trajectory, rec.ground_truth
     if est is None or gt is None or len(gt.t) < 2:
         why = "never initialised" if kind == "never initialised" else "no pose to draw"
         reason = str(row.get("reason") or "")
-        ax.text(0.5, 0.5, f"{why}: no pose to draw\n{reason[:60]}", ha="center", va="center",
-                transform=ax.transAxes, color="#b00", fontsize=8, wrap=True, gid="no-pose")
-        ax.set_xticks([])
-        ax.set_yticks([])
+        _no_pose(ax, err, f"{why}: no pose to draw\n{reason[:60]}")
         return
     # ground truth is stored at the estimate's times (those inside its span)
     common, i_est, i_gt = np.intersect1d(np.round(est.t, 6), np.round(gt.t, 6), return_indices=True)
     if len(common) == 0:
-        ax.text(0.5, 0.5, "no pose at a ground-truth time: nothing to draw", ha="center", va="center",
-                transform=ax.transAxes, color="#b00", fontsize=8, wrap=True, gid="no-pose")
-        ax.set_xticks([])
-        ax.set_yticks([])
+        _no_pose(ax, err, "no pose at a ground-truth time: nothing to draw")
         return
     gp = gt.T[i_gt, :3, 3]
     ep = _aligned(est.T[i_est, :3, 3], gp)
     ax.plot(gp[:, 0], gp[:, 1], "k-", lw=1.2, label="ground truth")
     ax.plot(ep[:, 0], ep[:, 1], "-", color="tab:red", lw=1.0, label="estimate")
     tf = row.get("failure_time")
-    if row.get("status") == "failed" and isinstance(tf, (int, float)) and len(common):
+    failed_at = row.get("status") == "failed" and isinstance(tf, (int, float)) and math.isfinite(tf)
+    if failed_at:
         i = int(np.clip(np.searchsorted(common, tf, side="right") - 1, 0, len(common) - 1))
         ax.plot([ep[i, 0]], [ep[i, 1]], marker="X", color="red", ms=9, ls="", gid="failure-point", zorder=6)
     ax.set_aspect("equal", adjustable="datalim")
-    ax.set_xlabel("x [m]", fontsize=7)
-    ax.set_ylabel("y [m]", fontsize=7)
+    ax.set_xlabel("x [m]", fontsize=7, labelpad=1)
+    ax.set_ylabel("y [m]", fontsize=7, labelpad=1)
     ax.tick_params(labelsize=6)
     ax.grid(alpha=0.3)
-    ins = ax.inset_axes((0.58, 0.05, 0.4, 0.3))
-    dist = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(gp, axis=0), axis=1))])
-    ins.plot(dist, gp[:, 2], "k-", lw=0.8)
-    ins.plot(dist, ep[:, 2], "-", color="tab:red", lw=0.7)
-    ins.set_xlabel("distance [m]", fontsize=5, labelpad=1)
-    ins.set_ylabel("z [m]", fontsize=5, labelpad=1)
-    ins.tick_params(labelsize=5, pad=1)
+    ax.set_gid("xy")
+    # the error over time, on axes of its own size
+    e = np.linalg.norm(ep - gp, axis=1)
+    t0 = float(common[0]) if common[0] > 1e5 else 0.0  # a Unix clock (EuRoC): time since the first pose
+    top = float(np.max(e)) if e.size and np.all(np.isfinite(e)) else 0.0
+    mm = top < 0.1
+    k = 1000.0 if mm else 1.0
+    err.plot(common - t0, e * k, "-", color="tab:red", lw=1.0)
+    err.set_ylim(0.0, max(top * k * 1.15, 1e-3 * k))
+    err.set_xlim(float(common[0] - t0), float(max(common[-1], tf if failed_at else common[-1]) - t0))
+    if failed_at:
+        err.axvline(float(tf) - t0, color="red", ls="--", lw=1.0, gid="failure-time")
+    err.set_xlabel("time since the first pose [s]" if t0 else "time [s]", fontsize=7, labelpad=1)
+    err.set_ylabel(f"position error [{'mm' if mm else 'm'}]", fontsize=7, labelpad=1)
+    err.tick_params(labelsize=6)
+    err.grid(alpha=0.3)
+    err.set_gid("error")
 
 
 def gallery(
