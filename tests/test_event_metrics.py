@@ -220,7 +220,7 @@ def test_columns_timeline_and_label():
     assert cols["event0_outcome"] == "recovered" and cols["event1_outcome"] == "unaffected"
     assert cols["event0_recovery_time"] == pytest.approx(1.95, abs=1e-6)
     assert cols["event1_label"] == "Occlusion rate 0.6 at 20 s for 3 s"
-    assert event_label(events[0]) == "ExtrinsicRotationError angle 1.5 at 10 s"
+    assert event_label(events[0]) == "ExtrinsicRotationError angle 1.5 deg at 10 s"
     tl = timeline(rec, gt, T0, events, max_points=100)
     assert len(tl["t"]) <= 100 and len(tl["t"]) == len(tl["status"]) == len(tl["error"])
     k = tl["t"].index(min(tl["t"], key=lambda x: abs(x - 15.0)))

@@ -53,12 +53,12 @@ Each event's outcome is one of ``not reached`` (the run ended before the onset),
 from __future__ import annotations
 
 import math
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, replace
 from typing import Any
 
 import numpy as np
 
-from vio_gym.errors import TrajectoryError
+from vio_gym.errors import TrajectoryError, VioGymError
 from vio_gym.trajectory import Trajectory
 
 #: Outcomes of an event, in order of severity.
@@ -355,7 +355,12 @@ def score_event(track: OnlineTrack, event: Any, record: Any, origin: float,
                      f"the run ended at {track.end:.2f} s")
     if end is not None and m["outcome"] == "recovered" and t_rec is not None and t_rec < float(end):
         notes.append(f"back under the bound {float(end) - t_rec:.2f} s before the event ended")
-    return {**out, **m, "notes": notes}
+    return {**out, **{k: _finite(v) for k, v in m.items()}, "notes": notes}
+
+
+def _finite(v: Any) -> Any:
+    """JSON-safe: a non-finite float becomes None."""
+    return None if isinstance(v, float) and not math.isfinite(v) else v
 
 
 def score_events(record: Any, truth: Trajectory, events: list, origin: float,
@@ -392,7 +397,19 @@ def episode_events(env: Any, record: Any, rule: EventRule | None = None) -> list
         return []
     base = env.unwrapped
     origin = float(base.frame_times[0])
-    return score_events(record, body_truth_of(base.sequence), events, origin, rule)
+    try:
+        return score_events(record, body_truth_of(base.sequence), events, origin, rule)
+    except (VioGymError, ValueError) as exc:  # the run stands; its events say why they have no metrics
+        return [{**_event_fields(e), "outcome": None, "notes": [f"event metrics: {exc}"]} for e in events]
+
+
+def with_events(env: Any, result: Any) -> Any:
+    """``result`` (an :class:`~vio_gym.run.EpisodeResult`, e.g. of an estimator's own
+    ``play``) with its ``events`` scored from ``env``'s stack, if it has none yet."""
+    if getattr(result, "events", None) or getattr(result, "record", None) is None:
+        return result
+    events = episode_events(env, result.record)
+    return replace(result, events=events) if events else result
 
 
 def timeline(record: Any, truth: Trajectory, origin: float, events: list[dict[str, Any]],
@@ -438,7 +455,14 @@ def event_columns(events: list[dict[str, Any]]) -> dict[str, Any]:
 
 
 def event_label(e: dict[str, Any]) -> str:
-    """``"ExtrinsicRotationError angle 1.5 at 10 s"`` of an event dict."""
+    """``"ExtrinsicRotationError angle 1.5 deg at 10 s"`` of an event dict
+    (:meth:`vio_gym.wrappers.schedule.Event.label`)."""
+    try:
+        from vio_gym.wrappers.schedule import Event
+
+        return Event.from_dict(e).label()
+    except (ImportError, VioGymError, TypeError, ValueError, KeyError):
+        pass
     lvl = e.get("level")
     lvl_s = f"{lvl:g}" if isinstance(lvl, (int, float)) else str(lvl)
     when = f"at {float(e.get('start', 0.0)):g} s"

@@ -11,6 +11,7 @@ Files written into the report folder (default ``OUT/report``)::
     morris_<protocol>.png, sobol_<protocol>.png, global_<protocol>.csv
                                          a global design's indices (vio_gym.report.sensitivity)
     results.csv                          the whole results table
+    timeline_<run_id>.png, events.csv    runs with scheduled events (vio_gym.report.timeline)
 
 The page is readable at 1280 px: every table sits in its own horizontally scrolling
 box, free text (reasons) wraps, images scale to the page. Robustness cards
@@ -312,6 +313,9 @@ def write_report(store: ResultStore, to: Path | None = None, *, metric: str | No
         parts.append(_html_table(cols, base, headers={"ate_rmse": "ATE RMSE [m]", "ate_pct_path": "ATE [% of path]",
                                                       "penalised_rmse": "penalised RMSE [m]",
                                                       "duration": "wall time [s]"}))
+    from vio_gym.report import timeline  # scheduled events (issue 29)
+
+    parts += timeline.page_section(store, rows, to)
     bad = [r for r in rows if r["status"] != "ok"]
     if bad:
         cols = ["label", "protocol", "parameter", "level", "axes", "seed", "status", "reason"]

@@ -182,6 +182,8 @@ def record_from_episode(
             reason += f" ({last[0].strip()})" if last and last[0].strip() not in reason else ""
         failure_time = float(failure.time)
     metrics = {k: _float(v) for k, v in dict(result.metrics).items() if not isinstance(v, str)}
+    events, timeline = _events_of(result, truth)
+    metrics.update(_event_columns(events))
     diagnostics = dict(result.diagnostics_summary or {})
     trajectory = result.final if result.final is not None and len(result.final) else result.online
     if trajectory is not None and len(trajectory) == 0:
@@ -200,7 +202,25 @@ def record_from_episode(
         finished=time.time(),
         trajectory=trajectory,
         ground_truth=ground_truth,
+        events=tuple(events),
+        timeline=timeline,
     )
+
+
+def _events_of(result: Any, truth: Any) -> tuple[list, dict | None]:
+    """The run's scored events and their timeline (issue 29; ([], None) without events)."""
+    events = list(getattr(result, "events", None) or [])
+    if not events or truth is None:
+        return events, None
+    from vio_gym.metrics.events import timeline
+
+    return events, timeline(result.record, truth, float(result.metrics["mission_start"]), events)
+
+
+def _event_columns(events: list) -> dict[str, Any]:
+    from vio_gym.metrics.events import event_columns
+
+    return event_columns(events) if events else {}
 
 
 if __name__ == "__main__":  # pragma: no cover - manual check of one run

@@ -190,6 +190,9 @@ class RunRecord:
         started, finished: wall-clock times (Unix s); duration = finished - started.
         trajectory: the estimate (body poses T_W_B), or None.
         ground_truth: ground truth at the estimate's frame times (T_W_G), or None.
+        events: the scheduled events with their metrics (:mod:`vio_gym.metrics.events`).
+        timeline: per-frame status, error rate and error since the first event's onset
+            (:func:`vio_gym.metrics.events.timeline`), for the report; None without events.
     """
 
     spec: RunSpec
@@ -204,6 +207,8 @@ class RunRecord:
     finished: float = 0.0
     trajectory: Trajectory | None = None
     ground_truth: Trajectory | None = None
+    events: tuple = ()
+    timeline: Mapping[str, Any] | None = None
 
     def __post_init__(self) -> None:
         if self.status not in STATUSES:
@@ -232,6 +237,7 @@ class RunRecord:
             "started": self.started,
             "finished": self.finished,
             "duration": self.duration,
+            **({"events": [dict(e) for e in self.events], "timeline": self.timeline} if self.events else {}),
         }
 
     @classmethod
@@ -254,4 +260,6 @@ class RunRecord:
             finished=float(d.get("finished", 0.0)),
             trajectory=trajectory,
             ground_truth=ground_truth,
+            events=tuple(d.get("events") or ()),
+            timeline=d.get("timeline"),
         )

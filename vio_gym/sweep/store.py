@@ -259,6 +259,10 @@ def validate_record(doc: Any, path: Path) -> dict[str, Any]:
             raise StoreError("is not an object", file=path, field=key)
     if not isinstance(doc.get("perturbation_spec", []), list):
         raise StoreError("is not a list", file=path, field="perturbation_spec")
+    if not isinstance(doc.get("events", []), list) or not all(isinstance(e, dict) for e in doc.get("events", [])):
+        raise StoreError("is not a list of objects", file=path, field="events")
+    if doc.get("timeline") is not None and not isinstance(doc["timeline"], dict):
+        raise StoreError("is not an object", file=path, field="timeline")
     metrics = doc.get("metrics", {})
     for key, v in metrics.items():
         if key in NUMERIC_METRICS and v is not None and not _is_number(v):
