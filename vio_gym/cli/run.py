@@ -46,6 +46,16 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--fail-on-silent-divergence", action=argparse.BooleanOptionalAction, default=None,
                         help="count a silent divergence as a failure of the run (the default; "
                              "--no-fail-on-silent-divergence only flags it, the rule before issue 27)")
+    parser.add_argument("--realtime", "--cpu-scale", dest="realtime", type=float, default=None, metavar="CPU_SCALE",
+                        help="play at the sensor clock on a CPU this many times slower than this one: "
+                             "frames arriving while the estimator is busy are missed (0: every frame, "
+                             "costs recorded)")
+    parser.add_argument("--realtime-policy", choices=("drop", "latest"), default=None,
+                        help="a busy estimator's frames: drop (never seen, the default) or latest (the "
+                             "newest one is delivered when it is free)")
+    parser.add_argument("--replay-costs", default=None, metavar="RESULT.json",
+                        help="replay the per-frame CPU costs and real-time settings of a result.json "
+                             "(run --save): the same frames are missed")
     parser.add_argument("--video", default=None, metavar="OUT.mp4",
                         help="record the episode (what the agent saw, beside the paths) as MP4")
     add_gt_arguments(parser)
@@ -87,6 +97,7 @@ def run(args: argparse.Namespace) -> int:
     check_number(args.init_timeout, "--init-timeout", low=0.0, low_open=True, optional=True)
     check_number(args.silent_divergence, "--silent-divergence", low=0.0, low_open=True, optional=True)
     assoc = gt_association_of(args)
+    realtime = realtime_of(args)
     save_guard = None
     if args.save:
         from vio_gym.output_folder import OwnedOutput
@@ -135,7 +146,7 @@ def run(args: argparse.Namespace) -> int:
             from vio_gym.env.video import record_episode_video
 
             env, finish_video = record_episode_video(env, args.video, overwrite=args.overwrite)
-        result = run_episode(env, estimator, seed=args.seed, ground_truth=assoc)
+        result = run_episode(env, estimator, seed=args.seed, ground_truth=assoc, realtime=realtime)
     finally:
         env.close()
         if finish_video is not None:
@@ -178,6 +189,11 @@ def run(args: argparse.Namespace) -> int:
     rt = m["realtime_factor"]
     print(f"timing     {1e3 * m['agent_time_mean']:.2f} ms/frame mean, {1e3 * m['agent_time_max']:.2f} ms max, "
           f"{rt:.1f}x real time; episode {result.wall_time:.2f} s wall")
+    if "cpu_scale" in m:
+        print(f"realtime   cpu_scale {m['cpu_scale']:g}, {m['realtime_policy']}: {m['frames_missed']} frames missed "
+              f"({100 * m['missed_fraction']:.1f} %), {1e3 * m['cost_mean']:.2f} ms CPU/frame mean, latency "
+              f"{1e3 * m['latency_mean']:.1f} ms mean" + (" (replayed costs)" if result.record.realtime.get("replay")
+                                                          else ""))
     for note in result.notes:
         print(f"note       {note}")
     if result.exception:
@@ -216,6 +232,43 @@ def perturbation_lines(env: Any) -> list[str]:
                                          for k, v in e.items() if k != "name")
         for i, e in enumerate(_spec_of(env))
     ]
+
+
+def realtime_of(args: argparse.Namespace) -> Any:
+    """The :class:`~vio_gym.run.realtime.RealTime` of ``--realtime``, ``--realtime-policy`` and
+    ``--replay-costs`` (None: no real-time playback); a bad value names its option."""
+    import json
+    from dataclasses import replace
+    from pathlib import Path
+
+    from vio_gym.errors import VioGymError
+    from vio_gym.run.realtime import RealTime
+
+    if args.replay_costs is not None:
+        path = Path(args.replay_costs)
+        try:
+            data = json.loads(path.read_text())
+            rt = RealTime.replay(data)
+        except (OSError, ValueError) as exc:
+            raise VioGymError(f"cannot read: {exc}", file=str(path), field="--replay-costs") from None
+        except VioGymError as exc:
+            raise VioGymError(exc.message, file=str(path), field=exc.field) from None
+        try:
+            if args.realtime is not None:
+                rt = replace(rt, cpu_scale=args.realtime)
+            if args.realtime_policy is not None:
+                rt = replace(rt, policy=args.realtime_policy)
+        except VioGymError as exc:
+            raise VioGymError(exc.message, field="--realtime") from None
+        return rt
+    if args.realtime is None:
+        if args.realtime_policy is not None:
+            raise VioGymError("needs --realtime CPU_SCALE", field="--realtime-policy")
+        return None
+    try:
+        return RealTime(cpu_scale=args.realtime, policy=args.realtime_policy or "drop")
+    except VioGymError as exc:
+        raise VioGymError(exc.message, field="--realtime") from None
 
 
 def add_gt_arguments(parser: argparse.ArgumentParser) -> None:

@@ -144,6 +144,8 @@ class RealTime:
         rec = getattr(record, "record", record)  # an EpisodeResult
         if isinstance(rec, Mapping):
             rec = rec.get("record", rec)
+            if not isinstance(rec, Mapping):
+                raise VioGymError("expected an episode record (a mapping)", field="record")
             settings, costs = rec.get("realtime"), rec.get("cost")
         else:
             settings, costs = getattr(rec, "realtime", None), getattr(rec, "cost", None)
