@@ -258,6 +258,9 @@ def _card(ctx: _Context, label: str, sequences: tuple[str, ...], pooled: bool, r
     failure_modes = tuple((m, len(w), tuple(sorted(set(w))[:6])) for m, w in sorted(modes.items(),
                                                                                    key=lambda kv: -len(kv[1])))
     statements = _statements(stats, base_rows, params, envelopes, nominal, criterion)
+    from vio_gym.card.events import event_statements  # scheduled events (issue 29)
+
+    statements += event_statements(rows)
     return Card(
         label=label, estimator=est_name, config=config, sequences=sequences, pooled=pooled, criterion=criterion,
         nominal=stats, nominal_outcomes=tuple(f"seed {r['seed']}: {r['status']}" for r in base_rows),

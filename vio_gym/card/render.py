@@ -15,6 +15,7 @@ from pathlib import Path
 from typing import Any
 
 from vio_gym.atomic import atomic_write
+from vio_gym.card.events import html_section, markdown_section  # scheduled events (issue 29)
 from vio_gym.card.model import FORMAT, Card, ParameterCard, Side
 from vio_gym.report.labels import LevelAxis, format_number, metric_label
 
@@ -159,6 +160,7 @@ def to_markdown(card: Card) -> str:
     if card.harness_errors:
         out += ["", f"{card.harness_errors} runs ended in a harness error (not a result of the estimator; left out "
                     "of this card): run the sweep again to rerun them."]
+    out += markdown_section(card.statements)
     out += ["", "## Evidence", ""]
     for p in card.parameters:
         out += [f'<a id="{p.anchor}"></a>', f"### {p.axis.title} (protocol `{p.protocol}`, parameter "
@@ -233,6 +235,7 @@ def to_html(card: Card, *, report: str | None = None) -> str:
     parts.append(_html_table(_MODES_HEAD, t["modes"]) if t["modes"] else "<p>None: every run tracked.</p>")
     if card.harness_errors:
         parts.append(f"<p>{card.harness_errors} runs ended in a harness error (left out of this card).</p>")
+    parts += html_section(card.statements)
     parts.append("<h2>Evidence</h2>")
     for p in card.parameters:
         parts.append(f"<h3 id='{e(p.anchor)}'>{e(p.axis.title)} <small>(protocol {e(p.protocol)}, parameter "
