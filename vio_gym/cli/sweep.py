@@ -32,6 +32,15 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="allow estimators named module:Class, config values that name code (fail_if, a build or "
                              "spec that is not vio-gym's own) and files outside the scenario's folder, the "
                              "current folder and vio-gym's cache: they import or run code the scenario names")
+    parser.add_argument("--only", action="append", default=None, metavar="KEY=VALUE",
+                        help="run only the runs that match: estimator=, sequence=, protocol=, parameter=, seed= "
+                             "(wildcards; repeat: several values of one key are any of them, different keys all "
+                             "of them); the baseline runs of what is kept stay")
+    parser.add_argument("--fraction", type=float, default=None, metavar="F",
+                        help="run about F (0 < F <= 1) of each protocol point's runs, chosen deterministically and "
+                             "stratified (every parameter, level and grid cell keeps a run; a Morris or Sobol' "
+                             "design keeps its first trajectories or base samples); the results folder records "
+                             "the subset")
     parser.add_argument("--quiet", action="store_true", help="no progress lines")
 
 
@@ -49,13 +58,22 @@ def run(args: argparse.Namespace) -> int:
         raise VioGymError(f"must be at most {MAX_WORKERS}, got {args.workers}", field="--workers")
     if args.timeout is not None:  # the bounds of a scenario's timeout (1 s to 7 days)
         check_number(args.timeout, "--timeout", low=MIN_TIMEOUT, high=MAX_SECONDS)
+    from vio_gym.sweep.subset import check_fraction, describe_subset, parse_only
+
+    only = parse_only(args.only)
+    fraction = None if args.fraction is None else check_fraction(args.fraction)
     scenario = load_scenario(args.scenario, allow_import=args.allow_import)
+    full = None
+    if only or fraction is not None:
+        full = len(scenario.expand())
+        scenario = scenario.select(only, fraction)
     if args.dry_run:
         specs = scenario.expand()
         checked = validate_scenario(scenario, specs)
         for spec in specs:
             print(f"{spec.run_id}  {describe_run(spec)}")
-        print(f"{len(specs)} runs ({checked.estimators} estimator configs, {checked.environments} "
+        of = "" if full is None else f" of {full} (subset: {describe_subset(scenario.subset)})"
+        print(f"{len(specs)} runs{of} ({checked.estimators} estimator configs, {checked.environments} "
               f"environments and {checked.stacks} perturbation stacks built and valid)")
         return 0
     out = Path(args.out) if args.out else Path("results") / scenario.name
@@ -69,8 +87,9 @@ def run(args: argparse.Namespace) -> int:
         timeout=args.timeout,
         progress=not args.quiet,
     )
+    of = "" if full is None else f" of {full} (subset: {describe_subset(scenario.subset)})"
     print(
-        f"{summary.planned} runs: {summary.skipped} already finished, {summary.executed} run now "
+        f"{summary.planned} runs{of}: {summary.skipped} already finished, {summary.executed} run now "
         f"({summary.failed} failed, {summary.errors} errors) in {summary.seconds:.0f} s -> {summary.out}"
     )
     if summary.errors:

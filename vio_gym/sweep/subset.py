@@ -1,0 +1,218 @@
+"""The run filter: a stated subset of a scenario's runs (``vio-gym sweep --only --fraction``).
+
+``only`` keeps the runs that match every key given (several values of one key: any of
+them); the keys:
+
+``estimator``
+    an estimator's label or name (wildcards: ``orb*``);
+``sequence``
+    a sequence id (wildcards: ``synthetic/*``);
+``protocol``
+    a protocol's name, or ``baseline`` (the unperturbed runs alone); the baseline runs
+    of the estimators, sequences and seeds kept always stay: they are every protocol's
+    reference;
+``parameter``
+    a parameter of an ``oat`` protocol or a label of a ``list`` one (a protocol with
+    neither is left out);
+``seed``
+    a seed.
+
+``fraction`` F (0 < F <= 1) then keeps about F of the runs of every protocol point,
+deterministically (the same scenario and filter give the same runs) and stratified:
+every parameter and level of an ``oat``, every cell of a ``grid`` and every run of a
+``list`` keeps at least one run, the runs kept are spread evenly over the sequences,
+estimators and seeds (the least used so far first, ties broken by a hash of the run id),
+and a global design keeps its first blocks (Morris trajectories, Sobol' base samples: a
+smaller design of the same kind; :mod:`vio_gym.sweep.protocols.morris`). The baseline
+runs are all kept.
+
+The cut scenario's summary says which filter made it (``subset``), so a results folder
+knows it holds a subset.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import fnmatch
+import hashlib
+import json
+import math
+from collections.abc import Iterable, Mapping, Sequence
+from typing import TYPE_CHECKING, Any
+
+from vio_gym.errors import VioGymError
+from vio_gym.sweep.spec import FrozenDict, canonical_json, freeze
+
+if TYPE_CHECKING:
+    from vio_gym.sweep.scenario import Scenario
+
+#: The keys of ``--only KEY=VALUE``.
+ONLY_KEYS = ("estimator", "sequence", "protocol", "parameter", "seed")
+
+
+def parse_only(items: Iterable[str] | None, *, field: str = "--only") -> dict[str, tuple[str, ...]]:
+    """``["estimator=msckf", "protocol=oat", "estimator=openvins"]`` as
+    ``{key: (values, ...)}``; a malformed item or an unknown key raises VioGymError."""
+    out: dict[str, list[str]] = {}
+    for item in items or ():
+        key, sep, value = str(item).partition("=")
+        key, value = key.strip(), value.strip()
+        if not sep or not value:
+            raise VioGymError(f"must be KEY=VALUE ({', '.join(ONLY_KEYS)}), got {item!r}", field=field)
+        if key not in ONLY_KEYS:
+            raise VioGymError(f"unknown key {key!r} in {item!r}; the keys: {', '.join(ONLY_KEYS)}", field=field)
+        if value not in out.setdefault(key, []):
+            out[key].append(value)
+    return {k: tuple(v) for k, v in out.items()}
+
+
+def check_fraction(value: Any, *, field: str = "--fraction") -> float:
+    """``value`` as a fraction in (0, 1]."""
+    if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
+        raise VioGymError(f"must be a number in (0, 1], got {value!r}", field=field)
+    if not 0.0 < float(value) <= 1.0:
+        raise VioGymError(f"must be in (0, 1] (the share of each protocol point's runs kept), got {value:g}",
+                          field=field)
+    return float(value)
+
+
+def select(scenario: Scenario, only: Mapping[str, Sequence[Any]] | None = None,
+           fraction: float | None = None) -> Scenario:
+    """``scenario`` cut by ``only`` and ``fraction`` (see the module doc); with neither,
+    the scenario itself. A value that matches nothing raises VioGymError naming ``--only``."""
+    only = {k: tuple(str(v) for v in vs) for k, vs in (only or {}).items() if vs}
+    for k in only:
+        if k not in ONLY_KEYS:
+            raise VioGymError(f"unknown key {k!r}; the keys: {', '.join(ONLY_KEYS)}", field="--only")
+    if fraction is not None:
+        fraction = check_fraction(fraction)
+        if fraction == 1.0:
+            fraction = None
+    if not only and fraction is None:
+        return scenario
+    s = scenario
+    if "estimator" in only:
+        keep = tuple(e for e in s.estimators if _matches(only["estimator"], e[2], e[0]))
+        _found("estimator", only["estimator"], [n for e in s.estimators for n in dict.fromkeys((e[2], e[0]))])
+        s = dataclasses.replace(s, estimators=keep)
+    if "sequence" in only:
+        keep_seq = tuple(q for q in s.sequences if _matches(only["sequence"], q[0]))
+        _found("sequence", only["sequence"], list(dict.fromkeys(q[0] for q in s.sequences)))
+        s = dataclasses.replace(s, sequences=keep_seq)
+    if "seed" in only:
+        s = _only_seeds(s, only["seed"])
+    if "protocol" in only:
+        wanted = only["protocol"]
+        names = [p.name for p in s.protocols]
+        for w in wanted:
+            if w != "baseline" and not any(fnmatch.fnmatchcase(n, w) for n in names):
+                raise VioGymError(f"protocol={w} matches no protocol of the scenario (it has: baseline, "
+                                  f"{', '.join(names)})", field="--only")
+        s = dataclasses.replace(s, protocols=tuple(p for p in s.protocols if _matches(wanted, p.name)))
+    if "parameter" in only:
+        s = _only_parameters(s, only["parameter"])
+    if fraction is not None:
+        from vio_gym.sweep.protocols import kind_of
+
+        protos = []
+        for p in s.protocols:
+            cut = kind_of(p.kind).subset
+            protos.append(cut(p, fraction) if cut is not None else p)
+        s = dataclasses.replace(s, protocols=tuple(protos))
+    record: dict[str, Any] = {}
+    if only:
+        record["only"] = {k: list(v) for k, v in only.items()}
+    if fraction is not None:
+        record["fraction"] = fraction
+    return dataclasses.replace(s, subset=FrozenDict(freeze(record)))
+
+
+def describe_subset(subset: Mapping[str, Any]) -> str:
+    """``"estimator=msckf protocol=oat, fraction 0.1"``: a subset as one line ("" for none)."""
+    parts = [f"{k}={v}" for k, vs in dict(subset.get("only") or {}).items() for v in vs]
+    text = " ".join(parts)
+    if subset.get("fraction") is not None:
+        text += f"{', ' if text else ''}fraction {float(subset['fraction']):g}"
+    return text
+
+
+def _matches(patterns: Sequence[str], *names: str) -> bool:
+    return any(fnmatch.fnmatchcase(n, p) for p in patterns for n in names)
+
+
+def _found(key: str, wanted: Sequence[str], names: Sequence[str]) -> None:
+    for w in wanted:
+        if not any(fnmatch.fnmatchcase(n, w) for n in names):
+            raise VioGymError(f"{key}={w} matches no {key} of the scenario (it has: {', '.join(names)})",
+                              field="--only")
+
+
+def _only_seeds(s: Scenario, values: Sequence[str]) -> Scenario:
+    try:
+        wanted = [int(v) for v in values]
+    except ValueError:
+        raise VioGymError(f"seed= takes an integer, got {', '.join(values)}", field="--only") from None
+    every = s.seeds_of(None)
+    for w in wanted:
+        if w not in every:
+            raise VioGymError(f"seed={w} is no seed of the scenario (it has: {', '.join(map(str, every))})",
+                              field="--only")
+    seeds = tuple(x for x in s.seeds if x in wanted)
+    protos = []
+    for p in s.protocols:
+        own = tuple(x for x in p.seeds if x in wanted)
+        if own:
+            protos.append(dataclasses.replace(p, seeds=own))
+        elif not p.seeds and seeds:
+            protos.append(p)
+    return dataclasses.replace(s, seeds=seeds, protocols=tuple(protos))
+
+
+def _only_parameters(s: Scenario, values: Sequence[str]) -> Scenario:
+    protos, names = [], []
+    for p in s.protocols:
+        names += [par.name for par in p.parameters] + [label for label, _ in p.runs]
+        if p.parameters:
+            keep = tuple(par for par in p.parameters if _matches(values, par.name))
+            if keep:
+                protos.append(dataclasses.replace(p, parameters=keep))
+        elif p.runs:
+            runs = tuple(r for r in p.runs if _matches(values, r[0]))
+            if runs:
+                protos.append(dataclasses.replace(p, runs=runs))
+    for w in values:
+        if not any(fnmatch.fnmatchcase(n, w) for n in names):
+            raise VioGymError(f"parameter={w} matches no parameter of an oat or list protocol (they have: "
+                              f"{', '.join(dict.fromkeys(names)) or 'none'})", field="--only")
+    return dataclasses.replace(s, protocols=tuple(protos))
+
+
+def _hash(*parts: str) -> str:
+    return hashlib.sha256("\x1f".join(parts).encode()).hexdigest()
+
+
+def thin(scenario: Scenario, points: Sequence[tuple[Any, dict[str, Any], tuple]], fraction: float) -> set[str]:
+    """The run ids kept of the points of protocols that are no global design: per point
+    (a stratum), ``max(1, round(fraction n))`` of its n runs, the (sequence, estimator)
+    and then the seed used least so far first, ties by a hash of the stratum and run id."""
+    kept: set[str] = set()
+    used: dict[Any, int] = {}
+    for proto, tags, stack in points:
+        if proto is None or proto.is_global:
+            continue
+        stratum = canonical_json(tags)
+        runs = []
+        for seq, seq_opts in scenario.sequences:
+            for est, cfg, label in scenario.estimators:
+                for seed in scenario.seeds_of(proto):
+                    rid = scenario._spec(seq, seq_opts, est, cfg, label, tags, stack, seed).run_id
+                    runs.append(((seq, json.dumps(seq_opts, sort_keys=True, default=str), label), seed, rid))
+        n = len(runs)
+        k = max(1, math.floor(fraction * n + 0.5))
+        for _ in range(min(k, n)):
+            best = min(runs, key=lambda r: (used.get(r[0], 0), used.get(("seed", r[1]), 0), _hash(stratum, r[2])))
+            runs.remove(best)
+            kept.add(best[2])
+            used[best[0]] = used.get(best[0], 0) + 1
+            used[("seed", best[1])] = used.get(("seed", best[1]), 0) + 1
+    return kept
