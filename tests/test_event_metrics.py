@@ -230,3 +230,15 @@ def test_columns_timeline_and_label():
 def test_no_events_no_metrics():
     gt = truth_path()
     assert score_events(record_of(gt, gt.T), gt, [], T0) == []
+
+
+def test_a_failure_after_the_next_onset_is_the_next_events():
+    gt = truth_path()
+    s = gt.t - T0
+    status = np.where(s > 21.0, 2, 0).astype(np.int64)
+    rec = record_of(gt, gt.T, status, failure=Failure(T0 + 22.0, "lost", 440))
+    first, second = score_events(rec, gt, [event(start=5.0, end=6.0, kind="window"),
+                                           event(start=20.0, end=21.0, kind="window")], T0)
+    assert first["outcome"] == "unaffected" and first["failure_after"] is None
+    assert any("after the next event's onset" in n for n in first["notes"])
+    assert second["outcome"] == "failed" and second["failure_after"] == pytest.approx(2.0)

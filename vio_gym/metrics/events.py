@@ -45,6 +45,9 @@ Definitions (also in ``docs/events.md``, section "Event metrics"):
   from the recovery on; None after a re-initialisation (the estimator's world restarted,
   its offset to the old one is arbitrary).
 
+A run with several events judges each up to the next onset (a later one's): a failure
+after it is the later event's.
+
 Each event's outcome is one of ``not reached`` (the run ended before the onset),
 ``not tracking`` (no OK pose at the onset), ``unaffected``, ``recovered``,
 ``does not recover`` and ``failed``.
@@ -241,12 +244,16 @@ def _event_fields(event: Any) -> dict[str, Any]:
 
 
 def score_event(track: OnlineTrack, event: Any, record: Any, origin: float,
-                rule: EventRule | None = None, rate: np.ndarray | None = None) -> dict[str, Any]:
+                rule: EventRule | None = None, rate: np.ndarray | None = None,
+                horizon: float | None = None) -> dict[str, Any]:
     """The metrics of one scheduled event (an :class:`~vio_gym.wrappers.schedule.Event` or
-    its dict) on ``track``: the event's fields plus the metrics of the module docstring."""
+    its dict) on ``track``: the event's fields plus the metrics of the module docstring.
+    ``horizon`` (s since the first frame): the onset of the run's next event; the event is
+    judged up to it (a failure after it is the next event's)."""
     rule = rule or EventRule()
     out = _event_fields(event)
     t_on = float(out["start"])
+    limit = math.inf if horizon is None else float(horizon)
     end = out.get("end")
     m: dict[str, Any] = {"outcome": None, "tracking_at_onset": False, "anchor_time": None}
     for w in rule.windows:
@@ -260,8 +267,11 @@ def score_event(track: OnlineTrack, event: Any, record: Any, origin: float,
     failure = record.failure
     tf = None if failure is None else float(failure.time) - origin
     if failure is not None and tf is not None and tf >= t_on - 1e-9:
-        m["failure_after"] = tf - t_on
-        m["failure_reason"] = failure.reason
+        if tf < limit - 1e-9:
+            m["failure_after"] = tf - t_on
+            m["failure_reason"] = failure.reason
+        else:
+            notes.append(f"the run failed ({failure.reason}) at {tf:.2f} s, after the next event's onset")
     silent = record.silent_divergence
     if silent is not None and float(silent.time) - origin >= t_on - 1e-9:
         m["silent_divergence_after"] = float(silent.time) - origin - t_on
@@ -297,13 +307,14 @@ def score_event(track: OnlineTrack, event: Any, record: Any, origin: float,
     # every answered frame after the onset: OK with a defined rate under the bound?
     # (the last half window of the run has no rate to judge: left out)
     st_after = np.flatnonzero((track.status_t >= t_on - 1e-9)
-                              & (track.status_t <= track.end - rule.rate_window / 2 + 1e-9))
+                              & (track.status_t <= track.end - rule.rate_window / 2 + 1e-9)
+                              & (track.status_t < limit - 1e-9))
     ok_frames = {float(t): i for i, t in enumerate(track.t)}
     good = np.zeros(st_after.size, dtype=bool)
     for n, i in enumerate(st_after):
         k = ok_frames.get(float(track.status_t[i]))
         good[n] = k is not None and math.isfinite(rate[k]) and rate[k] <= bound
-    after_rate = rate[track.t >= t_on - 1e-9]
+    after_rate = rate[(track.t >= t_on - 1e-9) & (track.t < limit - 1e-9)]
     after_rate = after_rate[np.isfinite(after_rate)]
     m["peak_rate"] = float(after_rate.max()) if after_rate.size else None
     st = track.status[st_after]
@@ -351,8 +362,8 @@ def score_event(track: OnlineTrack, event: Any, record: Any, origin: float,
         m["outcome"] = "recovered"
     else:
         m["outcome"] = "does not recover"
-        notes.append(f"the error rate did not stay under {bound:.3g} m/s for {rule.hold:g} s before "
-                     f"the run ended at {track.end:.2f} s")
+        until = f"the next event's onset at {limit:g} s" if limit < track.end else f"the run ended at {track.end:.2f} s"
+        notes.append(f"the error rate did not stay under {bound:.3g} m/s for {rule.hold:g} s before {until}")
     if end is not None and m["outcome"] == "recovered" and t_rec is not None and t_rec < float(end):
         notes.append(f"back under the bound {float(end) - t_rec:.2f} s before the event ended")
     return {**out, **{k: _finite(v) for k, v in m.items()}, "notes": notes}
@@ -371,7 +382,10 @@ def score_events(record: Any, truth: Trajectory, events: list, origin: float,
     track = online_track(record, truth, origin)
     rule = rule or EventRule()
     rate = error_rate(track, rule.rate_window)
-    return [score_event(track, e, record, origin, rule, rate) for e in events]
+    starts = [float(_event_fields(e)["start"]) for e in events]
+    return [score_event(track, e, record, origin, rule, rate,
+                        min((s for s in starts if s > t + 1e-9), default=None))
+            for e, t in zip(events, starts)]
 
 
 def body_truth_of(sequence: Any) -> Trajectory:
