@@ -263,3 +263,32 @@ def test_cli_realtime_option_and_replay(tmp_path, capsys):
     assert "--realtime-policy" in capsys.readouterr().err
     assert main(["run", "gt_replay", "synthetic/tunnel", "--cpu-scale", "-2"]) == 2
     assert "--realtime" in capsys.readouterr().err
+
+
+def test_scenario_key_plays_every_run_in_real_time(tmp_path):
+    from vio_gym.errors import ScenarioError
+    from vio_gym.sweep.execute import execute_run
+    from vio_gym.sweep.scenario import load_scenario
+
+    path = tmp_path / "rt.yaml"
+    text = """name: rt
+sequences: [{id: synthetic/tunnel, options: {duration: 1.0}}]
+estimators: [gt_replay]
+realtime: {cpu_scale: 3000, policy: latest}
+protocols:
+  l: {kind: list, runs: [{label: none, perturbations: []}]}
+"""
+    path.write_text(text)
+    specs = load_scenario(path).expand()
+    assert {dict(s.realtime)["policy"] for s in specs} == {"latest"}
+    assert specs[0].to_dict()["realtime"] == {"cpu_scale": 3000.0, "policy": "latest"}
+    rec = execute_run(specs[0])
+    assert rec.status == "ok" and rec.metrics["cpu_scale"] == 3000.0 and rec.metrics["frames_missed"] > 0
+    path.write_text(text.replace("policy: latest", "policy: late"))
+    with pytest.raises(ScenarioError) as e:
+        load_scenario(path)
+    assert e.value.field == "realtime.policy"
+    path.write_text(text.replace("{cpu_scale: 3000, policy: latest}", "{cpu_scale: 2, costs: [0.1]}"))
+    with pytest.raises(ScenarioError) as e:
+        load_scenario(path)
+    assert e.value.field == "realtime.costs"

@@ -118,7 +118,8 @@ def execute_run(spec: RunSpec) -> RunRecord:
         stage = "episode"
         from vio_gym.run.episode import run_episode
 
-        result = run_episode(env, estimator, seed=spec.seed, ground_truth=thaw(spec.ground_truth) or None)
+        result = run_episode(env, estimator, seed=spec.seed, ground_truth=thaw(spec.ground_truth) or None,
+                             realtime=thaw(spec.realtime) or None)
         stage = "scoring"
         truth = body_truth(env.unwrapped.sequence)
     except Exception as exc:  # noqa: BLE001 - every setup problem becomes a recorded error

@@ -19,6 +19,8 @@ Schema (keys marked * are required)::
     failure_rule: {lost_timeout: 1.0}   # keyword arguments of VioEnv
     ground_truth: {mode: auto, max_gap: 1.0}   # pairing of ground truth in the scores:
                                      # auto (default) | nearest | interpolate
+    realtime: {cpu_scale: 4, policy: drop}   # play at the sensor clock on a CPU 4x slower
+                                     # (or a number: the cpu_scale; vio_gym.run.realtime)
     timeout: 600                     # seconds a run may take before it is killed
     baseline: true                   # add one unperturbed run per sequence/estimator/seed
     metric: penalised_rmse           # the RMSE the report plots
@@ -147,6 +149,7 @@ _TOP_KEYS = {
     "seeds": False,
     "failure_rule": False,
     "ground_truth": False,
+    "realtime": False,
     "timeout": False,
     "baseline": False,
     "metric": False,
@@ -187,6 +190,8 @@ class Scenario:
     protocols: tuple[Protocol, ...]
     source: Mapping[str, Any] = field(default_factory=FrozenDict)
     ground_truth: Mapping[str, Any] = field(default_factory=FrozenDict)
+    #: Real-time playback of every run (``cpu_scale``, ``policy``), or {}: none.
+    realtime: Mapping[str, Any] = field(default_factory=FrozenDict)
     #: The run filter that cut this scenario from its file (``{only, fraction}``), or {}.
     subset: Mapping[str, Any] = field(default_factory=FrozenDict)
 
@@ -234,7 +239,7 @@ class Scenario:
               tags: dict[str, Any], stack_: tuple, seed: int) -> RunSpec:
         return RunSpec(sequence=seq, sequence_options=seq_opts, estimator=est, estimator_config=cfg,
                        perturbations=stack_, seed=seed, failure_rule=self.failure_rule,
-                       tags={**tags, "label": label}, ground_truth=self.ground_truth)
+                       tags={**tags, "label": label}, ground_truth=self.ground_truth, realtime=self.realtime)
 
     def _plan(self) -> tuple[list[RunSpec], dict[str, list[dict[str, Any]]]]:
         """Runs, and the runs of each global design point.
@@ -393,6 +398,7 @@ def parse_scenario(
             c.number(v, f"failure_rule.{k}", positive=True)
     timeout = c.number(top.get("timeout", 1800), "timeout", low=MIN_TIMEOUT, high=MAX_SECONDS)
     ground_truth = _ground_truth(c, top.get("ground_truth"))
+    realtime = _realtime(c, top.get("realtime"))
     baseline = top.get("baseline", True)
     if not isinstance(baseline, bool):
         raise c.fail("baseline", f"must be true or false, got {baseline!r}")
@@ -421,7 +427,25 @@ def parse_scenario(
         protocols=protocols,
         source=c.json_value(data, ""),
         ground_truth=FrozenDict(ground_truth),
+        realtime=FrozenDict(realtime),
     )
+
+
+def _realtime(c: _Checker, value: Any) -> dict[str, Any]:
+    """The ``realtime`` block (:class:`vio_gym.run.realtime.RealTime`): ``{cpu_scale, policy}``
+    as given, or {} for none; recorded costs (``costs``) are not a scenario's to give."""
+    if value is None:
+        return {}
+    from vio_gym.errors import VioGymError
+    from vio_gym.run.realtime import RealTime
+
+    given = {"cpu_scale": value} if isinstance(value, (int, float)) and not isinstance(value, bool) else \
+        dict(c.mapping(value, "realtime", {"cpu_scale": True, "policy": False}))
+    try:
+        rt = RealTime.from_any(given)
+    except VioGymError as exc:
+        raise c.fail(exc.field or "realtime", exc.message) from None
+    return {"cpu_scale": rt.cpu_scale, "policy": rt.policy}
 
 
 def _ground_truth(c: _Checker, value: Any) -> dict[str, Any]:

@@ -116,6 +116,8 @@ class RunSpec:
             (:class:`vio_gym.metrics.GroundTruthAssociation` fields ``mode``, ``max_gap``,
             ``max_diff``); empty: the default (``auto``). Part of the run's identity only
             when given, so the ids of runs that leave it out do not change.
+        realtime: real-time playback (:class:`vio_gym.run.realtime.RealTime` fields
+            ``cpu_scale``, ``policy``); empty: none. Part of the identity only when given.
     """
 
     sequence: str
@@ -127,9 +129,11 @@ class RunSpec:
     failure_rule: Mapping[str, Any] = field(default_factory=FrozenDict)
     tags: Mapping[str, Any] = field(default_factory=FrozenDict)
     ground_truth: Mapping[str, Any] = field(default_factory=FrozenDict)
+    realtime: Mapping[str, Any] = field(default_factory=FrozenDict)
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "ground_truth", FrozenDict(self.ground_truth))
+        object.__setattr__(self, "realtime", FrozenDict(self.realtime))
         object.__setattr__(self, "sequence_options", FrozenDict(self.sequence_options))
         object.__setattr__(self, "estimator_config", FrozenDict(self.estimator_config))
         object.__setattr__(self, "perturbations", tuple(FrozenDict(p) for p in self.perturbations))
@@ -160,6 +164,8 @@ class RunSpec:
         }
         if self.ground_truth:
             d["ground_truth"] = thaw(self.ground_truth)
+        if self.realtime:
+            d["realtime"] = thaw(self.realtime)
         return d
 
     @classmethod
