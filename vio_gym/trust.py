@@ -162,20 +162,23 @@ ESTIMATOR_KEYS: dict[str, Schema] = {
 #: The arguments of every perturbation (:data:`vio_gym.wrappers.PERTURBATIONS`). A
 #: perturbation spec has no ``--allow-import`` path: every argument must stay a ``value``.
 WRAPPER_KEYS: dict[str, dict[str, str]] = {
-    "ImuBias": dict.fromkeys(("sensor", "x", "magnitude", "nominal", "axis"), VALUE),
-    "ImuNoise": dict.fromkeys(("sensor", "x", "target", "nominal", "added_density", "random_walk"), VALUE),
-    "ExtrinsicRotationError": dict.fromkeys(("angle", "axis", "mode", "cameras"), VALUE),
-    "ExtrinsicTranslationError": dict.fromkeys(("offset", "axis", "mode", "cameras"), VALUE),
-    "FocalLengthError": dict.fromkeys(("scale", "cameras"), VALUE),
-    "PrincipalPointError": dict.fromkeys(("offset", "direction", "cameras"), VALUE),
-    "DistortionError": dict.fromkeys(("scale", "cameras"), VALUE),
-    "Occlusion": dict.fromkeys(("rate", "dynamics", "style", "depth", "footprint", "speed"), VALUE),
-    "TimeOffset": dict.fromkeys(("offset", "target"), VALUE),
-    "Photometric": dict.fromkeys(("brightness", "contrast", "gamma"), VALUE),
-    "ImageNoise": {"sigma": VALUE},
-    "MotionBlur": dict.fromkeys(("length", "angle"), VALUE),
-    "FrameDrop": {"rate": VALUE},
-    "ImuGap": dict.fromkeys(("duration", "start"), VALUE),
+    name: {**dict.fromkeys(args, VALUE), "schedule": VALUE}  # schedule: times and fractions only
+    for name, args in {
+        "ImuBias": ("sensor", "x", "magnitude", "nominal", "axis"),
+        "ImuNoise": ("sensor", "x", "target", "nominal", "added_density", "random_walk"),
+        "ExtrinsicRotationError": ("angle", "axis", "mode", "cameras"),
+        "ExtrinsicTranslationError": ("offset", "axis", "mode", "cameras"),
+        "FocalLengthError": ("scale", "cameras"),
+        "PrincipalPointError": ("offset", "direction", "cameras"),
+        "DistortionError": ("scale", "cameras"),
+        "Occlusion": ("rate", "dynamics", "style", "depth", "footprint", "speed"),
+        "TimeOffset": ("offset", "target"),
+        "Photometric": ("brightness", "contrast", "gamma"),
+        "ImageNoise": ("sigma",),
+        "MotionBlur": ("length", "angle"),
+        "FrameDrop": ("rate",),
+        "ImuGap": ("duration", "start"),
+    }.items()
 }
 
 

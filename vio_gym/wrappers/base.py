@@ -16,6 +16,15 @@ position draws the same underlying numbers at every level (common random numbers
 level curve changes only because the level does. Source buffers are never written: a
 wrapper that changes pixels or samples makes a new array, and a wrapper at its identity
 level hands the observation through untouched.
+
+Schedules: every wrapper takes ``schedule`` (a mapping of the keys of
+:mod:`vio_gym.wrappers.schedule`, or a :class:`~vio_gym.wrappers.schedule.Schedule`); the
+level applied at time ``t`` is ``identity + (level - identity) * factor(t)``, time in
+seconds since the first camera frame. A scheduled wrapper draws its random numbers at
+every frame, acting or not, so after onset it draws what the constant wrapper draws; an
+unscheduled one is exactly what it was (its recorded arguments too). A belief wrapper
+hands out its belief once, at reset: scheduled, it models the *world* changing under the
+fixed (nominal) belief, and changes the data instead (each says how).
 """
 
 from __future__ import annotations
@@ -54,6 +63,17 @@ class PerturbationWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
     target: ClassVar[str] = MEASUREMENT
 
     def __init__(self, env: gym.Env, **kwargs: Any) -> None:
+        from vio_gym.wrappers.schedule import Schedule
+
+        given = kwargs.pop("schedule", None)
+        try:
+            schedule = Schedule.from_spec(given)
+        except PerturbationError as exc:
+            raise PerturbationError(exc.message, field=f"schedule.{exc.field}") from None
+        #: the wrapper's schedule (constant 1: unscheduled)
+        self.schedule = schedule
+        if not schedule.constant:
+            kwargs["schedule"] = schedule.to_dict()
         padded = [w for w in stack_of(env) if type(w).__name__ == "PaddedImu"]
         if padded:
             raise PerturbationError(
@@ -77,9 +97,11 @@ class PerturbationWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
             self._episode_seed = _base_seed(self.env, seed)
             self._rng = np.random.default_rng([self._episode_seed, self._salt])
         self._frame = 0
+        times = getattr(self.env.unwrapped, "frame_times", None)
+        self._t0 = float(times[0]) if times is not None and len(times) else float(obs.get("t", 0.0))
         try:
             self._start(obs, info)
-            if "calibration" in info and self.target == BELIEF:
+            if "calibration" in info and self.target == BELIEF and self.schedule.constant:
                 info = dict(info)
                 info["calibration"] = self._believe(info["calibration"])
             return self._shows(self._observe(obs)), info
@@ -135,6 +157,19 @@ class PerturbationWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
         return []
 
     # -- helpers for subclasses -----------------------------------------------------
+    @property
+    def scheduled(self) -> bool:
+        """True when the wrapper carries a schedule (it is not constant)."""
+        return not self.schedule.constant
+
+    def factor_at(self, t: float) -> float:
+        """The schedule's factor at absolute time ``t`` (the sequence's clock)."""
+        return self.schedule.factor(float(t) - getattr(self, "_t0", 0.0))
+
+    def factors_at(self, t: np.ndarray) -> np.ndarray:
+        """The schedule's factors at absolute times ``t`` (e.g. IMU stamps)."""
+        return self.schedule.factors(np.asarray(t, dtype=np.float64) - getattr(self, "_t0", 0.0))
+
     @property
     def rng(self) -> np.random.Generator:
         """This wrapper's generator for the current episode."""

@@ -4,6 +4,12 @@ These are the stressors of image-fuzzing benchmarks (SLAMFuse) and of the paper'
 introduction (low light), which the paper itself does not sweep. They act on both
 cameras alike; a wrapper at its identity level returns the observation untouched, and
 otherwise writes new arrays (source images may be read-only views of a cache).
+
+Scheduled (``schedule``, :mod:`vio_gym.wrappers.schedule`), each acts on the frame
+stamped ``t`` at ``factor(t)`` of its level: brightness ``b f``, contrast and gamma
+``1 + (c - 1) f``, noise ``sigma f``, blur length ``length f``, drop rate ``rate f``
+(all measurement). ``ImageNoise`` and ``FrameDrop`` draw their random numbers at every
+frame, acting or not, so after a step they draw what the constant wrapper draws.
 """
 
 from __future__ import annotations
@@ -38,6 +44,7 @@ class Photometric(PerturbationWrapper):
         brightness: grey levels added, within +-255.
         contrast: gain about mid-grey, within [0, 10].
         gamma: exponent, within (0, 10].
+        schedule: when it acts (see the module docstring).
 
     Example:
         >>> from vio_gym.wrappers.testing import tiny_env
@@ -48,21 +55,44 @@ class Photometric(PerturbationWrapper):
     """
 
     def __init__(
-        self, env: gym.Env, brightness: float = 0.0, contrast: float = 1.0, gamma: float = 1.0
+        self, env: gym.Env, brightness: float = 0.0, contrast: float = 1.0, gamma: float = 1.0,
+        schedule: Any = None,
     ) -> None:
         brightness = check_number(brightness, "brightness", low=-255.0, high=255.0)
         contrast = check_number(contrast, "contrast", low=0.0, high=10.0)
         gamma = check_number(gamma, "gamma", low=0.0, high=10.0, low_open=True)
-        super().__init__(env, brightness=brightness, contrast=contrast, gamma=gamma)
+        super().__init__(env, brightness=brightness, contrast=contrast, gamma=gamma, schedule=schedule)
         self.identity = brightness == 0.0 and contrast == 1.0 and gamma == 1.0
-        v = np.arange(256, dtype=np.float64)
-        out = (255.0 * (v / 255.0) ** gamma - 127.5) * contrast + 127.5 + brightness
-        self.table = np.clip(np.rint(out), 0, 255).astype(np.uint8)
+        self.levels = (brightness, contrast, gamma)
+        self.table = _photometric_table(brightness, contrast, gamma)
+        self._tables: dict[float, np.ndarray] = {1.0: self.table}
+
+    def table_at(self, factor: float) -> np.ndarray:
+        """The lookup table at ``factor`` of the level (cached)."""
+        table = self._tables.get(factor)
+        if table is None:
+            b, c, g = self.levels
+            table = _photometric_table(b * factor, 1.0 + (c - 1.0) * factor, 1.0 + (g - 1.0) * factor)
+            if len(self._tables) < 512:
+                self._tables[factor] = table
+        return table
 
     def _observe(self, obs):
         if self.identity:
             return obs
-        return _with_images(obs, {c: cv2.LUT(np.ascontiguousarray(obs[c]), self.table) for c in CAMERAS})
+        table = self.table
+        if self.scheduled:
+            f = self.factor_at(obs["t"])
+            if f == 0.0:
+                return obs
+            table = self.table_at(f)
+        return _with_images(obs, {c: cv2.LUT(np.ascontiguousarray(obs[c]), table) for c in CAMERAS})
+
+
+def _photometric_table(brightness: float, contrast: float, gamma: float) -> np.ndarray:
+    v = np.arange(256, dtype=np.float64)
+    out = (255.0 * (v / 255.0) ** gamma - 127.5) * contrast + 127.5 + brightness
+    return np.clip(np.rint(out), 0, 255).astype(np.uint8)
 
 
 class ImageNoise(PerturbationWrapper):
@@ -74,6 +104,7 @@ class ImageNoise(PerturbationWrapper):
     Args:
         env: environment whose observations hold ``cam0``/``cam1`` uint8 images.
         sigma: standard deviation in grey levels, within [0, 255].
+        schedule: when it acts (see the module docstring).
 
     Example:
         >>> from vio_gym.wrappers.testing import tiny_env
@@ -84,14 +115,28 @@ class ImageNoise(PerturbationWrapper):
         True
     """
 
-    def __init__(self, env: gym.Env, sigma: float = 0.0) -> None:
+    def __init__(self, env: gym.Env, sigma: float = 0.0, schedule: Any = None) -> None:
         sigma = check_number(sigma, "sigma", low=0.0, high=255.0)
-        super().__init__(env, sigma=sigma)
+        super().__init__(env, sigma=sigma, schedule=schedule)
         self.sigma = sigma
 
     def _observe(self, obs):
         if self.sigma == 0.0:
             return obs
+        sigma = self.sigma
+        if self.scheduled:
+            f = self.factor_at(obs["t"])
+            seeds = [int(self.rng.integers(0, 2**31 - 1)) for _ in CAMERAS]  # drawn, acting or not
+            if f == 0.0:
+                return obs
+            sigma = self.sigma * f
+            out = {}
+            for c, seed in zip(CAMERAS, seeds):
+                cv2.setRNGSeed(seed)
+                noise = np.empty(obs[c].shape, np.int16)
+                cv2.randn(noise, 0.0, sigma)
+                out[c] = cv2.add(obs[c], noise, dtype=cv2.CV_8U)
+            return _with_images(obs, out)
         out = {}
         for c in CAMERAS:
             img = obs[c]
@@ -116,6 +161,7 @@ class MotionBlur(PerturbationWrapper):
         env: environment whose observations hold ``cam0``/``cam1`` uint8 images.
         length: blur length in pixels, within [0, 101].
         angle: direction of motion in degrees.
+        schedule: when it acts (see the module docstring).
 
     Example:
         >>> from vio_gym.wrappers.testing import tiny_env
@@ -126,18 +172,31 @@ class MotionBlur(PerturbationWrapper):
         True
     """
 
-    def __init__(self, env: gym.Env, length: float = 0.0, angle: float = 0.0) -> None:
+    def __init__(self, env: gym.Env, length: float = 0.0, angle: float = 0.0, schedule: Any = None) -> None:
         length = check_number(length, "length", low=0.0, high=101.0)
         angle = check_number(angle, "angle", low=-360.0, high=360.0)
-        super().__init__(env, length=length, angle=angle)
+        super().__init__(env, length=length, angle=angle, schedule=schedule)
         self.length = length
         self.angle = angle
         self.kernel = _line_kernel(length, angle) if length > 1.0 else None
+        self._kernels: dict[float, np.ndarray | None] = {1.0: self.kernel}
 
     def _observe(self, obs):
         if self.kernel is None:
             return obs
         k = self.kernel
+        if self.scheduled:
+            f = self.factor_at(obs["t"])
+            if f not in self._kernels:
+                length = self.length * f
+                kernel = _line_kernel(length, self.angle) if length > 1.0 else None
+                if len(self._kernels) < 512:
+                    self._kernels[f] = kernel
+            else:
+                kernel = self._kernels[f]
+            if kernel is None:
+                return obs
+            k = kernel
         return _with_images(
             obs, {c: cv2.filter2D(obs[c], -1, k, borderType=cv2.BORDER_REFLECT) for c in CAMERAS}
         )
@@ -179,6 +238,8 @@ class FrameDrop(PerturbationWrapper):
     Args:
         env: environment whose observations hold ``imu`` rows.
         rate: drop probability per frame, within [0, 1).
+        schedule: when it acts: a frame stamped ``t`` is dropped with probability
+            ``rate * factor(t)`` (a driver hiccup: ``{rate: 0.9, at: 10 s, for: 0.5 s}``).
 
     Example:
         >>> from vio_gym.wrappers.testing import tiny_env, truth_action
@@ -189,12 +250,18 @@ class FrameDrop(PerturbationWrapper):
         True
     """
 
-    def __init__(self, env: gym.Env, rate: float = 0.0) -> None:
+    def __init__(self, env: gym.Env, rate: float = 0.0, schedule: Any = None) -> None:
         rate = check_number(rate, "rate", low=0.0, high=1.0)
         if rate >= 1.0:
             raise PerturbationError(f"must be < 1 (every frame dropped), got {rate:g}", field="rate")
-        super().__init__(env, rate=rate)
+        super().__init__(env, rate=rate, schedule=schedule)
         self.rate = rate
+
+    def _rate_at(self, obs: dict[str, Any]) -> float:
+        """The drop probability of the frame of ``obs``."""
+        if not self.scheduled:
+            return self.rate
+        return self.rate * self.factor_at(obs["t"])
 
     @property
     def max_frames_merged(self) -> int:
@@ -212,7 +279,7 @@ class FrameDrop(PerturbationWrapper):
         self._frame += 1
         total = float(reward)
         skipped: list[np.ndarray] = []
-        while not (terminated or truncated) and self.rng.random() < self.rate:
+        while not (terminated or truncated) and self.rng.random() < self._rate_at(obs):
             skipped.append(obs["imu"])
             obs, reward, terminated, truncated, info = self.env.step(frame_dropped())
             self._frame += 1

@@ -266,6 +266,12 @@ class Occlusion(PerturbationWrapper):
             a machine from 25 %; ``"frame"`` for ``paper``) or, for a cut-out, ``"box"`` or
             ``"frame"`` (a centred rectangle of the image's aspect ratio).
         speed: pixels a cut-out's content scrolls per update, within [0, 200].
+        schedule: when the occluder is there (:mod:`vio_gym.wrappers.schedule`; measurement):
+            at frame time ``t`` it covers ``rate * factor(t)``, in steps of 2 % of ``rate``
+            (each step an occluder of its own coverage, placed and drawn as a constant one,
+            from the same random numbers); at factor 0 the frame passes untouched. Its
+            motion keeps its own clock (frames since reset), so after a step the frames are
+            the constant occluder's: ``{rate: 0.6, at: 8 s, for: 3 s}`` is a burst of 3 s.
 
     Example:
         >>> from vio_gym.wrappers.testing import tiny_env
@@ -284,6 +290,7 @@ class Occlusion(PerturbationWrapper):
         depth: float | None = None,
         footprint: str = "auto",
         speed: float = 4.0,
+        schedule: Any = None,
     ) -> None:
         rate = check_number(rate, "rate", low=0.0, high=1.0)
         dynamics = check_number(dynamics, "dynamics", low=0.0, high=100.0)
@@ -300,7 +307,7 @@ class Occlusion(PerturbationWrapper):
                                     "person or a machine", field="footprint")
         super().__init__(
             env, rate=rate, dynamics=dynamics, style=style, depth=depth,
-            footprint=footprint, speed=speed,
+            footprint=footprint, speed=speed, schedule=schedule,
         )
         self.rate = rate
         self.dynamics = dynamics
@@ -332,6 +339,11 @@ class Occlusion(PerturbationWrapper):
         self._drawn_at = None
         if self.rate == 0.0:
             return
+        if self.scheduled:  # what a partial coverage's occluder starts from: this one's draws
+            self._rng_state = self.rng.bit_generator.state
+            self._reset_obs, self._reset_info = obs, info
+            self._partial: dict[float, Occlusion] = {}
+            self._active: Occlusion | None = None
         seq = self.env.unwrapped.sequence
         geometry = callable(getattr(seq, "render_actor", None))
         self.drawn = self.style if self.style != "auto" else ("rendered" if geometry else "matched")
@@ -500,8 +512,44 @@ class Occlusion(PerturbationWrapper):
         return T, self.actor.pose(m.tau(frame), m.gait_distance(frame)).transformed(T)
 
     # -- rendering ------------------------------------------------------------------
+    #: Steps of a partial coverage, per level.
+    COVERAGE_STEPS = 50
+
     def _observe(self, obs):
+        if self.scheduled and self.rate != 0.0:
+            f = self.factor_at(obs["t"])
+            q = 1.0 if f == 1.0 else round(f * self.COVERAGE_STEPS) / self.COVERAGE_STEPS
+            if q == 0.0:
+                self._active = None
+                return obs
+            self._active = self if q == 1.0 else self._partial_at(q)
+            return self._active.draw(self.frame_index, obs)
         return self.draw(self.frame_index, obs)
+
+    def _partial_at(self, q: float) -> Occlusion:
+        """The occluder covering ``q * rate``, started from this one's random numbers."""
+        import copy
+
+        from vio_gym.wrappers.schedule import CONSTANT
+
+        clone = self._partial.get(q)
+        if clone is None:
+            clone = copy.copy(self)
+            clone.schedule = CONSTANT
+            clone.rate = self.rate * q
+            rng = np.random.Generator(type(self.rng.bit_generator)())
+            rng.bit_generator.state = self._rng_state
+            clone._rng = rng
+            clone._start(self._reset_obs, self._reset_info)
+            self._partial[q] = clone
+        return clone
+
+    def _queried(self) -> Occlusion | None:
+        """The occluder whose drawing the queries describe: this one, a partial one, or
+        None (scheduled off)."""
+        if not self.scheduled or self.rate == 0.0:
+            return self
+        return getattr(self, "_active", None)
 
     def draw(self, frame: int, obs: dict[str, Any]) -> dict[str, Any]:
         """``obs`` (the images of camera frame ``frame``) with the occluder of that frame
@@ -567,7 +615,12 @@ class Occlusion(PerturbationWrapper):
     def occluder_mask(self, camera: int = 0) -> np.ndarray:
         """(H, W) bool: where the occluder was drawn in camera ``camera`` in the observation
         last returned (or last :meth:`draw` n)."""
+        active = self._queried()
+        if active is not self and active is not None:
+            return active.occluder_mask(camera)
         cam = self.true_calibration.cameras[camera]
+        if active is None:
+            return np.zeros((cam.height, cam.width), bool)
         mask = np.zeros(cam.height * cam.width, bool)
         if self.rate == 0.0 or getattr(self, "_drawn_at", None) is None:
             return mask.reshape(cam.height, cam.width)
@@ -589,6 +642,12 @@ class Occlusion(PerturbationWrapper):
         camera ``camera`` in the observation last returned, inf elsewhere (actor styles)."""
         from vio_gym.wrappers.occluder_actor import camera_view
 
+        active = self._queried()
+        if active is not self and active is not None:
+            return active.occluder_depth(camera)
+        if active is None:
+            cam = self.true_calibration.cameras[camera]
+            return np.full((cam.height, cam.width), np.inf, np.float32)
         hits, _ = self.layers[camera]
         cam = self.true_calibration.cameras[camera]
         z = np.full(cam.height * cam.width, np.inf, np.float32)
@@ -605,6 +664,11 @@ class Occlusion(PerturbationWrapper):
         """The occluder's outline in both images of the observation last returned."""
         from vio_gym.env.render import Outline
 
+        active = self._queried()
+        if active is None:
+            return []
+        if active is not self:
+            return active.outlines()
         if self.rate == 0.0:
             return []
         if self.drawn not in CUTOUT_STYLES:

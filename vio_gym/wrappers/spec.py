@@ -12,6 +12,13 @@ pixels, seconds, fractions). A spec may write a value in another unit, as a stri
 level argument (``{"name": "ExtrinsicRotationError", "angle": 0.01, "unit": "rad"}``).
 An entry may state its ``target`` (``measurement``/``belief``); it must match.
 
+Schedules: an entry's keys ``at``, ``for``, ``ramp``, ``steps``, ``pulses`` and
+``profile`` (or a ``schedule`` mapping of them) say when it acts
+(:mod:`vio_gym.wrappers.schedule`): ``{"name": "ExtrinsicRotationError", "angle": 1.5,
+"at": "10 s"}``, ``{"name": "Occlusion", "rate": "60 %", "at": "8 s", "for": "3 s"}``,
+``{"name": "ImuBias", "sensor": "accel", "x": 0.4, "ramp": ["5 s", "20 s"]}``. Without
+them the entry is constant, as before.
+
 Any problem, an unknown perturbation or argument (with the closest name suggested), a
 unit that does not fit, a level out of range, is one :class:`PerturbationError` that
 names the entry (``[index] Name.argument``) and the file.
@@ -45,6 +52,7 @@ from vio_gym.wrappers.calibration import (
 from vio_gym.wrappers.image import FrameDrop, ImageNoise, MotionBlur, Photometric
 from vio_gym.wrappers.imu import ImuBias, ImuGap, ImuNoise, TimeOffset
 from vio_gym.wrappers.occlusion import Occlusion
+from vio_gym.wrappers.schedule import SCHEDULE_KEYS, Schedule
 
 #: Every perturbation, by the name a spec uses.
 PERTURBATIONS: dict[str, type[PerturbationWrapper]] = {
@@ -179,6 +187,26 @@ def _convert(name: str, arg: str, value: Any, unit: str | None, kwargs: Mapping[
         raise PerturbationError(f"must be finite, got {value!r}", field=where) from None
 
 
+#: The identity of each level argument (a scale's is 1).
+IDENTITY = {"FocalLengthError": 1.0, "DistortionError": 1.0}
+
+
+def _knot_fraction(name: str, level: str | None, kwargs: Mapping[str, Any], text: str, where: str) -> float:
+    """A profile knot written as a level (``"0.75 deg"``) as a fraction of the entry's level."""
+    if level is None or kwargs.get(level) is None:
+        raise PerturbationError(f"a knot written as a level needs the entry's {level or 'level'!r}",
+                                field=where)
+    value = _convert(name, level, text, None, kwargs, where)
+    if not isinstance(value, float):
+        raise PerturbationError(f"expected a fraction or a level with its unit, got {text!r}", field=where)
+    identity = IDENTITY.get(name, 0.0)
+    full = float(kwargs[level]) - identity
+    if full == 0.0:
+        raise PerturbationError(f"the entry's {level} is the identity: no level to take a fraction of",
+                                field=where)
+    return (value - identity) / full
+
+
 @dataclass(frozen=True)
 class Entry:
     """One validated spec entry: a perturbation name and its canonical arguments."""
@@ -231,6 +259,15 @@ def parse_entry(raw: Any, index: int, *, file: str | None = None, line: int | No
                 f"(targets: {MEASUREMENT}, {BELIEF})",
                 f"{tag} {name}.target",
             )
+    timing = {k: args.pop(k) for k in SCHEDULE_KEYS if k in args}
+    if timing and "schedule" in args:
+        raise fail(f"give the schedule once: 'schedule' or {sorted(timing)[0]!r}", f"{tag} {name}.schedule")
+    if "schedule" in args:
+        timing = args.pop("schedule")
+        if timing is not None and not isinstance(timing, Mapping):
+            raise fail(f"a schedule is a mapping of {list(SCHEDULE_KEYS)}, got {timing!r}",
+                       f"{tag} {name}.schedule")
+        timing = dict(timing or {})
     unknown = [a for a in args if a not in allowed]
     if unknown:
         raise fail(
@@ -246,6 +283,16 @@ def parse_entry(raw: Any, index: int, *, file: str | None = None, line: int | No
             out[arg] = _convert(name, arg, value, unit if arg == level else None, args, f"{tag} {name}.{arg}")
         except PerturbationError as exc:
             raise fail(exc.message, exc.field) from None
+    if timing:
+        def to_fraction(text: str, where: str) -> float:
+            return _knot_fraction(name, level, out, text, f"{tag} {name}.{where}")
+
+        try:
+            schedule = Schedule.from_spec(timing, to_fraction=to_fraction)
+        except PerturbationError as exc:
+            where = exc.field if (exc.field or "").startswith("[") else f"{tag} {name}.{exc.field}"
+            raise fail(exc.message, where) from None
+        out["schedule"] = schedule.to_dict()
     from vio_gym.trust import check_perturbation
 
     check_perturbation(name, out, file=file, field=f"{tag} {name}")  # an undeclared path or module: refused
@@ -317,8 +364,8 @@ def perturbation_spec(env: gym.Env) -> list[dict[str, Any]]:
     out = []
     for w in reversed(stack_of(env)):
         if isinstance(w, PerturbationWrapper):
-            kwargs = {k: v for k, v in w._saved_kwargs.items() if k != "env"}
-            out.append({"name": type(w).__name__, **kwargs})
+            kwargs = {k: v for k, v in w._saved_kwargs.items() if k not in ("env", "schedule")}
+            out.append({"name": type(w).__name__, **kwargs, **w.schedule.to_dict()})
     return out
 
 
