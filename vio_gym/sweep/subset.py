@@ -41,7 +41,7 @@ from collections.abc import Iterable, Mapping, Sequence
 from typing import TYPE_CHECKING, Any
 
 from vio_gym.errors import VioGymError
-from vio_gym.sweep.spec import FrozenDict, canonical_json, freeze
+from vio_gym.sweep.spec import FrozenDict, canonical_json, freeze, thaw
 
 if TYPE_CHECKING:
     from vio_gym.sweep.scenario import Scenario
@@ -200,7 +200,7 @@ def thin(scenario: Scenario, points: Sequence[tuple[Any, dict[str, Any], tuple]]
     for proto, tags, stack in points:
         if proto is None or proto.is_global:
             continue
-        stratum = canonical_json(tags)
+        stratum = canonical_json(thaw(tags))
         runs = []
         for seq, seq_opts in scenario.sequences:
             for est, cfg, label in scenario.estimators:

@@ -1,0 +1,214 @@
+"""The run filter: ``--only KEY=VALUE`` keeps the matching runs (and their baselines),
+``--fraction F`` keeps about F of each protocol point's runs, deterministically and
+stratified, a global design keeps its first blocks; the store records the subset."""
+
+from __future__ import annotations
+
+import json
+from collections import Counter
+from pathlib import Path
+
+import pytest
+
+from vio_gym.cli import main
+from vio_gym.errors import VioGymError
+from vio_gym.sweep.scenario import parse_scenario, scenario_summary
+from vio_gym.sweep.subset import describe_subset, parse_only
+
+ROOT = Path(__file__).resolve().parents[1]
+
+SCENARIO = {
+    "name": "filt",
+    "sequences": [{"id": "synthetic/tunnel", "options": {"duration": 3.0}}],
+    "estimators": ["gt_replay", {"name": "dead_reckoning", "label": "dr"},
+                   {"name": "gt_replay", "label": "gt2"}],
+    "seeds": 3,
+    "levels": "paper",
+    "protocols": {
+        "oat": {"kind": "oat", "parameters": {"b_a": {}, "f": {}}},
+        "grid": {"kind": "grid", "seeds": [0], "axes": {"p": [10, 50, 90], "d": [0.1, 1.0]},
+                 "perturbation": {"name": "Occlusion", "rate": "$p*0.01", "dynamics": "$d"}},
+        "extra": {"kind": "list", "runs": [{"label": "clean", "perturbations": []},
+                                           {"label": "blur", "perturbations": [{"name": "MotionBlur", "length": 5}]}]},
+        "screen": {"kind": "morris", "trajectories": 10, "parameters": {"b_a": {}, "f": {}}},
+    },
+}
+
+
+@pytest.fixture(scope="module")
+def scenario():
+    return parse_scenario(SCENARIO, check_estimators=False)
+
+
+def _stratum(spec) -> str:
+    from vio_gym.sweep.spec import thaw
+
+    return json.dumps({k: thaw(v) for k, v in spec.tags.items() if k != "label"}, sort_keys=True)
+
+
+def test_only_estimator_protocol_parameter_seed_sequence(scenario) -> None:
+    full = scenario.expand()
+    s = scenario.select({"estimator": ["dr"], "protocol": ["oat"]})
+    specs = s.expand()
+    assert {sp.label for sp in specs} == {"dr"}
+    assert {sp.tags["protocol"] for sp in specs} == {"baseline", "oat"}  # the baseline stays
+    assert {sp.run_id for sp in specs} == {sp.run_id for sp in full
+                                           if sp.label == "dr" and sp.tags["protocol"] in ("baseline", "oat")}
+    # an estimator by name keeps both of its labels; wildcards
+    assert {sp.label for sp in scenario.select({"estimator": ["gt_replay"]}).expand()} == {"gt_replay", "gt2"}
+    assert {sp.label for sp in scenario.select({"estimator": ["gt*"]}).expand()} == {"gt_replay", "gt2"}
+    # parameter: oat parameters and list labels; other protocols are left out
+    p = scenario.select({"parameter": ["f", "blur"]}).expand()
+    assert {(sp.tags["protocol"], sp.tags.get("parameter")) for sp in p} == {
+        ("baseline", None), ("oat", "f"), ("extra", "blur")}
+    # seed: the grid (seed 0 only) goes with seed=1
+    s1 = scenario.select({"seed": ["1"]}).expand()
+    assert {sp.seed for sp in s1} == {1} and "grid" not in {sp.tags["protocol"] for sp in s1}
+    s0 = scenario.select({"seed": ["0"], "protocol": ["grid"]}).expand()
+    assert Counter(sp.tags["protocol"] for sp in s0) == {"baseline": 3, "grid": 3 * 6}
+    assert scenario.select({"sequence": ["synthetic/*"]}).expand() == full
+    only_base = scenario.select({"protocol": ["baseline"]}).expand()
+    assert {sp.tags["protocol"] for sp in only_base} == {"baseline"} and len(only_base) == 3 * 3
+
+
+def test_the_fraction_is_deterministic_stratified_balanced_and_a_subset(scenario) -> None:
+    full = scenario.expand()
+    full_ids = {sp.run_id for sp in full}
+    a = scenario.select(fraction=0.2)
+    specs = a.expand()
+    assert [sp.run_id for sp in specs] == [sp.run_id for sp in scenario.select(fraction=0.2).expand()]
+    assert {sp.run_id for sp in specs} <= full_ids
+    # every oat parameter/level, grid cell and list run keeps a run
+    non_global = [sp for sp in full if sp.tags["protocol"] in ("oat", "grid", "extra")]
+    assert {_stratum(sp) for sp in specs if sp.tags["protocol"] in ("oat", "grid", "extra")} == {
+        _stratum(sp) for sp in non_global}
+    kept = [sp for sp in specs if sp.tags["protocol"] in ("oat", "grid", "extra")]
+    # 9 runs per oat level and list run (3 estimators x 3 seeds): round(1.8) = 2; 3 per grid
+    # cell (its one seed): round(0.6) = 1
+    n_nine = sum(1 for sp in full if sp.tags["protocol"] in ("oat", "extra")) // 9
+    n_grid = sum(1 for sp in full if sp.tags["protocol"] == "grid") // 3
+    assert (n_nine, n_grid) == (22 + 2, 6)
+    assert len(kept) == 2 * n_nine + n_grid
+    # the estimators and seeds share the work evenly
+    per_label = Counter(sp.label for sp in kept)
+    assert max(per_label.values()) - min(per_label.values()) <= 1
+    per_seed = Counter(sp.seed for sp in kept if sp.tags["protocol"] == "oat")
+    assert max(per_seed.values()) - min(per_seed.values()) <= 1
+    # the baselines stay
+    assert Counter(sp.tags["protocol"] for sp in specs)["baseline"] == 9
+
+
+def test_a_global_design_keeps_its_first_trajectories(scenario) -> None:
+    s = scenario.select({"protocol": ["screen"]}, fraction=0.3)
+    design = s.protocols[0].design
+    full_design = scenario.protocols[3].design
+    assert design.settings["trajectories"] == 3 and design.blocks == 3
+    assert design.X == full_design.X[: 3 * full_design.block]
+    ids = {sp.run_id for sp in s.expand()}
+    runs = s.design_runs()["screen"]
+    assert len(runs) == 3 * 3 and all(len(r["run_ids"]) == len(design.X) and set(r["run_ids"]) <= ids
+                                      for r in runs)
+    full_runs = {(r["label"], r["seed"]): r["run_ids"] for r in scenario.design_runs()["screen"]}
+    assert all(r["run_ids"] == full_runs[(r["label"], r["seed"])][: len(design.X)] for r in runs)
+    summary = scenario_summary(s)
+    assert summary["protocols"][0]["design"]["settings"]["trajectories"] == 3
+    # sobol: a power of two of base samples
+    sob = parse_scenario({**SCENARIO, "protocols": {"v": {"kind": "sobol", "N": 16, "parameters": {
+        "b_a": {}, "f": {}}}}}, check_estimators=False).select(fraction=0.3)
+    assert sob.protocols[0].design.settings["N"] == 8 and sob.protocols[0].design.blocks == 8
+
+
+def test_the_summary_records_the_subset_and_a_full_scenario_has_none(scenario) -> None:
+    assert "subset" not in scenario_summary(scenario)
+    s = scenario.select({"estimator": ["dr"], "protocol": ["oat", "grid"]}, fraction=0.5)
+    assert scenario_summary(s)["subset"] == {"only": {"estimator": ["dr"], "protocol": ["oat", "grid"]},
+                                             "fraction": 0.5}
+    assert describe_subset(s.subset) == "estimator=dr protocol=oat protocol=grid, fraction 0.5"
+    assert scenario.select() is scenario and scenario.select(fraction=1.0) is scenario
+
+
+@pytest.mark.parametrize("only, fraction, field, text", [
+    ({"estimator": ["nope"]}, None, "--only", "estimator=nope matches no estimator"),
+    ({"protocol": ["nope"]}, None, "--only", "protocol=nope matches no protocol"),
+    ({"parameter": ["zz"]}, None, "--only", "parameter=zz matches no parameter"),
+    ({"seed": ["7"]}, None, "--only", "seed=7 is no seed"),
+    ({"seed": ["x"]}, None, "--only", "takes an integer"),
+    ({"level": ["1"]}, None, "--only", "unknown key 'level'"),
+    (None, 0.0, "--fraction", "must be in (0, 1]"),
+    (None, 1.5, "--fraction", "must be in (0, 1]"),
+    (None, float("nan"), "--fraction", "must be a number"),
+])
+def test_a_bad_filter_is_one_line_naming_the_option(scenario, only, fraction, field, text) -> None:
+    with pytest.raises(VioGymError) as info:
+        scenario.select(only, fraction)
+    assert info.value.field == field and text in info.value.message and "\n" not in str(info.value)
+
+
+def test_parse_only() -> None:
+    assert parse_only(["estimator=msckf", "protocol=oat", "estimator=openvins", "estimator=msckf"]) == {
+        "estimator": ("msckf", "openvins"), "protocol": ("oat",)}
+    for bad in ("estimator", "estimator=", "=x", "colour=red"):
+        with pytest.raises(VioGymError):
+            parse_only([bad])
+
+
+def test_the_paper_scenario_subset_counts() -> None:
+    """The paper's 3,360 runs: one estimator's OAT is its 297 runs and 3 baselines; a 10 %
+    fraction keeps every one of the 99 OAT levels and 180 grid cells of each estimator."""
+    from vio_gym.sweep.scenario import load_scenario
+
+    path = ROOT / "scenarios" / "paper.yaml"
+    if not path.is_file():
+        pytest.skip("scenarios/paper.yaml is absent")
+    s = load_scenario(path, check_estimators=False)
+    full = s.expand()
+    one = s.select({"estimator": ["msckf"], "protocol": ["oat"]}).expand()
+    oat = next(p for p in s.protocols if p.name == "oat")
+    n_levels = sum(len(q.levels) for q in oat.parameters)
+    assert len(one) == len(s.seeds_of(None)) + len(s.seeds_of(oat)) * n_levels
+    tenth = s.select(fraction=0.1).expand()
+    strata = {_stratum(sp) for sp in full if sp.tags["protocol"] != "baseline"}
+    assert {_stratum(sp) for sp in tenth if sp.tags["protocol"] != "baseline"} == strata
+    assert len(tenth) < len(full) / 2
+
+
+def test_cli_dry_run_shows_the_subset_count(tmp_path: Path, capsys) -> None:
+    import yaml
+
+    p = tmp_path / "filt.yaml"
+    p.write_text(yaml.safe_dump({**SCENARIO, "estimators": ["gt_replay", {"name": "dead_reckoning",
+                                                                          "label": "dr"}]}))
+    assert main(["sweep", str(p), "--dry-run", "--only", "estimator=dr", "--only", "protocol=oat"]) == 0
+    last = capsys.readouterr().out.strip().splitlines()[-1]
+    n_full = len(parse_scenario(yaml.safe_load(p.read_text()), check_estimators=False).expand())
+    # 3 baselines + (11 + 11 levels) x 3 seeds
+    assert last.startswith(f"{3 + 22 * 3} runs of {n_full} (subset: estimator=dr protocol=oat)")
+    assert main(["sweep", str(p), "--dry-run", "--fraction", "2"]) == 2
+    err = capsys.readouterr().err
+    assert "--fraction" in err and len(err.strip().splitlines()) == 1
+    assert main(["sweep", str(p), "--dry-run", "--only", "estimator=nope"]) == 2
+    err = capsys.readouterr().err
+    assert "--only" in err and "estimator=nope" in err and len(err.strip().splitlines()) == 1
+
+
+@pytest.mark.slow
+def test_a_subset_sweep_is_recorded_in_the_store(tmp_path: Path) -> None:
+    import yaml
+
+    from vio_gym.sweep import ResultStore
+
+    p = tmp_path / "tiny.yaml"
+    p.write_text(yaml.safe_dump({
+        "name": "tiny", "sequences": [{"id": "synthetic/tunnel", "options": {"duration": 1.0}}],
+        "estimators": ["gt_replay", {"name": "gt_replay", "label": "gt2"}], "seeds": 2,
+        "protocols": {"oat": {"kind": "oat", "parameters": {"f": {
+            "perturbation": {"name": "FocalLengthError", "scale": "$level"}, "levels": [0.98, 1.02]}}}}}))
+    out = tmp_path / "out"
+    assert main(["sweep", str(p), "--out", str(out), "--workers", "1", "--quiet",
+                 "--only", "estimator=gt2", "--fraction", "0.5"]) == 0
+    store = ResultStore(out)
+    plan = store.plan()
+    assert plan["scenario"]["subset"] == {"only": {"estimator": ["gt2"]}, "fraction": 0.5}
+    # 2 baselines + 2 levels x round(0.5 x 2 seeds)
+    assert len(plan["runs"]) == 2 + 2 and all(r["spec"]["tags"]["label"] == "gt2" for r in plan["runs"])
+    assert set(store.statuses()) == {r["run_id"] for r in plan["runs"]}
