@@ -172,7 +172,7 @@ def test_the_calibration_file_is_the_believed_one_in_svo_format_with_the_delay_s
     cam0 = calib.cameras[0].replace(distortion_model="equidistant", distortion=(0.01, -0.002, 0.0, 0.0))
     cam1 = calib.cameras[1].replace(T_B_C=rolled)
     believed = calib.replace(cameras=(cam0, cam1), time_offset=0.004)
-    files = write_episode_files(tmp_path, believed, {"max_fts": 120})
+    files = write_episode_files(tmp_path, believed, {"max_fts": 120}, user_keys=["max_fts"])
     data = yaml.safe_load(files["calib"].read_text())
     assert [c["camera"]["distortion"]["type"] for c in data["cameras"]] == ["equidistant", "radial-tangential"]
     assert data["cameras"][0]["camera"]["distortion"]["parameters"]["data"] == [0.01, -0.002, 0.0, 0.0]
@@ -181,7 +181,9 @@ def test_the_calibration_file_is_the_believed_one_in_svo_format_with_the_delay_s
     # SVO: t_imu = t_cam - delay_imu_cam; vio_gym: t_imu = t_cam + time_offset
     assert data["imu_params"]["delay_imu_cam"] == -0.004
     assert data["imu_params"]["sigma_omega_c"] == believed.imu.gyro_noise_density
-    assert yaml.safe_load(files["settings"].read_text()) == {"max_fts": 120}
+    # the settings the bridge opens name the calibration and the options the user set
+    assert yaml.safe_load(files["settings"].read_text()) == {
+        "max_fts": 120, "calib_file": str(files["calib"]), "vio_gym_user_keys": ["max_fts"]}
     assert not (tmp_path / "dialect").exists()
 
 

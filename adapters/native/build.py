@@ -12,7 +12,9 @@ A plug-in whose bridge needs no separately built library calls :func:`build_brid
 its bridge folder (its ``CMakeLists.txt`` uses :data:`CMAKE_MODULE`'s
 ``vio_gym_add_bridge``); systems with a library of their own (OpenVINS, SchurVINS) use the
 pieces: :func:`check_requirements`, :func:`compiler_identity`, :func:`content_key`,
-:func:`locked`, :func:`run_logged` and :func:`cmake_bridge`.
+:func:`locked`, :func:`run_logged` and :func:`cmake_bridge`, with :class:`SourceTree` (a
+source folder or tarball read as files, content-hashed and copied) and :class:`ManifestFile`
+(a build record as ``manifest.json``).
 """
 
 from __future__ import annotations
@@ -26,13 +28,14 @@ import shutil
 import subprocess
 import sys
 import sysconfig
+import tarfile
 import time
 from collections.abc import Callable, Iterator, Mapping, Sequence
 from contextlib import contextmanager
 from dataclasses import asdict, dataclass, replace
 from os import PathLike
-from pathlib import Path
-from typing import Any
+from pathlib import Path, PurePosixPath
+from typing import Any, ClassVar
 
 from vio_gym.atomic import atomic_write
 from vio_gym.errors import BuildError
@@ -132,6 +135,24 @@ def kit_hash() -> str:
     return h.hexdigest()
 
 
+def bridge_hash(bridge_dir: Path) -> str:
+    """Content hash of a system's bridge folder (its ``.cpp``, ``.h`` and CMake files) and the
+    kit's header and CMake file: part of the bridge's key and its manifest's ``bridge_hash``."""
+    h = hashlib.sha256()
+    for p in sorted(Path(bridge_dir).iterdir()):
+        if p.is_file() and p.suffix in (".cpp", ".h", ".txt"):
+            h.update(p.name.encode() + b"\0" + hashlib.sha256(p.read_bytes()).digest())
+    h.update(b"kit\0" + kit_hash().encode())
+    return h.hexdigest()
+
+
+def system_bridge_key(lib_key: str, bridge_source: str, compiler: str, builder: int) -> str:
+    """Cache key of a system's bridge build: its library's key, its own source hash
+    (:func:`bridge_hash`), the compiler, the Python ABI, pybind11 and the builder's version."""
+    return content_key({"library": lib_key, "bridge": bridge_source, "compiler": compiler,
+                        "python": python_abi(), "pybind11": pybind11_version(), "builder": builder})
+
+
 def python_abi() -> str:
     return sysconfig.get_config_var("EXT_SUFFIX") or sys.version
 
@@ -220,6 +241,117 @@ def cmake_bridge(bridge_dir: Path, folder: Path, module: str, *, defines: Mappin
     return path
 
 
+# -- a system's source and its build records ------------------------------------------------
+class SourceTree:
+    """A system's source folder or tarball, read as ``(relative path, bytes)`` of its parts.
+
+    A subclass names the system (:attr:`label`), the file that marks the root
+    (:attr:`marker`; a tarball may wrap the root in one top folder), the folders the build
+    reads (:attr:`parts`) and single files (:attr:`files_read`). Hidden files and
+    ``build*`` folders are skipped; the content hash is equal for a tarball and its tree.
+    :meth:`check` may refuse a source that lacks something (``present``: the root's entries).
+    """
+
+    label: ClassVar[str] = "system"
+    marker: ClassVar[str] = ""
+    parts: ClassVar[tuple[str, ...]] = ()
+    files_read: ClassVar[tuple[str, ...]] = ()
+
+    def __init__(self, path: str | PathLike[str]) -> None:
+        self.path = Path(path).expanduser().resolve()
+        if not self.path.exists():
+            raise BuildError(f"no such {self.label} source (a folder or a .tar.gz)", file=self.path,
+                             field="--source")
+        self.is_tarball = self.path.is_file()
+        present: set[str] = set()
+        if self.is_tarball:
+            try:
+                with tarfile.open(self.path) as tar:
+                    names = tar.getnames()
+            except (tarfile.TarError, OSError) as exc:
+                raise BuildError(f"not a readable tarball ({exc})", file=self.path, field="--source") from None
+            roots = [n[: -len(self.marker)] for n in names if n == self.marker or n.endswith("/" + self.marker)]
+            self._prefix = min(roots, key=len) if roots else None
+            if self._prefix is not None:
+                present = {n[len(self._prefix):].split("/", 1)[0] for n in names if n.startswith(self._prefix)}
+        else:
+            self._prefix = "" if (self.path / self.marker).is_file() else None
+            if self._prefix is not None:
+                present = {p.name for p in self.path.iterdir()}
+        if self._prefix is None:
+            raise BuildError(f"not a{'n' if self.label[:1] in 'AEIOU' else ''} {self.label} source: "
+                             f"no {self.marker} inside", file=self.path, field="--source")
+        self.check(present)
+
+    def check(self, present: set[str]) -> None:
+        """Refuse a source that lacks something the build needs (default: nothing)."""
+
+    def files(self) -> Iterator[tuple[str, bytes]]:
+        """The files of :attr:`parts` and :attr:`files_read`, sorted by relative path."""
+        if self.is_tarball:
+            with tarfile.open(self.path) as tar:
+                items = []
+                for m in tar.getmembers():
+                    if not m.isfile() or not m.name.startswith(self._prefix):
+                        continue
+                    rel = self._relative(m.name[len(self._prefix):])
+                    if rel is not None:
+                        items.append((rel, tar.extractfile(m).read()))
+            yield from sorted(items)
+            return
+        for rel in sorted(self._tree_files()):
+            yield rel, (self.path / rel).read_bytes()
+
+    def _tree_files(self) -> Iterator[str]:
+        for part in self.parts:
+            base = self.path / part
+            for p in base.rglob("*") if base.is_dir() else ():
+                if p.is_file():
+                    rel = self._relative(p.relative_to(self.path).as_posix())
+                    if rel is not None:
+                        yield rel
+        for rel in self.files_read:
+            if (self.path / rel).is_file():
+                yield rel
+
+    def _relative(self, rel: str) -> str | None:
+        pure = PurePosixPath(rel)
+        if pure.is_absolute() or ".." in pure.parts or SKIP.search(rel):
+            return None
+        if rel in self.files_read or any(rel.startswith(part + "/") for part in self.parts):
+            return rel
+        return None
+
+    def content_hash(self) -> str:
+        """SHA-256 over the relative paths and contents: equal for a tarball and its tree."""
+        h = hashlib.sha256()
+        for rel, data in self.files():
+            h.update(rel.encode() + b"\0" + hashlib.sha256(data).digest())
+        return h.hexdigest()
+
+    def copy_to(self, dest: Path) -> None:
+        for rel, data in self.files():
+            target = dest / rel
+            target.parent.mkdir(parents=True, exist_ok=True)
+            target.write_bytes(data)
+
+
+class ManifestFile:
+    """A build record (a frozen dataclass) read from and written as ``manifest.json``."""
+
+    def to_json(self) -> str:
+        return json.dumps(asdict(self), indent=2, sort_keys=True) + "\n"
+
+    @classmethod
+    def from_file(cls, path: str | PathLike[str]) -> Any:
+        p = Path(path)
+        try:
+            data = json.loads(p.read_text())
+            return cls(**{k: data[k] for k in cls.__dataclass_fields__ if k in data})
+        except (OSError, ValueError, TypeError) as exc:
+            raise BuildError(f"unreadable build manifest ({exc})", file=p) from None
+
+
 # -- a plug-in's bridge ----------------------------------------------------------------------
 def native_cache_dir(system: str) -> Path:
     """``<vio_gym cache root>/native/<system>``: a plug-in's bridge builds."""
@@ -229,7 +361,7 @@ def native_cache_dir(system: str) -> Path:
 
 
 @dataclass(frozen=True)
-class BridgeBuild:
+class BridgeBuild(ManifestFile):
     """A finished bridge build (its ``manifest.json``).
 
     Attributes:
@@ -247,18 +379,6 @@ class BridgeBuild:
     source_hash: str
     compiler: str
     seconds: float = 0.0
-
-    def to_json(self) -> str:
-        return json.dumps(asdict(self), indent=2, sort_keys=True) + "\n"
-
-    @classmethod
-    def from_file(cls, path: str | PathLike[str]) -> BridgeBuild:
-        p = Path(path)
-        try:
-            data = json.loads(p.read_text())
-            return cls(**{k: data[k] for k in cls.__dataclass_fields__ if k in data})
-        except (OSError, ValueError, TypeError) as exc:
-            raise BuildError(f"unreadable build manifest ({exc})", file=p) from None
 
 
 def bridge_build_key(system: str, bridge_dir: Path, packages: Sequence[str], compiler: str) -> str:

@@ -19,10 +19,19 @@
 // a stereo pair is processed. ``state()`` may also return a ``pybind11::dict`` of the
 // system's own numbers, converted on the Python side (OpenVINS does).
 //
+// The kit times the system's own calls (the four members' feed_imu and feed_stereo, not
+// the conversions around them): the state the Python side reads carries
+// ``system_cpu_seconds`` (process CPU time, every thread) and ``system_wall_seconds``
+// (steady clock) summed over the episode, so an adapter's overhead -- IPC, copies,
+// settings, the state's conversion -- is the step's cost minus these; and
+// ``state_cpu_seconds``, the CPU time of the state() calls themselves.
+//
 // Build it with VioGymNative.cmake's ``vio_gym_add_bridge(TARGET SOURCES ...)``.
 #pragma once
 
+#include <chrono>
 #include <cstdint>
+#include <ctime>
 #include <map>
 #include <stdexcept>
 #include <string>
@@ -98,27 +107,70 @@ inline py::dict to_py(const State &s) {
 
 inline py::dict to_py(py::dict d) { return d; }
 
+// The time spent inside the system's own calls, summed over an episode.
+struct SystemClock {
+  double cpu_seconds = 0.0;   // CLOCK_PROCESS_CPUTIME_ID: the system's threads too
+  double wall_seconds = 0.0;  // steady clock
+  long calls = 0;
+
+  static double process_cpu() {
+    timespec ts{};
+    clock_gettime(CLOCK_PROCESS_CPUTIME_ID, &ts);
+    return (double)ts.tv_sec + 1e-9 * (double)ts.tv_nsec;
+  }
+
+  // run f() and add its time
+  template <class F> void time(F &&f) {
+    const double c0 = process_cpu();
+    const auto w0 = std::chrono::steady_clock::now();
+    f();
+    wall_seconds += std::chrono::duration<double>(std::chrono::steady_clock::now() - w0).count();
+    cpu_seconds += process_cpu() - c0;
+    ++calls;
+  }
+};
+
+// A bridge class and its clock: what the module's ``Estimator`` holds.
+template <class E> struct Timed {
+  explicit Timed(const std::string &config_path) : system(config_path) {}
+  E system;
+  SystemClock clock;        // feed_imu and feed_stereo
+  SystemClock state_clock;  // state() (the bridge's reading of the system, before this call's)
+};
+
 // Bind ``E`` (the four members above) as the module's class ``name``.
-template <class E> py::class_<E> bind_estimator(py::module_ &m, const char *name = "Estimator") {
-  return py::class_<E>(m, name)
+template <class E> py::class_<Timed<E>> bind_estimator(py::module_ &m, const char *name = "Estimator") {
+  using T = Timed<E>;
+  return py::class_<T>(m, name)
       .def(py::init<const std::string &>(), py::arg("config_path"))
       .def(
           "feed_imu",
-          [](E &e, const F64Array &rows) {
-            for (const ImuSample &s : imu_samples(rows)) {
-              e.feed_imu(s);
-            }
+          [](T &e, const F64Array &rows) {
+            const std::vector<ImuSample> samples = imu_samples(rows);
+            e.clock.time([&] {
+              for (const ImuSample &s : samples) {
+                e.system.feed_imu(s);
+              }
+            });
           },
           py::arg("samples"))
       .def(
           "feed_stereo",
-          [](E &e, double t, const U8Image &left, const U8Image &right) {
+          [](T &e, double t, const U8Image &left, const U8Image &right) {
             cv::Mat l = to_mat(left, "left"), r = to_mat(right, "right");
             py::gil_scoped_release release;
-            e.feed_stereo(t, l, r);
+            e.clock.time([&] { e.system.feed_stereo(t, l, r); });
           },
           py::arg("t"), py::arg("left"), py::arg("right"))
-      .def("state", [](E &e) { return to_py(e.state()); });
+      .def("state",
+           [](T &e) {
+             py::dict out;
+             e.state_clock.time([&] { out = to_py(e.system.state()); });
+             out["system_cpu_seconds"] = e.clock.cpu_seconds;
+             out["system_wall_seconds"] = e.clock.wall_seconds;
+             out["state_cpu_seconds"] = e.state_clock.cpu_seconds;
+             return out;
+           });
 }
 
 } // namespace vio_gym

@@ -32,7 +32,6 @@ HANDLERS = {
     "orbslam3": "vio_gym_adapters.orbslam3.worker:OrbSlam3Worker",
     "openvins": "vio_gym_adapters.native.bridge_worker:BridgeWorker",
     "native": "vio_gym_adapters.native.bridge_worker:BridgeWorker",
-    "schurvins": "vio_gym_adapters.schurvins.worker:SchurVinsWorker",
 }
 
 

@@ -15,18 +15,22 @@ shown; a failure names the log. These mechanics are the native plug-in kit's
 
 from __future__ import annotations
 
-import hashlib
 import json
 import shutil
-import tarfile
 import time
-from collections.abc import Callable, Iterator, Sequence
-from dataclasses import asdict, dataclass, replace
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, replace
 from os import PathLike
-from pathlib import Path, PurePosixPath
+from pathlib import Path
 
 from vio_gym_adapters.native import build as kit
-from vio_gym_adapters.native.build import TOOLS, cmake_bridge, compiler_identity, kit_hash
+from vio_gym_adapters.native.build import (
+    TOOLS,
+    ManifestFile,
+    SourceTree,
+    cmake_bridge,
+    compiler_identity,
+)
 
 from vio_gym.atomic import atomic_write
 from vio_gym.errors import BuildError
@@ -58,13 +62,10 @@ BRIDGE_DIR = Path(__file__).resolve().parent / "bridge"
 BRIDGE_MODULE = "_ov_bridge"
 BUILD_COMMAND = "vio-gym build openvins --source DIR_OR_TARBALL"
 
-_SKIP = kit.SKIP
-# the kit's pieces under the names the OpenVINS and SchurVINS builds have used
+# the kit's pieces under the names this build (and its tests) have used
 _key = kit.content_key
 _package_versions = kit.package_versions
-_pybind11_version = kit.pybind11_version
 _run_logged = kit.run_logged
-_tail = kit.log_tail
 _locked = kit.locked
 _jobs = kit.jobs_or_cpus
 __all__ = ["TOOLS", "compiler_identity", "check_requirements", "missing_requirements", "OpenVinsBuild",
@@ -79,7 +80,7 @@ def openvins_cache_dir() -> Path:
 
 
 @dataclass(frozen=True)
-class OpenVinsBuild:
+class OpenVinsBuild(ManifestFile):
     """A finished build: where the library, its source copy and the bridge module are.
 
     Attributes:
@@ -108,18 +109,6 @@ class OpenVinsBuild:
         """OpenVINS's own EuRoC ``estimator_config.yaml`` in the built source."""
         return Path(self.source) / "config" / "euroc_mav" / "estimator_config.yaml"
 
-    def to_json(self) -> str:
-        return json.dumps(asdict(self), indent=2, sort_keys=True) + "\n"
-
-    @classmethod
-    def from_file(cls, path: str | PathLike[str]) -> OpenVinsBuild:
-        p = Path(path)
-        try:
-            data = json.loads(p.read_text())
-            return cls(**{k: data[k] for k in cls.__dataclass_fields__ if k in data})
-        except (OSError, ValueError, TypeError) as exc:
-            raise BuildError(f"unreadable build manifest ({exc})", file=p) from None
-
 
 # -- requirements --------------------------------------------------------------------------
 def missing_requirements(packages: Sequence[str] = DEBIAN_PACKAGES) -> list[str]:
@@ -133,92 +122,23 @@ def check_requirements(packages: Sequence[str] = DEBIAN_PACKAGES) -> None:
 
 
 # -- the source ----------------------------------------------------------------------------
-class OpenVinsSource:
-    """An OpenVINS source tree or tarball, read as ``(relative path, bytes)`` of its parts.
+class OpenVinsSource(SourceTree):
+    """An OpenVINS source tree or tarball, read as ``(relative path, bytes)`` of its parts
+    (:class:`~vio_gym_adapters.native.build.SourceTree`).
 
     The root is the folder holding ``ov_msckf/CMakeLists.txt`` (a tarball may wrap it in
     one top folder). Hidden files and ``build*`` folders are skipped.
     """
 
-    def __init__(self, path: str | PathLike[str]) -> None:
-        self.path = Path(path).expanduser().resolve()
-        if not self.path.exists():
-            raise BuildError("no such OpenVINS source (a folder or a .tar.gz)", file=self.path,
-                             field="--source")
-        self.is_tarball = self.path.is_file()
-        if self.is_tarball:
-            try:
-                with tarfile.open(self.path) as tar:
-                    names = tar.getnames()
-            except (tarfile.TarError, OSError) as exc:
-                raise BuildError(f"not a readable tarball ({exc})", file=self.path, field="--source") from None
-            roots = [n[: -len("ov_msckf/CMakeLists.txt")] for n in names
-                     if n == "ov_msckf/CMakeLists.txt" or n.endswith("/ov_msckf/CMakeLists.txt")]
-            self._prefix = min(roots, key=len) if roots else None
-        else:
-            self._prefix = "" if (self.path / "ov_msckf" / "CMakeLists.txt").is_file() else None
-        if self._prefix is None:
-            raise BuildError("not an OpenVINS source: no ov_msckf/CMakeLists.txt inside",
-                             file=self.path, field="--source")
-
-    def files(self) -> Iterator[tuple[str, bytes]]:
-        """The files of :data:`SOURCE_PARTS` (and ``LICENSE``), sorted by relative path."""
-        if self.is_tarball:
-            with tarfile.open(self.path) as tar:
-                items = []
-                for m in tar.getmembers():
-                    if not m.isfile() or not m.name.startswith(self._prefix):
-                        continue
-                    rel = self._relative(m.name[len(self._prefix):])
-                    if rel is not None:
-                        items.append((rel, tar.extractfile(m).read()))
-            yield from sorted(items)
-            return
-        for rel in sorted(self._tree_files()):
-            yield rel, (self.path / rel).read_bytes()
-
-    def _tree_files(self) -> Iterator[str]:
-        for part in SOURCE_PARTS:
-            base = self.path / part
-            for p in base.rglob("*") if base.is_dir() else ():
-                if p.is_file():
-                    rel = self._relative(p.relative_to(self.path).as_posix())
-                    if rel is not None:
-                        yield rel
-        if (self.path / "LICENSE").is_file():
-            yield "LICENSE"
-
-    @staticmethod
-    def _relative(rel: str) -> str | None:
-        pure = PurePosixPath(rel)
-        if pure.is_absolute() or ".." in pure.parts or _SKIP.search(rel):
-            return None
-        if rel == "LICENSE" or any(rel.startswith(part + "/") for part in SOURCE_PARTS):
-            return rel
-        return None
-
-    def content_hash(self) -> str:
-        """SHA-256 over the relative paths and contents: equal for a tarball and its tree."""
-        h = hashlib.sha256()
-        for rel, data in self.files():
-            h.update(rel.encode() + b"\0" + hashlib.sha256(data).digest())
-        return h.hexdigest()
-
-    def copy_to(self, dest: Path) -> None:
-        for rel, data in self.files():
-            target = dest / rel
-            target.parent.mkdir(parents=True, exist_ok=True)
-            target.write_bytes(data)
+    label = "OpenVINS"
+    marker = "ov_msckf/CMakeLists.txt"
+    parts = SOURCE_PARTS
+    files_read = ("LICENSE",)
 
 
 def bridge_source_hash() -> str:
     """Content hash of the bridge's own source (``bridge/``: C++ and CMake files) and the kit's header and CMake file."""
-    h = hashlib.sha256()
-    for p in sorted(BRIDGE_DIR.iterdir()):
-        if p.is_file() and p.suffix in (".cpp", ".h", ".txt"):
-            h.update(p.name.encode() + b"\0" + hashlib.sha256(p.read_bytes()).digest())
-    h.update(b"kit\0" + kit_hash().encode())
-    return h.hexdigest()
+    return kit.bridge_hash(BRIDGE_DIR)
 
 
 def library_key(source_hash: str, compiler: str) -> str:
@@ -229,9 +149,7 @@ def library_key(source_hash: str, compiler: str) -> str:
 
 def bridge_key(lib_key: str, compiler: str) -> str:
     """Cache key of a bridge build: its library, its own source, the Python ABI, pybind11."""
-    return _key({"library": lib_key, "bridge": bridge_source_hash(), "compiler": compiler,
-                 "python": kit.python_abi(),
-                 "pybind11": _pybind11_version(), "builder": BRIDGE_BUILDER_VERSION})
+    return kit.system_bridge_key(lib_key, bridge_source_hash(), compiler, BRIDGE_BUILDER_VERSION)
 
 
 def _build_library(source: OpenVinsSource, source_hash: str, folder: Path, *, jobs: int,

@@ -4,9 +4,11 @@ SchurVINS is built from the user's source by ``vio-gym build schurvins`` (:mod:`
 with vio_gym's own bridge (``bridge/svo_bridge.cpp``), which drives SVO's stereo frame
 handler as upstream's ROS node does. Each episode writes SVO's calibration from the
 *believed* calibration and its options (:mod:`.config`) and runs one frame handler in a
-worker process (:mod:`vio_gym_adapters.native`): a failed ``CHECK`` (abort), a segfault,
-an ``exit()`` or a hang raises :class:`~vio_gym_adapters.native.WorkerDied` naming the
-signal and SVO's last lines, and the runner records a failed episode.
+worker process through the native plug-in kit
+(:class:`~vio_gym_adapters.native.NativeEstimator`, the mechanism every C++ system uses):
+a failed ``CHECK`` (abort), a segfault, an ``exit()`` or a hang raises
+:class:`~vio_gym_adapters.native.WorkerDied` naming the signal and SVO's last lines, and
+the runner records a failed episode.
 
 Per frame: the IMU samples in ``(t_prev, t]`` go in first, then the stereo pair at the
 camera time ``t`` (SVO applies the believed time offset through ``delay_imu_cam``).
@@ -24,13 +26,14 @@ is None.
 
 from __future__ import annotations
 
+import re
 from collections.abc import Mapping
 from os import PathLike
 from pathlib import Path
 from typing import Any
 
 import numpy as np
-from vio_gym_adapters.native import NativeProcess, WorkerEpisodes
+from vio_gym_adapters.native.estimator import NativeEstimator
 from vio_gym_adapters.schurvins.build import SchurVinsBuild, current_build
 from vio_gym_adapters.schurvins.config import (
     episode_settings,
@@ -40,12 +43,15 @@ from vio_gym_adapters.schurvins.config import (
 )
 
 from vio_gym.calibration import Calibration
-from vio_gym.errors import EstimatorError, check_number
-from vio_gym.estimator import Estimate, Observation, Status
+from vio_gym.errors import EstimatorError
+from vio_gym.estimator import Estimate, Status
 from vio_gym.trajectory import Trajectory
 
+#: the bridge's refusal of options it does not read (its constructor throws it)
+_UNREAD = re.compile(r"SchurVINS reads no option ([A-Za-z0-9_/]+)[^;]*?\(its keys are those of svo_ros/src/svo_factory\.cpp\)")
 
-class SchurVinsLive(WorkerEpisodes):
+
+class SchurVinsLive(NativeEstimator):
     """SchurVINS (stereo-inertial), built from source, stepped live in a worker process.
 
     Args:
@@ -69,6 +75,9 @@ class SchurVinsLive(WorkerEpisodes):
             ``keep_workdir`` keeps it.
     """
 
+    system = "schurvins"
+    label = "SchurVINS"
+    handler = "native"
     #: One thread of computation per episode (see :data:`.config.VIO_GYM_DEFAULTS`): short
     #: runs repeat bit for bit; over 60 s one run of three differed (SchurVINS iterates a
     #: std::set of point pointers, in heap-address order; docs/real_systems.md).
@@ -90,26 +99,18 @@ class SchurVinsLive(WorkerEpisodes):
         if options is not None and not isinstance(options, Mapping):
             raise EstimatorError(f"options must be a mapping, got {type(options).__name__}",
                                  field="options")
-        self.timeout = check_number(timeout, "timeout", error=EstimatorError, low=0, low_open=True)
-        self.open_timeout = check_number(open_timeout, "open_timeout", error=EstimatorError, low=0,
-                                         low_open=True)
+        super().__init__(timeout=timeout, open_timeout=open_timeout, workdir=workdir,
+                         keep_workdir=keep_workdir)
         self.options = dict(options or {})
         if imu_noise not in ("believed", "upstream"):
             raise EstimatorError(f"imu_noise must be 'believed' or 'upstream', got {imu_noise!r}",
                                  field="imu_noise")
         self.imu_noise = imu_noise
         self.build_manifest = None if build is None else Path(build)
-        self.workdir_parent = None if workdir is None else Path(workdir)
-        self.keep_workdir = bool(keep_workdir)
-        self._proc: NativeProcess | None = None
-        self._workdir: Path | None = None
-        self._state: dict[str, Any] | None = None
         self._tracked = False
         self._imu_frames = 0
         #: the options of the current episode
         self.settings: dict[str, Any] = {}
-        #: camera time (s) of the first frame SVO tracked, or None
-        self.initialized_at: float | None = None
 
     @staticmethod
     def available() -> tuple[bool, str]:
@@ -125,43 +126,40 @@ class SchurVinsLive(WorkerEpisodes):
             raise EstimatorError(f"SchurVINS is not available: {why}", field="schurvins")
         return built
 
-    # -- the estimator protocol ------------------------------------------------------------
-    def reset(self, calibration: Calibration, seed: int | None = None) -> None:
-        """Start a fresh SchurVINS for ``calibration`` (SVO's RANSAC draws from its own fixed seed: ``seed`` is unused)."""
-        self.close()
+    # -- the kit's hooks ------------------------------------------------------------------
+    def bridge_path(self) -> str:
+        return self._build().bridge
+
+    def write_config(self, workdir: Path, calibration: Calibration, seed: int | None) -> Path:
+        """``settings.yaml`` (the options, naming ``calib.yaml``) and ``calib.yaml`` from the
+        believed calibration (SVO's RANSAC draws from its own fixed seed: ``seed`` is
+        unused); the bridge opens ``settings.yaml``."""
         built = self._build()
-        self._new_workdir("schurvins")
-        self.settings = episode_settings(read_params(built.stereo_params), self.options, self._workdir)
+        self.settings = episode_settings(read_params(built.stereo_params), self.options, workdir)
         noise = None
         if self.imu_noise == "upstream":
             noise = upstream_imu_noise(Path(built.source) / "SchurVINS" / "svo_ros" / "param" / "calib"
                                        / "euroc_stereo.yaml")
-        files = write_episode_files(self._workdir, calibration, self.settings, imu_noise=noise)
-        self._state, self._tracked, self.initialized_at, self._imu_frames = None, False, None, 0
-        self._start_worker("schurvins", "SchurVINS", self.timeout)
-        read = set(self._proc.request("open", built.bridge, str(files["settings"]), str(files["calib"]),
-                                      timeout=self.open_timeout))
-        unknown = sorted(k for k in self.options if k not in read)
-        if unknown:
+        files = write_episode_files(workdir, calibration, self.settings, imu_noise=noise,
+                                    user_keys=sorted(self.options))
+        self._tracked, self._imu_frames = False, 0
+        return files["settings"]
+
+    def reset(self, calibration: Calibration, seed: int | None = None) -> None:
+        """Start a fresh SchurVINS for ``calibration``; an option SVO does not read is refused, naming it."""
+        try:
+            super().reset(calibration, seed)
+        except EstimatorError as exc:
+            m = _UNREAD.search(str(exc))
+            if m is None:
+                raise
             self.close()
-            raise EstimatorError(f"SchurVINS reads no option {', '.join(unknown)} (its keys are "
-                                 "those of svo_ros/src/svo_factory.cpp)", field=f"options.{unknown[0]}")
+            raise EstimatorError(m.group(0), field=f"options.{m.group(1)}") from None
 
-    def step(self, observation: Observation) -> Estimate:
-        if self._proc is None:
-            raise EstimatorError("step() before reset()", field="reset")
-        t = float(np.asarray(observation["t"]))
-        imu = np.ascontiguousarray(np.asarray(observation["imu"], dtype=np.float64).reshape(-1, 7))
-        left = np.ascontiguousarray(observation["cam0"], dtype=np.uint8)
-        right = np.ascontiguousarray(observation["cam1"], dtype=np.uint8)
-        state = self._proc.request("step", int(round(t * 1e9)), imu, left, right)
-        self._state = state
+    def to_estimate(self, state: dict[str, Any]) -> Estimate:
+        """SVO's stage and update result as a status (see the module docstring); the pose ``T_W_B``."""
         self._imu_frames += int(bool(state.get("imu_ready")) and state["stage"] == "Tracking")
-        return self._estimate(state, t)
-
-    def _estimate(self, state: Mapping[str, Any], t: float) -> Estimate:
-        stage = state["stage"]
-        if stage != "Tracking" or state.get("T_W_B") is None:
+        if state["stage"] != "Tracking" or state.get("T_W_B") is None:
             # before the first tracked frame SVO is initialising; after it, a relocalisation
             # or a restart (a new map, a new world frame) is a lost track
             return Estimate.lost() if self._tracked else Estimate.not_initialized()
@@ -171,8 +169,6 @@ class SchurVinsLive(WorkerEpisodes):
         if state["update_result"] == "Failure":
             return Estimate.lost()
         self._tracked = True
-        if self.initialized_at is None:
-            self.initialized_at = t
         return Estimate(T, Status.OK)
 
     def diagnostics(self) -> dict[str, float]:
@@ -205,8 +201,3 @@ class SchurVinsLive(WorkerEpisodes):
     def final_trajectory(self) -> Trajectory | None:
         """None: SchurVINS does not re-optimise its past poses."""
         return None
-
-    @property
-    def worker_cpu_seconds(self) -> float:
-        """CPU time (s) the worker process spent in this episode's steps (SchurVINS's own cost)."""
-        return 0.0 if self._state is None else float(self._state.get("cpu_seconds", 0.0))

@@ -12,9 +12,12 @@ parameter helper it does not use (``vikit/params_helper.h``): the build puts an 
 header of that name on the include path; the source tree itself is never modified.
 Then it builds the bridge module ``_svo_bridge`` from ``bridge/`` against the library.
 
-The mechanics are OpenVINS's (:mod:`vio_gym_adapters.openvins.build`): the tools check,
-the content-keyed cache, the lock, the logged CMake steps with a progress line and a
-failure naming its log, ``manifest.json`` written last (a second call returns at once).
+The mechanics are the native plug-in kit's (:mod:`vio_gym_adapters.native.build`), as
+OpenVINS's: the tools check, the content-keyed cache, the lock, the logged CMake steps with
+a progress line and a failure naming its log, ``manifest.json`` written last (a second call
+returns at once). The bridge is a kit bridge (``vio_gym_native.hpp``,
+``vio_gym_add_bridge``), so its key covers the kit's header too; the library's key does
+not (a change to the bridge or the kit rebuilds the bridge only, in about a minute).
 """
 
 from __future__ import annotations
@@ -22,27 +25,23 @@ from __future__ import annotations
 import hashlib
 import json
 import os
-import sys
-import sysconfig
-import tarfile
 import time
-from collections.abc import Callable, Iterator, Sequence
-from dataclasses import asdict, dataclass, replace
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, replace
 from os import PathLike
-from pathlib import Path, PurePosixPath
+from pathlib import Path
 
 from vio_gym_adapters.native import build as kit
-from vio_gym_adapters.openvins.build import (
-    _SKIP,
-    _jobs,
-    _key,
-    _locked,
-    _package_versions,
-    _pybind11_version,
-    _run_logged,
-    check_requirements,
+from vio_gym_adapters.native.build import (
+    ManifestFile,
+    SourceTree,
+    cmake_bridge,
     compiler_identity,
-    missing_requirements,
+    content_key,
+    jobs_or_cpus,
+    locked,
+    package_versions,
+    run_logged,
 )
 
 from vio_gym.atomic import atomic_write
@@ -91,7 +90,7 @@ def schurvins_cache_dir() -> Path:
 
 
 @dataclass(frozen=True)
-class SchurVinsBuild:
+class SchurVinsBuild(ManifestFile):
     """A finished build: where the library, its source copy and the bridge module are.
 
     Attributes:
@@ -124,105 +123,39 @@ class SchurVinsBuild:
         """SchurVINS's own ``svo_ros/param/vio_stereo.yaml`` in the built source."""
         return Path(self.source) / "SchurVINS" / "svo_ros" / "param" / "vio_stereo.yaml"
 
-    def to_json(self) -> str:
-        return json.dumps(asdict(self), indent=2, sort_keys=True) + "\n"
 
-    @classmethod
-    def from_file(cls, path: str | PathLike[str]) -> SchurVinsBuild:
-        p = Path(path)
-        try:
-            data = json.loads(p.read_text())
-            return cls(**{k: data[k] for k in cls.__dataclass_fields__ if k in data})
-        except (OSError, ValueError, TypeError) as exc:
-            raise BuildError(f"unreadable build manifest ({exc})", file=p) from None
+# -- requirements --------------------------------------------------------------------------
+def missing_requirements(packages: Sequence[str] = DEBIAN_PACKAGES) -> list[str]:
+    """Debian packages to install before building (:func:`vio_gym_adapters.native.build.missing_requirements`)."""
+    return kit.missing_requirements(packages)
+
+
+def check_requirements(packages: Sequence[str] = DEBIAN_PACKAGES) -> None:
+    """Raise one :class:`BuildError` line naming the ``apt-get install`` to run, if any is missing."""
+    kit.check_requirements(packages)
 
 
 # -- the source ----------------------------------------------------------------------------
-class SchurVinsSource:
-    """A SchurVINS source folder or tarball, read as ``(relative path, bytes)`` of its parts.
+class SchurVinsSource(SourceTree):
+    """A SchurVINS source folder or tarball, read as ``(relative path, bytes)`` of its parts
+    (:class:`~vio_gym_adapters.native.build.SourceTree`).
 
     The root holds ``SchurVINS/svo/src/schur_vins.cpp`` and the dependency folders
     ``minkindr``, ``eigen_checks`` and ``fast_neon``. Hidden files and ``build*`` folders
     are skipped.
     """
 
-    def __init__(self, path: str | PathLike[str]) -> None:
-        self.path = Path(path).expanduser().resolve()
-        if not self.path.exists():
-            raise BuildError("no such SchurVINS source (a folder or a .tar.gz)", file=self.path,
-                             field="--source")
-        self.is_tarball = self.path.is_file()
-        if self.is_tarball:
-            try:
-                with tarfile.open(self.path) as tar:
-                    names = tar.getnames()
-            except (tarfile.TarError, OSError) as exc:
-                raise BuildError(f"not a readable tarball ({exc})", file=self.path, field="--source") from None
-            roots = [n[: -len(MARKER)] for n in names if n == MARKER or n.endswith("/" + MARKER)]
-            self._prefix = min(roots, key=len) if roots else None
-            present = {n[len(self._prefix):].split("/", 1)[0] for n in names
-                       if self._prefix is not None and n.startswith(self._prefix)}
-        else:
-            self._prefix = "" if (self.path / MARKER).is_file() else None
-            present = {p.name for p in self.path.iterdir()} if self._prefix is not None else set()
-        if self._prefix is None:
-            raise BuildError(f"not a SchurVINS source: no {MARKER} inside", file=self.path,
-                             field="--source")
+    label = "SchurVINS"
+    marker = MARKER
+    parts = SOURCE_PARTS
+    files_read = SOURCE_FILES
+
+    def check(self, present: set[str]) -> None:
         lacking = [d for d in ("minkindr", "eigen_checks", "fast_neon") if d not in present]
         if lacking:
             raise BuildError(f"the SchurVINS source lacks {', '.join(lacking)} (upstream's vcs-import "
                              "dependencies, which ../shared/third_party's tarball holds)",
                              file=self.path, field="--source")
-
-    def files(self) -> Iterator[tuple[str, bytes]]:
-        """The files of :data:`SOURCE_PARTS` and :data:`SOURCE_FILES`, sorted by relative path."""
-        if self.is_tarball:
-            with tarfile.open(self.path) as tar:
-                items = []
-                for m in tar.getmembers():
-                    if not m.isfile() or not m.name.startswith(self._prefix):
-                        continue
-                    rel = self._relative(m.name[len(self._prefix):])
-                    if rel is not None:
-                        items.append((rel, tar.extractfile(m).read()))
-            yield from sorted(items)
-            return
-        for rel in sorted(self._tree_files()):
-            yield rel, (self.path / rel).read_bytes()
-
-    def _tree_files(self) -> Iterator[str]:
-        for part in SOURCE_PARTS:
-            base = self.path / part
-            for p in base.rglob("*") if base.is_dir() else ():
-                if p.is_file():
-                    rel = self._relative(p.relative_to(self.path).as_posix())
-                    if rel is not None:
-                        yield rel
-        for rel in SOURCE_FILES:
-            if (self.path / rel).is_file():
-                yield rel
-
-    @staticmethod
-    def _relative(rel: str) -> str | None:
-        pure = PurePosixPath(rel)
-        if pure.is_absolute() or ".." in pure.parts or _SKIP.search(rel):
-            return None
-        if rel in SOURCE_FILES or any(rel.startswith(part + "/") for part in SOURCE_PARTS):
-            return rel
-        return None
-
-    def content_hash(self) -> str:
-        """SHA-256 over the relative paths and contents: equal for a tarball and its tree."""
-        h = hashlib.sha256()
-        for rel, data in self.files():
-            h.update(rel.encode() + b"\0" + hashlib.sha256(data).digest())
-        return h.hexdigest()
-
-    def copy_to(self, dest: Path) -> None:
-        for rel, data in self.files():
-            target = dest / rel
-            target.parent.mkdir(parents=True, exist_ok=True)
-            target.write_bytes(data)
 
 
 def _folder_hash(folder: Path) -> str:
@@ -234,8 +167,8 @@ def _folder_hash(folder: Path) -> str:
 
 
 def bridge_source_hash() -> str:
-    """Content hash of the bridge's own source (``bridge/``: C++ and CMake files)."""
-    return _folder_hash(BRIDGE_DIR)
+    """Content hash of the bridge's own source (``bridge/``: C++ and CMake files) and the kit's header and CMake file."""
+    return kit.bridge_hash(BRIDGE_DIR)
 
 
 def library_cmake_args(*, march_native: bool = False) -> list[str]:
@@ -245,16 +178,14 @@ def library_cmake_args(*, march_native: bool = False) -> list[str]:
 
 def library_key(source_hash: str, compiler: str, *, march_native: bool = False) -> str:
     """Cache key of a library build: source content, our CMake, compiler, dependency versions."""
-    return _key({"source": source_hash, "cmake": _folder_hash(LIBRARY_DIR), "compiler": compiler,
-                 "args": library_cmake_args(march_native=march_native),
-                 "packages": _package_versions(DEBIAN_PACKAGES), "builder": LIBRARY_BUILDER_VERSION})
+    return content_key({"source": source_hash, "cmake": _folder_hash(LIBRARY_DIR), "compiler": compiler,
+                        "args": library_cmake_args(march_native=march_native),
+                        "packages": package_versions(DEBIAN_PACKAGES), "builder": LIBRARY_BUILDER_VERSION})
 
 
 def bridge_key(lib_key: str, compiler: str) -> str:
-    """Cache key of a bridge build: its library, its own source, the Python ABI, pybind11."""
-    return _key({"library": lib_key, "bridge": bridge_source_hash(), "compiler": compiler,
-                 "python": sysconfig.get_config_var("EXT_SUFFIX") or sys.version,
-                 "pybind11": _pybind11_version(), "builder": BRIDGE_BUILDER_VERSION})
+    """Cache key of a bridge build: its library, its own source and the kit's, the Python ABI, pybind11."""
+    return kit.system_bridge_key(lib_key, bridge_source_hash(), compiler, BRIDGE_BUILDER_VERSION)
 
 
 def _children_cpu() -> float:
@@ -281,10 +212,10 @@ def _build_library(source: SchurVinsSource, source_hash: str, folder: Path, *, j
                  "// svo/frame_handler_base.h includes and does not use\n#pragma once\n")
     build = folder / "build"
     log = folder / "build.log"
-    _run_logged(["cmake", "-S", str(LIBRARY_DIR), "-B", str(build), f"-DSCHURVINS_ROOT={src}",
+    run_logged(["cmake", "-S", str(LIBRARY_DIR), "-B", str(build), f"-DSCHURVINS_ROOT={src}",
                  f"-DSTANDIN_DIR={standin}", *library_cmake_args(march_native=march_native)],
                 log, what="schurvins: configure", progress=progress)
-    _run_logged(["cmake", "--build", str(build), "--target", LIBRARY_TARGET, "--", f"-j{jobs}"],
+    run_logged(["cmake", "--build", str(build), "--target", LIBRARY_TARGET, "--", f"-j{jobs}"],
                 log, what="schurvins: build", progress=progress)
     lib = build / f"lib{LIBRARY_TARGET}.so"
     if not lib.is_file():
@@ -293,22 +224,9 @@ def _build_library(source: SchurVinsSource, source_hash: str, folder: Path, *, j
 
 
 def _build_bridge(lib: Path, folder: Path, *, jobs: int, progress: Callable[[str], None] | None) -> Path:
-    import pybind11
-
-    build = folder / "build"
-    log = folder / "build.log"
-    _run_logged(["cmake", "-S", str(BRIDGE_DIR), "-B", str(build), "-DCMAKE_BUILD_TYPE=Release",
-                 f"-DSCHURVINS_LIBRARY={lib}", f"-DSCHURVINS_CMAKE={lib.parent / 'schurvins_core.cmake'}",
-                 f"-Dpybind11_DIR={pybind11.get_cmake_dir()}", f"-DPython_EXECUTABLE={sys.executable}",
-                 f"-DBRIDGE_OUTPUT_DIR={folder}"],
-                log, what="bridge: configure", progress=progress)
-    _run_logged(["cmake", "--build", str(build), "--", f"-j{jobs}"], log, what="bridge: build",
-                progress=progress)
-    suffix = sysconfig.get_config_var("EXT_SUFFIX") or ".so"
-    module = folder / f"{BRIDGE_MODULE}{suffix}"
-    if not module.is_file():
-        raise BuildError(f"the bridge build finished without {module.name}; full log", file=log)
-    return module
+    return cmake_bridge(BRIDGE_DIR, folder, BRIDGE_MODULE, jobs=jobs, what="bridge", progress=progress,
+                        defines={"SCHURVINS_LIBRARY": str(lib),
+                                 "SCHURVINS_CMAKE": str(lib.parent / "schurvins_core.cmake")})
 
 
 def build_schurvins(source: str | PathLike[str], *, jobs: int | None = None,
@@ -340,14 +258,14 @@ def build_schurvins(source: str | PathLike[str], *, jobs: int | None = None,
     root = schurvins_cache_dir()
     lib_dir, br_dir = root / f"lib-{lib_key}", root / f"bridge-{br_key}"
     manifest = br_dir / "manifest.json"
-    with _locked(root / f"lib-{lib_key}.lock"):
+    with locked(root / f"lib-{lib_key}.lock"):
         done = lib_dir / "library.json"
         if done.is_file():
             info = json.loads(done.read_text())
         else:
             lib_dir.mkdir(parents=True, exist_ok=True)
             w0, c0 = time.perf_counter(), _children_cpu()
-            lib = _build_library(src, source_hash, lib_dir, jobs=_jobs(jobs), march_native=march_native,
+            lib = _build_library(src, source_hash, lib_dir, jobs=jobs_or_cpus(jobs), march_native=march_native,
                                  progress=progress)
             info = {"library": str(lib), "source_hash": source_hash, "compiler": compiler,
                     "seconds": round(time.perf_counter() - w0, 1),
@@ -358,7 +276,7 @@ def build_schurvins(source: str | PathLike[str], *, jobs: int | None = None,
             built = replace(SchurVinsBuild.from_file(manifest), seconds=0.0)
         else:
             br_dir.mkdir(parents=True, exist_ok=True)
-            module = _build_bridge(lib, br_dir, jobs=_jobs(jobs), progress=progress)
+            module = _build_bridge(lib, br_dir, jobs=jobs_or_cpus(jobs), progress=progress)
             built = SchurVinsBuild(library=str(lib), source=str(lib_dir / "source"), bridge=str(module),
                                    source_hash=source_hash, bridge_hash=bridge_source_hash(),
                                    library_key=lib_key, bridge_key=br_key, compiler=compiler,

@@ -43,7 +43,7 @@ VIO_GYM_DEFAULTS: dict[str, Any] = {
     "trace_statistics": False,
 }
 #: Keys vio_gym sets itself.
-_OWN_KEYS = ("trace_dir", "calib_file")
+_OWN_KEYS = ("trace_dir", "calib_file", "vio_gym_user_keys")
 #: Keys this build cannot honour (loop closing, global map and the ceres backend are not built).
 FIXED_OFF = ("use_ceres_backend", "runlc", "use_global_map")
 
@@ -98,11 +98,15 @@ def upstream_imu_noise(calib_yaml: str | PathLike[str]) -> dict[str, float]:
 
 
 def write_episode_files(workdir: Path, calibration: Calibration, settings: Mapping[str, Any], *,
-                        imu_noise: Mapping[str, float] | None = None) -> dict[str, Path]:
+                        imu_noise: Mapping[str, float] | None = None,
+                        user_keys: list[str] | None = None) -> dict[str, Path]:
     """Write ``settings.yaml`` (the options) and ``calib.yaml`` (SVO's cameras and IMU) into ``workdir``.
 
-    ``imu_noise``: SVO ``imu_params`` noise values that replace the believed calibration's
-    (see :class:`~vio_gym_adapters.schurvins.adapter.SchurVinsLive`'s ``imu_noise``).
+    ``settings.yaml`` names the calibration (``calib_file``) and, as ``vio_gym_user_keys``,
+    ``user_keys``: the options the user set, which the bridge refuses if SVO reads none of
+    them. ``imu_noise``: SVO ``imu_params`` noise values that replace the believed
+    calibration's (see :class:`~vio_gym_adapters.schurvins.adapter.SchurVinsLive`'s
+    ``imu_noise``).
     """
     staging = workdir / "dialect"
     files = write_schurvins(staging, calibration)
@@ -113,5 +117,6 @@ def write_episode_files(workdir: Path, calibration: Calibration, settings: Mappi
     shutil.rmtree(staging, ignore_errors=True)
     out = {"settings": workdir / "settings.yaml", "calib": workdir / "calib.yaml"}
     atomic_write(out["calib"], yaml.safe_dump(calib, sort_keys=False, default_flow_style=None))
-    atomic_write(out["settings"], yaml.safe_dump(dict(settings), sort_keys=True))
+    own = {"calib_file": str(out["calib"]), "vio_gym_user_keys": list(user_keys or [])}
+    atomic_write(out["settings"], yaml.safe_dump({**dict(settings), **own}, sort_keys=True))
     return out

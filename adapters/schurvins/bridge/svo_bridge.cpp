@@ -1,11 +1,14 @@
 // vio_gym's bridge to SchurVINS (SVO 2.0's stereo frame handler with the Schur-complement
-// VIO enabled), exposed to Python with pybind11.
+// VIO enabled): a bridge of the native plug-in kit (adapters/native/vio_gym_native.hpp),
+// like every C++ system under vio_gym.
 //
 // It drives the core as upstream's ROS node does (svo_ros/src/svo_interface.cpp), without
 // ROS: the options come from one YAML mapping (SchurVINS's vio_stereo.yaml merged with the
 // user's overrides by the Python side) read with the same keys and defaults as upstream's
 // svo_ros/src/svo_factory.cpp; the cameras and the IMU from one SVO calibration file
-// (written from the believed calibration). Per frame: the IMU samples go into the
+// (written from the believed calibration, named by the mapping's calib_file). A user
+// option the bridge does not read is refused when it opens (vio_gym_user_keys lists them).
+// Per frame: the IMU samples go into the
 // ImuHandler, then the attitude prior (from gravity before the start, the gyroscope's
 // relative rotation after), then the stereo pair; a paused pipeline is restarted when
 // automatic_reinitialization is set. Everything runs in the calling thread (the threaded
@@ -15,20 +18,16 @@
 // this file includes its headers and links its library, and copies none of its code.
 
 #include <algorithm>
+#include <cmath>
 #include <memory>
 #include <set>
 #include <stdexcept>
 #include <string>
 #include <vector>
 
-#include <pybind11/eigen.h>
-#include <pybind11/numpy.h>
-#include <pybind11/pybind11.h>
-#include <pybind11/stl.h>
-
-#include <Eigen/Dense>
-#include <opencv2/core.hpp>
 #include <yaml-cpp/yaml.h>
+
+#include "vio_gym_native.hpp"
 
 #include <svo/common/camera.h>
 #include <svo/common/frame.h>
@@ -44,8 +43,6 @@
 #include <svo/tracker/feature_tracking_types.h>
 
 namespace py = pybind11;
-using U8Image = py::array_t<uint8_t, py::array::c_style | py::array::forcecast>;
-using F64Array = py::array_t<double, py::array::c_style | py::array::forcecast>;
 
 namespace {
 
@@ -77,20 +74,12 @@ public:
     }
   }
 
-  std::vector<std::string> keys_read() const { return {read_.begin(), read_.end()}; }
+  bool was_read(const std::string &key) const { return read_.count(key) > 0; }
 
 private:
   YAML::Node node_;
   std::set<std::string> read_;
 };
-
-cv::Mat to_mat(const U8Image &img, const char *what) {
-  if (img.ndim() != 2) {
-    throw std::invalid_argument(std::string(what) + " must be a 2-D uint8 image");
-  }
-  cv::Mat view((int)img.shape(0), (int)img.shape(1), CV_8UC1, const_cast<uint8_t *>(img.data()));
-  return view.clone();  // SVO keeps the frames (image pyramids) in its map
-}
 
 // -- the options, with upstream's keys and defaults (svo_ros/src/svo_factory.cpp) -------------
 svo::BaseOptions base_options(Params &p) {
@@ -212,9 +201,15 @@ svo::StereoTriangulationOptions stereo_options(Params &p) {
 
 class Bridge {
 public:
-  // settings_path: the flat options mapping; calib_path: SVO's camera + IMU calibration file
-  Bridge(const std::string &settings_path, const std::string &calib_path) {
+  // settings_path: the flat options mapping; its calib_file names SVO's camera + IMU
+  // calibration file, its vio_gym_user_keys the options the user set
+  explicit Bridge(const std::string &settings_path) {
     Params p(settings_path);
+    const std::string calib_path = p.get<std::string>("calib_file", "");
+    if (calib_path.empty()) {
+      throw std::invalid_argument("SchurVINS settings " + settings_path + " name no calib_file");
+    }
+    const auto user_keys = p.get<std::vector<std::string>>("vio_gym_user_keys", {});
     cv::setNumThreads(p.get<int>("num_opencv_threads", 0));
     automatic_reinitialization_ = p.get<bool>("automatic_reinitialization", false);
     attitude_from_gravity_ = p.get<bool>("set_initial_attitude_from_gravity", true);
@@ -256,48 +251,48 @@ public:
     imu_ = std::make_shared<svo::ImuHandler>(imu_calib, imu_init, imu_options);
     handler_->setImuHandler(imu_);
     handler_->start();
-    keys_read_ = p.keys_read();
-  }
-
-  // samples: (N, 7) rows [t, wx, wy, wz, ax, ay, az] (s, rad/s, m/s^2, IMU frame, IMU clock)
-  void feed_imu(const F64Array &samples) {
-    if (samples.ndim() != 2 || samples.shape(1) != 7) {
-      throw std::invalid_argument("IMU samples must have shape (N, 7)");
+    std::string unread;
+    for (const std::string &key : user_keys) {
+      if (!p.was_read(key)) {
+        unread += (unread.empty() ? "" : ", ") + key;
+      }
     }
-    auto r = samples.unchecked<2>();
-    for (py::ssize_t i = 0; i < r.shape(0); ++i) {
-      imu_t_min_ = imu_count_ == 0 ? r(i, 0) : std::min(imu_t_min_, r(i, 0));
-      imu_t_max_ = imu_count_ == 0 ? r(i, 0) : std::max(imu_t_max_, r(i, 0));
-      ++imu_count_;
-      imu_->addImuMeasurement(svo::ImuMeasurement(r(i, 0), Eigen::Vector3d(r(i, 1), r(i, 2), r(i, 3)),
-                                                  Eigen::Vector3d(r(i, 4), r(i, 5), r(i, 6))));
+    if (!unread.empty()) {
+      throw std::invalid_argument("SchurVINS reads no option " + unread +
+                                  " (its keys are those of svo_ros/src/svo_factory.cpp)");
     }
   }
 
-  // a stereo pair at camera time t_ns (ns); returns false if the frame was skipped: when the
-  // IMU samples received do not bracket the frame's time (SchurVINS CHECKs that every frame
-  // it processes carries IMU samples on both sides; upstream's node starts the IMU seconds
-  // before the images), or when the attitude cannot be aligned with gravity yet (as the
-  // ROS node does)
-  bool feed_stereo(int64_t t_ns, const U8Image &left, const U8Image &right) {
-    std::vector<cv::Mat> images = {to_mat(left, "left"), to_mat(right, "right")};
+  // one IMU sample (s, rad/s, m/s^2, IMU frame, IMU clock)
+  void feed_imu(const vio_gym::ImuSample &s) {
+    imu_t_min_ = imu_count_ == 0 ? s.t : std::min(imu_t_min_, s.t);
+    imu_t_max_ = imu_count_ == 0 ? s.t : std::max(imu_t_max_, s.t);
+    ++imu_count_;
+    imu_->addImuMeasurement(svo::ImuMeasurement(s.t, s.gyro, s.accel));
+  }
+
+  // a stereo pair at camera time t (s), the kit's own copies (SVO keeps the frames, image
+  // pyramids, in its map). Skipped (counted in `skipped`) when the IMU samples received do
+  // not bracket the frame's time (SchurVINS CHECKs that every frame it processes carries
+  // IMU samples on both sides; upstream's node starts the IMU seconds before the images),
+  // or when the attitude cannot be aligned with gravity yet (as the ROS node does)
+  void feed_stereo(double t, const cv::Mat &left, const cv::Mat &right) {
+    const int64_t t_ns = std::llround(t * 1e9);
     const double t_imu = t_ns * 1e-9 - delay_imu_cam_;
     if (imu_count_ == 0 || !(imu_t_min_ < t_imu) || imu_t_max_ < t_imu) {
       ++skipped_;
-      return false;
+      return;
     }
-    py::gil_scoped_release release;
     if (!set_imu_prior(t_ns)) {
       ++skipped_;
-      return false;
+      return;
     }
-    handler_->addImageBundle(images, static_cast<uint64_t>(t_ns));
+    handler_->addImageBundle({left, right}, static_cast<uint64_t>(t_ns));
     ++frames_;
     if (handler_->stage() == svo::Stage::kPaused && automatic_reinitialization_) {
       handler_->start();
       ++restarts_;
     }
-    return true;
   }
 
   // the stage, the tracking quality, the IMU (body) pose in SVO's world and what the map holds
@@ -324,8 +319,6 @@ public:
     }
     return out;
   }
-
-  std::vector<std::string> keys_read() const { return keys_read_; }
 
 private:
   template <typename F> static std::string name_of(F f) {
@@ -364,18 +357,11 @@ private:
   int skipped_ = 0;
   long imu_count_ = 0;
   double imu_t_min_ = 0.0, imu_t_max_ = 0.0, delay_imu_cam_ = 0.0;
-  std::vector<std::string> keys_read_;
 };
 
 } // namespace
 
-PYBIND11_MODULE(_svo_bridge, m) {
+VIO_GYM_BRIDGE(_svo_bridge, Bridge) {
   m.doc() = "vio_gym's bridge to SchurVINS (SVO 2.0's stereo frame handler with the Schur VIO)";
-  py::class_<Bridge>(m, "FrameHandlerStereo")
-      .def(py::init<const std::string &, const std::string &>(), py::arg("settings_path"),
-           py::arg("calib_path"))
-      .def("feed_imu", &Bridge::feed_imu, py::arg("samples"))
-      .def("feed_stereo", &Bridge::feed_stereo, py::arg("t_ns"), py::arg("left"), py::arg("right"))
-      .def("state", &Bridge::state)
-      .def("keys_read", &Bridge::keys_read);
+  m.attr("FrameHandlerStereo") = m.attr("Estimator");  // the class under SVO's name
 }
