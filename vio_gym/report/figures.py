@@ -194,7 +194,8 @@ def sensitivity_figure(
         how = ("failed runs enter the mean with their drift penalty"
                if metric in FAILURE_AWARE_METRICS else "failed runs are left out of the mean")
         head = f"{title}\n" if title else ""
-        crit = f"\nnot tolerated (markers at the top): {criterion.describe()}" if criterion is not None else ""
+        crit = (f"\nmarkers at the top: runs the card does not tolerate (tolerated: {criterion.describe()})"
+                if criterion is not None else "")
         fig.suptitle(_wrap(f"{head}{metric_label(metric)}: mean ± std over seeds; {how}{crit}", 4.4 * ncols, 10),
                      fontsize=10)
     return fig
@@ -329,7 +330,7 @@ def heatmap_figure_of(
     norm = mcolors.LogNorm(vmin=vmin, vmax=vmax)
     cmap = plt.get_cmap("viridis").with_extremes(bad="0.82")
     with plt.rc_context(_RC):
-        width = 4.8 if not maps else max(3.6, 0.95 * len(maps[0].col_levels) + 1.6)
+        width = 4.8 if not maps else max(4.2, 0.95 * len(maps[0].col_levels) + 1.6)
         height = 3.6 if not maps else max(3.0, 0.62 * len(maps[0].row_levels) + 1.6)
         fig, grid = plt.subplots(1, n, figsize=(width * n + 1.0, height + 0.6), squeeze=False,
                                  layout="constrained")
@@ -383,7 +384,8 @@ def heatmap_figure_of(
         how = ("failed runs enter the mean with their drift penalty" if metric in FAILURE_AWARE_METRICS
                else "failed runs are left out of the mean")
         crit = next((m.criterion for m in maps if m.criterion is not None), None)
-        red = f"runs not tolerated ({crit.describe()})" if crit is not None else "failed runs"
+        red = (f"a run the card does not tolerate (tolerated: {crit.describe()})" if crit is not None
+               else "failed runs")
         fig.suptitle(_wrap(f"{head}mean over seeds per cell; red frame: {red}; dashed orange: diverged runs "
                            f"(declared or silent); {how}", width * n + 1.0, 9), fontsize=9)
     return fig
@@ -441,10 +443,10 @@ def gallery_figure(
     names = _grid_layout(list(by_par))
     nrows, ncols = grid_shape(len(names))
     with plt.rc_context(_RC):
-        fig = plt.figure(figsize=(4.4 * ncols, 5.0 * nrows + 1.0), layout="constrained")
+        fig = plt.figure(figsize=(4.4 * ncols, 4.6 * nrows + 1.0), layout="constrained")
         outer = fig.add_gridspec(nrows, ncols)
         for k, par in enumerate(names):
-            sub = outer[k // ncols, k % ncols].subgridspec(2, 1, height_ratios=(2.3, 1.0))
+            sub = outer[k // ncols, k % ncols].subgridspec(2, 1, height_ratios=(1.7, 1.0))
             ax, err = fig.add_subplot(sub[0]), fig.add_subplot(sub[1])
             rec, row = by_par[par]
             _gallery_panel(ax, err, _axis_of(par, axes, parameters.get(par, {})), rec, row, metric)
@@ -459,7 +461,7 @@ def gallery_figure(
 
 
 def _no_pose(ax, err, text: str) -> None:
-    ax.text(0.5, 0.5, text, ha="center", va="center", transform=ax.transAxes, color="#b00", fontsize=8, wrap=True,
+    ax.text(0.5, 0.5, text, ha="center", va="center", transform=ax.transAxes, color="#b00", fontsize=8,
             gid="no-pose")
     for a in (ax, err):
         a.set_xticks([])
@@ -488,7 +490,8 @@ def _gallery_panel(ax, err, lax: LevelAxis, rec: Any, row: dict, metric: str) ->
     if est is None or gt is None or len(gt.t) < 2:
         why = "never initialised" if kind == "never initialised" else "no pose to draw"
         reason = str(row.get("reason") or "")
-        _no_pose(ax, err, f"{why}: no pose to draw\n{reason[:60]}")
+        short = reason if len(reason) <= 160 else reason[:157] + "..."
+        _no_pose(ax, err, f"{why}: no pose to draw\n" + _wrap(short, 3.6, 8))
         return
     # ground truth is stored at the estimate's times (those inside its span)
     common, i_est, i_gt = np.intersect1d(np.round(est.t, 6), np.round(gt.t, 6), return_indices=True)
