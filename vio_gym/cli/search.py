@@ -4,6 +4,8 @@
     vio-gym search failure --dim R_IC=ExtrinsicRotationError.angle:-2:2:0.01 \\
         --dim b_a=ImuBias.magnitude:0:0.5:0.001,sensor=accel
     vio-gym search worst --dim ... --budget 40
+    vio-gym search schedule --dim b_a=ImuBias.magnitude:0:0.5:0.05,sensor=accel -o duration=4 \
+        --onset-step 0.5 --max-events 2
 
 Every run goes to the results folder (``--out``, default ``results/search``) in the
 sweep store's format, so ``vio-gym report`` shows them.
@@ -19,7 +21,8 @@ from typing import Any
 COMMAND = "search"
 #: The most runs ``--budget`` and ``--max-examples`` may ask for.
 MAX_TRIALS = 100_000
-HELP = "find a failure threshold (bisection), a failure (hypothesis) or a worst case (optimiser)"
+HELP = ("find a failure threshold (bisection), a failure (hypothesis), a worst case (optimiser) or a minimal "
+        "failing schedule of events (hypothesis state machine)")
 
 
 def _common(p: argparse.ArgumentParser) -> None:
@@ -70,6 +73,23 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     wo.add_argument("--budget", type=int, default=40, help="runs at most")
     wo.add_argument("--objective", default="penalised_rmse",
                     help="metric to maximise (penalised_rmse, ate_rmse, final_ate_rmse, ate_rot_rmse, ...)")
+    sc = sub.add_parser("schedule", help="hypothesis state machine over sequences of events; shrinks a failing "
+                                         "schedule to a minimal one")
+    _common(sc)
+    sc.add_argument("--dim", action="append", required=True, metavar="SPEC",
+                    help="a perturbation an event may take, its level grid: "
+                         "[label=]Name.argument:low:high[:resolution][,key=value...] (repeatable)")
+    sc.add_argument("--horizon", type=float, default=None,
+                    help="mission length (s) onsets lie within (default: the sequence option duration)")
+    sc.add_argument("--onset-step", type=float, default=0.5, help="onset grid (s)")
+    sc.add_argument("--duration-step", type=float, default=None, help="duration grid (s; default --onset-step)")
+    sc.add_argument("--max-events", type=int, default=3, help="budget: events in a schedule at most")
+    sc.add_argument("--max-strength", type=float, default=1.0,
+                    help="budget: largest level as a fraction of the way to the bound")
+    sc.add_argument("--max-duration", type=float, default=None, help="budget: seconds of events in all")
+    sc.add_argument("--max-energy", type=float, default=None,
+                    help="budget: sum over events of strength (fraction) x seconds")
+    sc.add_argument("--max-examples", type=int, default=100, help="hypothesis examples (schedules) to try")
 
 
 @contextlib.contextmanager
@@ -165,6 +185,10 @@ def _validate(args: argparse.Namespace, out: Any) -> tuple[Any, Any, Any, dict, 
             if not 1 <= args.budget <= MAX_TRIALS:
                 raise VioGymError(f"must be in [1, {MAX_TRIALS}], got {args.budget}", field="--budget")
             check_metric(args.objective, "--objective")
+        if args.verb == "schedule":
+            fixed = _schedule_options(args, options)
+            # every dimension at its bound as an event from 0 s: the spec parser sees the schedule keys
+            bounds = [[{**e, "at": 0.0} for e in stack] for stack in bounds]
     ResultStore.check_target(out, "search")
     probe = Evaluator(args.estimator, args.sequence, estimator_config=config, sequence_options=options,
                       criterion=criterion)
@@ -172,6 +196,41 @@ def _validate(args: argparse.Namespace, out: Any) -> tuple[Any, Any, Any, dict, 
     validate_runs(specs, estimator_field=lambda s: ("--estimator", f"{args.estimator!r} with --config {args.config}"),
                   sequence_field=lambda s: ("--sequence", ""), stack_field=lambda s: (field, "at a bound"))
     return what, criterion, config, options, fixed
+
+
+def _schedule_options(args: argparse.Namespace, options: dict) -> dict:
+    """The schedule search's grids and budget from the flags, checked (field = the flag):
+    ``{"horizon", "onset_step", "duration_step", "budget"}``."""
+    from vio_gym.errors import VioGymError, check_number
+    from vio_gym.search.schedule import ScheduleBudget
+
+    horizon = args.horizon
+    if horizon is None:
+        if "duration" not in options:
+            raise VioGymError("give the mission length (s), or the sequence option -o duration=...",
+                              field="--horizon")
+        horizon = options["duration"]
+        flag = "--option duration"
+    else:
+        flag = "--horizon"
+    horizon = check_number(horizon, flag, low=0.0, low_open=True, high=366 * 86400.0)
+    onset = check_number(args.onset_step, "--onset-step", low=0.0, low_open=True, high=horizon)
+    duration = check_number(args.duration_step, "--duration-step", low=0.0, low_open=True, high=horizon,
+                            optional=True)
+    if horizon / onset > MAX_TRIALS:
+        raise VioGymError(f"{horizon:g} s / {onset:g} s is more than {MAX_TRIALS} onsets", field="--onset-step")
+    if duration is not None and horizon / duration > MAX_TRIALS:
+        raise VioGymError(f"{horizon:g} s / {duration:g} s is more than {MAX_TRIALS} durations",
+                          field="--duration-step")
+    if not 1 <= args.max_examples <= MAX_TRIALS:
+        raise VioGymError(f"must be in [1, {MAX_TRIALS}], got {args.max_examples}", field="--max-examples")
+    fields = {"max_events": "--max-events", "max_strength": "--max-strength", "max_duration": "--max-duration",
+              "max_energy": "--max-energy"}
+    try:
+        budget = ScheduleBudget(args.max_events, args.max_strength, args.max_duration, args.max_energy)
+    except VioGymError as exc:
+        raise VioGymError(exc.message, field=fields.get(exc.field, exc.field)) from None
+    return {"horizon": horizon, "onset_step": onset, "duration_step": duration, "budget": budget}
 
 
 def run(args: argparse.Namespace) -> int:
@@ -189,7 +248,7 @@ def run(args: argparse.Namespace) -> int:
     outputs = guard_output_files(args, "json", command="search")
     given = args.gt_association != "auto" or args.gt_max_gap is not None or args.gt_max_diff is not None
     out = Path(args.out) if args.out else Path("results") / "search"
-    what, criterion, config, options, _ = _validate(args, out)
+    what, criterion, config, options, fixed = _validate(args, out)
     evaluate = Evaluator(
         args.estimator, args.sequence, estimator_config=config, sequence_options=options,
         criterion=criterion, store=out, tags={"protocol": f"search-{args.verb}"},
@@ -212,6 +271,13 @@ def run(args: argparse.Namespace) -> int:
             for t in result.thresholds.values():
                 print(f"  {t}")
             print(f"axes that matter: {', '.join(result.axes) or 'none'} ({result.executed} runs)")
+        elif args.verb == "schedule":
+            from vio_gym.search.schedule import find_schedule_failure
+
+            result = find_schedule_failure(evaluate, what, seed=args.seed, max_examples=args.max_examples, **fixed)
+            for e in result.events:
+                print(f"  {e.describe()}")
+            print(result)
         else:
             result = worst_case(evaluate, what, budget=args.budget, objective=args.objective, seed=args.seed)
             print(result)

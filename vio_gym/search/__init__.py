@@ -7,6 +7,9 @@
 - :func:`find_failure`: hypothesis search of a box; shrinking tells which axes matter,
   then :func:`find_threshold` refines each.
 - :func:`worst_case`: maximise the drift-penalised RMSE in a box under a run budget.
+- :func:`find_schedule_failure`: a hypothesis state machine building sequences of events
+  (which perturbation, level, onset, duration) under a :class:`ScheduleBudget`, shrunk
+  to a minimal failing schedule.
 
 Example:
     >>> from vio_gym.search import Evaluator, find_threshold
@@ -19,6 +22,12 @@ Example:
 """
 
 from vio_gym.search.failure import Counterexample, FailureSearch, find_failure
+from vio_gym.search.schedule import (
+    ScheduleBudget,
+    ScheduledEvent,
+    ScheduleSearch,
+    find_schedule_failure,
+)
 from vio_gym.search.space import Axis, Dimension, dimension, parse_dimension
 from vio_gym.search.threshold import Threshold, find_threshold
 from vio_gym.search.trials import Criterion, Evaluator, RunCache, Trial
@@ -26,6 +35,6 @@ from vio_gym.search.worst import WorstCase, worst_case
 
 __all__ = [
     "Axis", "Counterexample", "Criterion", "Dimension", "Evaluator", "FailureSearch", "RunCache",
-    "Threshold", "Trial", "WorstCase", "dimension", "find_failure", "find_threshold", "parse_dimension",
-    "worst_case",
+    "ScheduleBudget", "ScheduleSearch", "ScheduledEvent", "Threshold", "Trial", "WorstCase", "dimension",
+    "find_failure", "find_schedule_failure", "find_threshold", "parse_dimension", "worst_case",
 ]

@@ -310,7 +310,7 @@ def _accel_bias(truth: Trajectory, rows: np.ndarray) -> np.ndarray:
     rows, t = rows[inside], t[inside]
     if t.size < 3:
         return np.zeros(3)
-    R = truth.interpolate(t).T[:, :3, :3]
+    R = _rotations_at(truth, t)
     span = t[-1] - t[0]
     w = np.diff(t)
     trap = np.zeros(t.size)
@@ -318,6 +318,17 @@ def _accel_bias(truth: Trajectory, rows: np.ndarray) -> np.ndarray:
     trap[1:] += w / 2.0
     trap /= span
     mean_f = trap @ np.einsum("nij,nj->ni", R, rows[:, 4:7])
-    p = truth.interpolate(np.array([t[0] - h, t[0] + h, t[-1] - h, t[-1] + h])).positions
+    ends = np.array([t[0] - h, t[0] + h, t[-1] - h, t[-1] + h])
+    p = np.stack([np.interp(ends, truth.t, truth.positions[:, i]) for i in range(3)], axis=1)
     expected = ((p[3] - p[2]) - (p[1] - p[0])) / (2 * h) / span - np.asarray(GRAVITY_W)
     return np.linalg.lstsq(np.einsum("n,nij->ij", trap, R), mean_f - expected, rcond=None)[0]
+
+
+def _rotations_at(truth: Trajectory, t: np.ndarray) -> np.ndarray:
+    """``R_WB`` of ``truth`` at times ``t``: its own samples where ``t`` falls on them (the
+    synthetic sequences sample the truth at the IMU's times), else interpolated."""
+    k = np.clip(np.searchsorted(truth.t, t), 0, truth.t.size - 1)
+    on = np.abs(truth.t[k] - t) <= 1e-9
+    if on.all():
+        return truth.T[k, :3, :3]
+    return truth.interpolate(t).T[:, :3, :3]
