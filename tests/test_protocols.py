@@ -211,3 +211,18 @@ def test_protocol_seeds_null_is_the_scenarios() -> None:
     b = parse({"oat": OAT}, seeds=2)
     assert [sp.run_id for sp in a.expand()] == [sp.run_id for sp in b.expand()]
     assert dataclasses.asdict(a.protocols[0]) == dataclasses.asdict(b.protocols[0])
+
+
+def test_the_documented_per_protocol_seeds_block_plans_as_it_says() -> None:
+    import re
+
+    import yaml
+
+    text = (ROOT / "docs" / "sweeps.md").read_text(encoding="utf-8")
+    section = text[text.index("## Seeds per protocol"):]
+    block = yaml.safe_load(re.search(r"```yaml\n(.*?)```", section, re.S).group(1))
+    s = parse({**block["protocols"]}, seeds=block["seeds"])
+    seeds = {}
+    for sp in s.expand():
+        seeds.setdefault(sp.tags["protocol"], set()).add(sp.seed)
+    assert seeds == {"baseline": {0, 1, 2}, "oat": {0, 1, 2}, "occlusion": {0}}
