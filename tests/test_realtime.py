@@ -292,3 +292,25 @@ protocols:
     with pytest.raises(ScenarioError) as e:
         load_scenario(path)
     assert e.value.field == "realtime.costs"
+
+
+def test_a_padded_imu_block_carries_the_missed_frames_samples():
+    from vio_gym.env import PaddedImu
+
+    class Counting(Recording):
+        def step(self, obs):
+            self.imu.append(np.array(obs["imu"])[: int(obs["imu_count"])])
+            self.seen.append(float(obs["t"]))
+            return self.inner.step({**obs, "imu": self.imu[-1]})
+
+    env = PaddedImu(tiny_env(frames=12), max_n=40)
+    est = Counting()
+    r = run_episode(env, est, seed=0, realtime=RealTime(cpu_scale=1.0, costs=(0.12,) * 12))
+    assert r.record.missed.tolist() == [1, 2, 4, 5, 7, 8, 10, 11]
+    rows = env.unwrapped.sequence.imu
+    last = env.unwrapped.frame_times[r.record.frame_index[-1]]
+    assert np.array_equal(np.concatenate(est.imu), rows[(rows[:, 0] > -0.05) & (rows[:, 0] <= last)])
+    small = PaddedImu(tiny_env(frames=12), max_n=14)  # one frame's 10 samples fit, three do not
+    with pytest.raises(VioGymError) as e:
+        run_episode(small, Counting(), seed=0, realtime=RealTime(cpu_scale=1.0, costs=(0.12,) * 12))
+    assert e.value.field == "realtime"
