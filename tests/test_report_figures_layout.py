@@ -163,7 +163,7 @@ def error_axes(fig):
 def test_the_gallerys_error_axes_scale_with_the_error(err):
     fig = gallery_of({"R_IC": err})
     (ax,) = error_axes(fig)
-    (line,) = ax.lines
+    (line,) = [ln for ln in ax.lines if ln.get_gid() is None]  # the error itself
     unit = 1000.0 if "[mm]" in ax.get_ylabel() else 1.0
     assert (unit == 1000.0) is (err < 0.1)
     peak = float(np.max(line.get_ydata())) / unit
@@ -188,3 +188,25 @@ def test_a_failed_gallery_run_marks_its_failure_point_and_time():
     xy = next(a for a in fig.axes if a.get_gid() == "xy")
     assert [ln for ln in xy.lines if ln.get_gid() == "failure-point"]
     assert xy.get_title(loc="center").count("FAILED") == 1
+
+
+def test_the_gallerys_worst_run_carries_the_cards_verdict_and_bound():
+    # nominal 0.002 m; +1 tracks at 0.03 m (15 x): the card fails it, the gallery says so
+    rows = [row(None, 0, 0.002, protocol="baseline", parameter=None), row(0.0, 0, 0.002), row(1.0, 0, 0.03),
+            row(-1.0, 0, 0.003)]
+    worst = analysis.worst_runs(rows, "oat", "penalised_rmse")[("msckf", "R_IC")]
+    (verdict,) = [v for v in judge_runs([r for r in rows if r["protocol"] == "oat"], Criterion(),
+                                        reference=rows).values() if not v.passed]
+    assert worst["level"] == verdict.level == 1.0 and worst["tolerated"] is False
+    assert worst["tolerance_bound"] == pytest.approx(verdict.bound) == pytest.approx(0.004)
+    est, gt = trajectories(0.03)
+    fig = gallery_figure([("R_IC", SimpleNamespace(trajectory=est, ground_truth=gt), worst)],
+                         metric="penalised_rmse")
+    xy = next(a for a in fig.axes if a.get_gid() == "xy")
+    assert "NOT TOLERATED (penalised RMSE 0.03 m > bound 0.004 m)" in xy.get_title()
+    (ax,) = error_axes(fig)
+    (bound,) = [ln for ln in ax.lines if ln.get_gid() == "bound"]
+    assert list(bound.get_ydata()) == pytest.approx([4.0, 4.0])  # mm
+    # a tolerated worst run: no such title
+    ok = analysis.worst_runs(rows, "oat", "penalised_rmse", factor=20.0)[("msckf", "R_IC")]
+    assert ok["tolerated"] is True

@@ -385,21 +385,34 @@ def heatmaps(rows: Sequence[dict], protocol: str, metric: str, axes: Sequence[tu
     return out
 
 
-def worst_runs(rows: Sequence[dict], protocol: str, metric: str) -> dict[tuple[str, str], dict]:
+def worst_runs(rows: Sequence[dict], protocol: str, metric: str, factor: float | None = None,
+               criterion: Any = None) -> dict[tuple[str, str], dict]:
     """The worst run per (label, parameter) of a protocol: a failed run before any run
-    that did not fail, and among those of the same kind the largest metric (a run with
-    no value, such as a crash, counts as the largest). Harness errors are not runs of
-    the estimator and never appear."""
-    out: dict[tuple[str, str], dict] = {}
+    that did not fail, then a run the card's ``criterion`` does not tolerate (default:
+    factor ``factor`` or 2 x the label's unperturbed run), and among those of the same
+    kind the largest metric (a run with no value, such as a crash, counts as the
+    largest). Harness errors are not runs of the estimator and never appear. Each row
+    returned is a copy with the card's verdict on it: ``tolerated`` (bool), ``not_tolerated_why``
+    and ``tolerance_bound`` (the RMSE bound, m; NaN without one)."""
+    from vio_gym.metrics.tolerance import Criterion, judge_parameter
 
-    def rank(r: dict) -> tuple[bool, float]:
-        v = metric_value(r, metric)
-        return r.get("status") == "failed", v if math.isfinite(v) else math.inf
-
+    criterion = criterion or Criterion(factor=factor or 2.0)
+    groups: dict[tuple[str, str], list[dict]] = defaultdict(list)
     for r in rows:
         if r.get("protocol") != protocol or r.get("status") == "error" or r.get("parameter") is None:
             continue
-        key = (r["label"], r["parameter"])
-        if key not in out or rank(r) > rank(out[key]):
-            out[key] = r
+        groups[(r["label"], r["parameter"])].append(r)
+    out: dict[tuple[str, str], dict] = {}
+    for key, rs in groups.items():
+        own = [r for r in rows if r.get("label") == key[0] and r.get("status") != "error"]
+        nominal = guess_nominal([r.get("level") for r in rs])
+        judged = []
+        for r, v in zip(rs, judge_parameter(rs, nominal, criterion, reference=own)):
+            judged.append(dict(r, tolerated=v.passed, not_tolerated_why=v.why, tolerance_bound=v.bound))
+
+        def rank(r: dict) -> tuple[bool, bool, float]:
+            v = metric_value(r, metric)
+            return r.get("status") == "failed", not r["tolerated"], v if math.isfinite(v) else math.inf
+
+        out[key] = max(judged, key=rank)  # the first of equals, in the rows' order
     return out

@@ -435,9 +435,11 @@ def gallery_figure(
     (parameter, record, row) the xy plane of ground truth and the SE(3)-aligned estimate
     (gid ``xy``) over the position error against time on axes scaled to the error
     (gid ``error``; mm when it stays below 0.1 m), so a millimetre error is as visible as
-    a metre's. A failed run's title says so; its failure point (gid ``failure-point``)
-    and failure time (gid ``failure-time``) are marked; a run without a pose says why
-    there is nothing to draw."""
+    a metre's, with its ATE RMSE (gid ``rmse``) and, when the row carries the card's
+    verdict (:func:`vio_gym.report.analysis.worst_runs`), the card's bound (gid ``bound``).
+    A failed run's title says so, and so does a run the card does not tolerate; a failure
+    point (gid ``failure-point``) and failure time (gid ``failure-time``) are marked; a run
+    without a pose says why there is nothing to draw."""
     parameters = parameters or {}
     by_par = {p: (rec, row) for p, rec, row in panels}
     names = _grid_layout(list(by_par))
@@ -452,7 +454,9 @@ def gallery_figure(
             _gallery_panel(ax, err, _axis_of(par, axes, parameters.get(par, {})), rec, row, metric)
         handles = [plt.Line2D([], [], color="k", label="ground truth"),
                    plt.Line2D([], [], color="tab:red", label="estimate (SE(3)-aligned); below: its position error"),
-                   plt.Line2D([], [], color="red", marker="X", ls="", ms=7, label="failure point / time")]
+                   plt.Line2D([], [], color="red", marker="X", ls="", ms=7, label="failure point / time"),
+                   plt.Line2D([], [], color="tab:red", ls=":", label="its ATE RMSE"),
+                   plt.Line2D([], [], color="0.25", ls="--", label="the card's bound on the penalised RMSE")]
         fig.legend(handles=handles, loc="outside lower center", ncol=3 if ncols > 1 else 1, fontsize=8,
                    frameon=False)
         if title:
@@ -483,9 +487,11 @@ def _gallery_panel(ax, err, lax: LevelAxis, rec: Any, row: dict, metric: str) ->
             state = f"FAILED ({failure_mode(row)}{at})"
     else:
         state = "tracked to the end" + (" (silent divergence)" if row.get("silent_divergence") is True else "")
+        if row.get("tolerated") is False:  # the card's verdict (analysis.worst_runs): it says failed
+            state = f"NOT TOLERATED ({row.get('not_tolerated_why') or 'by the card'}); {state}"
+    bad = row.get("status") == "failed" or row.get("tolerated") is False
     head = f"{lax.title}: {lax.value_text(row.get('level'))}, seed {row.get('seed')}"
-    ax.set_title(_wrap(f"{head}\n{state}; {vtxt}", 4.2, 8), fontsize=8,
-                 color="#b00" if row.get("status") == "failed" else "k")
+    ax.set_title(_wrap(f"{head}\n{state}; {vtxt}", 4.2, 8), fontsize=8, color="#b00" if bad else "k")
     est, gt = rec.trajectory, rec.ground_truth
     if est is None or gt is None or len(gt.t) < 2:
         why = "never initialised" if kind == "never initialised" else "no pose to draw"
@@ -520,6 +526,14 @@ def _gallery_panel(ax, err, lax: LevelAxis, rec: Any, row: dict, metric: str) ->
     mm = top < 0.1
     k = 1000.0 if mm else 1.0
     err.plot(common - t0, e * k, "-", color="tab:red", lw=1.0)
+    bound = row.get("tolerance_bound")
+    if isinstance(bound, (int, float)) and math.isfinite(bound) and bound > 0:
+        # the card's bound on the (penalised) RMSE beside this run's ATE RMSE
+        err.axhline(bound * k, color="0.25", ls="--", lw=0.9, gid="bound")
+        top = max(top, float(bound))
+    rmse = float(np.sqrt(np.mean(e ** 2))) if e.size else math.nan
+    if math.isfinite(rmse):
+        err.axhline(rmse * k, color="tab:red", ls=":", lw=0.9, gid="rmse")
     err.set_ylim(0.0, max(top * k * 1.15, 1e-3 * k))
     err.set_xlim(float(common[0] - t0), float(max(common[-1], tf if failed_at else common[-1]) - t0))
     if failed_at:
