@@ -144,6 +144,17 @@ def test_a_bad_filter_is_one_line_naming_the_option(scenario, only, fraction, fi
     assert info.value.field == field and text in info.value.message and "\n" not in str(info.value)
 
 
+def test_a_filter_that_keeps_no_run_is_an_error() -> None:
+    s = parse_scenario({**SCENARIO, "baseline": False}, check_estimators=False)
+    with pytest.raises(VioGymError, match="protocol=baseline keeps no run"):
+        s.select({"protocol": ["baseline"]})
+
+
+def test_describe_subset_reads_what_it_can_of_a_malformed_record() -> None:
+    assert describe_subset("x") == "" and describe_subset({"only": 3, "fraction": "a"}) == ""
+    assert describe_subset({"only": {"seed": 1}, "fraction": True}) == "seed=1"
+
+
 def test_parse_only() -> None:
     assert parse_only(["estimator=msckf", "protocol=oat", "estimator=openvins", "estimator=msckf"]) == {
         "estimator": ("msckf", "openvins"), "protocol": ("oat",)}
@@ -212,3 +223,7 @@ def test_a_subset_sweep_is_recorded_in_the_store(tmp_path: Path) -> None:
     # 2 baselines + 2 levels x round(0.5 x 2 seeds)
     assert len(plan["runs"]) == 2 + 2 and all(r["spec"]["tags"]["label"] == "gt2" for r in plan["runs"])
     assert set(store.statuses()) == {r["run_id"] for r in plan["runs"]}
+    # the report says so
+    assert main(["report", str(out)]) == 0
+    page = (out / "report" / "index.html").read_text(encoding="utf-8")
+    assert "<b>Subset</b> of the scenario: estimator=gt2, fraction 0.5." in page

@@ -215,6 +215,10 @@ def write_report(store: ResultStore, to: Path | None = None, *, metric: str | No
         f"<span class='fail'>{len(silent)} silently diverged</span> (reported OK while their error "
         "passed the failure rule's fraction of the distance travelled).</p>",
     ]
+    if summary.get("subset"):  # a run filter cut the scenario (vio-gym sweep --only / --fraction)
+        from vio_gym.sweep.subset import describe_subset
+
+        parts.append(f"<p><b>Subset</b> of the scenario: {html.escape(describe_subset(summary['subset']))}.</p>")
     cards = store.root / "cards" / "index.html"
     if cards.is_file():
         rel = Path("..") / "cards" / "index.html" if to == store.root / "report" else cards.resolve()

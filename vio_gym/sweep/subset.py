@@ -124,15 +124,26 @@ def select(scenario: Scenario, only: Mapping[str, Sequence[Any]] | None = None,
         record["only"] = {k: list(v) for k, v in only.items()}
     if fraction is not None:
         record["fraction"] = fraction
-    return dataclasses.replace(s, subset=FrozenDict(freeze(record)))
+    s = dataclasses.replace(s, subset=FrozenDict(freeze(record)))
+    if not s.expand():
+        raise VioGymError(f"{describe_subset(s.subset)} keeps no run of the scenario", field="--only")
+    return s
 
 
-def describe_subset(subset: Mapping[str, Any]) -> str:
-    """``"estimator=msckf protocol=oat, fraction 0.1"``: a subset as one line ("" for none)."""
-    parts = [f"{k}={v}" for k, vs in dict(subset.get("only") or {}).items() for v in vs]
+def describe_subset(subset: Any) -> str:
+    """``"estimator=msckf protocol=oat, fraction 0.1"``: a subset as one line ("" for none;
+    a malformed one, as a results folder of a stranger may hold, as far as it reads)."""
+    if not isinstance(subset, Mapping):
+        return ""
+    only = subset.get("only")
+    parts = []
+    for k, vs in (only.items() if isinstance(only, Mapping) else ()):
+        for v in (vs if isinstance(vs, (list, tuple)) else [vs]):
+            parts.append(f"{k}={v}")
     text = " ".join(parts)
-    if subset.get("fraction") is not None:
-        text += f"{', ' if text else ''}fraction {float(subset['fraction']):g}"
+    fraction = subset.get("fraction")
+    if isinstance(fraction, (int, float)) and not isinstance(fraction, bool):
+        text += f"{', ' if text else ''}fraction {float(fraction):g}"
     return text
 
 
