@@ -8,6 +8,10 @@ Belief (the calibration the agent is handed changes, the data stays true):
 :class:`FocalLengthError`, :class:`PrincipalPointError`, :class:`DistortionError`,
 :class:`ImuNoise` (``target="belief"``), :class:`TimeOffset` (``target="belief"``).
 
+Every wrapper may carry a schedule (onset, window, ramp, pulses, a profile:
+:mod:`vio_gym.wrappers.schedule`); without one it is constant. A belief wrapper scheduled
+mid-run models the world changing under the fixed belief (each says how).
+
 Every wrapper records its constructor arguments, so ``env.spec`` (and
 :func:`perturbation_spec`) rebuild the stack; :func:`perturb` builds one from a list, a
 mapping or a YAML file. The paper's level tables are in ``scenarios/levels/paper.yaml``
@@ -33,6 +37,7 @@ from vio_gym.wrappers.imu import (
     TimeOffset,
 )
 from vio_gym.wrappers.occlusion import Occlusion
+from vio_gym.wrappers.schedule import Event, LiveSchedule, Schedule, events_of, schedule_of
 from vio_gym.wrappers.spec import (
     PERTURBATIONS,
     LevelTable,
@@ -48,5 +53,5 @@ __all__ = [
     "ExtrinsicRotationError", "ExtrinsicTranslationError", "FocalLengthError",
     "PrincipalPointError", "DistortionError", "Occlusion", "Photometric", "ImageNoise",
     "MotionBlur", "FrameDrop", "LevelTable", "load_levels", "parse_spec", "perturb",
-    "perturbation_spec",
+    "perturbation_spec", "Event", "Schedule", "LiveSchedule", "events_of", "schedule_of",
 ]
