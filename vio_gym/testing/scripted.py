@@ -190,7 +190,8 @@ class ScriptedEvents(ScriptedReplay):
 
     The known failure boundary is therefore: an accelerometer bias step larger than
     ``max_accel_step`` with its onset after ``init_time`` (lasting long enough for the
-    window's mean to pass the bound: at least ``bias_window * max_accel_step / level``),
+    window's mean to pass the bound: at least ``bias_window * max_accel_step / level``;
+    a bias present while it initialises that ends after ``init_time`` is a step too),
     or a black occluder above ``max_occlusion`` for longer than ``max_occlusion_duration``.
     Noise-free IMU data (``imu_noise=False, imu_bias=False`` on ``synthetic/tunnel``)
     makes the bias measurement exact.
