@@ -389,9 +389,9 @@ def surface(prims: Primitives, i: int, o: np.ndarray, d: np.ndarray, t: np.ndarr
         tv = np.arcsin(np.clip(z / _F32(s[2]), -1.0, 1.0)) * _F32(s[2])
     elif kind == BOX:
         q = np.abs(p) / s.astype(_F32)[:, None]
-        face = np.argmax(q, axis=0)
-        n = np.zeros_like(p)
-        n[face, np.arange(p.shape[1])] = np.sign(p[face, np.arange(p.shape[1])])
+        # the first axis of the largest q (np.argmax along axis 0, without its slow strided loop)
+        face = np.where((q[0] >= q[1]) & (q[0] >= q[2]), 0, np.where(q[1] >= q[2], 1, 2))
+        n = np.where(face == np.arange(3)[:, None], np.sign(p), _F32(0.0))  # the face's axis, signed
         # coordinates in the face: the two other axes (x on the y/z faces, y on the x face)
         tu = np.where(face == 0, y, x)
         tv = np.where(face == 2, y, z)
@@ -428,10 +428,21 @@ class Materials:
     def texel_coords(self, material: np.ndarray, tu: np.ndarray, tv: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Atlas texel coordinates (x, y) of surface coordinates (m) on ``material``: x wraps
         round the band, y wraps inside the band's usable rows."""
-        usable = _F32(BAND_H - 2 * BAND_MARGIN)
         x = tu * _F32(1.0 / TEXEL)
-        y = np.mod(tv * _F32(1.0 / TEXEL), usable) + (material.astype(_F32) * _F32(BAND_H) + _F32(BAND_MARGIN))
+        y = _wrap(tv * _F32(1.0 / TEXEL), BAND_H - 2 * BAND_MARGIN)
+        y += material.astype(_F32) * _F32(BAND_H) + _F32(BAND_MARGIN)
         return x, y
+
+
+def _wrap(v: np.ndarray, period: int) -> np.ndarray:
+    """``np.mod(v, period)`` of float32 ``v``, the same numbers: for a power-of-two period
+    as ``v - floor(v / period) * period`` (every step exact; ~10x cheaper than np.mod)."""
+    if period & (period - 1):
+        return np.mod(v, _F32(period))
+    k = v * _F32(1.0 / period)
+    np.floor(k, out=k)
+    k *= _F32(period)
+    return np.subtract(v, k, out=k)
 
 
 def _band(rng: np.random.Generator, material: int) -> np.ndarray:
@@ -511,20 +522,41 @@ def reference_statistics(mips: list, rows: int) -> tuple[float, float]:
 RETRO_GAIN = 30.0
 
 
-@dataclass(frozen=True, eq=False)
 class ActorHits:
     """Pixels of a camera whose ray hits the actor: flat pixel ``index`` (K,), distance
     ``t`` (m along the unit ray), unit ``normal`` (3, K) in the camera frame, texture
     coordinates ``tu``, ``tv`` (m), ``material`` per pixel, and ``extra``: the per-pixel
-    values of the ``attributes`` asked of :func:`cast_actor` (a tuple of (K,) arrays)."""
+    values of the ``attributes`` asked of :func:`cast_actor` (a tuple of (K,) arrays).
 
-    index: np.ndarray
-    t: np.ndarray
-    normal: np.ndarray
-    tu: np.ndarray
-    tv: np.ndarray
-    material: np.ndarray
-    extra: tuple = ()
+    Every field but ``index`` may be given as a function of no argument, called when the
+    field is first read (the renderer reads only some of them)."""
+
+    __slots__ = ("index", "_t", "_normal", "_tu", "_tv", "_material", "_extra")
+    _LAZY = ("t", "normal", "tu", "tv", "material", "extra")
+
+    def __init__(self, index: np.ndarray, t, normal, tu, tv, material, extra=()) -> None:
+        self.index = index
+        self._t, self._normal, self._tu, self._tv, self._material, self._extra = t, normal, tu, tv, material, extra
+
+    def _get(self, name: str):
+        value = getattr(self, "_" + name)
+        if callable(value):
+            value = value()
+            setattr(self, "_" + name, value)
+        return value
+
+    t = property(lambda self: self._get("t"))
+    normal = property(lambda self: self._get("normal"))
+    tu = property(lambda self: self._get("tu"))
+    tv = property(lambda self: self._get("tv"))
+    material = property(lambda self: self._get("material"))
+    extra = property(lambda self: self._get("extra"))
+
+    def __getstate__(self) -> dict:
+        return {"index": self.index, **{name: self._get(name) for name in self._LAZY}}
+
+    def __setstate__(self, state: dict) -> None:
+        self.__init__(state["index"], *(state[name] for name in self._LAZY))
 
     @staticmethod
     def empty(n_extra: int = 0) -> ActorHits:
@@ -652,42 +684,99 @@ def _halved(boxes: list, H: int, W: int) -> list:
     return out
 
 
-def _dense(prims: Primitives, rays: np.ndarray, boxes: list) -> tuple[np.ndarray, np.ndarray]:
-    """Nearest hit distance (H, W) (inf: none) and primitive (H, W) (-1: none) of every ray
-    (primitive ``i`` is tested on the rays of ``boxes[i]`` only)."""
-    H, W = rays.shape[1:]
-    t_best = np.full((H, W), np.inf, dtype=_F32)
-    who = np.full((H, W), -1, dtype=np.int16)
+def _union(boxes: list) -> tuple[int, int, int, int]:
+    """The smallest ``(y0, y1, x0, x1)`` holding every box of ``boxes`` (at least one not None)."""
+    b = np.array([box for box in boxes if box is not None])
+    return int(b[:, 0].min()), int(b[:, 1].max()), int(b[:, 2].min()), int(b[:, 3].max())
+
+
+def _to_image(local: np.ndarray, crop: tuple, W: int) -> np.ndarray:
+    """Flat image indices (width ``W``) of flat indices ``local`` inside ``crop`` = (y0, y1, x0, x1)."""
+    y0, _, x0, x1 = crop
+    w = x1 - x0
+    return (local // w + y0) * W + (local % w + x0)
+
+
+def _near_order(prims: Primitives) -> tuple[np.ndarray, np.ndarray]:
+    """Primitives nearest first and, per primitive, a float32 distance below which no ray
+    from the camera centre meets it (its bounding sphere's, a little short of it)."""
+    near = np.linalg.norm(prims.c, axis=1) - prims.bounding_radius()
+    near = np.maximum(near * 0.999 - 1e-4, 0.0).astype(_F32)
+    return np.argsort(near, kind="stable"), near
+
+
+#: Share of a primitive's pixel box still open (no nearer hit known) below which only the
+#: open rays are gathered and intersected.
+_GATHER_SHARE = 0.5
+
+
+def _nearest(prims: Primitives, rays: np.ndarray, boxes: list, crop: tuple) -> tuple[np.ndarray, np.ndarray]:
+    """Nearest hit distance (h, w) (inf: none) and primitive (h, w) (-1: none) of the rays
+    of ``rays`` (3, H, W) inside ``crop`` = (y0, y1, x0, x1) (which holds every box).
+    Primitive ``i`` is tested on the rays of ``boxes[i]`` only, nearest primitive first,
+    and not on rays already known to hit something nearer than it can be."""
+    W = rays.shape[2]
+    Y0, Y1, X0, X1 = crop
+    w = X1 - X0
+    t_best = np.full((Y1 - Y0, w), np.inf, dtype=_F32)
+    who = np.full((Y1 - Y0, w), -1, dtype=np.int16)
+    flat, t_flat, who_flat = rays.reshape(3, -1), t_best.reshape(-1), who.reshape(-1)
     origin = np.zeros(3)
-    for i, box in enumerate(boxes):
+    order, near = _near_order(prims)
+    for i in order:
+        box = boxes[i]
         if box is None:
             continue
         y0, y1, x0, x1 = box
-        t = intersect(prims, i, origin, np.ascontiguousarray(rays[:, y0:y1, x0:x1]).reshape(3, -1))
+        view_t = t_best[y0 - Y0:y1 - Y0, x0 - X0:x1 - X0]
+        view_w = who[y0 - Y0:y1 - Y0, x0 - X0:x1 - X0]
+        if near[i] > 0 and np.isfinite(view_t).any():
+            open_ = view_t > near[i]
+            n_open = int(np.count_nonzero(open_))
+            if n_open == 0:
+                continue
+            if n_open < _GATHER_SHARE * open_.size:
+                bw = x1 - x0
+                sel = np.flatnonzero(open_)
+                r, c = sel // bw, sel % bw
+                t = intersect(prims, int(i), origin, flat[:, (r + y0) * W + (c + x0)])
+                local = (r + (y0 - Y0)) * w + (c + (x0 - X0))
+                better = t < t_flat[local]
+                t_flat[local[better]] = t[better]
+                who_flat[local[better]] = i
+                continue
+        t = intersect(prims, int(i), origin, np.ascontiguousarray(rays[:, y0:y1, x0:x1]).reshape(3, -1))
         t = t.reshape(y1 - y0, x1 - x0)
-        view = t_best[y0:y1, x0:x1]
-        better = t < view
-        view[better] = t[better]
-        who[y0:y1, x0:x1][better] = i
+        better = t < view_t
+        np.copyto(view_t, t, where=better)
+        np.copyto(view_w, np.int16(i), where=better)
     return t_best, who
 
 
-def _sparse(prims: Primitives, rays: np.ndarray, pixels: np.ndarray, boxes: list) -> tuple[np.ndarray, np.ndarray]:
-    """Nearest hit distance and primitive of the rays of the flat ``pixels`` only."""
-    H, W = rays.shape[1:]
+def _nearest_at(prims: Primitives, rays: np.ndarray, pixels: np.ndarray, boxes: list) -> tuple[np.ndarray, np.ndarray]:
+    """Nearest hit distance and primitive of the rays of the flat ``pixels`` (ascending) only."""
+    W = rays.shape[2]
     flat = rays.reshape(3, -1)
     rows, cols = pixels // W, pixels % W
     t_best = np.full(pixels.size, np.inf, dtype=_F32)
     who = np.full(pixels.size, -1, dtype=np.int16)
     origin = np.zeros(3)
-    for i, box in enumerate(boxes):
+    order, near = _near_order(prims)
+    for i in order:
+        box = boxes[i]
         if box is None:
             continue
         y0, y1, x0, x1 = box
-        sel = np.flatnonzero((rows >= y0) & (rows < y1) & (cols >= x0) & (cols < x1))
+        a, b = np.searchsorted(rows, (y0, y1))
+        if a == b:
+            continue
+        c = cols[a:b]
+        sel = np.flatnonzero((c >= x0) & (c < x1)) + a
+        if near[i] > 0:
+            sel = sel[t_best[sel] > near[i]]
         if sel.size == 0:
             continue
-        t = intersect(prims, i, origin, flat[:, pixels[sel]])
+        t = intersect(prims, int(i), origin, flat[:, pixels[sel]])
         better = t < t_best[sel]
         t_best[sel[better]] = t[better]
         who[sel[better]] = i
@@ -695,13 +784,24 @@ def _sparse(prims: Primitives, rays: np.ndarray, pixels: np.ndarray, boxes: list
 
 
 def _surfaces(prims: Primitives, d: np.ndarray, t: np.ndarray, who: np.ndarray):
-    """Normals (3, N), texture coordinates and materials of hits ``t`` on primitives ``who``."""
-    normal = np.empty((3, t.size), _F32)
-    tu = np.empty(t.size, _F32)
-    tv = np.empty(t.size, _F32)
+    """Normals (3, N), texture coordinates and materials of hits ``t`` on primitives ``who``
+    (the hits of each primitive taken together: one stable sort, no search per primitive)."""
+    n = t.size
+    normal = np.empty((3, n), _F32)
+    tu = np.empty(n, _F32)
+    tv = np.empty(n, _F32)
     origin = np.zeros(3)
-    for i in np.unique(who):
-        sel = np.flatnonzero(who == i)
+    who = who.astype(np.intp)
+    counts = np.bincount(who, minlength=len(prims)) if n else np.zeros(len(prims), np.intp)
+    present = np.flatnonzero(counts)
+    if present.size == 1:
+        normal[:], tu[:], tv[:] = surface(prims, int(present[0]), origin, d, t)
+        return normal, tu, tv, prims.material[who]
+    order = np.argsort(who, kind="stable")
+    start = 0
+    for i in present:
+        sel = order[start:start + counts[i]]
+        start += counts[i]
         normal[:, sel], tu[sel], tv[sel] = surface(prims, int(i), origin, d[:, sel], t[sel])
     return normal, tu, tv, prims.material[who]
 
@@ -712,6 +812,50 @@ _EXACT_AREA = 150_000
 #: Margin by which the scene must lie beyond the actor at a half-resolution sample for its
 #: neighbourhood to count as in front without an exact per-pixel test.
 _DEPTH_MARGIN = 1.1
+
+
+class ActorLayer:
+    """An actor cast by :func:`cast_layer` on the half-resolution grid: per pixel of
+    ``crop`` = (y0, y1, x0, x1) (full resolution; it holds every pixel of the actor) the
+    fields of :class:`ActorHits` as dense (h, w) arrays, valid where ``visible``.
+
+    ``field(k)``: 0 distance, 1-3 normal (unit), 4 tu, 5 tv, 6 on the attributes;
+    ``who()``: the primitive per pixel (-1: none); ``local``: flat indices into the crop of
+    the visible pixels (ascending); ``hits()``: the :class:`ActorHits` of those pixels."""
+
+    def __init__(self, prims: Primitives, crop: tuple, width: int, visible: np.ndarray, make_field, who: np.ndarray,
+                 n_attributes: int) -> None:
+        self.prims = prims
+        self.crop = crop
+        self.visible = visible
+        self.local = np.flatnonzero(visible.ravel())
+        self.index = _to_image(self.local, crop, width)
+        self._make_field = make_field
+        self._fields: dict = {}
+        self._who = who
+        self.n_attributes = n_attributes
+
+    def field(self, k: int) -> np.ndarray:
+        if k not in self._fields:
+            self._fields[k] = self._make_field(k)
+        return self._fields[k]
+
+    def who(self) -> np.ndarray:
+        return self._who
+
+    def material(self) -> np.ndarray:
+        """Material per pixel of the crop (that of the last primitive where there is none)."""
+        return self.prims.material[self._who]
+
+    def hits(self) -> ActorHits:
+        local = self.local
+
+        def pick(k):
+            return lambda: self.field(k).reshape(-1)[local]
+
+        return ActorHits(self.index, pick(0), lambda: np.stack([self.field(k).reshape(-1)[local] for k in (1, 2, 3)]),
+                         pick(4), pick(5), lambda: self.prims.material[self._who.reshape(-1)[local]],
+                         lambda: tuple(self.field(6 + k).reshape(-1)[local] for k in range(self.n_attributes)))
 
 
 def cast_actor(prims_C: Primitives, view: View, farther=None, attributes=None,
@@ -731,17 +875,32 @@ def cast_actor(prims_C: Primitives, view: View, farther=None, attributes=None,
     full-resolution pixel next to a silhouette, a boundary between two parts, a crease, a
     texture seam, or a sample where the scene is not beyond 1.1 times the actor's
     distance is cast exactly from its own ray (and depth-tested exactly).
+
+    Cost: every array spans the box of the actor's pixels only; primitives are tested
+    nearest first, each on the rays of its own projected box where nothing nearer is known
+    yet; the fields the caller does not read are not computed.
     """
+    hits, layer = cast_layer(prims_C, view, farther, attributes, n_attributes)
+    return hits if layer is None else layer.hits()
+
+
+def cast_layer(prims_C: Primitives, view: View, farther=None, attributes=None,
+               n_attributes: int = 0) -> tuple[ActorHits | None, ActorLayer | None]:
+    """:func:`cast_actor`, returning ``(hits, None)`` where the actor is cast exactly per
+    pixel and ``(None, layer)`` -- an :class:`ActorLayer` over the actor's pixel box --
+    where it is cast on the half-resolution grid."""
     boxes = _boxes(prims_C, view.cam, view.rays)
     area = sum((b[1] - b[0]) * (b[3] - b[2]) for b in boxes if b is not None)
     if area == 0:
-        return ActorHits.empty(n_attributes)
+        return ActorHits.empty(n_attributes), None
     if view.coarse is None or area < _EXACT_AREA:
-        t, who = _dense(prims_C, view.rays, boxes)
-        index = np.flatnonzero(who.ravel() >= 0)
-        return _exact(prims_C, view.rays, index, t.ravel()[index], who.ravel()[index], farther, attributes,
-                      n_attributes)
-    return _coarse_to_fine(prims_C, view, boxes, farther, attributes, n_attributes)
+        crop = _union(boxes)
+        t, who = _nearest(prims_C, view.rays, boxes, crop)
+        local = np.flatnonzero(who.reshape(-1) >= 0)
+        index = _to_image(local, crop, view.rays.shape[2])
+        return _exact(prims_C, view.rays, index, t.reshape(-1)[local], who.reshape(-1)[local], farther, attributes,
+                      n_attributes), None
+    return None, _coarse_to_fine(prims_C, view, boxes, farther, attributes, n_attributes)
 
 
 def _exact(prims, rays, index, t, who, farther, attributes, n_attributes) -> ActorHits:
@@ -751,32 +910,42 @@ def _exact(prims, rays, index, t, who, farther, attributes, n_attributes) -> Act
     if farther is not None:
         keep = np.flatnonzero(farther(d, t))
         index, t, who, d = index[keep], t[keep], who[keep], d[:, keep]
+    if attributes is None:  # the surfaces when first asked for
+        surf = functools.cache(lambda: _surfaces(prims, d, t, who))
+        return ActorHits(index, t, lambda: surf()[0], lambda: surf()[1], lambda: surf()[2],
+                         prims.material[who], ())
     normal, tu, tv, material = _surfaces(prims, d, t, who)
-    extra = tuple(attributes(d, t, normal, material)) if attributes is not None else ()
+    extra = tuple(attributes(d, t, normal, material))
     return ActorHits(index, t, normal, tu, tv, material, extra)
 
 
-def _coarse_to_fine(prims, view: View, boxes: list, farther, attributes, n_attributes) -> ActorHits:
+def _coarse_to_fine(prims, view: View, boxes: list, farther, attributes, n_attributes) -> ActorLayer:
     rays, coarse = view.rays, view.coarse
     H, W = rays.shape[1:]
     Hc, Wc = coarse.shape[1:]
-    tc, wc = _dense(prims, coarse, _halved(boxes, Hc, Wc))
+    halved = _halved(boxes, Hc, Wc)
+    # the coarse crop: two samples beyond every box (so no sample at its border is a hit
+    # unless the border is the image's: the interpolation sees what it would on the whole grid)
+    cy0, cy1, cx0, cx1 = _union(halved)
+    ccrop = (max(cy0 - 2, 0), min(cy1 + 2, Hc), max(cx0 - 2, 0), min(cx1 + 2, Wc))
+    tc, wc = _nearest(prims, coarse, halved, ccrop)
+    hc, wcc = tc.shape
     hit = wc >= 0
-    ci = np.flatnonzero(hit.ravel())
-    dc = coarse.reshape(3, -1)[:, ci]
+    ci = np.flatnonzero(hit.reshape(-1))
+    dc = coarse.reshape(3, -1)[:, _to_image(ci, ccrop, Wc)]
     n_fields = 6 + n_attributes
-    fields = np.zeros((n_fields, Hc * Wc), _F32)  # t, normal (3), tu, tv, attributes
-    t_ci = tc.ravel()[ci]
+    fields = np.zeros((n_fields, hc * wcc), _F32)  # t, normal (3), tu, tv, attributes
+    t_ci = tc.reshape(-1)[ci]
     fields[0, ci] = t_ci
-    n, tu, tv, mat = _surfaces(prims, dc, t_ci, wc.ravel()[ci])
+    n, tu, tv, mat = _surfaces(prims, dc, t_ci, wc.reshape(-1)[ci])
     fields[1:4, ci], fields[4, ci], fields[5, ci] = n, tu, tv
     if attributes is not None:
         for k, a in enumerate(attributes(dc, t_ci, n, mat)):
             fields[6 + k, ci] = a
-    safe = np.zeros(Hc * Wc, bool)
+    safe = np.zeros(hc * wcc, bool)
     safe[ci] = True if farther is None else farther(dc, t_ci * _F32(_DEPTH_MARGIN))
-    f = fields.reshape(n_fields, Hc, Wc)
-    bad = (hit & ~safe.reshape(Hc, Wc)).astype(np.uint8)
+    f = fields.reshape(n_fields, hc, wcc)
+    bad = (hit & ~safe.reshape(hc, wcc)).astype(np.uint8)
     for axis in (0, 1):
         a = [slice(None)] * 2
         b = [slice(None)] * 2
@@ -791,28 +960,40 @@ def _coarse_to_fine(prims, view: View, boxes: list, farther, attributes, n_attri
         bad[a] |= jump
         bad[b] |= jump
     bad = cv2.dilate(bad, np.ones((3, 3), np.uint8))
-    size = (2 * Wc, 2 * Hc)
-    bad_full = cv2.resize(bad, size, interpolation=cv2.INTER_NEAREST)[:H, :W]
-    hit_full = cv2.resize(hit.astype(np.uint8), size, interpolation=cv2.INTER_NEAREST)[:H, :W]
-    who_full = cv2.resize(wc, size, interpolation=cv2.INTER_NEAREST)[:H, :W]
-    smooth = np.flatnonzero((hit_full & ~bad_full).ravel())
-    # interior: attributes interpolated from the half-resolution grid
-    up = [cv2.resize(np.ascontiguousarray(f[k]), size, interpolation=cv2.INTER_LINEAR)[:H, :W].ravel()[smooth]
-          for k in range(n_fields)]
-    normal = np.stack(up[1:4])
-    normal /= np.sqrt((normal * normal).sum(axis=0))[None, :]
-    who_s = who_full.ravel()[smooth]
-    inner = ActorHits(smooth, up[0], normal, up[4], up[5], prims.material[who_s], tuple(up[6:]))
+    # the full-resolution crop: the coarse crop's pixels (it starts on an even pixel)
+    crop = (2 * ccrop[0], min(2 * ccrop[1], H), 2 * ccrop[2], min(2 * ccrop[3], W))
+    h, w = crop[1] - crop[0], crop[3] - crop[2]
+    size = (2 * wcc, 2 * hc)
+    bad_full = np.ascontiguousarray(cv2.resize(bad, size, interpolation=cv2.INTER_NEAREST)[:h, :w])
+    hit_full = cv2.resize(hit.astype(np.uint8), size, interpolation=cv2.INTER_NEAREST)[:h, :w]
+    who_full = np.ascontiguousarray(cv2.resize(wc, size, interpolation=cv2.INTER_NEAREST)[:h, :w])
+    visible = (hit_full & ~bad_full).astype(bool)  # interior: attributes interpolated
     # edges: exact, from each pixel's own ray
-    edge = np.flatnonzero(bad_full.ravel())
-    te, we = _sparse(prims, rays, edge, boxes)
+    edge = np.flatnonzero(bad_full.reshape(-1))
+    edge_px = _to_image(edge, crop, W)
+    te, we = _nearest_at(prims, rays, edge_px, boxes)
     keep = np.flatnonzero(we >= 0)
-    outer = _exact(prims, rays, edge[keep], te[keep], we[keep], farther, attributes, n_attributes)
-    order = np.argsort(np.concatenate([inner.index, outer.index]), kind="stable")
+    outer = _exact(prims, rays, edge_px[keep], te[keep], we[keep], farther, attributes, n_attributes)
+    edge_local = (outer.index // W - crop[0]) * w + (outer.index % W - crop[2])
+    visible.reshape(-1)[edge_local] = True
+    who_full.reshape(-1)[edge_local] = we[keep][np.searchsorted(edge_px[keep], outer.index)]
 
-    def cat(x, y):
-        return np.concatenate([x, y], axis=-1)[..., order]
+    def up(k: int) -> np.ndarray:
+        return np.ascontiguousarray(cv2.resize(np.ascontiguousarray(f[k]), size, interpolation=cv2.INTER_LINEAR)[:h, :w])
 
-    return ActorHits(cat(inner.index, outer.index), cat(inner.t, outer.t), cat(inner.normal, outer.normal),
-                     cat(inner.tu, outer.tu), cat(inner.tv, outer.tv), cat(inner.material, outer.material),
-                     tuple(cat(x, y) for x, y in zip(inner.extra, outer.extra)))
+    def make_field(k: int) -> np.ndarray:
+        if 1 <= k <= 3:  # the normal: interpolated, renormalised, then the edges' own
+            if "normal" not in cache:
+                normal = np.stack([up(j) for j in (1, 2, 3)])
+                with np.errstate(invalid="ignore", divide="ignore"):
+                    normal /= np.sqrt((normal * normal).sum(axis=0))[None]
+                normal.reshape(3, -1)[:, edge_local] = outer.normal
+                cache["normal"] = normal
+            return cache["normal"][k - 1]
+        out = up(k)
+        exact = outer.t if k == 0 else outer.tu if k == 4 else outer.tv if k == 5 else outer.extra[k - 6]
+        out.reshape(-1)[edge_local] = exact
+        return out
+
+    cache: dict = {}
+    return ActorLayer(prims, crop, W, visible, make_field, who_full, n_attributes)

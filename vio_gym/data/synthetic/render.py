@@ -34,7 +34,7 @@ from vio_gym.data.synthetic.actors import (
     Materials,
     Primitives,
     View,
-    cast_actor,
+    cast_layer,
     coarse_camera,
 )
 from vio_gym.data.synthetic.presets import SynthParams
@@ -200,6 +200,12 @@ class Renderer:
         leaving the camera's own segment is a lower bound of where the rock is, and rays
         that could meet rock before the actor are ray-cast through the whole drift), with
         its headlamp irradiance and texture level of detail in ``extra``."""
+        hits, layer = self._actor_layer(T_W_B, prims_W)
+        return hits if layer is None else layer.hits()
+
+    def _actor_layer(self, T_W_B: np.ndarray, prims_W: Primitives):
+        """:meth:`actor_hits` as :func:`cast_layer` gives it (hits, or a layer over the
+        actor's pixel box)."""
         T_C_W = np.linalg.inv(T_W_B @ self.cam.T_B_C)
         o, R = self._camera(T_W_B)
         retro_ids = np.array(sorted(RETRO))
@@ -225,7 +231,7 @@ class Renderer:
                 irr[retro] = back * _F32(RETRO_GAIN)
             return irr, self._lod(dx, dy, dz, t, nx, ny, nz)
 
-        return cast_actor(prims_W.transformed(T_C_W), self.actor_view(), farther, lighting, 2)
+        return cast_layer(prims_W.transformed(T_C_W), self.actor_view(), farther, lighting, 2)
 
     def render_actor(self, T_W_B: np.ndarray, prims_W: Primitives, materials: Materials,
                      rng: np.random.Generator | None) -> tuple[ActorHits, np.ndarray]:
@@ -233,8 +239,21 @@ class Renderer:
         visible pixels (:meth:`actor_hits`) and their uint8 values, lit by the headlamp
         with the scene's fall-off, vignetting and sensor (``rng`` draws the sensor noise;
         None: noise-free). Retro-reflective materials return ``RETRO_GAIN`` times the
-        lamp's light regardless of incidence."""
-        hits = self.actor_hits(T_W_B, prims_W)
+        lamp's light regardless of incidence.
+
+        A large actor (cast on the half-resolution grid) is textured and lit on the dense
+        pixel box it spans (no per-pixel gathers), and only its visible pixels exposed:
+        the same numbers, pixel for pixel, as on the list of its pixels."""
+        hits, layer = self._actor_layer(T_W_B, prims_W)
+        if layer is not None:
+            if layer.index.size == 0:
+                return layer.hits(), np.zeros(0, np.uint8)
+            y0, y1, x0, x1 = layer.crop
+            x, y = materials.texel_coords(layer.material(), layer.field(4), layer.field(5))
+            signal = albedo_box(materials.mips, x, y, layer.field(7))
+            signal *= layer.field(6)
+            signal *= self.vignette[y0:y1, x0:x1]
+            return layer.hits(), self._expose(signal.reshape(-1)[layer.local], rng)
         if hits.index.size == 0:
             return hits, np.zeros(0, np.uint8)
         irr, lod = hits.extra
@@ -350,6 +369,45 @@ def sample_albedo(mips: list[np.ndarray], x: np.ndarray, y: np.ndarray, lod: np.
         b *= lod[sel] - _F32(L)
         a += b
         out[sel] = a
+    out *= _F32(1.0 / 255.0)
+    return out
+
+
+def albedo_box(mips: list[np.ndarray], x: np.ndarray, y: np.ndarray, lod: np.ndarray) -> np.ndarray:
+    """:func:`sample_albedo` on (h, w) arrays (a pixel box): a level of detail that most of
+    the box shares is looked up on the whole box at once, the others pixel by pixel; the
+    same value at every pixel as :func:`sample_albedo`."""
+    out = np.empty(x.shape, dtype=_F32)
+    level = lod.astype(np.uint8)
+    counts = np.bincount(level.reshape(-1), minlength=LEVELS)
+    total = level.size
+    for L in range(LEVELS - 1):
+        if counts[L] == 0:
+            continue
+        sa = _F32(1.0 / (1 << L))
+        if 3 * counts[L] < total:  # as sample_albedo does
+            sel = np.flatnonzero(level.reshape(-1) == L)
+            xs, ys = x.reshape(-1)[sel], y.reshape(-1)[sel]
+            a = _remap(mips[L], xs * sa, ys * sa)
+            sa *= _F32(0.5)
+            b = _remap(mips[L + 1], xs * sa, ys * sa)
+            b -= a
+            b *= lod.reshape(-1)[sel] - _F32(L)
+            a += b
+            out.reshape(-1)[sel] = a
+            continue
+        a = cv2.remap(mips[L], x * sa, y * sa, interpolation=cv2.INTER_LINEAR,
+                      borderMode=cv2.BORDER_WRAP).astype(_F32)
+        sa *= _F32(0.5)
+        b = cv2.remap(mips[L + 1], x * sa, y * sa, interpolation=cv2.INTER_LINEAR,
+                      borderMode=cv2.BORDER_WRAP).astype(_F32)
+        b -= a
+        b *= lod - _F32(L)
+        a += b
+        if counts[L] == total:
+            out = a
+        else:
+            np.copyto(out, a, where=level == L)
     out *= _F32(1.0 / 255.0)
     return out
 
