@@ -226,3 +226,15 @@ def test_the_documented_per_protocol_seeds_block_plans_as_it_says() -> None:
     for sp in s.expand():
         seeds.setdefault(sp.tags["protocol"], set()).add(sp.seed)
     assert seeds == {"baseline": {0, 1, 2}, "oat": {0, 1, 2}, "occlusion": {0}}
+
+
+def test_validation_names_a_list_run_by_its_kinds_field() -> None:
+    from vio_gym.errors import VioGymError
+    from vio_gym.sweep.validation import validate_scenario
+
+    s = parse({"extra": {"kind": "list", "runs": [
+        {"label": "fine", "perturbations": []},
+        {"label": "bad", "perturbations": [{"name": "MotionBlur", "length": -5}]}]}}, baseline=False)
+    with pytest.raises(VioGymError) as info:
+        validate_scenario(s)
+    assert info.value.field.startswith("protocols.extra.runs") and "run 'bad'" in info.value.message

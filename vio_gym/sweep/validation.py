@@ -188,16 +188,19 @@ def scenario_fields(scenario: Any) -> tuple[FieldOf, FieldOf, FieldOf]:
 
 
 def protocol_field(spec: RunSpec, kinds: dict[str, str] | None = None) -> tuple[str, str]:
-    """``(field, detail)`` of a run's place in its protocol, from its tags: the
-    parameter and level of an ``oat`` run, the point of a grid (or any kind whose runs
-    carry ``axes``), the label of a ``list`` run."""
+    """``(field, detail)`` of a run's place in its protocol: what its kind says
+    (:attr:`~vio_gym.sweep.protocols.ProtocolKind.field`: the label of a ``list`` run), else
+    from its tags: the parameter and level of an ``oat`` run, the point of a grid (or any
+    kind whose runs carry ``axes``)."""
+    from vio_gym.sweep.protocols import KINDS
+
     tags = spec.tags
     proto = str(tags.get("protocol", ""))
-    kind = (kinds or {}).get(proto)
+    kind = KINDS.get((kinds or {}).get(proto, ""))
     where = f"protocols.{proto}" if proto else "protocols"
+    if kind is not None and kind.field is not None:
+        return kind.field(where, tags)
     parameter, level, axes = tags.get("parameter"), tags.get("level"), tags.get("axes")
-    if kind == "list" and parameter is not None:
-        return f"{where}.runs", f"run {parameter!r}"
     if parameter is not None:
         return f"{where}.parameters.{parameter}", "" if level is None else f"level {level!r}"
     if axes:

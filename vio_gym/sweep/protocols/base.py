@@ -80,6 +80,10 @@ class ProtocolKind:
             global design's parameters alone at the ends of their ranges), or None.
         subset: ``subset(protocol, fraction)``: the protocol cut to about ``fraction``
             of its points, or None (the run filter then thins its runs).
+        field: ``field(where, tags) -> (key, detail)``: the key of the scenario file a
+            run of the protocol at ``where`` (``protocols.NAME``) comes from, for
+            validation's messages, or None (from the tags: ``parameters.P`` and the level,
+            or the point of ``axes``).
     """
 
     name: str
@@ -91,6 +95,7 @@ class ProtocolKind:
     is_global: bool = False
     probes: Callable[[Protocol], Iterator[Point]] | None = None
     subset: Callable[[Protocol, float], Protocol] | None = None
+    field: Callable[[str, Mapping[str, Any]], tuple[str, str]] | None = None
 
     def all_keys(self) -> dict[str, bool]:
         """Every key a protocol of this kind may have, with True if required."""

@@ -52,5 +52,11 @@ def points(proto: Protocol) -> Iterator[Point]:
         yield {"parameter": label}, perturbations
 
 
+def field(where: str, tags: Mapping[str, Any]) -> tuple[str, str]:
+    """A run's key in the scenario file: the protocol's ``runs``, and its label."""
+    label = tags.get("parameter")
+    return (f"{where}.runs", f"run {label!r}") if label is not None else (where, "")
+
+
 KIND = register(ProtocolKind(name="list", keys=KEYS, parse=parse, points=points, summary=parameters_summary,
-                             trust={"runs": "value"}))
+                             trust={"runs": "value"}, field=field))
