@@ -710,6 +710,17 @@ def _near_order(prims: Primitives) -> tuple[np.ndarray, np.ndarray]:
 _GATHER_SHARE = 0.5
 
 
+def _better(t: np.ndarray, best: np.ndarray, who: np.ndarray, i: int) -> np.ndarray:
+    """Where primitive ``i``'s hits ``t`` beat the nearest so far (``best``, by ``who``): nearer,
+    or as near and ``i`` the lower index (ties go to the first primitive, whatever the order
+    they are tested in)."""
+    better = t < best
+    tie = t == best
+    if tie.any():
+        better |= tie & (who > i)
+    return better
+
+
 def _nearest(prims: Primitives, rays: np.ndarray, boxes: list, crop: tuple) -> tuple[np.ndarray, np.ndarray]:
     """Nearest hit distance (h, w) (inf: none) and primitive (h, w) (-1: none) of the rays
     of ``rays`` (3, H, W) inside ``crop`` = (y0, y1, x0, x1) (which holds every box).
@@ -741,13 +752,13 @@ def _nearest(prims: Primitives, rays: np.ndarray, boxes: list, crop: tuple) -> t
                 r, c = sel // bw, sel % bw
                 t = intersect(prims, int(i), origin, flat[:, (r + y0) * W + (c + x0)])
                 local = (r + (y0 - Y0)) * w + (c + (x0 - X0))
-                better = t < t_flat[local]
+                better = _better(t, t_flat[local], who_flat[local], i)
                 t_flat[local[better]] = t[better]
                 who_flat[local[better]] = i
                 continue
         t = intersect(prims, int(i), origin, np.ascontiguousarray(rays[:, y0:y1, x0:x1]).reshape(3, -1))
         t = t.reshape(y1 - y0, x1 - x0)
-        better = t < view_t
+        better = _better(t, view_t, view_w, i)
         np.copyto(view_t, t, where=better)
         np.copyto(view_w, np.int16(i), where=better)
     return t_best, who
@@ -777,7 +788,7 @@ def _nearest_at(prims: Primitives, rays: np.ndarray, pixels: np.ndarray, boxes: 
         if sel.size == 0:
             continue
         t = intersect(prims, int(i), origin, flat[:, pixels[sel]])
-        better = t < t_best[sel]
+        better = _better(t, t_best[sel], who[sel], i)
         t_best[sel[better]] = t[better]
         who[sel[better]] = i
     return t_best, who

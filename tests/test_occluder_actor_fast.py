@@ -1,0 +1,90 @@
+"""The fast actor renderer (issue 30) against the one it replaced
+(``vio_gym.data.synthetic._actors_reference``): the same pixels, the same grey levels and
+the same hit fields, bit for bit, on the exact (small actor) and the half-resolution
+(large actor) paths, with sensor noise, for a person, a machine and the hi-vis strips."""
+
+from __future__ import annotations
+
+import pickle
+
+import numpy as np
+import pytest
+
+from vio_gym.data.synthetic import _actors_reference as reference
+from vio_gym.data.synthetic.actors import ActorHits, _wrap, cast_actor
+from vio_gym.env import VioEnv
+from vio_gym.wrappers import Occlusion
+from vio_gym.wrappers.occluder_actor import camera_view
+
+
+def tunnel(**kwargs) -> Occlusion:
+    env = Occlusion(VioEnv("synthetic/tunnel", sequence_options={"duration": 20.0}), **kwargs)
+    env.reset(seed=0)
+    return env
+
+
+def both(env, k: int):
+    """Per camera, (new hits, new values, old hits, old values) of the actor at frame ``k``
+    (sensor noise drawn from the same seed for both)."""
+    seq = env.unwrapped.sequence
+    _, prims = env.actor_pose(k)
+    T = seq.motion.pose(np.array([seq.frame_times[k]]))[0]
+    out = []
+    for c, r in enumerate(seq._get_renderers()):
+        new = r.render_actor(T, prims, env.materials, np.random.default_rng([7, k, c]))
+        old = reference.render_actor(r, T, prims, env.materials, np.random.default_rng([7, k, c]))
+        out.append((*new, *old))
+    return out
+
+
+def assert_same(hits: ActorHits, old: ActorHits) -> None:
+    np.testing.assert_array_equal(hits.index, old.index)
+    for name in ("t", "normal", "tu", "tv", "material"):
+        np.testing.assert_array_equal(getattr(hits, name), getattr(old, name), err_msg=name)
+    for a, b in zip(hits.extra, old.extra, strict=True):
+        np.testing.assert_array_equal(a, b)
+
+
+@pytest.mark.parametrize("rate, footprint, style", [
+    (0.0335, "person", "rendered"),  # exact per-pixel path
+    (0.3, "machine", "rendered"),  # half-resolution path
+    pytest.param(0.3, "person", "hivis", marks=pytest.mark.slow),  # retro-reflective strips
+    pytest.param(0.6, "machine", "rendered", marks=pytest.mark.slow),
+    pytest.param(0.9, "machine", "hivis", marks=pytest.mark.slow),
+])
+def test_fast_renderer_draws_what_the_old_one_drew_bit_for_bit(rate, footprint, style):
+    env = tunnel(rate=rate, style=style, footprint=footprint)
+    for k in (0, 23):
+        for hits, values, old_hits, old_values in both(env, k):
+            assert old_hits.index.size > 0.5 * rate * 720 * 540
+            np.testing.assert_array_equal(values, old_values)
+            assert_same(hits, old_hits)
+
+
+def test_fast_cast_without_attributes_matches_the_old_cast():
+    """The matched style's cast (no depth test, no attributes: surfaces when first read)."""
+    env = tunnel(rate=0.3, style="matched", footprint="machine")
+    cam = env.true_calibration.cameras[0]
+    view = camera_view(cam)
+    _, prims = env.actor_pose(5)
+    hits = cast_actor(prims, view)
+    old = reference.cast_actor(prims, view)
+    assert hits.index.size > 0.25 * cam.width * cam.height
+    assert_same(hits, old)
+
+
+def test_hits_pickle_with_their_fields():
+    env = tunnel(rate=0.3, style="rendered", footprint="machine")
+    hits, _, old_hits, _ = both(env, 3)[0]
+    copy = pickle.loads(pickle.dumps(hits))
+    assert_same(copy, old_hits)
+
+
+def test_power_of_two_wrap_is_np_mod_bit_for_bit():
+    rng = np.random.default_rng(0)
+    for scale in (1e-6, 1.0, 600.0, 1e7, 1e12):
+        v = (rng.standard_normal(100_000) * scale).astype(np.float32)
+        v = np.concatenate([v, np.float32([-512.0, -0.0, 0.0, 512.0, -1e-8, 1024.0, -511.99997])])
+        np.testing.assert_array_equal(_wrap(v, 512).view(np.int32), np.mod(v, np.float32(512)).view(np.int32))
+    v = np.float32([-3.5, 2.0, 700.25])
+    np.testing.assert_array_equal(_wrap(v, 600), np.mod(v, np.float32(600)))
