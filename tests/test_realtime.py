@@ -152,7 +152,7 @@ def _tunnel():
     return VioEnv("synthetic/tunnel", sequence_options={"duration": 2.5})
 
 
-@pytest.mark.parametrize("name", ["msckf", "sliding_window"])
+@pytest.mark.parametrize("name", [pytest.param("msckf", marks=pytest.mark.slow), "sliding_window"])
 def test_replay_reproduces_a_run_bit_for_bit(name):
     """Measured costs make the run miss frames; their replay from record.json misses the same
     frames and gives the same poses, bit for bit (a deterministic estimator)."""
