@@ -12,7 +12,8 @@ Action: ``Box(0, 1, (n_axes,))``, the fraction of each axis's full level.
 
 Budget: ``budget`` full-level frames in all (the sum over attacked frames of the
 action's components: 40 is one axis at its full level for 40 frames, or two at half
-level for 40). An action whose cost ``hold * sum(action)`` exceeds what is left is
+level for 40). An action costs ``sum(action)`` times the frames it reaches (``hold``,
+fewer at the end of the data). One whose cost exceeds what is left is
 scaled down, every component by the same factor, to spend exactly what is left
 (``info["clipped"]``); once the budget is spent every action is zero.
 
@@ -31,7 +32,10 @@ Reward: the growth of the estimator's error over the held frames: the sum, over 
 the translation error of the estimated motion against the true motion between
 consecutive frames (:class:`~vio_gym.env.VioEnv`'s alignment-free step error, m), and,
 for a frame whose estimate is not OK, the drift ``penalty_rate * dt`` (0.025 m/s) the
-paper's penalised RMSE charges. It is minus the sum of the inner VioEnv's rewards.
+paper's penalised RMSE charges -- minus the sum of the inner VioEnv's rewards; and when
+the estimator fails, the same drift for the rest of the mission (``penalty_rate`` times
+the time left), as the penalised RMSE charges it after a failure: a failure is worth
+more the earlier it comes.
 
 Termination: ``terminated`` when the estimator fails by the environment's failure rule
 (lost too long, diverged, crashed); ``truncated`` at the end of the data. The last
@@ -226,14 +230,15 @@ class AdversaryEnv(gymnasium.Env):
                               field="action")
         a = np.clip(a, 0.0, 1.0)
         left = max(self.budget - self._spent, 0.0)
-        cost = float(a.sum()) * self.hold
+        base = self._env.unwrapped
+        frames = min(self.hold, self._times.size - 1 - base.frame_index)  # the frames it reaches
+        cost = float(a.sum()) * max(frames, 0)
         clipped = cost > left + 1e-12
         if clipped:
             a = a * (left / cost) if cost > 0 else a * 0.0
             cost = left
         self._spent += cost
         self._action = a
-        base = self._env.unwrapped
         t0 = float(self._times[0])
         nxt = min(base.frame_index + 1, self._times.size - 1)
         for w, f in zip(self._driven, a):
@@ -252,6 +257,9 @@ class AdversaryEnv(gymnasium.Env):
             reward -= float(r)
             if terminated or truncated:
                 break
+        if terminated:
+            k = min(base.frame_index, self._times.size - 1)
+            reward += self.penalty_rate * max(float(self._times[-1]) - float(self._times[k]), 0.0)
         self._error += reward
         self._done = terminated or truncated
         out = {"spent": self._spent, "budget_left": max(self.budget - self._spent, 0.0), "clipped": bool(clipped),

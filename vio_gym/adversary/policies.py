@@ -11,7 +11,8 @@ estimator failed.
 - :func:`cross_entropy`: an optimiser of the open-loop schedule (a level per axis per
   step) by the cross-entropy method over whole episodes.
 - :func:`static_worst`: the constant perturbation of the same budget (spread evenly
-  over the whole run, from the first frame), all on one axis or shared equally, the
+  over the whole run, from the first frame an action reaches, the second), all on one
+  axis or shared equally, the
   worst of those: the level-by-level protocol's answer at that budget.
 """
 
@@ -139,8 +140,9 @@ def cross_entropy(env: AdversaryEnv, *, iterations: int = 3, population: int = 8
 
 def static_worst(env: AdversaryEnv, *, seed: int = 0) -> tuple[Attack, list[Attack]]:
     """The worst constant perturbation of the budget: the budget spread evenly over every
-    frame from the first, on each axis alone and shared equally; ``(worst, all tried)``."""
-    frames = env.reset(seed=seed)[1]["frames"]
+    frame an action reaches (all but the first, which is out before the first action), on
+    each axis alone and shared equally; ``(worst, all tried)``."""
+    frames = env.reset(seed=seed)[1]["frames"] - 1  # an action reaches every frame but the first
     n = env.action_space.shape[0]
     level = min(env.budget / max(frames, 1), 1.0)  # per frame, summed over axes
     shares = [np.eye(n)[i] for i in range(n)] + ([np.full(n, 1.0 / n)] if n > 1 else [])
