@@ -50,6 +50,8 @@ measures the queue.
 from __future__ import annotations
 
 import argparse
+import contextlib
+import hashlib
 import math
 import os
 import time
@@ -120,6 +122,17 @@ def realism_row(style: str, rate: float) -> dict:
             scene = appearance(clean["cam0"], band)
             bright.append(occ.mean / scene.mean)
             contrast.append((occ.std / occ.mean) / (scene.std / scene.mean))
+    before, same = [], None
+    if style == "rendered":  # the renderer issue 30 replaced, on the same frames
+        same = True
+        for k in FRAMES:
+            clean, _ = frame_of(env, k)
+            now = _digest(env.layers)
+            with renderer("before"):
+                t0 = CLOCK()
+                env.draw(k, clean)
+                before.append(CLOCK() - t0)
+                same &= _digest(env.layers) == now
     return {
         "style": style, "rate": rate, "share_over_p": float(np.mean(shares)),
         "share_range": (float(np.min(shares)), float(np.max(shares))), "covered": float(np.mean(covered)),
@@ -127,6 +140,7 @@ def realism_row(style: str, rate: float) -> dict:
         "contrast": float(np.mean(contrast)) if contrast else math.nan,
         "saturated": float(np.mean(sat)), "distance": env.distance if style != "textured" else env.depth,
         "draw_ms": 1000.0 * float(np.median(cost)), "setup_s": setup,
+        "before_ms": 1000.0 * float(np.median(before)) if before else math.nan, "same": same,
     }
 
 
@@ -179,8 +193,11 @@ def euroc_rows() -> list[dict]:
 
 
 def realism(args) -> str:
-    base = baseline_step_ms()
-    rows = [realism_row(style, rate) for style in ("textured", "rendered", "matched") for rate in RATES]
+    from threadpoolctl import threadpool_limits
+
+    with threadpool_limits(limits=1, user_api="blas"):  # as a sweep runs (vio_gym/sweep/isolation.py)
+        base = baseline_step_ms()
+        rows = [realism_row(style, rate) for style in ("textured", "rendered", "matched") for rate in RATES]
     eu = euroc_rows()
     load = os.getloadavg()
     lines = [
@@ -191,17 +208,20 @@ def realism(args) -> str:
         "the occluder, over its area share p: 1 is as feature-rich as the scene it hides. *Brightness*",
         "and *relative contrast* (std / mean) are the occluder's over those of the scene at its depth",
         "(+-20 %) in the clean frame (walls and floor at the image's edges; n/a where the scene has",
-        "no surface at that depth). *Draw* = CPU to draw the occluder into one stereo pair (median).",
+        "no surface at that depth). *Draw* = CPU to draw the occluder into one stereo pair (median;",
+        "BLAS on one thread, as a sweep runs); *before*: the rendered actor drawn on the same frames by",
+        "the renderer issue 30 replaced (`vio_gym/data/synthetic/_actors_reference.py`).",
         "",
-        "| style | p | covered | distance | corner share / p (range) | brightness | rel. contrast | saturated | draw |",
-        "|---|---:|---:|---:|---:|---:|---:|---:|---:|",
+        "| style | p | covered | distance | corner share / p (range) | brightness | rel. contrast | saturated | draw "
+        "| draw before |",
+        "|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|",
     ]
     for r in rows:
         lines.append(
             f"| {r['style']} | {100 * r['rate']:g} % | {100 * r['covered']:.1f} % | {r['distance']:.2f} m | "
             f"**{r['share_over_p']:.2f}** ({r['share_range'][0]:.2f}-{r['share_range'][1]:.2f}) | "
             f"{_fmt(r['brightness'])} | {_fmt(r['contrast'])} | {100 * r['saturated']:.1f} % | "
-            f"{r['draw_ms']:.1f} ms |")
+            f"{r['draw_ms']:.1f} ms | {_fmt(r['before_ms'], 1) + ' ms' if math.isfinite(r['before_ms']) else '—'} |")
     lines += ["", f"Baseline, measured in the same run: one step of the unwrapped environment (frames "
               f"cached, true poses as answers) {base:.2f} ms of CPU; drawing the rendered occluder costs "
               + ", ".join(f"{r['draw_ms'] / base:.0f}x" for r in rows if r["style"] == "rendered")
@@ -209,6 +229,13 @@ def realism(args) -> str:
               f"{load[0]:.1f} / {load[1]:.1f} / {load[2]:.1f} on {os.cpu_count()} cores.", ""]
     cut = {r["rate"]: r["share_over_p"] for r in rows if r["style"] == "textured"}
     ren = {r["rate"]: r["share_over_p"] for r in rows if r["style"] == "rendered"}
+    same = all(r["same"] for r in rows if r["style"] == "rendered")
+    lines += [("The rendered actor's pixels and grey levels are those of the renderer it replaced, bit for bit, "
+               "in every frame measured (so every realism number of its rows is unchanged); drawing them costs "
+               if same else "**The rendered actor's pixels differ from the old renderer's** in some frames; "
+               "drawing them costs ")
+              + ", ".join(f"{r['before_ms']:.1f} -> {r['draw_ms']:.1f} ms" for r in rows if r["style"] == "rendered")
+              + f" at p = {', '.join(f'{100 * x:g}' for x in RATES)} %.", ""]
     lines += [
         f"The cut-out takes {cut[0.1]:.1f}x / {cut[0.3]:.1f}x / {cut[0.6]:.1f}x its area share of the corners at "
         f"10 / 30 / 60 % (bright random blocks at 2 m in a dim drift); the rendered actor "
@@ -237,18 +264,7 @@ COST_FRAMES = 30
 
 def draw_cost(style: str, rate: float, frames: int = COST_FRAMES) -> dict:
     """CPU (ms) per stereo frame of drawing the occluder, over ``frames`` consecutive
-    frames from frame 10 (the clean frames rendered and cached first), d = 1. Style
-    ``rendered-before``: the rendered actor with each primitive's pixel box projected
-    one at a time (the renderer before it projected them all at once)."""
-    if style == "rendered-before":
-        from vio_gym.data.synthetic import actors
-
-        fast = actors._boxes
-        actors._boxes = actors.boxes_per_primitive
-        try:
-            return {**draw_cost("rendered", rate, frames), "style": style}
-        finally:
-            actors._boxes = fast
+    frames from frame 10 (the clean frames rendered and cached first), d = 1."""
     env = tunnel_env(rate=rate, dynamics=1.0, style=style)
     env.reset(seed=0)
     clean = [frame_of(env, k)[0] for k in range(10, 10 + frames)]
@@ -259,6 +275,61 @@ def draw_cost(style: str, rate: float, frames: int = COST_FRAMES) -> dict:
     ms = 1000.0 * (CLOCK() - t0) / frames
     return {"style": style, "rate": rate, "ms": ms,
             "distance": env.distance if env.distance is not None else env.depth}
+
+
+@contextlib.contextmanager
+def renderer(which: str):
+    """The rendered actor drawn by the renderer now (``after``) or by the one it replaced
+    (``before``: :mod:`vio_gym.data.synthetic._actors_reference`, kept for this bench and
+    the equality test) inside the block."""
+    from vio_gym.data.synthetic import _actors_reference as reference
+    from vio_gym.data.synthetic.render import Renderer
+
+    fast = Renderer.render_actor
+    if which == "before":
+        Renderer.render_actor = reference.render_actor
+    try:
+        yield
+    finally:
+        Renderer.render_actor = fast
+
+
+def _digest(layers) -> str:
+    h = hashlib.sha1()
+    for hits, values in layers:
+        h.update(np.ascontiguousarray(hits.index).tobytes())
+        h.update(np.ascontiguousarray(values).tobytes())
+    return h.hexdigest()
+
+
+def rendered_cost(rate: float, footprint: str, frames: int = COST_FRAMES) -> dict:
+    """CPU (ms) per stereo frame of drawing the rendered actor (``footprint``), by the
+    renderer before and after issue 30, on the same ``frames`` clean frames (from frame
+    10, d = 1; each draw timed alone, its digest taken outside the timing), and whether
+    both drew the same pixels with the same grey levels in every frame."""
+    from vio_gym.errors import PerturbationError
+
+    env = tunnel_env(rate=rate, dynamics=1.0, style="rendered", footprint=footprint)
+    try:
+        env.reset(seed=0)
+    except PerturbationError:  # a person cannot cover this much of the image
+        return {"rate": rate, "footprint": footprint, "before": math.nan, "after": math.nan, "same": None,
+                "distance": math.nan}
+    clean = [frame_of(env, k)[0] for k in range(10, 10 + frames)]
+    out = {"rate": rate, "footprint": footprint, "distance": env.distance}
+    digests = {}
+    for which in ("before", "after"):
+        with renderer(which):
+            env.draw(9, clean[0])  # warm: materials, rays
+            spent, digests[which] = 0.0, []
+            for i, c in enumerate(clean):
+                t0 = CLOCK()
+                env.draw(10 + i, c)
+                spent += CLOCK() - t0
+                digests[which].append(_digest(env.layers))
+        out[which] = 1000.0 * spent / frames
+    out["same"] = digests["before"] == digests["after"]
+    return out
 
 
 def changed_share(style: str, rate: float, d: float, frames: int = 100) -> float:
@@ -284,36 +355,66 @@ def sway_period(style: str, rate: float, d: float = 20.0, frames: int = 400) -> 
     return 1.0 / freq[1 + int(np.argmax(power[1:]))], int(env.sway_amplitude)
 
 
+#: The paper's occlusion rates (3.35 %, 10 %, 20 % .. 90 %).
+GRID_RATES = (0.0335, 0.1, 0.2, 0.3, 0.4, 0.5, 0.6, 0.7, 0.8, 0.9)
+
+
 def cost(args) -> str:
     import cv2
+    from threadpoolctl import threadpool_limits
 
     cv2.setNumThreads(1)
-    styles = ("paper", "black", "textured", "matched", "rendered-before", "rendered")
-    rows = [draw_cost(style, rate) for style in styles for rate in RATES]
+    styles = ("paper", "black", "textured", "matched")
+    with threadpool_limits(limits=1, user_api="blas"):  # as a sweep runs (vio_gym/sweep/isolation.py)
+        rows = [draw_cost(style, rate) for style in styles for rate in RATES]
+        actor = [rendered_cost(rate, footprint) for footprint in ("person", "machine") for rate in GRID_RATES]
     lines = ["## Occluder cost and dynamics (`bench/bench_occlusion.py cost`)", "",
              f"CPU per stereo frame of drawing the occluder (`time.process_time` over {COST_FRAMES} consecutive "
              "frames of the synthetic tunnel, 20 s, seed 0, d = 1, frames 10 on, clean frames cached first; "
-             "OpenCV on one thread). Target for the rendered actor: <= 5 ms. `rendered-before`: the same "
-             "actor with each primitive's pixel box projected one at a time, as before this run's commit "
-             "(identical boxes, so identical pixels).", "",
+             "OpenCV and BLAS on one thread, as a sweep's runs are).", "",
              "| style | " + " | ".join(f"{100 * r:g} %" for r in RATES) + " |",
              "|---|" + "---:|" * len(RATES)]
     for style in styles:
         cells = [r for r in rows if r["style"] == style]
         lines.append(f"| {style} | " + " | ".join(f"{r['ms']:.1f} ms" for r in cells) + " |")
-    ren = [r for r in rows if r["style"] == "rendered"]
     cut = [r["ms"] for r in rows if r["style"] in ("paper", "black", "textured")]
-    before = {r["rate"]: r["ms"] for r in rows if r["style"] == "rendered-before"}
-    lo, hi = min(r["ms"] for r in ren), max(r["ms"] for r in ren)
-    lines += ["", "Rendered actor's distance (camera 0 to its back): "
-              + ", ".join(f"{r['distance']:.2f} m at {100 * r['rate']:g} %" for r in ren) + ".", "",
-              f"The rendered actor costs {lo:.0f}-{hi:.0f} ms per stereo frame, {lo / 5:.0f}-{hi / 5:.0f}x the "
-              f"5 ms target: {'met' if hi <= 5 else 'not met'}. Its cost grows with the pixels it covers "
-              "(per camera, in NumPy: exact ray-primitive intersection and surface attributes at its edges, "
-              "the headlamp's lighting, the depth test against the drift, texture and sensor per pixel); "
-              f"the cut-outs cost {max(cut):.1f} ms at most. Projecting the pixel boxes at once saves "
-              + ", ".join(f"{100 * (1 - r['ms'] / before[r['rate']]):.0f} %" for r in ren)
-              + f" at p = {', '.join(f'{100 * x:g}' for x in RATES)} %.", ""]
+
+    def ms(x: float) -> str:
+        return "n/a" if not math.isfinite(x) else f"{x:.1f} ms"
+
+    lines += ["", "The rendered actor (style `rendered`) at the paper's rates, as a person and as a machine "
+              "(`auto` draws a person below 25 %, a machine from 25 %): *before*, the renderer this run "
+              "replaced (`vio_gym/data/synthetic/_actors_reference.py`), *after*, the renderer now, on the "
+              "same frames in the same run (each draw timed alone); *same pixels*: whether both drew the same "
+              "pixels with the same grey levels (sensor noise included) in every frame. Target: <= 5 ms.", "",
+              "| actor | " + " | ".join(f"{100 * r:g} %" for r in GRID_RATES) + " |",
+              "|---|" + "---:|" * len(GRID_RATES)]
+    for footprint in ("person", "machine"):
+        cells = [r for r in actor if r["footprint"] == footprint]
+        lines.append(f"| {footprint}, distance | " + " | ".join(
+            "n/a" if not math.isfinite(r["distance"]) else f"{r['distance']:.2f} m" for r in cells) + " |")
+        for which in ("before", "after"):
+            lines.append(f"| {footprint}, {which} | " + " | ".join(ms(r[which]) for r in cells) + " |")
+        lines.append(f"| {footprint}, speed-up | " + " | ".join(
+            "n/a" if not math.isfinite(r["after"]) else f"{r['before'] / r['after']:.2f}x" for r in cells) + " |")
+        lines.append(f"| {footprint}, same pixels | " + " | ".join(
+            "n/a" if r["same"] is None else ("yes" if r["same"] else "**no**") for r in cells) + " |")
+    done = [r for r in actor if math.isfinite(r["after"])]
+    lo, hi = min(r["after"] for r in done), max(r["after"] for r in done)
+    met = [r for r in done if r["after"] <= 5.0]
+    same = all(r["same"] for r in done)
+    lines += ["", f"After: {lo:.1f}-{hi:.1f} ms per stereo frame, {lo / 5:.1f}-{hi / 5:.1f}x the 5 ms target: "
+              + ("met at every rate." if len(met) == len(done) else
+                 f"met in {len(met)} of {len(done)} cells, not met in the others.")
+              + f" Before: {min(r['before'] for r in done):.1f}-{max(r['before'] for r in done):.1f} ms. "
+              + ("Both renderers drew the same pixels and grey levels in every frame of every cell. " if same else
+                 "**The renderers differ in some cells** (see the table). ")
+              + "Where the time goes now (per camera, NumPy): the exact ray-primitive intersections and "
+              "surfaces of the pixels at silhouettes, part boundaries, creases, texture seams and near the "
+              "drift's surfaces (about a fifth of the actor's pixels at 30 %), the half-resolution cast with "
+              "its lighting and depth test against the drift, then texture (trilinear), vignetting and sensor "
+              "per full-resolution pixel; each step a few NumPy passes, each pass ~0.1-0.2 ms per 400k pixels. "
+              f"The cut-outs cost {max(cut):.1f} ms at most.", ""]
     ds = (0.0, 0.5, 5.0, 20.0)
     lines += ["Share of camera 0's pixels changing from one frame to the next (100 frames, 720 x 540, flat "
               "grey scene, seed 0) and the outline's sway at d = 20 (dominant period over 400 frames, "
