@@ -69,7 +69,7 @@ OUTCOMES = ("unaffected", "recovered", "does not recover", "failed", "not tracki
 
 #: Keys of an event's metrics that are also columns of a sweep's results table
 #: (``event<i>_<key>``, i counting the run's events from 0, inner wrapper first).
-COLUMNS = ("outcome", "start", "growth_2s", "growth_5s", "failure_after", "recovery_time",
+COLUMNS = ("outcome", "start", "growth_2s", "growth_5s", "failure_after", "failure_reason", "recovery_time",
            "reinitialisations", "offset_position", "offset_heading")
 
 

@@ -95,12 +95,15 @@ def timeline_figure(events: Sequence[Mapping[str, Any]], timeline: Mapping[str, 
         ax_r.plot(t, shown, color="k", lw=0.8)
         if np.any(np.isfinite(rate)):
             ax_r.set_yscale("log")
-            ax_r.set_ylim(floor * 0.8, float(np.nanmax(shown)) * 2.0)
+            ax_r.set_ylim(floor * 0.8, max([float(np.nanmax(shown))] + bounds) * 2.0)
+        if np.any(np.isfinite(err)):
+            ax_e.set_ylim(0.0, max(float(np.nanmax(err)) * 1.1, 1e-3))
     ax_e.set_ylabel("error since 1st onset [m]" if len(events) > 1 else "error since onset [m]")
     ax_e.legend(loc="upper left", bbox_to_anchor=(1.005, 1.0), fontsize=7, frameon=False)
     ax_r.set_ylabel("error rate [m/s]")
     ax_r.set_xlabel("time since the first frame [s]")
-    ax_r.set_xlim(float(t[0]) if t.size else 0.0, t_end)
+    t0_axis = float(t[0]) if t.size else 0.0
+    ax_r.set_xlim(t0_axis, t_end + 0.01 * (t_end - t0_axis))
     if title:
         ax_s.set_title(_wrap(title, 95), fontsize=9)
     from vio_gym.atomic import atomic_write
