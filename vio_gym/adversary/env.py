@@ -232,11 +232,15 @@ class AdversaryEnv(gymnasium.Env):
         left = max(self.budget - self._spent, 0.0)
         base = self._env.unwrapped
         frames = min(self.hold, self._times.size - 1 - base.frame_index)  # the frames it reaches
+        if frames <= 0:
+            a = a * 0.0  # nothing left to reach: the last frame is out already
         cost = float(a.sum()) * max(frames, 0)
-        clipped = cost > left + 1e-12
+        clipped = cost > left + 1e-9 * max(self.budget, 1.0)
         if clipped:
             a = a * (left / cost) if cost > 0 else a * 0.0
             cost = left
+        elif cost > left:
+            cost = left  # within rounding of what is left
         self._spent += cost
         self._action = a
         t0 = float(self._times[0])
