@@ -71,6 +71,17 @@ def test_only_estimator_protocol_parameter_seed_sequence(scenario) -> None:
     assert {sp.tags["protocol"] for sp in only_base} == {"baseline"} and len(only_base) == 3 * 3
 
 
+def _levels_of(spec) -> set[str]:
+    """What a subset must keep of a run's point: its oat parameter and level, its list
+    label, or each of its grid axis values."""
+    from vio_gym.sweep.spec import thaw
+
+    axes = spec.tags.get("axes")
+    if axes:
+        return {json.dumps([a, thaw(v)]) for a, v in axes.items()}
+    return {_stratum(spec)}
+
+
 def test_the_fraction_is_deterministic_stratified_balanced_and_a_subset(scenario) -> None:
     full = scenario.expand()
     full_ids = {sp.run_id for sp in full}
@@ -78,24 +89,26 @@ def test_the_fraction_is_deterministic_stratified_balanced_and_a_subset(scenario
     specs = a.expand()
     assert [sp.run_id for sp in specs] == [sp.run_id for sp in scenario.select(fraction=0.2).expand()]
     assert {sp.run_id for sp in specs} <= full_ids
-    # every oat parameter/level, grid cell and list run keeps a run
-    non_global = [sp for sp in full if sp.tags["protocol"] in ("oat", "grid", "extra")]
-    assert {_stratum(sp) for sp in specs if sp.tags["protocol"] in ("oat", "grid", "extra")} == {
-        _stratum(sp) for sp in non_global}
-    kept = [sp for sp in specs if sp.tags["protocol"] in ("oat", "grid", "extra")]
-    # 9 runs per oat level and list run (3 estimators x 3 seeds): round(1.8) = 2; 3 per grid
-    # cell (its one seed): round(0.6) = 1
-    n_nine = sum(1 for sp in full if sp.tags["protocol"] in ("oat", "extra")) // 9
-    n_grid = sum(1 for sp in full if sp.tags["protocol"] == "grid") // 3
-    assert (n_nine, n_grid) == (22 + 2, 6)
-    assert len(kept) == 2 * n_nine + n_grid
+    by_proto = Counter(sp.tags["protocol"] for sp in specs)
+    # oat: 22 levels x 9 runs = 198 -> round(39.6) = 40 (>= the 22 levels); grid: 6 cells x 3
+    # runs (its one seed) = 18 -> 4 (>= 3 rates); list: 2 x 9 = 18 -> 4; the 9 baselines
+    assert by_proto == {"baseline": 9, "oat": 40, "grid": 4, "extra": 4, "screen": by_proto["screen"]}
+    # every oat parameter and level, list label and grid axis level keeps a run
+    for proto in ("oat", "grid", "extra"):
+        want = set().union(*(_levels_of(sp) for sp in full if sp.tags["protocol"] == proto))
+        got = set().union(*(_levels_of(sp) for sp in specs if sp.tags["protocol"] == proto))
+        assert got == want, proto
+    # not every grid cell: 4 of 6
+    assert len({_stratum(sp) for sp in specs if sp.tags["protocol"] == "grid"}) == 4
     # the estimators and seeds share the work evenly
+    kept = [sp for sp in specs if sp.tags["protocol"] in ("oat", "grid", "extra")]
     per_label = Counter(sp.label for sp in kept)
     assert max(per_label.values()) - min(per_label.values()) <= 1
     per_seed = Counter(sp.seed for sp in kept if sp.tags["protocol"] == "oat")
     assert max(per_seed.values()) - min(per_seed.values()) <= 1
-    # the baselines stay
-    assert Counter(sp.tags["protocol"] for sp in specs)["baseline"] == 9
+    # a smaller fraction keeps only the cover: every level once
+    tiny = Counter(sp.tags["protocol"] for sp in scenario.select(fraction=0.01).expand())
+    assert (tiny["oat"], tiny["grid"], tiny["extra"]) == (22, 3, 2)
 
 
 def test_a_global_design_keeps_its_first_trajectories(scenario) -> None:
@@ -164,8 +177,9 @@ def test_parse_only() -> None:
 
 
 def test_the_paper_scenario_subset_counts() -> None:
-    """The paper's 3,360 runs: one estimator's OAT is its 297 runs and 3 baselines; a 10 %
-    fraction keeps every one of the 99 OAT levels and 180 grid cells of each estimator."""
+    """The paper's runs: one estimator's OAT is its 297 runs and 3 baselines; a 10 %
+    fraction keeps every one of the 99 OAT levels and every rate and dynamics level of
+    each grid, in about a tenth of the runs."""
     from vio_gym.sweep.scenario import load_scenario
 
     path = ROOT / "scenarios" / "paper.yaml"
@@ -178,9 +192,10 @@ def test_the_paper_scenario_subset_counts() -> None:
     n_levels = sum(len(q.levels) for q in oat.parameters)
     assert len(one) == len(s.seeds_of(None)) + len(s.seeds_of(oat)) * n_levels
     tenth = s.select(fraction=0.1).expand()
-    strata = {_stratum(sp) for sp in full if sp.tags["protocol"] != "baseline"}
-    assert {_stratum(sp) for sp in tenth if sp.tags["protocol"] != "baseline"} == strata
-    assert len(tenth) < len(full) / 2
+    for proto in {sp.tags["protocol"] for sp in full} - {"baseline"}:
+        want = set().union(*(_levels_of(sp) for sp in full if sp.tags["protocol"] == proto))
+        assert set().union(*(_levels_of(sp) for sp in tenth if sp.tags["protocol"] == proto)) == want, proto
+    assert len(tenth) <= 0.11 * len(full)
 
 
 def test_cli_dry_run_shows_the_subset_count(tmp_path: Path, capsys) -> None:

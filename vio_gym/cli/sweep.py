@@ -37,8 +37,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                              "(wildcards; repeat: several values of one key are any of them, different keys all "
                              "of them); the baseline runs of what is kept stay")
     parser.add_argument("--fraction", type=float, default=None, metavar="F",
-                        help="run about F (0 < F <= 1) of each protocol point's runs, chosen deterministically and "
-                             "stratified (every parameter, level and grid cell keeps a run; a Morris or Sobol' "
+                        help="run about F (0 < F <= 1) of each protocol's runs, chosen deterministically and "
+                             "stratified (every oat level, grid axis level and list run keeps a run; a Morris or Sobol' "
                              "design keeps its first trajectories or base samples); the results folder records "
                              "the subset")
     parser.add_argument("--quiet", action="store_true", help="no progress lines")

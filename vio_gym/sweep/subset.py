@@ -17,11 +17,12 @@ them); the keys:
 ``seed``
     a seed.
 
-``fraction`` F (0 < F <= 1) then keeps about F of the runs of every protocol point,
+``fraction`` F (0 < F <= 1) then keeps about F of the runs of every protocol,
 deterministically (the same scenario and filter give the same runs) and stratified:
-every parameter and level of an ``oat``, every cell of a ``grid`` and every run of a
-``list`` keeps at least one run, the runs kept are spread evenly over the sequences,
-estimators and seeds (the least used so far first, ties broken by a hash of the run id),
+every parameter and level of an ``oat``, every level of every axis of a ``grid`` (not
+every cell: a 10 x 9 grid keeps at least 10 cells) and every run of a ``list`` keeps at
+least one run, the rest spread over the points in turn, and the runs kept are spread
+evenly over the sequences, estimators and seeds (:func:`thin`),
 and a global design keeps its first blocks (Morris trajectories, Sobol' base samples: a
 smaller design of the same kind; :mod:`vio_gym.sweep.protocols.morris`). The baseline
 runs are all kept.
@@ -202,28 +203,70 @@ def _hash(*parts: str) -> str:
     return hashlib.sha256("\x1f".join(parts).encode()).hexdigest()
 
 
+def _features(tags: Mapping[str, Any]) -> list[str]:
+    """What a point stands for, each of which a subset must keep once: an ``oat`` point's
+    parameter and level, each axis value of a grid cell, a ``list`` run's label."""
+    axes = tags.get("axes")
+    if isinstance(axes, Mapping) and axes:
+        return [canonical_json([a, thaw(v)]) for a, v in axes.items()]
+    return [canonical_json(thaw({k: v for k, v in tags.items() if k != "protocol"}))]
+
+
 def thin(scenario: Scenario, points: Sequence[tuple[Any, dict[str, Any], tuple]], fraction: float) -> set[str]:
-    """The run ids kept of the points of protocols that are no global design: per point
-    (a stratum), ``max(1, round(fraction n))`` of its n runs, the (sequence, estimator)
-    and then the seed used least so far first, ties by a hash of the stratum and run id."""
+    """The run ids kept of the protocols that are no global design.
+
+    Per protocol of N runs, ``max(1, round(fraction N))`` runs, and at least enough that
+    every parameter and level (``oat``), every level of every axis (``grid``: not every
+    cell) and every label (``list``) keeps a run: first the fewest points that cover them
+    (greedily, most new levels first), then one more run per point in turn, the points
+    with fewer runs first; within a point, the (sequence, estimator) and then the seed used
+    least so far, ties broken by a hash of the protocol and the run id. Deterministic."""
     kept: set[str] = set()
     used: dict[Any, int] = {}
+    by_proto: dict[str, list[tuple[list[str], list[tuple[Any, int, str, str]]]]] = {}
     for proto, tags, stack in points:
         if proto is None or proto.is_global:
             continue
-        stratum = canonical_json(thaw(tags))
         runs = []
         for seq, seq_opts in scenario.sequences:
             for est, cfg, label in scenario.estimators:
                 for seed in scenario.seeds_of(proto):
                     rid = scenario._spec(seq, seq_opts, est, cfg, label, tags, stack, seed).run_id
-                    runs.append(((seq, json.dumps(seq_opts, sort_keys=True, default=str), label), seed, rid))
-        n = len(runs)
-        k = max(1, math.floor(fraction * n + 0.5))
-        for _ in range(min(k, n)):
-            best = min(runs, key=lambda r: (used.get(r[0], 0), used.get(("seed", r[1]), 0), _hash(stratum, r[2])))
-            runs.remove(best)
-            kept.add(best[2])
-            used[best[0]] = used.get(best[0], 0) + 1
-            used[("seed", best[1])] = used.get(("seed", best[1]), 0) + 1
+                    who = (seq, json.dumps(seq_opts, sort_keys=True, default=str), label)
+                    runs.append((who, seed, rid, _hash(proto.name, rid)))
+        if runs:
+            by_proto.setdefault(proto.name, []).append((_features(tags), runs))
+    for pname, pts in by_proto.items():
+        total = sum(len(r) for _, r in pts)
+        target = max(1, math.floor(fraction * total + 0.5))
+        order = sorted(range(len(pts)), key=lambda i: _hash(pname, str(i), *pts[i][0]))
+        rank = {i: r for r, i in enumerate(order)}
+        # the fewest points that keep every level
+        uncovered = {f for feats, _ in pts for f in feats}
+        count = [0] * len(pts)
+        while uncovered:
+            best = max(order, key=lambda i: (len(uncovered.intersection(pts[i][0])), -rank[i]))
+            count[best] = 1
+            uncovered -= set(pts[best][0])
+        # then one more run per point in turn, the points with fewer runs first
+        left = target - sum(count)
+        while left > 0:
+            open_ = [i for i in order if count[i] < len(pts[i][1])]
+            if not open_:
+                break
+            low = min(count[i] for i in open_)
+            for i in open_:
+                if left <= 0:
+                    break
+                if count[i] == low:
+                    count[i] += 1
+                    left -= 1
+        for i in order:
+            runs = list(pts[i][1])
+            for _ in range(count[i]):
+                best_run = min(runs, key=lambda r: (used.get(r[0], 0), used.get(("seed", r[1]), 0), r[3]))
+                runs.remove(best_run)
+                kept.add(best_run[2])
+                used[best_run[0]] = used.get(best_run[0], 0) + 1
+                used[("seed", best_run[1])] = used.get(("seed", best_run[1]), 0) + 1
     return kept
