@@ -290,3 +290,19 @@ def test_a_world_change_shows_the_estimator_the_inconsistency_of_the_belief_erro
     assert error > 0.3
     # the spot's centroid is good to ~0.05 px (0.02 deg at 160 px focal)
     assert _angle(seen, believed) < (0.03 if exact else 0.03 + 0.1 * error), (error, _angle(seen, believed))
+
+
+def test_a_scheduled_occluder_reports_where_it_drew():
+    env = perturb(tiny_env(), [{"name": "Occlusion", "rate": 0.4, "style": "black",
+                                "steps": [[0.2, 0.5], [0.4, 1.0], [0.6, 0.0]]}])
+    obs, _ = env.reset(seed=0)
+    from vio_gym.wrappers.testing import truth_action
+
+    shares = []
+    for _ in range(15):
+        shares.append((float(obs["t"]), float(env.occluder_mask(0).mean()), len(env.outlines())))
+        obs, *_ = env.step(truth_action(env, float(obs["t"])))
+    for t, share, outlines in shares:
+        want = 0.0 if t < 0.2 - 1e-9 or t >= 0.6 - 1e-9 else (0.2 if t < 0.4 - 1e-9 else 0.4)
+        assert abs(share - want) < 0.01, (t, share)
+        assert outlines == (2 if want else 0)
