@@ -40,6 +40,7 @@ from dataclasses import dataclass
 
 import cv2
 import numpy as np
+from threadpoolctl import ThreadpoolController
 
 from vio_gym.data.synthetic.texture import TEXEL, _fractal, _low, _noise, _voronoi, pyramid
 
@@ -57,6 +58,7 @@ DUTY = 0.6
 #: Texels of one material band of the atlas (along x: around a shape; along y: along it).
 BAND_W, BAND_H, BAND_MARGIN = 2048, 640, 64
 _F32 = np.float32
+_BLAS = ThreadpoolController()
 
 
 @dataclass(frozen=True, eq=False)
@@ -899,7 +901,14 @@ def cast_layer(prims_C: Primitives, view: View, farther=None, attributes=None,
                n_attributes: int = 0) -> tuple[ActorHits | None, ActorLayer | None]:
     """:func:`cast_actor`, returning ``(hits, None)`` where the actor is cast exactly per
     pixel and ``(None, layer)`` -- an :class:`ActorLayer` over the actor's pixel box --
-    where it is cast on the half-resolution grid."""
+    where it is cast on the half-resolution grid. BLAS runs on one thread meanwhile: its
+    3 x 3 by 3 x N products gain nothing from a second one, and a second thread waiting
+    for work costs more CPU than the products (the same numbers either way)."""
+    with _BLAS.limit(limits=1, user_api="blas"):
+        return _cast_layer(prims_C, view, farther, attributes, n_attributes)
+
+
+def _cast_layer(prims_C, view, farther, attributes, n_attributes):
     boxes = _boxes(prims_C, view.cam, view.rays)
     area = sum((b[1] - b[0]) * (b[3] - b[2]) for b in boxes if b is not None)
     if area == 0:
