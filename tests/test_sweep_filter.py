@@ -242,3 +242,29 @@ def test_a_subset_sweep_is_recorded_in_the_store(tmp_path: Path) -> None:
     assert main(["report", str(out)]) == 0
     page = (out / "report" / "index.html").read_text(encoding="utf-8")
     assert "<b>Subset</b> of the scenario: estimator=gt2, fraction 0.5." in page
+
+
+@pytest.mark.slow
+def test_a_fraction_of_a_morris_design_is_analysed_as_the_smaller_design(tmp_path: Path) -> None:
+    """An analytic estimator (known response) swept on half of an 8-trajectory design:
+    the analysis sees a 4-trajectory Morris design, every unit used."""
+    import sys
+
+    sys.path.insert(0, str(Path(__file__).parent))
+    from sensitivity_helpers import PARAMETERS, analytic_scenario
+
+    from vio_gym.sensitivity.analysis import analyse
+    from vio_gym.sweep import ResultStore, load_scenario, run_sweep
+
+    p = tmp_path / "half.yaml"
+    p.write_text(analytic_scenario("half", {"m": {"kind": "morris", "trajectories": 8, "parameters": PARAMETERS}}))
+    s = load_scenario(p, allow_import=True).select(fraction=0.5)
+    summary = run_sweep(s, tmp_path / "half", workers=2, progress=False)
+    assert summary.planned == len(s.expand()) <= 4 * 4 and summary.errors == 0
+    store = ResultStore(tmp_path / "half")
+    plan = store.plan()["scenario"]
+    assert plan["subset"] == {"fraction": 0.5}
+    (res,) = analyse(plan, store.rows())
+    assert res.method == "morris" and res.used == res.planned == 4 and res.note == ""
+    assert list(res.names) == ["f", "sigma_a", "sigma_g"]
+    assert all(v == v for v in res.indices["mu_star"])  # no NaN
