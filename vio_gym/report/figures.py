@@ -32,6 +32,7 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 from matplotlib.figure import Figure  # noqa: E402
 from matplotlib.ticker import FuncFormatter, NullFormatter  # noqa: E402
+from matplotlib.transforms import ScaledTranslation  # noqa: E402
 
 from vio_gym.atomic import atomic_write  # noqa: E402
 from vio_gym.report.analysis import (  # noqa: E402
@@ -247,26 +248,30 @@ def _sensitivity_panel(ax, cs: Sequence[Curve], labels: Sequence[str], lax: Leve
         col = color_of(c.label, labels)
         x, _ = _x_of(c.levels)
         y = 0.95 - 0.075 * k
-        fx = [xi for xi, nf, nn in zip(x, c.n_failed, c.n_never) if nf - nn > 0]
-        nx = [xi for xi, nn in zip(x, c.n_never) if nn > 0]
-        if fx:
-            ax.scatter(fx, [y] * len(fx), marker=FAILED_MARKER, color=col, s=34, linewidths=1.5, transform=strip,
-                       zorder=5, gid="failed", clip_on=False)
-        if nx:
-            ax.scatter(nx, [y] * len(nx), marker=NEVER_MARKER, facecolors="none", edgecolors=col, s=30,
-                       linewidths=1.3, transform=strip, zorder=5, gid="never-initialised", clip_on=False)
-        ox = [xi for xi, no in zip(x, c.n_over or [0] * len(x)) if no > 0]
-        if ox:
-            ax.scatter(ox, [y] * len(ox), marker=OVER_MARKER, facecolors="none", edgecolors=col, s=30,
-                       linewidths=1.3, transform=strip, zorder=5, gid="over-bound", clip_on=False)
-        sx = [xi for xi, ns in zip(x, c.n_silent or [0] * len(x)) if ns > 0]
-        if sx:
-            ax.scatter(sx, [y] * len(sx), marker=SILENT_MARKER, facecolors="none", edgecolors=col, s=30,
-                       linewidths=1.3, transform=strip, zorder=5, gid="silent-divergence", clip_on=False)
-        for xi, nf, no, n in zip(x, c.n_failed, c.n_over or [0] * len(x), c.n):
+        zero = [0] * len(x)
+        kinds = [  # (counts per level, marker, filled, gid): side by side where several meet at a level
+            ([nf - nn for nf, nn in zip(c.n_failed, c.n_never)], FAILED_MARKER, True, "failed"),
+            (c.n_never, NEVER_MARKER, False, "never-initialised"),
+            (c.n_silent or zero, SILENT_MARKER, False, "silent-divergence"),
+            (c.n_over or zero, OVER_MARKER, False, "over-bound"),
+        ]
+        slot = [0] * len(x)  # markers drawn so far at each level
+        for counts, marker, filled, gid in kinds:
+            by_shift: dict[int, list[float]] = {}
+            for i, (xi, cnt) in enumerate(zip(x, counts)):
+                if cnt > 0:
+                    by_shift.setdefault(slot[i], []).append(float(xi))
+                    slot[i] += 1
+            for shift, xs in by_shift.items():
+                tr = strip + ScaledTranslation(7.0 * shift / 72.0, 0.0, ax.figure.dpi_scale_trans)
+                style = dict(color=col, s=34, linewidths=1.5) if filled else \
+                    dict(facecolors="none", edgecolors=col, s=30, linewidths=1.3)
+                ax.scatter(xs, [y] * len(xs), marker=marker, transform=tr, zorder=5, gid=gid, clip_on=False,
+                           **style)
+        for i, (xi, nf, no, n) in enumerate(zip(x, c.n_failed, c.n_over or zero, c.n)):
             if nf + no and n > 1:
-                ax.annotate(f"{nf + no}/{n}", (xi, y), xycoords=strip, xytext=(5, 0), textcoords="offset points",
-                            ha="left", va="center", fontsize=6, color=col)
+                ax.annotate(f"{nf + no}/{n}", (xi, y), xycoords=strip, xytext=(7 * slot[i], 0),
+                            textcoords="offset points", ha="left", va="center", fontsize=6, color=col)
     if nominal is not None and ticks is None:
         ax.axvline(float(nominal), ls=":", color="0.35", lw=1.0, gid="nominal", zorder=1)
         ax.text(float(nominal), 0.01, " nominal", transform=strip, rotation=90, ha="left", va="bottom",
