@@ -302,7 +302,11 @@ def _digest(layers) -> str:
     return h.hexdigest()
 
 
-def rendered_cost(rate: float, footprint: str, frames: int = COST_FRAMES) -> dict:
+#: Frames per cell of the rendered actor's before/after table (each drawn by both renderers).
+ACTOR_FRAMES = 15
+
+
+def rendered_cost(rate: float, footprint: str, frames: int = ACTOR_FRAMES) -> dict:
     """CPU (ms) per stereo frame of drawing the rendered actor (``footprint``), by the
     renderer before and after issue 30, on the same ``frames`` clean frames (from frame
     10, d = 1; each draw timed alone, its digest taken outside the timing), and whether
@@ -385,7 +389,7 @@ def cost(args) -> str:
     lines += ["", "The rendered actor (style `rendered`) at the paper's rates, as a person and as a machine "
               "(`auto` draws a person below 25 %, a machine from 25 %): *before*, the renderer this run "
               "replaced (`vio_gym/data/synthetic/_actors_reference.py`), *after*, the renderer now, on the "
-              "same frames in the same run (each draw timed alone); *same pixels*: whether both drew the same "
+              f"same {ACTOR_FRAMES} frames (from frame 10) in the same run, each draw timed alone; *same pixels*: whether both drew the same "
               "pixels with the same grey levels (sensor noise included) in every frame. Target: <= 5 ms.", "",
               "| actor | " + " | ".join(f"{100 * r:g} %" for r in GRID_RATES) + " |",
               "|---|" + "---:|" * len(GRID_RATES)]
