@@ -473,6 +473,20 @@ def check_sequence(sequence_id: str, options: Mapping[str, Any], *, allow_import
                             file=file, field=field)
 
 
+def check_read(path: str | PathLike[str], *, allow_import: bool, file: str | PathLike[str], field: str) -> None:
+    """Refuse (ScenarioError naming ``file`` and ``field``) a file a scenario file names to
+    be read (its ``levels:`` table file) outside the folders the user named -- the
+    scenario file's folder and the current folder -- and vio_gym's own, unless ``allow_import``."""
+    if allow_import:
+        return
+    from vio_gym.errors import ScenarioError
+
+    why = _Judge(list(dict.fromkeys([*user_roots(file), _real(Path.cwd())]))).path(field, path)
+    if why is not None:
+        why = why.replace("config key", "key", 1)
+        raise ScenarioError(f"{why}; scenario files are data, so this needs {PERMISSION}", file=file, field=field)
+
+
 def check_perturbation(name: str, arguments: Mapping[str, Any], *,
                        file: str | PathLike[str] | None = None, field: str = "perturbations") -> None:
     """Refuse a perturbation argument that is not declared a ``value`` in :data:`WRAPPER_KEYS`

@@ -409,7 +409,7 @@ def parse_scenario(
     if factor is not None:
         factor = c.number(factor, "failure_factor", positive=True)
 
-    tables = _level_tables(c, top.get("levels"), file)
+    tables = _level_tables(c, top.get("levels"), file, allow_import)
     protocols = _protocols(c, top["protocols"], tables)
 
     return Scenario(
@@ -581,8 +581,9 @@ _TABLE_KEYS = ("perturbation", "levels", "nominal", "unit", "label", "descriptio
 UNIT_DIVISORS = {"%": 100.0, "percent": 100.0, "deg": 1.0, "cm": 1.0, "px": 1.0, "": 1.0}
 
 
-def _level_tables(c: _Checker, value: Any, file: Path | None) -> dict[str, dict]:
-    """Parameter tables of a level-table file (``scenarios/levels/paper.yaml``)."""
+def _level_tables(c: _Checker, value: Any, file: Path | None, allow_import: bool = False) -> dict[str, dict]:
+    """Parameter tables of a level-table file (``scenarios/levels/paper.yaml``); a scenario
+    file's table file is read only inside the folders the user named (:mod:`vio_gym.trust`)."""
     if value is None:
         return {}
     if not isinstance(value, str) or not value:
@@ -595,6 +596,10 @@ def _level_tables(c: _Checker, value: Any, file: Path | None) -> dict[str, dict]
     else:
         base = file.parent if file is not None else Path.cwd()
         path = (base / value).resolve()
+        if file is not None:
+            from vio_gym.trust import check_read
+
+            check_read(path, allow_import=allow_import, file=file, field="levels")
     data = read_yaml(path)
     if not isinstance(data, Mapping):
         raise ScenarioError("a level-table file must be a mapping", file=path)
