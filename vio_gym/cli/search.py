@@ -76,16 +76,19 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     sc = sub.add_parser("schedule", help="hypothesis state machine over sequences of events; shrinks a failing "
                                          "schedule to a minimal one")
     _common(sc)
-    sc.add_argument("--dim", action="append", required=True, metavar="SPEC",
+    sc.add_argument("--dim", action="append", default=[], metavar="SPEC",
                     help="a perturbation an event may take, its level grid: "
                          "[label=]Name.argument:low:high[:resolution][,key=value...] (repeatable)")
+    sc.add_argument("--space", default=None, metavar="FILE",
+                    help="YAML file of dimensions, horizon, onset_step, duration_step and budget "
+                         "(flags given as well win; --dim adds dimensions)")
     sc.add_argument("--horizon", type=float, default=None,
                     help="mission length (s) onsets lie within (default: the sequence option duration)")
-    sc.add_argument("--onset-step", type=float, default=0.5, help="onset grid (s)")
+    sc.add_argument("--onset-step", type=float, default=None, help="onset grid (s; default 0.5)")
     sc.add_argument("--duration-step", type=float, default=None, help="duration grid (s; default --onset-step)")
-    sc.add_argument("--max-events", type=int, default=3, help="budget: events in a schedule at most")
-    sc.add_argument("--max-strength", type=float, default=1.0,
-                    help="budget: largest level as a fraction of the way to the bound")
+    sc.add_argument("--max-events", type=int, default=None, help="budget: events in a schedule at most (3)")
+    sc.add_argument("--max-strength", type=float, default=None,
+                    help="budget: largest level as a fraction of the way to the bound (1)")
     sc.add_argument("--max-duration", type=float, default=None, help="budget: seconds of events in all")
     sc.add_argument("--max-energy", type=float, default=None,
                     help="budget: sum over events of strength (fraction) x seconds")
@@ -172,6 +175,10 @@ def _validate(args: argparse.Namespace, out: Any) -> tuple[Any, Any, Any, dict, 
     else:
         with _flag("--dim"):
             what = [parse_dimension(d) for d in args.dim]
+        if args.verb == "schedule":
+            what = _schedule_space(args) + what
+            if not what:
+                raise VioGymError("give the dimensions events may take (--dim or --space)", field="--dim")
         bounds = []
         for i, d in enumerate(what):
             for b in (d.low, d.high):
@@ -198,6 +205,23 @@ def _validate(args: argparse.Namespace, out: Any) -> tuple[Any, Any, Any, dict, 
     return what, criterion, config, options, fixed
 
 
+def _schedule_space(args: argparse.Namespace) -> list:
+    """The dimensions of ``--space`` (its other keys fill the flags not given)."""
+    if args.space is None:
+        return []
+    from vio_gym.search.schedule import ScheduleBudget, load_schedule_space
+
+    space = load_schedule_space(args.space)
+    for key, flag in (("horizon", "horizon"), ("onset_step", "onset_step"), ("duration_step", "duration_step")):
+        if key in space and getattr(args, flag) is None:
+            setattr(args, flag, space[key])
+    budget = space.get("budget") or ScheduleBudget()
+    for key in ("max_events", "max_strength", "max_duration", "max_energy"):
+        if getattr(args, key) is None and "budget" in space:
+            setattr(args, key, getattr(budget, key))
+    return list(space["dimensions"])
+
+
 def _schedule_options(args: argparse.Namespace, options: dict) -> dict:
     """The schedule search's grids and budget from the flags, checked (field = the flag):
     ``{"horizon", "onset_step", "duration_step", "budget"}``."""
@@ -214,7 +238,8 @@ def _schedule_options(args: argparse.Namespace, options: dict) -> dict:
     else:
         flag = "--horizon"
     horizon = check_number(horizon, flag, low=0.0, low_open=True, high=366 * 86400.0)
-    onset = check_number(args.onset_step, "--onset-step", low=0.0, low_open=True, high=horizon)
+    onset = check_number(0.5 if args.onset_step is None else args.onset_step, "--onset-step", low=0.0,
+                         low_open=True, high=horizon)
     duration = check_number(args.duration_step, "--duration-step", low=0.0, low_open=True, high=horizon,
                             optional=True)
     if horizon / onset > MAX_TRIALS:
@@ -227,7 +252,9 @@ def _schedule_options(args: argparse.Namespace, options: dict) -> dict:
     fields = {"max_events": "--max-events", "max_strength": "--max-strength", "max_duration": "--max-duration",
               "max_energy": "--max-energy"}
     try:
-        budget = ScheduleBudget(args.max_events, args.max_strength, args.max_duration, args.max_energy)
+        budget = ScheduleBudget(3 if args.max_events is None else args.max_events,
+                                1.0 if args.max_strength is None else args.max_strength,
+                                args.max_duration, args.max_energy)
     except VioGymError as exc:
         raise VioGymError(exc.message, field=fields.get(exc.field, exc.field)) from None
     return {"horizon": horizon, "onset_step": onset, "duration_step": duration, "budget": budget}

@@ -361,4 +361,109 @@ def _polish(events: list[ScheduledEvent], trial: Trial, fails, allowed, dims: li
     return events, trial
 
 
-__all__ = ["ScheduleBudget", "ScheduleSearch", "ScheduledEvent", "find_schedule_failure", "level_grid"]
+def _build_at_bounds(dim: Dimension) -> None:
+    """Build ``dim``'s wrapper at each bound on a tiny in-memory environment: its
+    arguments are checked where they are defined (a PerturbationError naming them)."""
+    from vio_gym.wrappers import perturb
+    from vio_gym.wrappers.testing import tiny_env
+
+    for bound in (dim.low, dim.high):
+        if bound != dim.identity:
+            perturb(tiny_env(frames=2), [dim.axis.entry(bound)]).close()
+
+
+#: Keys of a schedule-search file (:func:`load_schedule_space`).
+SPACE_KEYS = ("dimensions", "horizon", "onset_step", "duration_step", "budget")
+_DIMENSION_KEYS = ("axis", "low", "high", "resolution", "label")
+
+
+def load_schedule_space(path: Any) -> dict[str, Any]:
+    """A schedule search's space from a YAML file, checked, errors naming the file and field::
+
+        dimensions:                 # each: the text form, or a mapping
+          - b_a=ImuBias.magnitude:0:0.5:0.05,sensor=accel
+          - {axis: Occlusion.rate, low: 0, high: 0.8, resolution: 0.1, label: occluder, style: black}
+        horizon: 4                  # s (optional: the sequence's duration)
+        onset_step: 0.5             # s (optional)
+        duration_step: 0.5          # s (optional)
+        budget: {max_events: 2, max_strength: 1.0, max_duration: 3, max_energy: 2}
+
+    Returns ``{"dimensions": [Dimension...]}`` plus the other keys given (``budget`` a
+    :class:`ScheduleBudget`). A mapping dimension's keys other than ``axis``, ``low``,
+    ``high``, ``resolution`` and ``label`` are the perturbation's fixed arguments, checked
+    by the trust rules (:func:`vio_gym.trust.check_perturbation`) like any spec entry's.
+    """
+    from pathlib import Path
+
+    from vio_gym.errors import PerturbationError
+    from vio_gym.search.space import dimension, parse_dimension
+    from vio_gym.yaml_input import load_yaml
+
+    file = str(path)
+    try:
+        text = Path(path).read_text(encoding="utf-8")
+    except (OSError, UnicodeDecodeError) as exc:
+        raise VioGymError(f"cannot read the file ({type(exc).__name__}: {exc})", file=file) from None
+    data = load_yaml(text, file=file, strict=True)
+    if not isinstance(data, dict):
+        raise VioGymError(f"a schedule search file is a mapping of {list(SPACE_KEYS)}", file=file)
+    unknown = [k for k in data if k not in SPACE_KEYS]
+    if unknown:
+        raise VioGymError(f"unknown key {unknown[0]!r}; a schedule search file takes {list(SPACE_KEYS)}",
+                          file=file, field=str(unknown[0]))
+    dims_in = data.get("dimensions")
+    if not isinstance(dims_in, list) or not dims_in:
+        raise VioGymError("a non-empty list of dimensions is needed", file=file, field="dimensions")
+    if len(dims_in) > 100:
+        raise VioGymError(f"at most 100 dimensions, got {len(dims_in)}", file=file, field="dimensions")
+    out: dict[str, Any] = {"dimensions": []}
+    for i, d in enumerate(dims_in):
+        where = f"dimensions[{i}]"
+        try:
+            if isinstance(d, str):
+                dim = parse_dimension(d)
+            elif isinstance(d, dict):
+                missing = [k for k in ("axis", "low", "high") if k not in d]
+                if missing:
+                    raise PerturbationError(f"missing key {missing[0]!r}", field=missing[0])
+                fixed = {k: v for k, v in d.items() if k not in _DIMENSION_KEYS}
+                if not all(isinstance(k, str) for k in fixed):
+                    raise PerturbationError("argument names are strings", field="axis")
+                label = d.get("label", "")
+                if not isinstance(label, str):
+                    raise PerturbationError(f"a label is a string, got {label!r}", field="label")
+                if not isinstance(d["axis"], str):
+                    raise PerturbationError(f"an axis is 'Name.argument', got {d['axis']!r}", field="axis")
+                dim = dimension(d["axis"], d["low"], d["high"], d.get("resolution"), label=label, **fixed)
+            else:
+                raise PerturbationError(f"a dimension is its text form or a mapping, got {d!r}", field="")
+            from vio_gym.trust import check_perturbation
+
+            check_perturbation(dim.axis.name, dict(dim.axis.fixed), field="")
+            _build_at_bounds(dim)
+        except VioGymError as exc:
+            sub = f"{where}.{exc.field}" if exc.field else where
+            raise VioGymError(exc.message, file=file, field=sub) from None
+        out["dimensions"].append(dim)
+    for key in ("horizon", "onset_step", "duration_step"):
+        if key in data:
+            try:
+                out[key] = check_number(data[key], key, low=0.0, low_open=True, high=366 * 86400.0)
+            except VioGymError as exc:
+                raise VioGymError(exc.message, file=file, field=key) from None
+    if "budget" in data:
+        b = data["budget"]
+        names = ("max_events", "max_strength", "max_duration", "max_energy")
+        if not isinstance(b, dict) or any(k not in names for k in b):
+            bad = next((k for k in b if k not in names), None) if isinstance(b, dict) else None
+            raise VioGymError(f"a budget is a mapping of {list(names)}" + (f"; unknown key {bad!r}" if bad else ""),
+                              file=file, field="budget" if bad is None else f"budget.{bad}")
+        try:
+            out["budget"] = ScheduleBudget(**b)
+        except VioGymError as exc:
+            raise VioGymError(exc.message, file=file, field=f"budget.{exc.field}") from None
+    return out
+
+
+__all__ = ["SPACE_KEYS", "ScheduleBudget", "ScheduleSearch", "ScheduledEvent", "find_schedule_failure", "level_grid",
+           "load_schedule_space"]
