@@ -19,8 +19,8 @@ import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
 HEAVY = ("gymnasium", "numpy", "scipy", "matplotlib", "yaml", "cv2", "evo")
-IDS = ["vio_gym/SyntheticDark-v0", "vio_gym/SyntheticStraight-v0", "vio_gym/SyntheticTunnel-v0",
-       "vio_gym/SyntheticWinding-v0"]
+IDS = ["vio_gym/Adversary-v0", "vio_gym/SyntheticDark-v0", "vio_gym/SyntheticStraight-v0",
+       "vio_gym/SyntheticTunnel-v0", "vio_gym/SyntheticWinding-v0"]
 
 
 def run_python(code: str) -> dict:
