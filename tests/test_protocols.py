@@ -238,3 +238,54 @@ def test_validation_names_a_list_run_by_its_kinds_field() -> None:
     with pytest.raises(VioGymError) as info:
         validate_scenario(s)
     assert info.value.field.startswith("protocols.extra.runs") and "run 'bad'" in info.value.message
+
+
+TOY_KIND = '''
+from vio_gym.sweep.protocols import Protocol, ProtocolKind
+from vio_gym.sweep.protocols.common import stack
+
+
+def parse(c, name, entry, key, tables):
+    return Protocol(name, "toy", runs=(("only", stack(c, entry["perturbation"], f"{key}.perturbation")),))
+
+
+def points(proto):
+    for label, st in proto.runs:
+        yield {"parameter": label}, st
+
+
+KIND = ProtocolKind(name="toy", keys={"perturbation": True}, parse=parse, points=points,
+                    summary=lambda p, d: {"parameters": [], "axes": []}, trust={"perturbation": "value"})
+'''
+
+
+def test_an_installed_package_adds_a_kind_through_its_entry_point(tmp_path: Path) -> None:
+    """A real distribution on the path (dist-info with an entry point of the group
+    vio_gym.protocols), loaded when a scenario first names its kind."""
+    (tmp_path / "toykind.py").write_text(TOY_KIND)
+    info = tmp_path / "toykind-0.1.dist-info"
+    info.mkdir()
+    (info / "METADATA").write_text("Metadata-Version: 2.1\nName: toykind\nVersion: 0.1\n")
+    (info / "entry_points.txt").write_text("[vio_gym.protocols]\ntoy = toykind:KIND\n")
+    code = ("import sys\n"
+            "from vio_gym.sweep.protocols import KINDS, kind_names\n"
+            "from vio_gym.sweep import parse_scenario\n"
+            "assert 'toy' not in KINDS and 'toy' in kind_names()\n"
+            "assert 'toykind' not in sys.modules\n"
+            "s = parse_scenario({'sequences': ['synthetic/tunnel'], 'estimators': ['gt_replay'], 'protocols': {\n"
+            "    't': {'kind': 'toy', 'seeds': 2, 'perturbation': {'name': 'MotionBlur', 'length': 3}}}},\n"
+            "    check_estimators=False)\n"
+            "print(len(s.expand()), 'toy' in KINDS)\n"
+            "try:\n"
+            "    parse_scenario({'sequences': ['synthetic/tunnel'], 'estimators': ['gt_replay'],\n"
+            "                    'protocols': {'t': {'kind': 'nope'}}}, check_estimators=False)\n"
+            "except Exception as exc:\n"
+            "    print(exc)\n")
+    import os
+
+    env = {**os.environ, "PYTHONPATH": os.pathsep.join([str(tmp_path), os.environ.get("PYTHONPATH", "")])}
+    out = subprocess.run([sys.executable, "-c", code], cwd=ROOT, capture_output=True, text=True, env=env)
+    assert out.returncode == 0, out.stderr
+    lines = out.stdout.strip().splitlines()
+    assert lines[0] == "4 True"  # 1 baseline + 1 toy run, x 2 seeds
+    assert "protocols.t.kind: must be one of oat, grid, list, morris, sobol, toy, got 'nope'" in lines[1]

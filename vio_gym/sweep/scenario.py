@@ -116,7 +116,15 @@ from pathlib import Path
 from typing import Any
 
 from vio_gym.errors import ScenarioError
-from vio_gym.sweep.protocols import GLOBAL_KINDS, KINDS, Parameter, Protocol, kind_of
+from vio_gym.sweep.protocols import (
+    GLOBAL_KINDS,
+    KINDS,
+    Parameter,
+    Protocol,
+    find_kind,
+    kind_names,
+    kind_of,
+)
 from vio_gym.sweep.protocols.common import (
     INT_MAX,
     INT_MIN,
@@ -677,9 +685,9 @@ def _protocols(c: _Checker, value: Any, tables: dict[str, dict]) -> tuple[Protoc
         if not isinstance(proto, Mapping):
             raise c.fail(key, "must be a mapping")
         kind = proto.get("kind")
-        if not isinstance(kind, str) or kind not in KINDS:
-            raise c.fail(f"{key}.kind", f"must be one of {', '.join(KINDS)}, got {_short(kind)}")
-        spec = kind_of(kind)
+        spec = find_kind(kind) if isinstance(kind, str) and kind else None
+        if spec is None:
+            raise c.fail(f"{key}.kind", f"must be one of {', '.join(kind_names())}, got {_short(kind)}")
         proto = c.mapping(proto, key, spec.all_keys())
         parsed = spec.parse(c, pname, proto, key, tables)
         if "seeds" in proto and proto["seeds"] is not None:

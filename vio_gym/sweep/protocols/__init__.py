@@ -7,7 +7,9 @@ Built in: :mod:`~vio_gym.sweep.protocols.oat` (one parameter at a time),
 A kind's module owns its YAML keys' validation, its expansion into points and its keys'
 trust kinds (:class:`ProtocolKind`); :mod:`vio_gym.sweep.scenario` holds only what every
 scenario has (sequences, estimators, seeds, the failure rule, level tables) and crosses
-the points with them. Every kind also takes ``seeds:`` (the protocol's own seeds).
+the points with them. Every kind also takes ``seeds:`` (the protocol's own seeds). Another
+installed package adds a kind through the entry-point group ``vio_gym.protocols``
+(:data:`GROUP`), loaded when a scenario first names it.
 
 Example:
     >>> from vio_gym.sweep.protocols import KINDS
@@ -21,11 +23,14 @@ import importlib
 
 from vio_gym.sweep.protocols.base import (
     COMMON_KEYS,
+    GROUP,
     KINDS,
     Parameter,
     Point,
     Protocol,
     ProtocolKind,
+    find_kind,
+    kind_names,
     kind_of,
     register,
 )
@@ -38,5 +43,5 @@ for _module in BUILTIN:
 #: Kinds whose points are a global design (:mod:`vio_gym.sensitivity`).
 GLOBAL_KINDS = tuple(k for k, v in KINDS.items() if v.is_global)
 
-__all__ = ["BUILTIN", "COMMON_KEYS", "GLOBAL_KINDS", "KINDS", "Parameter", "Point", "Protocol", "ProtocolKind", "kind_of",
-           "register"]
+__all__ = ["BUILTIN", "COMMON_KEYS", "GLOBAL_KINDS", "GROUP", "KINDS", "Parameter", "Point", "Protocol", "ProtocolKind",
+           "find_kind", "kind_names", "kind_of", "register"]

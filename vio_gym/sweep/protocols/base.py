@@ -117,9 +117,44 @@ def register(kind: ProtocolKind) -> ProtocolKind:
     return kind
 
 
+#: The entry-point group of protocol kinds other installed packages provide:
+#: ``NAME = "package.module:KIND"``, KIND a :class:`ProtocolKind` named NAME (installed
+#: code, like an estimator's entry point: a scenario names the kind, never the module).
+GROUP = "vio_gym.protocols"
+
+
 def kind_of(name: str) -> ProtocolKind:
-    """The registered kind ``name`` (KeyError if none)."""
-    return KINDS[name]
+    """The kind ``name``: registered, or loaded from an installed package's entry point
+    (KeyError if none)."""
+    found = find_kind(name)
+    if found is None:
+        raise KeyError(name)
+    return found
+
+
+def find_kind(name: str) -> ProtocolKind | None:
+    """The kind ``name`` (registered, else from the entry point of that name, which is
+    then registered), or None."""
+    if name in KINDS:
+        return KINDS[name]
+    for ep in _entry_points():
+        if ep.name == name:
+            kind = ep.load()
+            if not isinstance(kind, ProtocolKind) or kind.name != name:
+                raise TypeError(f"entry point {ep.value!r} of {GROUP} is no ProtocolKind named {name!r}")
+            return KINDS.get(name) or register(kind)
+    return None
+
+
+def kind_names() -> list[str]:
+    """Every kind a scenario may name: the registered ones, then the installed ones'."""
+    return list(dict.fromkeys([*KINDS, *(ep.name for ep in _entry_points())]))
+
+
+def _entry_points() -> list[Any]:
+    from importlib import metadata
+
+    return list(metadata.entry_points(group=GROUP))
 
 
 def parameters_summary(proto: Protocol, designs: Mapping[str, Any]) -> dict[str, Any]:
