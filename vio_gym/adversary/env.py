@@ -48,7 +48,7 @@ Example:
     ...                      sequence_options={"duration": 1.0})
     >>> obs, info = env.reset(seed=0)
     >>> env.action_space.shape, obs.shape
-    ((2,), (10,))
+    ((2,), (9,))
 """
 
 from __future__ import annotations
