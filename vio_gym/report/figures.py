@@ -1,17 +1,23 @@
 """The paper's figures, drawn with matplotlib's Agg backend into PNG files, so that a
-reader cannot be misled by them:
+reader cannot be misled by them. Every figure shows only what was swept (one panel per
+swept parameter, :func:`grid_shape`: 1 x n up to three, 2 x 2, 2 x 3, 3 x 3) under
+constrained layout, and marks failure where the card says failed (the one criterion of
+:mod:`vio_gym.metrics.tolerance`):
 
 - :func:`sensitivity_figure` / :func:`sensitivity_grid`: the metric vs level, one line
-  per estimator, mean +- std over seeds shaded (the paper's 3x3 grid b_a, b_g, R_IC /
+  per estimator, mean +- std over seeds shaded, in the paper's order (b_a, b_g, R_IC /
   sigma_a, sigma_g, t_IC / f, c_p, k1). Axes carry the quantity and its unit, the
-  nominal level is a dotted line, and every failed run is a marker in a failure strip
-  at the top of its panel, at its level -- never a value on the curve. A run that never
-  initialised has its own marker. A level whose mean includes a failed run (the
-  drift-penalised RMSE is defined for them) is drawn hollow.
+  nominal level is a dotted line, and every run the card does not tolerate is a marker
+  in a failure strip at the top of its panel, at its level -- never a value on the
+  curve: failed, never initialised, silently diverged, tracked above the bound. A level
+  whose mean includes a failed run (the drift-penalised RMSE is defined for them) is
+  drawn hollow.
 - :func:`heatmap_figure`: occlusion x dynamics heatmaps, one panel per estimator, on a
-  shared log colour scale, every cell's number printed with its failures.
-- :func:`gallery`: the worst run of each parameter (failed runs first), xy plane and a
-  distance-z inset, the failure point marked.
+  shared log colour scale, every cell's number printed with its failures, a red frame on
+  every cell the card calls failed (a 1 x 1 grid too).
+- :func:`gallery`: the worst run of each parameter (failed runs first, then those the
+  card does not tolerate), xy plane over the position error against time on axes scaled
+  to it (millimetres stay visible), the failure point and time and the card's bound marked.
 
 All text is drawn with mathtext parsing off (``text.parse_math``): a ``$`` in a name
 from a scenario is a character, never TeX.
