@@ -309,7 +309,8 @@ ACTOR_FRAMES = 15
 def rendered_cost(rate: float, footprint: str, frames: int = ACTOR_FRAMES) -> dict:
     """CPU (ms) per stereo frame of drawing the rendered actor (``footprint``), by the
     renderer before and after issue 30, on the same ``frames`` clean frames (from frame
-    10, d = 1; each draw timed alone, its digest taken outside the timing), and whether
+    10, d = 1; interleaved frame by frame, which renderer goes first alternating, so both
+    see the same load; each draw timed alone, its digest taken outside the timing), and whether
     both drew the same pixels with the same grey levels in every frame."""
     from vio_gym.errors import PerturbationError
 
@@ -321,17 +322,21 @@ def rendered_cost(rate: float, footprint: str, frames: int = ACTOR_FRAMES) -> di
                 "distance": math.nan}
     clean = [frame_of(env, k)[0] for k in range(10, 10 + frames)]
     out = {"rate": rate, "footprint": footprint, "distance": env.distance}
-    digests = {}
+    digests = {"before": [], "after": []}
+    spent = {"before": 0.0, "after": 0.0}
     for which in ("before", "after"):
         with renderer(which):
             env.draw(9, clean[0])  # warm: materials, rays
-            spent, digests[which] = 0.0, []
-            for i, c in enumerate(clean):
+    # interleaved frame by frame, alternating which goes first: both see the same load
+    for i, c in enumerate(clean):
+        for which in (("before", "after") if i % 2 == 0 else ("after", "before")):
+            with renderer(which):
                 t0 = CLOCK()
                 env.draw(10 + i, c)
-                spent += CLOCK() - t0
+                spent[which] += CLOCK() - t0
                 digests[which].append(_digest(env.layers))
-        out[which] = 1000.0 * spent / frames
+    for which in ("before", "after"):
+        out[which] = 1000.0 * spent[which] / frames
     out["same"] = digests["before"] == digests["after"]
     return out
 
@@ -389,7 +394,8 @@ def cost(args) -> str:
     lines += ["", "The rendered actor (style `rendered`) at the paper's rates, as a person and as a machine "
               "(`auto` draws a person below 25 %, a machine from 25 %): *before*, the renderer this run "
               "replaced (`vio_gym/data/synthetic/_actors_reference.py`), *after*, the renderer now, on the "
-              f"same {ACTOR_FRAMES} frames (from frame 10) in the same run, each draw timed alone; *same pixels*: whether both drew the same "
+              f"same {ACTOR_FRAMES} frames (from frame 10) in the same run, interleaved frame by frame (which goes "
+              "first alternating) and each draw timed alone; *same pixels*: whether both drew the same "
               "pixels with the same grey levels (sensor noise included) in every frame. Target: <= 5 ms.", "",
               "| actor | " + " | ".join(f"{100 * r:g} %" for r in GRID_RATES) + " |",
               "|---|" + "---:|" * len(GRID_RATES)]
@@ -409,6 +415,7 @@ def cost(args) -> str:
     same = all(r["same"] for r in done)
     lines += ["", f"After: {lo:.1f}-{hi:.1f} ms per stereo frame, {lo / 5:.1f}-{hi / 5:.1f}x the 5 ms target: "
               + ("met at every rate." if len(met) == len(done) else
+                 f"not met in any of the {len(done)} cells." if not met else
                  f"met in {len(met)} of {len(done)} cells, not met in the others.")
               + f" Before: {min(r['before'] for r in done):.1f}-{max(r['before'] for r in done):.1f} ms. "
               + ("Both renderers drew the same pixels and grey levels in every frame of every cell. " if same else
