@@ -4,7 +4,8 @@ Loads a bridge extension module (built with ``vio_gym_native.hpp``) from its fil
 one instance of its estimator class. The system may ``exit()``, abort or crash: that kills
 only the worker (:mod:`vio_gym_adapters.native.worker`). Requests:
 ``("open", bridge_path, config_path[, class_name])``, ``("step", t, imu, left, right)``,
-``("quit",)``.
+``("attach", frames_path)`` (then a step's ``left``, ``right`` may be the shapes of the
+pair in that shared memory, :mod:`.frames`), ``("quit",)``.
 """
 
 from __future__ import annotations
@@ -39,9 +40,16 @@ class BridgeWorker:
     def __init__(self) -> None:
         self.estimator: Any = None
         self.cpu = 0.0
+        self.frames: Any = None
 
     def open(self, bridge_path: str, config_path: str, class_name: str = "Estimator") -> None:
         self.estimator = getattr(load_bridge(bridge_path), class_name)(config_path)
+
+    def attach(self, frames_path: str) -> None:
+        """Map the adapter's shared frame buffer (:class:`~.frames.SharedFrames`)."""
+        from vio_gym_adapters.native.frames import attach
+
+        self.frames = attach(frames_path)
 
     def step(self, t: float, imu: np.ndarray, left: np.ndarray, right: np.ndarray) -> dict[str, Any]:
         """Feed the IMU samples, then the stereo pair at camera time ``t``; return the state.
@@ -51,6 +59,10 @@ class BridgeWorker:
         its answer in the state.
         """
         c = time.process_time()
+        if isinstance(left, tuple):  # shapes: the pair is in the shared frame buffer
+            from vio_gym_adapters.native.frames import views
+
+            left, right = views(self.frames, left, right)
         if len(imu):
             self.estimator.feed_imu(imu)
         self.estimator.feed_stereo(t, left, right)

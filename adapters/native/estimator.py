@@ -34,6 +34,8 @@ from vio_gym_adapters.native.build import (
     missing_requirements,
 )
 from vio_gym_adapters.native.episode import WorkerEpisodes
+from vio_gym_adapters.native.frames import SharedFrames
+from vio_gym_adapters.native.frames import available as frames_available
 
 from vio_gym.calibration import Calibration
 from vio_gym.errors import BuildError, EstimatorError, check_number
@@ -80,6 +82,7 @@ class NativeEstimator(WorkerEpisodes):
         self.keep_workdir = bool(keep_workdir)
         self._proc = None
         self._workdir = None
+        self._frames: SharedFrames | None = None
         self._state: dict[str, Any] | None = None
         #: camera time (s) of the first frame reported initialised, or None
         self.initialized_at: float | None = None
@@ -147,6 +150,23 @@ class NativeEstimator(WorkerEpisodes):
         self._state, self.initialized_at = None, None
         self._start_worker(self.system, self.label, self.timeout, handler=self.handler)
         self._proc.request("open", str(bridge), str(config), self.bridge_class, timeout=self.open_timeout)
+        self._frames = self._share_frames(calibration)
+
+    def _share_frames(self, calibration: Calibration) -> SharedFrames | None:
+        """A shared frame buffer the worker has mapped (then unlinked), or None (pairs go in the request)."""
+        if not frames_available() or len(calibration.cameras) < 2:
+            return None
+        try:
+            shared = SharedFrames(*((c.height, c.width) for c in calibration.cameras[:2]))
+        except OSError:
+            return None
+        try:
+            self._proc.request("attach", str(shared.path))
+        except EstimatorError:
+            return None
+        finally:
+            shared.unlink()
+        return shared
 
     def step(self, observation: Observation) -> Estimate:
         if self._proc is None:
@@ -155,7 +175,11 @@ class NativeEstimator(WorkerEpisodes):
         imu = np.ascontiguousarray(np.asarray(observation["imu"], dtype=np.float64).reshape(-1, 7))
         left = np.ascontiguousarray(observation["cam0"], dtype=np.uint8)
         right = np.ascontiguousarray(observation["cam1"], dtype=np.uint8)
-        state = self._proc.request("step", t, imu, left, right)
+        shapes = self._frames.write(left, right) if self._frames is not None else None
+        if shapes is not None:  # the pair through shared memory (:mod:`.frames`), not the socket
+            state = self._proc.request("step", t, imu, *shapes)
+        else:
+            state = self._proc.request("step", t, imu, left, right)
         self._state = state
         estimate = self.to_estimate(state)
         if estimate.status == Status.OK and self.initialized_at is None:
