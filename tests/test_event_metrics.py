@@ -108,6 +108,16 @@ def test_pre_onset_error_is_not_charged_to_the_event():
     assert e["outcome"] == "recovered"
 
 
+def test_an_estimator_world_that_is_not_z_up_changes_nothing():
+    """ORB-SLAM3's world is not gravity-aligned: the anchor's full rotation absorbs it."""
+    gt = truth_path()
+    W = make_T(Rotation.from_euler("xz", [90.0, 30.0], degrees=True).as_matrix(), np.array([1.0, 2.0, 3.0]))
+    (e,) = score_events(record_of(gt, W @ offset_estimate(gt, ramp_then_hold)), gt, [event()], T0)
+    assert e["growth_1s"] == pytest.approx(0.2, abs=1e-9) and e["growth_5s"] == pytest.approx(0.4, abs=1e-9)
+    assert e["offset_heading"] == pytest.approx(0.0, abs=1e-9)
+    assert e["recovery_time"] == pytest.approx(1.95, abs=1e-6)
+
+
 def test_heading_jump_is_a_lasting_heading_offset():
     """A 3 deg heading error appearing at 10 s: the error grows with the distance but the
     rate (motion in the body frame) is back at once; the heading offset stays."""

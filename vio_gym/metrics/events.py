@@ -7,15 +7,16 @@ poses the online ATE is measured on) against the true body poses at the same fra
 Definitions (also in ``docs/events.md``, section "Event metrics"):
 
 - **Anchor.** The last OK frame ``a`` at or before the onset (within one
-  :attr:`EventRule.hold` of it). The estimate is aligned on that one pose: rotated about
-  gravity (z) by the heading difference of the true and estimated orientations at ``a``
-  and shifted so the positions coincide there. No pose after the onset enters the
+  :attr:`EventRule.hold` of it). The estimate is aligned on that one pose: rotated by
+  ``R_Ga R_Ea^T`` (its orientation onto the true one, whatever its world frame) and
+  shifted so the positions coincide there. No pose after the onset enters the
   alignment, so a bump cannot be hidden by it (an SE(3) alignment over the whole run
   spreads a late jump over the run), and the error before the onset is not charged to
   the event.
-- **Error since onset** ``e(t) = || p_G(t) - (R_z (p_E(t) - p_E(a)) + p_G(a)) ||`` (m) at
-  every OK frame of the anchor's tracking segment (consecutive OK frames): 0 at the
-  anchor. ``growth_Ws`` is ``e`` at the OK frame nearest ``t_on + W`` (within
+- **Error since onset** ``e(t) = || p_G(t) - (R_Ga R_Ea^T (p_E(t) - p_E(a)) + p_G(a)) ||``
+  (m), i.e. ``|| R_Ga^T (p_G(t) - p_Ga) - R_Ea^T (p_E(t) - p_Ea) ||``, the error of the
+  motion since the anchor in the anchor's body frame, at every OK frame of the anchor's
+  tracking segment (consecutive OK frames): 0 at the anchor. ``growth_Ws`` is ``e`` at the OK frame nearest ``t_on + W`` (within
   :attr:`EventRule.tolerance`), ``rmse_Ws`` the RMSE of ``e`` over the OK frames in
   ``[t_on, t_on + W]``; None where the segment ended (lost, re-initialised, failed) or
   the run did before ``t_on + W``.
@@ -41,7 +42,7 @@ Definitions (also in ``docs/events.md``, section "Event metrics"):
   silent divergence that ended the run) at or after the onset; ``silent_divergence_after``
   the same for a silent divergence recorded without ending the run.
 - **Lasting offset** (recovered events whose anchor segment still runs): the median of
-  ``e`` and of the heading error change (deg, about gravity) over the ``hold`` seconds
+  ``e`` and of the heading error (deg, about the true gravity axis, 0 at the anchor) over the ``hold`` seconds
   from the recovery on; None after a re-initialisation (the estimator's world restarted,
   its offset to the old one is arbitrary).
 
@@ -125,11 +126,6 @@ def _window_key(w: float) -> str:
 def _yaw(R: np.ndarray) -> np.ndarray:
     """Heading (rad) about the world z axis of rotations (..., 3, 3)."""
     return np.arctan2(R[..., 1, 0], R[..., 0, 0])
-
-
-def _rot_z(psi: float) -> np.ndarray:
-    c, s = math.cos(psi), math.sin(psi)
-    return np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
 
 
 def _wrap(a: np.ndarray) -> np.ndarray:
@@ -226,14 +222,14 @@ def anchored_error(track: OnlineTrack, anchor: int) -> tuple[np.ndarray, np.ndar
     pos = np.full(n, np.nan)
     head = np.full(n, np.nan)
     G, E = track.truth, track.est
-    psi0 = float(_wrap(_yaw(G[anchor, :3, :3] @ E[anchor, :3, :3].T)))
-    Rz = _rot_z(psi0)
+    # the rotation taking the estimate's anchor orientation onto the true one: no assumption
+    # on the estimator's world frame (ORB-SLAM3's is not z-up)
+    R = G[anchor, :3, :3] @ E[anchor, :3, :3].T
     same = np.flatnonzero(track.segment == track.segment[anchor])
-    p = (E[same, :3, 3] - E[anchor, :3, 3]) @ Rz.T + G[anchor, :3, 3]
+    p = (E[same, :3, 3] - E[anchor, :3, 3]) @ R.T + G[anchor, :3, 3]
     pos[same] = np.linalg.norm(G[same, :3, 3] - p, axis=1)
-    dR = G[same, :3, :3] @ np.transpose(Rz @ E[same, :3, :3], (0, 2, 1))
-    h0 = float(_yaw(G[anchor, :3, :3] @ (Rz @ E[anchor, :3, :3]).T))
-    head[same] = np.degrees(_wrap(_yaw(dR) - h0))
+    dR = G[same, :3, :3] @ np.transpose(R @ E[same, :3, :3], (0, 2, 1))
+    head[same] = np.degrees(_wrap(_yaw(dR)))  # about the true world's z (gravity): 0 at the anchor
     return pos, head
 
 

@@ -168,7 +168,7 @@ def page_section(store: Any, rows: Sequence[Mapping[str, Any]], to: Path) -> lis
     atomic_write(to / "events.csv", _csv_text(EVENT_COLUMNS, table))
     parts = ["<h2>Events: scheduled faults, error growth and recovery</h2>",
              "<p>Per scheduled event: the online position error since the last OK pose before the onset "
-             "(aligned on that pose about gravity), the time until the error rate (over the next second) is "
+             "(aligned on that pose), the time until the error rate (over the next second) is "
              "back under the bound for 1 s, re-initialisations, and the offset that stays "
              "(docs/events.md, \"Event metrics\"). Machine-readable: <a href='events.csv'>events.csv</a>.</p>"]
     shown = [c for c in EVENT_COLUMNS if c not in ("run_id", "sequence", "rmse_5s", "peak_rate", "rate_bound")]
