@@ -7,6 +7,9 @@
    frames read from the warm frame cache) unwrapped, then wrapped in every measurement
    wrapper, each at a paper-like level; the overhead is the extra time per step.
    Each wrapper alone is timed as well.
+3. Schedules: each wrapper (and the stack) scheduled to act from the first frame
+   (``at: 0``, so it does the constant wrapper's work plus evaluating its schedule)
+   against the same wrapper unscheduled, interleaved: the cost of scheduling.
 
 Run: ``.venv/bin/python bench/bench_wrappers.py [--duration 5] [--repeats 7] [--dry-run]``; writes the
 ``wrappers`` section of ``bench/RESULTS.md``. Times are process CPU time (``--wall`` for
@@ -144,6 +147,30 @@ def bench_stack(duration: float, repeats: int) -> tuple[float, list[tuple[str, f
     return min(bests), rows
 
 
+def bench_schedules(duration: float, repeats: int) -> list[tuple[str, float, float, float]]:
+    """``(wrapper, unscheduled ms, scheduled ms, median overhead)`` per step."""
+    import gymnasium as gym
+
+    import vio_gym  # noqa: F401
+    from vio_gym.wrappers import perturb
+    from vio_gym.wrappers.testing import truth_action
+
+    def make():
+        return gym.make("vio_gym/SyntheticTunnel-v0", sequence_options={"duration": duration}).unwrapped
+
+    base = make()
+    actions = [truth_action(base, t) for t in base.frame_times]
+    episode_time(base, actions)
+    rows = []
+    configs = [(f"{e['name']} {({k: v for k, v in e.items() if k != 'name'})}", [e]) for e in MEASUREMENT_STACK]
+    configs += [("all measurement wrappers stacked", MEASUREMENT_STACK)]
+    for name, spec in configs:
+        scheduled = [{**e, "at": 0.0} for e in spec]
+        tc, ts, overhead = paired(perturb(make(), spec), perturb(make(), scheduled), actions, repeats)
+        rows.append((name, tc * 1e3, ts * 1e3, overhead))
+    return rows
+
+
 def main() -> None:
     ap = argparse.ArgumentParser()
     ap.add_argument("--duration", type=float, default=5.0)
@@ -158,6 +185,7 @@ def main() -> None:
     load0 = os.getloadavg()[0]
     occ = bench_occlusion(args.repeats)
     base, rows = bench_stack(args.duration, args.repeats)
+    sched = bench_schedules(args.duration, args.repeats)
     copy_ms = occ[0][1]
     by_style: dict[str, list[str]] = {}
     for name, ms, _ in occ[1:]:
@@ -175,6 +203,11 @@ def main() -> None:
            + f" than one copy of a stereo pair ({copy_us:.0f} us), which every wrapper that "
            "changes pixels has to make; the per-pixel stressors (ImageNoise, MotionBlur) "
            "dominate the stack.")
+    sched_rows = [[name, f"{tc:.3f} ms", f"{ts:.3f} ms", f"{ov * 100:+.1f} %"] for name, tc, ts, ov in sched]
+    stack_row = sched[-1]
+    sched_stack_us, sched_stack_ov = (stack_row[2] - stack_row[1]) * 1e3, stack_row[3]
+    worst = max(sched[:-1], key=lambda r: r[2] - r[1])
+    worst_sched_us, worst_sched_name = (worst[2] - worst[1]) * 1e3, worst[0]
     body = f"""## Wrappers (`bench/bench_wrappers.py`)
 
 {clock.capitalize()}, load average {load0:.1f} at the start.
@@ -197,6 +230,16 @@ Target <= 1 ms per stereo frame: **{"met" if worst_occ <= 1.0 else "not met"}** 
 
 Target "all measurement wrappers stacked <= 10 % over the unwrapped env": **{"met" if all_ov <= 0.10 else "not met"}**
 ({all_ov * 100:+.0f} %). {why}
+
+3. Schedules: each wrapper scheduled from the first frame (`at: 0`: the constant
+   wrapper's work plus its schedule's factor at every frame, per IMU sample for the IMU
+   wrappers) against the same wrapper unscheduled, interleaved episode by episode;
+   overhead = median of the {args.repeats} paired ratios:
+
+{table(["wrapper", "unscheduled", "scheduled", "overhead"], sched_rows)}
+
+Scheduling costs {sched_stack_us:+.0f} us per step on the whole stack ({sched_stack_ov * 100:+.1f} %);
+the largest per-wrapper overhead is {worst_sched_us:.0f} us per step ({worst_sched_name}).
 """
     publish("wrappers", body, args, script=__file__)
 
