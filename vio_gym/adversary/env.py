@@ -209,6 +209,11 @@ class AdversaryEnv(gymnasium.Env):
         base = self._env.unwrapped
         self._times = base.frame_times
         self._estimator = self._make_estimator()
+        if callable(getattr(self._estimator, "play", None)):
+            self._estimator.close()
+            self._estimator = None
+            raise VioGymError(f"estimator {self.estimator_name!r} reads a whole recording at once (play()): it "
+                              "cannot be attacked frame by frame", field="estimator")
         bind = getattr(self._estimator, "bind_ground_truth", None)
         if bind is not None:
             bind(base.sequence.ground_truth, base.sequence.calibration)
