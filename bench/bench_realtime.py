@@ -115,7 +115,9 @@ def markdown(record: dict) -> str:
              "`cpu_scale`; frames arriving meanwhile are missed (`drop` unless said). Baseline in the same "
              "run: `cpu_scale` 0 (every frame, no real-time constraint). Online ATE: SE(3)-aligned over the "
              "answered frames; coverage up to the failure. A run tracks when it is ok by the failure rule "
-             f"with coverage >= {TRACK_COVERAGE:g}.", ""]
+             f"with coverage >= {TRACK_COVERAGE:g}. The model is one core: a system's threads are charged "
+             "their summed CPU time (ORB-SLAM3's local mapping and loop closing with its tracking), as on a "
+             "single-core board; `cpu_scale` 1 is this machine at that pace.", ""]
     missing = record.get("not_measured") or []
     if missing:
         lines += ["**Not measured** (did not fit before the deadline, or not built): "
@@ -180,7 +182,9 @@ def main() -> int:
              "keep": e == args.replay and s == 4.0} for e in names for s in [0.0] + scales]
     jobs += [{"estimator": e, "cpu_scale": s, "policy": "latest", "duration": args.duration, "seed": 0}
              for e in args.latest if e in names for s in scales if s >= 2]
-    jobs.sort(key=lambda j: (j["cpu_scale"], j["policy"]))  # the longest runs first
+    # one estimator's whole row before the next (a grid cut short still answers for some),
+    # in the order given; within it the longest runs first
+    jobs.sort(key=lambda j: (names.index(j["estimator"]), j["policy"] != "drop", j["cpu_scale"]))
     t0 = time.perf_counter()
     runs: list[dict] = []
     earlier = args.from_json or args.save_json
