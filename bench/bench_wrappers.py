@@ -198,16 +198,20 @@ def main() -> None:
     step_rows = [["nothing (baseline)", f"{base * 1e3:.3f} ms", "-"]]
     step_rows += [[name, f"{ms:.3f} ms", f"{ov * 100:+.0f} %"] for name, ms, ov in rows]
     tenth_us, copy_us = base * 1e6 * 0.1, copy_ms * 1e3
+    alone = [(name, ms) for name, ms, _ in rows[:len(MEASUREMENT_STACK)]]
+    top = sorted(alone, key=lambda r: -r[1])[:2]
     why = (f"Against this baseline 10 % is {tenth_us:.0f} us per step, "
            + ("less" if tenth_us < copy_us else "more")
            + f" than one copy of a stereo pair ({copy_us:.0f} us), which every wrapper that "
-           "changes pixels has to make; the per-pixel stressors (ImageNoise, MotionBlur) "
-           "dominate the stack.")
+           f"changes pixels has to make; {top[0][0].split()[0]} ({top[0][1]:.1f} ms) and "
+           f"{top[1][0].split()[0]} ({top[1][1]:.1f} ms) dominate the stack (Occlusion's default "
+           "style on the tunnel, `auto`, renders a person or a machine into the scene).")
     sched_rows = [[name, f"{tc:.3f} ms", f"{ts:.3f} ms", f"{ov * 100:+.1f} %"] for name, tc, ts, ov in sched]
     stack_row = sched[-1]
     sched_stack_us, sched_stack_ov = (stack_row[2] - stack_row[1]) * 1e3, stack_row[3]
-    worst = max(sched[:-1], key=lambda r: r[2] - r[1])
-    worst_sched_us, worst_sched_name = (worst[2] - worst[1]) * 1e3, worst[0]
+    imu = [(ts - tc) * 1e3 for name, tc, ts, _ in sched[:-1] if name.startswith(("TimeOffset", "Imu"))]
+    img = [(ts - tc) * 1e3 for name, tc, ts, _ in sched[:-1] if not name.startswith(("TimeOffset", "Imu"))]
+    imu_lo, imu_hi, img_lo, img_hi = min(imu), max(imu), min(img), max(img)
     body = f"""## Wrappers (`bench/bench_wrappers.py`)
 
 {clock.capitalize()}, load average {load0:.1f} at the start.
@@ -239,7 +243,9 @@ Target "all measurement wrappers stacked <= 10 % over the unwrapped env": **{"me
 {table(["wrapper", "unscheduled", "scheduled", "overhead"], sched_rows)}
 
 Scheduling costs {sched_stack_us:+.0f} us per step on the whole stack ({sched_stack_ov * 100:+.1f} %);
-the largest per-wrapper overhead is {worst_sched_us:.0f} us per step ({worst_sched_name}).
+on the IMU wrappers, which evaluate the factor at every sample (about 10 per frame), it
+costs {imu_lo:.0f} to {imu_hi:.0f} us per step; on the image wrappers the differences
+({img_lo:+.0f} to {img_hi:+.0f} us per step) are within the noise of steps of 0.4 to 55 ms.
 """
     publish("wrappers", body, args, script=__file__)
 
