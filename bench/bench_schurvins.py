@@ -9,7 +9,12 @@ Everything through ``VioEnv`` + ``run_episode``, as a sweep runs it:
    (SE(3)-aligned, m and % of the path), the tilt error, frames per second of CPU
    (``time.process_time`` of ``estimator.step`` plus the worker process's CPU in its steps
    for the native systems), and when SchurVINS first tracked;
-3. repeatability: the same ``--repeat-duration`` s of tunnel twice through ``schurvins``,
+3. belief error: focal length x 1.05 (``FocalLengthError``) on the standstill tunnel of 2.
+   (``--duration`` s, the same seeds), its error against the nominal runs of 2.;
+4. occlusion: the cells (30 %, d = 5), (60 %, d = 5), (90 %, d = 20) of the occlusion grid
+   (``Occlusion``, the grid's rendered occluder, ``--occlusion-styles``) on 20 s of tunnel with
+   the standstill start, seed 0, beside the unoccluded run;
+5. repeatability: the same ``--repeat-duration`` s of tunnel twice through ``schurvins``,
    the largest difference between the two pose sequences.
 
     .venv/bin/python bench/bench_schurvins.py [--duration 60] [--seeds 0 1 2] [--workers 2] [--dry-run]
@@ -37,6 +42,9 @@ from sections import bench_arguments, publish
 #: from one accelerometer sample, fixed in svo/src/schur_vins.cpp), the default tunnel
 #: moves from its first frame
 STANDSTILL = 2.0
+#: the occlusion grid's cells measured with SchurVINS: (rate, dynamics d)
+OCCLUSION_CELLS = ((0.3, 5.0), (0.6, 5.0), (0.9, 20.0))
+OCCLUSION_DURATION = 20.0
 
 
 def episode(job: dict) -> dict:
@@ -71,6 +79,7 @@ def episode(job: dict) -> dict:
         "episode_wall_s": time.perf_counter() - w, "episode_cpu_s": time.process_time() - c,
         "load_1min": os.getloadavg()[0],
         "initialized_at_s": getattr(est, "initialized_at", None),
+        "penalised_rmse": m.get("penalised_rmse"), "cell": job.get("cell"),
     }
     if job["estimator"] == "schurvins":
         out["diagnostics"] = est.diagnostics()
@@ -117,8 +126,12 @@ def markdown(record: dict) -> str:
                   f"compiler processes on a shared 2-core machine; library {b['library_mb']:.1f} MB "
                   f"({b['compiler']}).", ""]
     n = record["duration_s"]
-    lines += [f"Synthetic tunnel, {n:g} s, nominal, seeds {record['seeds']}: the default tunnel (moving from "
-              f"its first frame) and the same with a {STANDSTILL:g} s standstill start "
+    starts = {bool(x["sequence"]) for x in record["runs"]}
+    which = ("the default tunnel (moving from its first frame) and the same with a "
+             f"{STANDSTILL:g} s standstill start" if starts == {True, False} else
+             f"the tunnel with a {STANDSTILL:g} s standstill start" if starts == {True} else
+             "the default tunnel (moving from its first frame)")
+    lines += [f"Synthetic tunnel, {n:g} s, nominal, seeds {record['seeds']}: {which} "
               "(`standstill` option). Online ATE: SE(3)-aligned online estimate; coverage: share of "
               "frames with status OK; CPU fps: process CPU of `estimator.step` plus the worker "
               "process's CPU in its steps (native systems).", "",
@@ -130,6 +143,7 @@ def markdown(record: dict) -> str:
         lines.append(f"| {start} | `{x['estimator']}` | {x['seed']} | {x['path_m']:.1f} | {fmt(x['coverage'], 3)} | "
                      f"{fmt(x['online_ate_m'], 4)} | {fmt(x['online_ate_pct'], 3)} | {fmt(x['tilt_deg'], 2)} | "
                      f"{fmt(x['fps_cpu'], 1)} | {fmt(x['initialized_at_s'], 2)} | {status} |")
+    lines += focal_lines(record) + occlusion_lines(record)
     r = record.get("repeat")
     if r:
         lines += ["", f"Repeatability: the same {r['duration_s']:g} s through `schurvins` twice: "
@@ -140,6 +154,63 @@ def markdown(record: dict) -> str:
     return "\n".join(lines) + "\n"
 
 
+def focal_lines(record: dict) -> list[str]:
+    focal = [x for x in record.get("extra", []) if x["key"].startswith("schurvins_focal")]
+    if not focal:
+        return []
+    nominal = {x["seed"]: x for x in record["runs"]
+               if x["estimator"] == "schurvins" and x["sequence"] and x["key"].endswith("standstill")}
+    lines = ["", f"Belief error: focal length × 1.05 (`FocalLengthError`, scale 1.05: the estimator believes "
+             f"fx, fy 5 % larger than the images were rendered with), the same {record['duration_s']:g} s "
+             f"tunnel with the {STANDSTILL:g} s standstill start, beside the nominal runs above:", "",
+             "| seed | coverage | online ATE (m) | % of path | nominal ATE (m) | ratio | status |",
+             "|---|---|---|---|---|---|---|"]
+    for x in focal:
+        n = nominal.get(x["seed"])
+        base = n["online_ate_m"] if n else float("nan")
+        status = "failed: " + (x["failure"] or "")[:90] if x["failed"] else "ok"
+        lines.append(f"| {x['seed']} | {fmt(x['coverage'], 3)} | {fmt(x['online_ate_m'], 4)} | "
+                     f"{fmt(x['online_ate_pct'], 3)} | {fmt(base, 4)} | {fmt(x['online_ate_m'] / base, 2)} | {status} |")
+    return lines
+
+
+def occlusion_lines(record: dict) -> list[str]:
+    occ = [x for x in record.get("extra", []) if x["key"].startswith("schurvins_occ")]
+    if not occ:
+        return []
+    lines = ["", f"Occlusion grid cells with SchurVINS (`Occlusion`, {OCCLUSION_DURATION:g} s of tunnel with the "
+             f"{STANDSTILL:g} s standstill start, seed 0; SchurVINS initialises at rest, so the grid's moving "
+             "20 s tunnel would fail it before any occluder does). Penalised RMSE: the grid's score (online ATE "
+             "with lost frames charged).", "",
+             "| style | p | d | coverage | online ATE (m) | penalised RMSE (m) | fps (CPU) | status |",
+             "|---|---|---|---|---|---|---|---|"]
+    for x in occ:
+        status = "failed: " + (x["failure"] or "")[:90] if x["failed"] else "ok"
+        cell = x.get("cell") or {}
+        lines.append(f"| {cell.get('style', 'none')} | {100 * cell.get('rate', 0.0):g} % | {cell.get('dynamics', '–')} | "
+                     f"{fmt(x['coverage'], 3)} | {fmt(x['online_ate_m'], 4)} | {fmt(x.get('penalised_rmse'), 4)} | "
+                     f"{fmt(x['fps_cpu'], 1)} | {status} |")
+    return lines
+
+
+def extra_jobs(args) -> list[dict]:
+    """The focal-length and occlusion episodes (SchurVINS only)."""
+    still = {"standstill": STANDSTILL}
+    jobs = [{"key": f"schurvins_focal_{s}", "estimator": "schurvins", "duration": args.duration, "seed": s,
+             "sequence": still, "perturbations": [{"name": "FocalLengthError", "scale": 1.05}]}
+            for s in args.seeds] if args.focal else []
+    if args.occlusion_styles:
+        jobs.append({"key": "schurvins_occ_none", "estimator": "schurvins", "duration": OCCLUSION_DURATION,
+                     "seed": 0, "sequence": still, "cell": {}})
+    for style in args.occlusion_styles:
+        for rate, dyn in OCCLUSION_CELLS:
+            cell = {"rate": rate, "dynamics": dyn, "style": style}
+            jobs.append({"key": f"schurvins_occ_{style}_{rate:g}_{dyn:g}", "estimator": "schurvins",
+                         "duration": OCCLUSION_DURATION, "seed": 0, "sequence": still, "cell": cell,
+                         "perturbations": [{"name": "Occlusion", **cell}]})
+    return jobs
+
+
 def main() -> int:
     ap = argparse.ArgumentParser()
     ap.add_argument("--duration", type=float, default=60.0)
@@ -148,6 +219,9 @@ def main() -> int:
     ap.add_argument("--starts", nargs="+", choices=["moving", "standstill"], default=["moving", "standstill"])
     ap.add_argument("--repeat-duration", type=float, default=10.0)
     ap.add_argument("--workers", type=int, default=2)
+    ap.add_argument("--no-focal", dest="focal", action="store_false", help="skip the focal x 1.05 runs")
+    ap.add_argument("--occlusion-styles", nargs="*", default=["rendered"],
+                    help="occluder styles of the occlusion cells (none: skip them)")
     bench_arguments(ap)
     args = ap.parse_args()
 
@@ -159,10 +233,13 @@ def main() -> int:
              "sequence": {} if start == "moving" else {"standstill": STANDSTILL}}
             for start in args.starts for s in args.seeds for e in names]
     t0 = time.perf_counter()
+    extra = extra_jobs(args) if "schurvins" in names else []
     with ProcessPoolExecutor(max_workers=args.workers, mp_context=get_context("spawn")) as ex:
-        runs = list(ex.map(episode, jobs))
+        done = list(ex.map(episode, jobs + extra))
+    runs, extra_runs = done[:len(jobs)], done[len(jobs):]
     repeat = repeatability(args.repeat_duration) if "schurvins" in names and args.repeat_duration > 0 else None
     record = {"duration_s": args.duration, "seeds": args.seeds, "build": build_record(), "runs": runs,
+              "extra": extra_runs,
               "repeat": repeat, "skipped": sorted(set(args.estimators) - set(names)),
               "wall_s": time.perf_counter() - t0, "load_end": [round(x, 2) for x in os.getloadavg()]}
     print(json.dumps(record, indent=1, default=str))
