@@ -643,7 +643,7 @@ def _failed(r: dict) -> str:
         tag += " **D**"
     span = r.get("final_span_coverage")
     if r.get("final_partial") is True and isinstance(span, (int, float)):
-        tag += f" (final over {r.get('final_poses')} poses, {100 * span:.0f} % of path)"
+        tag += f" (final over {int(r.get('final_poses') or 0)} poses, {100 * span:.0f} % of path)"
     return tag
 
 
