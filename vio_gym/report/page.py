@@ -230,7 +230,7 @@ def write_report(store: ResultStore, to: Path | None = None, *, metric: str | No
         axes = all_axes.get(pname, {})
         if kind == "oat":
             params = {p["name"]: p for p in proto.get("parameters", [])}
-            cs = analysis.curves(rows, pname, metric, params)
+            cs = analysis.curves(rows, pname, metric, params, factor)
             if not cs:
                 continue
             nominals = {p: analysis.guess_nominal(params.get(p, {}).get("levels") or cs[p][0].levels,
@@ -262,7 +262,7 @@ def write_report(store: ResultStore, to: Path | None = None, *, metric: str | No
                 "(mean over seeds, vs the unperturbed run). Machine-readable: "
                 f"thresholds_{pname}.csv", headers=_THRESHOLD_HEADERS,
             ))
-            worst = analysis.worst_runs(rows, pname, metric)
+            worst = analysis.worst_runs(rows, pname, metric, factor)
             for label in sorted({lb for lb, _ in worst}):
                 panels = []
                 for (lb, par), row in sorted(worst.items()):
@@ -276,7 +276,7 @@ def write_report(store: ResultStore, to: Path | None = None, *, metric: str | No
                 parts.append(f"<img src='{img3.name}' alt='trajectory gallery {html.escape(label)}'>")
         elif kind == "grid":
             grid_axes = [(a, v) for a, v in proto.get("axes", [])]
-            maps = analysis.heatmaps(rows, pname, metric, grid_axes)
+            maps = analysis.heatmaps(rows, pname, metric, grid_axes, factor)
             if not maps:
                 continue
             img = figures.heatmap_figure(maps, to / f"heatmap_{pname}.png", metric=metric, axes=axes,
