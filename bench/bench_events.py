@@ -87,16 +87,37 @@ def episode(job: dict) -> dict:
         env.close()
     wall = time.perf_counter() - t0
     events = res.events
+    virtual = {"wrapper": "none", "position": 0, "argument": "", "level": 0.0, "kind": "step",
+               "start": job["onset"], "end": None, "models": "measurement"}
     if not job["perturbations"]:
         base = env.unwrapped
-        virtual = {"wrapper": "none", "position": 0, "argument": "", "level": 0.0, "kind": "step",
-                   "start": job["onset"], "end": None, "models": "measurement"}
         events = score_events(res.record, body_truth_of(base.sequence), [virtual], float(base.frame_times[0]))
     m = res.metrics
-    return {**job, "events": events, "failed": res.failed,
+    from vio_gym.wrappers.schedule import events_of
+
+    base = env.unwrapped
+    paired = {"record": res.record, "truth": body_truth_of(base.sequence), "origin": float(base.frame_times[0]),
+              "scheduled": [e.to_dict() for e in events_of(env)] or [virtual]}
+    return {**job, "events": events, "_paired": paired, "failed": res.failed,
             "failure": None if res.failure is None else f"{res.failure.reason} at {res.failure.time:.2f} s",
             "ate_pct_path": m.get("ate_pct_path"), "coverage": m.get("coverage"), "frames": m.get("frames"),
             "agent_time_total": m.get("agent_time_total"), "wall_s": wall, "cpu_s_main": time.process_time() - c0}
+
+
+def pair_with_baselines(runs: dict[str, dict]) -> None:
+    """Score every perturbed run's events again against its estimator's unperturbed run of
+    the same seed (``score_events(reference=)``: the error rate charged to the event is the
+    excess over the baseline's at the same frame) into ``events_paired``; drops the records."""
+    from vio_gym.metrics.events import score_events
+
+    for r in runs.values():
+        p = r.get("_paired")
+        base = runs.get(f"{r['estimator']}/baseline/{r['seed']}", {}).get("_paired")
+        if p is not None and base is not None and r.get("case") != "baseline":
+            r["events_paired"] = score_events(p["record"], p["truth"], p["scheduled"], p["origin"],
+                                              reference=base["record"])
+    for r in runs.values():
+        r.pop("_paired", None)
 
 
 def _f(v, fmt: str = ".3f") -> str:
@@ -123,13 +144,16 @@ def markdown(record: dict) -> str:
              "pre-onset rate, at least 0.01 m/s); `recovery` the time from the onset until the rate stays under "
              "the bound for 1 s (0 when it never left it), `re-inits` the re-initialisations after the onset, "
              "`offset` the position / heading error that stays after recovery. Baseline (same run, same seeds): "
-             "each estimator unperturbed, scored for a virtual event at 10 s.", ""]
+             "each estimator unperturbed, scored for a virtual event at 10 s. `paired outcome` / `paired recovery`: "
+             "the same event judged on the error rate in excess of the baseline run's at the same frame "
+             "(`score_events(reference=)`, bound 0.01 m/s), so the estimator's own noise and the sequence's hard "
+             "stretches, which the baseline shows too, are not charged to the event.", ""]
     if record.get("missing"):
         lines += [f"Not measured (the bench was stopped before they finished): "
                   f"{', '.join(f'`{k}`' for k in record['missing'])}.", ""]
     if record["skipped"]:
         lines += [f"- `{k}` skipped: {v}" for k, v in record["skipped"].items()] + [""]
-    head = ["estimator", "event", "seed", "outcome", "growth 2 s [m]", "growth 5 s [m]", "peak rate [m/s]",
+    head = ["estimator", "event", "seed", "outcome", "paired outcome", "paired recovery [s]", "growth 2 s [m]", "growth 5 s [m]", "peak rate [m/s]",
             "bound [m/s]", "recovery [s]", "re-inits", "offset [m]", "heading offset [deg]", "ATE [% path]",
             "coverage"]
     rows = []
@@ -140,15 +164,18 @@ def markdown(record: dict) -> str:
                 if r is None:
                     continue
                 if "error" in r:
-                    rows.append([f"`{name}`", TITLES[case], seed, f"error: {r['error'][:80]}"] + ["–"] * 10)
+                    rows.append([f"`{name}`", TITLES[case], seed, f"error: {r['error'][:80]}"] + ["–"] * 12)
                     continue
-                for e in r["events"] or [{}]:
-                    rows.append([f"`{name}`", TITLES[case], seed, _outcome(e), _f(e.get("growth_2s")),
+                paired = r.get("events_paired") or []
+                for i, e in enumerate(r["events"] or [{}]):
+                    q = paired[i] if i < len(paired) else {}
+                    rows.append([f"`{name}`", TITLES[case], seed, _outcome(e), _outcome(q) if q else "–",
+                                 _f(q.get("recovery_time"), ".2f"), _f(e.get("growth_2s")),
                                  _f(e.get("growth_5s")), _f(e.get("peak_rate"), ".3g"), _f(e.get("rate_bound"), ".3g"),
                                  _f(e.get("recovery_time"), ".2f"), e.get("reinitialisations", "–"),
                                  _f(e.get("offset_position")), _f(e.get("offset_heading"), ".2f"),
                                  _f(r.get("ate_pct_path"), ".3f"), _f(r.get("coverage"), ".2f")])
-    lines.append(table(head, rows, "llr" + "l" + "r" * 10))
+    lines.append(table(head, rows, "llr" + "lll" + "r" * 10))
     # side by side: per estimator and event, over seeds
     lines += ["", "Side by side (over seeds: recovered / unaffected / did not recover / failed, the slowest "
               "recovery, the largest 2 s growth; baseline the same numbers without a fault):", ""]
@@ -225,7 +252,8 @@ def main() -> int:
                 runs[r["key"]] = r
                 if args.partial:
                     with open(args.partial, "a") as fh:
-                        fh.write(json.dumps(r, default=str) + "\n")
+                        fh.write(json.dumps({k: v for k, v in r.items() if k != "_paired"}, default=str) + "\n")
+    pair_with_baselines(runs)
     missing = [j["key"] for j in jobs if j["key"] not in runs]
     wall = time.perf_counter() - t0
     if args.merge:

@@ -252,3 +252,29 @@ def test_a_failure_after_the_next_onset_is_the_next_events():
     assert first["outcome"] == "unaffected" and first["failure_after"] is None
     assert any("after the next event's onset" in n for n in first["notes"])
     assert second["outcome"] == "failed" and second["failure_after"] == pytest.approx(2.0)
+
+
+def test_a_reference_run_takes_the_estimators_own_hard_stretch_off_the_event():
+    """Both runs drift at 0.05 m/s from 20 s (a hard stretch of the sequence, not the fault).
+    Judged alone, the unperturbed run "does not recover" from a virtual event at 10 s (its
+    hard stretch leaves the pre-onset bound for good); paired with itself it is unaffected.
+    The perturbed run's own 10-12 s error ramp counts either way: recovered at 12 s."""
+    gt = truth_path()
+
+    def hard(x: float) -> np.ndarray:
+        return np.array([0.0, 0.0, 0.05 * max(x - 20.0, 0.0)])
+
+    nominal = record_of(gt, offset_estimate(gt, hard))
+    perturbed = record_of(gt, offset_estimate(gt, lambda x: hard(x) + ramp_then_hold(x)))
+    (noisy,) = score_events(nominal, gt, [event()], T0)
+    assert noisy["rate_reference"] == "pre-onset"
+    assert noisy["outcome"] == "does not recover"
+    (alone,) = score_events(perturbed, gt, [event()], T0)
+    assert alone["outcome"] == "recovered"
+    (paired,) = score_events(perturbed, gt, [event()], T0, reference=nominal)
+    assert paired["rate_reference"] == "paired"
+    assert paired["outcome"] == "recovered"
+    assert paired["recovery_time"] == pytest.approx(2.0, abs=0.1)
+    assert paired["growth_2s"] == alone["growth_2s"]  # the run's own error: unchanged by pairing
+    (itself,) = score_events(nominal, gt, [event()], T0, reference=nominal)
+    assert itself["outcome"] == "unaffected"

@@ -370,17 +370,45 @@ def _finite(v: Any) -> Any:
     return None if isinstance(v, float) and not math.isfinite(v) else v
 
 
+def excess_rate(track: OnlineTrack, rate: np.ndarray, reference: OnlineTrack, reference_rate: np.ndarray,
+                tolerance: float = 1e-6) -> np.ndarray:
+    """``rate`` less the reference run's rate at the same frame time, floored at 0: the part
+    of the error rate the perturbation adds. Where the reference has no rate at a frame (it
+    was not OK there, or its window ran out), the frame keeps its own rate (nothing to
+    subtract: the comparison stays conservative)."""
+    out = np.array(rate, dtype=np.float64, copy=True)
+    if not reference.t.size or not track.t.size:
+        return out
+    j = np.clip(np.searchsorted(reference.t, track.t), 0, reference.t.size - 1)
+    prev = np.clip(j - 1, 0, reference.t.size - 1)
+    j = np.where(np.abs(reference.t[prev] - track.t) < np.abs(reference.t[j] - track.t), prev, j)
+    same = (np.abs(reference.t[j] - track.t) <= tolerance) & np.isfinite(reference_rate[j]) & np.isfinite(out)
+    out[same] = np.maximum(out[same] - reference_rate[j][same], 0.0)
+    return out
+
+
 def score_events(record: Any, truth: Trajectory, events: list, origin: float,
-                 rule: EventRule | None = None) -> list[dict[str, Any]]:
-    """The metrics of every event of ``events`` on ``record`` (see :func:`score_event`)."""
+                 rule: EventRule | None = None, reference: Any = None) -> list[dict[str, Any]]:
+    """The metrics of every event of ``events`` on ``record`` (see :func:`score_event`).
+
+    ``reference``: the episode record of the same estimator, sequence and seed without the
+    perturbation (a sweep's nominal run). Given, the error rate judged is the excess over the
+    reference's rate at the same frame (:func:`excess_rate`), so an estimator's own noise or
+    a hard stretch of the sequence that the unperturbed run shows too is not charged to the
+    event; each event says ``rate_reference: "paired"`` (else ``"pre-onset"``). Growth,
+    failure and offset are unchanged (they are this run's own)."""
     if not events:
         return []
     track = online_track(record, truth, origin)
     rule = rule or EventRule()
     rate = error_rate(track, rule.rate_window)
+    if reference is not None:
+        ref = online_track(reference, truth, origin)
+        rate = excess_rate(track, rate, ref, error_rate(ref, rule.rate_window))
     starts = [float(_event_fields(e)["start"]) for e in events]
-    return [score_event(track, e, record, origin, rule, rate,
-                        min((s for s in starts if s > t + 1e-9), default=None))
+    how = "paired" if reference is not None else "pre-onset"
+    return [{**score_event(track, e, record, origin, rule, rate,
+                           min((s for s in starts if s > t + 1e-9), default=None)), "rate_reference": how}
             for e, t in zip(events, starts)]
 
 
