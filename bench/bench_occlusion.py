@@ -210,7 +210,7 @@ def realism(args) -> str:
         "(+-20 %) in the clean frame (walls and floor at the image's edges; n/a where the scene has",
         "no surface at that depth). *Draw* = CPU to draw the occluder into one stereo pair (median;",
         "BLAS on one thread, as a sweep runs); *before*: the rendered actor drawn on the same frames by",
-        "the renderer issue 30 replaced (`vio_gym/data/synthetic/_actors_reference.py`).",
+        "the renderer issue 30 replaced (`bench/actors_reference.py`).",
         "",
         "| style | p | covered | distance | corner share / p (range) | brightness | rel. contrast | saturated | draw "
         "| draw before |",
@@ -280,9 +280,10 @@ def draw_cost(style: str, rate: float, frames: int = COST_FRAMES) -> dict:
 @contextlib.contextmanager
 def renderer(which: str):
     """The rendered actor drawn by the renderer now (``after``) or by the one it replaced
-    (``before``: :mod:`vio_gym.data.synthetic._actors_reference`, kept for this bench and
+    (``before``: ``bench/actors_reference.py``, kept for this bench and
     the equality test) inside the block."""
-    from vio_gym.data.synthetic import _actors_reference as reference
+    import actors_reference as reference  # bench/, beside this script
+
     from vio_gym.data.synthetic.render import Renderer
 
     fast = Renderer.render_actor
@@ -393,7 +394,7 @@ def cost(args) -> str:
 
     lines += ["", "The rendered actor (style `rendered`) at the paper's rates, as a person and as a machine "
               "(`auto` draws a person below 25 %, a machine from 25 %): *before*, the renderer this run "
-              "replaced (`vio_gym/data/synthetic/_actors_reference.py`), *after*, the renderer now, on the "
+              "replaced (`bench/actors_reference.py`), *after*, the renderer now, on the "
               f"same {ACTOR_FRAMES} frames (from frame 10) in the same run, interleaved frame by frame (which goes "
               "first alternating) and each draw timed alone; *same pixels*: whether both drew the same "
               "pixels with the same grey levels (sensor noise included) in every frame. Target: <= 5 ms.", "",

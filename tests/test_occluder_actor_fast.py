@@ -1,20 +1,26 @@
 """The fast actor renderer (issue 30) against the one it replaced
-(``vio_gym.data.synthetic._actors_reference``): the same pixels, the same grey levels and
+(``bench/actors_reference.py``): the same pixels, the same grey levels and
 the same hit fields, bit for bit, on the exact (small actor) and the half-resolution
 (large actor) paths, with sensor noise, for a person, a machine and the hi-vis strips."""
 
 from __future__ import annotations
 
+import importlib.util
 import pickle
+from pathlib import Path
 
 import numpy as np
 import pytest
 
-from vio_gym.data.synthetic import _actors_reference as reference
 from vio_gym.data.synthetic.actors import ActorHits, _wrap, cast_actor
 from vio_gym.env import VioEnv
 from vio_gym.wrappers import Occlusion
 from vio_gym.wrappers.occluder_actor import camera_view
+
+_SPEC = importlib.util.spec_from_file_location(
+    "actors_reference", Path(__file__).resolve().parents[1] / "bench" / "actors_reference.py")
+reference = importlib.util.module_from_spec(_SPEC)
+_SPEC.loader.exec_module(reference)
 
 
 def tunnel(**kwargs) -> Occlusion:

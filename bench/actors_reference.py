@@ -1,6 +1,6 @@
-"""The actor renderer as it was before it was made fast (issue 30): kept only as the
-reference that ``tests/test_occluder_actor_fast.py`` compares the fast path with, and the
-"before" of ``bench/bench_occlusion.py cost``. Not used by anything else.
+"""The actor renderer as it was before it was made fast (issue 30): kept, outside the
+package, only as the reference that ``tests/test_occluder_actor_fast.py`` compares the fast
+path with, and the "before" of ``bench/bench_occlusion.py cost``. Not used by anything else.
 
 :func:`render_actor` is the old :meth:`Renderer.render_actor` (with its
 :meth:`Renderer.actor_hits`): the same lighting, texture and sensor calls, on the hits of
