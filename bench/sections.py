@@ -106,8 +106,25 @@ def provenance(script: str, estimators: Iterable[str] = (), synthetic: bool = Tr
         "load": [round(x, 2) for x in os.getloadavg()],
         "cpus": os.cpu_count(),
         "versions": current_versions(estimators, synthetic),
-        "argv": sys.argv[1:],
+        "argv": [portable_argument(a) for a in sys.argv[1:]],
     }
+
+
+def portable_argument(arg: str) -> str:
+    """``arg`` as the section may record it: an absolute path inside the repository or
+    ``../shared`` relative to the repository, any other (a scratch file of this machine) as
+    ``<scratch>/NAME``, so RESULTS.md names no path of the machine it was measured on (also
+    as ``--opt=PATH``)."""
+    key, eq, value = arg.partition("=") if arg.startswith("--") and "=" in arg else ("", "", arg)
+    path = Path(value)
+    if path.is_absolute():
+        resolved = path.resolve()
+        tops = (ROOT, (ROOT.parent / "shared").resolve())
+        if any(resolved == top or top in resolved.parents for top in tops):
+            value = os.path.relpath(resolved, ROOT)  # bench/x, ../shared/data/x
+        else:
+            value = f"<scratch>/{path.name}"
+    return f"{key}{eq}{value}"
 
 
 def render_section(name: str, body: str, prov: dict) -> str:

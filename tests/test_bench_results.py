@@ -102,3 +102,17 @@ def test_make_bench_runs_every_bench_script():
     listed = set(m.group(1).replace("\\\n", " ").split())
     scripts = {p.stem.removeprefix("bench_") for p in (ROOT / "bench").glob("bench_*.py")}
     assert listed == scripts
+
+
+def test_results_name_no_path_of_the_machine_they_were_measured_on(sections, tmp_path):
+    """A bench's recorded command line names scratch files as ``<scratch>/NAME`` and the
+    repository's and ``../shared``'s files relative to the repository; RESULTS.md holds no
+    absolute path outside them."""
+    scratch = tmp_path / "run.json"
+    assert sections.portable_argument(str(scratch)) == "<scratch>/run.json"
+    assert sections.portable_argument(f"--out={tmp_path}") == f"--out=<scratch>/{tmp_path.name}"
+    assert sections.portable_argument(str(ROOT / "scenarios" / "demo.yaml")) == "scenarios/demo.yaml"
+    assert sections.portable_argument(str(ROOT.parent / "shared" / "data")) == "../shared/data"
+    assert sections.portable_argument("--seeds") == "--seeds"
+    text = RESULTS.read_text(encoding="utf-8")
+    assert not re.search(r"(?<![\w.])/(?:tmp|root|home|work|var)/", text)
