@@ -306,3 +306,15 @@ def test_a_scheduled_occluder_reports_where_it_drew():
         want = 0.0 if t < 0.2 - 1e-9 or t >= 0.6 - 1e-9 else (0.2 if t < 0.4 - 1e-9 else 0.4)
         assert abs(share - want) < 0.01, (t, share)
         assert outlines == (2 if want else 0)
+
+
+def test_vio_gym_run_prints_each_scheduled_event_with_its_outcome(capsys):
+    """The run summary has one ``event`` line per scheduled event: the ground-truth replay
+    is untouched by a bias step, so the event is unaffected with no error growth."""
+    from vio_gym.cli import main
+
+    spec = '{"name": "ImuBias", "sensor": "accel", "magnitude": 0.3, "at": "0.5 s"}'
+    assert main(["run", "gt_replay", "synthetic/tunnel", "--duration", "3.0", "--perturb", spec]) == 0
+    lines = [ln for ln in capsys.readouterr().out.splitlines() if ln.startswith("event")]
+    assert len(lines) == 1
+    assert "ImuBias magnitude 0.3 m/s^2 at 0.5 s: unaffected; error growth 0.0000 m after 2 s" in lines[0]

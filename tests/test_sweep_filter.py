@@ -183,8 +183,6 @@ def test_the_paper_scenario_subset_counts() -> None:
     from vio_gym.sweep.scenario import load_scenario
 
     path = ROOT / "scenarios" / "paper.yaml"
-    if not path.is_file():
-        pytest.skip("scenarios/paper.yaml is absent")
     s = load_scenario(path, check_estimators=False)
     full = s.expand()
     one = s.select({"estimator": ["msckf"], "protocol": ["oat"]}).expand()

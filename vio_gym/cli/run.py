@@ -194,6 +194,8 @@ def run(args: argparse.Namespace) -> int:
               f"({100 * m['missed_fraction']:.1f} %), {1e3 * m['cost_mean']:.2f} ms CPU/frame mean, latency "
               f"{1e3 * m['latency_mean']:.1f} ms mean" + (" (replayed costs)" if result.record.realtime.get("replay")
                                                           else ""))
+    for e in getattr(result, "events", None) or []:
+        print(f"event      {_event_line(e)}")
     for note in result.notes:
         print(f"note       {note}")
     if result.exception:
@@ -301,3 +303,20 @@ def gt_association_of(args: argparse.Namespace):
     except VioGymError as exc:
         key = (exc.field or "").rsplit(".", 1)[-1]
         raise VioGymError(exc.message, field=_GT_OPTIONS.get(key, exc.field)) from None
+
+
+def _event_line(e: dict) -> str:
+    """One scored event of the run (:mod:`vio_gym.metrics.events`) as a summary line."""
+    from vio_gym.metrics.events import event_label
+
+    def num(key: str, fmt: str, unit: str = "s") -> str:
+        v = e.get(key)
+        return "n/a" if v is None else f"{format(float(v), fmt)} {unit}"
+
+    out = e.get("outcome") or "not scored"
+    if out == "recovered":
+        out += f" after {num('recovery_time', '.2f')}"
+    elif out == "failed":
+        out += f" {num('failure_after', '.2f')} after onset ({e.get('failure_reason')})"
+    return (f"{event_label(e)}: {out}; error growth {num('growth_2s', '.4f', 'm')} after 2 s, "
+            f"{num('growth_5s', '.4f', 'm')} after 5 s; {e.get('reinitialisations', 0)} re-initialisations")
