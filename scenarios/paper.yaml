@@ -10,17 +10,18 @@
 # distortion; IMU 200 Hz with sigma_a = 0.01 m/s^2/sqrt(Hz), the nominal the paper's
 # "0.02512 at 10^0.4" implies). Level tables: levels/paper.yaml (the paper's values).
 #
-# Runs per estimator: 9 x 11 x 3 = 297 OAT + 3 unperturbed + 90 cells x 3 seeds per
-# occluder (the paper ran one seed per cell; a scenario's seeds apply to every protocol,
-# so seeds 1 and 2 of the grid are extra) = 840; x 4 estimators = 3,360 runs (4,200 with schurvins). Cost and the
+# Runs per estimator: 9 x 11 x 3 = 297 OAT + 3 unperturbed + 90 cells x 1 seed per
+# occluder (seed 0: the paper ran one seed per cell) = 480; x 5 estimators = 2,400 runs.
+# Cost and the
 # claims: docs/paper.md. On a cluster, unchanged:
 #   vio-gym sweep scenarios/paper.yaml --out results/paper --workers 2
 #   vio-gym sweep scenarios/paper.yaml --out results/paper --executor dask --address tcp://HOST:8786
 #   vio-gym sweep scenarios/paper.yaml --out results/paper --executor ray
 #   vio-gym paper results/paper
-# schurvins is listed commented out: uncomment it once `vio-gym build schurvins` has built
-# it (validation refuses an estimator that is not built); until then `vio-gym paper` says
-# its claims are not measurable here, and why. AirSLAM (CUDA + TensorRT) is not run.
+# Validation refuses an estimator that is not built (`vio-gym build openvins|schurvins
+# --source ...`; ORB-SLAM3 is installed with the package): run the others with
+# `--only estimator=NAME` (repeatable), and `vio-gym paper` says the missing system's claims
+# are not measurable here, and why. AirSLAM (CUDA + TensorRT) is not run.
 name: paper
 description: >
   The paper's full protocol: nine OAT sensor parameters x 11 levels x 3 seeds and the
@@ -34,8 +35,8 @@ sequences:
 estimators:
   - orbslam3         # ORB-SLAM3 (optimisation, the paper's)
   - openvins         # OpenVINS (filtering, the paper's)
-  # - schurvins      # SchurVINS (optimisation, the paper's): uncomment once `vio-gym build
-  #                  # schurvins` has built it (validation refuses an estimator not built)
+  - schurvins        # SchurVINS (optimisation, the paper's): needs `vio-gym build schurvins`;
+  #                  # without it, run the others with --only estimator=...
   - msckf            # vio_gym's MSCKF: the filtering paradigm
   - sliding_window   # vio_gym's sliding-window optimiser: the optimisation paradigm
 seeds: [0, 1, 2]
@@ -63,6 +64,7 @@ protocols:
   occlusion:
     kind: grid
     table: occlusion
+    seeds: [0]          # the paper ran one seed per cell
   # a physical occluder on the same grid: a person / machine rendered into the drift
   occlusion_actor:
     kind: grid
@@ -70,3 +72,4 @@ protocols:
       rate: [3.35, 10, 20, 30, 40, 50, 60, 70, 80, 90]      # %, as the table's
       dynamics: [0.05, 0.1, 0.2, 0.5, 1, 2, 5, 10, 20]
     perturbation: {name: Occlusion, rate: "$rate*0.01", dynamics: $dynamics, style: rendered}
+    seeds: [0]
