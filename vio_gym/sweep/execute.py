@@ -12,6 +12,7 @@ that case.
 from __future__ import annotations
 
 import importlib
+import math
 import platform
 import sys
 import time
@@ -96,8 +97,16 @@ def _float(x: Any) -> Any:
 
 
 def execute_run(spec: RunSpec) -> RunRecord:
-    """Run ``spec`` here and now; see the module docstring for the statuses."""
+    """Run ``spec`` here and now; see the module docstring for the statuses.
+
+    A finished run's metrics hold ``run_cpu_time``: the CPU seconds the whole run cost
+    (this process, every thread, from the environment's set-up to the scores, plus the
+    estimator's child processes as they last reported it: ``child_cpu_seconds``, see
+    :func:`vio_gym.run.realtime.cpu_clock`), beside ``cost_total`` (the estimator's steps
+    alone); ``vio-gym paper`` sums it into a protocol's CPU-hours."""
     started = time.time()
+    cpu_started = time.process_time()
+    child_cpu = 0.0
     env = estimator = None
     stage = "environment"
     try:
@@ -120,6 +129,7 @@ def execute_run(spec: RunSpec) -> RunRecord:
 
         result = run_episode(env, estimator, seed=spec.seed, ground_truth=thaw(spec.ground_truth) or None,
                              realtime=thaw(spec.realtime) or None)
+        child_cpu = _child_cpu_seconds(estimator)
         stage = "scoring"
         truth = body_truth(env.unwrapped.sequence)
     except Exception as exc:  # noqa: BLE001 - every setup problem becomes a recorded error
@@ -139,7 +149,19 @@ def execute_run(spec: RunSpec) -> RunRecord:
                 except Exception:  # noqa: BLE001, S110 - closing must not hide the result
                     pass
     record = record_from_episode(spec, result, pert_spec, started, truth)
-    return replace(record, versions={**record.versions, "estimator": estimator_version(estimator)})
+    run_cpu = time.process_time() - cpu_started + child_cpu
+    return replace(record, metrics={**record.metrics, "run_cpu_time": run_cpu},
+                   versions={**record.versions, "estimator": estimator_version(estimator)})
+
+
+def _child_cpu_seconds(estimator: Any) -> float:
+    """CPU seconds of the estimator's child processes as they last reported it (0 without)."""
+    try:
+        child = getattr(estimator, "child_cpu_seconds", None)
+    except Exception:  # noqa: BLE001 - a broken property costs nothing extra
+        return 0.0
+    ok = isinstance(child, (int, float)) and not isinstance(child, bool) and math.isfinite(child)
+    return float(child) if ok else 0.0
 
 
 def estimator_version(estimator: Any) -> str:
