@@ -1,9 +1,13 @@
 """``vio-gym paper OUT``: the paper's claims beside our measurement, and its figures.
 
 The claims (``--claims``, default the bundled ``scenarios/paper_claims.yaml``) are
-judged against the results folder OUT (:mod:`vio_gym.paper`): the table is printed and a
-page written (``--to``, default ``OUT/paper``: index.html, claims.csv, the sensitivity
-grids and heatmaps as PNG). The page folder keeps a manifest of the files written
+judged against the results folder OUT (:mod:`vio_gym.paper`). Printed: what the folder
+holds (the full protocol, or a subset: the filter and runs present per system), the
+claims table (a verdict resting on a subset says which runs it used), and the cost table
+(:mod:`vio_gym.paper.cost`: runs done, wall and CPU hours per system and protocol,
+measured or extrapolated to the full protocol). A page is written (``--to``, default
+``OUT/paper``: index.html, claims.csv, cost.csv, the sensitivity grids and heatmaps as
+PNG). The page folder keeps a manifest of the files written
 (:mod:`vio_gym.output_folder`), as ``vio-gym report --to`` does: writing again replaces
 those, unchanged, and no other file unless ``--overwrite``.
 """
@@ -31,7 +35,7 @@ def run(args: argparse.Namespace) -> int:
     from vio_gym.errors import StoreError
     from vio_gym.output_folder import OwnedOutput
     from vio_gym.paper.claims import load_claims
-    from vio_gym.paper.page import format_claims, write_paper
+    from vio_gym.paper.page import format_page, write_paper
     from vio_gym.sweep.store import ResultStore
 
     claims = load_claims(args.claims)  # a bad claims file: one line, before the folder is touched
@@ -40,10 +44,10 @@ def run(args: argparse.Namespace) -> int:
         guard = OwnedOutput(to if to is not None else store.root / "paper", command="paper",
                             option="--to", overwrite=args.overwrite, error=StoreError)
         guard.check_folder()
-        for name in ("index.html", "claims.csv"):
+        for name in ("index.html", "claims.csv", "cost.csv"):
             guard.check(name)
         with guard:
-            index, results = write_paper(store, to, claims=claims)
-    print(format_claims(results))
-    print(f"paper: {index}")
+            page = write_paper(store, to, claims=claims)
+    print(format_page(page))
+    print(f"paper: {page.index}")
     return 0

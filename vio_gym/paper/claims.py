@@ -84,6 +84,11 @@ class ClaimResult:
     measured: str
     why: str
     runs: list[str] = field(default_factory=list)
+    #: the runs the verdict rests on, finished of the full protocol's, per system and
+    #: parameter or grid ("openvins b_a: 11/33 runs"; :func:`vio_gym.paper.cost.claim_basis`)
+    basis: str = ""
+    #: the verdict rests on a subset of the full protocol's runs
+    partial: bool = False
 
 
 def _is_number(v: Any) -> bool:
@@ -281,6 +286,7 @@ class _Folder:
         for rs in self.by_label.values():
             self.verdicts.update(judge_runs(rs, self.criterion))
         self.protocols = {p["name"]: p for p in (plan.get("scenario") or {}).get("protocols", [])}
+        self.subset = (plan.get("scenario") or {}).get("subset") or {}
         self.planned: dict[tuple[str, str], int] = defaultdict(int)  # (label, protocol) -> planned runs
         for run in plan.get("runs", []):
             spec = run.get("spec") or {}
@@ -328,6 +334,12 @@ def _missing(folder: _Folder, claims: Claims, labels: Sequence[str], protocol: s
             if planned:
                 why.append(f"{lb}: none of its {planned} planned runs of protocol {protocol!r} has a result"
                            + (f" ({errs} harness errors)" if errs else ""))
+            elif folder.subset:
+                from vio_gym.sweep.subset import describe_subset
+
+                what = f"protocol {protocol!r} of {lb}" if any(k[0] == lb for k in folder.planned) else lb
+                why.append(f"{lb}: not in this folder: {what} is outside its subset "
+                           f"({describe_subset(folder.subset)})")
             elif any(k[0] == lb for k in folder.planned):
                 why.append(f"{lb}: the folder's scenario has no protocol {protocol!r} for it")
             else:
@@ -339,11 +351,25 @@ def _not_measurable(claim: Claim, why: Sequence[str]) -> ClaimResult:
     return ClaimResult(claim, NOT_MEASURABLE, "–", "; ".join(why))
 
 
-def evaluate(claims: Claims, rows: Sequence[Mapping[str, Any]], plan: Mapping[str, Any] | None = None) -> list[ClaimResult]:
+def evaluate(claims: Claims, rows: Sequence[Mapping[str, Any]], plan: Mapping[str, Any] | None = None, *,
+             full: Any = None) -> list[ClaimResult]:
     """Every claim of ``claims`` judged against a results table (``ResultStore.rows()``)
-    and its ``plan`` (``ResultStore.plan()``: nominals and planned runs)."""
+    and its ``plan`` (``ResultStore.plan()``: nominals and planned runs).
+
+    Each result's ``basis`` says which runs it used of the full protocol's (``full``, a
+    :class:`vio_gym.paper.cost.FullProtocol`; default: the plan's, see
+    :func:`vio_gym.paper.cost.full_protocol`), ``partial`` whether that is a subset."""
+    from vio_gym.paper.cost import claim_basis, full_protocol
+
     folder = _Folder(rows, plan or {}, claims.factor)
-    return [_evaluate_one(c, folder, claims) for c in claims.claims]
+    if full is None:
+        full = full_protocol(plan or {})
+    out = []
+    for c in claims.claims:
+        r = _evaluate_one(c, folder, claims)
+        r.basis, r.partial = claim_basis(c, rows, full)
+        out.append(r)
+    return out
 
 
 def _evaluate_one(claim: Claim, folder: _Folder, claims: Claims) -> ClaimResult:
