@@ -238,3 +238,14 @@ def test_an_onset_at_the_lowest_level_swept_is_not_measurable():
                      axes={"rate": 10, "dynamics": 5}))
     (r,) = evaluate(parse_claims({"claims": [onset]}), rows)
     assert r.verdict == REPRODUCED
+
+
+def test_each_verdict_names_the_runs_it_used_of_the_full_protocols(results):
+    """The store runs the whole scenario but schurvins: a claim that names schurvins rests on
+    a subset (and says so), one that does not rests on every run its rule reads."""
+    ba = results["openvins-ba-threshold"]
+    assert ba.basis == "openvins b_a: 11/11 runs" and not ba.partial  # 11 levels of the paper's table, seed 0
+    assert results["openvins-occlusion-peak"].basis == "openvins occlusion at rate=30: 2/2 runs"
+    bias = results["paradigm-inertial-bias"]
+    assert bias.partial and "schurvins b_a, b_g: 0/14 runs" in bias.basis and "msckf b_a, b_g: 14/14 runs" in bias.basis
+    assert results["schurvins-illumination"].basis == "" and not results["schurvins-illumination"].partial
