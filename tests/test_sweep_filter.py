@@ -242,6 +242,88 @@ def test_a_subset_sweep_is_recorded_in_the_store(tmp_path: Path) -> None:
     assert "<b>Subset</b> of the scenario: estimator=gt2, fraction 0.5." in page
 
 
+def test_merge_plans_keeps_a_whole_plan_and_replaces_another_scenarios(scenario) -> None:
+    from vio_gym.sweep.subset import merge_plans
+
+    def plan_of(s):
+        return {"scenario": scenario_summary(s), "runs": [{"run_id": r.run_id, "spec": {}} for r in s.expand()]}
+
+    whole = plan_of(scenario)
+    part = plan_of(scenario.select({"estimator": ["dr"], "protocol": ["oat"]}))
+    # a subset into a folder planned whole: the whole plan stays
+    assert merge_plans(whole, part["scenario"], part["runs"]) == whole
+    # the whole scenario after a subset: the whole plan
+    assert merge_plans(part, whole["scenario"], whole["runs"]) == whole
+    # another scenario's plan (another source) is replaced
+    other = parse_scenario({**SCENARIO, "seeds": 2}, check_estimators=False)
+    again = plan_of(other.select({"estimator": ["dr"], "protocol": ["oat"]}))
+    assert merge_plans(part, again["scenario"], again["runs"]) == again
+    # a stranger's plan.json of the wrong shape is replaced, never read further
+    assert merge_plans({"scenario": {"subset": 3}, "runs": "x"}, part["scenario"], part["runs"]) == part
+
+
+@pytest.mark.slow
+def test_subsets_run_one_after_another_into_one_folder_add_up(tmp_path: Path) -> None:
+    """Two subsets of one scenario in one folder: the plan holds both (the report, cards
+    and `vio-gym paper` read the plan), the summary unites their protocols and parameters
+    and says which filters made it; the whole scenario after them is the whole plan; an
+    edited scenario replaces the plan, as before."""
+    import yaml
+
+    from vio_gym.sweep import ResultStore
+
+    p = tmp_path / "tiny.yaml"
+    data = {
+        "name": "tiny", "sequences": [{"id": "synthetic/tunnel", "options": {"duration": 1.0}}],
+        "estimators": ["gt_replay", {"name": "gt_replay", "label": "gt2"}], "seeds": 2,
+        "protocols": {"oat": {"kind": "oat", "parameters": {
+            "f": {"perturbation": {"name": "FocalLengthError", "scale": "$level"}, "levels": [0.98, 1.02]},
+            "c": {"perturbation": {"name": "PrincipalPointError", "offset": "$level"}, "levels": [-5, 5]}}},
+            "grid": {"kind": "grid", "seeds": [0], "axes": {"p": [10, 50]},
+                     "perturbation": {"name": "Occlusion", "rate": "$p*0.01", "dynamics": 1.0}}}}
+    p.write_text(yaml.safe_dump(data))
+    out = tmp_path / "out"
+    sweep = ["sweep", str(p), "--out", str(out), "--workers", "1", "--quiet"]
+    assert main([*sweep, "--only", "estimator=gt2", "--only", "parameter=f", "--only", "seed=0"]) == 0
+    first = {r["run_id"] for r in ResultStore(out).plan()["runs"]}
+    assert len(first) == 1 + 2  # gt2's seed-0 baseline, f at two levels
+    assert main([*sweep, "--only", "estimator=gt_replay", "--only", "protocol=grid"]) == 0
+    store = ResultStore(out)
+    plan = store.plan()
+    ids = [r["run_id"] for r in plan["runs"]]
+    # gt_replay (by name: both labels): 2 x 2 baselines + 2 x 2 grid cells, one baseline shared
+    assert len(ids) == len(set(ids)) == 3 + 8 - 1
+    assert first <= set(ids) and set(store.statuses()) == set(ids)
+    assert {r["run_id"] for r in store.rows()} == set(ids)
+    summary = plan["scenario"]
+    assert [q["name"] for q in summary["protocols"]] == ["oat", "grid"]
+    assert [q["name"] for q in summary["protocols"][0]["parameters"]] == ["f"]
+    assert summary["seeds"] == [0, 1]
+    assert summary["subset"] == {"union": [
+        {"only": {"estimator": ["gt2"], "parameter": ["f"], "seed": ["0"]}},
+        {"only": {"estimator": ["gt_replay"], "protocol": ["grid"]}}]}
+    assert describe_subset(summary["subset"]) == ("estimator=gt2 parameter=f seed=0 + "
+                                                  "estimator=gt_replay protocol=grid")
+    assert main(["report", str(out)]) == 0
+    page = (out / "report" / "index.html").read_text(encoding="utf-8")
+    assert ("<b>Subset</b> of the scenario: estimator=gt2 parameter=f seed=0 + "
+            "estimator=gt_replay protocol=grid.") in page
+    # the same subset again changes nothing
+    assert main([*sweep, "--only", "estimator=gt_replay", "--only", "protocol=grid"]) == 0
+    assert ResultStore(out).plan() == plan
+    # a dry run writes no plan; a third subset is added
+    assert main([*sweep, "--dry-run", "--only", "seed=1"]) == 0
+    assert ResultStore(out).plan() == plan
+    assert main([*sweep, "--only", "estimator=gt2", "--only", "protocol=baseline"]) == 0
+    assert ResultStore(out).plan()["scenario"]["subset"]["union"][-1] == {
+        "only": {"estimator": ["gt2"], "protocol": ["baseline"]}}
+    # an edited scenario (another source) is its own plan
+    data["seeds"] = 1
+    p.write_text(yaml.safe_dump(data))
+    assert main([*sweep, "--only", "estimator=gt2", "--only", "protocol=baseline"]) == 0
+    assert [r["spec"]["tags"]["label"] for r in ResultStore(out).plan()["runs"]] == ["gt2"]
+
+
 @pytest.mark.slow
 def test_a_fraction_of_a_morris_design_is_analysed_as_the_smaller_design(tmp_path: Path) -> None:
     """An analytic estimator (known response) swept on half of an 8-trajectory design:

@@ -5,7 +5,8 @@ Layout of a results folder::
     OUT/
       store.json                  what this folder is (format, scenario name)
       scenario.yaml               the scenario as last run (its source, verbatim)
-      plan.json                   the runs of the last sweep: ids and specs
+      plan.json                   the runs of the last sweep (with the runs of earlier subsets of
+                                  the same scenario): ids and specs
       index.sqlite                one row per finished run (the table of results)
       runs/<run_id>/record.json   the run: spec, status, reason, metrics, diagnostics,
                                   perturbation spec, versions, times, and its files
@@ -594,15 +595,23 @@ class ResultStore:
     def begin(self, scenario_name: str, scenario_text: str | None, summary: dict, specs: list[RunSpec]) -> None:
         """Record which scenario this folder belongs to and the runs of this sweep.
 
-        A folder belongs to one scenario name: another raises StoreError.
+        A folder belongs to one scenario name: another raises StoreError. A subset of the
+        scenario run after another subset of it adds its runs to the plan
+        (:func:`vio_gym.sweep.subset.merge_plans`).
         """
         meta = self.check_owner(scenario_name)
         if meta.get("scenario") is None:
             atomic_write(self.root / "store.json", _json({"format": FORMAT, "scenario": scenario_name}))
         if scenario_text is not None:
             atomic_write(self.root / "scenario.yaml", scenario_text)
-        plan = {"scenario": summary, "runs": [{"run_id": s.run_id, "spec": s.to_dict()} for s in specs]}
-        atomic_write(self.root / "plan.json", _json(plan))
+        from vio_gym.sweep.subset import merge_plans
+
+        runs = [{"run_id": s.run_id, "spec": s.to_dict()} for s in specs]
+        try:
+            previous = self.plan()
+        except StoreError:  # an unreadable plan is replaced, as before
+            previous = {}
+        atomic_write(self.root / "plan.json", _json(merge_plans(previous, summary, runs)))
         self._connect()
 
     def plan(self) -> dict[str, Any]:

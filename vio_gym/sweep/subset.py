@@ -136,6 +136,8 @@ def describe_subset(subset: Any) -> str:
     a malformed one, as a results folder of a stranger may hold, as far as it reads)."""
     if not isinstance(subset, Mapping):
         return ""
+    if isinstance(subset.get("union"), list):  # several subsets run into one folder (merge_plans)
+        return " + ".join(t for t in (describe_subset(part) for part in subset["union"]) if t)
     only = subset.get("only")
     parts = []
     for k, vs in (only.items() if isinstance(only, Mapping) else ()):
@@ -270,3 +272,88 @@ def thin(scenario: Scenario, points: Sequence[tuple[Any, dict[str, Any], tuple]]
                 used[best_run[0]] = used.get(best_run[0], 0) + 1
                 used[("seed", best_run[1])] = used.get(("seed", best_run[1]), 0) + 1
     return kept
+
+
+#: Keys of a scenario summary two subsets of one scenario share (the rest is merged).
+_SAME_KEYS = ("name", "path", "metric", "failure_factor", "timeout", "source")
+
+
+def _union(old: list, new: list) -> list:
+    return old + [v for v in new if v not in old]
+
+
+def _merge_named(old: list, new: list, merge_one: Any) -> list | None:
+    by_name = {e.get("name"): e for e in old if isinstance(e, dict)}
+    out = []
+    for e in old:
+        twin = next((n for n in new if isinstance(n, dict) and n.get("name") == e.get("name")), None)
+        if twin is None:
+            out.append(e)
+            continue
+        merged = merge_one(e, twin)
+        if merged is None:
+            return None
+        out.append(merged)
+    out += [n for n in new if not (isinstance(n, dict) and n.get("name") in by_name)]
+    return out
+
+
+def _merge_protocol(old: dict, new: dict) -> dict | None:
+    if set(old) != set(new):
+        return None
+    out = dict(old)
+    for key in old:
+        if old[key] == new[key]:
+            continue
+        if key == "parameters":
+            merged = _merge_named(old[key], new[key], lambda a, b: a if a == b else None)
+        elif key == "axes":  # [[axis, levels], ...]: the levels of each axis, united
+            names = [a[0] for a in old[key]]
+            if names != [a[0] for a in new[key]]:
+                return None
+            merged = [[a[0], _union(list(a[1]), list(b[1]))] for a, b in zip(old[key], new[key])]
+        elif key == "seeds":
+            merged = _union(list(old[key]), list(new[key]))
+        else:
+            return None
+        if merged is None:
+            return None
+        out[key] = merged
+    return out
+
+
+def merge_plans(old: Mapping[str, Any], summary: Mapping[str, Any], runs: list[dict[str, Any]]) -> dict[str, Any]:
+    """The plan a results folder keeps when a sweep of ``summary``'s scenario writes into a
+    folder whose last plan is ``old``: a subset run after another subset of the same
+    scenario (same file, same settings) adds its runs to the plan, so the folder's
+    reports, cards and ``vio-gym paper`` see every subset run there, and the summary's
+    ``subset`` says which filters made it (``{"union": [subset, ...]}``); a subset run
+    into a folder whose plan is the whole scenario leaves the whole plan. Anything else
+    (another scenario, an edited file, the whole scenario run after a subset) is the new
+    plan alone, as before."""
+    new_plan = {"scenario": dict(summary), "runs": list(runs)}
+    old_summary = old.get("scenario") if isinstance(old, Mapping) else None
+    if not (isinstance(old_summary, Mapping) and summary.get("subset")
+            and all(old_summary.get(k) == summary.get(k) for k in _SAME_KEYS)
+            and isinstance(old.get("runs"), list)):
+        return new_plan
+    if not old_summary.get("subset"):  # the whole scenario is planned there already
+        ids = {r.get("run_id") for r in old["runs"] if isinstance(r, Mapping)}
+        if all(r["run_id"] in ids for r in runs):
+            return {"scenario": dict(old_summary), "runs": list(old["runs"])}
+        return new_plan
+    merged = dict(summary)
+    merged["seeds"] = _union(list(old_summary.get("seeds") or []), list(summary.get("seeds") or []))
+    protocols = _merge_named(list(old_summary.get("protocols") or []), list(summary.get("protocols") or []),
+                             _merge_protocol)
+    if protocols is None:
+        return new_plan
+    merged["protocols"] = protocols
+    earlier = old_summary["subset"]
+    parts = list(earlier["union"]) if isinstance(earlier, Mapping) and isinstance(earlier.get("union"), list) \
+        else [earlier]
+    if summary["subset"] not in parts:
+        parts.append(summary["subset"])
+    merged["subset"] = parts[0] if len(parts) == 1 else {"union": parts}
+    ids = {r.get("run_id") for r in old["runs"] if isinstance(r, Mapping)}
+    return {"scenario": merged, "runs": list(old["runs"]) + [r for r in runs if r["run_id"] not in ids]}
