@@ -30,7 +30,7 @@ test-fast: $(VENV)/.installed
 
 # one at a time: each bench times process CPU time and must not compete with another
 BENCHES := geometry metrics wrappers env synthetic data frontend initialization msckf \
-	sliding_window orbslam3 rolled openvins schurvins adapter_overhead occlusion sweep search testing gate sensitivity fuzz realtime adversary events
+	sliding_window orbslam3 rolled openvins schurvins adapter_overhead occlusion sweep search testing gate sensitivity fuzz realtime adversary events paper
 bench: $(VENV)/.installed
 	@for b in $(BENCHES); do echo "== bench/bench_$$b.py"; $(PY) bench/bench_$$b.py || exit 1; done
 

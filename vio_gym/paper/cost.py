@@ -76,9 +76,10 @@ def full_protocol(plan: Mapping[str, Any], root: Path | None = None) -> FullProt
 
     Without a subset it is the plan itself. With one (``plan.json``'s
     ``scenario.subset``), the scenario's ``source`` (kept in the plan) is parsed again and
-    expanded, as a scenario file at the folder's ``scenario.yaml`` and then at the path the
-    plan names: a ``levels:`` table file is read only where :mod:`vio_gym.trust` lets a
-    scenario file read (its folder, the current folder, vio_gym's own). When neither
+    expanded, as a scenario file at the folder's ``scenario.yaml``, then at the path the
+    plan names, then as the bundled scenario of that file name: a ``levels:`` table file is
+    read only where :mod:`vio_gym.trust` lets a scenario file read (its folder, the current
+    folder, vio_gym's own). When neither
     works, the plan's runs stand in and ``note`` says why.
     """
     summary = plan.get("scenario") or {}
@@ -98,6 +99,11 @@ def full_protocol(plan: Mapping[str, Any], root: Path | None = None) -> FullProt
         candidates.append(Path(root) / "scenario.yaml")
     if isinstance(summary.get("path"), str) and summary["path"]:
         candidates.append(Path(summary["path"]))
+        from vio_gym.sweep.scenario import bundled_dir
+
+        bundled = bundled_dir() / Path(summary["path"]).name  # a bundled scenario, as installed
+        if bundled.is_file():
+            candidates.append(bundled)
     why = []
     for file in candidates:
         try:
