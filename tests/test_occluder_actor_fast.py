@@ -1,7 +1,11 @@
 """The fast actor renderer (issue 30) against the one it replaced
-(``bench/actors_reference.py``): the same pixels, the same grey levels and
-the same hit fields, bit for bit, on the exact (small actor) and the half-resolution
-(large actor) paths, with sensor noise, for a person, a machine and the hi-vis strips."""
+(``bench/actors_reference.py``): on the exact (small actor) path the same pixels, grey
+levels and hit fields, bit for bit; on the half-resolution (large actor) path, which
+interpolates every pixel whose four samples lie on one smooth surface and casts only the
+pixels at outlines, part boundaries, creases and seams exactly (the old one cast a band
+about four times as wide), the same pixels (the outline pixel for pixel) and grey levels
+within a fraction of a level -- with sensor noise, for a person, a machine and the hi-vis
+strips."""
 
 from __future__ import annotations
 
@@ -51,6 +55,27 @@ def assert_same(hits: ActorHits, old: ActorHits) -> None:
         np.testing.assert_array_equal(a, b)
 
 
+def assert_close(hits: ActorHits, old: ActorHits) -> None:
+    """The same pixels (pixel for pixel) with fields that differ only where the old renderer
+    cast exactly what the new one interpolates on a smooth surface: rarely, and little."""
+    np.testing.assert_array_equal(hits.index, old.index)
+    rel = np.abs(hits.t - old.t) / old.t
+    assert np.percentile(rel, 99.9) < 5e-3  # (the interior: interpolated, as before)
+    # another part: a face seen edge-on, whose exact rays may slip past it (a line of pixels)
+    assert np.mean(rel > 0.03) < 1e-3
+    cos = (hits.normal * old.normal).sum(axis=0)
+    assert np.percentile(cos, 0.1) > 0.999
+    for name in ("tu", "tv"):
+        d = np.abs(getattr(hits, name) - getattr(old, name))
+        assert np.mean(d > 1e-3) < 0.01, name  # texture coordinates: the same almost everywhere
+    assert np.mean(hits.material != old.material) < 1e-3
+
+
+def assert_values_close(values: np.ndarray, old: np.ndarray) -> None:
+    d = np.abs(values.astype(int) - old.astype(int))
+    assert d.mean() < 0.1 and np.percentile(d, 99.9) <= 5
+
+
 @pytest.mark.parametrize("rate, footprint, style", [
     (0.0335, "person", "rendered"),  # exact per-pixel path
     (0.3, "machine", "rendered"),  # half-resolution path
@@ -58,13 +83,18 @@ def assert_same(hits: ActorHits, old: ActorHits) -> None:
     pytest.param(0.6, "machine", "rendered", marks=pytest.mark.slow),
     pytest.param(0.9, "machine", "hivis", marks=pytest.mark.slow),
 ])
-def test_fast_renderer_draws_what_the_old_one_drew_bit_for_bit(rate, footprint, style):
+def test_fast_renderer_draws_what_the_old_one_drew(rate, footprint, style):
     env = tunnel(rate=rate, style=style, footprint=footprint)
+    exact = rate * 720 * 540 < 0.1 * 720 * 540  # a small actor: cast per pixel, bit for bit
     for k in (0, 23):
         for hits, values, old_hits, old_values in both(env, k):
             assert old_hits.index.size > 0.5 * rate * 720 * 540
-            np.testing.assert_array_equal(values, old_values)
-            assert_same(hits, old_hits)
+            if exact:
+                np.testing.assert_array_equal(values, old_values)
+                assert_same(hits, old_hits)
+            else:
+                assert_values_close(values, old_values)
+                assert_close(hits, old_hits)
 
 
 def test_fast_cast_without_attributes_matches_the_old_cast():
@@ -76,14 +106,15 @@ def test_fast_cast_without_attributes_matches_the_old_cast():
     hits = cast_actor(prims, view)
     old = reference.cast_actor(prims, view)
     assert hits.index.size > 0.25 * cam.width * cam.height
-    assert_same(hits, old)
+    assert_close(hits, old)
 
 
 def test_hits_pickle_with_their_fields():
     env = tunnel(rate=0.3, style="rendered", footprint="machine")
     hits, _, old_hits, _ = both(env, 3)[0]
     copy = pickle.loads(pickle.dumps(hits))
-    assert_same(copy, old_hits)
+    assert_same(copy, hits)
+    assert_close(copy, old_hits)
 
 
 def test_power_of_two_wrap_is_np_mod_bit_for_bit():

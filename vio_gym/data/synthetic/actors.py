@@ -939,6 +939,54 @@ def _exact(prims, rays, index, t, who, farther, attributes, n_attributes) -> Act
     return ActorHits(index, t, normal, tu, tv, material, extra)
 
 
+def _to_pixels(blocks: np.ndarray, h: int, w: int) -> np.ndarray:
+    """Per full-resolution pixel of an (h, w) crop the value of its interpolation block:
+    pixel (y, x) is interpolated (``cv2.resize`` by 2, bilinear) from the half-resolution
+    samples ``(y - 1) // 2`` and the next (clamped), which is block ``((y + 1) // 2,
+    (x + 1) // 2)`` of ``blocks`` ((hc + 1, wc + 1): block ``r`` spans samples ``r - 1, r``)."""
+    hb, wb = blocks.shape
+    src = blocks.view(np.uint8) if blocks.dtype == bool else blocks
+    up = cv2.resize(src, (2 * wb, 2 * hb), interpolation=cv2.INTER_NEAREST)[1:h + 1, 1:w + 1]
+    return np.ascontiguousarray(up).view(bool) if blocks.dtype == bool else np.ascontiguousarray(up)
+
+
+def _interior(f: np.ndarray, who: np.ndarray, good: np.ndarray, h: int, w: int) -> tuple[np.ndarray, np.ndarray]:
+    """Which full-resolution pixels of an (h, w) crop are interpolated from the
+    half-resolution fields ``f`` ((6 + a, hc, wc): distance, normal, tu, tv, ...) and which are
+    cast exactly: a pixel is interior where the four samples it is interpolated from hit one
+    primitive, are ``good`` (hits known to be in front of the scene) and no two of them differ
+    across a silhouette, a boundary between parts, a crease or a texture seam (the tests of
+    the scene's renderer, on the pairs of the block) and none of the blocks around it holds a
+    miss; every other pixel of a block that holds a hit, and of the blocks next to one (a
+    corner of a part can reach past the samples), is cast exactly. Returns (interior bool (h, w), exact uint8 (h, w))."""
+    def pad(a):
+        return np.pad(a, [(0, 0)] * (a.ndim - 2) + [(1, 1), (1, 1)], mode="edge")
+
+    pw, pg, pf = pad(who), pad(good), pad(f[:6])
+    # jumps between horizontal pairs (hc + 2, wc + 1) and vertical pairs (hc + 1, wc + 2)
+    jumps = []
+    for a, b in (((slice(None), slice(1, None)), (slice(None), slice(None, -1))),
+                 ((slice(1, None), slice(None)), (slice(None, -1), slice(None)))):
+        jump = pw[a] != pw[b]
+        t1, t0 = pf[0][a], pf[0][b]
+        jump |= np.abs(t1 - t0) > 0.03 * np.minimum(t1, t0)
+        jump |= (pf[1:4][(slice(None), *a)] * pf[1:4][(slice(None), *b)]).sum(axis=0) < 0.95
+        jump |= (np.abs(pf[4][a] - pf[4][b]) > 0.04) | (np.abs(pf[5][a] - pf[5][b]) > 0.04)
+        jumps.append(jump)
+    jx, jy = jumps
+    # blocks (hc + 1, wc + 1): block (r, c) holds padded samples r, r + 1 and c, c + 1
+    split = jx[:-1] | jx[1:] | jy[:, :-1] | jy[:, 1:]
+    ok = pg[:-1, :-1] & pg[1:, :-1] & pg[:-1, 1:] & pg[1:, 1:]
+    hit = pw >= 0
+    any_hit = (hit[:-1, :-1] | hit[1:, :-1] | hit[:-1, 1:] | hit[1:, 1:]).astype(np.uint8)
+    # and away from the outline by a block (a face seen edge-on can hit a sample and miss
+    # the pixel beside it; there the exact cast decides, as it does at the outline)
+    whole = (hit[:-1, :-1] & hit[1:, :-1] & hit[:-1, 1:] & hit[1:, 1:]).astype(np.uint8)
+    inner = ok & ~split & cv2.erode(whole, np.ones((3, 3), np.uint8), borderType=cv2.BORDER_REPLICATE).astype(bool)
+    exact = cv2.dilate(any_hit, np.ones((3, 3), np.uint8)) & ~inner.astype(np.uint8)
+    return _to_pixels(inner, h, w), _to_pixels(exact, h, w)
+
+
 def _coarse_to_fine(prims, view: View, boxes: list, farther, attributes, n_attributes) -> ActorLayer:
     rays, coarse = view.rays, view.coarse
     H, W = rays.shape[1:]
@@ -965,29 +1013,14 @@ def _coarse_to_fine(prims, view: View, boxes: list, farther, attributes, n_attri
     safe = np.zeros(hc * wcc, bool)
     safe[ci] = True if farther is None else farther(dc, t_ci * _F32(_DEPTH_MARGIN))
     f = fields.reshape(n_fields, hc, wcc)
-    bad = (hit & ~safe.reshape(hc, wcc)).astype(np.uint8)
-    for axis in (0, 1):
-        a = [slice(None)] * 2
-        b = [slice(None)] * 2
-        a[axis], b[axis] = slice(1, None), slice(None, -1)
-        a, b = tuple(a), tuple(b)
-        jump = wc[a] != wc[b]
-        both = hit[a] & hit[b]
-        t1, t0 = f[0][a], f[0][b]
-        jump |= both & (np.abs(t1 - t0) > 0.03 * np.minimum(t1, t0))
-        jump |= both & ((f[1:4][(slice(None), *a)] * f[1:4][(slice(None), *b)]).sum(axis=0) < 0.95)
-        jump |= both & ((np.abs(f[4][a] - f[4][b]) > 0.04) | (np.abs(f[5][a] - f[5][b]) > 0.04))
-        bad[a] |= jump
-        bad[b] |= jump
-    bad = cv2.dilate(bad, np.ones((3, 3), np.uint8))
     # the full-resolution crop: the coarse crop's pixels (it starts on an even pixel)
     crop = (2 * ccrop[0], min(2 * ccrop[1], H), 2 * ccrop[2], min(2 * ccrop[3], W))
     h, w = crop[1] - crop[0], crop[3] - crop[2]
     size = (2 * wcc, 2 * hc)
-    bad_full = np.ascontiguousarray(cv2.resize(bad, size, interpolation=cv2.INTER_NEAREST)[:h, :w])
-    hit_full = cv2.resize(hit.astype(np.uint8), size, interpolation=cv2.INTER_NEAREST)[:h, :w]
-    who_full = np.ascontiguousarray(cv2.resize(wc, size, interpolation=cv2.INTER_NEAREST)[:h, :w])
-    visible = (hit_full & ~bad_full).astype(bool)  # interior: attributes interpolated
+    interior, bad_full = _interior(f, wc, hit & safe.reshape(hc, wcc), h, w)
+    # the primitive of an interior pixel: that of all four samples it is interpolated from
+    who_full = _to_pixels(np.pad(wc, ((1, 0), (1, 0)), mode="edge"), h, w)
+    visible = interior  # interior: attributes interpolated
     # edges: exact, from each pixel's own ray
     edge = np.flatnonzero(bad_full.reshape(-1))
     edge_px = _to_image(edge, crop, W)
