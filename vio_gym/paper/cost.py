@@ -207,7 +207,8 @@ class Cost:
 
         return {"system": self.system, "protocol": self.protocol, "runs_done": self.runs_done,
                 "runs_full": self.runs_full, "runs_planned": self.runs_planned, "errors": self.errors,
-                "wall_h": h(self.wall_s), "cpu_h": h(self.cpu_s), "cpu_recorded": self.cpu_recorded,
+                "wall_h": h(self.wall_s) if self.runs_done else None,
+                "cpu_h": h(self.cpu_s) if self.runs_done else None, "cpu_recorded": self.cpu_recorded,
                 "mean_wall_s": s3(self.mean_wall_s), "mean_cpu_s": s3(self.mean_cpu_s),
                 "full_wall_h": h(self.full_wall_s), "full_cpu_h": h(self.full_cpu_s), "basis": self.basis}
 

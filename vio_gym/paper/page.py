@@ -133,11 +133,27 @@ def write_figures(store: ResultStore, to: Path, rows: list[dict], *, metric: str
                                                            axes=axes, nominals=nominals, title=title).name)
         elif kind == "grid":
             grid_axes = [(a, v) for a, v in proto.get("axes", [])]
+            occluder = _occluder(plan, pname)
             for hm in analysis.heatmaps(rows, pname, metric, grid_axes, factor=factor):
                 img = figures.heatmap_figure([hm], to / f"heatmap_{_safe(pname)}_{_safe(hm.label)}.png",
-                                             metric=metric, axes=axes, title=f"{hm.label}: protocol {pname}")
+                                             metric=metric, axes=axes,
+                                             title=f"{hm.label}: protocol {pname}{occluder}")
                 out["heatmap"].append(img.name)
     return out
+
+
+def _occluder(plan: dict, protocol: str) -> str:
+    """``" (Occlusion style rendered)"``: the occluder a grid protocol's runs use, as the
+    plan's first run of it says ("" for none)."""
+    for run in plan.get("runs", []):
+        spec = run.get("spec") or {}
+        if (spec.get("tags") or {}).get("protocol") != protocol:
+            continue
+        for p in spec.get("perturbations") or []:
+            if isinstance(p, dict) and p.get("name") == "Occlusion":
+                return f" (Occlusion style {p.get('style', 'default')})"
+        return ""
+    return ""
 
 
 def _sensitivity_png(curves: dict, path: Path, layout: list[str], **kw) -> Path:
