@@ -135,9 +135,9 @@ class _Builder:
         h = float(np.linalg.norm(v))
         z = v / max(h, 1e-9)
         ref = np.array([1.0, 0.0, 0.0]) if abs(z[0]) < 0.9 else np.array([0.0, 1.0, 0.0])
-        x = np.cross(ref, z)
+        x = _cross(ref, z)
         x /= np.linalg.norm(x)
-        R = np.column_stack([x, np.cross(z, x), z])
+        R = np.column_stack([x, _cross(z, x), z])
         self.rows.append((kind, R, 0.5 * (a + b), (0.5 * h, radius, radius), material))
 
     def build(self) -> Primitives:
@@ -154,6 +154,11 @@ class _Builder:
             material=np.array([r[4] for r in self.rows], dtype=np.int8),
             tex=tex,
         )
+
+
+def _cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """``np.cross`` of two 3-vectors (the same numbers, without its general-axis machinery)."""
+    return np.array([a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0]])
 
 
 def _rot_y(a: float) -> np.ndarray:

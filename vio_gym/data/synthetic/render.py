@@ -189,10 +189,14 @@ class Renderer:
 
     # -- actors ------------------------------------------------------------------------
     def actor_view(self) -> View:
-        """This camera's rays at full and half resolution, for :func:`cast_actor`."""
-        H, W = self.cam.height, self.cam.width
-        return View(self.cam, self.rays.reshape(3, H, W), self.rays_c.reshape(3, self.Hc, self.Wc),
-                    coarse_camera(self.cam))
+        """This camera's rays at full and half resolution, for :func:`cast_actor` (made once)."""
+        view = getattr(self, "_actor_view", None)
+        if view is None:
+            H, W = self.cam.height, self.cam.width
+            view = View(self.cam, self.rays.reshape(3, H, W), self.rays_c.reshape(3, self.Hc, self.Wc),
+                        coarse_camera(self.cam))
+            self._actor_view = view
+        return view
 
     def actor_hits(self, T_W_B: np.ndarray, prims_W: Primitives) -> ActorHits:
         """The pixels where an actor (primitives in the world) is in front of the drift,
