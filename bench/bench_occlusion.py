@@ -51,7 +51,6 @@ from __future__ import annotations
 
 import argparse
 import contextlib
-import hashlib
 import math
 import os
 import time
@@ -92,20 +91,37 @@ def _fmt(x: float, nd: int = 2) -> str:
 
 # -- realism ----------------------------------------------------------------------------------
 def realism_row(style: str, rate: float) -> dict:
-    from vio_gym.wrappers.occluder_actor import camera_view
-    from vio_gym.wrappers.realism import ORB_SLAM3_FAST, appearance, corner_share
-
+    """The realism numbers of one style and rate (and, for ``rendered``, the same numbers of
+    the renderer issue 30 replaced, on the same frames, with how much its pixels differ)."""
     env = tunnel_env(rate=rate, dynamics=1.0, style=style)
     t0 = CLOCK()
     env.reset(seed=0)
     setup = CLOCK() - t0
+    row = {"style": style, "rate": rate, "distance": env.distance if style != "textured" else env.depth,
+           "setup_s": setup, **_realism(env, style, "after")}
+    if style == "rendered":  # the renderer issue 30 replaced, on the same frames
+        after = row.pop("layers")
+        with renderer("before"):
+            before = _realism(env, style, "before")
+        row.update({f"{k}_before": v for k, v in before.items() if k != "layers"})
+        row.update(_compare(after, before["layers"]))
+    row.pop("layers", None)
+    return row
+
+
+def _realism(env, style: str, which: str) -> dict:
+    from vio_gym.wrappers.occluder_actor import camera_view
+    from vio_gym.wrappers.realism import ORB_SLAM3_FAST, appearance, corner_share
+
     seq = env.unwrapped.sequence
-    shares, bright, contrast, sat, covered, cost = [], [], [], [], [], []
+    shares, bright, contrast, sat, covered, cost, layers = [], [], [], [], [], [], []
     for k in FRAMES:
-        clean, out = frame_of(env, k)
+        clean, _ = frame_of(env, k)
         t0 = CLOCK()
-        env.draw(k, clean)
+        out = env.draw(k, clean)
         cost.append(CLOCK() - t0)
+        if style != "textured":
+            layers.append([(h.index.copy(), v.copy()) for h, v in env.layers])
         mask = env.occluder_mask(0)
         share, _ = corner_share(out["cam0"], mask, **ORB_SLAM3_FAST)
         shares.append(share / mask.mean())
@@ -122,26 +138,29 @@ def realism_row(style: str, rate: float) -> dict:
             scene = appearance(clean["cam0"], band)
             bright.append(occ.mean / scene.mean)
             contrast.append((occ.std / occ.mean) / (scene.std / scene.mean))
-    before, same = [], None
-    if style == "rendered":  # the renderer issue 30 replaced, on the same frames
-        same = True
-        for k in FRAMES:
-            clean, _ = frame_of(env, k)
-            now = _digest(env.layers)
-            with renderer("before"):
-                t0 = CLOCK()
-                env.draw(k, clean)
-                before.append(CLOCK() - t0)
-                same &= _digest(env.layers) == now
-    return {
-        "style": style, "rate": rate, "share_over_p": float(np.mean(shares)),
-        "share_range": (float(np.min(shares)), float(np.max(shares))), "covered": float(np.mean(covered)),
-        "brightness": float(np.mean(bright)) if bright else math.nan,
-        "contrast": float(np.mean(contrast)) if contrast else math.nan,
-        "saturated": float(np.mean(sat)), "distance": env.distance if style != "textured" else env.depth,
-        "draw_ms": 1000.0 * float(np.median(cost)), "setup_s": setup,
-        "before_ms": 1000.0 * float(np.median(before)) if before else math.nan, "same": same,
-    }
+    return {"share_over_p": float(np.mean(shares)),
+            "share_range": (float(np.min(shares)), float(np.max(shares))), "covered": float(np.mean(covered)),
+            "brightness": float(np.mean(bright)) if bright else math.nan,
+            "contrast": float(np.mean(contrast)) if contrast else math.nan,
+            "saturated": float(np.mean(sat)), "draw_ms": 1000.0 * float(np.median(cost)), "layers": layers}
+
+
+def _compare(after: list, before: list) -> dict:
+    """How two renderings of the same frames differ: whether every frame's outline is the
+    same pixel for pixel in both cameras (``same_outline``), the share of pixels drawn by one
+    only, and the mean and largest grey-level difference on the pixels both drew."""
+    same, xor, drawn, diffs = True, 0, 0, []
+    for frame_a, frame_b in zip(after, before, strict=True):
+        for (ia, va), (ib, vb) in zip(frame_a, frame_b, strict=True):
+            same &= np.array_equal(ia, ib)
+            xor += np.setxor1d(ia, ib).size
+            drawn += ib.size
+            _, pa, pb = np.intersect1d(ia, ib, assume_unique=True, return_indices=True)
+            diffs.append(np.abs(va[pa].astype(np.int16) - vb[pb].astype(np.int16)))
+    d = np.concatenate(diffs) if diffs else np.zeros(0, np.int16)
+    return {"same_outline": bool(same), "outline_xor": xor / max(drawn, 1),
+            "grey_mean": float(d.mean()) if d.size else 0.0, "grey_max": int(d.max()) if d.size else 0,
+            "bit_identical": bool(same) and (not d.size or int(d.max()) == 0)}
 
 
 def baseline_step_ms(steps: int = 60) -> float:
@@ -221,7 +240,7 @@ def realism(args) -> str:
             f"| {r['style']} | {100 * r['rate']:g} % | {100 * r['covered']:.1f} % | {r['distance']:.2f} m | "
             f"**{r['share_over_p']:.2f}** ({r['share_range'][0]:.2f}-{r['share_range'][1]:.2f}) | "
             f"{_fmt(r['brightness'])} | {_fmt(r['contrast'])} | {100 * r['saturated']:.1f} % | "
-            f"{r['draw_ms']:.1f} ms | {_fmt(r['before_ms'], 1) + ' ms' if math.isfinite(r['before_ms']) else '—'} |")
+            f"{r['draw_ms']:.1f} ms | {_fmt(r.get('draw_ms_before', math.nan), 1) + ' ms' if 'draw_ms_before' in r else '—'} |")
     lines += ["", f"Baseline, measured in the same run: one step of the unwrapped environment (frames "
               f"cached, true poses as answers) {base:.2f} ms of CPU; drawing the rendered occluder costs "
               + ", ".join(f"{r['draw_ms'] / base:.0f}x" for r in rows if r["style"] == "rendered")
@@ -229,13 +248,34 @@ def realism(args) -> str:
               f"{load[0]:.1f} / {load[1]:.1f} / {load[2]:.1f} on {os.cpu_count()} cores.", ""]
     cut = {r["rate"]: r["share_over_p"] for r in rows if r["style"] == "textured"}
     ren = {r["rate"]: r["share_over_p"] for r in rows if r["style"] == "rendered"}
-    same = all(r["same"] for r in rows if r["style"] == "rendered")
-    lines += [("The rendered actor's pixels and grey levels are those of the renderer it replaced, bit for bit, "
-               "in every frame measured (so every realism number of its rows is unchanged); drawing them costs "
-               if same else "**The rendered actor's pixels differ from the old renderer's** in some frames; "
-               "drawing them costs ")
-              + ", ".join(f"{r['before_ms']:.1f} -> {r['draw_ms']:.1f} ms" for r in rows if r["style"] == "rendered")
-              + f" at p = {', '.join(f'{100 * x:g}' for x in RATES)} %.", ""]
+    ren_rows = [r for r in rows if r["style"] == "rendered"]
+    lines += ["The rendered actor before (the renderer issue 30 replaced, `bench/actors_reference.py`) and after "
+              "(the renderer now), on the same frames with the same sensor noise: every realism number of "
+              "both, and how their pixels differ (*outline*: the pixels drawn the same in both cameras in "
+              "every frame; *grey*: mean and largest difference of grey levels where both drew):", "",
+              "| p | corner share / p | brightness | rel. contrast | saturated | covered | outline | grey "
+              "(mean / max) | draw |",
+              "|---:|---:|---:|---:|---:|---:|---:|---:|---:|"]
+
+    def arrow(r: dict, key: str, fmt) -> str:
+        return f"{fmt(r[key + '_before'])} -> {fmt(r[key])}"
+
+    for r in ren_rows:
+        lines.append(
+            f"| {100 * r['rate']:g} % | {arrow(r, 'share_over_p', lambda x: f'{x:.2f}')} | "
+            f"{arrow(r, 'brightness', _fmt)} | {arrow(r, 'contrast', _fmt)} | "
+            f"{arrow(r, 'saturated', lambda x: f'{100 * x:.1f} %')} | {arrow(r, 'covered', lambda x: f'{100 * x:.2f} %')} | "
+            + ("same" if r["same_outline"] else f"**{100 * r['outline_xor']:.3f} % differ**")
+            + f" | {r['grey_mean']:.3f} / {r['grey_max']} | {arrow(r, 'draw_ms', lambda x: f'{x:.1f} ms')} |")
+    identical = all(r["bit_identical"] for r in ren_rows)
+    lines += ["", ("Both renderers drew the same pixels and grey levels, bit for bit, in every frame measured. "
+                   if identical else
+                   f"The outline is {'the same, pixel for pixel,' if all(r['same_outline'] for r in ren_rows) else 'not always the same'} "
+                   f"in every frame measured; grey levels differ by {min(r['grey_mean'] for r in ren_rows):.3f}-"
+                   f"{max(r['grey_mean'] for r in ren_rows):.3f} on average (at most "
+                   f"{max(r['grey_max'] for r in ren_rows)}, on the few pixels the old renderer cast exactly and "
+                   "the new one interpolates, or where a face seen edge-on let the old exact rays slip past it)."),
+              ""]
     lines += [
         f"The cut-out takes {cut[0.1]:.1f}x / {cut[0.3]:.1f}x / {cut[0.6]:.1f}x its area share of the corners at "
         f"10 / 30 / 60 % (bright random blocks at 2 m in a dim drift); the rendered actor "
@@ -295,14 +335,6 @@ def renderer(which: str):
         Renderer.render_actor = fast
 
 
-def _digest(layers) -> str:
-    h = hashlib.sha1()
-    for hits, values in layers:
-        h.update(np.ascontiguousarray(hits.index).tobytes())
-        h.update(np.ascontiguousarray(values).tobytes())
-    return h.hexdigest()
-
-
 #: Frames per cell of the rendered actor's before/after table (each drawn by both renderers).
 ACTOR_FRAMES = 15
 
@@ -311,19 +343,19 @@ def rendered_cost(rate: float, footprint: str, frames: int = ACTOR_FRAMES) -> di
     """CPU (ms) per stereo frame of drawing the rendered actor (``footprint``), by the
     renderer before and after issue 30, on the same ``frames`` clean frames (from frame
     10, d = 1; interleaved frame by frame, which renderer goes first alternating, so both
-    see the same load; each draw timed alone, its digest taken outside the timing), and whether
-    both drew the same pixels with the same grey levels in every frame."""
+    see the same load; each draw timed alone, its pixels kept outside the timing), and how
+    their pixels differ (:func:`_compare`)."""
     from vio_gym.errors import PerturbationError
 
     env = tunnel_env(rate=rate, dynamics=1.0, style="rendered", footprint=footprint)
     try:
         env.reset(seed=0)
     except PerturbationError:  # a person cannot cover this much of the image
-        return {"rate": rate, "footprint": footprint, "before": math.nan, "after": math.nan, "same": None,
+        return {"rate": rate, "footprint": footprint, "before": math.nan, "after": math.nan, "same_outline": None,
                 "distance": math.nan}
     clean = [frame_of(env, k)[0] for k in range(10, 10 + frames)]
     out = {"rate": rate, "footprint": footprint, "distance": env.distance}
-    digests = {"before": [], "after": []}
+    drawn = {"before": [], "after": []}
     spent = {"before": 0.0, "after": 0.0}
     for which in ("before", "after"):
         with renderer(which):
@@ -335,11 +367,39 @@ def rendered_cost(rate: float, footprint: str, frames: int = ACTOR_FRAMES) -> di
                 t0 = CLOCK()
                 env.draw(10 + i, c)
                 spent[which] += CLOCK() - t0
-                digests[which].append(_digest(env.layers))
+                drawn[which].append([(h.index.copy(), v.copy()) for h, v in env.layers])
     for which in ("before", "after"):
         out[which] = 1000.0 * spent[which] / frames
-    out["same"] = digests["before"] == digests["after"]
+    out.update(_compare(drawn["after"], drawn["before"]))
+    out["exact_share"] = _exact_share(env, clean[0])
     return out
+
+
+def _exact_share(env, clean: dict) -> float:
+    """Share of the actor's pixels (both cameras, frame 10) that the renderer now casts
+    exactly from their own rays: all of them on the exact path (a small actor), those at
+    outlines, part boundaries, creases, seams and near the drift on the half-resolution one."""
+    import vio_gym.data.synthetic.actors as actors
+
+    calls: list[list[int]] = []
+    cast_layer, nearest_at = actors._cast_layer, actors._nearest_at
+
+    def counting_cast(*args):
+        calls.append([])
+        return cast_layer(*args)
+
+    def counting_at(prims, rays, pixels, boxes):
+        calls[-1].append(pixels.size)
+        return nearest_at(prims, rays, pixels, boxes)
+
+    actors._cast_layer, actors._nearest_at = counting_cast, counting_at
+    try:
+        env.draw(10, clean)
+    finally:
+        actors._cast_layer, actors._nearest_at = cast_layer, nearest_at
+    drawn = [h.index.size for h, _ in env.layers]
+    exact = sum(sum(c) if c else n for c, n in zip(calls, drawn))
+    return exact / max(sum(drawn), 1)
 
 
 def changed_share(style: str, rate: float, d: float, frames: int = 100) -> float:
@@ -396,8 +456,9 @@ def cost(args) -> str:
               "(`auto` draws a person below 25 %, a machine from 25 %): *before*, the renderer this run "
               "replaced (`bench/actors_reference.py`), *after*, the renderer now, on the "
               f"same {ACTOR_FRAMES} frames (from frame 10) in the same run, interleaved frame by frame (which goes "
-              "first alternating) and each draw timed alone; *same pixels*: whether both drew the same "
-              "pixels with the same grey levels (sensor noise included) in every frame. Target: <= 5 ms.", "",
+              "first alternating) and each draw timed alone, sensor noise drawn alike; *outline*: whether both drew "
+              "the same pixels in both cameras in every frame; *grey*: mean / largest difference of grey levels "
+              "where both drew. Target: <= 5 ms.", "",
               "| actor | " + " | ".join(f"{100 * r:g} %" for r in GRID_RATES) + " |",
               "|---|" + "---:|" * len(GRID_RATES)]
     for footprint in ("person", "machine"):
@@ -408,24 +469,35 @@ def cost(args) -> str:
             lines.append(f"| {footprint}, {which} | " + " | ".join(ms(r[which]) for r in cells) + " |")
         lines.append(f"| {footprint}, speed-up | " + " | ".join(
             "n/a" if not math.isfinite(r["after"]) else f"{r['before'] / r['after']:.2f}x" for r in cells) + " |")
-        lines.append(f"| {footprint}, same pixels | " + " | ".join(
-            "n/a" if r["same"] is None else ("yes" if r["same"] else "**no**") for r in cells) + " |")
+        lines.append(f"| {footprint}, outline | " + " | ".join(
+            "n/a" if r["same_outline"] is None else ("same" if r["same_outline"] else
+                                                     f"**{100 * r['outline_xor']:.3f} % differ**") for r in cells) + " |")
+        lines.append(f"| {footprint}, cast exactly | " + " | ".join(
+            "n/a" if r["same_outline"] is None else f"{100 * r['exact_share']:.0f} %" for r in cells) + " |")
+        lines.append(f"| {footprint}, grey | " + " | ".join(
+            "n/a" if r["same_outline"] is None else f"{r['grey_mean']:.3f} / {r['grey_max']}" for r in cells) + " |")
     done = [r for r in actor if math.isfinite(r["after"])]
     lo, hi = min(r["after"] for r in done), max(r["after"] for r in done)
     met = [r for r in done if r["after"] <= 5.0]
-    same = all(r["same"] for r in done)
+    same = all(r["same_outline"] for r in done)
+    grey = max(r["grey_mean"] for r in done)
     lines += ["", f"After: {lo:.1f}-{hi:.1f} ms per stereo frame, {lo / 5:.1f}-{hi / 5:.1f}x the 5 ms target: "
               + ("met at every rate." if len(met) == len(done) else
                  f"not met in any of the {len(done)} cells." if not met else
                  f"met in {len(met)} of {len(done)} cells, not met in the others.")
               + f" Before: {min(r['before'] for r in done):.1f}-{max(r['before'] for r in done):.1f} ms. "
-              + ("Both renderers drew the same pixels and grey levels in every frame of every cell. " if same else
-                 "**The renderers differ in some cells** (see the table). ")
-              + "Where the time goes now (per camera, NumPy): the exact ray-primitive intersections and "
-              "surfaces of the pixels at silhouettes, part boundaries, creases, texture seams and near the "
-              "drift's surfaces (about a fifth of the actor's pixels at 30 %), the half-resolution cast with "
-              "its lighting and depth test against the drift, then texture (trilinear), vignetting and sensor "
-              "per full-resolution pixel; each step a few NumPy passes, each pass ~0.1-0.2 ms per 400k pixels. "
+              + (f"Both renderers drew the same outline, pixel for pixel, in every frame of every cell, with grey "
+                 f"levels {grey:.3f} apart on average at most. " if same else
+                 "**The outlines differ in some cells** (see the table). ")
+              + "*Cast exactly*: the share of the actor's pixels cast from their own rays now (all of them for a "
+              "small actor, below 150,000 pixels of part boxes; for a larger one the pixels at outlines, part "
+              "boundaries, creases, seams and near the drift: every other pixel is interpolated from the "
+              "half-resolution cast where its four samples lie on one smooth surface; before, a band about "
+              "twice as wide was cast exactly). Where the time goes now (per camera, NumPy): per primitive, "
+              "the ray intersections and surfaces of the half-resolution samples and of the exact pixels, "
+              "the lighting and depth test against the drift, then texture (trilinear), vignetting and sensor "
+              "per full-resolution pixel; each step a few NumPy passes, each pass ~0.05-0.2 ms per 400k pixels, "
+              "and for a small actor the per-primitive calls themselves. "
               f"The cut-outs cost {max(cut):.1f} ms at most.", ""]
     ds = (0.0, 0.5, 5.0, 20.0)
     lines += ["Share of camera 0's pixels changing from one frame to the next (100 frames, 720 x 540, flat "
