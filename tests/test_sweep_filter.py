@@ -71,6 +71,24 @@ def test_only_estimator_protocol_parameter_seed_sequence(scenario) -> None:
     assert {sp.tags["protocol"] for sp in only_base} == {"baseline"} and len(only_base) == 3 * 3
 
 
+def test_only_axis_keeps_grid_cells(scenario) -> None:
+    """axis=NAME=VALUE: values of one axis are any of them, different axes all of them; the
+    protocols without the axis are left out; a name or level that matches nothing is an
+    error naming --only."""
+    one = scenario.select({"axis": ["p=90", "d=0.1"]}).expand()
+    cells = [sp for sp in one if sp.tags["protocol"] == "grid"]
+    assert {sp.tags["protocol"] for sp in one} == {"baseline", "grid"}
+    assert len(cells) == 3 and {(sp.tags["axes"]["p"], sp.tags["axes"]["d"]) for sp in cells} == {(90, 0.1)}
+    row = scenario.select({"axis": ["p=10", "p=5*"], "estimator": ["dr"]}).expand()
+    assert sorted((sp.tags["axes"]["p"], sp.tags["axes"]["d"]) for sp in row if sp.tags["protocol"] == "grid") == [
+        (10, 0.1), (10, 1.0), (50, 0.1), (50, 1.0)]
+    for bad, text in ((["q=1"], "matches no axis"), (["p=33"], "matches no level of axis p"),
+                      (["p"], "axis=NAME=VALUE")):
+        with pytest.raises(VioGymError) as e:
+            scenario.select({"axis": bad})
+        assert text in str(e.value) and e.value.field == "--only"
+
+
 def _levels_of(spec) -> set[str]:
     """What a subset must keep of a run's point: its oat parameter and level, its list
     label, or each of its grid axis values."""

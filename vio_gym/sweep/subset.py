@@ -15,7 +15,12 @@ them); the keys:
     a parameter of an ``oat`` protocol or a label of a ``list`` one (a protocol with
     neither is left out);
 ``seed``
-    a seed.
+    a seed;
+``axis``
+    ``NAME=VALUE``: the cells of a ``grid`` protocol whose axis NAME has a level
+    matching VALUE (wildcards; ``axis=rate=90 --only axis=dynamics=20`` is one cell:
+    values of one axis are any of them, different axes all of them); a protocol without
+    the axis is left out.
 
 ``fraction`` F (0 < F <= 1) then keeps about F of the runs of every protocol,
 deterministically (the same scenario and filter give the same runs) and stratified:
@@ -48,7 +53,7 @@ if TYPE_CHECKING:
     from vio_gym.sweep.scenario import Scenario
 
 #: The keys of ``--only KEY=VALUE``.
-ONLY_KEYS = ("estimator", "sequence", "protocol", "parameter", "seed")
+ONLY_KEYS = ("estimator", "sequence", "protocol", "parameter", "seed", "axis")
 
 
 def parse_only(items: Iterable[str] | None, *, field: str = "--only") -> dict[str, tuple[str, ...]]:
@@ -112,6 +117,8 @@ def select(scenario: Scenario, only: Mapping[str, Sequence[Any]] | None = None,
         s = dataclasses.replace(s, protocols=tuple(p for p in s.protocols if _matches(wanted, p.name)))
     if "parameter" in only:
         s = _only_parameters(s, only["parameter"])
+    if "axis" in only:
+        s = _only_axes(s, only["axis"])
     if fraction is not None:
         from vio_gym.sweep.protocols import kind_of
 
@@ -198,6 +205,45 @@ def _only_parameters(s: Scenario, values: Sequence[str]) -> Scenario:
         if not any(fnmatch.fnmatchcase(n, w) for n in names):
             raise VioGymError(f"parameter={w} matches no parameter of an oat or list protocol (they have: "
                               f"{', '.join(dict.fromkeys(names)) or 'none'})", field="--only")
+    return dataclasses.replace(s, protocols=tuple(protos))
+
+
+def _level_text(value: Any) -> str:
+    """A grid level as a run's point writes it: ``90``, ``3.35``, ``0.05``."""
+    if isinstance(value, float) and value.is_integer():
+        return str(int(value))
+    return f"{value:g}" if isinstance(value, float) else str(value)
+
+
+def _only_axes(s: Scenario, values: Sequence[str]) -> Scenario:
+    wanted: dict[str, list[str]] = {}
+    for item in values:
+        name, sep, level = item.partition("=")
+        if not sep or not name.strip() or not level.strip():
+            raise VioGymError(f"axis={item} must be axis=NAME=VALUE (e.g. axis=rate=90)", field="--only")
+        wanted.setdefault(name.strip(), []).append(level.strip())
+    have: dict[str, list[str]] = {}
+    for p in s.protocols:
+        if p.kind == "grid":
+            for a, levels in p.axes:
+                have.setdefault(a, []).extend(_level_text(v) for v in levels)
+    for name, levels in wanted.items():
+        if name not in have:
+            raise VioGymError(f"axis={name}=... matches no axis of a grid protocol (they have: "
+                              f"{', '.join(have) or 'none'})", field="--only")
+        for w in levels:
+            if not any(fnmatch.fnmatchcase(t, w) for t in have[name]):
+                raise VioGymError(f"axis={name}={w} matches no level of axis {name} (it has: "
+                                  f"{', '.join(dict.fromkeys(have[name]))})", field="--only")
+    protos = []
+    for p in s.protocols:
+        names = [a for a, _ in p.axes]
+        if p.kind != "grid" or not set(wanted) <= set(names):
+            continue
+        axes = tuple((a, tuple(v for v in levels if a not in wanted or _matches(wanted[a], _level_text(v))))
+                     for a, levels in p.axes)
+        if all(levels for _, levels in axes):
+            protos.append(dataclasses.replace(p, axes=axes))
     return dataclasses.replace(s, protocols=tuple(protos))
 
 
