@@ -27,6 +27,7 @@ from pathlib import Path
 from typing import Any, ClassVar
 
 import numpy as np
+from vio_gym_adapters.native.bridge_worker import pack_step
 from vio_gym_adapters.native.build import (
     BridgeBuild,
     build_bridge,
@@ -41,6 +42,11 @@ from vio_gym.calibration import Calibration
 from vio_gym.errors import BuildError, EstimatorError, check_number
 from vio_gym.estimator import Estimate, Observation, Status
 from vio_gym.trajectory import Trajectory
+
+#: the answers that carry no pose, made once (an Estimate is immutable; making one costs
+#: microseconds every frame)
+NOT_INITIALIZED = Estimate.not_initialized()
+LOST = Estimate.lost()
 
 
 class NativeEstimator(WorkerEpisodes):
@@ -103,13 +109,13 @@ class NativeEstimator(WorkerEpisodes):
         """
         status = Status(int(state["status"]))
         if status != Status.OK:
-            return Estimate.lost() if status == Status.LOST else Estimate.not_initialized()
+            return LOST if status == Status.LOST else NOT_INITIALIZED
         T = np.asarray(state["T_world_body"], dtype=np.float64)
         if T.shape != (4, 4) or not np.all(np.isfinite(T)):
-            return Estimate.lost()
+            return LOST
         R = T[:3, :3]
         if np.abs(R.T @ R - np.eye(3)).max() > 1e-6 or np.linalg.det(R) < 0:
-            return Estimate.lost()
+            return LOST
         return Estimate(T, Status.OK)
 
     def diagnostics(self) -> dict[str, float]:
@@ -176,7 +182,11 @@ class NativeEstimator(WorkerEpisodes):
         left = np.ascontiguousarray(observation["cam0"], dtype=np.uint8)
         right = np.ascontiguousarray(observation["cam1"], dtype=np.uint8)
         shapes = self._frames.write(left, right) if self._frames is not None else None
-        if shapes is not None:  # the pair through shared memory (:mod:`.frames`), not the socket
+        if shapes is not None and left.ndim == 2 and right.ndim == 2:
+            # the pair through shared memory (:mod:`.frames`), the rest in a fixed binary
+            # layout (:func:`.bridge_worker.pack_step`): nothing pickled on the way there
+            state = self._proc.request_packed("step", pack_step(t, imu, *shapes))
+        elif shapes is not None:
             state = self._proc.request("step", t, imu, *shapes)
         else:
             state = self._proc.request("step", t, imu, left, right)

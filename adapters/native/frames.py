@@ -31,6 +31,7 @@ class SharedFrames:
         try:
             os.ftruncate(fd, self.size)
             self.map = mmap.mmap(fd, self.size)
+            self._buf = np.frombuffer(self.map, dtype=np.uint8)
         except OSError:
             self.unlink()
             raise
@@ -42,7 +43,7 @@ class SharedFrames:
         n = left.size
         if left.dtype != np.uint8 or right.dtype != np.uint8 or n + right.size > self.size:
             return None
-        buf = np.frombuffer(self.map, dtype=np.uint8)
+        buf = self._buf
         buf[:n] = left.reshape(-1)
         buf[n:n + right.size] = right.reshape(-1)
         return tuple(left.shape), tuple(right.shape)

@@ -11,16 +11,80 @@ a fresh process.
 
 from __future__ import annotations
 
+import math
 import os
+import pickle
+import select
 import signal
 import socket
+import struct
 import subprocess
 import sys
 from multiprocessing.connection import Connection
+from multiprocessing.reduction import ForkingPickler as _ForkingPickler
 from pathlib import Path
 from typing import Any
 
 from vio_gym.errors import EstimatorError
+
+
+def send_message(fd: int, data: bytes | bytearray | memoryview) -> None:
+    """Write one message as :class:`multiprocessing.connection.Connection` frames it (a 4-byte
+    big-endian length, or -1 and an 8-byte one, then the bytes), in as few writes as it does."""
+    n = len(data)
+    header = struct.pack("!i", n) if n <= 0x7FFFFFFF else struct.pack("!iQ", -1, n)
+    parts = (header + bytes(data),) if n <= 16384 else (header, data)
+    for part in parts:
+        view = memoryview(part)
+        while view:
+            view = view[os.write(fd, view):]
+
+
+def recv_message(fd: int) -> bytes | bytearray:
+    """Read one message framed as :func:`send_message` writes it, usually in one read(2)
+    (a connection's ``recv_bytes`` reads its length, then the rest, through a BytesIO).
+
+    The two processes take turns (one reply per request), so nothing follows a message.
+
+    Raises:
+        EOFError: the other end closed the socket.
+    """
+    chunk = os.read(fd, 65536)
+    while len(chunk) < 4 or (chunk[:4] == b"\xff\xff\xff\xff" and len(chunk) < 12):
+        more = os.read(fd, 65536)
+        if not more:
+            raise EOFError
+        chunk += more
+    size = struct.unpack_from("!i", chunk)[0]
+    start = 4
+    if size == -1:
+        size, start = struct.unpack_from("!Q", chunk, 4)[0], 12
+    end = start + size
+    if len(chunk) >= end:
+        return chunk[start:end]  # a bytes object of its own: its data 8-aligned
+    buf = bytearray(size)
+    have = len(chunk) - start
+    buf[:have] = chunk[start:]
+    view = memoryview(buf)
+    while have < size:
+        got = os.readv(fd, [view[have:]])
+        if got == 0:
+            raise EOFError
+        have += got
+    return buf
+
+
+def _milliseconds(seconds: float) -> int:
+    """A timeout for poll(2): whole milliseconds, rounded up, at most ~24 days."""
+    if not math.isfinite(seconds):
+        return -1 if seconds > 0 else 0
+    return max(0, min(2**31 - 1, math.ceil(seconds * 1000.0)))
+
+
+#: the first byte of a packed request (:meth:`NativeProcess.request_packed`; a pickle starts with 0x80)
+PACKED = b"\x00"
+#: kind -> the packed request's first bytes (:meth:`NativeProcess.request_packed`)
+_PREFIXES: dict[str, bytes] = {}
 
 
 class WorkerDied(EstimatorError):
@@ -88,6 +152,9 @@ class NativeProcess:
         )
         child.close()
         self.conn = Connection(parent.detach())
+        self._fd = self.conn.fileno()
+        self._poller = select.poll()
+        self._poller.register(self._fd, select.POLLIN)
         #: the worker's process CPU time (s) reported with its last reply
         self.cpu_seconds = 0.0
 
@@ -99,18 +166,39 @@ class NativeProcess:
                 ``timeout``; it is killed).
             EstimatorError: the handler raised a Python-level error (the worker goes on).
         """
+        return self._exchange(msg[0], _ForkingPickler.dumps(msg), timeout)
+
+    def request_packed(self, kind: str, data: bytes, timeout: float | None = None) -> Any:
+        """Send ``data`` to the handler's ``<kind>_packed`` method (no pickling: a layout the
+        handler reads itself, e.g. :func:`.bridge_worker.pack_step`); return the reply's payload.
+
+        The message: :data:`PACKED`, the length of the kind's name (zero-padded so that
+        ``data`` starts at a multiple of 8 bytes), the name, ``data``.
+
+        Raises as :meth:`request`.
+        """
+        prefix = _PREFIXES.get(kind)
+        if prefix is None:
+            name = kind.encode("ascii")
+            name += b"\0" * (-(2 + len(name)) % 8)  # ``data`` starts 8-aligned (float64 rows in it)
+            prefix = _PREFIXES[kind] = PACKED + bytes((len(name),)) + name
+        return self._exchange(kind, prefix + data, timeout)
+
+    def _exchange(self, kind: str, message: bytes | bytearray, timeout: float | None) -> Any:
+        """One request and its reply; the worker's death or silence as :class:`WorkerDied`."""
         limit = self.timeout if timeout is None else timeout
         try:
-            self.conn.send(msg)
-            ready = self.conn.poll(limit)
-            reply = self.conn.recv() if ready else None
+            send_message(self._fd, message)
+            # one poll(2) on the socket (a connection's poll() builds a selector per call)
+            ready = self._poller.poll(_milliseconds(limit))
+            reply = pickle.loads(recv_message(self._fd)) if ready else None
         except (EOFError, OSError):  # the worker died: a closed socket
             code = self._reap()
-            raise WorkerDied(f"{self.label} worker {describe_exit(code)} during {msg[0]!r}"
+            raise WorkerDied(f"{self.label} worker {describe_exit(code)} during {kind!r}"
                              + self._log_note(), field=self.system) from None
         if reply is None:
             self.kill()
-            raise WorkerDied(f"{self.label} did not answer {msg[0]!r} within {limit:g} s (killed)"
+            raise WorkerDied(f"{self.label} did not answer {kind!r} within {limit:g} s (killed)"
                              + self._log_note(), field="timeout")
         status, payload, *cpu = reply
         if cpu and isinstance(cpu[0], float):

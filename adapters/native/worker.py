@@ -15,17 +15,24 @@ calls ``handler.track(*args)`` and replies ``("ok", result, cpu)``, or
 ``("error", message, cpu)`` if it raises, where ``cpu`` is this process's CPU time so far
 (s, every thread: :func:`time.process_time`), so the parent can charge each request the
 system's own CPU time (real-time playback, :mod:`vio_gym.run.realtime`).
-``("quit",)`` calls ``handler.close()`` and ends the worker.
+``("quit",)`` calls ``handler.close()`` and ends the worker. A *packed* request
+(:meth:`~vio_gym_adapters.native.process.NativeProcess.request_packed`: a zero byte, the
+kind's length and name, then bytes in the handler's own layout, not a pickle) calls
+``handler.<kind>_packed(data)`` with a memoryview of those bytes: the per-frame request
+that pickling would cost the most (the kit's ``step``).
 """
 
 from __future__ import annotations
 
 import importlib
 import os
+import pickle
 import sys
 import time
 from multiprocessing.connection import Connection
 from typing import Any
+
+from vio_gym_adapters.native.process import PACKED, recv_message, send_message
 
 #: system -> "module:class" of its handler.
 HANDLERS = {
@@ -52,11 +59,28 @@ def load_handler(system: str) -> Any:
 
 def serve(conn: Connection, handler: Any) -> None:
     """Answer requests until ``quit`` or a closed socket."""
+    fd = conn.fileno()
     while True:
         try:
-            msg = conn.recv()
+            raw = recv_message(fd)
         except EOFError:
             break
+        if raw[:1] == PACKED:  # a packed request: b"\0", len(kind), kind (0-padded), the handler's layout
+            end = 2 + raw[1]
+            kind = bytes(raw[2:end]).rstrip(b"\0").decode("ascii", "replace")
+            method = getattr(handler, f"{kind}_packed", None) if not kind.startswith("_") else None
+            try:
+                if method is None:
+                    reply = ("error", f"unknown packed request {kind!r}", time.process_time())
+                else:
+                    reply = ("ok", method(memoryview(raw)[end:]), time.process_time())
+            except Exception as exc:  # a Python-level error: report it, keep serving
+                reply = ("error", f"{type(exc).__name__}: {exc}", time.process_time())
+            # plain pickle: the fast path's replies are plain values (a connection's send()
+            # builds a ForkingPickler per call); nothing here prints
+            send_message(fd, pickle.dumps(reply, protocol=pickle.HIGHEST_PROTOCOL))
+            continue
+        msg = pickle.loads(raw)
         kind = msg[0]
         try:
             if kind == "quit":

@@ -18,13 +18,14 @@ turns non-finite. The pose is OpenVINS's IMU state converted once
 
 from __future__ import annotations
 
+import math
 from collections.abc import Mapping
 from os import PathLike
 from pathlib import Path
 from typing import Any
 
 import numpy as np
-from vio_gym_adapters.native.estimator import NativeEstimator
+from vio_gym_adapters.native.estimator import LOST, NOT_INITIALIZED, NativeEstimator
 from vio_gym_adapters.openvins.build import OpenVinsBuild, current_build
 from vio_gym_adapters.openvins.config import (
     ONLINE_CALIBRATION_KEYS,
@@ -122,10 +123,11 @@ class OpenVins(NativeEstimator):
     def to_estimate(self, state: dict[str, Any]) -> Estimate:
         """NOT_INITIALIZED until ``initialized()``; the JPL IMU state converted once; LOST if non-finite."""
         if not state["initialized"]:
-            return Estimate.not_initialized()
-        q, p = np.asarray(state["q_GtoI"], dtype=np.float64), np.asarray(state["p_IinG"], dtype=np.float64)
-        if not (np.all(np.isfinite(q)) and np.all(np.isfinite(p))) or np.linalg.norm(q) < 0.5:
-            return Estimate.lost()
+            return NOT_INITIALIZED
+        q, p = state["q_GtoI"], state["p_IinG"]
+        # seven numbers: plain floats are checked faster than arrays are made
+        if not all(map(math.isfinite, (*q, *p))) or sum(x * x for x in q) < 0.25:  # |q| < 0.5
+            return LOST
         return Estimate(T_from_jpl(q, p), Status.OK)
 
     def diagnostics(self) -> dict[str, float]:

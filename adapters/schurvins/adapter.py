@@ -26,14 +26,14 @@ is None.
 
 from __future__ import annotations
 
+import math
 import re
 from collections.abc import Mapping
 from os import PathLike
 from pathlib import Path
 from typing import Any
 
-import numpy as np
-from vio_gym_adapters.native.estimator import NativeEstimator
+from vio_gym_adapters.native.estimator import LOST, NOT_INITIALIZED, NativeEstimator
 from vio_gym_adapters.schurvins.build import SchurVinsBuild, current_build
 from vio_gym_adapters.schurvins.config import (
     episode_settings,
@@ -159,15 +159,15 @@ class SchurVinsLive(NativeEstimator):
     def to_estimate(self, state: dict[str, Any]) -> Estimate:
         """SVO's stage and update result as a status (see the module docstring); the pose ``T_W_B``."""
         self._imu_frames += int(bool(state.get("imu_ready")) and state["stage"] == "Tracking")
-        if state["stage"] != "Tracking" or state.get("T_W_B") is None:
+        T = state.get("T_W_B")
+        if state["stage"] != "Tracking" or T is None:
             # before the first tracked frame SVO is initialising; after it, a relocalisation
             # or a restart (a new map, a new world frame) is a lost track
-            return Estimate.lost() if self._tracked else Estimate.not_initialized()
-        T = np.asarray(state["T_W_B"], dtype=np.float64)
-        if not np.all(np.isfinite(T)):
-            return Estimate.lost()
+            return LOST if self._tracked else NOT_INITIALIZED
+        if not all(math.isfinite(x) for row in T for x in row):  # 16 plain floats, no array made
+            return LOST
         if state["update_result"] == "Failure":
-            return Estimate.lost()
+            return LOST
         self._tracked = True
         return Estimate(T, Status.OK)
 

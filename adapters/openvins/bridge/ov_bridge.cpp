@@ -87,25 +87,26 @@ public:
     py::dict out;
     out["initialized"] = manager_->initialized();
     out["timestamp"] = s->_timestamp;
-    out["q_GtoI"] = Eigen::Vector4d(s->_imu->quat());   // JPL, [x y z w]
-    out["p_IinG"] = Eigen::Vector3d(s->_imu->pos());
-    out["v_IinG"] = Eigen::Vector3d(s->_imu->vel());
-    out["bias_g"] = Eigen::Vector3d(s->_imu->bias_g());
-    out["bias_a"] = Eigen::Vector3d(s->_imu->bias_a());
+    // plain lists (vio_gym::as_list, as_rows): the state crosses to the adapter every frame
+    out["q_GtoI"] = vio_gym::as_list(Eigen::Vector4d(s->_imu->quat()));   // JPL, [x y z w]
+    out["p_IinG"] = vio_gym::as_list(Eigen::Vector3d(s->_imu->pos()));
+    out["v_IinG"] = vio_gym::as_list(Eigen::Vector3d(s->_imu->vel()));
+    out["bias_g"] = vio_gym::as_list(Eigen::Vector3d(s->_imu->bias_g()));
+    out["bias_a"] = vio_gym::as_list(Eigen::Vector3d(s->_imu->bias_a()));
     out["num_slam"] = (int)s->_features_SLAM.size();
     out["num_msckf"] = (int)manager_->get_good_features_MSCKF().size();
     out["num_clones"] = (int)s->_clones_IMU.size();
     out["state_size"] = s->max_covariance_size();
     out["dt_cam_to_imu"] = s->_calib_dt_CAMtoIMU->value()(0);
-    std::vector<Eigen::VectorXd> intrinsics;
+    py::list intrinsics;
     for (int i = 0; i < num_cameras_; ++i) {
-      intrinsics.push_back(s->_cam_intrinsics.at(i)->value());
+      intrinsics.append(vio_gym::as_list(Eigen::VectorXd(s->_cam_intrinsics.at(i)->value())));
     }
     out["cam_intrinsics"] = intrinsics;
     if (manager_->initialized()) {
       std::vector<std::shared_ptr<ov_type::Type>> pose = {s->_imu->pose()};
       // 6x6: orientation error (rad, JPL: IMU frame) then position (m, frame G)
-      out["pose_covariance"] = Eigen::MatrixXd(ov_msckf::StateHelper::get_marginal_covariance(s, pose));
+      out["pose_covariance"] = vio_gym::as_rows(Eigen::MatrixXd(ov_msckf::StateHelper::get_marginal_covariance(s, pose)));
     } else {
       out["pose_covariance"] = py::none();
     }

@@ -312,7 +312,7 @@ public:
     out["num_features"] = (int)(last ? last->numFeatures() : 0);
     out["imu_ready"] = last ? last->imu_ready_ : false;
     if (stage == svo::Stage::kTracking && last) {
-      out["T_W_B"] = Eigen::Matrix4d(last->get_T_W_B().getTransformationMatrix());
+      out["T_W_B"] = vio_gym::as_rows(Eigen::Matrix4d(last->get_T_W_B().getTransformationMatrix()));  // plain lists
       out["timestamp_ns"] = last->getMinTimestampNanoseconds();
     } else {
       out["T_W_B"] = py::none();
