@@ -4,7 +4,7 @@
 # run here and the two built-in estimators of their paradigms.
 #
 # The mission: synthetic/tunnel (a mine drift walked by a legged robot: gait 1.5-3 Hz with
-# bob, sway, roll and pitch), 60 s, rendered through the Alphasense Core rig of CERBERUS
+# bob, sway, roll and pitch), 60 s from a 2 s standstill, rendered through the Alphasense Core rig of CERBERUS
 # (rigs/alphasense_core.yaml: the factory calibration's front pair cam0/cam1 at the paper's
 # 720x540 / 20 Hz, the second camera mounted rolled 180 deg as on the robot, equidistant
 # distortion; IMU 200 Hz with sigma_a = 0.01 m/s^2/sqrt(Hz), the nominal the paper's
@@ -31,6 +31,10 @@ sequences:
   - id: synthetic/tunnel
     options:
       duration: 60.0
+      standstill: 2.0   # the robot stands for 2 s before it walks, as the CERBERUS runs begin:
+                        # SchurVINS initialises only at rest (as its source does; from a
+                        # moving start it diverges within a metre, which is our mission's
+                        # fault, not the system's)
       calibration: scenarios/rigs/alphasense_core.yaml   # read from the current folder: run from the repo root
 estimators:
   - orbslam3         # ORB-SLAM3 (optimisation, the paper's)
