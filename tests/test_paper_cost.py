@@ -234,3 +234,27 @@ def test_vio_gym_paper_states_the_subset_first_and_writes_cost_csv(subset_store,
     claims_csv = (to / "claims.csv").read_text()
     assert "basis" in claims_csv.splitlines()[0] and "subset: fast b_a: 5/6 runs" in claims_csv
     assert {"sensitivity_all.png", "sensitivity_fast.png", "cost.csv"} <= {p.name for p in to.iterdir()}
+
+
+def test_subsets_swept_one_after_another_add_up_in_the_statement_and_the_cost(tmp_path):
+    from vio_gym.paper.cost import costs, subset_statement
+    from vio_gym.sweep import ResultStore
+    from vio_gym.sweep.scenario import parse_scenario, scenario_summary
+
+    whole = parse_scenario(SCENARIO, check_estimators=False)
+    with ResultStore(tmp_path / "r", create=True) as st:
+        for only in ({"estimator": ["fast"], "protocol": ["oat"]}, {"estimator": ["slow"], "protocol": ["occlusion"]}):
+            sc = whole.select(only)
+            specs = sc.expand()
+            st.begin(sc.name, None, scenario_summary(sc), specs)
+            for spec in specs:
+                st.write(_record(spec))
+    rows, plan, full = _load(tmp_path / "r")
+    assert len(full.runs) == 36
+    lines = subset_statement(rows, full)
+    assert lines[0].startswith("SUBSET: this folder was swept with the filter estimator=fast protocol=oat + "
+                               "estimator=slow protocol=occlusion (plan.json); it holds 20 of the 36 runs")
+    assert lines[1].endswith("fast 14/18, slow 6/18")  # slow: its 2 unperturbed runs and the 4 cells
+    got = {(c.system, c.protocol): c for c in costs(rows, full)}
+    assert got[("slow", "occlusion")].basis == "measured" and got[("slow", "oat")].basis == "not measured"
+    assert got[("fast", "oat")].cpu_s == pytest.approx(12 * CPU)
