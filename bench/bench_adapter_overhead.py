@@ -42,6 +42,13 @@ from sections import bench_arguments, publish
 SYSTEMS = ("openvins", "schurvins", "orbslam3")
 #: the bound issue 30 sets: adapter overhead / the system's own step time
 LIMIT = 0.10
+#: the overhead before the kit's packed protocol (commit 7b6bc68), measured by this bench: its
+#: section as written at commit 312b238f77, and the code of commit 1c73cbd with its bridges
+#: rerun (``--dry-run``) just before this section's run, 20 s, seed 0 (ms and % of the system's CPU)
+BEFORE = ("the code of commit 1c73cbd with its bridges, rerun just before this run (2026-12-25 05:31 UTC, "
+          "load 4.6-5.1): OpenVINS 1.54 ms = 12.8 % (parent step 0.73, worker loop 0.45, bridge copies 0.30, "
+          "state() 0.07), SchurVINS 1.18 ms = 15.7 % (0.57, 0.36, 0.22, 0.03); this section as written at "
+          "commit 312b238f77 (03:16 UTC, load 4-19): OpenVINS 1.45 ms = 11.3 %, SchurVINS 0.92 ms = 10.9 %")
 
 
 class Measured:
@@ -153,11 +160,12 @@ def markdown(record: dict) -> str:
             f"| {x['system']} | {n} | {x['coverage']:.3f} | {ms(x['system_wall_s'], n)} | {ms(x['step_wall_s'], n)} | "
             f"{ms(x['overhead_wall_s'], n)} | {100 * x['overhead_wall_ratio']:.1f} | {ms(x['system_cpu_s'], n)} | "
             f"{ms(x['overhead_cpu_s'], n)} | {100 * x['overhead_cpu_ratio']:.1f} | {'yes' if ok else 'NO'} |")
-    lines += ["", "Where the overhead goes, ms per frame (CPU): the parent's `step` (observation arrays, "
-              "pickling the request, unpickling the reply, the state to an Estimate), the worker's request "
-              "loop (unpickling the images, pickling the state), the bridge's copies and conversions (two "
-              "image copies, the IMU rows, the GIL) and its `state()`; and the settings, once per episode "
-              "(`reset`: settings files, worker start, bridge load, the system's construction), wall.", "",
+    lines += ["", "Where the overhead goes, ms per frame (CPU): the parent's `step` (observation arrays, the "
+              "pair's copy into shared memory, the packed request, the socket, unpickling the reply, the state "
+              "to an Estimate; ORB-SLAM3: a pickled request with the images), the worker's request loop (reading "
+              "the request, pickling the state), the bridge's copies and conversions (two image copies, the IMU "
+              "rows, the GIL) and its `state()`; and the settings, once per episode (`reset`: settings files, "
+              "worker start, bridge load, the system's construction), wall.", "",
               "| system | parent step | worker loop | bridge copies | bridge state() | reset (s) | reset per frame |",
               "|---|---|---|---|---|---|---|"]
     for x in record["runs"]:
@@ -167,6 +175,10 @@ def markdown(record: dict) -> str:
         lines.append(f"| {x['system']} | {ms(x['parent_cpu_s'], n)} | {ms(x.get('loop_cpu_s'), n)} | "
                      f"{ms(x.get('bridge_cpu_s'), n)} | {ms(x.get('state_cpu_s'), n)} | {x['reset_wall_s']:.2f} | "
                      f"{ms(x['reset_wall_s'], n)} |")
+    lines += ["", "The kit's per-frame protocol since issue 30's adapter-overhead work: the IMU rows and the pair's "
+              "shapes go in a packed request (a fixed binary layout, not a pickle), the pair through `/dev/shm`, "
+              "the bridge's `step` does a frame in one call into C++ and its state is plain lists (not arrays); "
+              f"before it: {BEFORE}."]
     if record["skipped"]:
         lines += ["", f"Not built here, not measured: {', '.join(record['skipped'])}."]
     lines += ["", f"Load average at the end: {record['load_end']}."]

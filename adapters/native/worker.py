@@ -60,6 +60,7 @@ def load_handler(system: str) -> Any:
 def serve(conn: Connection, handler: Any) -> None:
     """Answer requests until ``quit`` or a closed socket."""
     fd = conn.fileno()
+    packed: dict[bytes, tuple[str, Any]] = {}  # a packed request's first bytes -> its kind and method
     while True:
         try:
             raw = recv_message(fd)
@@ -67,8 +68,12 @@ def serve(conn: Connection, handler: Any) -> None:
             break
         if raw[:1] == PACKED:  # a packed request: b"\0", len(kind), kind (0-padded), the handler's layout
             end = 2 + raw[1]
-            kind = bytes(raw[2:end]).rstrip(b"\0").decode("ascii", "replace")
-            method = getattr(handler, f"{kind}_packed", None) if not kind.startswith("_") else None
+            prefix = bytes(raw[:end])
+            kind, method = packed.get(prefix, (None, None))
+            if kind is None:  # looked up once per kind
+                kind = prefix[2:].rstrip(b"\0").decode("ascii", "replace")
+                method = getattr(handler, f"{kind}_packed", None) if not kind.startswith("_") else None
+                packed[prefix] = (kind, method)
             try:
                 if method is None:
                     reply = ("error", f"unknown packed request {kind!r}", time.process_time())
