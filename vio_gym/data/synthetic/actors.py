@@ -988,6 +988,9 @@ def _interior(f: np.ndarray, who: np.ndarray, good: np.ndarray, h: int, w: int) 
     # the pixel beside it; there the exact cast decides, as it does at the outline)
     whole = (hit[:-1, :-1] & hit[1:, :-1] & hit[:-1, 1:] & hit[1:, 1:]).astype(np.uint8)
     inner = ok & ~split & cv2.erode(whole, np.ones((3, 3), np.uint8), borderType=cv2.BORDER_REPLICATE).astype(bool)
+    # the first and last pixel rows and columns lie beyond the outermost samples: cast exactly
+    inner[[0, -1], :] = False
+    inner[:, [0, -1]] = False
     exact = cv2.dilate(any_hit, np.ones((3, 3), np.uint8)) & ~inner.astype(np.uint8)
     return _to_pixels(inner, h, w), _to_pixels(exact, h, w)
 
