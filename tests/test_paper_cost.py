@@ -21,7 +21,23 @@ class ChildReporting(GroundTruthReplay):
     child_cpu_seconds = CHILD_CPU
 
 
-@pytest.mark.slow  # two 2 s tunnel runs: ~70 s under the background sweep's load
+class ChildBurning(GroundTruthReplay):
+    """Ground-truth replay that starts a child process burning BURN s of CPU at reset and
+    reaps it (as a native worker is closed and reaped by the episode)."""
+
+    def reset(self, *args, **kwargs):
+        import subprocess
+        import sys
+
+        subprocess.run([sys.executable, "-c", "import time\nt = time.process_time()\n"
+                        f"while time.process_time() - t < {BURN}: pass"], check=True)
+        return super().reset(*args, **kwargs)
+
+
+BURN = 3.0  # s of CPU the child of ChildBurning uses
+
+
+@pytest.mark.slow  # three 2 s tunnel runs: ~90 s under the background sweep's load
 def test_a_run_records_its_cpu_time_with_its_childrens():
     spec = RunSpec(sequence="synthetic/tunnel", sequence_options={"duration": 2.0}, estimator="gt_replay")
     plain = execute_run(spec)
@@ -33,6 +49,21 @@ def test_a_run_records_its_cpu_time_with_its_childrens():
                                 estimator="tests.test_paper_cost:ChildReporting"))
     assert child.status == "ok", child.reason
     assert CHILD_CPU < child.metrics["run_cpu_time"] < CHILD_CPU + 10 * max(cpu, 1.0)
+    burning = execute_run(RunSpec(sequence="synthetic/tunnel", sequence_options={"duration": 2.0},
+                                  estimator="tests.test_paper_cost:ChildBurning"))
+    assert burning.status == "ok", burning.reason
+    # the reaped child's CPU, as the OS counts it, beyond what the same run costs without it
+    # (the ChildReporting run's own part; the first run paid for rendering the frames)
+    assert burning.metrics["run_cpu_time"] >= (child.metrics["run_cpu_time"] - CHILD_CPU) + 0.8 * BURN
+
+
+def test_a_run_cpu_below_its_steps_gives_way_to_the_steps_a_lower_bound():
+    from vio_gym.paper.cost import run_cpu
+
+    assert run_cpu({"run_cpu_time": 20.0, "cost_total": 14.0}) == (20.0, True)
+    # recorded before run_cpu_time counted the reaped native worker: 1.4 s against 14 s of steps
+    assert run_cpu({"run_cpu_time": 1.4, "cost_total": 14.0}) == (14.0, False)
+    assert run_cpu({"cost_total": 3.0}) == (3.0, False) and run_cpu({}) == (0.0, False)
 
 
 # -- a subset store whose costs are known --------------------------------------------------

@@ -7,8 +7,9 @@ has finished, per system and protocol, and per claim the runs its verdict rests 
 
 *Cost*: per system and protocol, the wall time (each run's ``duration``) and CPU time
 (each run's ``run_cpu_time``: its process's CPU, every thread, plus the estimator's child
-processes; a run recorded before that metric existed counts its estimator steps alone,
-``cost_total``, a lower bound, and says so) summed over the finished runs -- *measured* --
+processes; a run recorded before that metric existed, or whose ``run_cpu_time`` is below
+its steps' CPU, counts its estimator steps alone, ``cost_total``, a lower bound, and says
+so) summed over the finished runs -- *measured* --
 and, when the folder holds only part of a protocol, the mean per run times the runs of
 the full protocol -- *extrapolated*, labelled so. Run times are summed, not the sweep's
 elapsed time: with N workers the sweep takes about 1/N of it.
@@ -215,10 +216,13 @@ class Cost:
 
 def run_cpu(row: Mapping[str, Any]) -> tuple[float, bool]:
     """(CPU s of a finished run, whether it is the whole run's): ``run_cpu_time``, else
-    the estimator's steps (``cost_total``), else 0."""
-    if _finite(row.get("run_cpu_time")):
+    the estimator's steps (``cost_total``), else 0. A ``run_cpu_time`` below the steps'
+    (recorded before it counted the reaped native workers) gives way to ``cost_total``,
+    a lower bound."""
+    steps = float(row["cost_total"]) if _finite(row.get("cost_total")) else 0.0
+    if _finite(row.get("run_cpu_time")) and float(row["run_cpu_time"]) >= steps:
         return float(row["run_cpu_time"]), True
-    return (float(row["cost_total"]) if _finite(row.get("cost_total")) else 0.0), False
+    return steps, False
 
 
 def costs(rows: Sequence[Mapping[str, Any]], full: FullProtocol) -> list[Cost]:

@@ -101,11 +101,14 @@ def execute_run(spec: RunSpec) -> RunRecord:
 
     A finished run's metrics hold ``run_cpu_time``: the CPU seconds the whole run cost
     (this process, every thread, from the environment's set-up to the scores, plus the
-    estimator's child processes as they last reported it: ``child_cpu_seconds``, see
-    :func:`vio_gym.run.realtime.cpu_clock`), beside ``cost_total`` (the estimator's steps
-    alone); ``vio-gym paper`` sums it into a protocol's CPU-hours."""
+    estimator's child processes: those it started and reaped during the run, as the OS
+    counts them, or -- for one still running -- as it last reported it,
+    ``child_cpu_seconds``, see :func:`vio_gym.run.realtime.cpu_clock`), beside
+    ``cost_total`` (the estimator's steps alone); ``vio-gym paper`` sums it into a
+    protocol's CPU-hours."""
     started = time.time()
     cpu_started = time.process_time()
+    children_started = _reaped_children_cpu()
     child_cpu = 0.0
     env = estimator = None
     stage = "environment"
@@ -149,9 +152,21 @@ def execute_run(spec: RunSpec) -> RunRecord:
                 except Exception:  # noqa: BLE001, S110 - closing must not hide the result
                     pass
     record = record_from_episode(spec, result, pert_spec, started, truth)
-    run_cpu = time.process_time() - cpu_started + child_cpu
+    # the native workers are closed (and reaped) by run_episode: the OS's count of them
+    children = max(_reaped_children_cpu() - children_started, child_cpu)
+    run_cpu = time.process_time() - cpu_started + children
     return replace(record, metrics={**record.metrics, "run_cpu_time": run_cpu},
                    versions={**record.versions, "estimator": estimator_version(estimator)})
+
+
+def _reaped_children_cpu() -> float:
+    """CPU seconds (user + system) of this process's terminated, reaped children so far."""
+    try:
+        import resource
+    except ImportError:  # pragma: no cover - not a POSIX system
+        return 0.0
+    r = resource.getrusage(resource.RUSAGE_CHILDREN)
+    return float(r.ru_utime + r.ru_stime)
 
 
 def _child_cpu_seconds(estimator: Any) -> float:
