@@ -249,3 +249,25 @@ def test_each_verdict_names_the_runs_it_used_of_the_full_protocols(results):
     bias = results["paradigm-inertial-bias"]
     assert bias.partial and "schurvins b_a, b_g: 0/14 runs" in bias.basis and "msckf b_a, b_g: 14/14 runs" in bias.basis
     assert results["schurvins-illumination"].basis == "" and not results["schurvins-illumination"].partial
+
+
+def test_an_order_leaves_out_a_member_without_runs_of_its_parameters():
+    """schurvins ran sigma_a but no b_a: the inertial-bias order is judged on the other
+    members of its group and says schurvins was not judged, and why; a group left empty
+    is not measurable."""
+    def row(lb, rid, proto, par=None, lv=None, rmse=0.1, status="ok"):
+        return {"sequence": "s", "seed": 0, "label": lb, "run_id": rid, "protocol": proto, "parameter": par,
+                "level": lv, "status": status, "reason": None if status == "ok" else "lost: x",
+                "penalised_rmse": rmse, "axes": None}
+
+    rows = [row(lb, f"b-{lb}", "baseline") for lb in ("sliding_window", "schurvins", "msckf")]
+    rows += [row("sliding_window", "sw", "oat", "b_a", 0.8, 0.12), row("msckf", "mk", "oat", "b_a", 0.8, 0.5),
+             row("schurvins", "sv", "oat", "sigma_a", 0.8, 0.1)]
+    rule = {"kind": "order", "protocol": "oat", "parameters": ["b_a"], "statistic": "mean_relative_rmse",
+            "groups": [["sliding_window", "schurvins"], ["msckf"]]}
+    (r,) = evaluate(parse_claims({"claims": [dict(BASE_CLAIM, rule=rule)]}), rows)
+    assert r.verdict == REPRODUCED and "schurvins" not in r.measured
+    assert "not judged: schurvins: no runs of b_a" in r.why
+    rule["groups"] = [["schurvins"], ["msckf"]]
+    (r,) = evaluate(parse_claims({"claims": [dict(BASE_CLAIM, rule=rule)]}), rows)
+    assert r.verdict == NOT_MEASURABLE and "schurvins: no runs of b_a" in r.why

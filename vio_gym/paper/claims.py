@@ -558,12 +558,21 @@ def _order(claim: Claim, folder: _Folder, claims: Claims) -> ClaimResult:
                 rel = [v for v in rel if math.isfinite(v)]
                 values[lb] = statistics.fmean(rel) if rel else math.nan
             runs += [r["run_id"] for r in rows]
-    measured = ", ".join(f"{lb} {values[lb]:.3g}" for g in groups for lb in g) or "–"
     stat = rule["statistic"].replace("_", " ")
+    # a member without a value (no runs of the rule's parameters in this folder, or no
+    # unperturbed run to be relative to) is left out of its group, and said so
+    for g in groups:
+        for lb in [lb for lb in g if not math.isfinite(values[lb])]:
+            g.remove(lb)
+            what = (f"no runs of {', '.join(rule['parameters'])}" if rule.get("parameters")
+                    else f"no runs of protocol {rule['protocol']!r}")
+            if folder.of(lb, rule["protocol"], rule.get("parameters")):
+                what = f"no {stat} (no unperturbed run of its seeds?)"
+            why.append(f"{lb}: {what}")
+            del values[lb]
+    measured = ", ".join(f"{lb} {values[lb]:.3g}" for g in groups for lb in g) or "–"
     if any(not g for g in groups):
         return ClaimResult(claim, NOT_MEASURABLE, measured, "a group has no system with runs: " + "; ".join(why), runs)
-    if any(not math.isfinite(values[lb]) for g in groups for lb in g):
-        return ClaimResult(claim, NOT_MEASURABLE, measured, f"no {stat} for some system (no unperturbed run?)", runs)
     bad = []
     margin = float(rule.get("margin", 0.0))
     for a, b in zip(groups, groups[1:]):
