@@ -145,20 +145,27 @@ def _realism(env, style: str, which: str) -> dict:
             "saturated": float(np.mean(sat)), "draw_ms": 1000.0 * float(np.median(cost)), "layers": layers}
 
 
-def _compare(after: list, before: list) -> dict:
+def _compare(after: list, before: list, width: int = 720, height: int = 540) -> dict:
     """How two renderings of the same frames differ: whether every frame's outline is the
-    same pixel for pixel in both cameras (``same_outline``), the share of pixels drawn by one
-    only, and the mean and largest grey-level difference on the pixels both drew."""
-    same, xor, drawn, diffs = True, 0, 0, []
+    same pixel for pixel in both cameras (``same_outline``), how many pixels (summed over
+    frames and cameras) one drew and the other did not (``outline_px``), and the mean and
+    largest grey-level difference where the outline is the same (elsewhere the sensor noise,
+    drawn in pixel order, is shifted past a differing pixel: a difference of noise, not of look);
+    ``outline_border_px``: how many of the differing pixels lie in the image's first or last
+    row or column."""
+    same, xor, border, diffs = True, 0, 0, []
     for frame_a, frame_b in zip(after, before, strict=True):
         for (ia, va), (ib, vb) in zip(frame_a, frame_b, strict=True):
-            same &= np.array_equal(ia, ib)
-            xor += np.setxor1d(ia, ib).size
-            drawn += ib.size
-            _, pa, pb = np.intersect1d(ia, ib, assume_unique=True, return_indices=True)
-            diffs.append(np.abs(va[pa].astype(np.int16) - vb[pb].astype(np.int16)))
+            if np.array_equal(ia, ib):
+                diffs.append(np.abs(va.astype(np.int16) - vb.astype(np.int16)))
+            else:
+                same = False
+                differ = np.setxor1d(ia, ib)
+                xor += differ.size
+                row, col = differ // width, differ % width
+                border += int(np.count_nonzero((row == 0) | (row == height - 1) | (col == 0) | (col == width - 1)))
     d = np.concatenate(diffs) if diffs else np.zeros(0, np.int16)
-    return {"same_outline": bool(same), "outline_xor": xor / max(drawn, 1),
+    return {"same_outline": bool(same), "outline_px": xor, "outline_border_px": border,
             "grey_mean": float(d.mean()) if d.size else 0.0, "grey_max": int(d.max()) if d.size else 0,
             "bit_identical": bool(same) and (not d.size or int(d.max()) == 0)}
 
@@ -265,13 +272,17 @@ def realism(args) -> str:
             f"| {100 * r['rate']:g} % | {arrow(r, 'share_over_p', lambda x: f'{x:.2f}')} | "
             f"{arrow(r, 'brightness', _fmt)} | {arrow(r, 'contrast', _fmt)} | "
             f"{arrow(r, 'saturated', lambda x: f'{100 * x:.1f} %')} | {arrow(r, 'covered', lambda x: f'{100 * x:.2f} %')} | "
-            + ("same" if r["same_outline"] else f"**{100 * r['outline_xor']:.3f} % differ**")
+            + ("same" if r["same_outline"] else f"{r['outline_px']} px differ")
             + f" | {r['grey_mean']:.3f} / {r['grey_max']} | {arrow(r, 'draw_ms', lambda x: f'{x:.1f} ms')} |")
     identical = all(r["bit_identical"] for r in ren_rows)
     lines += ["", ("Both renderers drew the same pixels and grey levels, bit for bit, in every frame measured. "
                    if identical else
-                   f"The outline is {'the same, pixel for pixel,' if all(r['same_outline'] for r in ren_rows) else 'not always the same'} "
-                   f"in every frame measured; grey levels differ by {min(r['grey_mean'] for r in ren_rows):.3f}-"
+                   ("The outline is the same, pixel for pixel, in every frame measured" if all(
+                       r["same_outline"] for r in ren_rows) else
+                    f"The outline is the same but for {sum(r['outline_px'] for r in ren_rows)} pixels over all frames "
+                    f"and cameras, {sum(r['outline_border_px'] for r in ren_rows)} of them in the image's first or "
+                    "last row or column (beyond the outermost half-resolution samples, cast exactly now)")
+                   + f"; grey levels differ by {min(r['grey_mean'] for r in ren_rows):.3f}-"
                    f"{max(r['grey_mean'] for r in ren_rows):.3f} on average (at most "
                    f"{max(r['grey_max'] for r in ren_rows)}, on the few pixels the old renderer cast exactly and "
                    "the new one interpolates, or where a face seen edge-on let the old exact rays slip past it)."),
@@ -457,8 +468,10 @@ def cost(args) -> str:
               "replaced (`bench/actors_reference.py`), *after*, the renderer now, on the "
               f"same {ACTOR_FRAMES} frames (from frame 10) in the same run, interleaved frame by frame (which goes "
               "first alternating) and each draw timed alone, sensor noise drawn alike; *outline*: whether both drew "
-              "the same pixels in both cameras in every frame; *grey*: mean / largest difference of grey levels "
-              "where both drew. Target: <= 5 ms.", "",
+              "the same pixels in both cameras in every frame, or how many pixels (over all frames and both "
+              "cameras) one drew and the other did not; *grey*: mean / largest difference of grey levels where "
+              "the outline is the same (elsewhere the sensor noise, drawn in pixel order, is shifted past the "
+              "differing pixel). Target: <= 5 ms.", "",
               "| actor | " + " | ".join(f"{100 * r:g} %" for r in GRID_RATES) + " |",
               "|---|" + "---:|" * len(GRID_RATES)]
     for footprint in ("person", "machine"):
@@ -471,7 +484,7 @@ def cost(args) -> str:
             "n/a" if not math.isfinite(r["after"]) else f"{r['before'] / r['after']:.2f}x" for r in cells) + " |")
         lines.append(f"| {footprint}, outline | " + " | ".join(
             "n/a" if r["same_outline"] is None else ("same" if r["same_outline"] else
-                                                     f"**{100 * r['outline_xor']:.3f} % differ**") for r in cells) + " |")
+                                                     f"{r['outline_px']} px differ") for r in cells) + " |")
         lines.append(f"| {footprint}, cast exactly | " + " | ".join(
             "n/a" if r["same_outline"] is None else f"{100 * r['exact_share']:.0f} %" for r in cells) + " |")
         lines.append(f"| {footprint}, grey | " + " | ".join(
@@ -488,7 +501,11 @@ def cost(args) -> str:
               + f" Before: {min(r['before'] for r in done):.1f}-{max(r['before'] for r in done):.1f} ms. "
               + (f"Both renderers drew the same outline, pixel for pixel, in every frame of every cell, with grey "
                  f"levels {grey:.3f} apart on average at most. " if same else
-                 "**The outlines differ in some cells** (see the table). ")
+                 f"The outlines are the same but for {sum(r['outline_px'] for r in done)} pixels over "
+                 f"{len(done)} cells x {ACTOR_FRAMES} frames x 2 cameras, {sum(r['outline_border_px'] for r in done)} "
+                 "of them in the image's first or last row or column (beyond the outermost half-resolution samples: "
+                 "the new renderer casts them exactly, the old one interpolated them); "
+                 f"grey levels {grey:.3f} apart on average at most. ")
               + "*Cast exactly*: the share of the actor's pixels cast from their own rays now (all of them for a "
               "small actor, below 150,000 pixels of part boxes; for a larger one the pixels at outlines, part "
               "boundaries, creases, seams and near the drift: every other pixel is interpolated from the "
