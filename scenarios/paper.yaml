@@ -10,8 +10,9 @@
 # distortion; IMU 200 Hz with sigma_a = 0.01 m/s^2/sqrt(Hz), the nominal the paper's
 # "0.02512 at 10^0.4" implies). Level tables: levels/paper.yaml (the paper's values).
 #
-# Runs per estimator: 9 x 11 x 3 = 297 OAT + 3 unperturbed + 90 cells x 1 seed per
-# occluder (seed 0: the paper ran one seed per cell) = 480; x 5 estimators = 2,400 runs.
+# Runs per estimator: 9 x 11 x 3 = 297 OAT + 3 unperturbed + 90 cells of the cut-out and
+# 72 of the rendered actor (8 rates x 9 d; seed 0: the paper ran one seed per cell) = 462;
+# x 5 estimators = 2,310 runs.
 # Cost and the
 # claims: docs/paper.md. On a cluster, unchanged:
 #   vio-gym sweep scenarios/paper.yaml --out results/paper --workers 2
@@ -70,10 +71,13 @@ protocols:
     table: occlusion
     seeds: [0]          # the paper ran one seed per cell
   # a physical occluder on the same grid: a person / machine rendered into the drift
+  # A body cannot cover 80 % or 90 % of this rig's image: the rendered machine covers at
+  # most 77.6 % (its back 0.05 m from the lens; the Occlusion wrapper refuses more), so the
+  # physical grid stops at 70 % (the paper's masks are drawn, not standing in the drift).
   occlusion_actor:
     kind: grid
     axes:
-      rate: [3.35, 10, 20, 30, 40, 50, 60, 70, 80, 90]      # %, as the table's
+      rate: [3.35, 10, 20, 30, 40, 50, 60, 70]      # %, as the table's up to 70
       dynamics: [0.05, 0.1, 0.2, 0.5, 1, 2, 5, 10, 20]
     perturbation: {name: Occlusion, rate: "$rate*0.01", dynamics: $dynamics, style: rendered}
     seeds: [0]

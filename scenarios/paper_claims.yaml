@@ -277,7 +277,12 @@ claims:
     systems: [orbslam3]
     quantity: cell RMSE at p = 90 %, d = 20, rendered actor, m
     paper: "0.04 - 0.15 m"
-    rule: {kind: cell, protocol: occlusion_actor, at: {rate: 90, dynamics: 20}, statistic: max, low: 0.04, high: 0.15}
+    rule:
+      kind: none
+      reason: >-
+        no physical occluder covers 90 % of this rig's image: the rendered machine covers at
+        most 77.6 % (its back 0.05 m from the lens), so the rendered grid stops at 70 %
+        (scenarios/paper.yaml); the paper's 90 % is a drawn mask (claim orbslam3-occlusion-90-d20)
     figure: heatmap
   - id: paradigm-occlusion-actor
     section: "V-B, comparative (rendered occluder)"
