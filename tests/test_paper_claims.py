@@ -271,3 +271,25 @@ def test_an_order_leaves_out_a_member_without_runs_of_its_parameters():
     rule["groups"] = [["schurvins"], ["msckf"]]
     (r,) = evaluate(parse_claims({"claims": [dict(BASE_CLAIM, rule=rule)]}), rows)
     assert r.verdict == NOT_MEASURABLE and "schurvins: no runs of b_a" in r.why
+
+
+def test_an_order_compares_the_systems_on_the_points_all_of_them_ran():
+    """Subsets that ran other levels for each system say nothing about their order: no
+    point in common is not measurable; a partial overlap is judged on the common points,
+    and says so."""
+    def row(lb, rid, par, lv, status="ok", rmse=0.1):
+        return {"sequence": "s", "seed": 0, "label": lb, "run_id": rid, "protocol": "oat", "parameter": par,
+                "level": lv, "status": status, "reason": None if status == "ok" else "lost: x",
+                "penalised_rmse": rmse, "axes": None}
+
+    rule = {"kind": "order", "protocol": "oat", "parameters": ["f", "c_p"], "statistic": "failed_fraction",
+            "groups": [["orbslam3"], ["openvins"]]}
+    claim = parse_claims({"claims": [dict(BASE_CLAIM, rule=rule)]})
+    disjoint = [row("orbslam3", "o1", "f", 1.05, "failed"), row("openvins", "v1", "c_p", 10)]
+    (r,) = evaluate(claim, disjoint)
+    assert r.verdict == NOT_MEASURABLE and "no point of the protocol in common" in r.why
+    # openvins fails at f = 1.05 too, and ran c_p = 10 where orbslam3 did not: not below
+    overlap = disjoint + [row("openvins", "v2", "f", 1.05, "failed")]
+    (r,) = evaluate(claim, overlap)
+    assert r.verdict == DIFFERS and "compared on the 1 points every system ran" in r.why
+    assert r.measured == "failed fraction: orbslam3 1, openvins 1"

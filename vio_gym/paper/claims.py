@@ -542,15 +542,38 @@ def _cell(rule: Mapping[str, Any], folder: _Folder, label: str):
     return (REPRODUCED if ok else DIFFERS), measured, why, ids
 
 
+def _point_key(row: Mapping[str, Any]) -> tuple:
+    """Where a run sits in its protocol: (parameter, level, grid cell, seed)."""
+    axes = row.get("axes")
+    cell = tuple(sorted((str(a), float(v) if _is_number(v) else str(v)) for a, v in axes.items())) \
+        if isinstance(axes, Mapping) else ()
+    level = row.get("level")
+    return (row.get("parameter"), float(level) if _is_number(level) else str(level), cell, row.get("seed"))
+
+
 def _order(claim: Claim, folder: _Folder, claims: Claims) -> ClaimResult:
     rule = claim.rule
     groups, why, values, runs = [], [], {}, []
+    member_rows: dict[str, list] = {}
     for g in rule["groups"]:
         have, w = _missing(folder, claims, g, rule["protocol"])
         why += w
         groups.append(have)
         for lb in have:
-            rows = folder.of(lb, rule["protocol"], rule.get("parameters"))
+            member_rows[lb] = folder.of(lb, rule["protocol"], rule.get("parameters"))
+    # the members are compared on the points (parameter and level, or grid cell, and seed)
+    # every member with runs ran: a subset that ran other levels for each says nothing
+    ran = [{_point_key(r) for r in rows} for rows in member_rows.values() if rows]
+    common = set.intersection(*ran) if ran else set()
+    if ran and not common:
+        return ClaimResult(claim, NOT_MEASURABLE, "–", "the systems ran no point of the protocol in common "
+                           "(a subset: each ran other parameters, levels or cells)" +
+                           ("; " + "; ".join(why) if why else ""), [])
+    notes = ([f"compared on the {len(common)} points every system ran"]
+             if ran and any(len(k) > len(common) for k in ran) else [])
+    for g in groups:
+        for lb in g:
+            rows = [r for r in member_rows[lb] if _point_key(r) in common]
             if rule["statistic"] == "failed_fraction":
                 values[lb] = sum(not folder.passed(r) for r in rows) / len(rows) if rows else math.nan
             else:
@@ -580,7 +603,7 @@ def _order(claim: Claim, folder: _Folder, claims: Claims) -> ClaimResult:
         if not values[worst_a] < values[best_b] * (1.0 - margin):
             by = f" by {margin:.0%}" if margin else ""
             bad.append(f"{worst_a} ({values[worst_a]:.3g}) is not below {best_b} ({values[best_b]:.3g}){by}")
-    reason = "; ".join(bad + ([f"not judged: {w}" for w in why] if why else []))
+    reason = "; ".join(bad + notes + ([f"not judged: {w}" for w in why] if why else []))
     return ClaimResult(claim, DIFFERS if bad else REPRODUCED, f"{stat}: {measured}", reason, runs)
 
 
