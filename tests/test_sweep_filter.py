@@ -317,6 +317,7 @@ def test_subsets_run_one_after_another_into_one_folder_add_up(tmp_path: Path) ->
     assert [q["name"] for q in summary["protocols"]] == ["oat", "grid"]
     assert [q["name"] for q in summary["protocols"][0]["parameters"]] == ["f"]
     assert summary["seeds"] == [0, 1]
+    assert [dict(a) for a in [dict([x]) for x in summary["protocols"][1]["axes"]]] == [{"p": [10, 50]}]
     assert summary["subset"] == {"union": [
         {"only": {"estimator": ["gt2"], "parameter": ["f"], "seed": ["0"]}},
         {"only": {"estimator": ["gt_replay"], "protocol": ["grid"]}}]}
@@ -366,3 +367,20 @@ def test_a_fraction_of_a_morris_design_is_analysed_as_the_smaller_design(tmp_pat
     assert res.method == "morris" and res.used == res.planned == 4 and res.note == ""
     assert list(res.names) == ["f", "sigma_a", "sigma_g"]
     assert all(v == v for v in res.indices["mu_star"])  # no NaN
+
+
+def test_merged_grid_levels_and_seeds_are_in_ascending_order() -> None:
+    """A figure draws a grid's axes in the summary's order: subsets run high level first
+    still give ascending axes."""
+    from vio_gym.sweep.subset import merge_plans
+
+    def plan(d, seeds, sub):
+        summary = {"name": "g", "path": None, "metric": "m", "failure_factor": 2.0, "timeout": 1.0, "source": {},
+                   "seeds": seeds, "subset": sub,
+                   "protocols": [{"name": "grid", "kind": "grid", "parameters": [], "axes": [["d", d]]}]}
+        return {"scenario": summary, "runs": [{"run_id": f"r{d[0]}", "spec": {}}]}
+
+    a, b = plan([20], [2], {"only": {"axis": ["d=20"]}}), plan([0.05, 5], [0], {"only": {"axis": ["d=0.05"]}})
+    merged = merge_plans(a, b["scenario"], b["runs"])
+    assert merged["scenario"]["protocols"][0]["axes"] == [["d", [0.05, 5, 20]]]
+    assert merged["scenario"]["seeds"] == [0, 2]

@@ -325,7 +325,12 @@ _SAME_KEYS = ("name", "path", "metric", "failure_factor", "timeout", "source")
 
 
 def _union(old: list, new: list) -> list:
-    return old + [v for v in new if v not in old]
+    """``old`` and the values of ``new`` not in it; numbers in ascending order (a grid's
+    levels and the seeds, however the subsets were run one after another)."""
+    out = old + [v for v in new if v not in old]
+    if all(isinstance(v, (int, float)) and not isinstance(v, bool) for v in out):
+        out.sort()
+    return out
 
 
 def _merge_named(old: list, new: list, merge_one: Any) -> list | None:
