@@ -133,6 +133,15 @@ def write_figures(store: ResultStore, to: Path, rows: list[dict], *, metric: str
                                                            axes=axes, nominals=nominals, title=title).name)
         elif kind == "grid":
             grid_axes = [(a, v) for a, v in proto.get("axes", [])]
+            if full is not None:  # a subset's heatmap spans the full protocol's grid ("no run" cells)
+                levels: dict[str, list] = {}
+                for r in full.runs:
+                    if r.get("protocol") == pname and isinstance(r.get("axes"), dict):
+                        for a, v in r["axes"].items():
+                            if v not in levels.setdefault(a, []):
+                                levels[a].append(v)
+                grid_axes = [(a, sorted(levels[a]) if a in levels and all(
+                    isinstance(x, (int, float)) for x in levels[a]) else v) for a, v in grid_axes]
             occluder = _occluder(plan, pname)
             for hm in analysis.heatmaps(rows, pname, metric, grid_axes, factor=factor):
                 img = figures.heatmap_figure([hm], to / f"heatmap_{_safe(pname)}_{_safe(hm.label)}.png",
