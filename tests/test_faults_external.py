@@ -91,10 +91,16 @@ def test_ctrl_c_kills_the_program_and_its_helper_and_removes_its_folder(tmp_path
         _read_pids(pids)
         os.kill(os.getpid(), signal.SIGINT)  # as Ctrl-C: KeyboardInterrupt in the main thread
 
-    threading.Thread(target=interrupt_once_started, daemon=True).start()
-    with pytest.raises(KeyboardInterrupt):
-        run_offline_episode(tiny_env(frames=4, width=32, height=24), ExternalProcess(_spec(pids, timeout=300)),
-                            seed=0)
+    # a shell's background job starts with SIGINT ignored (then Python installs no handler):
+    # Ctrl-C's handler, as in a terminal, for this test
+    previous = signal.signal(signal.SIGINT, signal.default_int_handler)
+    try:
+        threading.Thread(target=interrupt_once_started, daemon=True).start()
+        with pytest.raises(KeyboardInterrupt):
+            run_offline_episode(tiny_env(frames=4, width=32, height=24), ExternalProcess(_spec(pids, timeout=300)),
+                                seed=0)
+    finally:
+        signal.signal(signal.SIGINT, previous)
     program, helper, workdir = _read_pids(pids, seconds=0)
     no_orphans += [program, helper]
     assert _gone(program, helper)
