@@ -172,14 +172,18 @@ def cpu_clock(estimator: Any) -> float:
     (s, cumulative, as the child last reported it) as ``child_cpu_seconds``; a difference
     of two readings around a step is the step's cost.
     """
-    c = time.process_time()
+    return time.process_time() + child_cpu_seconds(estimator)
+
+
+def child_cpu_seconds(estimator: Any) -> float:
+    """The CPU seconds the estimator's child processes last reported (its
+    ``child_cpu_seconds``; 0 without one, or for one that is broken or not a finite number)."""
     try:
         child = getattr(estimator, "child_cpu_seconds", None)
     except Exception:  # noqa: BLE001 - a broken property costs nothing extra
-        child = None
-    if isinstance(child, (int, float)) and not isinstance(child, bool) and math.isfinite(child):
-        c += float(child)
-    return c
+        return 0.0
+    ok = isinstance(child, (int, float)) and not isinstance(child, bool) and math.isfinite(child)
+    return float(child) if ok else 0.0
 
 
 class Player:

@@ -12,7 +12,6 @@ that case.
 from __future__ import annotations
 
 import importlib
-import math
 import platform
 import sys
 import time
@@ -129,10 +128,11 @@ def execute_run(spec: RunSpec) -> RunRecord:
         estimator = make_run_estimator(spec.estimator, thaw(spec.estimator_config))
         stage = "episode"
         from vio_gym.run.episode import run_episode
+        from vio_gym.run.realtime import child_cpu_seconds
 
         result = run_episode(env, estimator, seed=spec.seed, ground_truth=thaw(spec.ground_truth) or None,
                              realtime=thaw(spec.realtime) or None)
-        child_cpu = _child_cpu_seconds(estimator)
+        child_cpu = child_cpu_seconds(estimator)
         stage = "scoring"
         truth = body_truth(env.unwrapped.sequence)
     except Exception as exc:  # noqa: BLE001 - every setup problem becomes a recorded error
@@ -168,15 +168,6 @@ def _reaped_children_cpu() -> float:
     r = resource.getrusage(resource.RUSAGE_CHILDREN)
     return float(r.ru_utime + r.ru_stime)
 
-
-def _child_cpu_seconds(estimator: Any) -> float:
-    """CPU seconds of the estimator's child processes as they last reported it (0 without)."""
-    try:
-        child = getattr(estimator, "child_cpu_seconds", None)
-    except Exception:  # noqa: BLE001 - a broken property costs nothing extra
-        return 0.0
-    ok = isinstance(child, (int, float)) and not isinstance(child, bool) and math.isfinite(child)
-    return float(child) if ok else 0.0
 
 
 def estimator_version(estimator: Any) -> str:
