@@ -289,3 +289,16 @@ def test_subsets_swept_one_after_another_add_up_in_the_statement_and_the_cost(tm
     got = {(c.system, c.protocol): c for c in costs(rows, full)}
     assert got[("slow", "occlusion")].basis == "measured" and got[("slow", "oat")].basis == "not measured"
     assert got[("fast", "oat")].cpu_s == pytest.approx(12 * CPU)
+
+
+def test_the_reports_paper_section_states_the_subset_the_basis_and_the_cost(subset_store):
+    from vio_gym.paper.page import report_section
+    from vio_gym.sweep import ResultStore
+
+    rows, plan, _ = _load(subset_store)
+    with ResultStore(subset_store) as st:
+        page = "\n".join(report_section(st, rows, plan))
+    assert "SUBSET: this folder was swept with the filter estimator=fast protocol=oat" in page
+    assert page.index("SUBSET") < page.index("The paper's claims beside our measurement") < page.index(
+        "What the protocol costs")
+    assert "runs used / of the full protocol" in page and "extrapolated" in page

@@ -216,6 +216,25 @@ def cost_section(cost_rows: Sequence[Cost]) -> list[str]:
     ]
 
 
+def report_section(store: ResultStore, rows: list[dict], plan: dict) -> list[str]:
+    """HTML parts of the paper's section of ``vio-gym report``: what the folder holds (the
+    full protocol or a subset), the claims beside our measurement with the runs each
+    verdict used, and the cost table; the figures are the page's (``vio-gym paper OUT``)."""
+    claims = load_claims()
+    full = full_protocol(plan, store.root)
+    results = evaluate(claims, rows, plan, full=full)
+    subset = subset_statement(rows, full)
+    cls = " class='fail'" if subset[0].startswith("SUBSET") else ""
+    parts = ["<h2>The paper, reproduced: what this folder holds</h2>",
+             f"<p{cls}><b>{html.escape(subset[0])}</b></p>"]
+    parts += [f"<p>{html.escape(line)}</p>" for line in subset[1:]]
+    parts += paper_section(results)
+    parts += cost_section(with_planned(costs(rows, full), plan))
+    parts.append("<p>The paper's figures (sensitivity grids, occlusion heatmaps) and its sentences: "
+                 "<code>vio-gym paper OUT</code> writes them into <code>OUT/paper/</code>.</p>")
+    return parts
+
+
 @dataclass
 class PaperPage:
     """What :func:`write_paper` wrote and judged."""

@@ -332,10 +332,9 @@ def write_report(store: ResultStore, to: Path | None = None, *, metric: str | No
         parts.append(_html_table(cols, silent, "error above the failure rule's fraction of the distance "
                                                "travelled while the estimator's status was OK (time of the first such frame, s)"))
     if name == "paper":  # scenarios/paper.yaml: its claims beside our measurement (vio-gym paper OUT: the whole page)
-        from vio_gym.paper import evaluate, load_claims
-        from vio_gym.paper.page import paper_section
+        from vio_gym.paper.page import report_section
 
-        parts += paper_section(evaluate(load_claims(), rows, plan))
+        parts += report_section(store, rows, plan)
     parts.append("<p>Full table: <a href='results.csv'>results.csv</a>.</p>")
     page = (
         "<!DOCTYPE html><html><head><meta charset='utf-8'>"
