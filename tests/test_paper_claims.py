@@ -164,7 +164,8 @@ def test_vio_gym_paper_prints_the_table_and_writes_the_page(store_path, tmp_path
     assert "openvins-ba-threshold" in out
     names = sorted(p.name for p in to.iterdir())
     for name in ("index.html", "claims.csv", "sensitivity_all.png", "sensitivity_openvins.png",
-                 "heatmap_occlusion_openvins.png", "heatmap_occlusion_orbslam3.png", ".vio_gym_output"):
+                 "heatmap_occlusion_openvins.png", "heatmap_occlusion_orbslam3.png", "heatmap_occlusion_all.png",
+                 ".vio_gym_output"):
         assert name in names
     page = (to / "index.html").read_text()
     assert "The paper's claims beside our measurement" in page and "5.54 m" in page

@@ -110,6 +110,14 @@ def test_heatmap_is_log_scale_per_estimator_panels_with_every_number_printed():
     assert "11.8 m\n✗ 1/1 failed" in msckf and "0.02 m" in msckf  # 0.02 stays readable beside 11.78
     assert sum(p.get_gid() == "failed-cell" for p in panels[0].patches) == 3
     assert panels[0].images[0].norm.vmin == pytest.approx(0.01) and panels[0].images[0].norm.vmax == pytest.approx(11.78)
+    # the paper's layout: the same panels stacked, one above the other, on the same colour scale
+    fig = heatmap_figure_of(maps, metric="penalised_rmse", axes={"rate": rate}, stacked=True)
+    top, bottom = [ax for ax in fig.axes if ax.images]
+    fig.canvas.draw()
+    a, b = top.get_position(), bottom.get_position()
+    assert (top.get_title(), bottom.get_title()) == ("msckf", "sliding_window")
+    assert a.y0 > b.y1 and a.x0 == pytest.approx(b.x0, abs=0.02)
+    assert top.images[0].norm.vmax == bottom.images[0].norm.vmax == pytest.approx(11.78)
 
 
 def test_heatmap_figure_writes_a_png(tmp_path):

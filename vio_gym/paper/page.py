@@ -12,8 +12,9 @@ Files written into the page folder (default ``OUT/paper``)::
                                     extrapolated) (:mod:`vio_gym.paper.cost`)
     sensitivity_all.png             the paper's 3x3 sensitivity grid, one line per system
     sensitivity_<label>.png         the same grid for one system
-    heatmap_<protocol>_<label>.png  the occlusion x dynamics heatmap of one system (the
-                                    paper stacks them, one per system)
+    heatmap_<protocol>_all.png      the occlusion x dynamics heatmaps of every system,
+                                    stacked on one colour scale (the paper's layout)
+    heatmap_<protocol>_<label>.png  the same heatmap of one system
 
 The figures are :mod:`vio_gym.report.figures`' (the report's), the tables the report's
 HTML helpers, the failure criterion :mod:`vio_gym.metrics.tolerance`'s.
@@ -143,7 +144,13 @@ def write_figures(store: ResultStore, to: Path, rows: list[dict], *, metric: str
                 grid_axes = [(a, sorted(levels[a]) if a in levels and all(
                     isinstance(x, (int, float)) for x in levels[a]) else v) for a, v in grid_axes]
             occluder = _occluder(plan, pname)
-            for hm in analysis.heatmaps(rows, pname, metric, grid_axes, factor=factor):
+            maps = analysis.heatmaps(rows, pname, metric, grid_axes, factor=factor)
+            if maps:  # the paper's layout: one heatmap per system, stacked, on one colour scale
+                img = figures.heatmap_figure(maps, to / f"heatmap_{_safe(pname)}_all.png", metric=metric, axes=axes,
+                                             title=f"{name}: protocol {pname}{occluder}, every system",
+                                             stacked=True)
+                out["heatmap"].append(img.name)
+            for hm in maps:
                 img = figures.heatmap_figure([hm], to / f"heatmap_{_safe(pname)}_{_safe(hm.label)}.png",
                                              metric=metric, axes=axes,
                                              title=f"{hm.label}: protocol {pname}{occluder}")

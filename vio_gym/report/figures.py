@@ -323,9 +323,11 @@ def heatmap_figure_of(
     metric: str,
     axes: Mapping[str, LevelAxis] | None = None,
     title: str = "",
+    stacked: bool = False,
 ) -> Figure:
     """One panel per estimator (rows: the first axis, columns: the second) on one shared
-    log colour scale; each cell prints its mean and its failed runs (``✗ k/n failed``;
+    log colour scale, side by side (or ``stacked`` one above the other, as the paper's
+    figure is); each cell prints its mean and its failed runs (``✗ k/n failed``;
     ``k/n never initialised``), grey where no run has a value. A red frame (gid
     ``failed-cell``) marks every cell with a run the card's criterion does not tolerate
     (``Heatmap.not_tolerated``: failed, diverged or above its bound), a 1 x 1 grid too.
@@ -343,8 +345,8 @@ def heatmap_figure_of(
     with plt.rc_context(_RC):
         width = 4.8 if not maps else max(4.2, 0.95 * len(maps[0].col_levels) + 1.6)
         height = 3.6 if not maps else max(3.0, 0.62 * len(maps[0].row_levels) + 1.6)
-        fig, grid = plt.subplots(1, n, figsize=(width * n + 1.0, height + 0.6), squeeze=False,
-                                 layout="constrained")
+        shape, size = ((n, 1), (width + 1.0, height * n + 0.6)) if stacked else ((1, n), (width * n + 1.0, height + 0.6))
+        fig, grid = plt.subplots(*shape, figsize=size, squeeze=False, layout="constrained")
         im = None
         for ax, hm in zip(grid.flat, maps):
             ra = axes.get(hm.row_axis) or LevelAxis(hm.row_axis, hm.row_axis)
@@ -398,14 +400,14 @@ def heatmap_figure_of(
         red = (f"a run the card does not tolerate (tolerated: {crit.describe()})" if crit is not None
                else "failed runs")
         fig.suptitle(_wrap(f"{head}mean over seeds per cell; red frame: {red}; dashed orange: diverged runs "
-                           f"(declared or silent); {how}", width * n + 1.0, 9), fontsize=9)
+                           f"(declared or silent); {how}", size[0], 9), fontsize=9)
     return fig
 
 
 def heatmap_figure(maps: Sequence[Heatmap], path: Path, *, metric: str,
-                   axes: Mapping[str, LevelAxis] | None = None, title: str = "") -> Path:
+                   axes: Mapping[str, LevelAxis] | None = None, title: str = "", stacked: bool = False) -> Path:
     """:func:`heatmap_figure_of`, written to ``path`` (PNG)."""
-    return _save(heatmap_figure_of(maps, metric=metric, axes=axes, title=title), path)
+    return _save(heatmap_figure_of(maps, metric=metric, axes=axes, title=title, stacked=stacked), path)
 
 
 def _text_color(cmap, norm, v: float) -> str:
