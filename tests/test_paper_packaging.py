@@ -7,6 +7,7 @@ from __future__ import annotations
 import zipfile
 
 import pytest
+import yaml
 from _venvs import ROOT, build_wheel, session_dir
 
 from vio_gym.paper.claims import default_claims_path, load_claims
@@ -35,3 +36,24 @@ def test_the_wheel_ships_the_papers_scenario_claims_levels_and_rig(tmp_path_fact
     names = set(zipfile.ZipFile(build_wheel(session_dir(tmp_path_factory))).namelist())
     missing = [n for n in _needed() if n not in names]
     assert not missing, f"not in the wheel: {missing}"
+
+
+def test_the_papers_rig_path_reads_the_shipped_rig_from_any_folder(tmp_path, monkeypatch):
+    from vio_gym.calibration import Calibration
+    from vio_gym.errors import CalibrationError
+
+    rig = "scenarios/rigs/alphasense_core.yaml"
+    shipped = Calibration.from_yaml(ROOT / rig)
+    monkeypatch.chdir(tmp_path)  # not the repository's root: the name finds the shipped file
+    assert Calibration.from_yaml(rig) == shipped
+    for other in ("scenarios/rigs/missing.yaml", "scenarios/rigs/../paper.yaml", "rigs/alphasense_core.yaml",
+                  "x/scenarios/rigs/alphasense_core.yaml"):
+        with pytest.raises(CalibrationError, match="file not found"):
+            Calibration.from_yaml(other)
+    # a file the user keeps under that name in the current folder is the one read
+    own = tmp_path / rig
+    own.parent.mkdir(parents=True)
+    data = yaml.safe_load((ROOT / rig).read_text())
+    data["cameras"][0]["intrinsics"][0] += 1.0
+    own.write_text(yaml.safe_dump(data))
+    assert Calibration.from_yaml(rig) != shipped

@@ -20,6 +20,7 @@ from __future__ import annotations
 import dataclasses
 from dataclasses import dataclass, field
 from os import PathLike
+from pathlib import Path, PurePosixPath
 from typing import Any
 
 import numpy as np
@@ -397,9 +398,13 @@ class Calibration:
 
     @classmethod
     def from_yaml(cls, path: str | PathLike[str]) -> Calibration:
-        """Read vio_gym's own calibration YAML; malformed files raise CalibrationError."""
+        """Read vio_gym's own calibration YAML; malformed files raise CalibrationError.
+
+        A relative ``scenarios/rigs/NAME.yaml`` that names no file in the current folder is
+        the rig vio_gym ships under that name (:func:`shipped_rig`)."""
         from vio_gym.yaml_input import load_yaml
 
+        path = shipped_rig(path) or path
         try:
             with open(path, encoding="utf-8") as fh:
                 text = fh.read()
@@ -413,6 +418,27 @@ class Calibration:
         return isinstance(other, Calibration) and self.to_dict() == other.to_dict()
 
     __hash__ = object.__hash__
+
+
+def shipped_rig(path: str | PathLike[str]) -> Path | None:
+    """The rig file vio_gym ships that a relative ``scenarios/rigs/NAME.yaml`` names, where
+    no such file is in the current folder (else None: read ``path`` as given).
+
+    The repository keeps its rigs in ``scenarios/rigs/`` and the installed package has them
+    beside its bundled scenarios, so a scenario's ``calibration:
+    scenarios/rigs/alphasense_core.yaml`` reads the same file run from the repository's
+    root, from any folder with the package installed, or on a Dask or Ray worker started
+    elsewhere. Only a file of vio_gym's own is found this way."""
+    p = Path(path)
+    if p.is_absolute() or p.exists():
+        return None
+    parts = PurePosixPath(str(path).replace("\\", "/")).parts
+    if len(parts) != 3 or parts[:2] != ("scenarios", "rigs") or parts[2] in ("..", "."):
+        return None
+    from vio_gym.sweep.scenario import bundled_dir
+
+    shipped = bundled_dir() / "rigs" / parts[2]
+    return shipped if shipped.is_file() else None
 
 
 def _raise(exc: Exception):
