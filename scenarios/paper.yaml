@@ -36,7 +36,7 @@ sequences:
                         # SchurVINS initialises only at rest (as its source does; from a
                         # moving start it diverges within a metre, which is our mission's
                         # fault, not the system's)
-      calibration: scenarios/rigs/alphasense_core.yaml   # read from the current folder: run from the repo root
+      calibration: scenarios/rigs/alphasense_core.yaml   # the current folder's, else the rig vio-gym ships
 estimators:
   - orbslam3         # ORB-SLAM3 (optimisation, the paper's)
   - openvins         # OpenVINS (filtering, the paper's)
