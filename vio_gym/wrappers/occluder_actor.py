@@ -333,3 +333,378 @@ def matched_values(shades: list[np.ndarray], covered: np.ndarray, index0: np.nda
             v = v + sigma * rng.standard_normal(v.shape)
         out.append(np.clip(np.rint(v), 0, 255).astype(np.uint8))
     return out
+
+
+# -- the rendered actor as sprites ---------------------------------------------------------
+#: Version of the rendered actor's pixels (recorded by runs and benches; bumped when they change).
+ACTOR_VERSION = 2
+#: Key views per cycle of the actor's gait (a stride; the machine's wheel turn).
+SPRITE_PHASES = 32
+#: Key views across the lateral wander (from -A to +A).
+SPRITE_WANDERS = {"person": 7, "machine": 5}
+#: Spacing (px) of the samples the warp's map is computed at (interpolated between them).
+SPRITE_STEP = 8
+#: Spacing (px) of the samples the drift is depth-tested at (exactly near it).
+DEPTH_STEP = 8
+#: Relative distance by which a pixel of the actor must lie in front of the drift.
+_CLEARANCE = 0.015
+#: Margin (px) round a key view's warped box.
+_MARGIN = 12
+
+
+def sprite_state(actor, distance: float) -> tuple[float, np.ndarray]:
+    """``(phase, T_A_K)`` of an actor that has walked (driven) ``distance`` m: the phase in
+    [0, 1) of the cycle its key views sample (:func:`sprite_pose`) and the rigid motion of
+    its key pose within its frame (the machine's body rock; identity for a person), so that
+    ``actor.pose(tau, distance)`` is ``sprite_pose(actor, phase)`` moved by ``T_A_K``
+    (exactly for a person; for the machine its wheels rock with the body, by at most 0.4 deg)."""
+    if getattr(actor, "kind", "person") == "machine":
+        r_w = actor.wheel_radius * actor.width / 2.5
+        R, pivot = actor.body_rock(distance)
+        return (distance / (2.0 * math.pi * r_w)) % 1.0, make_T(R, pivot - R @ pivot)
+    return (distance / STRIDE) % 1.0, np.eye(4)
+
+
+def sprite_pose(actor, phase: float):
+    """The actor's primitives (its frame) at ``phase`` of its cycle (:func:`sprite_state`)."""
+    if getattr(actor, "kind", "person") == "machine":
+        r_w = actor.wheel_radius * actor.width / 2.5
+        return actor.pose(0.0, 2.0 * math.pi * r_w * phase, rock=False)
+    return actor.pose(0.0, phase * STRIDE)
+
+
+@dataclass
+class _Key:
+    """One key view in one camera: its pixel box and over it the float32 signal (0: no
+    actor), the float32 ray distance and the uint8 material + 1 (0: none), the median
+    z-depth (m) of the plane it is warped on and each pixel's flat image index."""
+
+    crop: tuple
+    signal: np.ndarray
+    t: np.ndarray
+    code: np.ndarray
+    z0: float
+    #: float32 flat index of each pixel in its camera's image (where its ray is)
+    pix: np.ndarray
+    #: float32 largest distance of the actor within DEPTH_STEP + 2 px (0: none)
+    t_hi: np.ndarray
+    #: points (3, 36) of the plane on the outline of the key's box (its camera's frame)
+    outline: np.ndarray | None = None
+
+
+class SpriteLayer:
+    """The actor in one camera as drawn from a key view: over the pixel box ``crop``
+    (y0, y1, x0, x1) where it is (``mask``, bool) and its grey levels (``values``, uint8,
+    meaningful where ``mask``). :meth:`hits` and :meth:`pixel_values` give the
+    :class:`ActorHits` of its pixels (their distance and material looked up in the key
+    view when first read; no normal or texture coordinates: NaN) and their values."""
+
+    def __init__(self, crop: tuple, mask: np.ndarray, values: np.ndarray, key: _Key | None,
+                 mapping: np.ndarray | None, width: int, distance=None) -> None:
+        self.crop = crop
+        self.mask = mask
+        self.values = values
+        self._key = key
+        self._mapping = mapping
+        self._width = width
+        self._distance = distance
+
+    @staticmethod
+    def empty() -> SpriteLayer:
+        return SpriteLayer((0, 0, 0, 0), np.zeros((0, 0), bool), np.zeros((0, 0), np.uint8), None, None, 1)
+
+    def _lookup(self, a: np.ndarray) -> np.ndarray:
+        out = cv2.remap(a, self._mapping, None, interpolation=cv2.INTER_NEAREST, borderMode=cv2.BORDER_CONSTANT,
+                        borderValue=0)
+        return out[self.mask]
+
+    def hits(self) -> ActorHits:
+        if self._key is None or not self.mask.any():
+            return ActorHits.empty()
+        y0, _, x0, _ = self.crop
+        w = self.mask.shape[1]
+        local = np.flatnonzero(self.mask.reshape(-1))
+        index = (local // w + y0) * self._width + (local % w + x0)
+        n = local.size
+        nan = functools.partial(_nan, n)
+        return ActorHits(index, lambda: self._distance(self._mapping[self.mask]),
+                         lambda: nan(3), nan, nan,
+                         lambda: (self._lookup(self._key.code).astype(np.int16) - 1).astype(np.int8), ())
+
+    def pixel_values(self) -> np.ndarray:
+        """The uint8 values of the actor's pixels, in the order of :meth:`hits`' index."""
+        return self.values[self.mask]
+
+    def paste(self, image: np.ndarray) -> None:
+        """Draw the actor into ``image`` (H, W) uint8, in place."""
+        if self.mask.size == 0:
+            return
+        y0, y1, x0, x1 = self.crop
+        cv2.copyTo(self.values, self.mask.view(np.uint8), image[y0:y1, x0:x1])
+
+
+class ActorSprites:
+    """The rendered actor drawn from key views (sprites) warped per frame.
+
+    The actor's look in a camera depends on its gait phase and its pose relative to the
+    camera. That pose changes from frame to frame only by the robot's own motion about
+    the smoothed frame the actor follows (a few centimetres, a few degrees) and by the
+    actor's lateral wander. So the exact caster renders, once per run and lazily (when a
+    frame first needs it; kept in memory), key views of the whole actor at the reference
+    pose (the placement's camera, :func:`camera_from_actor`) for :data:`SPRITE_PHASES`
+    phases of its cycle and :data:`SPRITE_WANDERS` offsets across its wander, lit by the
+    headlamp as the renderer lights it (before vignetting and the sensor), with the ray
+    distance and material per pixel. A frame takes the key view of the nearest phase and
+    wander offset and warps it into each camera by the rigid motion between the key's
+    camera and the frame's (the residual of the robot's motion, the wander's remainder,
+    the machine's body rock), through the plane at the key view's median depth: per
+    pixel its own ray (the calibration's distortion included) meets the plane and is
+    projected into the key view (computed every :data:`SPRITE_STEP` px, interpolated),
+    and the key's nearest pixel taken (so the texture keeps its fine-scale contrast).
+    Then, per frame, on the pixel box the actor lands in: the drift's depth test (every
+    :data:`DEPTH_STEP` px with a 10 % margin, exactly from each pixel's own ray where the
+    drift comes near: where the feet meet the floor), the vignetting and the sensor of
+    the scene (shot and read noise from the sequence's noise bank, gain, gamma,
+    quantisation).
+    """
+
+    def __init__(self, actor, materials: Materials, renderers: tuple, T_B_C0: np.ndarray, T_C0_A: np.ndarray,
+                 wander: float) -> None:
+        self.actor = actor
+        self.materials = materials
+        self.renderers = renderers
+        self.T_B_C0 = np.asarray(T_B_C0, dtype=np.float64)
+        self.T_C0_A = np.asarray(T_C0_A, dtype=np.float64)
+        self.wander = float(wander)
+        self.n_phase = SPRITE_PHASES
+        self.n_wander = SPRITE_WANDERS.get(getattr(actor, "kind", "person"), 5)
+        self._keys: dict = {}
+        self._lattice: dict = {}
+        #: key views rendered so far (both cameras count as one)
+        self.rendered = 0
+
+    def offsets(self) -> np.ndarray:
+        """The wander offsets (m) of the key views."""
+        if self.n_wander == 1 or self.wander == 0.0:
+            return np.zeros(1)
+        return np.linspace(-self.wander, self.wander, self.n_wander)
+
+    def nearest(self, phase: float, lateral: float) -> tuple[int, int]:
+        """Indices of the key view nearest a phase and a wander offset."""
+        offsets = self.offsets()
+        j = int(np.argmin(np.abs(offsets - lateral)))
+        return int(round(phase * self.n_phase)) % self.n_phase, j
+
+    def key_pose(self, j: int) -> np.ndarray:
+        """``T_C0_A`` of the key views of wander offset ``j``."""
+        return self.T_C0_A @ make_T(np.eye(3), np.array([0.0, float(self.offsets()[j]), 0.0]))
+
+    def key(self, i: int, j: int, cam: int) -> _Key:
+        """The key view of phase ``i``, wander offset ``j`` in camera ``cam`` (rendered, in
+        both cameras, when first asked for)."""
+        got = self._keys.get((i, j, cam))
+        if got is None:
+            prims = sprite_pose(self.actor, i / self.n_phase).transformed(self.T_B_C0 @ self.key_pose(j))
+            for c, r in enumerate(self.renderers):
+                self._keys[(i, j, c)] = _pack(r, *r.actor_sprite(np.eye(4), prims, self.materials))
+            self.rendered += 1
+            got = self._keys[(i, j, cam)]
+        return got
+
+    def _grid_rays(self, cam: int) -> np.ndarray:
+        """Rays (3, gh, gw) at the warp's sample lattice of camera ``cam``: pixel
+        ``S i + (S - 1) / 2`` for ``i = -1 ... ceil(W / S) + 1`` (and likewise in v)."""
+        got = self._lattice.get(cam)
+        if got is None:
+            from vio_gym.data.synthetic.render import pixel_rays
+
+            c = self.renderers[cam].cam
+            S = SPRITE_STEP
+            us = S * np.arange(-1, -(-c.width // S) + 2) + 0.5 * (S - 1)
+            vs = S * np.arange(-1, -(-c.height // S) + 2) + 0.5 * (S - 1)
+            U, V = np.meshgrid(us, vs)
+            got = pixel_rays(c, U, V).astype(np.float64).reshape(3, *U.shape)
+            self._lattice[cam] = got
+        return got
+
+    def draw(self, cam: int, key: tuple[int, int], T_C_A: np.ndarray, T_W_B: np.ndarray,
+             rng: np.random.Generator | None) -> SpriteLayer:
+        """The actor in camera ``cam`` seen from body pose ``T_W_B``, its frame at ``T_C_A``
+        from the camera (the key pose's rigid motion included), drawn from key view ``key``
+        (:meth:`nearest`); ``rng`` draws the sensor noise."""
+        r = self.renderers[cam]
+        c = r.cam
+        k = self.key(key[0], key[1], cam)
+        if k.signal.size == 0:
+            return SpriteLayer.empty()
+        T_K_A = np.linalg.solve(c.T_B_C, self.T_B_C0) @ self.key_pose(key[1])
+        M = T_K_A @ inv_T(T_C_A)  # this camera's frame -> the key view's camera frame
+        crop = self._warped_box(c, k, M)
+        if crop is None:
+            return SpriteLayer.empty()
+        mapping = self._mapping(cam, k, M, crop)
+        signal = cv2.remap(k.signal, mapping, None, interpolation=cv2.INTER_NEAREST,
+                           borderMode=cv2.BORDER_CONSTANT, borderValue=0)
+        distance = functools.partial(_distance, k, inv_T(M), r.rays)
+        mask = self._depth_test(r, T_W_B, crop, signal > 0, k, distance, mapping, float(np.linalg.norm(M[:3, 3])))
+        y0, y1, x0, x1 = crop
+        signal *= r.vignette[y0:y1, x0:x1]
+        values = r.expose(signal.reshape(-1), rng).reshape(signal.shape)
+        return SpriteLayer(crop, mask, values, k, mapping, c.width, distance)
+
+    def _mapping(self, cam: int, k: _Key, M: np.ndarray, crop: tuple) -> np.ndarray:
+        """(h, w, 2) float32: per pixel of ``crop`` the key view's pixel (in its box) that
+        its ray meets on the key's plane, through the motion ``M`` (this camera -> key)."""
+        c = self.renderers[cam].cam
+        y0, y1, x0, x1 = crop
+        h, w = y1 - y0, x1 - x0
+        S = SPRITE_STEP
+        rays = self._grid_rays(cam)
+        gi0, gj0 = y0 // S, x0 // S  # lattice row gi0 lies at pixel S (gi0 - 1) + (S - 1) / 2
+        gi1, gj1 = -(-y1 // S) + 2, -(-x1 // S) + 2
+        d = rays[:, gi0:gi1, gj0:gj1].reshape(3, -1)
+        R, t = M[:3, :3], M[:3, 3]
+        Rd = R @ d
+        s = (k.z0 - t[2]) / np.where(np.abs(Rd[2]) > 1e-9, Rd[2], 1e-9)
+        P = Rd * s + t[:, None]
+        uv, _ = c.project(P.T)
+        uv[~((s > 0) & (P[2] > 1e-3))] = -1e4
+        uv -= (k.crop[2], k.crop[0])
+        grid = uv.reshape(gi1 - gi0, gj1 - gj0, 2).astype(_F32)
+        full = cv2.resize(grid, ((gj1 - gj0) * S, (gi1 - gi0) * S), interpolation=cv2.INTER_LINEAR)
+        oy, ox = y0 - (gi0 - 1) * S, x0 - (gj0 - 1) * S
+        return np.ascontiguousarray(full[oy:oy + h, ox:ox + w])
+
+    def _warped_box(self, c: CameraCalibration, k: _Key, M: np.ndarray) -> tuple | None:
+        """The pixel box of camera ``c`` the key view ``k`` lands in (its box's outline
+        through the plane, plus :data:`_MARGIN`), or None outside the image."""
+        if k.outline is None:
+            from vio_gym.data.synthetic.render import pixel_rays
+
+            ky0, ky1, kx0, kx1 = k.crop
+            n = 9
+            u = np.concatenate([np.linspace(kx0, kx1 - 1, n), np.full(n, kx1 - 1), np.linspace(kx1 - 1, kx0, n),
+                                np.full(n, kx0)])
+            v = np.concatenate([np.full(n, ky0), np.linspace(ky0, ky1 - 1, n), np.full(n, ky1 - 1),
+                                np.linspace(ky1 - 1, ky0, n)])
+            d = pixel_rays(c, u, v).astype(np.float64)
+            k.outline = d * (k.z0 / np.maximum(d[2], 1e-6))
+        M_inv = inv_T(M)
+        P = M_inv[:3, :3] @ k.outline + M_inv[:3, 3:4]
+        if np.any(P[2] <= 1e-3):
+            return 0, c.height, 0, c.width
+        uv, _ = c.project(P.T)
+        D = DEPTH_STEP  # on the depth test's blocks
+        x0 = max(int(math.floor(uv[:, 0].min())) - _MARGIN, 0) // D * D
+        x1 = min(-(-(int(math.ceil(uv[:, 0].max())) + _MARGIN + 1) // D) * D, c.width)
+        y0 = max(int(math.floor(uv[:, 1].min())) - _MARGIN, 0) // D * D
+        y1 = min(-(-(int(math.ceil(uv[:, 1].max())) + _MARGIN + 1) // D) * D, c.height)
+        if x1 <= x0 or y1 <= y0:
+            return None
+        return y0, y1, x0, x1
+
+    @staticmethod
+    def _depth_test(r, T_W_B: np.ndarray, crop: tuple, seen: np.ndarray, k: _Key, distance, mapping: np.ndarray,
+                    slack: float) -> np.ndarray:
+        """``seen`` (h, w) without the pixels the drift hides. The drift's distance is cast
+        at every :data:`DEPTH_STEP`-th pixel near the actor and compared with the largest
+        distance of the actor within :data:`DEPTH_STEP` + 2 px of it in the key view
+        (:attr:`_Key.t_hi`, plus ``slack``: how far the frame's camera is from the key's); a
+        block between four such samples is trusted where the drift lies beyond that by
+        :data:`_CLEARANCE` at all four (the drift is smooth: its nearest point over a block
+        is one of its corners, to the clearance). Every pixel of the other blocks that holds
+        the actor is tested exactly from its own ray: where the feet meet the floor."""
+        y0, y1, x0, x1 = crop
+        h, w = seen.shape
+        W = r.cam.width
+        D = DEPTH_STEP
+        rays = r.rays
+        gy = np.arange(0, h + D, D)
+        gx = np.arange(0, w + D, D)
+        gh, gw = gy.size, gx.size
+        py = np.minimum(gy, h - 1)[:, None].repeat(gw, axis=1).reshape(-1)
+        px = np.minimum(gx, w - 1)[None, :].repeat(gh, axis=0).reshape(-1)
+        # the key-view position of each sample (the mapping, extended past the box's end)
+        pts = mapping[py, px]
+        t_hi = _remap_at(k.t_hi, pts)
+        ok = t_hi == 0
+        near = np.flatnonzero(~ok)
+        farther = r.actor_farther(T_W_B)
+        if near.size:
+            ok[near] = farther(rays[:, (py[near] + y0) * W + px[near] + x0],
+                               (t_hi[near] + _F32(slack)) * _F32(1.0 + _CLEARANCE))
+        good = ok.reshape(gh, gw).view(np.uint8)
+        trusted = (good[:-1, :-1] & good[1:, :-1] & good[:-1, 1:] & good[1:, 1:]).view(bool)
+        hs, ws = gh - 1, gw - 1
+        # the blocks holding a pixel of the actor (block means of 255 per pixel, rounded: one
+        # pixel of 64 is 4; the box is padded to whole blocks)
+        u8 = seen.view(np.uint8) * np.uint8(255)
+        if h % D or w % D:
+            u8 = cv2.copyMakeBorder(u8, 0, hs * D - h, 0, ws * D - w, cv2.BORDER_CONSTANT, value=0)
+        held = cv2.resize(u8, (ws, hs), interpolation=cv2.INTER_AREA) > 0
+        bi, bj = np.nonzero(held & ~trusted)
+        if bi.size:
+            dy, dx = np.divmod(np.arange(D * D), D)
+            ur = (bi[:, None] * D + dy).reshape(-1)
+            uc = (bj[:, None] * D + dx).reshape(-1)
+            inside = (ur < h) & (uc < w)
+            ur, uc = ur[inside], uc[inside]
+            keep = seen[ur, uc]
+            ur, uc = ur[keep], uc[keep]
+            if ur.size:
+                # a pixel's point is its key pixel's, up to half a pixel off its own ray: on a
+                # face seen edge-on that is a centimetre or two, so it must clear the drift by
+                # 1.5 % (the sole of a foot on the floor loses its lowest pixel row)
+                t = distance(mapping[ur, uc])
+                front = farther(rays[:, (ur + y0) * W + uc + x0], t * _F32(1.0 + _CLEARANCE))
+                seen[ur[~front], uc[~front]] = False
+        return seen
+
+
+def _remap_at(a: np.ndarray, points: np.ndarray) -> np.ndarray:
+    """``a``'s nearest values (as :func:`cv2.remap` takes them) at (N, 2) float32 points."""
+    n = points.shape[0]
+    if n == 0:
+        return np.zeros(0, a.dtype)
+    cols = min(n, 4096)  # (remap's images are below 32767 pixels a side)
+    rows = -(-n // cols)
+    grid = np.zeros((rows * cols, 2), _F32)
+    grid[:n] = points.reshape(-1, 2)
+    out = cv2.remap(a, grid.reshape(rows, cols, 2), None, interpolation=cv2.INTER_NEAREST,
+                    borderMode=cv2.BORDER_CONSTANT, borderValue=0)
+    return out.reshape(-1)[:n]
+
+
+def _distance(k: _Key, M_inv: np.ndarray, rays: np.ndarray, points: np.ndarray) -> np.ndarray:
+    """Distance (m, float32) from a frame's camera of the key view ``k``'s points nearest
+    (N, 2) key-box positions ``points``, ``M_inv`` mapping the key's camera frame to the
+    frame's, ``rays`` (3, H W) the camera's unit rays."""
+    t = _remap_at(k.t, points)
+    pix = _remap_at(k.pix, points).astype(np.intp)
+    P = rays[:, pix] * t
+    P = M_inv[:3, :3].astype(_F32) @ P + M_inv[:3, 3:4].astype(_F32)
+    return np.sqrt((P * P).sum(axis=0))
+
+
+def _nan(n: int, rows: int | None = None) -> np.ndarray:
+    """NaN float32 of ``n`` values (``rows`` x ``n``): a field a sprite does not carry."""
+    return np.full((rows, n) if rows else n, np.nan, _F32)
+
+
+def _pack(r, crop: tuple, signal: np.ndarray, t: np.ndarray, material: np.ndarray) -> _Key:
+    """A key view as :class:`_Key` (from :meth:`Renderer.actor_sprite` of renderer ``r``)."""
+    seen = material >= 0
+    if signal.size == 0 or not seen.any():
+        z = np.zeros((0, 0), _F32)
+        return _Key((0, 0, 0, 0), z, z, np.zeros((0, 0), np.uint8), 1.0, z, z)
+    signal = np.where(seen, np.maximum(signal, _F32(1e-12)), _F32(0.0)).astype(_F32)
+    code = (material.astype(np.int16) + 1).astype(np.uint8)
+    y0, _, x0, _ = crop
+    rows, cols = np.nonzero(seen)
+    z = t[seen] * r.rays[2].reshape(-1)[(rows + y0) * r.cam.width + cols + x0]
+    h, w = signal.shape
+    pix = ((np.arange(h)[:, None] + y0) * r.cam.width + np.arange(w)[None, :] + x0).astype(_F32)
+    t = np.ascontiguousarray(np.where(seen, t, _F32(0.0)), dtype=_F32)
+    reach = 2 * (DEPTH_STEP + 2) + 1
+    t_hi = cv2.dilate(t, np.ones((reach, reach), np.uint8), borderType=cv2.BORDER_CONSTANT, borderValue=0)
+    return _Key(tuple(int(a) for a in crop), signal, t, code, float(np.median(z)), pix, t_hi)

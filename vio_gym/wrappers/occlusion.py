@@ -330,8 +330,7 @@ class Occlusion(PerturbationWrapper):
         #: the actor's distance ahead of camera 0 (m) and the fraction it covers there
         self.distance: float | None = None
         self.coverage_reference: float | None = None
-        #: per camera, (ActorHits, uint8 values) of the observation last returned
-        self.layers: list | None = None
+        self.layers = None
         self._drawn_at: int | None = None
 
     # -- episode setup --------------------------------------------------------------
@@ -394,6 +393,7 @@ class Occlusion(PerturbationWrapper):
             self.materials = material_atlas(material_seed, *seq.rock_statistics())
         self.distance, self.coverage_reference = solve_distance(self.actor, self.rate, cam0, self._layout)
         self._layers_at: int | None = None
+        self._sprites = None
 
     def _start_cutout(self, obs) -> None:
         height, width = obs["cam0"].shape
@@ -512,6 +512,9 @@ class Occlusion(PerturbationWrapper):
         return T, self.actor.pose(m.tau(frame), m.gait_distance(frame)).transformed(T)
 
     # -- rendering ------------------------------------------------------------------
+    #: ``rendered``/``hivis``: draw every frame with the exact caster instead of the key
+    #: views (:class:`~vio_gym.wrappers.occluder_actor.ActorSprites`); for benches and tests.
+    exact_actor = False
     #: Steps of a partial coverage, per level.
     COVERAGE_STEPS = 50
 
@@ -558,6 +561,16 @@ class Occlusion(PerturbationWrapper):
         if self.rate == 0.0:
             return obs
         self._drawn_at = frame
+        if self.drawn in ("rendered", "hivis") and not self.exact_actor:
+            sprites = self._sprite_layers(frame)
+            out = dict(obs)
+            for cam, layer in zip(("cam0", "cam1"), sprites):
+                img = obs[cam].copy()
+                layer.paste(img)
+                out[cam] = img
+            self.layers = None
+            self._sprites_drawn = sprites
+            return out
         if self.drawn not in CUTOUT_STYLES:
             self.layers = self.layers_at(frame, obs)
             out = dict(obs)
@@ -591,6 +604,8 @@ class Occlusion(PerturbationWrapper):
         """Per camera ``(hits, values)`` of the actor at frame ``k`` (actor styles): its
         :class:`~vio_gym.data.synthetic.actors.ActorHits` and uint8 grey levels. The
         ``matched`` style needs ``obs``, the observation it covers."""
+        if self.drawn != "matched" and not self.exact_actor:
+            return [(layer.hits(), layer.pixel_values()) for layer in self._sprite_layers(k)]
         _, prims = self.actor_pose(k)
         if self.drawn != "matched":
             return self.env.unwrapped.sequence.render_actor(k, prims, self.materials,
@@ -612,6 +627,51 @@ class Occlusion(PerturbationWrapper):
         values = matched_values(shades, obs["cam0"], hits[0].index, rngs)
         return list(zip(hits, values))
 
+    @property
+    def layers(self) -> list | None:
+        """Per camera, ``(ActorHits, uint8 values)`` of the actor in the observation last
+        returned (actor styles; made from the drawn key views when first read)."""
+        if self._layers is None and getattr(self, "_sprites_drawn", None) is not None:
+            self._layers = [(layer.hits(), layer.pixel_values()) for layer in self._sprites_drawn]
+        return self._layers
+
+    @layers.setter
+    def layers(self, value: list | None) -> None:
+        self._layers = value
+        self._sprites_drawn = None
+
+    def _sprite_layers(self, k: int) -> list:
+        """:meth:`layers_at` of ``rendered``/``hivis`` drawn from the actor's key views
+        (:class:`~vio_gym.wrappers.occluder_actor.ActorSprites`, made when first needed)."""
+        from vio_gym.geometry import inv_T, make_T
+        from vio_gym.wrappers.occluder_actor import (
+            ActorSprites,
+            camera_from_actor,
+            follow_frame,
+            sprite_state,
+        )
+
+        seq = self.env.unwrapped.sequence
+        renderers = seq.actor_renderers()
+        sprites = getattr(self, "_sprites", None)
+        if sprites is None:
+            sprites = ActorSprites(self.actor, self.materials, renderers, renderers[0].cam.T_B_C,
+                                   camera_from_actor(self._layout, self.distance), self.motion.wander)
+            self._sprites = sprites
+        m = self.motion
+        phase, T_A_K = sprite_state(self.actor, m.gait_distance(k))
+        lateral = m.lateral(k)
+        key = sprites.nearest(phase, lateral)
+        t = float(seq.frame_times[k])
+        T_W_A = (follow_frame(seq.pose, self.true_calibration.cameras[0].T_B_C, t, self.distance + self.actor.back,
+                              self._t_max) @ make_T(np.eye(3), np.array([0.0, lateral, 0.0])) @ T_A_K)
+        T_W_B = seq.pose(np.array([t]))[0]
+        out = []
+        for c, r in enumerate(renderers):
+            rng = np.random.default_rng([self.episode_seed, self._salt, k, c]) if seq.image_noise else None
+            out.append(sprites.draw(c, key, inv_T(T_W_B @ r.cam.T_B_C) @ T_W_A, T_W_B, rng))
+        return out
+
     def occluder_mask(self, camera: int = 0) -> np.ndarray:
         """(H, W) bool: where the occluder was drawn in camera ``camera`` in the observation
         last returned (or last :meth:`draw` n)."""
@@ -624,6 +684,14 @@ class Occlusion(PerturbationWrapper):
         mask = np.zeros(cam.height * cam.width, bool)
         if self.rate == 0.0 or getattr(self, "_drawn_at", None) is None:
             return mask.reshape(cam.height, cam.width)
+        drawn = getattr(self, "_sprites_drawn", None)
+        if drawn is not None:
+            mask = mask.reshape(cam.height, cam.width)
+            layer = drawn[camera]
+            if layer.mask.size:
+                y0, y1, x0, x1 = layer.crop
+                mask[y0:y1, x0:x1] = layer.mask
+            return mask
         if self.drawn not in CUTOUT_STYLES:
             mask[self.layers[camera][0].index] = True
             return mask.reshape(cam.height, cam.width)

@@ -291,15 +291,24 @@ class Machine:
         """Floor to cab roof (m): 2.45 m at the default width (scales with the width)."""
         return 2.45 * self.width / 2.5
 
-    def pose(self, tau: float, distance: float) -> Primitives:
-        """Primitives in the actor frame after driving ``distance`` m (``tau`` s of own time)."""
+    def body_rock(self, distance: float) -> tuple[np.ndarray, np.ndarray]:
+        """The body's rock on its tyres after driving ``distance`` m: its rotation and the
+        point it turns about (the axle height under the centre), in the actor frame."""
+        r_w = self.wheel_radius * self.width / 2.5
+        spin = distance / r_w
+        rock = 0.006 * np.sin(spin * 0.5) + 0.003 * np.sin(spin * 1.3 + 1.0)  # tyre compliance
+        return _rot_x(rock) @ _rot_y(0.004 * np.sin(spin * 0.7)), np.array([0.0, 0.0, r_w])
+
+    def pose(self, tau: float, distance: float, rock: bool = True) -> Primitives:
+        """Primitives in the actor frame after driving ``distance`` m (``tau`` s of own time);
+        ``rock=False``: the body level on its tyres (:meth:`body_rock` not applied)."""
         k = self.width / 2.5
         b = _Builder()
         r_w = self.wheel_radius * k
         spin = distance / r_w  # wheel angle (rad)
-        rock = 0.006 * np.sin(spin * 0.5) + 0.003 * np.sin(spin * 1.3 + 1.0)  # tyre compliance
-        R_body = _rot_x(rock) @ _rot_y(0.004 * np.sin(spin * 0.7))
-        pivot = np.array([0.0, 0.0, r_w])  # the body rocks about the axle height
+        R_body, pivot = self.body_rock(distance)  # the body rocks about the axle height
+        if not rock:
+            R_body = np.eye(3)
 
         def body(c, half, mat):
             b.box(pivot + R_body @ (np.asarray(c) * k - pivot), np.asarray(half) * k, mat, R=R_body)

@@ -207,12 +207,12 @@ class Renderer:
         hits, layer = self._actor_layer(T_W_B, prims_W)
         return hits if layer is None else layer.hits()
 
-    def _actor_layer(self, T_W_B: np.ndarray, prims_W: Primitives):
-        """:meth:`actor_hits` as :func:`cast_layer` gives it (hits, or a layer over the
-        actor's pixel box)."""
-        T_C_W = np.linalg.inv(T_W_B @ self.cam.T_B_C)
+    def actor_farther(self, T_W_B: np.ndarray):
+        """``farther(d_C, t)``: whether the drift lies beyond distances ``t`` (N,) along
+        camera-frame unit rays ``d_C`` (3, N) seen from body pose ``T_W_B`` (exactly: leaving
+        the camera's own segment is a lower bound of where the rock is, and rays that could
+        meet rock before ``t`` are ray-cast through the whole drift)."""
         o, R = self._camera(T_W_B)
-        retro_ids = np.array(sorted(RETRO))
 
         def farther(d_C: np.ndarray, t: np.ndarray) -> np.ndarray:
             d = R @ d_C
@@ -222,6 +222,23 @@ class Renderer:
                 du = np.ascontiguousarray(d[:, unsure])
                 front[unsure] = t[unsure] < self.tunnel.cast(o, du[0], du[1], du[2]).t
             return front
+
+        return farther
+
+    def drift_distance(self, T_W_B: np.ndarray, d_C: np.ndarray) -> np.ndarray:
+        """Distance (m, float32) to the drift along camera-frame unit rays ``d_C`` (3, N)
+        seen from body pose ``T_W_B`` (ray-cast through the whole drift)."""
+        o, R = self._camera(T_W_B)
+        d = np.ascontiguousarray(R @ d_C)
+        return self.tunnel.cast(o, d[0], d[1], d[2]).t
+
+    def _actor_layer(self, T_W_B: np.ndarray, prims_W: Primitives, depth_test: bool = True):
+        """:meth:`actor_hits` as :func:`cast_layer` gives it (hits, or a layer over the
+        actor's pixel box); ``depth_test=False``: the whole actor, the drift ignored."""
+        T_C_W = np.linalg.inv(T_W_B @ self.cam.T_B_C)
+        o, R = self._camera(T_W_B)
+        retro_ids = np.array(sorted(RETRO))
+        farther = self.actor_farther(T_W_B) if depth_test else None
 
         def lighting(d_C, t, n_C, material):
             d = R @ d_C
@@ -266,6 +283,49 @@ class Renderer:
         signal *= irr
         signal *= self.vignette.ravel()[hits.index]
         return hits, self._expose(signal, rng)
+
+    def actor_sprite(self, T_W_B: np.ndarray, prims_W: Primitives, materials: Materials) -> tuple:
+        """A key view of an actor for :mod:`vio_gym.wrappers.occluder_actor`'s sprites: the
+        whole actor as this camera sees it from body pose ``T_W_B`` with the drift ignored,
+        lit by the headlamp as :meth:`render_actor` lights it, before vignetting and the
+        sensor. Returns ``(crop, signal, t, material)``: the pixel box ``(y0, y1, x0, x1)``
+        and over it, dense, the float32 signal (albedo times irradiance; 0 where there is no
+        actor), the float32 distance along each pixel's ray and the int8 material (-1 where
+        there is no actor)."""
+        W = self.cam.width
+        hits, layer = self._actor_layer(T_W_B, prims_W, depth_test=False)
+        if layer is not None:
+            crop = layer.crop
+            x, y = materials.texel_coords(layer.material(), layer.field(4), layer.field(5))
+            signal = albedo_box(materials.mips, x, y, layer.field(7))
+            signal *= layer.field(6)
+            seen = layer.visible
+            signal[~seen] = 0.0
+            t = np.where(seen, layer.field(0), _F32(0.0)).astype(_F32)
+            material = np.where(seen, layer.material(), np.int8(-1)).astype(np.int8)
+            return crop, signal, t, material
+        if hits.index.size == 0:
+            z = np.zeros((0, 0), _F32)
+            return (0, 0, 0, 0), z, z, np.zeros((0, 0), np.int8)
+        rows, cols = hits.index // W, hits.index % W
+        crop = (int(rows.min()), int(rows.max()) + 1, int(cols.min()), int(cols.max()) + 1)
+        h, w = crop[1] - crop[0], crop[3] - crop[2]
+        local = (rows - crop[0]) * w + (cols - crop[2])
+        irr, lod = hits.extra
+        x, y = materials.texel_coords(hits.material, hits.tu, hits.tv)
+        value = sample_albedo(materials.mips, x, y, lod)
+        value *= irr
+        signal = np.zeros(h * w, _F32)
+        signal[local] = value
+        t = np.zeros(h * w, _F32)
+        t[local] = hits.t
+        material = np.full(h * w, -1, np.int8)
+        material[local] = hits.material
+        return crop, signal.reshape(h, w), t.reshape(h, w), material.reshape(h, w)
+
+    def expose(self, signal: np.ndarray, rng: np.random.Generator | None) -> np.ndarray:
+        """The sensor of this camera (:meth:`_expose`) on a flat float32 signal (overwritten)."""
+        return self._expose(signal, rng)
 
     # -- image -------------------------------------------------------------------------
     def render(self, T_W_B: np.ndarray, rng: np.random.Generator | None, *,

@@ -415,6 +415,12 @@ class SyntheticSequence(Sequence):
             out.append(r.render_actor(T_W_B, prims_W, materials, rng))
         return out
 
+    def actor_renderers(self) -> tuple:
+        """The :class:`~vio_gym.data.synthetic.render.Renderer` of each camera (made once per
+        process): what draws an actor's key views and exposes them
+        (:class:`~vio_gym.wrappers.occluder_actor.ActorSprites`)."""
+        return tuple(self._get_renderers())
+
     def __getstate__(self) -> dict[str, Any]:
         # renderers and memory maps are rebuilt on demand in the receiving process
         state = self.__dict__.copy()
