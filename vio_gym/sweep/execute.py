@@ -29,7 +29,10 @@ def versions() -> dict[str, str]:
     """Versions of vio_gym, Python, the main libraries and the host that ran a run."""
     from importlib import metadata
 
-    out = {"vio_gym": _version("vio-gym"), "python": platform.python_version(), "host": platform.node()}
+    from vio_gym.wrappers.occluder_actor import ACTOR_VERSION
+
+    out = {"vio_gym": _version("vio-gym"), "python": platform.python_version(), "host": platform.node(),
+           "occluder_actor": str(ACTOR_VERSION)}  # the rendered actor's pixels
     for dist in ("numpy", "scipy", "gymnasium", "opencv-python-headless"):
         try:
             out[dist] = metadata.version(dist)
