@@ -92,21 +92,51 @@ def _fmt(x: float, nd: int = 2) -> str:
 # -- realism ----------------------------------------------------------------------------------
 def realism_row(style: str, rate: float) -> dict:
     """The realism numbers of one style and rate (and, for ``rendered``, the same numbers of
-    the renderer issue 30 replaced, on the same frames, with how much its pixels differ)."""
+    the actor cast exactly in every frame -- what the key views replaced -- on the same
+    frames, with how much its pixels differ, and the cost over a whole run)."""
     env = tunnel_env(rate=rate, dynamics=1.0, style=style)
     t0 = CLOCK()
     env.reset(seed=0)
     setup = CLOCK() - t0
     row = {"style": style, "rate": rate, "distance": env.distance if style != "textured" else env.depth,
            "setup_s": setup, **_realism(env, style, "after")}
-    if style == "rendered":  # the renderer issue 30 replaced, on the same frames
+    if style == "rendered":  # the exact caster in every frame, on the same frames
         after = row.pop("layers")
-        with renderer("before"):
+        env.exact_actor = True
+        try:
             before = _realism(env, style, "before")
+        finally:
+            env.exact_actor = False
         row.update({f"{k}_before": v for k, v in before.items() if k != "layers"})
         row.update(_compare(after, before["layers"]))
+        row.update(run_cost(rate))
     row.pop("layers", None)
     return row
+
+
+#: Frames of the run :func:`run_cost` draws (20 s at 20 Hz).
+RUN_FRAMES = 400
+
+
+def run_cost(rate: float, frames: int = RUN_FRAMES) -> dict:
+    """CPU of drawing the rendered actor in every frame of a 20-s run (d = 1, from reset,
+    the key views rendered as the frames first need them): mean and median per stereo frame
+    (ms), the key views rendered, and their memory (MB)."""
+    env = tunnel_env(rate=rate, dynamics=1.0, style="rendered")
+    env.reset(seed=0)
+    cam0, cam1 = env.unwrapped.sequence.images(0)
+    clean = {"cam0": np.asarray(cam0), "cam1": np.asarray(cam1)}  # the cost does not depend on it
+    per = []
+    t0 = CLOCK()
+    for k in range(frames):
+        t1 = CLOCK()
+        env.draw(k, clean)
+        per.append(CLOCK() - t1)
+    total = CLOCK() - t0
+    sprites = env._sprites
+    mb = sum(a.nbytes for key in sprites._keys.values() for a in (key.signal, key.t, key.code, key.pix, key.t_hi))
+    return {"run_ms": 1000.0 * total / frames, "run_median_ms": 1000.0 * float(np.median(per)),
+            "keys": sprites.rendered, "key_mb": mb / 1e6}
 
 
 def _realism(env, style: str, which: str) -> dict:
@@ -116,7 +146,7 @@ def _realism(env, style: str, which: str) -> dict:
     seq = env.unwrapped.sequence
     shares, bright, contrast, sat, covered, cost, layers = [], [], [], [], [], [], []
     for k in FRAMES:
-        clean, _ = frame_of(env, k)
+        clean, _ = frame_of(env, k)  # (and the key views of frame k rendered, for sprites)
         t0 = CLOCK()
         out = env.draw(k, clean)
         cost.append(CLOCK() - t0)
@@ -165,7 +195,16 @@ def _compare(after: list, before: list, width: int = 720, height: int = 540) -> 
                 row, col = differ // width, differ % width
                 border += int(np.count_nonzero((row == 0) | (row == height - 1) | (col == 0) | (col == width - 1)))
     d = np.concatenate(diffs) if diffs else np.zeros(0, np.int16)
-    return {"same_outline": bool(same), "outline_px": xor, "outline_border_px": border,
+    ious, pos = [], []
+    for frame_a, frame_b in zip(after, before, strict=True):
+        for (ia, va), (ib, vb) in zip(frame_a, frame_b, strict=True):
+            both, a_at, b_at = np.intersect1d(ia, ib, assume_unique=True, return_indices=True)
+            ious.append(both.size / max(np.union1d(ia, ib).size, 1))
+            pos.append(np.abs(va[a_at].astype(np.int16) - vb[b_at].astype(np.int16)))
+    p = np.concatenate(pos) if pos else np.zeros(0, np.int16)
+    return {"iou_min": float(min(ious)) if ious else 1.0, "iou_mean": float(np.mean(ious)) if ious else 1.0,
+            "grey_pos_mean": float(p.mean()) if p.size else 0.0,
+            "same_outline": bool(same), "outline_px": xor, "outline_border_px": border,
             "grey_mean": float(d.mean()) if d.size else 0.0, "grey_max": int(d.max()) if d.size else 0,
             "bit_identical": bool(same) and (not d.size or int(d.max()) == 0)}
 
@@ -221,6 +260,8 @@ def euroc_rows() -> list[dict]:
 def realism(args) -> str:
     from threadpoolctl import threadpool_limits
 
+    from vio_gym.wrappers.occluder_actor import ACTOR_VERSION
+
     with threadpool_limits(limits=1, user_api="blas"):  # as a sweep runs (vio_gym/sweep/isolation.py)
         base = baseline_step_ms()
         rows = [realism_row(style, rate) for style in ("textured", "rendered", "matched") for rate in RATES]
@@ -235,8 +276,9 @@ def realism(args) -> str:
         "and *relative contrast* (std / mean) are the occluder's over those of the scene at its depth",
         "(+-20 %) in the clean frame (walls and floor at the image's edges; n/a where the scene has",
         "no surface at that depth). *Draw* = CPU to draw the occluder into one stereo pair (median;",
-        "BLAS on one thread, as a sweep runs); *before*: the rendered actor drawn on the same frames by",
-        "the renderer issue 30 replaced (`bench/actors_reference.py`).",
+        "BLAS on one thread, as a sweep runs; for the rendered actor with the key views that frame",
+        "uses already in memory, the run's cost below); *before*: the rendered actor cast exactly in",
+        "every frame (`Occlusion.exact_actor`, what the key views replaced) on the same frames.",
         "",
         "| style | p | covered | distance | corner share / p (range) | brightness | rel. contrast | saturated | draw "
         "| draw before |",
@@ -248,21 +290,26 @@ def realism(args) -> str:
             f"**{r['share_over_p']:.2f}** ({r['share_range'][0]:.2f}-{r['share_range'][1]:.2f}) | "
             f"{_fmt(r['brightness'])} | {_fmt(r['contrast'])} | {100 * r['saturated']:.1f} % | "
             f"{r['draw_ms']:.1f} ms | {_fmt(r.get('draw_ms_before', math.nan), 1) + ' ms' if 'draw_ms_before' in r else '—'} |")
+    ren_rows = [r for r in rows if r["style"] == "rendered"]
     lines += ["", f"Baseline, measured in the same run: one step of the unwrapped environment (frames "
               f"cached, true poses as answers) {base:.2f} ms of CPU; drawing the rendered occluder costs "
-              + ", ".join(f"{r['draw_ms'] / base:.0f}x" for r in rows if r["style"] == "rendered")
-              + f" that at p = {', '.join(f'{100 * x:g}' for x in RATES)} %. Load average at the end "
-              f"{load[0]:.1f} / {load[1]:.1f} / {load[2]:.1f} on {os.cpu_count()} cores.", ""]
+              + ", ".join(f"{r['run_ms'] / base:.0f}x" for r in ren_rows)
+              + f" that at p = {', '.join(f'{100 * x:g}' for x in RATES)} % (per frame over a run, key views "
+              f"included). Load average at the end {load[0]:.1f} / {load[1]:.1f} / {load[2]:.1f} on "
+              f"{os.cpu_count()} cores.", ""]
     cut = {r["rate"]: r["share_over_p"] for r in rows if r["style"] == "textured"}
     ren = {r["rate"]: r["share_over_p"] for r in rows if r["style"] == "rendered"}
-    ren_rows = [r for r in rows if r["style"] == "rendered"]
-    lines += ["The rendered actor before (the renderer issue 30 replaced, `bench/actors_reference.py`) and after "
-              "(the renderer now), on the same frames with the same sensor noise: every realism number of "
-              "both, and how their pixels differ (*outline*: the pixels drawn the same in both cameras in "
-              "every frame; *grey*: mean and largest difference of grey levels where both drew):", "",
-              "| p | corner share / p | brightness | rel. contrast | saturated | covered | outline | grey "
-              "(mean / max) | draw |",
-              "|---:|---:|---:|---:|---:|---:|---:|---:|---:|"]
+    lines += ["The rendered actor before (cast exactly in every frame) and after (drawn from key views, "
+              "`ActorSprites` in `vio_gym/wrappers/occluder_actor.py`; actor version "
+              f"{ACTOR_VERSION}), on the same frames: every realism number of both, and how their pixels "
+              "differ (*IoU*: the pixels both drew over those either drew, per camera and frame, smallest "
+              "/ mean; *grey*: mean absolute difference of grey levels where both drew, sensor noise "
+              "included -- each draws its own); *run*: CPU per stereo frame over all 400 frames of a "
+              "20-s run from reset (mean / median), the key views rendered as frames first need them "
+              "(*keys*: how many, both cameras, and their memory):", "",
+              "| p | corner share / p | brightness | rel. contrast | saturated | covered | IoU | grey "
+              "| draw | run (mean / median) | keys |",
+              "|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|"]
 
     def arrow(r: dict, key: str, fmt) -> str:
         return f"{fmt(r[key + '_before'])} -> {fmt(r[key])}"
@@ -272,21 +319,10 @@ def realism(args) -> str:
             f"| {100 * r['rate']:g} % | {arrow(r, 'share_over_p', lambda x: f'{x:.2f}')} | "
             f"{arrow(r, 'brightness', _fmt)} | {arrow(r, 'contrast', _fmt)} | "
             f"{arrow(r, 'saturated', lambda x: f'{100 * x:.1f} %')} | {arrow(r, 'covered', lambda x: f'{100 * x:.2f} %')} | "
-            + ("same" if r["same_outline"] else f"{r['outline_px']} px differ")
-            + f" | {r['grey_mean']:.3f} / {r['grey_max']} | {arrow(r, 'draw_ms', lambda x: f'{x:.1f} ms')} |")
-    identical = all(r["bit_identical"] for r in ren_rows)
-    lines += ["", ("Both renderers drew the same pixels and grey levels, bit for bit, in every frame measured. "
-                   if identical else
-                   ("The outline is the same, pixel for pixel, in every frame measured" if all(
-                       r["same_outline"] for r in ren_rows) else
-                    f"The outline is the same but for {sum(r['outline_px'] for r in ren_rows)} pixels over all frames "
-                    f"and cameras, {sum(r['outline_border_px'] for r in ren_rows)} of them in the image's first or "
-                    "last row or column (beyond the outermost half-resolution samples, cast exactly now)")
-                   + f"; grey levels differ by {min(r['grey_mean'] for r in ren_rows):.3f}-"
-                   f"{max(r['grey_mean'] for r in ren_rows):.3f} on average (at most "
-                   f"{max(r['grey_max'] for r in ren_rows)}, on the few pixels the old renderer cast exactly and "
-                   "the new one interpolates, or where a face seen edge-on let the old exact rays slip past it)."),
-              ""]
+            f"{r['iou_min']:.3f} / {r['iou_mean']:.3f} | {r['grey_pos_mean']:.1f} | "
+            f"{arrow(r, 'draw_ms', lambda x: f'{x:.1f} ms')} | {r['run_ms']:.1f} / {r['run_median_ms']:.1f} ms | "
+            f"{r['keys']} ({r['key_mb']:.0f} MB) |")
+    lines += [""]
     lines += [
         f"The cut-out takes {cut[0.1]:.1f}x / {cut[0.3]:.1f}x / {cut[0.6]:.1f}x its area share of the corners at "
         f"10 / 30 / 60 % (bright random blocks at 2 m in a dim drift); the rendered actor "
@@ -359,6 +395,7 @@ def rendered_cost(rate: float, footprint: str, frames: int = ACTOR_FRAMES) -> di
     from vio_gym.errors import PerturbationError
 
     env = tunnel_env(rate=rate, dynamics=1.0, style="rendered", footprint=footprint)
+    env.exact_actor = True  # the two exact casters compared (not the key views drawn from them)
     try:
         env.reset(seed=0)
     except PerturbationError:  # a person cannot cover this much of the image
@@ -445,14 +482,15 @@ def cost(args) -> str:
     from threadpoolctl import threadpool_limits
 
     cv2.setNumThreads(1)
-    styles = ("paper", "black", "textured", "matched")
+    styles = ("paper", "black", "textured", "matched", "rendered")
     with threadpool_limits(limits=1, user_api="blas"):  # as a sweep runs (vio_gym/sweep/isolation.py)
         rows = [draw_cost(style, rate) for style in styles for rate in RATES]
         actor = [rendered_cost(rate, footprint) for footprint in ("person", "machine") for rate in GRID_RATES]
     lines = ["## Occluder cost and dynamics (`bench/bench_occlusion.py cost`)", "",
              f"CPU per stereo frame of drawing the occluder (`time.process_time` over {COST_FRAMES} consecutive "
              "frames of the synthetic tunnel, 20 s, seed 0, d = 1, frames 10 on, clean frames cached first; "
-             "OpenCV and BLAS on one thread, as a sweep's runs are).", "",
+             "OpenCV and BLAS on one thread, as a sweep's runs are; `rendered`: drawn from its key views, "
+             "those the frames need rendered as they first need them, within the timing).", "",
              "| style | " + " | ".join(f"{100 * r:g} %" for r in RATES) + " |",
              "|---|" + "---:|" * len(RATES)]
     for style in styles:
@@ -463,9 +501,10 @@ def cost(args) -> str:
     def ms(x: float) -> str:
         return "n/a" if not math.isfinite(x) else f"{x:.1f} ms"
 
-    lines += ["", "The rendered actor (style `rendered`) at the paper's rates, as a person and as a machine "
-              "(`auto` draws a person below 25 %, a machine from 25 %): *before*, the renderer this run "
-              "replaced (`bench/actors_reference.py`), *after*, the renderer now, on the "
+    lines += ["", "The rendered actor's exact caster (what renders its key views; `Occlusion.exact_actor` "
+              "draws every frame with it) at the paper's rates, as a person and as a machine "
+              "(`auto` draws a person below 25 %, a machine from 25 %): *before*, the renderer issue 30 "
+              "replaced (`bench/actors_reference.py`), *after*, the exact renderer now, on the "
               f"same {ACTOR_FRAMES} frames (from frame 10) in the same run, interleaved frame by frame (which goes "
               "first alternating) and each draw timed alone, sensor noise drawn alike; *outline*: whether both drew "
               "the same pixels in both cameras in every frame, or how many pixels (over all frames and both "

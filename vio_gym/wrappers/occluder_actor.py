@@ -39,6 +39,23 @@ Its distance to the robot is not scaled by d: the actor keeps station, as the pa
 centred masks keep their size, so its speed over the floor is the robot's plus its own
 motion times d.
 
+Drawn in the drift (styles ``rendered``, ``hivis``) from key views (:class:`ActorSprites`):
+the exact caster renders the whole actor at the placement's reference pose for
+:data:`SPRITE_PHASES` phases of its gait cycle (a stride; for the machine a turn of its
+wheels, its body level) and :data:`SPRITE_WANDERS` offsets across its wander -- lazily, the
+first time a frame needs one, kept for the run -- lit by the headlamp and with each pixel's
+distance and material. A frame takes the nearest key view (phase within 1/64 of a cycle,
+wander within half a step: 2.5 cm) and warps it into each camera by the rigid motion left
+(the robot's gait about the smoothed frame the actor follows, the wander's remainder, the
+machine's body rock) through the plane at the key view's median depth, each pixel's own
+ray through the calibration's distortion, taking the key's nearest pixel; then depth-tests
+it against the drift, exactly where the drift comes near, and applies vignetting and the
+scene's sensor (shot and read noise from the sequence's noise bank: same seed, same bytes).
+The actor's clock is the one above; between key phases the gait steps by at most 1/32 of
+a cycle (at d = 1 the person makes a stride in about 34 frames). ``Occlusion.exact_actor``
+casts every frame exactly instead (what the key views are checked against:
+``tests/test_occluder_sprites.py``). :data:`ACTOR_VERSION` is recorded with each run.
+
 Drawn without geometry (style ``matched``): the actor is ray-cast into both cameras of
 the true calibration (so camera 1 sees it at the disparity of its depth), shaded by a
 light at the camera, and its grey levels are mapped per frame to the mean and the
@@ -346,7 +363,15 @@ SPRITE_WANDERS = {"person": 7, "machine": 5}
 SPRITE_STEP = 8
 #: Spacing (px) of the samples the drift is depth-tested at (exactly near it).
 DEPTH_STEP = 8
-#: Relative distance by which a pixel of the actor must lie in front of the drift.
+#: Pixels by which a key view's camera extends the frame's on every side (so a frame
+#: turned a few degrees from the key's still finds the actor's parts outside the key's image).
+KEY_MARGIN = 32
+#: Largest signal a key view keeps, in units of the sensor's full well over its gain.
+_SIGNAL_SCALE = 4.0
+#: Spacing (px) of the key views' coarse grid of the actor's largest nearby distance.
+_T_HI_STEP = 4
+#: Relative distance by which the drift must lie beyond the actor at the corners of a block of
+#: the depth test for the block to be trusted (the drift is smooth, not flat, between them).
 _CLEARANCE = 0.015
 #: Margin (px) round a key view's warped box.
 _MARGIN = 12
@@ -375,18 +400,18 @@ def sprite_pose(actor, phase: float):
 
 @dataclass
 class _Key:
-    """One key view in one camera: its pixel box and over it the float32 signal (0: no
-    actor), the float32 ray distance and the uint8 material + 1 (0: none), the median
-    z-depth (m) of the plane it is warped on and each pixel's flat image index."""
+    """One key view in one camera (the frame's camera extended by :data:`KEY_MARGIN`): its
+    pixel box ``crop`` and over it the uint16 signal (``65535 sqrt(signal gain / 4)``, at
+    least 1 on the actor; 0: none), the uint16 ray distance (mm) and the uint8 material + 1
+    (0: none); the median z-depth (m) of the plane it is warped on; ``t_hi``: every
+    :data:`_T_HI_STEP`-th pixel of the box, the actor's largest distance (m, float32)
+    within ``DEPTH_STEP + 4`` px (0: none)."""
 
     crop: tuple
     signal: np.ndarray
     t: np.ndarray
     code: np.ndarray
     z0: float
-    #: float32 flat index of each pixel in its camera's image (where its ray is)
-    pix: np.ndarray
-    #: float32 largest distance of the actor within DEPTH_STEP + 2 px (0: none)
     t_hi: np.ndarray
     #: points (3, 36) of the plane on the outline of the key's box (its camera's frame)
     outline: np.ndarray | None = None
@@ -468,11 +493,12 @@ class ActorSprites:
     quantisation).
     """
 
-    def __init__(self, actor, materials: Materials, renderers: tuple, T_B_C0: np.ndarray, T_C0_A: np.ndarray,
-                 wander: float) -> None:
+    def __init__(self, actor, materials: Materials, renderers: tuple, key_renderers: tuple, T_B_C0: np.ndarray,
+                 T_C0_A: np.ndarray, wander: float) -> None:
         self.actor = actor
         self.materials = materials
         self.renderers = renderers
+        self.key_renderers = key_renderers
         self.T_B_C0 = np.asarray(T_B_C0, dtype=np.float64)
         self.T_C0_A = np.asarray(T_C0_A, dtype=np.float64)
         self.wander = float(wander)
@@ -505,7 +531,7 @@ class ActorSprites:
         got = self._keys.get((i, j, cam))
         if got is None:
             prims = sprite_pose(self.actor, i / self.n_phase).transformed(self.T_B_C0 @ self.key_pose(j))
-            for c, r in enumerate(self.renderers):
+            for c, r in enumerate(self.key_renderers):
                 self._keys[(i, j, c)] = _pack(r, *r.actor_sprite(np.eye(4), prims, self.materials))
             self.rendered += 1
             got = self._keys[(i, j, cam)]
@@ -534,28 +560,33 @@ class ActorSprites:
         (:meth:`nearest`); ``rng`` draws the sensor noise."""
         r = self.renderers[cam]
         c = r.cam
+        kr = self.key_renderers[cam]
         k = self.key(key[0], key[1], cam)
         if k.signal.size == 0:
             return SpriteLayer.empty()
         T_K_A = np.linalg.solve(c.T_B_C, self.T_B_C0) @ self.key_pose(key[1])
         M = T_K_A @ inv_T(T_C_A)  # this camera's frame -> the key view's camera frame
-        crop = self._warped_box(c, k, M)
+        crop = self._warped_box(c, kr, k, M)
         if crop is None:
             return SpriteLayer.empty()
         mapping = self._mapping(cam, k, M, crop)
-        signal = cv2.remap(k.signal, mapping, None, interpolation=cv2.INTER_NEAREST,
-                           borderMode=cv2.BORDER_CONSTANT, borderValue=0)
-        distance = functools.partial(_distance, k, inv_T(M), r.rays)
-        mask = self._depth_test(r, T_W_B, crop, signal > 0, k, distance, mapping, float(np.linalg.norm(M[:3, 3])))
+        code = cv2.remap(k.signal, mapping, None, interpolation=cv2.INTER_NEAREST,
+                         borderMode=cv2.BORDER_CONSTANT, borderValue=0)
+        distance = functools.partial(_distance, k, inv_T(M), kr)
+        mask = self._depth_test(r, T_W_B, crop, code > 0, k, distance, mapping, float(np.linalg.norm(M[:3, 3])))
         y0, y1, x0, x1 = crop
+        signal = code.astype(_F32)
+        signal *= _F32(1.0 / 65535.0)
+        np.square(signal, out=signal)
         signal *= r.vignette[y0:y1, x0:x1]
+        signal *= _F32(_SIGNAL_SCALE / r.params.gain)
         values = r.expose(signal.reshape(-1), rng).reshape(signal.shape)
         return SpriteLayer(crop, mask, values, k, mapping, c.width, distance)
 
     def _mapping(self, cam: int, k: _Key, M: np.ndarray, crop: tuple) -> np.ndarray:
         """(h, w, 2) float32: per pixel of ``crop`` the key view's pixel (in its box) that
         its ray meets on the key's plane, through the motion ``M`` (this camera -> key)."""
-        c = self.renderers[cam].cam
+        kc = self.key_renderers[cam].cam
         y0, y1, x0, x1 = crop
         h, w = y1 - y0, x1 - x0
         S = SPRITE_STEP
@@ -567,7 +598,7 @@ class ActorSprites:
         Rd = R @ d
         s = (k.z0 - t[2]) / np.where(np.abs(Rd[2]) > 1e-9, Rd[2], 1e-9)
         P = Rd * s + t[:, None]
-        uv, _ = c.project(P.T)
+        uv, _ = kc.project(P.T)
         uv[~((s > 0) & (P[2] > 1e-3))] = -1e4
         uv -= (k.crop[2], k.crop[0])
         grid = uv.reshape(gi1 - gi0, gj1 - gj0, 2).astype(_F32)
@@ -575,9 +606,9 @@ class ActorSprites:
         oy, ox = y0 - (gi0 - 1) * S, x0 - (gj0 - 1) * S
         return np.ascontiguousarray(full[oy:oy + h, ox:ox + w])
 
-    def _warped_box(self, c: CameraCalibration, k: _Key, M: np.ndarray) -> tuple | None:
-        """The pixel box of camera ``c`` the key view ``k`` lands in (its box's outline
-        through the plane, plus :data:`_MARGIN`), or None outside the image."""
+    def _warped_box(self, c: CameraCalibration, kr, k: _Key, M: np.ndarray) -> tuple | None:
+        """The pixel box of camera ``c`` the key view ``k`` of key renderer ``kr`` lands in
+        (its box's outline through the plane, plus :data:`_MARGIN`), or None outside the image."""
         if k.outline is None:
             from vio_gym.data.synthetic.render import pixel_rays
 
@@ -587,7 +618,7 @@ class ActorSprites:
                                 np.full(n, kx0)])
             v = np.concatenate([np.full(n, ky0), np.linspace(ky0, ky1 - 1, n), np.full(n, ky1 - 1),
                                 np.linspace(ky1 - 1, ky0, n)])
-            d = pixel_rays(c, u, v).astype(np.float64)
+            d = pixel_rays(kr.cam, u, v).astype(np.float64)
             k.outline = d * (k.z0 / np.maximum(d[2], 1e-6))
         M_inv = inv_T(M)
         P = M_inv[:3, :3] @ k.outline + M_inv[:3, 3:4]
@@ -613,7 +644,8 @@ class ActorSprites:
         block between four such samples is trusted where the drift lies beyond that by
         :data:`_CLEARANCE` at all four (the drift is smooth: its nearest point over a block
         is one of its corners, to the clearance). Every pixel of the other blocks that holds
-        the actor is tested exactly from its own ray: where the feet meet the floor."""
+        the actor is tested exactly from its own ray (the distance it reports): where the
+        feet meet the floor."""
         y0, y1, x0, x1 = crop
         h, w = seen.shape
         W = r.cam.width
@@ -626,7 +658,7 @@ class ActorSprites:
         px = np.minimum(gx, w - 1)[None, :].repeat(gh, axis=0).reshape(-1)
         # the key-view position of each sample (the mapping, extended past the box's end)
         pts = mapping[py, px]
-        t_hi = _remap_at(k.t_hi, pts)
+        t_hi = _remap_at(k.t_hi, pts * _F32(1.0 / _T_HI_STEP))
         ok = t_hi == 0
         near = np.flatnonzero(~ok)
         farther = r.actor_farther(T_W_B)
@@ -652,11 +684,10 @@ class ActorSprites:
             keep = seen[ur, uc]
             ur, uc = ur[keep], uc[keep]
             if ur.size:
-                # a pixel's point is its key pixel's, up to half a pixel off its own ray: on a
-                # face seen edge-on that is a centimetre or two, so it must clear the drift by
-                # 1.5 % (the sole of a foot on the floor loses its lowest pixel row)
+                # (the distance reported for the pixel, :meth:`SpriteLayer.hits`: its key pixel's
+                # point seen from this camera)
                 t = distance(mapping[ur, uc])
-                front = farther(rays[:, (ur + y0) * W + uc + x0], t * _F32(1.0 + _CLEARANCE))
+                front = farther(rays[:, (ur + y0) * W + uc + x0], t)
                 seen[ur[~front], uc[~front]] = False
         return seen
 
@@ -675,13 +706,16 @@ def _remap_at(a: np.ndarray, points: np.ndarray) -> np.ndarray:
     return out.reshape(-1)[:n]
 
 
-def _distance(k: _Key, M_inv: np.ndarray, rays: np.ndarray, points: np.ndarray) -> np.ndarray:
-    """Distance (m, float32) from a frame's camera of the key view ``k``'s points nearest
-    (N, 2) key-box positions ``points``, ``M_inv`` mapping the key's camera frame to the
-    frame's, ``rays`` (3, H W) the camera's unit rays."""
-    t = _remap_at(k.t, points)
-    pix = _remap_at(k.pix, points).astype(np.intp)
-    P = rays[:, pix] * t
+def _distance(k: _Key, M_inv: np.ndarray, kr, points: np.ndarray) -> np.ndarray:
+    """Distance (m, float32) from a frame's camera of the points of key view ``k`` (of key
+    renderer ``kr``) nearest (N, 2) key-box positions ``points``, ``M_inv`` mapping the key's
+    camera frame to the frame's."""
+    t = _remap_at(k.t, points).astype(_F32)
+    t *= _F32(0.001)
+    y0, _, x0, _ = k.crop
+    ix = np.clip(np.rint(points[:, 0]).astype(np.intp), 0, k.t.shape[1] - 1) + x0
+    iy = np.clip(np.rint(points[:, 1]).astype(np.intp), 0, k.t.shape[0] - 1) + y0
+    P = kr.rays[:, iy * kr.cam.width + ix] * t
     P = M_inv[:3, :3].astype(_F32) @ P + M_inv[:3, 3:4].astype(_F32)
     return np.sqrt((P * P).sum(axis=0))
 
@@ -695,16 +729,17 @@ def _pack(r, crop: tuple, signal: np.ndarray, t: np.ndarray, material: np.ndarra
     """A key view as :class:`_Key` (from :meth:`Renderer.actor_sprite` of renderer ``r``)."""
     seen = material >= 0
     if signal.size == 0 or not seen.any():
-        z = np.zeros((0, 0), _F32)
-        return _Key((0, 0, 0, 0), z, z, np.zeros((0, 0), np.uint8), 1.0, z, z)
-    signal = np.where(seen, np.maximum(signal, _F32(1e-12)), _F32(0.0)).astype(_F32)
-    code = (material.astype(np.int16) + 1).astype(np.uint8)
+        z = np.zeros((0, 0), np.uint16)
+        return _Key((0, 0, 0, 0), z, z, np.zeros((0, 0), np.uint8), 1.0, np.zeros((0, 0), _F32))
+    g = np.sqrt(np.clip(signal * _F32(r.params.gain / _SIGNAL_SCALE), 0.0, 1.0)) * _F32(65535.0)
+    code = np.where(seen, np.maximum(np.rint(g), 1.0), 0.0).astype(np.uint16)
+    t = np.where(seen, t, _F32(0.0)).astype(_F32)
+    t_mm = np.rint(np.clip(t, 0.0, 65.0) * _F32(1000.0)).astype(np.uint16)
     y0, _, x0, _ = crop
     rows, cols = np.nonzero(seen)
     z = t[seen] * r.rays[2].reshape(-1)[(rows + y0) * r.cam.width + cols + x0]
-    h, w = signal.shape
-    pix = ((np.arange(h)[:, None] + y0) * r.cam.width + np.arange(w)[None, :] + x0).astype(_F32)
-    t = np.ascontiguousarray(np.where(seen, t, _F32(0.0)), dtype=_F32)
-    reach = 2 * (DEPTH_STEP + 2) + 1
+    reach = 2 * (DEPTH_STEP + 4) + 1  # (the coarse grid's cells are 2 px from any pixel)
     t_hi = cv2.dilate(t, np.ones((reach, reach), np.uint8), borderType=cv2.BORDER_CONSTANT, borderValue=0)
-    return _Key(tuple(int(a) for a in crop), signal, t, code, float(np.median(z)), pix, t_hi)
+    t_hi = np.ascontiguousarray(t_hi[::_T_HI_STEP, ::_T_HI_STEP]) * _F32(1.0 + 0.5e-3)  # (t is kept to the mm)
+    return _Key(tuple(int(a) for a in crop), code, t_mm, (material.astype(np.int16) + 1).astype(np.uint8),
+                float(np.median(z)), t_hi)

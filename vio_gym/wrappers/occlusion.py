@@ -8,7 +8,9 @@ the image; it changes with the dynamic factor ``d = F_mask / F_dataset``. Styles
   the drift at the distance that makes it cover ``p``, follows the robot, and is drawn by
   the scene's own renderer: lit by the headlamp with the same fall-off, vignetting and
   sensor noise, textured with materials of the rock's own albedo statistics, hiding only
-  what lies behind it (depth-tested per pixel, in both cameras).
+  what lies behind it (depth-tested per pixel, in both cameras). Each frame is warped
+  from key views the scene's caster renders once per run (gait phases x wander offsets,
+  :class:`~vio_gym.wrappers.occluder_actor.ActorSprites`): a few ms per stereo frame.
   ``hivis``: the same with retro-reflective strips (a high-visibility vest; reflective
   tape on the machine), which the headlamp lights up.
 - ``matched`` (any sequence; the default where there is no geometry): the same actor,
@@ -640,11 +642,14 @@ class Occlusion(PerturbationWrapper):
         self._layers = value
         self._sprites_drawn = None
 
-    def _sprite_layers(self, k: int) -> list:
+    def _sprite_layers(self, k: int, noise: bool = True) -> list:
         """:meth:`layers_at` of ``rendered``/``hivis`` drawn from the actor's key views
-        (:class:`~vio_gym.wrappers.occluder_actor.ActorSprites`, made when first needed)."""
+        (:class:`~vio_gym.wrappers.occluder_actor.ActorSprites`, made when first needed),
+        as :class:`~vio_gym.wrappers.occluder_actor.SpriteLayer` s; ``noise=False``: without
+        the sensor's noise."""
         from vio_gym.geometry import inv_T, make_T
         from vio_gym.wrappers.occluder_actor import (
+            KEY_MARGIN,
             ActorSprites,
             camera_from_actor,
             follow_frame,
@@ -655,8 +660,9 @@ class Occlusion(PerturbationWrapper):
         renderers = seq.actor_renderers()
         sprites = getattr(self, "_sprites", None)
         if sprites is None:
-            sprites = ActorSprites(self.actor, self.materials, renderers, renderers[0].cam.T_B_C,
-                                   camera_from_actor(self._layout, self.distance), self.motion.wander)
+            sprites = ActorSprites(self.actor, self.materials, renderers, seq.actor_renderers(KEY_MARGIN),
+                                   renderers[0].cam.T_B_C, camera_from_actor(self._layout, self.distance),
+                                   self.motion.wander)
             self._sprites = sprites
         m = self.motion
         phase, T_A_K = sprite_state(self.actor, m.gait_distance(k))
@@ -668,7 +674,7 @@ class Occlusion(PerturbationWrapper):
         T_W_B = seq.pose(np.array([t]))[0]
         out = []
         for c, r in enumerate(renderers):
-            rng = np.random.default_rng([self.episode_seed, self._salt, k, c]) if seq.image_noise else None
+            rng = np.random.default_rng([self.episode_seed, self._salt, k, c]) if seq.image_noise and noise else None
             out.append(sprites.draw(c, key, inv_T(T_W_B @ r.cam.T_B_C) @ T_W_A, T_W_B, rng))
         return out
 

@@ -415,11 +415,20 @@ class SyntheticSequence(Sequence):
             out.append(r.render_actor(T_W_B, prims_W, materials, rng))
         return out
 
-    def actor_renderers(self) -> tuple:
+    def actor_renderers(self, margin: int = 0) -> tuple:
         """The :class:`~vio_gym.data.synthetic.render.Renderer` of each camera (made once per
-        process): what draws an actor's key views and exposes them
+        process), or with ``margin`` > 0 of each camera extended by ``margin`` pixels on every
+        side (the same intrinsics and distortion about a principal point moved by ``margin``):
+        what draws an actor's key views and exposes them
         (:class:`~vio_gym.wrappers.occluder_actor.ActorSprites`)."""
-        return tuple(self._get_renderers())
+        if margin <= 0:
+            return tuple(self._get_renderers())
+        out = []
+        for cam in self._calibration.cameras[:2]:
+            fx, fy, cx, cy = cam.intrinsics
+            out.append(self._renderer(cam.replace(width=cam.width + 2 * margin, height=cam.height + 2 * margin,
+                                                  intrinsics=(fx, fy, cx + margin, cy + margin))))
+        return tuple(out)
 
     def __getstate__(self) -> dict[str, Any]:
         # renderers and memory maps are rebuilt on demand in the receiving process

@@ -1,0 +1,159 @@
+"""The rendered actor drawn from key views (``ActorSprites``): the warp against the exact
+caster on the same frames (outline, grey levels, disparity), the warp's geometry, the key
+poses' decomposition of the actor's motion, and independence of the order frames are drawn."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from vio_gym.data.synthetic.actors import Machine, Person
+from vio_gym.env import VioEnv
+from vio_gym.geometry import inv_T
+from vio_gym.wrappers import Occlusion
+from vio_gym.wrappers.occluder_actor import KEY_MARGIN, SPRITE_PHASES, sprite_pose, sprite_state
+
+RIG = Path(__file__).resolve().parents[1] / "scenarios" / "rigs" / "alphasense_core.yaml"
+
+
+def tunnel(rig: bool = False, **kwargs) -> Occlusion:
+    options = {"duration": 20.0}
+    if rig:
+        options["calibration"] = str(RIG)
+    return Occlusion(VioEnv("synthetic/tunnel", sequence_options=options), **kwargs)
+
+
+def exact_and_warped(env: Occlusion, k: int, at_key_phase: bool = False) -> list:
+    """Per camera, noise-free: (mask, grey) of the exact caster and of the key views, (H, W);
+    ``at_key_phase``: the exact cast of the actor at its key view's gait phase (so the two
+    differ by the warp alone, not by the phase the key view rounds to)."""
+    seq = env.unwrapped.sequence
+    T_W_A, prims = env.actor_pose(k)
+    if at_key_phase:
+        env._sprite_layers(k, noise=False)
+        m = env.motion
+        phase, T_A_K = sprite_state(env.actor, m.gait_distance(k))
+        i, _ = env._sprites.nearest(phase, m.lateral(k))
+        prims = sprite_pose(env.actor, i / SPRITE_PHASES).transformed(T_W_A @ T_A_K)
+    T_W_B = seq.pose(np.array([float(seq.frame_times[k])]))[0]
+    out = []
+    for r, layer in zip(seq.actor_renderers(), env._sprite_layers(k, noise=False)):
+        H, W = r.cam.height, r.cam.width
+        hits, values = r.render_actor(T_W_B, prims, env.materials, None)
+        exact_m = np.zeros(H * W, bool)
+        exact_m[hits.index] = True
+        exact_v = np.zeros(H * W, np.int16)
+        exact_v[hits.index] = values
+        h, v = layer.hits(), layer.pixel_values()
+        warped_m = np.zeros(H * W, bool)
+        warped_m[h.index] = True
+        warped_v = np.zeros(H * W, np.int16)
+        warped_v[h.index] = v
+        out.append((exact_m.reshape(H, W), exact_v.reshape(H, W), warped_m.reshape(H, W), warped_v.reshape(H, W)))
+    return out
+
+
+@pytest.mark.parametrize("rate, rig", [(0.1, False), (0.3, False),
+                                       pytest.param(0.1, True, marks=pytest.mark.slow),
+                                       pytest.param(0.6, True, marks=pytest.mark.slow)])
+def test_warped_key_view_matches_the_exact_cast(rate, rig):
+    env = tunnel(rig=rig, rate=rate, dynamics=1.0, style="rendered")
+    env.reset(seed=0)
+    for k in (7, 93):  # mid-stride, mid-wander; and later in the drift
+        for cam, (em, ev, wm, wv) in enumerate(exact_and_warped(env, k)):
+            iou = (em & wm).sum() / (em | wm).sum()
+            assert iou > 0.93, (k, cam, iou)
+            both = em & wm
+            # the same look: mean level within 2 %, per-pixel noise-free difference small (the
+            # texture lands within a pixel of where the exact cast puts it)
+            assert abs(ev[em].mean() - wv[wm].mean()) < 0.02 * ev[em].mean()
+            assert np.abs(ev[both] - wv[both]).mean() < 8.0
+            assert abs(ev[em].std() - wv[wm].std()) < 0.05 * ev[em].std()
+            # where it stands: its centroid within 3 px of the exact one's (camera 1: the
+            # disparity; a swinging foot is where the key view's phase, within 1/64 of a
+            # stride, puts it)
+            ye, xe = np.nonzero(em)
+            yw, xw = np.nonzero(wm)
+            assert abs(xe.mean() - xw.mean()) < 3.0 and abs(ye.mean() - yw.mean()) < 3.0
+
+
+@pytest.mark.parametrize("rate", [0.1, 0.6])
+def test_warp_alone_puts_every_part_where_the_exact_cast_does(rate):
+    env = tunnel(rate=rate, dynamics=1.0, style="rendered")
+    env.reset(seed=0)
+    for k in (7, 50):
+        for cam, (em, _, wm, _) in enumerate(exact_and_warped(env, k, at_key_phase=True)):
+            assert (em & wm).sum() / (em | wm).sum() > 0.95, (k, cam)
+            ye, xe = np.nonzero(em)
+            yw, xw = np.nonzero(wm)
+            assert abs(xe.mean() - xw.mean()) < 1.0 and abs(ye.mean() - yw.mean()) < 1.0
+            rows_e, rows_w = np.nonzero(em.any(axis=1))[0], np.nonzero(wm.any(axis=1))[0]
+            assert abs(int(rows_e.max()) - int(rows_w.max())) <= 2  # the feet on the floor
+
+
+def test_warp_of_the_key_pose_is_the_identity():
+    env = tunnel(rate=0.1, dynamics=1.0, style="rendered")
+    env.reset(seed=0)
+    env.draw(0, {"cam0": env.unwrapped.sequence.images(0)[0], "cam1": env.unwrapped.sequence.images(0)[1]})
+    sprites = env._sprites
+    for cam in (0, 1):
+        k = sprites.key(0, 3, cam)
+        crop = (100, 300, 200, 400)  # frame pixels; the key's camera is the frame's widened by KEY_MARGIN
+        mapping = sprites._mapping(cam, k, np.eye(4), crop)
+        v, u = np.mgrid[0:200, 0:200]
+        assert np.abs(mapping[..., 0] - (u + crop[2] + KEY_MARGIN - k.crop[2])).max() < 0.02
+        assert np.abs(mapping[..., 1] - (v + crop[0] + KEY_MARGIN - k.crop[0])).max() < 0.02
+
+
+@pytest.mark.parametrize("actor", [Person(), Machine(stripes=True)])
+def test_key_pose_and_its_rigid_motion_make_the_actors_pose(actor):
+    for distance in (0.0, 0.41, 3.7, 12.9):
+        phase, T_A_K = sprite_state(actor, distance)
+        assert 0.0 <= phase < 1.0
+        exact = actor.pose(0.0, distance)
+        keyed = sprite_pose(actor, phase).transformed(T_A_K)
+        body = exact.kind != 3  # the machine's wheels rock with its body in the key view
+        if actor.kind == "person":
+            body[:] = True
+        np.testing.assert_allclose(keyed.c[body], exact.c[body], atol=1e-9)
+        np.testing.assert_allclose(keyed.R[body], exact.R[body], atol=1e-9)
+        # the wheels, where the body's rock moves them: by at most a few millimetres
+        assert np.abs(keyed.c - exact.c).max() < 0.01
+
+
+def test_drawing_order_does_not_change_a_frame():
+    def frames(order):
+        env = tunnel(rate=0.1, dynamics=2.0, style="rendered")
+        env.reset(seed=3)
+        seq = env.unwrapped.sequence
+        out = {}
+        for k in order:
+            clean = dict(zip(("cam0", "cam1"), seq.images(k)))
+            out[k] = env.draw(k, clean)
+        return out
+
+    a, b = frames([5, 40, 41]), frames([41, 40, 5, 5])
+    for k in (5, 40, 41):
+        for cam in ("cam0", "cam1"):
+            np.testing.assert_array_equal(a[k][cam], b[k][cam])
+
+
+def test_key_views_are_shared_by_frames_of_one_phase_and_wander():
+    env = tunnel(rate=0.0335, dynamics=1.0, style="rendered")
+    env.reset(seed=0)
+    seq = env.unwrapped.sequence
+    for k in range(0, 120, 3):
+        env._sprite_layers(k, noise=False)
+    sprites = env._sprites
+    assert 0 < sprites.rendered <= SPRITE_PHASES * sprites.n_wander
+    assert sprites.rendered < 40  # 40 frames: some share a key view
+    # a frame's relative pose to its key is a small motion: a few centimetres
+    m = env.motion
+    key = sprites.nearest(*sprite_state(env.actor, m.gait_distance(60))[:1], m.lateral(60))
+    T_W_A, _ = env.actor_pose(60)
+    T_W_B = seq.pose(np.array([float(seq.frame_times[60])]))[0]
+    T_C_A = inv_T(T_W_B @ seq.actor_renderers()[0].cam.T_B_C) @ T_W_A
+    residual = sprites.key_pose(key[1]) @ inv_T(T_C_A)
+    assert np.linalg.norm(residual[:3, 3]) < 0.1
