@@ -12,7 +12,10 @@ Three parts, each writing its own section of ``bench/RESULTS.md``:
     at its depth (+-20 %) in the clean frame, and its saturated share. On the real EuRoC
     frames (``../shared/data``, when present) the matched style at 10 / 30 / 60 %. CPU per
     stereo frame of drawing the occluder, against stepping the unwrapped environment
-    (the baseline, measured in the same run).
+    (the baseline, measured in the same run). The rendered actor drawn from its key views
+    against the same actor cast exactly in every frame (``Occlusion.exact_actor``), on the
+    same frames: every realism number of both, the outlines' IoU, the grey levels' difference,
+    and the CPU per frame over a whole 20-s run (key views rendered as first needed).
 ``cost``  (section ``occlusion-cost``)
     CPU per stereo frame of drawing each occluder (``time.process_time`` over 30
     consecutive frames, OpenCV on one thread, frames cached first), per style and p, with
@@ -134,7 +137,7 @@ def run_cost(rate: float, frames: int = RUN_FRAMES) -> dict:
         per.append(CLOCK() - t1)
     total = CLOCK() - t0
     sprites = env._sprites
-    mb = sum(a.nbytes for key in sprites._keys.values() for a in (key.signal, key.t, key.code, key.pix, key.t_hi))
+    mb = sum(a.nbytes for key in sprites._keys.values() for a in (key.signal, key.t, key.code, key.t_hi))
     return {"run_ms": 1000.0 * total / frames, "run_median_ms": 1000.0 * float(np.median(per)),
             "keys": sprites.rendered, "key_mb": mb / 1e6}
 

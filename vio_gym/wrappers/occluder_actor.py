@@ -47,7 +47,7 @@ first time a frame needs one, kept for the run -- lit by the headlamp and with e
 distance and material. A frame takes the nearest key view (phase within 1/64 of a cycle,
 wander within half a step: 2.5 cm) and warps it into each camera by the rigid motion left
 (the robot's gait about the smoothed frame the actor follows, the wander's remainder, the
-machine's body rock) through the plane at the key view's median depth, each pixel's own
+machine's body rock) through a plane fitted to the key view's depth, each pixel's own
 ray through the calibration's distortion, taking the key's nearest pixel; then depth-tests
 it against the drift, exactly where the drift comes near, and applies vignetting and the
 scene's sensor (shot and read noise from the sequence's noise bank: same seed, same bytes).
@@ -401,9 +401,10 @@ def sprite_pose(actor, phase: float):
 @dataclass
 class _Key:
     """One key view in one camera (the frame's camera extended by :data:`KEY_MARGIN`): its
-    pixel box ``crop`` and over it the uint16 signal (``65535 sqrt(signal gain / 4)``, at
+    pixel box ``crop`` and over it the uint16 signal (``65535 signal gain / 4``, at
     least 1 on the actor; 0: none), the uint16 ray distance (mm) and the uint8 material + 1
-    (0: none); the median z-depth (m) of the plane it is warped on; ``t_hi``: every
+    (0: none); ``plane``: the plane it is warped on, ``n`` (3,) with ``n . X = 1`` (camera
+    frame; fitted to the inverse depth of its pixels); ``t_hi``: every
     :data:`_T_HI_STEP`-th pixel of the box, the actor's largest distance (m, float32)
     within ``DEPTH_STEP + 4`` px (0: none)."""
 
@@ -411,7 +412,7 @@ class _Key:
     signal: np.ndarray
     t: np.ndarray
     code: np.ndarray
-    z0: float
+    plane: np.ndarray
     t_hi: np.ndarray
     #: points (3, 36) of the plane on the outline of the key's box (its camera's frame)
     outline: np.ndarray | None = None
@@ -482,7 +483,7 @@ class ActorSprites:
     distance and material per pixel. A frame takes the key view of the nearest phase and
     wander offset and warps it into each camera by the rigid motion between the key's
     camera and the frame's (the residual of the robot's motion, the wander's remainder,
-    the machine's body rock), through the plane at the key view's median depth: per
+    the machine's body rock), through a plane fitted to the key view's depth: per
     pixel its own ray (the calibration's distortion included) meets the plane and is
     projected into the key view (computed every :data:`SPRITE_STEP` px, interpolated),
     and the key's nearest pixel taken (so the texture keeps its fine-scale contrast).
@@ -506,6 +507,7 @@ class ActorSprites:
         self.n_wander = SPRITE_WANDERS.get(getattr(actor, "kind", "person"), 5)
         self._keys: dict = {}
         self._lattice: dict = {}
+        self._factor: dict = {}
         #: key views rendered so far (both cameras count as one)
         self.rendered = 0
 
@@ -575,12 +577,11 @@ class ActorSprites:
         distance = functools.partial(_distance, k, inv_T(M), kr)
         mask = self._depth_test(r, T_W_B, crop, code > 0, k, distance, mapping, float(np.linalg.norm(M[:3, 3])))
         y0, y1, x0, x1 = crop
-        signal = code.astype(_F32)
-        signal *= _F32(1.0 / 65535.0)
-        np.square(signal, out=signal)
-        signal *= r.vignette[y0:y1, x0:x1]
-        signal *= _F32(_SIGNAL_SCALE / r.params.gain)
-        values = r.expose(signal.reshape(-1), rng).reshape(signal.shape)
+        factor = self._factor.get(cam)
+        if factor is None:  # code to signal, vignetting included
+            factor = (r.vignette * _F32(_SIGNAL_SCALE / (65535.0 * r.params.gain))).astype(_F32)
+            self._factor[cam] = factor
+        values = r.expose_codes(code, factor[y0:y1, x0:x1], rng)
         return SpriteLayer(crop, mask, values, k, mapping, c.width, distance)
 
     def _mapping(self, cam: int, k: _Key, M: np.ndarray, crop: tuple) -> np.ndarray:
@@ -596,7 +597,8 @@ class ActorSprites:
         d = rays[:, gi0:gi1, gj0:gj1].reshape(3, -1)
         R, t = M[:3, :3], M[:3, 3]
         Rd = R @ d
-        s = (k.z0 - t[2]) / np.where(np.abs(Rd[2]) > 1e-9, Rd[2], 1e-9)
+        nRd = k.plane @ Rd
+        s = (1.0 - k.plane @ t) / np.where(np.abs(nRd) > 1e-9, nRd, 1e-9)
         P = Rd * s + t[:, None]
         uv, _ = kc.project(P.T)
         uv[~((s > 0) & (P[2] > 1e-3))] = -1e4
@@ -619,7 +621,7 @@ class ActorSprites:
             v = np.concatenate([np.full(n, ky0), np.linspace(ky0, ky1 - 1, n), np.full(n, ky1 - 1),
                                 np.linspace(ky1 - 1, ky0, n)])
             d = pixel_rays(kr.cam, u, v).astype(np.float64)
-            k.outline = d * (k.z0 / np.maximum(d[2], 1e-6))
+            k.outline = d / np.maximum(k.plane @ d, 1e-6)
         M_inv = inv_T(M)
         P = M_inv[:3, :3] @ k.outline + M_inv[:3, 3:4]
         if np.any(P[2] <= 1e-3):
@@ -667,13 +669,10 @@ class ActorSprites:
                                (t_hi[near] + _F32(slack)) * _F32(1.0 + _CLEARANCE))
         good = ok.reshape(gh, gw).view(np.uint8)
         trusted = (good[:-1, :-1] & good[1:, :-1] & good[:-1, 1:] & good[1:, 1:]).view(bool)
-        hs, ws = gh - 1, gw - 1
-        # the blocks holding a pixel of the actor (block means of 255 per pixel, rounded: one
-        # pixel of 64 is 4; the box is padded to whole blocks)
-        u8 = seen.view(np.uint8) * np.uint8(255)
-        if h % D or w % D:
-            u8 = cv2.copyMakeBorder(u8, 0, hs * D - h, 0, ws * D - w, cv2.BORDER_CONSTANT, value=0)
-        held = cv2.resize(u8, (ws, hs), interpolation=cv2.INTER_AREA) > 0
+        # the blocks that may hold a pixel of the actor: those with the actor near a corner
+        # (every pixel of a block is within DEPTH_STEP px of each corner)
+        by = (t_hi > 0).reshape(gh, gw).view(np.uint8)
+        held = (by[:-1, :-1] | by[1:, :-1] | by[:-1, 1:] | by[1:, 1:]).view(bool)
         bi, bj = np.nonzero(held & ~trusted)
         if bi.size:
             dy, dx = np.divmod(np.arange(D * D), D)
@@ -730,16 +729,23 @@ def _pack(r, crop: tuple, signal: np.ndarray, t: np.ndarray, material: np.ndarra
     seen = material >= 0
     if signal.size == 0 or not seen.any():
         z = np.zeros((0, 0), np.uint16)
-        return _Key((0, 0, 0, 0), z, z, np.zeros((0, 0), np.uint8), 1.0, np.zeros((0, 0), _F32))
-    g = np.sqrt(np.clip(signal * _F32(r.params.gain / _SIGNAL_SCALE), 0.0, 1.0)) * _F32(65535.0)
+        return _Key((0, 0, 0, 0), z, z, np.zeros((0, 0), np.uint8), np.array([0.0, 0.0, 1.0]),
+                    np.zeros((0, 0), _F32))
+    g = np.clip(signal * _F32(r.params.gain / _SIGNAL_SCALE), 0.0, 1.0) * _F32(65535.0)
     code = np.where(seen, np.maximum(np.rint(g), 1.0), 0.0).astype(np.uint16)
     t = np.where(seen, t, _F32(0.0)).astype(_F32)
     t_mm = np.rint(np.clip(t, 0.0, 65.0) * _F32(1000.0)).astype(np.uint16)
     y0, _, x0, _ = crop
     rows, cols = np.nonzero(seen)
-    z = t[seen] * r.rays[2].reshape(-1)[(rows + y0) * r.cam.width + cols + x0]
+    # the plane through the actor: inverse depth fitted linear in the normalised image
+    # coordinates (a plane n . X = 1 has 1 / z = n . (x, y, 1)), every 4th pixel
+    step = slice(None, None, 4)
+    d = r.rays[:, (rows[step] + y0) * r.cam.width + cols[step] + x0].astype(np.float64)
+    xn = d / d[2]
+    inv_z = 1.0 / (t[seen][step].astype(np.float64) * d[2])
+    plane = np.linalg.lstsq(xn.T, inv_z, rcond=None)[0]
     reach = 2 * (DEPTH_STEP + 4) + 1  # (the coarse grid's cells are 2 px from any pixel)
     t_hi = cv2.dilate(t, np.ones((reach, reach), np.uint8), borderType=cv2.BORDER_CONSTANT, borderValue=0)
     t_hi = np.ascontiguousarray(t_hi[::_T_HI_STEP, ::_T_HI_STEP]) * _F32(1.0 + 0.5e-3)  # (t is kept to the mm)
     return _Key(tuple(int(a) for a in crop), code, t_mm, (material.astype(np.int16) + 1).astype(np.uint8),
-                float(np.median(z)), t_hi)
+                plane, t_hi)

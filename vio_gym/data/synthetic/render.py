@@ -323,6 +323,26 @@ class Renderer:
         material[local] = hits.material
         return crop, signal.reshape(h, w), t.reshape(h, w), material.reshape(h, w)
 
+    def expose_codes(self, code: np.ndarray, factor: np.ndarray, rng: np.random.Generator | None) -> np.ndarray:
+        """The sensor (:meth:`_expose`: shot and read noise from ``rng``, gain, gamma 0.5,
+        8 bits) on the signal ``code * factor`` (uint16 codes, float32 factors of one shape,
+        e.g. a pixel box), in fewer passes (the same numbers to float32 rounding); uint8 of
+        that shape."""
+        p = self.params
+        signal = code.astype(_F32)
+        signal *= factor
+        if rng is not None:
+            sigma = signal * _F32(p.shot_noise)
+            sigma += _F32(p.read_noise**2)
+            np.sqrt(sigma, out=sigma)
+            sigma *= _normals(rng, signal.size).reshape(signal.shape)
+            signal += sigma
+        signal *= _F32(p.gain * 255.0**2)
+        np.clip(signal, 0.0, _F32(255.0**2), out=signal)
+        np.sqrt(signal, out=signal)
+        signal += _F32(0.5)
+        return signal.astype(np.uint8)
+
     def expose(self, signal: np.ndarray, rng: np.random.Generator | None) -> np.ndarray:
         """The sensor of this camera (:meth:`_expose`) on a flat float32 signal (overwritten)."""
         return self._expose(signal, rng)
