@@ -289,6 +289,14 @@ def test_subsets_swept_one_after_another_add_up_in_the_statement_and_the_cost(tm
     got = {(c.system, c.protocol): c for c in costs(rows, full)}
     assert got[("slow", "occlusion")].basis == "measured" and got[("slow", "oat")].basis == "not measured"
     assert got[("fast", "oat")].cpu_s == pytest.approx(12 * CPU)
+    from vio_gym.paper.claims import NOT_MEASURABLE, evaluate, parse_claims
+
+    claim = {"id": "c", "section": "V", "quote": "q", "quantity": "x", "paper": "y", "systems": ["slow"],
+             "rule": {"kind": "stable", "protocol": "oat", "parameters": ["b_a"]}}
+    (res,) = evaluate(parse_claims({"claims": [claim]}), rows, plan, full=full)
+    assert res.verdict == NOT_MEASURABLE  # the union of filters is named once, on the page's first line
+    assert res.why == ("slow: not in this folder: protocol 'oat' of slow is outside the 2 subsets it was swept "
+                       "with (plan.json; the page's first line lists them)")
 
 
 def test_the_reports_paper_section_states_the_subset_the_basis_and_the_cost(subset_store):

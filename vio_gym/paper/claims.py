@@ -338,8 +338,11 @@ def _missing(folder: _Folder, claims: Claims, labels: Sequence[str], protocol: s
                 from vio_gym.sweep.subset import describe_subset
 
                 what = f"protocol {protocol!r} of {lb}" if any(k[0] == lb for k in folder.planned) else lb
-                why.append(f"{lb}: not in this folder: {what} is outside its subset "
-                           f"({describe_subset(folder.subset)})")
+                parts = folder.subset.get("union") if isinstance(folder.subset, dict) else None
+                where = (f"the {len(parts)} subsets it was swept with (plan.json; the page's first line lists them)"
+                         if isinstance(parts, list) and len(parts) > 1 else
+                         f"its subset ({describe_subset(folder.subset)})")
+                why.append(f"{lb}: not in this folder: {what} is outside {where}")
             elif any(k[0] == lb for k in folder.planned):
                 why.append(f"{lb}: the folder's scenario has no protocol {protocol!r} for it")
             else:
