@@ -325,7 +325,37 @@ def realism(args) -> str:
             f"{r['iou_min']:.3f} / {r['iou_mean']:.3f} | {r['grey_pos_mean']:.1f} | "
             f"{arrow(r, 'draw_ms', lambda x: f'{x:.1f} ms')} | {r['run_ms']:.1f} / {r['run_median_ms']:.1f} ms | "
             f"{r['keys']} ({r['key_mb']:.0f} MB) |")
-    lines += [""]
+    upto = [r for r in ren_rows if r["rate"] <= 0.6]
+
+    def moved(key: str) -> float:
+        vals = [abs(r[key] - r[key + "_before"]) for r in upto if math.isfinite(r[key]) and math.isfinite(r[key + "_before"])]
+        return max(vals) if vals else 0.0
+
+    met = [r for r in ren_rows if r["draw_ms"] <= 5.0]
+    draws = ", ".join(f"{r['draw_ms']:.1f}" for r in ren_rows)
+    rates = ", ".join(f"{100 * r['rate']:g}" for r in ren_rows)
+    met_at = ", ".join(f"{100 * r['rate']:g} %" for r in met)
+    lines += ["", f"Up to 60 % every realism number moves by at most {moved('share_over_p'):.2f} in corner share / p, "
+              f"{moved('brightness'):.2f} in brightness, {moved('contrast'):.2f} in relative contrast, "
+              f"{100 * moved('saturated'):.1f} points of saturated share and {100 * moved('covered'):.2f} points of "
+              f"coverage; the outlines agree to an IoU of {min(r['iou_min'] for r in upto):.3f} at worst (a swinging "
+              "foot sits where the key view's phase, within 1/64 of a stride, puts it; the warp alone, against the "
+              "exact cast at the key's phase, is within a pixel: `tests/test_occluder_sprites.py`). At 90 % the key "
+              "views cover more than the exact caster: at 0.28 m the caster's per-primitive pixel boxes cut the "
+              "loader's counterweight along the image's lower edge (its rays there do hit it, checked by "
+              "intersecting every primitive), while the key views, cast in a camera widened by 32 px, draw it; "
+              "corner share, saturated share and coverage move with it there.", "",
+              f"Draw (median, key views in memory): {draws} ms at p = {rates} %: the 5 ms target "
+              + ("met at every p." if len(met) == len(ren_rows) else
+                 f"met at {met_at}, not at the others." if met else "not met at any p under this load.")
+              + " Over a run the key views add their rendering (30-60 ms per key view and stereo pair, each "
+              "rendered once): in the 20-s runs above, where most of them are first needed, that is most of the "
+              "mean; over the paper's 60-s runs (1,200 frames, at most "
+              "224 key views of the person, 160 of the machine) an estimated 5-8 ms per frame. Where a frame's time goes "
+              "(per camera, profiled at 10 % / 90 % on a quieter machine): the depth test against the drift ~0.7 / 1.3 ms (the drift cast "
+              "at one pixel in 64 near the actor, then exactly from each pixel's ray where it comes near: the feet "
+              "on the floor), the sensor on the pixel box ~0.3 / 1.1 ms, the nearest-pixel remap ~0.2 / 0.6 ms, the "
+              "warp's map ~0.1 / 0.5 ms, and fixed costs (the followed frame, two noise streams) ~0.3 ms.", ""]
     lines += [
         f"The cut-out takes {cut[0.1]:.1f}x / {cut[0.3]:.1f}x / {cut[0.6]:.1f}x its area share of the corners at "
         f"10 / 30 / 60 % (bright random blocks at 2 m in a dim drift); the rendered actor "

@@ -157,3 +157,18 @@ def test_key_views_are_shared_by_frames_of_one_phase_and_wander():
     T_C_A = inv_T(T_W_B @ seq.actor_renderers()[0].cam.T_B_C) @ T_W_A
     residual = sprites.key_pose(key[1]) @ inv_T(T_C_A)
     assert np.linalg.norm(residual[:3, 3]) < 0.1
+
+
+def test_a_pickled_occluder_makes_its_key_views_again():
+    import pickle
+
+    env = tunnel(rate=0.0335, dynamics=1.0, style="rendered")
+    env.reset(seed=0)
+    seq = env.unwrapped.sequence
+    clean = dict(zip(("cam0", "cam1"), seq.images(4)))
+    first = env.draw(4, clean)
+    copy = pickle.loads(pickle.dumps(env))
+    assert copy._sprites is None
+    again = copy.draw(4, clean)
+    for cam in ("cam0", "cam1"):
+        np.testing.assert_array_equal(first[cam], again[cam])

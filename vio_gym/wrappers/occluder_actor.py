@@ -511,6 +511,10 @@ class ActorSprites:
         #: key views rendered so far (both cameras count as one)
         self.rendered = 0
 
+    def __reduce__(self):
+        # not pickled (renderers and key views): a copy in another process makes its own
+        return _no_sprites, ()
+
     def offsets(self) -> np.ndarray:
         """The wander offsets (m) of the key views."""
         if self.n_wander == 1 or self.wander == 0.0:
@@ -689,6 +693,11 @@ class ActorSprites:
                 front = farther(rays[:, (ur + y0) * W + uc + x0], t)
                 seen[ur[~front], uc[~front]] = False
         return seen
+
+
+def _no_sprites() -> None:
+    """What an :class:`ActorSprites` unpickles to: none (made again when first needed)."""
+    return None
 
 
 def _remap_at(a: np.ndarray, points: np.ndarray) -> np.ndarray:
