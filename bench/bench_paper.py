@@ -57,7 +57,38 @@ def _h(seconds: float | None) -> str:
     return f"{seconds / 3600:.2f}" if seconds >= 36 else f"{seconds / 3600:.4f}"
 
 
-def build(results: Path, figures_to: Path | None, *, note: str = "") -> tuple[str, list[str]]:
+def companion(folder: Path, claims_file: Path, portable=str) -> list[str]:
+    """Markdown of a companion folder judged with its own claims file (e.g.
+    ``scenarios/paper_openvins_online.yaml`` with ``scenarios/paper_openvins_online_claims.yaml``):
+    what it holds, its claims table and its cost."""
+    from vio_gym.paper.claims import evaluate, load_claims
+    from vio_gym.paper.cost import costs, full_protocol, subset_statement, with_planned
+    from vio_gym.report.table import results_table
+    from vio_gym.sweep.store import ResultStore
+
+    claims = load_claims(claims_file)
+    with ResultStore(folder) as store:
+        _, rows = results_table(store)
+        plan = store.plan()
+        full = full_protocol(plan, store.root)
+    results = evaluate(claims, rows, plan, full=full)
+    name = (plan.get("scenario") or {}).get("name", Path(folder).name)
+    rel = portable(str(Path(claims_file).resolve())).replace(str(ROOT) + "/", "")
+    out = ["", f"### Companion: `{name}` (`vio-gym paper {portable(str(Path(folder).resolve()))} --claims {rel}`)",
+           "", " ".join(_cell(line) + "." for line in subset_statement(rows, full)), ""]
+    out.append(table(["claim", "verdict", "the paper", "our measurement", "why"],
+                     [[f"`{r.claim.id}`", r.verdict, _cell(r.claim.paper), _cell(r.measured), _cell(r.why or "–")]
+                      for r in results], align="lllll"))
+    total = [c for c in with_planned(costs(rows, full), plan) if c.runs_done]
+    if total:
+        out += ["", "Cost: " + "; ".join(f"{c.system} {c.protocol} {c.runs_done}/{c.runs_full} runs, "
+                                         f"{_h(c.cpu_s)} CPU h, {c.mean_cpu_s:.1f} s per run"
+                                         for c in total if c.mean_cpu_s is not None) + "."]
+    return out
+
+
+def build(results: Path, figures_to: Path | None, *, note: str = "",
+          also: list[tuple[Path, Path]] = ()) -> tuple[str, list[str]]:
     """(the section's Markdown, the registered estimators it measured) of ``results``;
     the figures are copied into ``figures_to`` (None: not copied, not embedded)."""
     from vio_gym.estimators import load_estimator
@@ -161,6 +192,8 @@ def build(results: Path, figures_to: Path | None, *, note: str = "") -> tuple[st
             body += [f"![{name}](figures/paper/{name})" for name in heat]
         else:
             body += ["", "No occlusion grid run in this folder: no heatmap."]
+    for folder, claims_file in also:
+        body += companion(folder, claims_file, portable_argument)
     labels = sorted({str(r.get("estimator")) for r in rows if r.get("estimator")})
     estimators = []
     for name in labels:
@@ -180,6 +213,8 @@ def main() -> None:
                     help="where the default subset is swept (resumed when it exists)")
     ap.add_argument("--workers", type=int, default=1)
     ap.add_argument("--note", default="", help="a sentence for the section (what the folder is)")
+    ap.add_argument("--also", action="append", default=[], metavar="FOLDER=CLAIMS",
+                    help="a companion results folder judged with its own claims file (repeatable)")
     bench_arguments(ap)
     args = ap.parse_args()
     note = args.note
@@ -190,7 +225,13 @@ def main() -> None:
             "unperturbed run; 12 of the protocol's 2,400 runs): a test of the pipeline, not the paper's protocol.")
     else:
         results = Path(args.results)
-    body, estimators = build(results, None if args.dry_run else FIGURES, note=note)
+    also = []
+    for item in args.also:
+        folder, sep, claims_file = item.partition("=")
+        if not sep:
+            ap.error(f"--also {item!r}: expected FOLDER=CLAIMS")
+        also.append((Path(folder), Path(claims_file)))
+    body, estimators = build(results, None if args.dry_run else FIGURES, note=note, also=also)
     publish("paper", body, args, script=__file__, estimators=estimators)
 
 

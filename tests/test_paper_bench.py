@@ -60,3 +60,17 @@ def test_the_section_states_the_subset_claims_cost_and_embeds_the_figures(folder
     assert "No occlusion grid run in this folder" in body
     assert estimators == ["gt_replay"]
     assert str(folder) not in body and not re.search(r"(?<![\w.])/(?:tmp|root|home|work|var)/", body)
+
+
+def test_a_companion_folder_is_judged_with_its_own_claims(folder, tmp_path):
+    import yaml
+
+    claims = tmp_path / "companion_claims.yaml"
+    claims.write_text(yaml.safe_dump({"claims": [
+        {"id": "fast-stable", "section": "V", "quote": "q", "quantity": "x", "paper": "stable", "systems": ["fast"],
+         "rule": {"kind": "stable", "protocol": "oat", "parameters": ["b_a"]}}]}))
+    text = "\n".join(_bench().companion(folder, claims))
+    assert "### Companion: `" in text and "--claims" in text
+    assert "SUBSET: this folder was swept with the filter estimator=fast protocol=oat" in text
+    assert re.search(r"\| `fast-stable` \| reproduced \| stable \| fast: \d+ of \d+ runs tolerated \|", text)
+    assert "fast oat 12/12 runs" in text
