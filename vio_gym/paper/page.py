@@ -223,6 +223,13 @@ def cost_section(cost_rows: Sequence[Cost]) -> list[str]:
     ]
 
 
+def _subset_parts(subset: Sequence[str]) -> list[str]:
+    """HTML paragraphs of :func:`vio_gym.paper.cost.subset_statement`'s lines (the first
+    in bold, marked failing when the folder is a subset)."""
+    cls = " class='fail'" if subset[0].startswith("SUBSET") else ""
+    return [f"<p{cls}><b>{html.escape(subset[0])}</b></p>", *(f"<p>{html.escape(line)}</p>" for line in subset[1:])]
+
+
 def report_section(store: ResultStore, rows: list[dict], plan: dict) -> list[str]:
     """HTML parts of the paper's section of ``vio-gym report``: what the folder holds (the
     full protocol or a subset), the claims beside our measurement with the runs each
@@ -231,10 +238,7 @@ def report_section(store: ResultStore, rows: list[dict], plan: dict) -> list[str
     full = full_protocol(plan, store.root)
     results = evaluate(claims, rows, plan, full=full)
     subset = subset_statement(rows, full)
-    cls = " class='fail'" if subset[0].startswith("SUBSET") else ""
-    parts = ["<h2>The paper, reproduced: what this folder holds</h2>",
-             f"<p{cls}><b>{html.escape(subset[0])}</b></p>"]
-    parts += [f"<p>{html.escape(line)}</p>" for line in subset[1:]]
+    parts = ["<h2>The paper, reproduced: what this folder holds</h2>", *_subset_parts(subset)]
     parts += paper_section(results)
     parts += cost_section(with_planned(costs(rows, full), plan))
     parts.append("<p>The paper's figures (sensitivity grids, occlusion heatmaps) and its sentences: "
@@ -276,9 +280,7 @@ def write_paper(store: ResultStore, to: Path | None = None, *, claims: Claims | 
     atomic_write(to / "cost.csv", _csv_text(list(COST_COLUMNS), [c.row() for c in cost_rows]))
     name = (plan.get("scenario") or {}).get("name", store.root.name)
     parts = [f"<h1>vio-gym paper: {html.escape(name)}</h1>"]
-    cls = " class='fail'" if subset[0].startswith("SUBSET") else ""
-    parts.append(f"<p{cls}><b>{html.escape(subset[0])}</b></p>")
-    parts += [f"<p>{html.escape(line)}</p>" for line in subset[1:]]
+    parts += _subset_parts(subset)
     parts.append(f"<p>Claims from <code>{html.escape(str(claims.path or 'paper_claims.yaml'))}</code>, "
                  f"judged on {len(rows)} finished runs of <code>{html.escape(str(store.root))}</code>.</p>")
     parts += paper_section(results, figs)
