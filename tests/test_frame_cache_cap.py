@@ -93,3 +93,23 @@ def test_cache_info_lists_entries_and_prune_empties(tmp_path, monkeypatch, capsy
     assert main(["cache", "prune"]) == 0
     assert "evicted 1 entries" in capsys.readouterr().out
     assert cache_entries(tmp_path) == []
+
+
+def test_a_record_stores_only_its_own_bytes_of_a_frame(tmp_path):
+    from vio_gym.errors import StoreError
+
+    cache = FrameCache("records", cache_key({"records": 1}), shape=(8 * 1024**2,), dtype=np.uint8, count=4,
+                       root=tmp_path / "c")
+    record = bytes(range(256)) * 16  # 4 KiB of an 8 MiB frame
+    assert cache.try_put_prefix(2, record)
+    assert cache.has(2) and not cache.has(1)
+    assert bytes(cache.get(2)[: len(record)]) == record
+    data = cache.dir / "data.bin"
+    assert data.stat().st_size == 4 * 8 * 1024**2
+    assert data.stat().st_blocks * 512 < 1024**2  # the rest of the frame holds no disk
+    with pytest.raises(StoreError, match="does not fit"):
+        cache.try_put_prefix(0, bytes(8 * 1024**2 + 1))
+    frames = FrameCache("frames", cache_key({"frames": 1}), shape=(2, 4), dtype=np.uint16, count=1,
+                        root=tmp_path / "c")
+    with pytest.raises(StoreError, match="flat uint8"):
+        frames.try_put_prefix(0, b"1234")

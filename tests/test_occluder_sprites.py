@@ -147,8 +147,9 @@ def test_key_views_are_shared_by_frames_of_one_phase_and_wander():
     for k in range(0, 120, 3):
         env._sprite_layers(k, noise=False)
     sprites = env._sprites
-    assert 0 < sprites.rendered <= SPRITE_PHASES * sprites.n_wander
-    assert sprites.rendered < 40  # 40 frames: some share a key view
+    made = sprites.rendered + sprites.loaded  # (rendered, or read from the store another test filled)
+    assert 0 < made <= SPRITE_PHASES * sprites.n_wander
+    assert made < 40  # 40 frames: some share a key view
     # a frame's relative pose to its key is a small motion: a few centimetres
     m = env.motion
     key = sprites.nearest(*sprite_state(env.actor, m.gait_distance(60))[:1], m.lateral(60))
@@ -172,3 +173,93 @@ def test_a_pickled_occluder_makes_its_key_views_again():
     again = copy.draw(4, clean)
     for cam in ("cam0", "cam1"):
         np.testing.assert_array_equal(first[cam], again[cam])
+
+
+def _drawn(env: Occlusion, frames) -> list:
+    """Per frame: both images, camera 0's mask, and the distance and material of camera 1's
+    actor pixels (what estimators, metrics and benches read of a drawn frame)."""
+    seq = env.unwrapped.sequence
+    out = []
+    for k in frames:
+        obs = env.draw(k, dict(zip(("cam0", "cam1"), seq.images(k))))
+        hits = env.layers[1][0]
+        out.append([obs["cam0"].copy(), obs["cam1"].copy(), env.occluder_mask(0).copy(), hits.t.copy(),
+                    hits.material.copy()])
+    return out
+
+
+def _store_folders(root: Path) -> list:
+    return sorted(p for p in (root / "actor_keys").iterdir()) if (root / "actor_keys").is_dir() else []
+
+
+def test_key_views_read_from_the_store_draw_the_same_frames_bit_for_bit(tmp_path, monkeypatch):
+    monkeypatch.setenv("VIO_GYM_CACHE", str(tmp_path / "cache"))
+    frames = (0, 7, 16)
+
+    def env(cache: bool, dynamics: float = 1.0) -> Occlusion:
+        e = Occlusion(VioEnv("synthetic/tunnel", sequence_options={"duration": 20.0, "cache": cache}),
+                      rate=0.1, dynamics=dynamics, style="rendered")
+        e.reset(seed=0)
+        return e
+
+    alone = env(cache=False)  # no store: every key view rendered in this process
+    reference = _drawn(alone, frames)
+    assert alone._sprites.store() is None and alone._sprites.loaded == 0
+    assert _store_folders(tmp_path / "cache") == []
+    first = env(cache=True)  # renders them and stores them
+    got = _drawn(first, frames)
+    assert first._sprites.rendered == alone._sprites.rendered > 0 and first._sprites.loaded == 0
+    assert len(_store_folders(tmp_path / "cache")) == 1
+    again = env(cache=True)  # reads every one back
+    got_again = _drawn(again, frames)
+    assert again._sprites.rendered == 0 and again._sprites.loaded == alone._sprites.rendered
+    # another d walks the actor at another pace through the same key views (one entry)
+    faster = env(cache=True, dynamics=5.0)
+    _drawn(faster, frames)
+    assert faster._sprites.loaded > 0
+    assert len(_store_folders(tmp_path / "cache")) == 1
+    for a, b, c in zip(reference, got, got_again):
+        for x, y, z in zip(a, b, c):
+            assert np.array_equal(x, y) and np.array_equal(x, z)
+    # the stored arrays are the store's read-only memory, not copies
+    k = next(iter(again._sprites._keys.values()))
+    assert not k.signal.flags.writeable
+
+
+def test_a_stored_key_view_of_other_primitives_or_cut_short_is_rendered_again():
+    from vio_gym.wrappers.occluder_actor import _key_record, _prims_digest, _read_keys
+
+    env = tunnel(rate=0.1, dynamics=1.0, style="rendered")
+    env.reset(seed=0)
+    env._sprite_layers(0, noise=False)
+    sprites = env._sprites
+    (i, j, _), _ = next(iter(sprites._keys.items()))
+    keys = [sprites._keys[(i, j, c)] for c in range(2)]
+    prims = sprite_pose(env.actor, i / SPRITE_PHASES).transformed(sprites.T_B_C0 @ sprites.key_pose(j))
+    digest = _prims_digest(prims)
+    record = np.frombuffer(_key_record(keys, digest) + bytes(64), np.uint8)
+    back = _read_keys(record, digest, 2)
+    for k, b in zip(keys, back):
+        assert k.crop == b.crop and np.array_equal(k.plane, b.plane)
+        for name in ("signal", "t", "code", "t_hi"):
+            a, c = getattr(k, name), getattr(b, name)
+            assert a.dtype == c.dtype and np.array_equal(a, c)
+    # a record of another actor's pose (its digest), a foreign one, or one cut short: none
+    other = _prims_digest(sprite_pose(env.actor, (i + 1) / SPRITE_PHASES))
+    assert _read_keys(record, other, 2) is None
+    assert _read_keys(np.zeros(record.size, np.uint8), digest, 2) is None
+    assert _read_keys(record[: record.size // 3], digest, 2) is None
+
+
+def test_an_unusable_cache_folder_leaves_the_key_views_in_memory(tmp_path, monkeypatch):
+    mine = tmp_path / "mine"
+    mine.mkdir()
+    (mine / "notes.txt").write_text("a folder of the user's")
+    monkeypatch.setenv("VIO_GYM_CACHE", str(mine))
+    env = Occlusion(VioEnv("synthetic/tunnel", sequence_options={"duration": 20.0}), rate=0.1, dynamics=1.0,
+                    style="rendered")
+    with pytest.warns(UserWarning, match="frame cache unavailable"):
+        env.reset(seed=0)
+        _drawn(env, [0, 1])
+    assert env._sprites.store() is None and env._sprites.rendered > 0
+    assert sorted(p.name for p in mine.iterdir()) == ["notes.txt"]

@@ -627,6 +627,32 @@ class FrameCache:
                           "computed without storing them", stacklevel=3)
             return False
 
+    def try_put_prefix(self, i: int, data: bytes | bytearray | memoryview) -> bool:
+        """Store the first ``len(data)`` bytes of frame ``i`` (a uint8 entry holding records
+        of varying length up to a frame: the rest of the frame is never written, so it
+        costs no disk in the sparse file; the record must say its own length), then its
+        flag; as :meth:`try_put` on a full disk."""
+        i = self._index(i)
+        if self.dtype != np.uint8 or len(self.shape) != 1:
+            raise StoreError("a prefix is stored only in an entry of flat uint8 frames", field="shape")
+        if len(data) > self._frame_bytes:
+            raise StoreError(f"a record of {len(data)} bytes does not fit a frame of {self._frame_bytes}",
+                             field="shape")
+        if self._full:
+            return False
+        try:
+            self._write(data, i * self._frame_bytes)
+            self._set_filled(i)
+            self._stored(len(data))
+            return True
+        except OSError as exc:
+            if exc.errno not in _FULL_DISK:
+                raise
+            self._full = True
+            warnings.warn(f"frame cache: {self.dir} is on a full disk ({exc.strerror}); nothing more is "
+                          "stored", stacklevel=3)
+            return False
+
     def missing(self) -> np.ndarray:
         """Indices of the frames not yet cached."""
         return np.flatnonzero(np.asarray(self._filled) == 0)

@@ -495,7 +495,7 @@ class ActorSprites:
     """
 
     def __init__(self, actor, materials: Materials, renderers: tuple, key_renderers: tuple, T_B_C0: np.ndarray,
-                 T_C0_A: np.ndarray, wander: float) -> None:
+                 T_C0_A: np.ndarray, wander: float, store=None) -> None:
         self.actor = actor
         self.materials = materials
         self.renderers = renderers
@@ -510,6 +510,13 @@ class ActorSprites:
         self._factor: dict = {}
         #: key views rendered so far (both cameras count as one)
         self.rendered = 0
+        #: key views read from the on-disk store (both cameras count as one)
+        self.loaded = 0
+        #: ``store(spec, frame_bytes, count)``: the on-disk store of the key views
+        #: (:meth:`SyntheticSequence.actor_key_store`), opened when the first key is needed;
+        #: None: every key rendered in this process
+        self._store_factory = store
+        self._store = None
 
     def __reduce__(self):
         # not pickled (renderers and key views): a copy in another process makes its own
@@ -537,11 +544,47 @@ class ActorSprites:
         got = self._keys.get((i, j, cam))
         if got is None:
             prims = sprite_pose(self.actor, i / self.n_phase).transformed(self.T_B_C0 @ self.key_pose(j))
-            for c, r in enumerate(self.key_renderers):
-                self._keys[(i, j, c)] = _pack(r, *r.actor_sprite(np.eye(4), prims, self.materials))
-            self.rendered += 1
+            digest = _prims_digest(prims)
+            store = self.store()
+            index = i * self.n_wander + j
+            keys = _read_keys(store.get(index), digest, len(self.key_renderers)) if store and store.has(index) else None
+            if keys is None:
+                keys = [_pack(r, *r.actor_sprite(np.eye(4), prims, self.materials)) for r in self.key_renderers]
+                self.rendered += 1
+                if store is not None:
+                    store.try_put_prefix(index, _key_record(keys, digest))
+            else:
+                self.loaded += 1
+            for c, k in enumerate(keys):
+                self._keys[(i, j, c)] = k
             got = self._keys[(i, j, cam)]
         return got
+
+    def store(self):
+        """The on-disk store of these key views (opened when first asked for), or None."""
+        if self._store is None and self._store_factory is not None:
+            factory, self._store_factory = self._store_factory, None
+            self._store = factory(self.store_spec(), _record_bytes(self.key_renderers),
+                                  self.n_phase * self.n_wander)
+        return self._store
+
+    def store_spec(self) -> dict:
+        """What, besides the drift and the sensor, decides these key views' pixels: the
+        actor's kind and shape (its primitives at the first key's phase), its materials (a
+        digest of their albedo), the key cameras, the placement, the wander and the key
+        lattice, and :data:`ACTOR_VERSION` (each stored key also carries a digest of the
+        primitives it was rendered from, checked when it is read)."""
+        import hashlib
+
+        mats = hashlib.sha256()
+        for level in self.materials.mips[:1]:
+            mats.update(np.ascontiguousarray(level).tobytes())
+        mats.update(repr((float(self.materials.mean), float(self.materials.std))).encode())
+        return {"actor_version": ACTOR_VERSION, "kind": getattr(self.actor, "kind", "person"),
+                "shape": _prims_digest(sprite_pose(self.actor, 0.0)).hex(), "materials": mats.hexdigest(),
+                "cameras": [r.cam.to_dict() for r in self.key_renderers],
+                "T_B_C0": self.T_B_C0.tobytes().hex(), "T_C0_A": self.T_C0_A.tobytes().hex(),
+                "wander": self.wander, "phases": self.n_phase, "wanders": self.n_wander}
 
     def _grid_rays(self, cam: int) -> np.ndarray:
         """Rays (3, gh, gw) at the warp's sample lattice of camera ``cam``: pixel
@@ -726,6 +769,81 @@ def _distance(k: _Key, M_inv: np.ndarray, kr, points: np.ndarray) -> np.ndarray:
     P = kr.rays[:, iy * kr.cam.width + ix] * t
     P = M_inv[:3, :3].astype(_F32) @ P + M_inv[:3, 3:4].astype(_F32)
     return np.sqrt((P * P).sum(axis=0))
+
+
+#: What a stored key view record begins with (:func:`_key_record`).
+_RECORD_MAGIC = b"VGKEY\x00\x02\x00"
+#: Bytes of a record's header per camera: crop (4 int32), t_hi's shape (2 int32), plane (3 float64).
+_RECORD_CAM = 48
+
+
+def _prims_digest(prims) -> bytes:
+    """SHA-256 of an actor's primitives (every field's bytes)."""
+    import hashlib
+
+    h = hashlib.sha256()
+    for a in (prims.kind, prims.R, prims.c, prims.size, prims.material, prims.tex):
+        a = np.ascontiguousarray(a)
+        h.update(a.dtype.str.encode())
+        h.update(repr(a.shape).encode())
+        h.update(a.tobytes())
+    return h.digest()
+
+
+def _pad8(n: int) -> int:
+    return -(-n // 8) * 8
+
+
+def _record_bytes(key_renderers) -> int:
+    """The largest record of one key view in these key cameras (:func:`_key_record`)."""
+    n = len(_RECORD_MAGIC) + 32
+    for r in key_renderers:
+        H, W = r.cam.height, r.cam.width
+        th, tw = -(-H // _T_HI_STEP), -(-W // _T_HI_STEP)
+        n += _RECORD_CAM + 2 * _pad8(2 * H * W) + _pad8(H * W) + _pad8(4 * th * tw)
+    return n
+
+
+def _key_record(keys: list, digest: bytes) -> bytes:
+    """One key view in every camera as one record: magic, the primitives' digest, then per
+    camera its header and its arrays (each at an 8-byte offset), raw: read back bit for bit
+    (:func:`_read_keys`)."""
+    parts = [_RECORD_MAGIC, digest]
+    for k in keys:
+        th, tw = k.t_hi.shape
+        parts.append(np.array([*k.crop, th, tw], np.int32).tobytes())
+        parts.append(np.asarray(k.plane, np.float64).tobytes())
+        for a in (k.signal, k.t, k.code, k.t_hi):
+            b = np.ascontiguousarray(a).tobytes()
+            parts.append(b + bytes(_pad8(len(b)) - len(b)))
+    return b"".join(parts)
+
+
+def _read_keys(record: np.ndarray, digest: bytes, n_cams: int) -> list | None:
+    """The key views of a record (:func:`_key_record`; read-only views of it), or None if it
+    is not one of the primitives with ``digest`` (another shape or gait: rendered again)."""
+    m = len(_RECORD_MAGIC)
+    if bytes(record[:m]) != _RECORD_MAGIC or bytes(record[m:m + 32]) != digest:
+        return None
+    at = m + 32
+    keys = []
+    try:
+        for _ in range(n_cams):
+            y0, y1, x0, x1, th, tw = (int(v) for v in np.frombuffer(record, np.int32, 6, at))
+            plane = np.frombuffer(record, np.float64, 3, at + 24).copy()
+            at += _RECORD_CAM
+            h, w = y1 - y0, x1 - x0
+            if min(h, w, th, tw) < 0:
+                return None
+            arrays = []
+            for dtype, n, shape in ((np.uint16, h * w, (h, w)), (np.uint16, h * w, (h, w)), (np.uint8, h * w, (h, w)),
+                                    (np.float32, th * tw, (th, tw))):
+                arrays.append(np.frombuffer(record, dtype, n, at).reshape(shape))
+                at += _pad8(n * np.dtype(dtype).itemsize)
+            keys.append(_Key((y0, y1, x0, x1), *arrays[:3], plane, arrays[3]))
+    except ValueError:  # a record shorter than its header says
+        return None
+    return keys
 
 
 def _nan(n: int, rows: int | None = None) -> np.ndarray:

@@ -662,7 +662,7 @@ class Occlusion(PerturbationWrapper):
         if sprites is None:
             sprites = ActorSprites(self.actor, self.materials, renderers, seq.actor_renderers(KEY_MARGIN),
                                    renderers[0].cam.T_B_C, camera_from_actor(self._layout, self.distance),
-                                   self.motion.wander)
+                                   self.motion.wander, store=getattr(seq, "actor_key_store", None))
             self._sprites = sprites
         m = self.motion
         phase, T_A_K = sprite_state(self.actor, m.gait_distance(k))

@@ -430,6 +430,26 @@ class SyntheticSequence(Sequence):
                                                   intrinsics=(fx, fy, cx + margin, cy + margin))))
         return tuple(out)
 
+    def actor_key_store(self, spec: dict[str, Any], frame_bytes: int, count: int) -> FrameCache | None:
+        """The on-disk store of an actor's key views
+        (:class:`~vio_gym.wrappers.occluder_actor.ActorSprites`): a frame-cache entry
+        (namespace ``actor_keys``) of ``count`` records of at most ``frame_bytes`` bytes,
+        keyed by this sequence's drift and sensor (what the renderers depend on) and
+        ``spec`` (the actor, its materials, its placement, the key cameras); shared by every
+        run and process that draws the same actor in the same drift, whatever its d or
+        estimator. None when the sequence keeps no cache (``cache=False``) or the cache
+        folder is unusable."""
+        if not self.use_cache:
+            return None
+        try:
+            return FrameCache("actor_keys", cache_key({"frames": self._frame_key(), "spec": spec}),
+                              shape=(int(frame_bytes),), dtype=np.uint8, count=int(count),
+                              meta={"preset": self._name, "seed": self.seed, "actor": spec.get("kind")})
+        except OSError as exc:
+            warnings.warn(f"frame cache unavailable ({exc}); the actor's key views are rendered in every run",
+                          stacklevel=2)
+            return None
+
     def __getstate__(self) -> dict[str, Any]:
         # renderers and memory maps are rebuilt on demand in the receiving process
         state = self.__dict__.copy()
