@@ -124,7 +124,15 @@ RUN_FRAMES = 400
 def run_cost(rate: float, frames: int = RUN_FRAMES) -> dict:
     """CPU of drawing the rendered actor in every frame of a 20-s run (d = 1, from reset,
     the key views rendered as the frames first need them): mean and median per stereo frame
-    (ms), the key views rendered, and their memory (MB)."""
+    (ms), the key views rendered, and their memory (MB). The key views start from a fresh
+    store (none read back: see :func:`paper_run_cost` for runs that read them)."""
+    import tempfile
+
+    with tempfile.TemporaryDirectory(prefix="vio_gym_keys_") as tmp, cache_folder(Path(tmp) / "cache"):
+        return _run_cost(rate, frames)
+
+
+def _run_cost(rate: float, frames: int) -> dict:
     env = tunnel_env(rate=rate, dynamics=1.0, style="rendered")
     env.reset(seed=0)
     cam0, cam1 = env.unwrapped.sequence.images(0)
@@ -508,6 +516,77 @@ def sway_period(style: str, rate: float, d: float = 20.0, frames: int = 400) -> 
 
 #: The paper's occlusion rates (3.35 %, 10 %, 20 % .. 90 %).
 GRID_RATES = (0.0335, 0.1, 0.2, 0.3, 0.4, 0.5, 0.6, 0.7, 0.8, 0.9)
+#: Rates of the rendered actor's cost over whole paper runs (the paper grid's physical column
+#: stops at 70 %: a body covers at most 77.6 % of the Alphasense rig's image).
+PAPER_RUN_RATES = (0.0335, 0.1, 0.3, 0.5, 0.7)
+#: Frames of a paper run the exact caster (the baseline) is timed on, spread over the run.
+PAPER_EXACT_FRAMES = 12
+
+
+@contextlib.contextmanager
+def cache_folder(path: Path):
+    """``VIO_GYM_CACHE`` set to ``path`` inside the block (a fresh store of key views)."""
+    old = os.environ.get("VIO_GYM_CACHE")
+    os.environ["VIO_GYM_CACHE"] = str(path)
+    try:
+        yield
+    finally:
+        if old is None:
+            os.environ.pop("VIO_GYM_CACHE", None)
+        else:
+            os.environ["VIO_GYM_CACHE"] = old
+
+
+def paper_env(rate: float):
+    """The paper's mission (``scenarios/paper.yaml``: 60 s, standstill 2 s, the Alphasense
+    rig) with the rendered actor at ``rate``, d = 1."""
+    from vio_gym.env import VioEnv
+    from vio_gym.wrappers import Occlusion
+
+    opts = {"duration": 60.0, "standstill": 2.0,
+            "calibration": str(ROOT / "scenarios" / "rigs" / "alphasense_core.yaml")}
+    return Occlusion(VioEnv("synthetic/tunnel", sequence_options=opts), rate=rate, dynamics=1.0, style="rendered")
+
+
+def _whole_run(env) -> dict:
+    """CPU per stereo frame of drawing the actor in every frame of a run from reset (mean
+    and median, ms), and the key views it rendered and read from the store."""
+    env.reset(seed=0)
+    seq = env.unwrapped.sequence
+    cam0, cam1 = seq.images(0)
+    clean = {"cam0": np.asarray(cam0), "cam1": np.asarray(cam1)}  # the cost does not depend on it
+    per = []
+    for k in range(len(seq.frame_times)):
+        t1 = CLOCK()
+        env.draw(k, clean)
+        per.append(CLOCK() - t1)
+    sp = env._sprites
+    return {"mean": 1000.0 * float(np.mean(per)), "median": 1000.0 * float(np.median(per)), "frames": len(per),
+            "rendered": sp.rendered, "loaded": sp.loaded}
+
+
+def paper_run_cost(rate: float, store: Path) -> dict:
+    """The rendered actor over a whole paper run at ``rate``: the first run of its kind
+    (key views rendered as frames first need them, and stored in a fresh store), a second
+    run (key views read from the store: every later run of that p, whatever its d or
+    estimator), and the exact caster (``Occlusion.exact_actor``, the baseline) on
+    :data:`PAPER_EXACT_FRAMES` frames spread over the run."""
+    with cache_folder(store):
+        first = _whole_run(paper_env(rate))
+        later = _whole_run(paper_env(rate))
+        env = paper_env(rate)
+        env.reset(seed=0)
+        env.exact_actor = True
+        seq = env.unwrapped.sequence
+        clean = dict(zip(("cam0", "cam1"), seq.images(0)))
+        n = len(seq.frame_times)
+        per = []
+        for k in np.linspace(0, n - 1, PAPER_EXACT_FRAMES).astype(int):
+            t1 = CLOCK()
+            env.draw(int(k), clean)
+            per.append(CLOCK() - t1)
+    return {"rate": rate, "distance": env.distance, "footprint": env.footprint, "first": first, "later": later,
+            "exact": 1000.0 * float(np.median(per))}
 
 
 def cost(args) -> str:
@@ -519,6 +598,10 @@ def cost(args) -> str:
     with threadpool_limits(limits=1, user_api="blas"):  # as a sweep runs (vio_gym/sweep/isolation.py)
         rows = [draw_cost(style, rate) for style in styles for rate in RATES]
         actor = [rendered_cost(rate, footprint) for footprint in ("person", "machine") for rate in GRID_RATES]
+        import tempfile
+
+        with tempfile.TemporaryDirectory(prefix="vio_gym_keys_") as tmp:
+            runs = [paper_run_cost(rate, Path(tmp) / "cache") for rate in PAPER_RUN_RATES]
     lines = ["## Occluder cost and dynamics (`bench/bench_occlusion.py cost`)", "",
              f"CPU per stereo frame of drawing the occluder (`time.process_time` over {COST_FRAMES} consecutive "
              "frames of the synthetic tunnel, 20 s, seed 0, d = 1, frames 10 on, clean frames cached first; "
@@ -588,6 +671,31 @@ def cost(args) -> str:
               "per full-resolution pixel; each step a few NumPy passes, each pass ~0.05-0.2 ms per 400k pixels, "
               "and for a small actor the per-primitive calls themselves. "
               f"The cut-outs cost {max(cut):.1f} ms at most.", ""]
+    lines += ["The rendered actor over whole runs of the paper's mission (`scenarios/paper.yaml`: 60 s, "
+              "the Alphasense rig, d = 1, seed 0; every frame drawn from reset, CPU per stereo frame, mean / "
+              "median). *First run*: the key views rendered as frames first need them (and stored); *later "
+              "runs*: the same actor read back from the store, as every later run of that p is (the key views "
+              "do not depend on d or the estimator; `actor_keys` entries of the frame cache, read back bit for "
+              "bit: `tests/test_occluder_sprites.py`); *exact caster*: the baseline, the same actor cast exactly "
+              f"(`Occlusion.exact_actor`), median of {PAPER_EXACT_FRAMES} frames spread over the run, in the "
+              "same bench run. Target: <= 5 ms.", "",
+              "| p | actor, distance | key views | first run | later runs | exact caster | later runs vs target |",
+              "|---:|---|---:|---:|---:|---:|---:|"]
+    for r in runs:
+        f, later = r["first"], r["later"]
+        lines.append(f"| {100 * r['rate']:g} % | {r['footprint']}, {r['distance']:.2f} m | {f['rendered']} | "
+                     f"{f['mean']:.1f} / {f['median']:.1f} ms | {later['mean']:.1f} / {later['median']:.1f} ms | "
+                     f"{r['exact']:.1f} ms | {later['mean'] / 5.0:.2f}x |")
+    met = [r for r in runs if r["later"]["mean"] <= 5.0]
+    met_rates = ", ".join(f"{100 * r['rate']:g} %" for r in met)
+    lines += ["", f"Later runs: {min(r['later']['mean'] for r in runs):.1f}-{max(r['later']['mean'] for r in runs):.1f}"
+              " ms per stereo frame over the whole run, "
+              + ("within the 5 ms target at every p." if len(met) == len(runs) else
+                 "over the 5 ms target at every p." if not met else
+                 f"within the 5 ms target at {met_rates}, over it at the others.")
+              + f" Every later run read all its key views from the store ({sum(r['later']['loaded'] for r in runs)} "
+              f"read, {sum(r['later']['rendered'] for r in runs)} rendered). A paper grid column shares one store "
+              "entry: 9 d x 5 estimators = 45 runs, one of them first.", ""]
     ds = (0.0, 0.5, 5.0, 20.0)
     lines += ["Share of camera 0's pixels changing from one frame to the next (100 frames, 720 x 540, flat "
               "grey scene, seed 0) and the outline's sway at d = 20 (dominant period over 400 frames, "

@@ -141,13 +141,14 @@ def test_power_of_two_wrap_is_np_mod_bit_for_bit():
     np.testing.assert_array_equal(_wrap(v, 600), np.mod(v, np.float32(600)))
 
 
-def test_half_resolution_path_casts_only_a_narrow_band_exactly(monkeypatch):
+def test_half_resolution_path_casts_only_a_narrow_band_exactly(monkeypatch, tmp_path):
     """Of a 30 % machine, the pixels cast from their own rays are those at its outline, part
     boundaries, creases and seams: about a tenth of its pixels (the 3x3-dilated band of the
     old renderer was about a fifth), and every one of them is needed: the others, interpolated,
     equal the old renderer's to a fraction of a grey level (test above)."""
     import vio_gym.data.synthetic.actors as actors
 
+    monkeypatch.setenv("VIO_GYM_CACHE", str(tmp_path / "cache"))  # (key views not yet stored by another test)
     env = tunnel(rate=0.3, style="rendered", footprint="machine")
     counted: list[int] = []
     nearest_at = actors._nearest_at

@@ -653,7 +653,7 @@ class ActorSprites:
         grid = uv.reshape(gi1 - gi0, gj1 - gj0, 2).astype(_F32)
         full = cv2.resize(grid, ((gj1 - gj0) * S, (gi1 - gi0) * S), interpolation=cv2.INTER_LINEAR)
         oy, ox = y0 - (gi0 - 1) * S, x0 - (gj0 - 1) * S
-        return np.ascontiguousarray(full[oy:oy + h, ox:ox + w])
+        return full[oy:oy + h, ox:ox + w]  # (a view: OpenCV's maps take a row stride)
 
     def _warped_box(self, c: CameraCalibration, kr, k: _Key, M: np.ndarray) -> tuple | None:
         """The pixel box of camera ``c`` the key view ``k`` of key renderer ``kr`` lands in

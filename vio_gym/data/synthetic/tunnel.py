@@ -210,13 +210,9 @@ class Tunnel:
         u_out = np.empty(n_rays, dtype=f32)
         y_out = np.empty(n_rays, dtype=f32)
         n_seg = len(self)
-        all_seg = np.arange(n_seg)
-        u0_all, y0_all = self.local(all_seg, np.full(n_seg, ox), np.full(n_seg, oy))
         zr = oz - self.zc
-        c_all = y0_all**2 / self.Wseg**2 + zr**2 / self.Hseg**2 - 1.0
-        # how far before its end a segment's points can already lie inside the neighbour
-        reach = float(self.Wseg.max()) + 0.1 + float(np.maximum(self.umax - self.length, -self.umin).max())
-        queue: list[tuple[int, np.ndarray | None]] = [(self.segment_of(o), None)]
+        start, u0_all, y0_all, c_all, reach = self._from_origin(ox, oy, oz)
+        queue: list[tuple[int, np.ndarray | None]] = [(start, None)]
         for step in range(max_steps):
             nxt: dict[int, list[np.ndarray]] = {}
             for j, idx in queue:
@@ -299,6 +295,23 @@ class Tunnel:
             queue = [(k, np.concatenate(v) if len(v) > 1 else v[0]) for k, v in nxt.items()]
         pz = f32(oz) + t_out * dz
         return Hits(t_out, seg_out, kind_out, u_out, y_out, pz)
+
+    def _from_origin(self, ox: float, oy: float, oz: float) -> tuple:
+        """What a cast from one origin needs of every segment, kept for the last origin
+        (an actor's depth test casts from one camera several times per frame): the
+        origin's segment, its local (u, y) in every segment, its arch constant, and how far
+        before its end a segment's points can already lie inside the neighbour."""
+        memo = getattr(self, "_origin_memo", None)
+        if memo is not None and memo[0] == (ox, oy, oz):
+            return memo[1]
+        n_seg = len(self)
+        u0_all, y0_all = self.local(np.arange(n_seg), np.full(n_seg, ox), np.full(n_seg, oy))
+        zr = oz - self.zc
+        c_all = y0_all**2 / self.Wseg**2 + zr**2 / self.Hseg**2 - 1.0
+        reach = float(self.Wseg.max()) + 0.1 + float(np.maximum(self.umax - self.length, -self.umin).max())
+        got = (self.segment_of(np.array([ox, oy, oz])), u0_all, y0_all, c_all, reach)
+        self._origin_memo = ((ox, oy, oz), got)
+        return got
 
     def _duct_hits(self, j, ox, oy, oz, ax, ay, az, du, dl, t_exit):
         """Rays of a group that hit segment j's duct before leaving the segment: their
