@@ -263,3 +263,29 @@ def test_an_unusable_cache_folder_leaves_the_key_views_in_memory(tmp_path, monke
         _drawn(env, [0, 1])
     assert env._sprites.store() is None and env._sprites.rendered > 0
     assert sorted(p.name for p in mine.iterdir()) == ["notes.txt"]
+
+
+def test_a_store_entry_of_another_layout_is_left_alone_and_the_keys_rendered(tmp_path, monkeypatch):
+    import vio_gym.wrappers.occluder_actor as oa
+
+    monkeypatch.setenv("VIO_GYM_CACHE", str(tmp_path / "cache"))
+
+    def env() -> Occlusion:
+        e = Occlusion(VioEnv("synthetic/tunnel", sequence_options={"duration": 20.0}), rate=0.1, dynamics=1.0,
+                      style="rendered")
+        e.reset(seed=0)
+        return e
+
+    first = env()
+    reference = _drawn(first, [3])
+    (entry,) = _store_folders(tmp_path / "cache")
+    before = {p.name: p.stat().st_mtime_ns for p in entry.iterdir()}
+    size = oa._record_bytes
+    monkeypatch.setattr(oa, "_record_bytes", lambda renderers: size(renderers) + 8)  # as a later layout would
+    with pytest.warns(UserWarning, match="rendered in every run"):  # (at reset: it draws frame 0)
+        other = env()
+    got = _drawn(other, [3])
+    assert other._sprites.store() is None and other._sprites.rendered > 0
+    assert {p.name: p.stat().st_mtime_ns for p in entry.iterdir()} == before  # not written
+    for a, b in zip(reference[0], got[0]):
+        assert np.array_equal(a, b)

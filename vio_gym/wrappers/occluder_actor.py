@@ -584,7 +584,8 @@ class ActorSprites:
                 "shape": _prims_digest(sprite_pose(self.actor, 0.0)).hex(), "materials": mats.hexdigest(),
                 "cameras": [r.cam.to_dict() for r in self.key_renderers],
                 "T_B_C0": self.T_B_C0.tobytes().hex(), "T_C0_A": self.T_C0_A.tobytes().hex(),
-                "wander": self.wander, "phases": self.n_phase, "wanders": self.n_wander}
+                "wander": self.wander, "phases": self.n_phase, "wanders": self.n_wander,
+                "record": _RECORD_MAGIC.hex()}
 
     def _grid_rays(self, cam: int) -> np.ndarray:
         """Rays (3, gh, gw) at the warp's sample lattice of camera ``cam``: pixel

@@ -31,7 +31,7 @@ from vio_gym.data.sequence import Sequence
 from vio_gym.data.synthetic.motion import Motion, generate_motion
 from vio_gym.data.synthetic.presets import SynthParams, preset
 from vio_gym.data.synthetic.tunnel import Tunnel
-from vio_gym.errors import CalibrationError, SequenceError
+from vio_gym.errors import CalibrationError, SequenceError, StoreError
 from vio_gym.geometry import make_T
 from vio_gym.imu import ImuState
 from vio_gym.trajectory import Trajectory
@@ -445,7 +445,7 @@ class SyntheticSequence(Sequence):
             return FrameCache("actor_keys", cache_key({"frames": self._frame_key(), "spec": spec}),
                               shape=(int(frame_bytes),), dtype=np.uint8, count=int(count),
                               meta={"preset": self._name, "seed": self.seed, "actor": spec.get("kind")})
-        except OSError as exc:
+        except (OSError, StoreError) as exc:  # (StoreError: an entry of this key but another layout)
             warnings.warn(f"frame cache unavailable ({exc}); the actor's key views are rendered in every run",
                           stacklevel=2)
             return None
