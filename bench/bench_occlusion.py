@@ -357,13 +357,15 @@ def realism(args) -> str:
               + ("met at every p." if len(met) == len(ren_rows) else
                  f"met at {met_at}, not at the others." if met else "not met at any p under this load.")
               + " Over a run the key views add their rendering (30-60 ms per key view and stereo pair, each "
-              "rendered once): in the 20-s runs above, where most of them are first needed, that is most of the "
-              "mean; over the paper's 60-s runs (1,200 frames, at most "
-              "224 key views of the person, 160 of the machine) an estimated 5-8 ms per frame. Where a frame's time goes "
-              "(per camera, profiled at 10 % / 90 % on a quieter machine): the depth test against the drift ~0.7 / 1.3 ms (the drift cast "
-              "at one pixel in 64 near the actor, then exactly from each pixel's ray where it comes near: the feet "
-              "on the floor), the sensor on the pixel box ~0.3 / 1.1 ms, the nearest-pixel remap ~0.2 / 0.6 ms, the "
-              "warp's map ~0.1 / 0.5 ms, and fixed costs (the followed frame, two noise streams) ~0.3 ms.", ""]
+              "rendered once) in the first run of an actor at a p: in the 20-s runs above, from a fresh store, "
+              "that is most of the mean. Every later run of that p, at any d and with any estimator, reads them "
+              "back from the store (the frame cache's `actor_keys` entries): whole paper runs of both kinds are in "
+              "section `occlusion-cost`. Where a frame's time goes (line profile of 200 frames at 60 %, key views "
+              "in memory): the depth test against the drift 42 % (the drift cast at one pixel in 64 near the actor, "
+              "then exactly from each pixel's ray where it comes near: the feet on the floor; the casts are half "
+              "of it), the sensor on the pixel box 21 %, the warp's map 16 %, the nearest-pixel lookup 12 %, the "
+              "rest (the followed frame, the key's box, two noise streams) 9 %: a dozen NumPy / OpenCV passes over "
+              "the actor's pixel box.", ""]
     lines += [
         f"The cut-out takes {cut[0.1]:.1f}x / {cut[0.3]:.1f}x / {cut[0.6]:.1f}x its area share of the corners at "
         f"10 / 30 / 60 % (bright random blocks at 2 m in a dim drift); the rendered actor "
