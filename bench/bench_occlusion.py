@@ -134,20 +134,9 @@ def run_cost(rate: float, frames: int = RUN_FRAMES) -> dict:
 
 def _run_cost(rate: float, frames: int) -> dict:
     env = tunnel_env(rate=rate, dynamics=1.0, style="rendered")
-    env.reset(seed=0)
-    cam0, cam1 = env.unwrapped.sequence.images(0)
-    clean = {"cam0": np.asarray(cam0), "cam1": np.asarray(cam1)}  # the cost does not depend on it
-    per = []
-    t0 = CLOCK()
-    for k in range(frames):
-        t1 = CLOCK()
-        env.draw(k, clean)
-        per.append(CLOCK() - t1)
-    total = CLOCK() - t0
-    sprites = env._sprites
-    mb = sum(a.nbytes for key in sprites._keys.values() for a in (key.signal, key.t, key.code, key.t_hi))
-    return {"run_ms": 1000.0 * total / frames, "run_median_ms": 1000.0 * float(np.median(per)),
-            "keys": sprites.rendered, "key_mb": mb / 1e6}
+    run = _whole_run(env, frames)
+    mb = sum(a.nbytes for key in env._sprites._keys.values() for a in (key.signal, key.t, key.code, key.t_hi))
+    return {"run_ms": run["mean"], "run_median_ms": run["median"], "keys": run["rendered"], "key_mb": mb / 1e6}
 
 
 def _realism(env, style: str, which: str) -> dict:
@@ -550,15 +539,16 @@ def paper_env(rate: float):
     return Occlusion(VioEnv("synthetic/tunnel", sequence_options=opts), rate=rate, dynamics=1.0, style="rendered")
 
 
-def _whole_run(env) -> dict:
-    """CPU per stereo frame of drawing the actor in every frame of a run from reset (mean
-    and median, ms), and the key views it rendered and read from the store."""
+def _whole_run(env, frames: int | None = None) -> dict:
+    """CPU per stereo frame of drawing the actor in the first ``frames`` frames of a run from
+    reset (None: every frame; mean and median, ms), and the key views it rendered and read
+    from the store."""
     env.reset(seed=0)
     seq = env.unwrapped.sequence
     cam0, cam1 = seq.images(0)
     clean = {"cam0": np.asarray(cam0), "cam1": np.asarray(cam1)}  # the cost does not depend on it
     per = []
-    for k in range(len(seq.frame_times)):
+    for k in range(len(seq.frame_times) if frames is None else frames):
         t1 = CLOCK()
         env.draw(k, clean)
         per.append(CLOCK() - t1)

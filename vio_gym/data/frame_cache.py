@@ -611,21 +611,7 @@ class FrameCache:
         """Store frame ``i`` (one array, or its parts as :meth:`put_parts` takes them) unless
         the disk is full: then warn once, store nothing more in this entry, and return
         False, so the caller goes on with the frame it computed. Other errors raise."""
-        if self._full:
-            return False
-        try:
-            if len(parts) == 1:
-                self.put(i, parts[0])
-            else:
-                self.put_parts(i, *parts)
-            return True
-        except OSError as exc:
-            if exc.errno not in _FULL_DISK:
-                raise
-            self._full = True  # a full disk: compute from now on, store nothing more
-            warnings.warn(f"frame cache: {self.dir} is on a full disk ({exc.strerror}); frames are "
-                          "computed without storing them", stacklevel=3)
-            return False
+        return self._unless_full(lambda: self.put(i, parts[0]) if len(parts) == 1 else self.put_parts(i, *parts))
 
     def try_put_prefix(self, i: int, data: bytes | bytearray | memoryview) -> bool:
         """Store the first ``len(data)`` bytes of frame ``i`` (a uint8 entry holding records
@@ -638,19 +624,28 @@ class FrameCache:
         if len(data) > self._frame_bytes:
             raise StoreError(f"a record of {len(data)} bytes does not fit a frame of {self._frame_bytes}",
                              field="shape")
-        if self._full:
-            return False
-        try:
+
+        def store() -> None:
             self._write(data, i * self._frame_bytes)
             self._set_filled(i)
             self._stored(len(data))
+
+        return self._unless_full(store)
+
+    def _unless_full(self, store: Callable[[], None]) -> bool:
+        """Run ``store`` unless this entry met a full disk before; on a full disk now, warn
+        once and store nothing more (False). Other errors raise."""
+        if self._full:
+            return False
+        try:
+            store()
             return True
         except OSError as exc:
             if exc.errno not in _FULL_DISK:
                 raise
-            self._full = True
-            warnings.warn(f"frame cache: {self.dir} is on a full disk ({exc.strerror}); nothing more is "
-                          "stored", stacklevel=3)
+            self._full = True  # a full disk: compute from now on, store nothing more
+            warnings.warn(f"frame cache: {self.dir} is on a full disk ({exc.strerror}); frames are "
+                          "computed without storing them", stacklevel=4)
             return False
 
     def missing(self) -> np.ndarray:
