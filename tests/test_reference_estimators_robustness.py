@@ -50,16 +50,25 @@ def test_rolled_cam1_on_20_s_of_tunnel_tracks_like_the_unrolled_rig(name):
     by +-1e-9 rad): over 20 s both reference estimators are chaotic at that level (the
     spread of the three is in bench/RESULTS.md, section `rolled`), so one run alone is not a
     reference. ORB-SLAM3 is not deterministic (threads): its three reference runs differ
-    anyway; its final trajectory is scored."""
+    anyway; its final trajectory is scored. Its thread races also, rarely, make a run of
+    this very input diverge silently (once in CI: 4.4 m off at 19 s of an unrolled run;
+    0 of 20 runs, 10 rolled and 10 unrolled, when measured here), so a failed ORB-SLAM3
+    run is run once more: a rig it cannot use fails both."""
     if name == "orbslam3":
         pytest.importorskip("pyorbslam3")
     key = "final_ate_rmse" if name == "orbslam3" else "ate_rmse"
     options = {"seed": 0, "duration": 20.0}
+    attempts = 2 if name == "orbslam3" else 1  # the filters are deterministic
 
     def ate_of(wrap) -> float:
-        res = run_episode(wrap(VioEnv("synthetic/tunnel", sequence_options=options)), make_estimator(name), seed=0)
-        assert not res.failed, res.failure
-        return res.metrics[key]
+        failures = []
+        for _ in range(attempts):
+            res = run_episode(wrap(VioEnv("synthetic/tunnel", sequence_options=options)), make_estimator(name),
+                              seed=0)
+            if not res.failed:
+                return res.metrics[key]
+            failures.append(res.failure)
+        raise AssertionError(failures)
 
     reference = [ate_of(lambda e, eps=eps: NudgedCam1(e, eps)) for eps in (0.0, 1e-9, -1e-9)]
     rolled = ate_of(RolledCam1)
