@@ -508,6 +508,9 @@ class ActorSprites:
         self._keys: dict = {}
         self._lattice: dict = {}
         self._factor: dict = {}
+        #: per (camera, wander offset): the actor's frame in the key view's camera
+        self._key_from_actor: dict = {}
+        self._offsets: np.ndarray | None = None
         #: key views rendered so far (both cameras count as one)
         self.rendered = 0
         #: key views read from the on-disk store (both cameras count as one)
@@ -523,10 +526,16 @@ class ActorSprites:
         return _no_sprites, ()
 
     def offsets(self) -> np.ndarray:
-        """The wander offsets (m) of the key views."""
-        if self.n_wander == 1 or self.wander == 0.0:
-            return np.zeros(1)
-        return np.linspace(-self.wander, self.wander, self.n_wander)
+        """The wander offsets (m) of the key views (read-only)."""
+        got = self._offsets
+        if got is None:
+            if self.n_wander == 1 or self.wander == 0.0:
+                got = np.zeros(1)
+            else:
+                got = np.linspace(-self.wander, self.wander, self.n_wander)
+            got.flags.writeable = False
+            self._offsets = got
+        return got
 
     def nearest(self, phase: float, lateral: float) -> tuple[int, int]:
         """Indices of the key view nearest a phase and a wander offset."""
@@ -614,7 +623,10 @@ class ActorSprites:
         k = self.key(key[0], key[1], cam)
         if k.signal.size == 0:
             return SpriteLayer.empty()
-        T_K_A = np.linalg.solve(c.T_B_C, self.T_B_C0) @ self.key_pose(key[1])
+        T_K_A = self._key_from_actor.get((cam, key[1]))
+        if T_K_A is None:
+            T_K_A = np.linalg.solve(c.T_B_C, self.T_B_C0) @ self.key_pose(key[1])
+            self._key_from_actor[(cam, key[1])] = T_K_A
         M = T_K_A @ inv_T(T_C_A)  # this camera's frame -> the key view's camera frame
         crop = self._warped_box(c, kr, k, M)
         if crop is None:

@@ -329,8 +329,7 @@ class Renderer:
         e.g. a pixel box), in fewer passes (the same numbers to float32 rounding); uint8 of
         that shape."""
         p = self.params
-        signal = code.astype(_F32)
-        signal *= factor
+        signal = np.multiply(code, factor, dtype=_F32)
         if rng is not None:
             sigma = signal * _F32(p.shot_noise)
             sigma += _F32(p.read_noise**2)
