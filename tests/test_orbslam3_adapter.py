@@ -101,6 +101,69 @@ def test_smooth_motion_is_one_segment():
     assert len(seg.segments) == 1 and seg.segments[0].frames == len(t)
 
 
+def _segment(T, t, imu, live=None):
+    seg = WorldJumpSegmenter()
+    live = T if live is None else live
+    out = []
+    for k in range(len(t)):
+        seg.add_imu(imu[(imu[:, 0] > (t[k - 1] if k else -1)) & (imu[:, 0] <= t[k])])
+        out.append(seg.update(t[k], live[k]))
+    return seg, np.array(out)
+
+
+def _orientation_error_deg(T, out, start: int = 0) -> float:
+    """Largest rotation (deg) between the output and the truth from pose ``start`` on,
+    after one alignment (on that pose)."""
+    T, out = T[start:], out[start:]
+    D = T[0] @ inv_T(out[0])
+    E = np.einsum("nji,njk->nik", T[:, :3, :3], (D @ out)[:, :3, :3])
+    return float(np.degrees(np.arccos(np.clip((np.trace(E, axis1=1, axis2=2) - 1) / 2, -1, 1))).max())
+
+
+def test_a_biased_gyro_is_not_a_world_jump():
+    """The paper's largest b_g (100 x 0.01 rad/s: 2.9 deg a 20 Hz step against the live
+    poses) once made every step a "rotation jump", so the output was the biased gyro's
+    dead reckoning (ORB-SLAM3's online ATE 3.4 m, 104 deg, on a run whose poses were right
+    to 1.4 deg). The bias is tracked (from the 3rd step) and taken out: after the first
+    steps, no cut, and the poses are ORB-SLAM3's."""
+    t, T, imu = _walk(200)
+    imu[:, 1:4] += [0.6, -0.5, 0.6]  # |b_g| = 1.0 rad/s
+    seg, out = _segment(T, t, imu)
+    assert all(s.start <= t[3] for s in seg.segments), [(s.start, s.cause) for s in seg.segments]
+    assert _orientation_error_deg(T, out, start=3) < 1e-4  # (arccos near 1)
+    assert _orientation_error_deg(T, out) < 6.0  # steps 2, 3: bridged with the biased gyro
+
+
+def test_a_world_jump_is_cut_under_a_biased_gyro():
+    t, T, imu = _walk(200)
+    imu[:, 1:4] += [0.6, -0.5, 0.6]
+    jump = make_T(so3_exp([0.0, 0.4, 1.2]), [3.0, -2.0, 0.5])
+    live = np.array([Ti if k < 100 else jump @ Ti for k, Ti in enumerate(T)])
+    seg, out = _segment(T, t, imu, live)
+    late = [s for s in seg.segments if s.start > t[3]]
+    assert len(late) == 1 and late[0].start == pytest.approx(t[100]), [(s.start, s.cause) for s in seg.segments]
+    D = T[3] @ inv_T(out[3])
+    assert np.linalg.norm((D @ out[3:])[:, :3, 3] - T[3:, :3, 3], axis=1).max() < 0.03
+    assert _orientation_error_deg(T, out, start=3) < 0.5  # the bridged step: the corrected gyro's
+
+
+def test_a_noisy_gyro_widens_the_tolerance_and_a_jump_is_still_cut():
+    """A gyro whose noise turns a 50 ms step by 1.3 deg per axis (noise added to the
+    data: the paper's sigma_g changes the estimator's belief, not the data). A jump of
+    20 deg is still one."""
+    t, T, imu = _walk(200)
+    rng = np.random.default_rng(0)
+    imu[:, 1:4] += rng.normal(0.0, 1.43, (len(imu), 3))  # 1.43 rad/s x 5 ms x sqrt(10) = 1.3 deg
+    seg, out = _segment(T, t, imu)
+    # (the spread is measured from the 5th step: before it, the fixed tolerance)
+    assert all(s.start <= t[5] for s in seg.segments), [(s.start, s.cause) for s in seg.segments]
+    assert _orientation_error_deg(T, out, start=5) < 3.0
+    jump = make_T(so3_exp([0.0, 0.0, 0.35]), [0.0, 0.0, 0.0])
+    live = np.array([Ti if k < 100 else jump @ Ti for k, Ti in enumerate(T)])
+    seg, out = _segment(T, t, imu, live)
+    assert any(s.start == pytest.approx(t[100]) and "rotation" in s.cause for s in seg.segments)
+
+
 def test_gyro_rotation_integrates_the_rate():
     imu = np.zeros((11, 7))
     imu[:, 0] = np.linspace(0, 0.1, 11)

@@ -8,6 +8,18 @@ its rotation against the gyroscope's, its translation against a constant-velocit
 prediction — starts a new segment there, and expresses the new segment in the previous
 segment's world, bridging the jump step with the gyro rotation and the last velocity.
 The output is what an online consumer of the poses would keep: one odometry trajectory.
+
+The gyroscope is the one the estimator is given, so it may carry a perturbation's bias
+or noise: a bias of 1 rad/s turns every 20 Hz step by 2.9 deg against the live poses, so
+a fixed tolerance would call every step a jump and replace ORB-SLAM3's poses by the
+biased gyro's dead reckoning (metres and a hundred degrees off: the harness's error,
+not ORB-SLAM3's). So the segmenter tracks the gyro's disagreement with the live steps
+over the last :attr:`WorldJumpSegmenter.window` steps (its median: a jump is one step, a
+bias is every step): where that median would take a quarter of the tolerance in a step,
+the gyro is corrected by it, and where the disagreement's spread (MAD) is large (a
+noisy gyro) the tolerance widens to 5 of its standard deviations. With the gyro the
+sequence gives (bias 0.01 rad/s, 0.03 deg a step) neither is used and the test is the
+fixed tolerance.
 """
 
 from __future__ import annotations
@@ -17,7 +29,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from vio_gym.geometry import inv_T, make_T, rotation_angle, so3_exp
+from vio_gym.geometry import inv_T, make_T, rotation_angle, so3_exp, so3_log
 
 
 def gyro_rotation(imu: np.ndarray, t0: float, t1: float) -> np.ndarray | None:
@@ -61,12 +73,18 @@ class WorldJumpSegmenter:
             (deg) is a jump.
         max_gap: longest run of frames without a pose (s) bridged with the last velocity;
                 after a longer gap the new segment keeps the previous anchor.
+        window: steps over which the gyro's disagreement with the live steps is tracked
+            (its median corrects a gyro bias, its spread widens the rotation tolerance).
     """
 
     translation: float = 0.05
     rotation_deg: float = 1.5
     max_gap: float = 1.0
+    window: int = 40
     segments: list[Segment] = field(default_factory=list)
+    #: per step (most recent last): the rate (rad/s, body frame) by which the gyro's
+    #: rotation differs from the live poses' step
+    _disagreement: list = field(default_factory=list)
     _last: tuple[float, np.ndarray, np.ndarray] | None = None  # (t, T_live, T_out)
     _velocity: tuple[np.ndarray, float] | None = None  # (body-frame step, dt) of the last step
     _imu: np.ndarray = field(default_factory=lambda: np.zeros((0, 7)))
@@ -76,6 +94,7 @@ class WorldJumpSegmenter:
         self._last = None
         self._velocity = None
         self._imu = np.zeros((0, 7))
+        self._disagreement = []
 
     def add_imu(self, imu: np.ndarray) -> None:
         rows = np.asarray(imu, dtype=np.float64).reshape(-1, 7)
@@ -90,14 +109,19 @@ class WorldJumpSegmenter:
             return self._emit(t, T_live, T_live)
         t_prev, L_prev, O_prev = self._last
         dt = t - t_prev
-        R_gyro = gyro_rotation(self._imu, t_prev, t)
+        step = inv_T(L_prev) @ T_live
+        R_gyro = raw = gyro_rotation(self._imu, t_prev, t)
+        tolerance = self.rotation_deg
+        if raw is not None and dt > 0:
+            R_gyro, tolerance = self._corrected(raw, dt)
+            self._disagreement.append(so3_log(step[:3, :3].T @ raw) / dt)
+            del self._disagreement[:-self.window]
         pred = self._predict(dt, R_gyro)
         seg = self.segments[-1]
-        step = inv_T(L_prev) @ T_live
         cause = None
         if pred is not None and np.linalg.norm(step[:3, 3] - pred[:3, 3]) > self.translation:
             cause = "translation jump"
-        if R_gyro is not None and math.degrees(rotation_angle(step[:3, :3].T @ R_gyro)) > self.rotation_deg:
+        if R_gyro is not None and math.degrees(rotation_angle(step[:3, :3].T @ R_gyro)) > tolerance:
             cause = "rotation jump" if cause is None else "rotation and translation jump"
         if dt > self.max_gap:
             cause = "gap"
@@ -109,6 +133,32 @@ class WorldJumpSegmenter:
         T_out = O_prev @ pred
         self.segments.append(Segment(t, t, T_out @ inv_T(T_live), cause))
         return self._emit(t, T_live, T_out)
+
+    def _corrected(self, R_gyro: np.ndarray, dt: float) -> tuple[np.ndarray, float]:
+        """The gyro rotation over a step of ``dt`` s less the gyro's tracked disagreement
+        with the live poses where that is a bias, and the rotation tolerance (deg) for
+        the step (widened for a noisy gyro); from the steps before this one: the bias
+        from 3 steps on (a median robust to one jump), the spread from 5 (before them:
+        the raw gyro and the fixed tolerance). A bias corrected from step 3 on leaves
+        steps 1 and 2 tested against the raw gyro: step 1 cannot be bridged (no velocity
+        yet: the previous anchor is kept), step 2 may be, with the biased gyro's rotation.
+
+        With the sequence's own gyro neither correction applies (the bias gate is 7.5 deg/s
+        of sustained disagreement, the spread's 0.1 rad/s per axis; the sequence's bias is
+        0.01 rad/s), so the test is the fixed tolerance and the poses are what they were
+        before the correction existed."""
+        n = len(self._disagreement)
+        if n < 3:
+            return R_gyro, self.rotation_deg
+        rates = np.asarray(self._disagreement)
+        bias = np.median(rates, axis=0)
+        tolerance = self.rotation_deg
+        if n >= 5:
+            sigma = 1.4826 * np.median(np.abs(rates - bias), axis=0)  # per axis, rad/s
+            tolerance = max(tolerance, math.degrees(5.0 * float(np.linalg.norm(sigma)) * dt))
+        if math.degrees(float(np.linalg.norm(bias)) * dt) > 0.25 * self.rotation_deg:
+            R_gyro = R_gyro @ so3_exp(-bias * dt)
+        return R_gyro, tolerance
 
     def _predict(self, dt: float, R_gyro: np.ndarray | None) -> np.ndarray | None:
         if self._velocity is None:
