@@ -15,7 +15,7 @@ from vio_gym_adapters.orbslam3 import map_state, read_euroc_trajectory
 from vio_gym_adapters.orbslam3.segments import WorldJumpSegmenter, gyro_rotation
 
 from vio_gym.estimator import Status
-from vio_gym.geometry import inv_T, make_T, so3_exp
+from vio_gym.geometry import inv_T, make_T, rotation_angle, so3_exp
 from vio_gym.sweep.execute import execute_run
 from vio_gym.sweep.spec import RunSpec
 from vio_gym.trajectory import Trajectory
@@ -72,16 +72,21 @@ def _walk(n: int = 60, dt: float = 0.05):
     return t, T, imu
 
 
-def test_world_jumps_are_cut_and_bridged_into_one_trajectory():
-    t, T, imu = _walk()
-    jump = make_T(so3_exp([0.0, 0.4, 1.2]), [3.0, -2.0, 0.5])  # ORB-SLAM3 redefines its world
-    live = np.array([Ti if k < 30 else jump @ Ti for k, Ti in enumerate(T)])
+def _segment(T, t, imu, live=None):
     seg = WorldJumpSegmenter()
+    live = T if live is None else live
     out = []
     for k in range(len(t)):
         seg.add_imu(imu[(imu[:, 0] > (t[k - 1] if k else -1)) & (imu[:, 0] <= t[k])])
         out.append(seg.update(t[k], live[k]))
-    out = np.array(out)
+    return seg, np.array(out)
+
+
+def test_world_jumps_are_cut_and_bridged_into_one_trajectory():
+    t, T, imu = _walk()
+    jump = make_T(so3_exp([0.0, 0.4, 1.2]), [3.0, -2.0, 0.5])  # ORB-SLAM3 redefines its world
+    live = np.array([Ti if k < 30 else jump @ Ti for k, Ti in enumerate(T)])
+    seg, out = _segment(T, t, imu, live)
     assert [s.cause for s in seg.segments][0] == "start" and len(seg.segments) == 2
     assert "jump" in seg.segments[1].cause and seg.segments[1].start == pytest.approx(t[30])
     # one alignment now fits the whole trajectory: the output is the truth up to one transform
@@ -94,21 +99,8 @@ def test_world_jumps_are_cut_and_bridged_into_one_trajectory():
 
 def test_smooth_motion_is_one_segment():
     t, T, imu = _walk()
-    seg = WorldJumpSegmenter()
-    for k in range(len(t)):
-        seg.add_imu(imu[(imu[:, 0] > (t[k - 1] if k else -1)) & (imu[:, 0] <= t[k])])
-        seg.update(t[k], T[k])
+    seg, _ = _segment(T, t, imu)
     assert len(seg.segments) == 1 and seg.segments[0].frames == len(t)
-
-
-def _segment(T, t, imu, live=None):
-    seg = WorldJumpSegmenter()
-    live = T if live is None else live
-    out = []
-    for k in range(len(t)):
-        seg.add_imu(imu[(imu[:, 0] > (t[k - 1] if k else -1)) & (imu[:, 0] <= t[k])])
-        out.append(seg.update(t[k], live[k]))
-    return seg, np.array(out)
 
 
 def _orientation_error_deg(T, out, start: int = 0) -> float:
@@ -117,7 +109,7 @@ def _orientation_error_deg(T, out, start: int = 0) -> float:
     T, out = T[start:], out[start:]
     D = T[0] @ inv_T(out[0])
     E = np.einsum("nji,njk->nik", T[:, :3, :3], (D @ out)[:, :3, :3])
-    return float(np.degrees(np.arccos(np.clip((np.trace(E, axis1=1, axis2=2) - 1) / 2, -1, 1))).max())
+    return float(np.degrees(rotation_angle(E)).max())
 
 
 def test_a_biased_gyro_is_not_a_world_jump():
@@ -162,6 +154,17 @@ def test_a_noisy_gyro_widens_the_tolerance_and_a_jump_is_still_cut():
     live = np.array([Ti if k < 100 else jump @ Ti for k, Ti in enumerate(T)])
     seg, out = _segment(T, t, imu, live)
     assert any(s.start == pytest.approx(t[100]) and "rotation" in s.cause for s in seg.segments)
+
+
+@pytest.mark.parametrize("value", [float("nan"), float("inf"), 0.0, -1.5, "1.5 deg", 2**70 * -1.0])
+def test_a_world_jump_threshold_that_is_not_a_positive_number_is_refused(value):
+    """NaN would silently switch the jump test off (every comparison false)."""
+    from vio_gym_adapters.orbslam3 import OrbSlam3
+
+    from vio_gym.errors import EstimatorError
+
+    with pytest.raises(EstimatorError, match="jump_rotation_deg must be a positive number"):
+        OrbSlam3(jump_rotation_deg=value)
 
 
 def test_gyro_rotation_integrates_the_rate():

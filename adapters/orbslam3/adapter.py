@@ -21,6 +21,7 @@ with its IMU-predicted pose when ``recently_lost="ok"``.
 from __future__ import annotations
 
 import importlib.util
+import math
 import os
 from collections.abc import Mapping, Sequence
 from os import PathLike
@@ -144,6 +145,13 @@ class OrbSlam3(WorkerEpisodes):
         self.settings_extra = dict(settings_extra or {})
         self.workdir_parent = None if workdir is None else Path(workdir)
         self.keep_workdir = bool(keep_workdir)
+        for name, value in (("jump_translation", jump_translation), ("jump_rotation_deg", jump_rotation_deg)):
+            try:
+                ok = math.isfinite(float(value)) and float(value) > 0
+            except (TypeError, ValueError):
+                ok = False
+            if not ok:
+                raise EstimatorError(f"{name} must be a positive number, got {value!r}", field=name)
         self.segmenter = WorldJumpSegmenter(translation=float(jump_translation),
                                             rotation_deg=float(jump_rotation_deg))
         self._proc: NativeProcess | None = None

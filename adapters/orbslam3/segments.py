@@ -143,8 +143,8 @@ class WorldJumpSegmenter:
         steps 1 and 2 tested against the raw gyro: step 1 cannot be bridged (no velocity
         yet: the previous anchor is kept), step 2 may be, with the biased gyro's rotation.
 
-        With the sequence's own gyro neither correction applies (the bias gate is 7.5 deg/s
-        of sustained disagreement, the spread's 0.1 rad/s per axis; the sequence's bias is
+        With the sequence's own gyro neither correction applies (at 20 Hz the bias gate is
+        7.5 deg/s of sustained disagreement, the spread's 0.1 rad/s; the sequence's bias is
         0.01 rad/s), so the test is the fixed tolerance and the poses are what they were
         before the correction existed."""
         n = len(self._disagreement)
