@@ -116,14 +116,14 @@ def test_a_biased_gyro_is_not_a_world_jump():
     """The paper's largest b_g (100 x 0.01 rad/s: 2.9 deg a 20 Hz step against the live
     poses) once made every step a "rotation jump", so the output was the biased gyro's
     dead reckoning (ORB-SLAM3's online ATE 3.4 m, 104 deg, on a run whose poses were right
-    to 1.4 deg). The bias is tracked (from the 3rd step) and taken out: after the first
+    to 1.4 deg). The bias is tracked (from the 6th step) and taken out: after the first
     steps, no cut, and the poses are ORB-SLAM3's."""
     t, T, imu = _walk(200)
     imu[:, 1:4] += [0.6, -0.5, 0.6]  # |b_g| = 1.0 rad/s
     seg, out = _segment(T, t, imu)
-    assert all(s.start <= t[3] for s in seg.segments), [(s.start, s.cause) for s in seg.segments]
-    assert _orientation_error_deg(T, out, start=3) < 1e-4  # (arccos near 1)
-    assert _orientation_error_deg(T, out) < 6.0  # steps 2, 3: bridged with the biased gyro
+    assert all(s.start <= t[5] for s in seg.segments), [(s.start, s.cause) for s in seg.segments]
+    assert _orientation_error_deg(T, out, start=5) < 1e-4
+    assert _orientation_error_deg(T, out) < 12.0  # steps 2-5: bridged with the biased gyro
 
 
 def test_a_world_jump_is_cut_under_a_biased_gyro():
@@ -132,11 +132,11 @@ def test_a_world_jump_is_cut_under_a_biased_gyro():
     jump = make_T(so3_exp([0.0, 0.4, 1.2]), [3.0, -2.0, 0.5])
     live = np.array([Ti if k < 100 else jump @ Ti for k, Ti in enumerate(T)])
     seg, out = _segment(T, t, imu, live)
-    late = [s for s in seg.segments if s.start > t[3]]
+    late = [s for s in seg.segments if s.start > t[5]]
     assert len(late) == 1 and late[0].start == pytest.approx(t[100]), [(s.start, s.cause) for s in seg.segments]
-    D = T[3] @ inv_T(out[3])
-    assert np.linalg.norm((D @ out[3:])[:, :3, 3] - T[3:, :3, 3], axis=1).max() < 0.03
-    assert _orientation_error_deg(T, out, start=3) < 0.5  # the bridged step: the corrected gyro's
+    D = T[5] @ inv_T(out[5])
+    assert np.linalg.norm((D @ out[5:])[:, :3, 3] - T[5:, :3, 3], axis=1).max() < 0.03
+    assert _orientation_error_deg(T, out, start=5) < 0.5  # the bridged step: the corrected gyro's
 
 
 def test_a_noisy_gyro_widens_the_tolerance_and_a_jump_is_still_cut():

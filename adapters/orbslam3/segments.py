@@ -15,8 +15,8 @@ a fixed tolerance would call every step a jump and replace ORB-SLAM3's poses by 
 biased gyro's dead reckoning (metres and a hundred degrees off: the harness's error,
 not ORB-SLAM3's). So the segmenter tracks the gyro's disagreement with the live steps
 over the last :attr:`WorldJumpSegmenter.window` steps (its median: a jump is one step, a
-bias is every step): where that median would take a quarter of the tolerance in a step,
-the gyro is corrected by it, and where the disagreement's spread (MAD) is large (a
+bias is every step): where that median would take a quarter of the tolerance in a step
+and is steady (3 times its spread), the gyro is corrected by it, and where the disagreement's spread (MAD) is large (a
 noisy gyro) the tolerance widens to 5 of its standard deviations. With the gyro the
 sequence gives (bias 0.01 rad/s, 0.03 deg a step) neither is used and the test is the
 fixed tolerance.
@@ -137,26 +137,26 @@ class WorldJumpSegmenter:
     def _corrected(self, R_gyro: np.ndarray, dt: float) -> tuple[np.ndarray, float]:
         """The gyro rotation over a step of ``dt`` s less the gyro's tracked disagreement
         with the live poses where that is a bias, and the rotation tolerance (deg) for
-        the step (widened for a noisy gyro); from the steps before this one: the bias
-        from 3 steps on (a median robust to one jump), the spread from 5 (before them:
-        the raw gyro and the fixed tolerance). A bias corrected from step 3 on leaves
-        steps 1 and 2 tested against the raw gyro: step 1 cannot be bridged (no velocity
-        yet: the previous anchor is kept), step 2 may be, with the biased gyro's rotation.
+        the step (widened for a noisy gyro); from the steps before this one, from step 6
+        on (before it: the raw gyro and the fixed tolerance). The bias is corrected only
+        where it is steady (3 times its spread). Steps 2-5 of a run under a large bias
+        are still cut and bridged with the biased gyro (a constant offset from the start,
+        which an alignment of the whole trajectory takes out).
 
         With the sequence's own gyro neither correction applies (at 20 Hz the bias gate is
         7.5 deg/s of sustained disagreement, the spread's 0.1 rad/s; the sequence's bias is
         0.01 rad/s), so the test is the fixed tolerance and the poses are what they were
         before the correction existed."""
-        n = len(self._disagreement)
-        if n < 3:
+        if len(self._disagreement) < 5:
             return R_gyro, self.rotation_deg
         rates = np.asarray(self._disagreement)
         bias = np.median(rates, axis=0)
-        tolerance = self.rotation_deg
-        if n >= 5:
-            sigma = 1.4826 * np.median(np.abs(rates - bias), axis=0)  # per axis, rad/s
-            tolerance = max(tolerance, math.degrees(5.0 * float(np.linalg.norm(sigma)) * dt))
-        if math.degrees(float(np.linalg.norm(bias)) * dt) > 0.25 * self.rotation_deg:
+        spread = float(np.linalg.norm(1.4826 * np.median(np.abs(rates - bias), axis=0)))  # rad/s
+        tolerance = max(self.rotation_deg, math.degrees(5.0 * spread * dt))
+        b = float(np.linalg.norm(bias))
+        # a bias is steady: large against the tolerance and against its own spread (a few
+        # jumpy first poses are neither)
+        if math.degrees(b * dt) > 0.25 * self.rotation_deg and b > 3.0 * spread:
             R_gyro = R_gyro @ so3_exp(-bias * dt)
         return R_gyro, tolerance
 
